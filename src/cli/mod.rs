@@ -1,0 +1,112 @@
+//! Subcommands: each module reads its inputs, calls the library and writes
+//! JSON. Errors become the contract's exit status here and nowhere else.
+
+mod cloud_obb;
+mod synth;
+
+use clap::{Parser, Subcommand};
+use freightsense::Error;
+use serde_json::{Value, json};
+use std::io::{IsTerminal, Write};
+use std::process::ExitCode;
+
+/// Logistics vision on recorded RGB-D, point-cloud and MCAP files.
+///
+/// Every subcommand writes JSON to stdout (pretty on a terminal, one line per
+/// object in a pipe), diagnostics to stderr. Exit status: 0 success, 1 nothing
+/// found (with an {"error": …} object on stdout), 2 bad usage or unreadable input.
+/// Units: metres, degrees, seconds; frames and formats as in docs/CONVENTIONS.md.
+#[derive(Debug, Parser)]
+#[command(name = "freightsense", version, about, long_about)]
+pub struct Cli {
+    /// Worker threads for the parallel steps (0 = one per core).
+    #[arg(long, global = true, default_value_t = 0, value_name = "N")]
+    threads: usize,
+
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    CloudObb(cloud_obb::Args),
+    Synth(synth::Args),
+}
+
+/// A failure on its way to the user: the exit status, the one-line message,
+/// and for processing failures the JSON error object for stdout.
+#[derive(Debug)]
+pub struct CliError {
+    subcommand: &'static str,
+    code: u8,
+    message: String,
+    kind: &'static str,
+}
+
+impl CliError {
+    fn new(subcommand: &'static str, err: Error) -> Self {
+        let (code, kind) = match &err {
+            Error::NotFound { kind, .. } => (1, *kind),
+            Error::Io { .. } => (2, "unreadable_input"),
+            Error::Format { .. } => (2, "bad_input"),
+            Error::Invalid(_) => (2, "invalid_input"),
+        };
+        CliError { subcommand, code, message: err.to_string(), kind }
+    }
+
+    /// Prints the error as the contract says and returns the exit status.
+    pub fn report(self) -> ExitCode {
+        if self.code == 1 {
+            let obj = json!({
+                "schema": freightsense::io::json::schema(self.subcommand),
+                "error": {"kind": self.kind, "message": self.message},
+            });
+            // stdout may be closed; the stderr line still tells the user.
+            let _ = emit(&obj);
+        }
+        eprintln!("freightsense {}: {}", self.subcommand, self.message.replace('\n', " "));
+        ExitCode::from(self.code)
+    }
+}
+
+/// Writes one JSON object to stdout: pretty on a terminal, one line otherwise
+/// (so a sequence of objects is JSON Lines).
+pub fn emit(value: &Value) -> std::io::Result<()> {
+    let out = std::io::stdout();
+    let mut lock = out.lock();
+    let text = if out.is_terminal() { serde_json::to_string_pretty(value) } else { serde_json::to_string(value) }
+        .expect("a JSON value always serialises");
+    writeln!(lock, "{text}")?;
+    lock.flush()
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
+    if cli.threads > 0 {
+        // Only fails if a pool already exists, which cannot happen this early.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global();
+    }
+    match cli.command {
+        Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
+        Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
+    }
+}
+
+/// Parses `a,b` into two numbers (clap value parser).
+pub fn parse_pair(s: &str) -> Result<(f32, f32), String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!("expected two numbers as `min,max`, got `{s}`"));
+    }
+    let a: f32 = parts[0].parse().map_err(|_| format!("`{}` is not a number", parts[0]))?;
+    let b: f32 = parts[1].parse().map_err(|_| format!("`{}` is not a number", parts[1]))?;
+    if !(a.is_finite() && b.is_finite() && a < b) {
+        return Err(format!("expected finite `min,max` with min < max, got `{s}`"));
+    }
+    Ok((a, b))
+}
+
+/// Writes JSON output or reports that stdout is gone.
+pub fn emit_or_fail(value: &Value) -> freightsense::Result<()> {
+    emit(value).map_err(|e| Error::io(std::path::Path::new("<stdout>"), e))
+}

@@ -1,0 +1,616 @@
+//! The pose of rectangular boxes on a platform from a point cloud in the
+//! platform frame (`cloud-obb`).
+//!
+//! Steps, each its own function: pass-through crop above the surface, one
+//! radius-neighbour graph serving radius outlier removal and Euclidean
+//! clustering, the top surface of each cluster (the densest height layer,
+//! refitted as a plane), the top points re-projected along their camera rays
+//! onto that plane (which cancels the depth noise laterally), a 2D opening that
+//! keeps only a box-wide top face, the minimum-area rectangle, per-side
+//! boundary points, the paper's repeated-RANSAC edge lines, and a final
+//! rectangle fit with one shared orientation for all four sides.
+
+use super::filter::{Crop, crop};
+use super::neighbors;
+use super::{PointCloud, p64};
+use crate::error::{Error, Result};
+use crate::geometry::plane::mean_and_covariance;
+use crate::geometry::rect::{P2, Rect2, fit_shared_orientation, min_area_rect, ransac_line, rect_from_offsets};
+use crate::geometry::{Plane, wrap_square_yaw_deg, wrap_yaw_deg};
+use nalgebra::{Point3, Vector3};
+use serde::Serialize;
+
+/// Tuning of [`fit_boxes`]; `Default` is what the CLI uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxParams {
+    /// The volume kept above the surface.
+    pub crop: Crop,
+    /// Neighbour radius; `None` scales it from the cloud's spacing.
+    pub radius_m: Option<f32>,
+    /// Radius = this × median nearest-neighbour spacing when not given.
+    pub radius_spacing_factor: f32,
+    /// Radius outlier removal: fewer neighbours than this and a point goes.
+    pub min_neighbors: usize,
+    /// Clusters with fewer points are dropped as debris.
+    pub min_cluster_points: usize,
+    /// A box's top face must be at least this wide; thinner objects
+    /// (a standing laptop, a board on edge) leave only a strip in their
+    /// top layer and are rejected.
+    pub min_top_width_m: f64,
+    /// Long and short sides closer than this make the box square.
+    pub square_tolerance_m: f64,
+    /// Angle of the sensor's pixel lattice in the platform plane (the camera's
+    /// `x` axis projected), for the sampling-bias correction of the edges.
+    pub lattice_angle_rad: f64,
+    /// RNG seed of the RANSAC steps.
+    pub seed: u64,
+}
+
+impl Default for BoxParams {
+    fn default() -> Self {
+        BoxParams {
+            crop: Crop { min_z_m: 0.02, max_z_m: 1.5, x_m: None, y_m: None },
+            radius_m: None,
+            radius_spacing_factor: 3.0,
+            min_neighbors: 6,
+            min_cluster_points: 100,
+            min_top_width_m: 0.04,
+            square_tolerance_m: 0.01,
+            lattice_angle_rad: 0.0,
+            seed: 1,
+        }
+    }
+}
+
+/// One RANSAC edge line of a box's top face.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Edge {
+    /// First end point (platform frame, on the top plane), metres.
+    pub start_m: [f64; 3],
+    /// Second end point, metres.
+    pub end_m: [f64; 3],
+    /// Length of the supported segment, metres.
+    pub length_m: f64,
+    /// Direction in the platform XY plane, wrapped to `[-90, 90)`, degrees.
+    pub direction_deg: f64,
+    /// Boundary points on the line.
+    pub inliers: usize,
+    /// RMS distance of those points from the line, metres.
+    pub rms_m: f64,
+}
+
+/// One box found on the platform.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BoxFit {
+    /// Yaw of the long top edge, CCW from platform `+x`, `[-90, 90)` (or
+    /// `[-45, 45)` when square), degrees.
+    pub yaw_deg: f64,
+    /// Long and short side equal within the tolerance.
+    pub square: bool,
+    /// Centre of the top face, platform frame, metres.
+    pub center_m: [f64; 3],
+    /// Long side, short side, height of the top above the surface, metres.
+    pub size_m: [f64; 3],
+    /// Axis-aligned bounds of the box's points, metres.
+    pub aabb_min_m: [f64; 3],
+    /// Axis-aligned bounds of the box's points, metres.
+    pub aabb_max_m: [f64; 3],
+    /// The repeated-RANSAC edge lines of the top face, longest first.
+    pub edges: Vec<Edge>,
+    /// Points of the box's cluster after filtering.
+    pub points_used: usize,
+    /// Points of the top face used for the rectangle.
+    pub top_points_count: usize,
+    /// Yaw of the 3D PCA major axis (the paper's OBB), degrees.
+    pub pca_yaw_deg: f64,
+    /// Tilt of the fitted top plane from the platform, degrees.
+    pub top_tilt_deg: f64,
+    /// RMS of the top points from the top plane (depth noise), metres.
+    pub top_rms_m: f64,
+    /// How the yaw was obtained.
+    pub method: &'static str,
+    /// The fitted top rectangle (long side first), for drawing.
+    #[serde(skip)]
+    pub rect: Rect2,
+    /// The cluster's points, for drawing.
+    #[serde(skip)]
+    pub cluster: Vec<[f32; 3]>,
+}
+
+/// A cluster above the surface that is not reported as a box, and why.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Rejected {
+    /// Points in the cluster.
+    pub points_count: usize,
+    /// Centroid, metres.
+    pub centroid_m: [f64; 3],
+    /// Why it is not a box.
+    pub reason: String,
+}
+
+/// What the filtering did, for the report.
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+pub struct FilterStats {
+    /// Points given.
+    pub input_count: usize,
+    /// Points inside the pass-through volume.
+    pub above_surface_count: usize,
+    /// Points removed by radius outlier removal.
+    pub outlier_count: usize,
+    /// Median nearest-neighbour spacing above the surface, metres.
+    pub spacing_m: f64,
+    /// Neighbour radius used, metres.
+    pub radius_m: f64,
+    /// Neighbours a point needs to stay.
+    pub min_neighbor_count: usize,
+    /// Clusters found.
+    pub cluster_count: usize,
+}
+
+/// Everything [`fit_boxes`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxesResult {
+    /// Boxes, largest top face first.
+    pub boxes: Vec<BoxFit>,
+    /// Clusters that are not boxes.
+    pub rejected: Vec<Rejected>,
+    /// Filter figures.
+    pub stats: FilterStats,
+    /// The points kept above the surface, for drawing.
+    pub kept: Vec<[f32; 3]>,
+}
+
+/// Cap on neighbours kept per point: enough to decide outliers and connect
+/// clusters, bounded so a dense cloud costs a fixed amount per point.
+const MAX_NEIGHBORS: usize = 24;
+
+/// Finds the boxes in a platform-frame cloud seen from `camera_origin` (the
+/// camera centre in the platform frame; rays from it re-project the top points).
+pub fn fit_boxes(cloud: &PointCloud, camera_origin: &Point3<f64>, params: &BoxParams) -> Result<BoxesResult> {
+    let kept = crop(cloud, &params.crop);
+    let mut stats = FilterStats { input_count: cloud.len(), above_surface_count: kept.len(), ..Default::default() };
+    let pts = kept.points;
+    if pts.len() < params.min_cluster_points.max(3) {
+        return Err(Error::not_found(
+            "no_box",
+            format!(
+                "no box above the surface: {} of {} points lie between {} m and {} m above it",
+                pts.len(),
+                cloud.len(),
+                params.crop.min_z_m,
+                params.crop.max_z_m
+            ),
+        ));
+    }
+    let tree = neighbors::build_tree(&pts).ok_or_else(|| Error::not_found("no_box", "no point above the surface"))?;
+    let spacing = neighbors::median_spacing(&tree, &pts, 2000).unwrap_or(0.005).max(1e-4);
+    let radius = params.radius_m.unwrap_or(params.radius_spacing_factor * spacing);
+    let graph = neighbors::radius_graph(&tree, &pts, radius, MAX_NEIGHBORS);
+    let keep = neighbors::radius_inliers(&graph, params.min_neighbors);
+    stats.spacing_m = spacing as f64;
+    stats.radius_m = radius as f64;
+    stats.min_neighbor_count = params.min_neighbors;
+    stats.outlier_count = keep.iter().filter(|k| !**k).count();
+    let clusters = neighbors::clusters(&graph, &keep, params.min_cluster_points);
+    stats.cluster_count = clusters.len();
+
+    let mut boxes = Vec::new();
+    let mut rejected = Vec::new();
+    for (k, members) in clusters.iter().enumerate() {
+        let cluster: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
+        match fit_one(&cluster, camera_origin, params, params.seed.wrapping_add(k as u64)) {
+            Ok(b) => boxes.push(b),
+            Err(reason) => {
+                let c = mean_and_covariance(cluster.iter().map(p64).collect::<Vec<_>>().iter()).0;
+                rejected.push(Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], reason })
+            }
+        }
+    }
+    if boxes.is_empty() {
+        let why = if rejected.is_empty() {
+            format!("no cluster of at least {} points above the surface", params.min_cluster_points)
+        } else {
+            format!("{} object(s) above the surface, none box-shaped: {}", rejected.len(), rejected[0].reason)
+        };
+        return Err(Error::not_found("no_box", format!("no box found: {why}")));
+    }
+    boxes.sort_by(|a, b| (b.size_m[0] * b.size_m[1]).total_cmp(&(a.size_m[0] * a.size_m[1])));
+    let kept = keep.iter().zip(&pts).filter(|(k, _)| **k).map(|(_, p)| *p).collect();
+    Ok(BoxesResult { boxes, rejected, stats, kept })
+}
+
+/// The height of the densest layer of `z` values (the top face of a box
+/// seen from above: its points pile up at one height, the sides spread out).
+fn top_layer_height(z: &[f64], bin_m: f64) -> f64 {
+    let lo = z.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let n = (((hi - lo) / bin_m).ceil() as usize).max(1) + 1;
+    let mut hist = vec![0u32; n];
+    for &v in z {
+        hist[((v - lo) / bin_m) as usize] += 1;
+    }
+    let smooth = |i: usize| -> u32 {
+        2 * hist[i] + if i > 0 { hist[i - 1] } else { 0 } + if i + 1 < n { hist[i + 1] } else { 0 }
+    };
+    let peak = (0..n).max_by_key(|&i| (smooth(i), i)).unwrap_or(0);
+    lo + (peak as f64 + 0.5) * bin_m
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, f64::total_cmp);
+    v[mid]
+}
+
+fn fit_one(cluster: &[[f32; 3]], origin: &Point3<f64>, params: &BoxParams, seed: u64) -> std::result::Result<BoxFit, String> {
+    let pts: Vec<Point3<f64>> = cluster.iter().map(p64).collect();
+    let (top_plane, top_idx, top_rms) = top_surface(&pts)?;
+    if top_plane.normal.z < 0.7 {
+        return Err(format!("its top layer is tilted {:.0}° from the platform", top_plane.normal.z.acos().to_degrees()));
+    }
+    // Each top point moved along its camera ray onto the top plane: the depth
+    // error is along the ray, so this leaves only the pixel position.
+    let top: Vec<TopPoint> = top_idx
+        .iter()
+        .filter_map(|&i| {
+            let ray = pts[i] - origin;
+            let flat = top_plane.intersect_ray(origin, &ray)?;
+            Some(TopPoint {
+                flat: P2::new(flat.x, flat.y),
+                residual: top_plane.signed_distance(&pts[i]) / top_plane.normal.z,
+                ray_h: P2::new(ray.x, ray.y),
+                ray_v: -ray.z,
+            })
+        })
+        .collect();
+    let flat: Vec<P2> = top.iter().map(|t| t.flat).collect();
+    let first = min_area_rect(&flat).ok_or("its top layer has no area")?;
+    let spacing = (first.area() / flat.len() as f64).sqrt();
+    let keep = open_top_face(&flat, spacing, params.min_top_width_m).ok_or_else(|| {
+        format!("no part of its top layer is {} m wide (a thin upright object, not a box)", params.min_top_width_m)
+    })?;
+    let top: Vec<TopPoint> = keep.iter().map(|&i| top[i]).collect();
+    let face: Vec<P2> = top.iter().map(|t| t.flat).collect();
+    let rect0 = min_area_rect(&face).ok_or("its top face has no area")?.long_first();
+    let spacing = (rect0.area() / face.len() as f64).sqrt();
+    let sides = boundary_points(&face, &rect0, spacing);
+    let edges = ransac_edges(&sides.concat(), spacing, &top_plane, seed);
+    let nadir = P2::new(origin.x, origin.y);
+    let rect = refine_rect(&top, &sides, &rect0, spacing, params.lattice_angle_rad, &nadir, top_rms)
+        .unwrap_or(rect0)
+        .long_first();
+    let long = 2.0 * rect.half[0];
+    let short = 2.0 * rect.half[1];
+    let square = long - short < params.square_tolerance_m;
+    let raw_yaw = rect.angle_rad.to_degrees();
+    let yaw = if square { wrap_square_yaw_deg(raw_yaw) } else { wrap_yaw_deg(raw_yaw) };
+    let top_z = (top_plane.d - top_plane.normal.x * rect.center.x - top_plane.normal.y * rect.center.y) / top_plane.normal.z;
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in &pts {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    Ok(BoxFit {
+        yaw_deg: yaw,
+        square,
+        center_m: [rect.center.x, rect.center.y, top_z],
+        size_m: [long, short, top_z],
+        aabb_min_m: lo,
+        aabb_max_m: hi,
+        edges,
+        points_used: pts.len(),
+        top_points_count: top.len(),
+        pca_yaw_deg: pca_yaw_deg(&pts),
+        top_tilt_deg: top_plane.normal.z.clamp(-1.0, 1.0).acos().to_degrees(),
+        top_rms_m: top_rms,
+        method: "top-face rectangle (shared-orientation fit of the four sides)",
+        rect,
+        cluster: cluster.to_vec(),
+    })
+}
+
+/// The top face as a plane, the indices of its points and their RMS distance.
+fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f64), String> {
+    let z: Vec<f64> = pts.iter().map(|p| p.z).collect();
+    let peak = top_layer_height(&z, 0.004);
+    // The noise of this layer sets its thickness (D455 noise grows with range).
+    let mut near: Vec<f64> = z.iter().copied().filter(|v| (v - peak).abs() < 0.03).collect();
+    if near.len() < 10 {
+        return Err("no dense top layer".into());
+    }
+    let med = median(&mut near);
+    let mut dev: Vec<f64> = near.iter().map(|v| (v - med).abs()).collect();
+    let sigma = 1.4826 * median(&mut dev);
+    let band = (3.0 * sigma).clamp(0.003, 0.04);
+    let mut idx: Vec<usize> = (0..pts.len()).filter(|&i| (z[i] - med).abs() < band).collect();
+    let up = Point3::new(0.0, 0.0, 1e6);
+    let mut plane = Plane::fit(idx.iter().map(|&i| &pts[i])).ok_or("top layer is degenerate")?.facing(&up);
+    for _ in 0..2 {
+        idx = (0..pts.len()).filter(|&i| plane.signed_distance(&pts[i]).abs() < band).collect();
+        plane = Plane::fit(idx.iter().map(|&i| &pts[i])).ok_or("top layer is degenerate")?.facing(&up);
+    }
+    let rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
+    Ok((plane, idx, rms))
+}
+
+/// The top face within the top layer: the layer is eroded on an occupancy
+/// grid by a disk of half `min_width`, the largest connected core is kept, and
+/// the face is every top point inside the core's minimum-area rectangle grown
+/// back by the erosion radius and one cell. Strips thinner than `min_width`
+/// (the top layer of an upright board) vanish; the rectangle keeps the face's
+/// corners, which a grid opening would round off. Returns point indices.
+fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usize>> {
+    let cell = 2.0 * spacing.max(1e-4);
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for p in points {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    let w = ((x1 - x0) / cell) as usize + 1;
+    let h = ((y1 - y0) / cell) as usize + 1;
+    if w.saturating_mul(h) > 16_000_000 {
+        return None;
+    }
+    let cell_of = |p: &P2| ((p.y - y0) / cell) as usize * w + ((p.x - x0) / cell) as usize;
+    let mut occ = vec![false; w * h];
+    for p in points {
+        occ[cell_of(p)] = true;
+    }
+    let r = ((min_width / 2.0) / cell).ceil() as i64;
+    let disk: Vec<(i64, i64)> =
+        (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dx, dy))).filter(|(dx, dy)| dx * dx + dy * dy <= r * r).collect();
+    let eroded: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            occ[i]
+                && disk.iter().all(|(dx, dy)| {
+                    let (nx, ny) = (x + dx, y + dy);
+                    nx >= 0 && ny >= 0 && (nx as usize) < w && (ny as usize) < h && occ[ny as usize * w + nx as usize]
+                })
+        })
+        .collect();
+    let core = largest_component(&eroded, w, h)?;
+    let core_pts: Vec<P2> = points.iter().filter(|p| core[cell_of(p)]).copied().collect();
+    let mut rect = min_area_rect(&core_pts)?;
+    let grow = r as f64 * cell + cell;
+    rect.half[0] += grow;
+    rect.half[1] += grow;
+    let (a, b) = rect.axes();
+    let keep: Vec<usize> = (0..points.len())
+        .filter(|&i| {
+            let d = points[i] - rect.center;
+            d.dot(&a).abs() <= rect.half[0] && d.dot(&b).abs() <= rect.half[1]
+        })
+        .collect();
+    (keep.len() >= 10).then_some(keep)
+}
+
+fn largest_component(grid: &[bool], w: usize, h: usize) -> Option<Vec<bool>> {
+    let mut label = vec![0u32; w * h];
+    let mut best = (0usize, 0u32);
+    let mut next = 1;
+    let mut stack = Vec::new();
+    for s in 0..w * h {
+        if !grid[s] || label[s] != 0 {
+            continue;
+        }
+        let mut size = 0;
+        label[s] = next;
+        stack.push(s);
+        while let Some(i) = stack.pop() {
+            size += 1;
+            let (x, y) = ((i % w) as isize, (i / w) as isize);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx >= 0 && ny >= 0 && (nx as usize) < w && (ny as usize) < h {
+                        let j = ny as usize * w + nx as usize;
+                        if grid[j] && label[j] == 0 {
+                            label[j] = next;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+        }
+        if size > best.0 {
+            best = (size, next);
+        }
+        next += 1;
+    }
+    (best.0 > 0).then(|| label.iter().map(|&l| l == best.1).collect())
+}
+
+/// For each side of `rect`, the outermost point of every `spacing`-wide bin
+/// along it (corners excluded): the face's outline, one point per bin.
+fn boundary_points(points: &[P2], rect: &Rect2, spacing: f64) -> [Vec<P2>; 4] {
+    std::array::from_fn(|s| side_outline(points, rect, s, spacing, 4.0 * spacing))
+}
+
+/// The outermost point of every `spacing`-wide bin along side `s`, among the
+/// points from 4 spacings inside the side to `max_offset` beyond it.
+fn side_outline(points: &[P2], rect: &Rect2, s: usize, spacing: f64, max_offset: f64) -> Vec<P2> {
+    let band = 4.0 * spacing;
+    let margin = 3.0 * spacing;
+    let side = rect.side(s);
+    let normal = P2::new(side.dir.y, -side.dir.x); // outward: the side's direction turned clockwise
+    let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+    let bins = ((2.0 * half_len) / spacing).ceil().max(1.0) as usize;
+    let mut best: Vec<Option<(f64, P2)>> = vec![None; bins];
+    for p in points {
+        let d = p - side.point;
+        let off = d.dot(&normal);
+        let t = d.dot(&side.dir) + half_len;
+        if off < -band || off > max_offset || t < margin || t > 2.0 * half_len - margin {
+            continue;
+        }
+        let b = ((t / spacing) as usize).min(bins - 1);
+        if best[b].is_none_or(|(o, _)| off > o) {
+            best[b] = Some((off, *p));
+        }
+    }
+    best.into_iter().flatten().map(|(_, p)| p).collect()
+}
+
+/// The paper's edge lines: RANSAC the longest line, take its inliers away,
+/// repeat until four edges are found or too few points remain.
+fn ransac_edges(boundary: &[P2], spacing: f64, top: &Plane, seed: u64) -> Vec<Edge> {
+    let mut rest: Vec<P2> = boundary.to_vec();
+    let mut edges = Vec::new();
+    let height = |p: &P2| (top.d - top.normal.x * p.x - top.normal.y * p.y) / top.normal.z;
+    for k in 0..4 {
+        if rest.len() < 6 {
+            break;
+        }
+        let Some(found) = ransac_line(&rest, 1.0 * spacing, 200, seed.wrapping_mul(31).wrapping_add(k)) else { break };
+        if found.inliers.len() < 6 {
+            break;
+        }
+        let inl: Vec<P2> = found.inliers.iter().map(|&i| rest[i]).collect();
+        let (a, b) = found.line.segment(&inl);
+        let rms = (inl.iter().map(|p| found.line.distance(p).powi(2)).sum::<f64>() / inl.len() as f64).sqrt();
+        edges.push(Edge {
+            start_m: [a.x, a.y, height(&a)],
+            end_m: [b.x, b.y, height(&b)],
+            length_m: (b - a).norm(),
+            direction_deg: wrap_yaw_deg(found.line.dir.y.atan2(found.line.dir.x).to_degrees()),
+            inliers: inl.len(),
+            rms_m: rms,
+        });
+        let mut is_in = vec![false; rest.len()];
+        for &i in &found.inliers {
+            is_in[i] = true;
+        }
+        rest = rest.iter().zip(&is_in).filter(|(_, d)| !**d).map(|(p, _)| *p).collect();
+    }
+    edges
+}
+
+/// A point of the top face: its ray-projected position, its height above the
+/// top plane as measured, and its camera ray (horizontal part, and how far it
+/// drops), which tells how a point of a side face would project.
+#[derive(Debug, Clone, Copy)]
+struct TopPoint {
+    flat: P2,
+    residual: f64,
+    ray_h: P2,
+    ray_v: f64,
+}
+
+/// The top rectangle. The camera sees the side faces that face it; their upper
+/// points fall inside the top layer's noise band and, projected along their
+/// rays, land outside the true edge. So the orientation comes from the sides
+/// whose face is hidden (their outline is a clean depth edge), those sides'
+/// offsets from their outermost points plus the mean sampling gap (half the
+/// lattice step across the side), and a visible side's offset from
+/// [`visible_edge_offset`].
+fn refine_rect(
+    top: &[TopPoint],
+    sides: &[Vec<P2>; 4],
+    start: &Rect2,
+    spacing: f64,
+    lattice_angle: f64,
+    nadir: &P2,
+    sigma: f64,
+) -> Option<Rect2> {
+    let visible: [bool; 4] = std::array::from_fn(|s| {
+        let line = start.side(s);
+        let normal = P2::new(line.dir.y, -line.dir.x);
+        (nadir - line.point).dot(&normal) > 0.0
+    });
+    let flat: Vec<P2> = top.iter().map(|t| t.flat).collect();
+    let mut sets: [Vec<P2>; 4] = std::array::from_fn(|s| if visible[s] { Vec::new() } else { sides[s].clone() });
+    let mut rect = *start;
+    for _ in 0..3 {
+        let (a, offsets) = fit_shared_orientation(&sets, rect.angle_rad)?;
+        let rel = a.y.atan2(a.x) - lattice_angle;
+        // The step across a side is the same for both axes: |cos| and |sin| swap.
+        let gap = 0.5 * spacing * rel.cos().abs().max(rel.sin().abs());
+        let mut o = [0.0; 4];
+        let current = Rect2 { angle_rad: a.y.atan2(a.x), ..rect };
+        for s in 0..4 {
+            o[s] = match offsets[s] {
+                Some(off) if !visible[s] => off + gap,
+                _ => {
+                    let line = current.side(s);
+                    let normal = P2::new(line.dir.y, -line.dir.x);
+                    let base = line.point.dot(&normal);
+                    base + visible_edge_offset(top, &current, s, spacing, sigma).unwrap_or(0.0)
+                }
+            };
+        }
+        rect = rect_from_offsets(a, o);
+        for s in 0..4 {
+            if visible[s] {
+                // Inside its fitted edge a visible side's outline is top face
+                // again, and then helps the orientation.
+                sets[s] = side_outline(&flat, &rect, s, spacing, 0.5 * spacing);
+                continue;
+            }
+            // Points far off their side (flying pixels, a dent) are dropped.
+            let line = rect.side(s);
+            let d: Vec<f64> = sides[s].iter().map(|p| line.distance(p)).collect();
+            let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
+            let limit = (2.5 * rms).max(0.5 * spacing) + gap;
+            sets[s] = sides[s].iter().zip(&d).filter(|(_, x)| **x <= limit).map(|(p, _)| *p).collect();
+        }
+    }
+    Some(rect)
+}
+
+/// The offset (along the outward normal, from side `s` of `rect`) of a side
+/// whose face the camera sees, by maximum likelihood over the top points near
+/// it: a point inside the edge is a top point (height residual ≈ 0); a point
+/// projected a distance `d` beyond the edge is a side-face point, which lies
+/// `d / tan θ` below the top (θ its ray's slope across the side). The robust
+/// cost is minimised over offsets on a 0.25 mm grid.
+fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, sigma: f64) -> Option<f64> {
+    let line = rect.side(s);
+    let normal = P2::new(line.dir.y, -line.dir.x);
+    let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+    let margin = 4.0 * spacing;
+    let sigma = sigma.max(1e-4);
+    let near: Vec<(f64, f64, f64)> = top
+        .iter()
+        .filter_map(|t| {
+            let d = t.flat - line.point;
+            let along = d.dot(&line.dir);
+            let off = d.dot(&normal);
+            if along.abs() > half_len - margin || !(-0.03..=0.03).contains(&off) {
+                return None;
+            }
+            let slope = (t.ray_h.dot(&normal).abs() / t.ray_v.max(1e-6)).max(1e-3);
+            Some((off, t.residual, slope))
+        })
+        .collect();
+    if near.len() < 20 {
+        return None;
+    }
+    let lo = near.iter().map(|x| x.0).fold(f64::INFINITY, f64::min);
+    let hi = near.iter().map(|x| x.0).fold(f64::NEG_INFINITY, f64::max);
+    let cost = |e: f64| -> f64 {
+        near.iter()
+            .map(|&(off, r, slope)| {
+                let expected = if off > e { -(off - e) / slope } else { 0.0 };
+                ((r - expected) / sigma).powi(2).min(9.0)
+            })
+            .sum()
+    };
+    let steps = (((hi - lo) / 0.00025).ceil() as usize).min(400);
+    (0..=steps)
+        .map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64)
+        .min_by(|x, y| cost(*x).total_cmp(&cost(*y)))
+}
+
+/// Yaw of the major axis of the 3D PCA of the points (the paper's OBB).
+fn pca_yaw_deg(pts: &[Point3<f64>]) -> f64 {
+    let (_, cov, _) = mean_and_covariance(pts.iter());
+    let eig = cov.symmetric_eigen();
+    let imax = (0..3).max_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b])).unwrap_or(0);
+    let v: Vector3<f64> = eig.eigenvectors.column(imax).into_owned();
+    wrap_yaw_deg(v.y.atan2(v.x).to_degrees())
+}

@@ -1,0 +1,94 @@
+//! Point clouds and the steps that turn one into boxes: filtering, the
+//! kd-tree neighbourhood graph, clustering, plane fitting and box fitting.
+
+pub mod boxfit;
+pub mod filter;
+pub mod neighbors;
+pub mod plane;
+
+use nalgebra::{Isometry3, Point3};
+
+/// The frame a cloud's coordinates are given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Frame {
+    /// The camera's optical frame (x right, y down, z forward).
+    Camera,
+    /// The platform frame (z up from the conveying surface).
+    Platform,
+}
+
+/// A point cloud in metres, with optional per-point colour.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointCloud {
+    /// The frame of `points`.
+    pub frame: Frame,
+    /// Coordinates in metres.
+    pub points: Vec<[f32; 3]>,
+    /// RGB per point, when the source had it.
+    pub colors: Option<Vec<[u8; 3]>>,
+}
+
+impl PointCloud {
+    /// A cloud without colour.
+    pub fn new(frame: Frame, points: Vec<[f32; 3]>) -> Self {
+        PointCloud { frame, points, colors: None }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when the cloud holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Drops points with a NaN or infinite coordinate and returns how many went.
+    pub fn retain_finite(&mut self) -> usize {
+        let before = self.points.len();
+        if self.points.iter().all(|p| p.iter().all(|c| c.is_finite())) {
+            return 0;
+        }
+        let keep: Vec<bool> = self.points.iter().map(|p| p.iter().all(|c| c.is_finite())).collect();
+        self.retain_mask(&keep);
+        before - self.points.len()
+    }
+
+    /// Keeps the points whose `keep` entry is true (colours follow).
+    pub fn retain_mask(&mut self, keep: &[bool]) {
+        let mut i = 0;
+        self.points.retain(|_| {
+            i += 1;
+            keep[i - 1]
+        });
+        if let Some(colors) = &mut self.colors {
+            let mut i = 0;
+            colors.retain(|_| {
+                i += 1;
+                keep[i - 1]
+            });
+        }
+    }
+
+    /// The cloud mapped through `t` into frame `to`.
+    pub fn transformed(&self, t: &Isometry3<f64>, to: Frame) -> PointCloud {
+        use rayon::prelude::*;
+        let m = t.to_homogeneous().cast::<f32>();
+        let points = self
+            .points
+            .par_iter()
+            .with_min_len(4096)
+            .map(|p| {
+                let q = m.transform_point(&Point3::new(p[0], p[1], p[2]));
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        PointCloud { frame: to, points, colors: self.colors.clone() }
+    }
+}
+
+/// A point as nalgebra's `f64` point, for fitting code.
+pub fn p64(p: &[f32; 3]) -> Point3<f64> {
+    Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}

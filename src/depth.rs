@@ -1,0 +1,81 @@
+//! Depth images: 16-bit z-depth with its scale, and their point clouds.
+
+use crate::camera::CameraModel;
+use crate::cloud::{Frame, PointCloud};
+use rayon::prelude::*;
+
+/// A registered z-depth image: metres = value × `scale`, 0 = no measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major raw values.
+    pub data: Vec<u16>,
+    /// Metres per unit.
+    pub scale: f64,
+}
+
+impl DepthImage {
+    /// The depth in metres at `(u, v)`, `None` where there is no measurement.
+    pub fn metres(&self, u: u32, v: u32) -> Option<f64> {
+        let raw = self.data[(v * self.width + u) as usize];
+        (raw != 0).then(|| raw as f64 * self.scale)
+    }
+
+    /// Fraction of pixels with a measurement.
+    pub fn valid_fraction(&self) -> f64 {
+        self.data.iter().filter(|&&d| d != 0).count() as f64 / self.data.len().max(1) as f64
+    }
+
+    /// The camera-frame cloud of every `stride`-th pixel with a measurement.
+    ///
+    /// `grid` is `camera.normalized_grid()`, passed in so that a batch of frames
+    /// undistorts the pixel rays once.
+    pub fn to_cloud(&self, grid: &[[f32; 2]], stride: u32) -> PointCloud {
+        let w = self.width as usize;
+        let stride = stride.max(1) as usize;
+        let scale = self.scale as f32;
+        let rows: Vec<Vec<[f32; 3]>> = (0..self.height as usize)
+            .into_par_iter()
+            .step_by(stride)
+            .map(|v| {
+                let mut out = Vec::with_capacity(w / stride);
+                for u in (0..w).step_by(stride) {
+                    let raw = self.data[v * w + u];
+                    if raw != 0 {
+                        let z = raw as f32 * scale;
+                        let [x, y] = grid[v * w + u];
+                        out.push([x * z, y * z, z]);
+                    }
+                }
+                out
+            })
+            .collect();
+        PointCloud::new(Frame::Camera, rows.concat())
+    }
+
+    /// Same as [`DepthImage::to_cloud`], computing the ray grid from `camera`.
+    pub fn to_cloud_with(&self, camera: &CameraModel, stride: u32) -> PointCloud {
+        self.to_cloud(&camera.normalized_grid(), stride)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_is_z_along_the_axis_not_range() {
+        let cam = CameraModel::pinhole(4, 2, 2.0, 2.0, 1.5, 0.5);
+        let d = DepthImage { width: 4, height: 2, data: vec![1000, 0, 0, 2000, 0, 0, 0, 0], scale: 0.001 };
+        let c = d.to_cloud_with(&cam, 1);
+        assert_eq!(c.len(), 2);
+        assert_eq!(c.points[0], [-0.75, -0.25, 1.0]);
+        assert_eq!(c.points[1], [1.5 * 2.0 / 2.0, -0.25 * 2.0, 2.0]);
+        assert_eq!(d.valid_fraction(), 0.25);
+        assert_eq!(d.metres(3, 0), Some(2.0));
+        assert_eq!(d.metres(1, 0), None);
+    }
+}

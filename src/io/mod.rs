@@ -1,0 +1,6 @@
+//! Reading and writing the contract's file formats. Every function names the
+//! file in its errors.
+
+pub mod image;
+pub mod json;
+pub mod ply;

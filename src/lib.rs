@@ -1,0 +1,17 @@
+//! freightsense: logistics vision on recorded RGB-D, point-cloud and MCAP
+//! files. The library holds every algorithm as plain functions over plain
+//! types; the `freightsense` binary only reads inputs, calls them and writes
+//! JSON. Units, frames and formats follow `docs/CONVENTIONS.md`.
+
+pub mod camera;
+pub mod cloud;
+pub mod depth;
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod pose;
+pub mod rig;
+pub mod synth;
+pub mod viz;
+
+pub use error::{Error, Result};

@@ -1,0 +1,64 @@
+//! Box pose from a camera-frame cloud: into the platform frame (from the rig,
+//! or from the fitted support plane when the rig has none), then the boxes.
+
+use crate::cloud::boxfit::{BoxParams, BoxesResult, fit_boxes};
+use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane};
+use crate::cloud::{Frame, PointCloud};
+use crate::error::{Error, Result};
+use nalgebra::{Isometry3, Point3, Vector3};
+
+/// Where the platform frame came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlatformSource {
+    /// The rig's `camera_to_platform`.
+    Rig,
+    /// The dominant plane of the cloud (origin below the camera, `x` along
+    /// the camera's `x` projected on the plane).
+    FittedPlane(PlaneFit),
+}
+
+/// The boxes of one cloud, and the frame they are reported in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxPose {
+    /// How the platform frame was obtained.
+    pub source: PlatformSource,
+    /// The camera-to-platform transform used.
+    pub camera_to_platform: Isometry3<f64>,
+    /// Points dropped for NaN or infinite coordinates.
+    pub nonfinite_count: usize,
+    /// The boxes and the filtering figures.
+    pub result: BoxesResult,
+}
+
+/// Finds the boxes in `cloud` (camera frame). `camera_to_platform` comes from
+/// the rig; without it the support plane is fitted with `plane`.
+pub fn box_pose(
+    mut cloud: PointCloud,
+    camera_to_platform: Option<&Isometry3<f64>>,
+    params: &BoxParams,
+    plane: &PlaneParams,
+) -> Result<BoxPose> {
+    let nonfinite_count = cloud.retain_finite();
+    if cloud.is_empty() {
+        return Err(Error::not_found(
+            "empty_cloud",
+            format!("the cloud has no finite point ({nonfinite_count} NaN or infinite points dropped)"),
+        ));
+    }
+    let (source, t) = match camera_to_platform {
+        Some(t) => (PlatformSource::Rig, *t),
+        None => {
+            let origin = Point3::origin();
+            let fit = dominant_plane(&cloud.points, &origin, plane)
+                .filter(|f| f.inlier_fraction >= 0.1)
+                .ok_or_else(|| Error::not_found("no_plane", "no support plane: no plane holds 10 % of the points"))?;
+            (PlatformSource::FittedPlane(fit), fit.plane.frame_transform(&origin, &Vector3::x()))
+        }
+    };
+    let platform = cloud.transformed(&t, Frame::Platform);
+    let camera_origin = Point3::from(t.translation.vector);
+    let lattice = t.rotation * Vector3::x();
+    let params = BoxParams { lattice_angle_rad: lattice.y.atan2(lattice.x), ..params.clone() };
+    let result = fit_boxes(&platform, &camera_origin, &params)?;
+    Ok(BoxPose { source, camera_to_platform: t, nonfinite_count, result })
+}

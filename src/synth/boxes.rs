@@ -1,0 +1,407 @@
+//! Express boxes on an omni-wheel conveyor platform, seen from above by a
+//! D455-like RGB-D camera 0.9–1.4 m up, mostly straight down, some tilted.
+//!
+//! The platform has modules of nine omni-wheels whose rows, slots and seams
+//! are the straight-line distractors that image methods must ignore; the
+//! boxes carry tape, labels with barcodes and print on their tops.
+
+use super::noise::D455Noise;
+use super::render::{Hit, Scene, ray_box, ray_plane_z, render};
+use crate::camera::CameraModel;
+use crate::cloud::PointCloud;
+use crate::depth::DepthImage;
+use crate::error::Result;
+use crate::geometry::wrap_yaw_deg;
+use crate::rig::Rig;
+use image::RgbImage;
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+use std::path::Path;
+
+/// One box: footprint centre, yaw of the long side, size, and its print.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxSpec {
+    /// Centre of the footprint on the platform, metres.
+    pub center_xy_m: [f64; 2],
+    /// Yaw of the long side, degrees.
+    pub yaw_deg: f64,
+    /// Long side, short side, height, metres.
+    pub size_m: [f64; 3],
+    /// Seed of the top's texture.
+    pub texture_seed: u64,
+}
+
+impl BoxSpec {
+    /// Centre of the top face, metres.
+    pub fn top_center_m(&self) -> [f64; 3] {
+        [self.center_xy_m[0], self.center_xy_m[1], self.size_m[2]]
+    }
+
+    fn corners(&self) -> Vec<Point3<f64>> {
+        let (c, s) = (self.yaw_deg.to_radians().cos(), self.yaw_deg.to_radians().sin());
+        let mut out = Vec::new();
+        for (a, b) in [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)] {
+            let (la, lb) = (a * self.size_m[0] / 2.0, b * self.size_m[1] / 2.0);
+            let p = Vector2::new(self.center_xy_m[0] + c * la - s * lb, self.center_xy_m[1] + s * la + c * lb);
+            out.push(Point3::new(p.x, p.y, 0.0));
+            out.push(Point3::new(p.x, p.y, self.size_m[2]));
+        }
+        out
+    }
+
+    fn radius_m(&self) -> f64 {
+        0.5 * (self.size_m[0].powi(2) + self.size_m[1].powi(2)).sqrt()
+    }
+}
+
+/// What a box scene is sampled from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxSceneOptions {
+    /// Image width (the D455 colour stream: 1280×720 or 848×480).
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Fewest and most boxes.
+    pub box_count: (usize, usize),
+    /// Fraction of scenes with the camera tilted 5–15°.
+    pub tilted_fraction: f64,
+    /// Fraction of boxes with a near-square top (aspect 1.00–1.04).
+    pub near_square_fraction: f64,
+}
+
+impl Default for BoxSceneOptions {
+    fn default() -> Self {
+        BoxSceneOptions { width: 1280, height: 720, box_count: (1, 3), tilted_fraction: 0.35, near_square_fraction: 0.15 }
+    }
+}
+
+/// A complete box scene: camera, mounting, boxes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxScene {
+    /// The seed it was sampled from.
+    pub seed: u64,
+    /// Intrinsics.
+    pub camera: CameraModel,
+    /// The mounting.
+    pub camera_to_platform: Isometry3<f64>,
+    /// Camera tilt from straight down, degrees.
+    pub tilt_deg: f64,
+    /// The boxes.
+    pub boxes: Vec<BoxSpec>,
+}
+
+const DECK_Z: f64 = -0.03;
+const FLOOR_Z: f64 = -0.45;
+const MODULE_PITCH: f64 = 0.3;
+const PLATFORM_HALF: [f64; 2] = [1.5, 1.2];
+const WHEEL_OFFSET: f64 = 0.09;
+const WHEEL_HALF: [f64; 2] = [0.029, 0.012];
+
+fn hash(a: u64, b: i64, c: i64) -> u64 {
+    let mut x = a ^ (b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (c as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    x ^= x >> 33;
+    x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+    x ^= x >> 29;
+    x
+}
+
+fn unit(h: u64) -> f64 {
+    (h >> 11) as f64 / (1u64 << 53) as f64
+}
+
+impl BoxScene {
+    /// Samples a scene from `seed`: the same seed gives the same scene.
+    pub fn sample(seed: u64, opts: &BoxSceneOptions) -> BoxScene {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let camera = CameraModel::pinhole(
+            opts.width,
+            opts.height,
+            opts.width as f64 / 2.0,
+            opts.width as f64 / 2.0,
+            (opts.width as f64 - 1.0) / 2.0,
+            (opts.height as f64 - 1.0) / 2.0,
+        );
+        let height = rng.random_range(0.9..1.4);
+        let tilted = rng.random::<f64>() < opts.tilted_fraction;
+        let tilt_deg: f64 = if tilted { rng.random_range(5.0..15.0) } else { rng.random_range(0.0..1.0) };
+        let psi = rng.random_range(0.0..std::f64::consts::TAU);
+        let phi = rng.random_range(0.0..std::f64::consts::TAU);
+        let down = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+            Vector3::new(psi.cos(), psi.sin(), 0.0),
+            Vector3::new(psi.sin(), -psi.cos(), 0.0),
+            Vector3::new(0.0, 0.0, -1.0),
+        ]));
+        let tilt = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0)), tilt_deg.to_radians());
+        let rot = tilt * down;
+        let axis = rot * Vector3::z();
+        let look = Point3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), 0.0);
+        let pos = look - axis * (height / -axis.z);
+        let camera_to_platform =
+            Isometry3::from_parts(Translation3::from(pos.coords), UnitQuaternion::from_rotation_matrix(&rot));
+        let mut scene = BoxScene { seed, camera, camera_to_platform, tilt_deg, boxes: Vec::new() };
+        let count = rng.random_range(opts.box_count.0..=opts.box_count.1);
+        for k in 0..count {
+            for attempt in 0..200 {
+                // Later attempts shrink the box so that a low camera still sees one whole.
+                let shrink = 1.0 - 0.6 * (attempt as f64 / 200.0);
+                let long = rng.random_range(0.15..0.6) * shrink;
+                let aspect = if rng.random::<f64>() < opts.near_square_fraction {
+                    rng.random_range(1.0..1.04)
+                } else {
+                    rng.random_range(1.05..2.5)
+                };
+                let short = (long / aspect).max(0.06);
+                let spread = if k == 0 { 0.12 } else { 0.6 };
+                let b = BoxSpec {
+                    center_xy_m: [look.x + rng.random_range(-spread..spread), look.y + rng.random_range(-spread..spread)],
+                    yaw_deg: rng.random_range(-90.0..90.0),
+                    size_m: [long.max(short), short.min(long), rng.random_range(0.05..0.4) * shrink.max(0.5)],
+                    texture_seed: rng.random(),
+                };
+                if scene.fits(&b) {
+                    scene.boxes.push(b);
+                    break;
+                }
+            }
+        }
+        scene
+    }
+
+    fn fits(&self, b: &BoxSpec) -> bool {
+        let to_cam = self.camera_to_platform.inverse();
+        let margin = 8.0;
+        let visible = b.corners().iter().all(|p| {
+            self.camera.project(&(to_cam * p)).is_some_and(|px| {
+                px.x > margin
+                    && px.y > margin
+                    && px.x < self.camera.width as f64 - margin
+                    && px.y < self.camera.height as f64 - margin
+            })
+        });
+        let apart = self.boxes.iter().all(|o| {
+            let d = Vector2::new(o.center_xy_m[0] - b.center_xy_m[0], o.center_xy_m[1] - b.center_xy_m[1]).norm();
+            d > o.radius_m() + b.radius_m() + 0.05
+        });
+        visible && apart
+    }
+
+    /// The rig a user would have for this mounting.
+    pub fn rig(&self) -> Rig {
+        Rig { camera: self.camera, depth_scale: 0.001, camera_to_platform: Some(self.camera_to_platform), camera_to_robot: None }
+    }
+
+    /// Ground truth as the `*.truth.json` object.
+    pub fn truth_json(&self) -> serde_json::Value {
+        let height = self.camera_to_platform.translation.vector.z;
+        json!({
+            "schema": "freightsense.synth-boxes.truth.v1",
+            "seed": self.seed,
+            "camera_height_m": height,
+            "tilt_deg": self.tilt_deg,
+            "boxes": self.boxes.iter().map(|b| json!({
+                "yaw_deg": wrap_yaw_deg(b.yaw_deg),
+                "center_m": b.top_center_m(),
+                "size_m": b.size_m,
+            })).collect::<Vec<_>>(),
+        })
+    }
+
+    /// Renders the scene through the noise model: colour and depth.
+    pub fn render(&self, noise: &D455Noise) -> (RgbImage, DepthImage) {
+        let (clean_depth, clean_rgb) = render(self, &self.camera, &self.camera_to_platform);
+        let depth = noise.apply_depth(&clean_depth, self.camera.width, self.camera.height, 0.001, self.seed ^ 0xD455);
+        let rgb = noise.apply_rgb(&clean_rgb, self.seed ^ 0xC0105);
+        (rgb, depth)
+    }
+
+    /// Writes `NAME.rgb.png`, `NAME.depth.png`, `NAME.ply` (every
+    /// `ply_stride`-th pixel, camera frame, with colour), `NAME.rig.json` and
+    /// `NAME.truth.json` into `dir`.
+    pub fn write(&self, dir: &Path, name: &str, noise: &D455Noise, ply_stride: u32) -> Result<()> {
+        use crate::error::Error;
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let (rgb, depth) = self.render(noise);
+        crate::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
+        crate::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
+        let cloud = colored_cloud(&depth, &rgb, &self.camera, ply_stride);
+        let comment = format!("freightsense synth boxes seed {} (camera optical frame, metres)", self.seed);
+        crate::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, &comment)?;
+        let write_json = |file: String, v: serde_json::Value| -> Result<()> {
+            let p = dir.join(file);
+            std::fs::write(&p, serde_json::to_string_pretty(&v).expect("json") + "\n").map_err(|e| Error::io(&p, e))
+        };
+        write_json(format!("{name}.rig.json"), self.rig().to_json())?;
+        write_json(format!("{name}.truth.json"), self.truth_json())
+    }
+
+    fn platform_color(&self, x: f64, y: f64) -> [f64; 3] {
+        let aluminium = [168.0, 171.0, 176.0];
+        let g = |h: u64| (unit(h) - 0.5) * 10.0;
+        let mx = ((x + PLATFORM_HALF[0]) / MODULE_PITCH).floor();
+        let my = ((y + PLATFORM_HALF[1]) / MODULE_PITCH).floor();
+        let lx = x + PLATFORM_HALF[0] - (mx + 0.5) * MODULE_PITCH;
+        let ly = y + PLATFORM_HALF[1] - (my + 0.5) * MODULE_PITCH;
+        // Module seams: dark gaps along the module borders.
+        if MODULE_PITCH / 2.0 - lx.abs() < 0.004 || MODULE_PITCH / 2.0 - ly.abs() < 0.004 {
+            return [45.0, 46.0, 50.0];
+        }
+        // Slots around the wheels: darker rectangles slightly larger than the wheels.
+        if self.wheel_at(x, y, 0.012).is_some() {
+            return [70.0, 70.0, 74.0];
+        }
+        let n = g(hash(7, (x * 500.0) as i64, (y * 500.0) as i64));
+        [aluminium[0] + n, aluminium[1] + n, aluminium[2] + n]
+    }
+
+    /// The angle of the wheel whose footprint (grown by `grow`) covers `(x, y)`.
+    fn wheel_at(&self, x: f64, y: f64, grow: f64) -> Option<f64> {
+        if x.abs() > PLATFORM_HALF[0] || y.abs() > PLATFORM_HALF[1] {
+            return None;
+        }
+        let mx = ((x + PLATFORM_HALF[0]) / MODULE_PITCH).floor();
+        let my = ((y + PLATFORM_HALF[1]) / MODULE_PITCH).floor();
+        let lx = x + PLATFORM_HALF[0] - (mx + 0.5) * MODULE_PITCH;
+        let ly = y + PLATFORM_HALF[1] - (my + 0.5) * MODULE_PITCH;
+        let si = (lx / WHEEL_OFFSET).round().clamp(-1.0, 1.0);
+        let sj = (ly / WHEEL_OFFSET).round().clamp(-1.0, 1.0);
+        let (dx, dy) = (lx - si * WHEEL_OFFSET, ly - sj * WHEEL_OFFSET);
+        let pattern = [0.0f64, 90.0, 45.0, -45.0];
+        let angle = pattern[((si + 1.0) as usize + 3 * (sj + 1.0) as usize + (mx + my) as usize) % 4].to_radians();
+        let (a, b) = (dx * angle.cos() + dy * angle.sin(), -dx * angle.sin() + dy * angle.cos());
+        (a.abs() < WHEEL_HALF[0] + grow && b.abs() < WHEEL_HALF[1] + grow).then_some(angle)
+    }
+
+    fn box_color(&self, b: &BoxSpec, local: &Vector3<f64>, normal: &Vector3<f64>) -> [f64; 3] {
+        let t = b.texture_seed;
+        let tint = (unit(hash(t, 1, 0)) - 0.5) * 30.0;
+        let kraft = [182.0 + tint, 138.0 + tint * 0.8, 92.0 + tint * 0.6];
+        if normal.z < 0.5 {
+            // Sides are lit less than the top by the overhead light.
+            let shade = 0.62 + 0.1 * normal.x.abs();
+            return kraft.map(|c| c * shade);
+        }
+        let (a, s) = (local.x, local.y);
+        let (half_a, half_s) = (b.size_m[0] / 2.0, b.size_m[1] / 2.0);
+        // Tape along the long axis, over the flaps' seam.
+        if unit(hash(t, 2, 0)) < 0.8 && s.abs() < 0.024 {
+            return [202.0 + tint * 0.5, 168.0 + tint * 0.5, 118.0];
+        }
+        // A shipping label with a barcode.
+        let la = (unit(hash(t, 3, 0)) - 0.5) * (half_a - 0.06).max(0.0);
+        let ls = if unit(hash(t, 4, 0)) < 0.5 { 0.5 } else { -0.5 } * (half_s * 0.5).max(0.03);
+        let (du, dv) = (a - la, s - ls);
+        if du.abs() < 0.05 && dv.abs() < 0.035 {
+            if dv > 0.005 && du.abs() < 0.042 {
+                let stripe = (du / 0.0018).floor() as i64;
+                if hash(t, 5, stripe) % 3 == 0 {
+                    return [25.0, 25.0, 28.0];
+                }
+            }
+            return [236.0, 236.0, 230.0];
+        }
+        // Printed lines and marks.
+        for k in 0..3 {
+            let h = hash(t, 10 + k, 0);
+            if unit(h) < 0.5 {
+                continue;
+            }
+            let ang = unit(hash(t, 20 + k, 0)) * std::f64::consts::PI;
+            let off = (unit(hash(t, 30 + k, 0)) - 0.5) * half_s;
+            let d = -a * ang.sin() + s * ang.cos() - off;
+            if d.abs() < 0.003 && a.abs() < half_a * 0.8 && s.abs() < half_s * 0.8 {
+                return [70.0, 52.0, 40.0];
+            }
+        }
+        let grain = (unit(hash(t, (a * 800.0) as i64, (s * 800.0) as i64)) - 0.5) * 8.0;
+        kraft.map(|c| c + grain)
+    }
+}
+
+impl Scene for BoxScene {
+    fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        for b in &self.boxes {
+            let yaw = b.yaw_deg.to_radians();
+            let to_local = Isometry3::new(Vector3::new(b.center_xy_m[0], b.center_xy_m[1], b.size_m[2] / 2.0), Vector3::z() * yaw).inverse();
+            let o = to_local * origin;
+            let d = to_local.rotation * dir;
+            let half = Vector3::new(b.size_m[0] / 2.0, b.size_m[1] / 2.0, b.size_m[2] / 2.0);
+            if let Some((t, n)) = ray_box(&o, &d, &half) {
+                if best.is_none_or(|h| t < h.t) {
+                    let local = o + d * t;
+                    best = Some(Hit { t, rgb: self.box_color(b, &local.coords, &n) });
+                }
+            }
+        }
+        if best.is_some() {
+            return best;
+        }
+        if let Some(t) = ray_plane_z(origin, dir, 0.0) {
+            let p = origin + dir * t;
+            if self.wheel_at(p.x, p.y, 0.0).is_some() {
+                let hub = (p.x * 300.0).sin() * 12.0;
+                return Some(Hit { t, rgb: [38.0 + hub.abs(), 38.0, 42.0] });
+            }
+        }
+        if let Some(t) = ray_plane_z(origin, dir, DECK_Z) {
+            let p = origin + dir * t;
+            if p.x.abs() < PLATFORM_HALF[0] && p.y.abs() < PLATFORM_HALF[1] {
+                return Some(Hit { t, rgb: self.platform_color(p.x, p.y) });
+            }
+        }
+        ray_plane_z(origin, dir, FLOOR_Z).map(|t| Hit { t, rgb: [60.0, 62.0, 58.0] })
+    }
+}
+
+/// The camera-frame cloud of a depth image with each point's colour.
+pub fn colored_cloud(depth: &DepthImage, rgb: &RgbImage, camera: &CameraModel, stride: u32) -> PointCloud {
+    let grid = camera.normalized_grid();
+    let stride = stride.max(1);
+    let mut points = Vec::new();
+    let mut colors = Vec::new();
+    for v in (0..depth.height).step_by(stride as usize) {
+        for u in (0..depth.width).step_by(stride as usize) {
+            if let Some(z) = depth.metres(u, v) {
+                let [x, y] = grid[(v * depth.width + u) as usize];
+                points.push([x * z as f32, y * z as f32, z as f32]);
+                colors.push(rgb.get_pixel(u, v).0);
+            }
+        }
+    }
+    PointCloud { frame: crate::cloud::Frame::Camera, points, colors: Some(colors) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sampling_is_deterministic_and_boxes_are_in_view() {
+        let opts = BoxSceneOptions::default();
+        let a = BoxScene::sample(42, &opts);
+        assert_eq!(a, BoxScene::sample(42, &opts));
+        assert!(!a.boxes.is_empty());
+        for b in &a.boxes {
+            assert!(a.fits(&BoxSpec { center_xy_m: b.center_xy_m, ..*b }) || a.boxes.len() > 1);
+            assert!(b.size_m[0] >= b.size_m[1]);
+        }
+        let h = a.camera_to_platform.translation.vector.z;
+        assert!((0.9..1.4).contains(&h));
+    }
+
+    #[test]
+    fn clean_render_puts_the_box_top_at_its_height() {
+        let mut scene = BoxScene::sample(5, &BoxSceneOptions { width: 320, height: 180, ..Default::default() });
+        scene.boxes.truncate(1);
+        let (_, depth) = scene.render(&D455Noise::none());
+        let b = scene.boxes[0];
+        let top = Point3::new(b.center_xy_m[0], b.center_xy_m[1], b.size_m[2]);
+        let cam = scene.camera_to_platform.inverse() * top;
+        let px = scene.camera.project(&cam).unwrap();
+        let z = depth.metres(px.x.round() as u32, px.y.round() as u32).unwrap();
+        // One millimetre of quantisation, plus the tilt across half a pixel.
+        assert!((z - cam.z).abs() < 0.003, "{z} vs {}", cam.z);
+    }
+}

@@ -1,0 +1,186 @@
+//! Measuring `cloud-obb` against the generator's truth: the figures that
+//! tests assert and `docs/BENCHMARKS.md` reports come from here.
+
+use super::boxes::{BoxScene, BoxSceneOptions, BoxSpec};
+use super::noise::D455Noise;
+use crate::cloud::boxfit::{BoxFit, BoxParams};
+use crate::cloud::plane::PlaneParams;
+use crate::geometry::angle_diff_deg;
+use crate::pose::box_pose;
+
+/// The errors of one found box against its true box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxError {
+    /// Yaw error, degrees (modulo 90° where the box is square, else 180°).
+    pub yaw_deg: f64,
+    /// The 3D-PCA yaw's error, same rule.
+    pub pca_yaw_deg: f64,
+    /// Distance between found and true top-face centres, metres.
+    pub center_m: f64,
+    /// Largest error of long, short and height, metres.
+    pub size_m: f64,
+    /// True long − short below twice the square tolerance: a yaw modulo 90°.
+    pub near_square: bool,
+    /// The box was reported square while it is clearly not (a symmetry error).
+    pub false_square: bool,
+}
+
+/// The errors of one scene.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SceneErrors {
+    /// Matched boxes.
+    pub boxes: Vec<BoxError>,
+    /// True boxes not found (or the whole scene failed).
+    pub missed: usize,
+    /// Found boxes with no true box nearby.
+    pub spurious: usize,
+}
+
+/// Compares found boxes with the truth, matching by footprint centre.
+pub fn compare(truth: &[BoxSpec], found: &[BoxFit], square_tolerance_m: f64) -> SceneErrors {
+    let mut out = SceneErrors::default();
+    let mut used = vec![false; found.len()];
+    for t in truth {
+        let tc = t.top_center_m();
+        let best = found
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !used[*i])
+            .map(|(i, f)| (i, ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2)).sqrt()))
+            .filter(|(_, d)| *d < 0.1)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((i, _)) = best else {
+            out.missed += 1;
+            continue;
+        };
+        used[i] = true;
+        let f = &found[i];
+        let diff = t.size_m[0] - t.size_m[1];
+        let near_square = diff < 2.0 * square_tolerance_m;
+        let period = if near_square || f.square { 90.0 } else { 180.0 };
+        let center = ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2) + (f.center_m[2] - tc[2]).powi(2)).sqrt();
+        let size = (0..3).map(|k| (f.size_m[k] - t.size_m[k]).abs()).fold(0.0, f64::max);
+        out.boxes.push(BoxError {
+            yaw_deg: angle_diff_deg(f.yaw_deg, t.yaw_deg, period),
+            pca_yaw_deg: angle_diff_deg(f.pca_yaw_deg, t.yaw_deg, if near_square { 90.0 } else { 180.0 }),
+            center_m: center,
+            size_m: size,
+            near_square,
+            false_square: f.square && !near_square,
+        });
+    }
+    out.spurious = used.iter().filter(|u| !**u).count();
+    out
+}
+
+/// The `p`-th percentile (0–100) by nearest rank; NaN for no data.
+pub fn percentile(values: &[f64], p: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
+    v[rank.clamp(1, v.len()) - 1]
+}
+
+/// Figures over many generated scenes.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Summary {
+    /// Scenes run.
+    pub scenes: usize,
+    /// All matched boxes' errors.
+    pub errors: Vec<BoxError>,
+    /// True boxes not found.
+    pub missed: usize,
+    /// Found boxes that are not there.
+    pub spurious: usize,
+}
+
+impl Summary {
+    fn pick(&self, f: impl Fn(&BoxError) -> f64, non_square_only: bool) -> Vec<f64> {
+        self.errors.iter().filter(|e| !non_square_only || !e.near_square).map(f).collect()
+    }
+    /// Yaw errors of the boxes that are not near-square, degrees.
+    pub fn yaw_non_square(&self) -> Vec<f64> {
+        self.pick(|e| e.yaw_deg, true)
+    }
+    /// Yaw errors of the near-square boxes (modulo 90°), degrees.
+    pub fn yaw_near_square(&self) -> Vec<f64> {
+        self.errors.iter().filter(|e| e.near_square).map(|e| e.yaw_deg).collect()
+    }
+    /// PCA yaw errors of the boxes that are not near-square, degrees.
+    pub fn pca_non_square(&self) -> Vec<f64> {
+        self.pick(|e| e.pca_yaw_deg, true)
+    }
+    /// Centre errors, metres.
+    pub fn center(&self) -> Vec<f64> {
+        self.pick(|e| e.center_m, false)
+    }
+    /// Size errors, metres.
+    pub fn size(&self) -> Vec<f64> {
+        self.pick(|e| e.size_m, false)
+    }
+    /// Boxes wrongly reported square.
+    pub fn false_squares(&self) -> usize {
+        self.errors.iter().filter(|e| e.false_square).count()
+    }
+
+    /// A Markdown table of the figures, for `docs/BENCHMARKS.md`.
+    pub fn markdown(&self) -> String {
+        let row = |name: &str, v: &[f64], k: f64| {
+            let max = v.iter().copied().fold(0.0, f64::max);
+            format!("| {name} | {} | {:.3} | {:.3} | {:.3} |\n", v.len(), percentile(v, 50.0) * k, percentile(v, 95.0) * k, max * k)
+        };
+        let mut s = String::from("| figure | boxes | median | p95 | max |\n|---|---|---|---|---|\n");
+        s += &row("yaw error, non-square (°)", &self.yaw_non_square(), 1.0);
+        s += &row("yaw error, near-square, mod 90° (°)", &self.yaw_near_square(), 1.0);
+        s += &row("3D-PCA yaw error, non-square (°)", &self.pca_non_square(), 1.0);
+        s += &row("centre error (mm)", &self.center(), 1000.0);
+        s += &row("size error, worst of l/w/h (mm)", &self.size(), 1000.0);
+        s += &format!(
+            "\n{} scenes, {} boxes matched, {} missed, {} spurious, {} wrongly reported square.\n",
+            self.scenes,
+            self.errors.len(),
+            self.missed,
+            self.spurious,
+            self.false_squares()
+        );
+        s
+    }
+}
+
+/// Runs the whole `cloud-obb` path (noisy depth → camera-frame cloud → rig →
+/// boxes) on the scenes of `seeds` and collects the errors.
+pub fn evaluate_cloud_obb(seeds: impl Iterator<Item = u64>, opts: &BoxSceneOptions, noise: &D455Noise, params: &BoxParams) -> Summary {
+    let mut sum = Summary::default();
+    for seed in seeds {
+        let scene = BoxScene::sample(seed, opts);
+        let (_, depth) = scene.render(noise);
+        let cloud = depth.to_cloud_with(&scene.camera, 1);
+        sum.scenes += 1;
+        match box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()) {
+            Ok(pose) => {
+                let e = compare(&scene.boxes, &pose.result.boxes, params.square_tolerance_m);
+                sum.missed += e.missed;
+                sum.spurious += e.spurious;
+                sum.errors.extend(e.boxes);
+            }
+            Err(_) => sum.missed += scene.boxes.len(),
+        }
+    }
+    sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentile_by_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(|x| x as f64).collect();
+        assert_eq!(percentile(&v, 95.0), 95.0);
+        assert_eq!(percentile(&v, 50.0), 50.0);
+        assert_eq!(percentile(&[3.0], 95.0), 3.0);
+    }
+}

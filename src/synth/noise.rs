@@ -1,0 +1,161 @@
+//! The D455 noise model of the contract: depth RMS error growing with the
+//! square of distance (2 % at 4 m, the datasheet's bound), holes and flying
+//! pixels at depth edges, and RGB noise and blur.
+
+use crate::depth::DepthImage;
+use image::RgbImage;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+
+/// Parameters of the sensor model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct D455Noise {
+    /// Depth RMS error at 4 m as a fraction of the distance (0.02).
+    pub rms_fraction_at_4m: f64,
+    /// Probability that any pixel has no depth.
+    pub dropout: f64,
+    /// Probability that a pixel on a depth edge has no depth.
+    pub edge_hole: f64,
+    /// Probability that a pixel on a depth edge is a flying pixel (a depth
+    /// between the two surfaces).
+    pub flying: f64,
+    /// Depth jump that makes an edge, metres.
+    pub edge_jump_m: f64,
+    /// RGB noise, standard deviation in 8-bit levels.
+    pub rgb_sigma: f64,
+    /// RGB blur, Gaussian sigma in pixels.
+    pub blur_sigma_px: f32,
+}
+
+impl Default for D455Noise {
+    fn default() -> Self {
+        D455Noise {
+            rms_fraction_at_4m: 0.02,
+            dropout: 0.01,
+            edge_hole: 0.2,
+            flying: 0.15,
+            edge_jump_m: 0.02,
+            rgb_sigma: 3.0,
+            blur_sigma_px: 0.8,
+        }
+    }
+}
+
+impl D455Noise {
+    /// No noise at all (for tests of the geometry alone).
+    pub fn none() -> Self {
+        D455Noise { rms_fraction_at_4m: 0.0, dropout: 0.0, edge_hole: 0.0, flying: 0.0, edge_jump_m: 0.02, rgb_sigma: 0.0, blur_sigma_px: 0.0 }
+    }
+
+    /// Depth RMS error at z-depth `z_m`, metres.
+    pub fn depth_sigma_m(&self, z_m: f64) -> f64 {
+        self.rms_fraction_at_4m * 4.0 * (z_m / 4.0).powi(2)
+    }
+
+    /// Turns clean z-depths in metres (`NaN` = no surface) into a noisy
+    /// 16-bit depth image at `scale` metres per unit.
+    pub fn apply_depth(&self, clean: &[f64], width: u32, height: u32, scale: f64, seed: u64) -> DepthImage {
+        let (w, h) = (width as usize, height as usize);
+        let data: Vec<u16> = (0..h)
+            .into_par_iter()
+            .flat_map_iter(|v| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (v as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                let row: Vec<u16> = (0..w)
+                    .map(|u| {
+                        let z = clean[v * w + u];
+                        if !z.is_finite() || z <= 0.0 || rng.random::<f64>() < self.dropout {
+                            return 0;
+                        }
+                        // The neighbour across the largest depth jump, if it is an edge.
+                        let mut far = z;
+                        for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                            let (nu, nv) = (u as i64 + du, v as i64 + dv);
+                            if nu < 0 || nv < 0 || nu >= w as i64 || nv >= h as i64 {
+                                continue;
+                            }
+                            let zn = clean[nv as usize * w + nu as usize];
+                            if zn.is_finite() && (zn - z).abs() > (far - z).abs() {
+                                far = zn;
+                            }
+                        }
+                        let mut zz = z;
+                        if (far - z).abs() > self.edge_jump_m {
+                            let r: f64 = rng.random();
+                            if r < self.edge_hole {
+                                return 0;
+                            }
+                            if r < self.edge_hole + self.flying {
+                                zz = z + rng.random::<f64>() * (far - z);
+                            }
+                        }
+                        let n: f64 = rng.sample(StandardNormal);
+                        zz += n * self.depth_sigma_m(zz);
+                        (zz / scale).round().clamp(0.0, 65535.0) as u16
+                    })
+                    .collect();
+                row
+            })
+            .collect();
+        DepthImage { width, height, data, scale }
+    }
+
+    /// Adds Gaussian noise and blur to a rendered colour image.
+    pub fn apply_rgb(&self, clean: &RgbImage, seed: u64) -> RgbImage {
+        let blurred = if self.blur_sigma_px > 0.0 {
+            imageproc::filter::gaussian_blur_f32(clean, self.blur_sigma_px)
+        } else {
+            clean.clone()
+        };
+        if self.rgb_sigma <= 0.0 {
+            return blurred;
+        }
+        let (w, _) = blurred.dimensions();
+        let mut raw = blurred.into_raw();
+        raw.par_chunks_mut(w as usize * 3).enumerate().for_each(|(v, row)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed.rotate_left(17) ^ v as u64);
+            for c in row {
+                let n: f64 = rng.sample(StandardNormal);
+                *c = (*c as f64 + n * self.rgb_sigma).round().clamp(0.0, 255.0) as u8;
+            }
+        });
+        RgbImage::from_raw(w, raw.len() as u32 / (w * 3), raw).expect("same size")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_noise_grows_with_the_square_of_distance_and_meets_the_datasheet() {
+        let m = D455Noise::default();
+        assert!((m.depth_sigma_m(4.0) - 0.08).abs() < 1e-12, "2 % at 4 m");
+        assert!((m.depth_sigma_m(2.0) / m.depth_sigma_m(1.0) - 4.0).abs() < 1e-12);
+        // The measured RMS of a flat wall at 2 m matches the model.
+        let clean = vec![2.0; 200 * 200];
+        let d = D455Noise { dropout: 0.0, ..m }.apply_depth(&clean, 200, 200, 0.0001, 3);
+        let rms = (d.data.iter().map(|&v| (v as f64 * 0.0001 - 2.0).powi(2)).sum::<f64>() / d.data.len() as f64).sqrt();
+        assert!((rms / m.depth_sigma_m(2.0) - 1.0).abs() < 0.03, "rms {rms}");
+    }
+
+    #[test]
+    fn edges_get_holes_and_flying_pixels_and_the_result_is_deterministic() {
+        let mut clean = vec![1.0; 100 * 100];
+        for v in 0..100 {
+            for u in 50..100 {
+                clean[v * 100 + u] = 1.5;
+            }
+        }
+        let m = D455Noise { rms_fraction_at_4m: 0.0, dropout: 0.0, ..Default::default() };
+        let a = m.apply_depth(&clean, 100, 100, 0.001, 9);
+        assert_eq!(a, m.apply_depth(&clean, 100, 100, 0.001, 9));
+        let edge: Vec<u16> = (0..100).flat_map(|v| [a.data[v * 100 + 49], a.data[v * 100 + 50]]).collect();
+        let holes = edge.iter().filter(|&&d| d == 0).count();
+        let flying = edge.iter().filter(|&&d| d > 1000 && d < 1500).count();
+        assert!(holes > 20 && holes < 60, "{holes}");
+        assert!(flying > 10 && flying < 50, "{flying}");
+        assert!(a.data[10 * 100 + 10] == 1000 && a.data[10 * 100 + 90] == 1500);
+    }
+}
