@@ -21,5 +21,10 @@ fn main() {
     let summary = evaluate_cloud_obb(first..first + count, &opts, &D455Noise::default(), &BoxParams::default());
     println!("seeds {first}..{}, {}×{}, D455 noise model\n", first + count, opts.width, opts.height);
     print!("{}", summary.markdown());
+    let mut worst = summary.errors.clone();
+    worst.sort_by(|a, b| b.size_m.total_cmp(&a.size_m));
+    for e in worst.iter().take(3) {
+        eprintln!("largest size errors: seed {} size {:.1} mm centre {:.1} mm yaw {:.3}°", e.seed, e.size_m * 1e3, e.center_m * 1e3, e.yaw_deg);
+    }
     eprintln!("({:.1} s)", t.elapsed().as_secs_f64());
 }

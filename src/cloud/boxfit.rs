@@ -124,6 +124,9 @@ pub struct Rejected {
     pub points_count: usize,
     /// Centroid, metres.
     pub centroid_m: [f64; 3],
+    /// Direction of the cluster's main horizontal axis (2D PCA of its
+    /// footprint), `[-90, 90)`, degrees: how a standing object is turned.
+    pub axis_deg: f64,
     /// Why it is not a box.
     pub reason: String,
 }
@@ -201,8 +204,10 @@ pub fn fit_boxes(cloud: &PointCloud, camera_origin: &Point3<f64>, params: &BoxPa
         match fit_one(&cluster, camera_origin, params, params.seed.wrapping_add(k as u64)) {
             Ok(b) => boxes.push(b),
             Err(reason) => {
-                let c = mean_and_covariance(cluster.iter().map(p64).collect::<Vec<_>>().iter()).0;
-                rejected.push(Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], reason })
+                let pts: Vec<Point3<f64>> = cluster.iter().map(p64).collect();
+                let c = mean_and_covariance(pts.iter()).0;
+                let axis_deg = footprint_axis_deg(&pts);
+                rejected.push(Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], axis_deg, reason })
             }
         }
     }
@@ -503,10 +508,11 @@ struct TopPoint {
 
 /// The top rectangle. The camera sees the side faces that face it; their upper
 /// points fall inside the top layer's noise band and, projected along their
-/// rays, land outside the true edge. So the orientation comes from the sides
-/// whose face is hidden (their outline is a clean depth edge), those sides'
-/// offsets from their outermost points plus the mean sampling gap (half the
-/// lattice step across the side), and a visible side's offset from
+/// rays, land outside the true edge, in a strip along it. The strip runs
+/// parallel to the edge, so every side's outline serves the shared
+/// orientation; the offsets differ: a side whose face is hidden has a clean
+/// depth edge (its outermost points plus the mean sampling gap, half the
+/// lattice step across the side), a visible side's edge comes from
 /// [`visible_edge_offset`].
 fn refine_rect(
     top: &[TopPoint],
@@ -522,40 +528,32 @@ fn refine_rect(
         let normal = P2::new(line.dir.y, -line.dir.x);
         (nadir - line.point).dot(&normal) > 0.0
     });
-    let flat: Vec<P2> = top.iter().map(|t| t.flat).collect();
-    let mut sets: [Vec<P2>; 4] = std::array::from_fn(|s| if visible[s] { Vec::new() } else { sides[s].clone() });
+    let mut sets: [Vec<P2>; 4] = sides.clone();
     let mut rect = *start;
     for _ in 0..3 {
         let (a, offsets) = fit_shared_orientation(&sets, rect.angle_rad)?;
         let rel = a.y.atan2(a.x) - lattice_angle;
         // The step across a side is the same for both axes: |cos| and |sin| swap.
         let gap = 0.5 * spacing * rel.cos().abs().max(rel.sin().abs());
-        let mut o = [0.0; 4];
-        let current = Rect2 { angle_rad: a.y.atan2(a.x), ..rect };
-        for s in 0..4 {
-            o[s] = match offsets[s] {
-                Some(off) if !visible[s] => off + gap,
-                _ => {
-                    let line = current.side(s);
-                    let normal = P2::new(line.dir.y, -line.dir.x);
-                    let base = line.point.dot(&normal);
-                    base + visible_edge_offset(top, &current, s, spacing, sigma).unwrap_or(0.0)
-                }
-            };
-        }
-        rect = rect_from_offsets(a, o);
-        for s in 0..4 {
-            if visible[s] {
-                // Inside its fitted edge a visible side's outline is top face
-                // again, and then helps the orientation.
-                sets[s] = side_outline(&flat, &rect, s, spacing, 0.5 * spacing);
-                continue;
+        let turned = Rect2 { angle_rad: a.y.atan2(a.x), ..rect };
+        let o: [f64; 4] = std::array::from_fn(|s| match offsets[s] {
+            Some(off) if !visible[s] => off + gap,
+            _ => {
+                let line = turned.side(s);
+                let normal = P2::new(line.dir.y, -line.dir.x);
+                line.point.dot(&normal) + visible_edge_offset(top, &turned, s, spacing, sigma).unwrap_or(0.0)
             }
-            // Points far off their side (flying pixels, a dent) are dropped.
-            let line = rect.side(s);
+        });
+        rect = rect_from_offsets(a, o);
+        // Points far off their side's line (flying pixels, a dent) are dropped
+        // before the next round; lines through the outline, not the edges.
+        let (axis_a, _) = fit_shared_orientation(&sets, rect.angle_rad)?;
+        for s in 0..4 {
+            let Some(line) = crate::geometry::Line2::fit(&sets[s]) else { continue };
+            let line = crate::geometry::Line2 { dir: if s % 2 == 0 { P2::new(-axis_a.y, axis_a.x) } else { axis_a }, ..line };
             let d: Vec<f64> = sides[s].iter().map(|p| line.distance(p)).collect();
             let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
-            let limit = (2.5 * rms).max(0.5 * spacing) + gap;
+            let limit = (2.5 * rms).max(0.5 * spacing);
             sets[s] = sides[s].iter().zip(&d).filter(|(_, x)| **x <= limit).map(|(p, _)| *p).collect();
         }
     }
@@ -604,6 +602,12 @@ fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, s
     (0..=steps)
         .map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64)
         .min_by(|x, y| cost(*x).total_cmp(&cost(*y)))
+}
+
+/// Direction of the major axis of the points' XY footprint, degrees.
+fn footprint_axis_deg(pts: &[Point3<f64>]) -> f64 {
+    let flat: Vec<Point3<f64>> = pts.iter().map(|p| Point3::new(p.x, p.y, 0.0)).collect();
+    pca_yaw_deg(&flat)
 }
 
 /// Yaw of the major axis of the 3D PCA of the points (the paper's OBB).

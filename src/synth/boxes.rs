@@ -51,6 +51,40 @@ impl BoxSpec {
         out
     }
 
+    /// Points along the top face's outline, just inside it.
+    fn top_outline_samples(&self) -> Vec<Point3<f64>> {
+        let (c, s) = (self.yaw_deg.to_radians().cos(), self.yaw_deg.to_radians().sin());
+        let (ha, hb) = (self.size_m[0] / 2.0 - 0.001, self.size_m[1] / 2.0 - 0.001);
+        (0..32)
+            .map(|k| {
+                let t = k as f64 / 32.0 * 4.0;
+                let (a, b) = match t as usize {
+                    0 => (-ha + 2.0 * ha * t.fract(), hb),
+                    1 => (ha, hb - 2.0 * hb * t.fract()),
+                    2 => (ha - 2.0 * ha * t.fract(), -hb),
+                    _ => (-ha, -hb + 2.0 * hb * t.fract()),
+                };
+                Point3::new(self.center_xy_m[0] + c * a - s * b, self.center_xy_m[1] + s * a + c * b, self.size_m[2])
+            })
+            .collect()
+    }
+
+    /// True when this box cuts the segment from `eye` to `p`.
+    fn blocks(&self, eye: &Point3<f64>, p: &Point3<f64>) -> bool {
+        let to_local = self.local_frame().inverse();
+        let (o, q) = (to_local * eye, to_local * p);
+        let half = Vector3::new(self.size_m[0] / 2.0, self.size_m[1] / 2.0, self.size_m[2] / 2.0);
+        ray_box(&o, &(q - o), &half).is_some_and(|(t, _)| t < 1.0 - 1e-9)
+    }
+
+    /// The box's own frame: origin at its centre, x along its long side.
+    fn local_frame(&self) -> Isometry3<f64> {
+        Isometry3::new(
+            Vector3::new(self.center_xy_m[0], self.center_xy_m[1], self.size_m[2] / 2.0),
+            Vector3::z() * self.yaw_deg.to_radians(),
+        )
+    }
+
     fn radius_m(&self) -> f64 {
         0.5 * (self.size_m[0].powi(2) + self.size_m[1].powi(2)).sqrt()
     }
@@ -184,7 +218,14 @@ impl BoxScene {
             let d = Vector2::new(o.center_xy_m[0] - b.center_xy_m[0], o.center_xy_m[1] - b.center_xy_m[1]).norm();
             d > o.radius_m() + b.radius_m() + 0.05
         });
-        visible && apart
+        // Every box's top outline must be in plain view: a box hidden in part
+        // behind another cannot be measured, and its truth would be unfair.
+        let origin = Point3::from(self.camera_to_platform.translation.vector);
+        let unoccluded = |top_of: &BoxSpec, blocker: &BoxSpec| {
+            top_of.top_outline_samples().iter().all(|p| !blocker.blocks(&origin, p))
+        };
+        let clear = self.boxes.iter().all(|o| unoccluded(b, o) && unoccluded(o, b));
+        visible && apart && clear
     }
 
     /// The rig a user would have for this mounting.
@@ -323,8 +364,7 @@ impl Scene for BoxScene {
     fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
         let mut best: Option<Hit> = None;
         for b in &self.boxes {
-            let yaw = b.yaw_deg.to_radians();
-            let to_local = Isometry3::new(Vector3::new(b.center_xy_m[0], b.center_xy_m[1], b.size_m[2] / 2.0), Vector3::z() * yaw).inverse();
+            let to_local = b.local_frame().inverse();
             let o = to_local * origin;
             let d = to_local.rotation * dir;
             let half = Vector3::new(b.size_m[0] / 2.0, b.size_m[1] / 2.0, b.size_m[2] / 2.0);

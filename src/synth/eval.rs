@@ -11,6 +11,8 @@ use crate::pose::box_pose;
 /// The errors of one found box against its true box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BoxError {
+    /// Seed of the scene the box is in.
+    pub seed: u64,
     /// Yaw error, degrees (modulo 90° where the box is square, else 180°).
     pub yaw_deg: f64,
     /// The 3D-PCA yaw's error, same rule.
@@ -37,7 +39,7 @@ pub struct SceneErrors {
 }
 
 /// Compares found boxes with the truth, matching by footprint centre.
-pub fn compare(truth: &[BoxSpec], found: &[BoxFit], square_tolerance_m: f64) -> SceneErrors {
+pub fn compare(seed: u64, truth: &[BoxSpec], found: &[BoxFit], square_tolerance_m: f64) -> SceneErrors {
     let mut out = SceneErrors::default();
     let mut used = vec![false; found.len()];
     for t in truth {
@@ -61,6 +63,7 @@ pub fn compare(truth: &[BoxSpec], found: &[BoxFit], square_tolerance_m: f64) -> 
         let center = ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2) + (f.center_m[2] - tc[2]).powi(2)).sqrt();
         let size = (0..3).map(|k| (f.size_m[k] - t.size_m[k]).abs()).fold(0.0, f64::max);
         out.boxes.push(BoxError {
+            seed,
             yaw_deg: angle_diff_deg(f.yaw_deg, t.yaw_deg, period),
             pca_yaw_deg: angle_diff_deg(f.pca_yaw_deg, t.yaw_deg, if near_square { 90.0 } else { 180.0 }),
             center_m: center,
@@ -161,7 +164,7 @@ pub fn evaluate_cloud_obb(seeds: impl Iterator<Item = u64>, opts: &BoxSceneOptio
         sum.scenes += 1;
         match box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()) {
             Ok(pose) => {
-                let e = compare(&scene.boxes, &pose.result.boxes, params.square_tolerance_m);
+                let e = compare(seed, &scene.boxes, &pose.result.boxes, params.square_tolerance_m);
                 sum.missed += e.missed;
                 sum.spurious += e.spurious;
                 sum.errors.extend(e.boxes);
