@@ -4,9 +4,9 @@
 //! `cargo run --release --example accuracy -- [FIRST_SEED] [COUNT] [WIDTH HEIGHT]`
 
 use freightsense::cloud::boxfit::BoxParams;
+use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::BoxSceneOptions;
 use freightsense::synth::eval::evaluate_cloud_obb;
-use freightsense::synth::D455Noise;
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
@@ -24,7 +24,13 @@ fn main() {
     let mut worst = summary.errors.clone();
     worst.sort_by(|a, b| b.size_m.total_cmp(&a.size_m));
     for e in worst.iter().take(3) {
-        eprintln!("largest size errors: seed {} size {:.1} mm centre {:.1} mm yaw {:.3}°", e.seed, e.size_m * 1e3, e.center_m * 1e3, e.yaw_deg);
+        eprintln!(
+            "largest size errors: seed {} size {:.1} mm centre {:.1} mm yaw {:.3}°",
+            e.seed,
+            e.size_m * 1e3,
+            e.center_m * 1e3,
+            e.yaw_deg
+        );
     }
     eprintln!("({:.1} s)", t.elapsed().as_secs_f64());
 }

@@ -21,7 +21,7 @@ impl DepthImage {
     /// The depth in metres at `(u, v)`, `None` where there is no measurement.
     pub fn metres(&self, u: u32, v: u32) -> Option<f64> {
         let raw = self.data[(v * self.width + u) as usize];
-        (raw != 0).then(|| raw as f64 * self.scale)
+        (raw != 0).then_some(raw as f64 * self.scale)
     }
 
     /// Fraction of pixels with a measurement.

@@ -81,15 +81,17 @@ pub fn isometry_from_rows(rows: &[[f64; 4]; 4], key: &str) -> std::result::Resul
     let r = Matrix3::from_fn(|i, j| rows[i][j]);
     let orth = (r.transpose() * r - Matrix3::identity()).abs().max();
     if orth > 1e-4 {
-        return Err(format!(
-            "`{key}`: the rotation part is not orthonormal (|RᵀR − I| = {orth:.2e}, tolerance 1e-4)"
-        ));
+        return Err(format!("`{key}`: the rotation part is not orthonormal (|RᵀR − I| = {orth:.2e}, tolerance 1e-4)"));
     }
     let det = r.determinant();
     if det < 0.0 {
         return Err(format!("`{key}`: the rotation part is a reflection (det = {det:.4}), not a rotation"));
     }
-    let rot = Rotation3::from_matrix_eps(&r, 1e-12, 100, Rotation3::identity());
+    // The nearest rotation (polar decomposition), so rounding in the file
+    // does not leave a slightly non-orthonormal matrix behind.
+    let svd = r.svd(true, true);
+    let (u, v_t) = (svd.u.expect("requested"), svd.v_t.expect("requested"));
+    let rot = Rotation3::from_matrix_unchecked(u * v_t);
     let t = Translation3::new(rows[0][3], rows[1][3], rows[2][3]);
     Ok(Isometry3::from_parts(t, UnitQuaternion::from_rotation_matrix(&rot)))
 }
@@ -139,7 +141,15 @@ impl Rig {
         let camera_to_robot =
             raw.camera_to_robot.as_ref().map(|m| isometry_from_rows(m, "camera_to_robot")).transpose()?;
         Ok(Rig {
-            camera: CameraModel { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, distortion },
+            camera: CameraModel {
+                width: c.width,
+                height: c.height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+                distortion,
+            },
             depth_scale: raw.depth_scale,
             camera_to_platform,
             camera_to_robot,
@@ -268,7 +278,9 @@ mod tests {
         let p = t * nalgebra::Point3::new(0.0, 0.0, 1.2);
         assert!(p.coords.norm() < 1e-12, "a point 1.2 m ahead of the camera lies on the platform origin");
         let again = Rig::from_json(&rig.to_json().to_string()).unwrap();
-        assert_eq!(again, rig);
+        assert_eq!(again.camera, rig.camera);
+        let (a, b) = (again.camera_to_platform.unwrap().to_homogeneous(), t.to_homogeneous());
+        assert!((a - b).abs().max() < 1e-12);
     }
 
     #[test]

@@ -4,7 +4,8 @@ use crate::cloud::boxfit::BoxesResult;
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
 
-const PALETTE: [[u8; 3]; 6] = [[230, 159, 0], [86, 180, 233], [0, 158, 115], [240, 228, 66], [0, 114, 178], [204, 121, 167]];
+const PALETTE: [[u8; 3]; 6] =
+    [[230, 159, 0], [86, 180, 233], [0, 158, 115], [240, 228, 66], [0, 114, 178], [204, 121, 167]];
 
 /// A top view of the points above the surface (grey), each box's cluster (in
 /// its colour), its RANSAC edges (red) and fitted rectangle (white), with
@@ -48,12 +49,18 @@ pub fn top_view(result: &BoxesResult, width_px: u32) -> RgbImage {
             draw_line_segment_mut(&mut img, to_px(a.x, a.y), to_px(z.x, z.y), Rgb([255, 255, 255]));
         }
         for e in &b.edges {
-            draw_line_segment_mut(&mut img, to_px(e.start_m[0], e.start_m[1]), to_px(e.end_m[0], e.end_m[1]), Rgb([230, 40, 40]));
+            draw_line_segment_mut(
+                &mut img,
+                to_px(e.start_m[0], e.start_m[1]),
+                to_px(e.end_m[0], e.end_m[1]),
+                Rgb([230, 40, 40]),
+            );
         }
         let (u, v) = to_px(b.center_m[0], b.center_m[1]);
         draw_filled_circle_mut(&mut img, (u as i32, v as i32), 3, Rgb([255, 255, 255]));
         // The long axis from the centre, so the yaw can be read off.
-        let (dx, dy) = (b.yaw_deg.to_radians().cos() * b.size_m[0] / 2.0, b.yaw_deg.to_radians().sin() * b.size_m[0] / 2.0);
+        let (dx, dy) =
+            (b.yaw_deg.to_radians().cos() * b.size_m[0] / 2.0, b.yaw_deg.to_radians().sin() * b.size_m[0] / 2.0);
         draw_line_segment_mut(&mut img, (u, v), to_px(b.center_m[0] + dx, b.center_m[1] + dy), Rgb([255, 255, 255]));
     }
     img

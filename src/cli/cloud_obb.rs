@@ -91,7 +91,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         (Some(ply), _) => {
             let cloud = if ply.as_os_str() == "-" {
                 let mut stdin = std::io::stdin().lock();
-                freightsense::io::ply::parse_ply(&mut stdin).map_err(|m| Error::format(std::path::Path::new("<stdin>"), m))?
+                freightsense::io::ply::parse_ply(&mut stdin)
+                    .map_err(|m| Error::format(std::path::Path::new("<stdin>"), m))?
             } else {
                 freightsense::io::ply::read_ply(ply)?
             };

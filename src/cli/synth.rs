@@ -53,7 +53,8 @@ enum SceneKind {
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let opts = BoxSceneOptions { width: a.width, height: a.height, box_count: (1, a.max_boxes.max(1)), ..Default::default() };
+    let opts =
+        BoxSceneOptions { width: a.width, height: a.height, box_count: (1, a.max_boxes.max(1)), ..Default::default() };
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
     for k in 0..a.count {
         let seed = a.seed + k;

@@ -247,11 +247,19 @@ fn median(v: &mut [f64]) -> f64 {
     v[mid]
 }
 
-fn fit_one(cluster: &[[f32; 3]], origin: &Point3<f64>, params: &BoxParams, seed: u64) -> std::result::Result<BoxFit, String> {
+fn fit_one(
+    cluster: &[[f32; 3]],
+    origin: &Point3<f64>,
+    params: &BoxParams,
+    seed: u64,
+) -> std::result::Result<BoxFit, String> {
     let pts: Vec<Point3<f64>> = cluster.iter().map(p64).collect();
     let (top_plane, top_idx, top_rms) = top_surface(&pts)?;
     if top_plane.normal.z < 0.7 {
-        return Err(format!("its top layer is tilted {:.0}° from the platform", top_plane.normal.z.acos().to_degrees()));
+        return Err(format!(
+            "its top layer is tilted {:.0}° from the platform",
+            top_plane.normal.z.acos().to_degrees()
+        ));
     }
     // Each top point moved along its camera ray onto the top plane: the depth
     // error is along the ray, so this leaves only the pixel position.
@@ -289,7 +297,8 @@ fn fit_one(cluster: &[[f32; 3]], origin: &Point3<f64>, params: &BoxParams, seed:
     let square = long - short < params.square_tolerance_m;
     let raw_yaw = rect.angle_rad.to_degrees();
     let yaw = if square { wrap_square_yaw_deg(raw_yaw) } else { wrap_yaw_deg(raw_yaw) };
-    let top_z = (top_plane.d - top_plane.normal.x * rect.center.x - top_plane.normal.y * rect.center.y) / top_plane.normal.z;
+    let top_z =
+        (top_plane.d - top_plane.normal.x * rect.center.x - top_plane.normal.y * rect.center.y) / top_plane.normal.z;
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     for p in &pts {
         for k in 0..3 {
@@ -366,8 +375,10 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
         occ[cell_of(p)] = true;
     }
     let r = ((min_width / 2.0) / cell).ceil() as i64;
-    let disk: Vec<(i64, i64)> =
-        (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (dx, dy))).filter(|(dx, dy)| dx * dx + dy * dy <= r * r).collect();
+    let disk: Vec<(i64, i64)> = (-r..=r)
+        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+        .filter(|(dx, dy)| dx * dx + dy * dy <= r * r)
+        .collect();
     let eroded: Vec<bool> = (0..w * h)
         .map(|i| {
             let (x, y) = ((i % w) as i64, (i / w) as i64);
@@ -443,7 +454,7 @@ fn side_outline(points: &[P2], rect: &Rect2, s: usize, spacing: f64, max_offset:
     let margin = 3.0 * spacing;
     let side = rect.side(s);
     let normal = P2::new(side.dir.y, -side.dir.x); // outward: the side's direction turned clockwise
-    let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+    let half_len = if s.is_multiple_of(2) { rect.half[1] } else { rect.half[0] };
     let bins = ((2.0 * half_len) / spacing).ceil().max(1.0) as usize;
     let mut best: Vec<Option<(f64, P2)>> = vec![None; bins];
     for p in points {
@@ -550,7 +561,8 @@ fn refine_rect(
         let (axis_a, _) = fit_shared_orientation(&sets, rect.angle_rad)?;
         for s in 0..4 {
             let Some(line) = crate::geometry::Line2::fit(&sets[s]) else { continue };
-            let line = crate::geometry::Line2 { dir: if s % 2 == 0 { P2::new(-axis_a.y, axis_a.x) } else { axis_a }, ..line };
+            let line =
+                crate::geometry::Line2 { dir: if s % 2 == 0 { P2::new(-axis_a.y, axis_a.x) } else { axis_a }, ..line };
             let d: Vec<f64> = sides[s].iter().map(|p| line.distance(p)).collect();
             let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
             let limit = (2.5 * rms).max(0.5 * spacing);
@@ -569,7 +581,7 @@ fn refine_rect(
 fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, sigma: f64) -> Option<f64> {
     let line = rect.side(s);
     let normal = P2::new(line.dir.y, -line.dir.x);
-    let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+    let half_len = if s.is_multiple_of(2) { rect.half[1] } else { rect.half[0] };
     let margin = 4.0 * spacing;
     let sigma = sigma.max(1e-4);
     let near: Vec<(f64, f64, f64)> = top
@@ -599,9 +611,7 @@ fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, s
             .sum()
     };
     let steps = (((hi - lo) / 0.00025).ceil() as usize).min(400);
-    (0..=steps)
-        .map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64)
-        .min_by(|x, y| cost(*x).total_cmp(&cost(*y)))
+    (0..=steps).map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64).min_by(|x, y| cost(*x).total_cmp(&cost(*y)))
 }
 
 /// Direction of the major axis of the points' XY footprint, degrees.

@@ -38,7 +38,10 @@ mod tests {
 
     #[test]
     fn crop_keeps_only_the_volume() {
-        let c = PointCloud::new(Frame::Platform, vec![[0.0, 0.0, 0.005], [0.0, 0.0, 0.1], [2.0, 0.0, 0.1], [0.0, 0.0, 3.0]]);
+        let c = PointCloud::new(
+            Frame::Platform,
+            vec![[0.0, 0.0, 0.005], [0.0, 0.0, 0.1], [2.0, 0.0, 0.1], [0.0, 0.0, 3.0]],
+        );
         let k = crop(&c, &Crop { min_z_m: 0.01, max_z_m: 1.0, x_m: Some((-1.0, 1.0)), y_m: None });
         assert_eq!(k.points, vec![[0.0, 0.0, 0.1]]);
     }

@@ -68,7 +68,8 @@ pub fn dominant_plane(points: &[[f32; 3]], viewer: &Point3<f64>, params: &PlaneP
         plane = Plane::fit(inliers.iter())?;
     }
     let plane = plane.facing(viewer);
-    let residual = (inliers.iter().map(|p| plane.signed_distance(p).powi(2)).sum::<f64>() / inliers.len().max(1) as f64).sqrt();
+    let residual =
+        (inliers.iter().map(|p| plane.signed_distance(p).powi(2)).sum::<f64>() / inliers.len().max(1) as f64).sqrt();
     Some(PlaneFit {
         plane,
         inlier_count: inliers.len(),

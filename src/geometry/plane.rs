@@ -81,7 +81,9 @@ impl Plane {
 }
 
 /// Mean, covariance (divided by n) and count of a point set.
-pub fn mean_and_covariance<'a>(points: impl Iterator<Item = &'a Point3<f64>> + Clone) -> (Point3<f64>, Matrix3<f64>, usize) {
+pub fn mean_and_covariance<'a>(
+    points: impl Iterator<Item = &'a Point3<f64>> + Clone,
+) -> (Point3<f64>, Matrix3<f64>, usize) {
     let mut n = 0usize;
     let mut sum = Vector3::zeros();
     for p in points.clone() {

@@ -111,7 +111,8 @@ pub fn convex_hull(points: &[P2]) -> Vec<P2> {
     let mut hull: Vec<P2> = Vec::with_capacity(pts.len() * 2);
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &P2>> = if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &P2>> =
+            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
         for p in iter {
             while hull.len() >= start + 2 && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0 {
                 hull.pop();
@@ -159,7 +160,11 @@ impl Rect2 {
         if self.half[0] >= self.half[1] {
             self
         } else {
-            Rect2 { center: self.center, angle_rad: self.angle_rad + std::f64::consts::FRAC_PI_2, half: [self.half[1], self.half[0]] }
+            Rect2 {
+                center: self.center,
+                angle_rad: self.angle_rad + std::f64::consts::FRAC_PI_2,
+                half: [self.half[1], self.half[0]],
+            }
         }
     }
 
@@ -192,7 +197,8 @@ pub fn min_area_rect(points: &[P2]) -> Option<Rect2> {
         }
         let a = e / len;
         let b = P2::new(-a.y, a.x);
-        let (mut amin, mut amax, mut bmin, mut bmax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut amin, mut amax, mut bmin, mut bmax) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for p in &hull {
             let (s, t) = (p.dot(&a), p.dot(&b));
             amin = amin.min(s);

@@ -23,10 +23,9 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     match img {
         DynamicImage::ImageRgb8(rgb) => Ok(rgb),
         DynamicImage::ImageLuma8(_) | DynamicImage::ImageLumaA8(_) | DynamicImage::ImageRgba8(_) => Ok(img.to_rgb8()),
-        other => Err(Error::format(
-            path,
-            format!("colour image must be 8-bit RGB or gray, this one is {:?}", other.color()),
-        )),
+        other => {
+            Err(Error::format(path, format!("colour image must be 8-bit RGB or gray, this one is {:?}", other.color())))
+        }
     }
 }
 

@@ -33,9 +33,9 @@ pub fn parse_ply<R: BufRead>(reader: &mut R) -> std::result::Result<PointCloud, 
             return read_vertices(reader, def, &header);
         }
         // Elements before the vertices must be consumed to reach them.
-        Parser::<Skip>::new()
-            .read_payload_for_element(reader, def, &header)
-            .map_err(|e| format!("element `{name}` before the vertices is unreadable: {}", first_line(&e.to_string())))?;
+        Parser::<Skip>::new().read_payload_for_element(reader, def, &header).map_err(|e| {
+            format!("element `{name}` before the vertices is unreadable: {}", first_line(&e.to_string()))
+        })?;
     }
     Err("has no `vertex` element".into())
 }
@@ -178,15 +178,17 @@ fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std
     let points: Vec<[f32; 3]> = buf
         .par_chunks_exact(stride)
         .with_min_len(8192)
-        .map(|v| {
-            [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
-        })
+        .map(|v| [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32])
         .collect();
     let colors = color.map(|c| {
         buf.par_chunks_exact(stride)
             .with_min_len(8192)
             .map(|v| {
-                [color_u8(decode(v, c[0], be), c[0].ty), color_u8(decode(v, c[1], be), c[1].ty), color_u8(decode(v, c[2], be), c[2].ty)]
+                [
+                    color_u8(decode(v, c[0], be), c[0].ty),
+                    color_u8(decode(v, c[1], be), c[1].ty),
+                    color_u8(decode(v, c[2], be), c[2].ty),
+                ]
             })
             .collect()
     });

@@ -107,7 +107,13 @@ pub struct BoxSceneOptions {
 
 impl Default for BoxSceneOptions {
     fn default() -> Self {
-        BoxSceneOptions { width: 1280, height: 720, box_count: (1, 3), tilted_fraction: 0.35, near_square_fraction: 0.15 }
+        BoxSceneOptions {
+            width: 1280,
+            height: 720,
+            box_count: (1, 3),
+            tilted_fraction: 0.35,
+            near_square_fraction: 0.15,
+        }
     }
 }
 
@@ -167,7 +173,10 @@ impl BoxScene {
             Vector3::new(psi.sin(), -psi.cos(), 0.0),
             Vector3::new(0.0, 0.0, -1.0),
         ]));
-        let tilt = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0)), tilt_deg.to_radians());
+        let tilt = Rotation3::from_axis_angle(
+            &Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0)),
+            tilt_deg.to_radians(),
+        );
         let rot = tilt * down;
         let axis = rot * Vector3::z();
         let look = Point3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), 0.0);
@@ -189,7 +198,10 @@ impl BoxScene {
                 let short = (long / aspect).max(0.06);
                 let spread = if k == 0 { 0.12 } else { 0.6 };
                 let b = BoxSpec {
-                    center_xy_m: [look.x + rng.random_range(-spread..spread), look.y + rng.random_range(-spread..spread)],
+                    center_xy_m: [
+                        look.x + rng.random_range(-spread..spread),
+                        look.y + rng.random_range(-spread..spread),
+                    ],
                     yaw_deg: rng.random_range(-90.0..90.0),
                     size_m: [long.max(short), short.min(long), rng.random_range(0.05..0.4) * shrink.max(0.5)],
                     texture_seed: rng.random(),
@@ -230,7 +242,12 @@ impl BoxScene {
 
     /// The rig a user would have for this mounting.
     pub fn rig(&self) -> Rig {
-        Rig { camera: self.camera, depth_scale: 0.001, camera_to_platform: Some(self.camera_to_platform), camera_to_robot: None }
+        Rig {
+            camera: self.camera,
+            depth_scale: 0.001,
+            camera_to_platform: Some(self.camera_to_platform),
+            camera_to_robot: None,
+        }
     }
 
     /// Ground truth as the `*.truth.json` object.
@@ -336,7 +353,7 @@ impl BoxScene {
         if du.abs() < 0.05 && dv.abs() < 0.035 {
             if dv > 0.005 && du.abs() < 0.042 {
                 let stripe = (du / 0.0018).floor() as i64;
-                if hash(t, 5, stripe) % 3 == 0 {
+                if hash(t, 5, stripe).is_multiple_of(3) {
                     return [25.0, 25.0, 28.0];
                 }
             }
@@ -368,11 +385,11 @@ impl Scene for BoxScene {
             let o = to_local * origin;
             let d = to_local.rotation * dir;
             let half = Vector3::new(b.size_m[0] / 2.0, b.size_m[1] / 2.0, b.size_m[2] / 2.0);
-            if let Some((t, n)) = ray_box(&o, &d, &half) {
-                if best.is_none_or(|h| t < h.t) {
-                    let local = o + d * t;
-                    best = Some(Hit { t, rgb: self.box_color(b, &local.coords, &n) });
-                }
+            if let Some((t, n)) = ray_box(&o, &d, &half)
+                && best.is_none_or(|h| t < h.t)
+            {
+                let local = o + d * t;
+                best = Some(Hit { t, rgb: self.box_color(b, &local.coords, &n) });
             }
         }
         if best.is_some() {
@@ -423,9 +440,13 @@ mod tests {
         let a = BoxScene::sample(42, &opts);
         assert_eq!(a, BoxScene::sample(42, &opts));
         assert!(!a.boxes.is_empty());
+        let to_cam = a.camera_to_platform.inverse();
         for b in &a.boxes {
-            assert!(a.fits(&BoxSpec { center_xy_m: b.center_xy_m, ..*b }) || a.boxes.len() > 1);
             assert!(b.size_m[0] >= b.size_m[1]);
+            for c in b.corners() {
+                let px = a.camera.project(&(to_cam * c)).unwrap();
+                assert!(px.x > 0.0 && px.y > 0.0 && px.x < 1280.0 && px.y < 720.0);
+            }
         }
         let h = a.camera_to_platform.translation.vector.z;
         assert!((0.9..1.4).contains(&h));

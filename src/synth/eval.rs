@@ -60,7 +60,9 @@ pub fn compare(seed: u64, truth: &[BoxSpec], found: &[BoxFit], square_tolerance_
         let diff = t.size_m[0] - t.size_m[1];
         let near_square = diff < 2.0 * square_tolerance_m;
         let period = if near_square || f.square { 90.0 } else { 180.0 };
-        let center = ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2) + (f.center_m[2] - tc[2]).powi(2)).sqrt();
+        let center =
+            ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2) + (f.center_m[2] - tc[2]).powi(2))
+                .sqrt();
         let size = (0..3).map(|k| (f.size_m[k] - t.size_m[k]).abs()).fold(0.0, f64::max);
         out.boxes.push(BoxError {
             seed,
@@ -133,7 +135,13 @@ impl Summary {
     pub fn markdown(&self) -> String {
         let row = |name: &str, v: &[f64], k: f64| {
             let max = v.iter().copied().fold(0.0, f64::max);
-            format!("| {name} | {} | {:.3} | {:.3} | {:.3} |\n", v.len(), percentile(v, 50.0) * k, percentile(v, 95.0) * k, max * k)
+            format!(
+                "| {name} | {} | {:.3} | {:.3} | {:.3} |\n",
+                v.len(),
+                percentile(v, 50.0) * k,
+                percentile(v, 95.0) * k,
+                max * k
+            )
         };
         let mut s = String::from("| figure | boxes | median | p95 | max |\n|---|---|---|---|---|\n");
         s += &row("yaw error, non-square (°)", &self.yaw_non_square(), 1.0);
@@ -155,7 +163,12 @@ impl Summary {
 
 /// Runs the whole `cloud-obb` path (noisy depth → camera-frame cloud → rig →
 /// boxes) on the scenes of `seeds` and collects the errors.
-pub fn evaluate_cloud_obb(seeds: impl Iterator<Item = u64>, opts: &BoxSceneOptions, noise: &D455Noise, params: &BoxParams) -> Summary {
+pub fn evaluate_cloud_obb(
+    seeds: impl Iterator<Item = u64>,
+    opts: &BoxSceneOptions,
+    noise: &D455Noise,
+    params: &BoxParams,
+) -> Summary {
     let mut sum = Summary::default();
     for seed in seeds {
         let scene = BoxScene::sample(seed, opts);

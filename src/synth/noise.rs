@@ -46,7 +46,15 @@ impl Default for D455Noise {
 impl D455Noise {
     /// No noise at all (for tests of the geometry alone).
     pub fn none() -> Self {
-        D455Noise { rms_fraction_at_4m: 0.0, dropout: 0.0, edge_hole: 0.0, flying: 0.0, edge_jump_m: 0.02, rgb_sigma: 0.0, blur_sigma_px: 0.0 }
+        D455Noise {
+            rms_fraction_at_4m: 0.0,
+            dropout: 0.0,
+            edge_hole: 0.0,
+            flying: 0.0,
+            edge_jump_m: 0.02,
+            rgb_sigma: 0.0,
+            blur_sigma_px: 0.0,
+        }
     }
 
     /// Depth RMS error at z-depth `z_m`, metres.

@@ -96,8 +96,11 @@ mod tests {
 
     #[test]
     fn ray_box_hits_the_top_face_from_above() {
-        let (t, n) = ray_box(&Point3::new(0.0, 0.0, 2.0), &Vector3::new(0.0, 0.0, -1.0), &Vector3::new(0.1, 0.1, 0.5)).unwrap();
+        let (t, n) =
+            ray_box(&Point3::new(0.0, 0.0, 2.0), &Vector3::new(0.0, 0.0, -1.0), &Vector3::new(0.1, 0.1, 0.5)).unwrap();
         assert_eq!((t, n), (1.5, Vector3::z()));
-        assert!(ray_box(&Point3::new(0.3, 0.0, 2.0), &Vector3::new(0.0, 0.0, -1.0), &Vector3::new(0.1, 0.1, 0.5)).is_none());
+        assert!(
+            ray_box(&Point3::new(0.3, 0.0, 2.0), &Vector3::new(0.0, 0.0, -1.0), &Vector3::new(0.1, 0.1, 0.5)).is_none()
+        );
     }
 }

@@ -1,0 +1,293 @@
+//! `cloud-obb` end to end: the README's command, the real Kinect frames, the
+//! shipped generated scenes against their truth, and every kind of bad input.
+
+mod common;
+
+use common::{arg, assert_fails, data, run};
+use serde_json::Value;
+
+const RIG: &str = "real/box_floor/rig.json";
+const FRAMES: [&str; 3] =
+    ["frame_20121214T142255.814212", "frame_20121214T142256.068683", "frame_20121214T142256.332395"];
+
+fn f(v: &Value, k: &str) -> f64 {
+    v[k].as_f64().unwrap_or_else(|| panic!("`{k}` missing in {v}"))
+}
+
+fn arr(v: &Value, k: &str) -> Vec<f64> {
+    v[k].as_array().unwrap_or_else(|| panic!("`{k}` missing")).iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+#[test]
+fn the_readme_command_reports_the_contract_fields() {
+    let r =
+        run(&["cloud-obb", "--ply", &arg("real/box_floor/frame_20121214T142255.814212.ply"), "--rig", &arg(RIG)], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let j = r.json();
+    assert_eq!(j["schema"], "freightsense.cloud-obb.v1");
+    assert_eq!(j["frame"], "fitted_plane", "the rig has no camera_to_platform, so the floor is fitted");
+    assert!(f(&j["plane"], "residual_m") < 0.01 && f(&j["plane"], "inlier_fraction") > 0.5);
+    for k in ["center_m", "size_m", "aabb_min_m", "aabb_max_m"] {
+        assert_eq!(arr(&j, k).len(), 3, "{k}");
+    }
+    let yaw = f(&j, "yaw_deg");
+    assert!((-90.0..90.0).contains(&yaw));
+    assert!(j["square"].is_boolean() && j["pca_yaw_deg"].is_number() && j["method"].is_string());
+    assert!(j["points_used"].as_u64().unwrap() > 1000);
+    let edges = j["edges"].as_array().unwrap();
+    assert_eq!(edges.len(), 4, "the paper's four RANSAC edges");
+    for e in edges {
+        assert!(f(e, "length_m") > 0.05 && e["inliers"].as_u64().unwrap() > 10);
+    }
+    assert_eq!(j["boxes"].as_array().unwrap()[0]["yaw_deg"], j["yaw_deg"], "the largest box is repeated at the top");
+    assert_eq!(j["filter"]["nonfinite_count"], 0);
+}
+
+/// The three real frames: one cardboard box, the standing laptop beside it
+/// rejected as not box-shaped, and the three measurements agreeing.
+#[test]
+fn real_kinect_frames_find_the_box_and_agree() {
+    let mut sizes = Vec::new();
+    let mut relative_yaws = Vec::new();
+    let mut raw_yaws = Vec::new();
+    for frame in FRAMES {
+        let r = run(
+            &["cloud-obb", "--depth", &arg(&format!("real/box_floor/{frame}_depth.png")), "--rig", &arg(RIG)],
+            None,
+        );
+        assert_eq!(r.code, 0, "{frame}: {}", r.stderr);
+        let j = r.json();
+        let boxes = j["boxes"].as_array().unwrap();
+        assert_eq!(boxes.len(), 1, "{frame}: only the cardboard box is a box");
+        let size = arr(&j, "size_m");
+        // The box is about 25 × 16 × 8.5 cm; a merge with the 30 cm laptop would break this.
+        assert!(size[0] > 0.22 && size[0] < 0.27 && size[1] > 0.14 && size[1] < 0.18, "{frame}: {size:?}");
+        assert!(size[2] > 0.07 && size[2] < 0.10, "{frame}: height {}", size[2]);
+        // The laptop: the largest rejected cluster, upright, right beside the box.
+        let laptop = &j["rejected"][0];
+        assert!(laptop["points_count"].as_u64().unwrap() > 20_000, "{frame}: {laptop}");
+        assert!(laptop["reason"].as_str().unwrap().contains("tilted"), "{frame}: {laptop}");
+        let c = arr(laptop, "centroid_m");
+        let b = arr(&j, "center_m");
+        assert!(((c[0] - b[0]).powi(2) + (c[1] - b[1]).powi(2)).sqrt() < 0.45, "{frame}: laptop is next to the box");
+        sizes.push(size);
+        raw_yaws.push(f(&j, "yaw_deg"));
+        // The camera is hand-held and turns between frames (the static laptop's
+        // axis turns by about 1°), so the yaw is compared against the laptop.
+        let rel = freightsense::geometry::wrap_deg(f(&j, "yaw_deg") - f(laptop, "axis_deg"), -45.0, 90.0);
+        relative_yaws.push(rel);
+    }
+    for k in 0..3 {
+        let (lo, hi) =
+            sizes.iter().map(|s| s[k]).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        assert!(hi - lo < 0.01, "size[{k}] spread {} m over the frames", hi - lo);
+    }
+    let spread = relative_yaws.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+        - relative_yaws.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(spread < 1.0, "yaw relative to the laptop spreads {spread}° ({relative_yaws:?}; raw {raw_yaws:?})");
+}
+
+#[test]
+fn shipped_generated_scenes_match_their_truth() {
+    for name in ["boxes_0007", "boxes_0008"] {
+        let r = run(
+            &[
+                "cloud-obb",
+                "--ply",
+                &arg(&format!("synth/{name}.ply")),
+                "--rig",
+                &arg(&format!("synth/{name}.rig.json")),
+            ],
+            None,
+        );
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        let j = r.json();
+        assert_eq!(j["frame"], "platform");
+        let truth: Value =
+            serde_json::from_str(&std::fs::read_to_string(data(&format!("synth/{name}.truth.json"))).unwrap()).unwrap();
+        let tb = truth["boxes"].as_array().unwrap();
+        let found = j["boxes"].as_array().unwrap();
+        assert_eq!(found.len(), tb.len(), "{name}");
+        for t in tb {
+            let tc = arr(t, "center_m");
+            let b = found
+                .iter()
+                .min_by(|a, b| {
+                    let d = |x: &Value| {
+                        let c = arr(x, "center_m");
+                        (c[0] - tc[0]).hypot(c[1] - tc[1])
+                    };
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap();
+            let c = arr(b, "center_m");
+            let dc = ((c[0] - tc[0]).powi(2) + (c[1] - tc[1]).powi(2) + (c[2] - tc[2]).powi(2)).sqrt();
+            // A PLY of every 2nd pixel at 848×480: a coarser cloud than the accuracy test's.
+            assert!(dc < 0.004, "{name}: centre off by {dc} m");
+            let dy = freightsense::geometry::angle_diff_deg(f(b, "yaw_deg"), f(t, "yaw_deg"), 180.0);
+            assert!(dy < 0.5, "{name}: yaw off by {dy}°");
+            for (x, y) in arr(b, "size_m").iter().zip(arr(t, "size_m")) {
+                assert!((x - y).abs() < 0.006, "{name}: size {x} vs {y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn ply_from_stdin_and_a_viz_png() {
+    let ply = std::fs::read(data("synth/boxes_0007.ply")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let viz = dir.path().join("top.png");
+    let r = run(
+        &["cloud-obb", "--ply", "-", "--rig", &arg("synth/boxes_0007.rig.json"), "--viz", viz.to_str().unwrap()],
+        Some(&ply),
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.json()["input"]["ply"], "-");
+    let img = image::open(&viz).unwrap();
+    assert!(img.width() == 900 && img.height() > 100);
+}
+
+#[test]
+fn a_missing_file_is_named_with_exit_2() {
+    let r = run(&["cloud-obb", "--ply", "/no/such/cloud.ply"], None);
+    assert_fails(&r, 2, &["/no/such/cloud.ply", "No such file"]);
+    assert!(r.stdout.is_empty(), "no JSON for unreadable input");
+}
+
+#[test]
+fn a_truncated_ply_is_named_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(data("real/box_floor/frame_20121214T142255.814212.ply")).unwrap();
+    let p = dir.path().join("cut.ply");
+    std::fs::write(&p, &bytes[..bytes.len() / 3]).unwrap();
+    let r = run(&["cloud-obb", "--ply", p.to_str().unwrap(), "--rig", &arg(RIG)], None);
+    assert_fails(&r, 2, &["cut.ply", "truncated", "271575 vertices"]);
+}
+
+#[test]
+fn a_ply_without_z_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("xy.ply");
+    std::fs::write(
+        &p,
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n",
+    )
+    .unwrap();
+    assert_fails(&run(&["cloud-obb", "--ply", p.to_str().unwrap()], None), 2, &["xy.ply", "no `z` property"]);
+}
+
+fn write_ply(path: &std::path::Path, pts: &[[f32; 3]]) {
+    let cloud = freightsense::cloud::PointCloud::new(freightsense::cloud::Frame::Camera, pts.to_vec());
+    freightsense::io::ply::write_ply(path, &cloud, "test").unwrap();
+}
+
+/// A flat floor 1 m below a straight-down camera, with a 20 × 12 × 10 cm box.
+fn floor_with_box(nan_every: usize) -> Vec<[f32; 3]> {
+    let mut pts = Vec::new();
+    for i in 0..300 {
+        for j in 0..300 {
+            let (x, y) = (i as f32 * 0.003 - 0.45, j as f32 * 0.003 - 0.45);
+            let on_box = x.abs() < 0.1 && y.abs() < 0.06;
+            pts.push([x, y, if on_box { 0.9 } else { 1.0 }]);
+        }
+    }
+    for (k, p) in pts.iter_mut().enumerate() {
+        if nan_every > 0 && k % nan_every == 0 {
+            p[k % 3] = if k % 2 == 0 { f32::NAN } else { f32::INFINITY };
+        }
+    }
+    pts
+}
+
+#[test]
+fn nan_points_are_dropped_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("nan.ply");
+    let pts = floor_with_box(97);
+    let bad = pts.iter().filter(|p| p.iter().any(|c| !c.is_finite())).count();
+    write_ply(&p, &pts);
+    let r = run(&["cloud-obb", "--ply", p.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let j = r.json();
+    assert_eq!(j["filter"]["nonfinite_count"].as_u64().unwrap() as usize, bad);
+    let size = arr(&j, "size_m");
+    assert!(
+        (size[0] - 0.2).abs() < 0.006 && (size[1] - 0.12).abs() < 0.006 && (size[2] - 0.1).abs() < 0.003,
+        "{size:?}"
+    );
+}
+
+#[test]
+fn an_empty_cloud_and_a_cloud_without_a_box_exit_1_with_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty.ply");
+    write_ply(&empty, &[]);
+    let r = run(&["cloud-obb", "--ply", empty.to_str().unwrap()], None);
+    assert_fails(&r, 1, &["no finite point"]);
+    let j = r.json();
+    assert_eq!(j["schema"], "freightsense.cloud-obb.v1");
+    assert_eq!(j["error"]["kind"], "empty_cloud");
+
+    let floor = dir.path().join("floor.ply");
+    let pts: Vec<[f32; 3]> = floor_with_box(0).into_iter().map(|[x, y, _]| [x, y, 1.0]).collect();
+    write_ply(&floor, &pts);
+    let r = run(&["cloud-obb", "--ply", floor.to_str().unwrap()], None);
+    assert_fails(&r, 1, &["no box above the surface"]);
+    assert_eq!(r.json()["error"]["kind"], "no_box");
+}
+
+#[test]
+fn a_rig_of_another_size_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("rig.json");
+    std::fs::write(&rig, std::fs::read_to_string(data(RIG)).unwrap().replace("640", "1280")).unwrap();
+    let depth = arg("real/box_floor/frame_20121214T142255.814212_depth.png");
+    let r = run(&["cloud-obb", "--depth", &depth, "--rig", rig.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["_depth.png", "640×480", "1280×480"]);
+}
+
+#[test]
+fn a_non_orthonormal_rotation_and_a_misspelt_key_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read_to_string(data("synth/boxes_0007.rig.json")).unwrap();
+    let mut v: Value = serde_json::from_str(&good).unwrap();
+    v["camera_to_platform"][0][0] = Value::from(v["camera_to_platform"][0][0].as_f64().unwrap() * 1.05);
+    let rig = dir.path().join("skew.json");
+    std::fs::write(&rig, v.to_string()).unwrap();
+    let r = run(&["cloud-obb", "--ply", &arg("synth/boxes_0007.ply"), "--rig", rig.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["skew.json", "camera_to_platform", "not orthonormal"]);
+
+    let typo = dir.path().join("typo.json");
+    std::fs::write(&typo, good.replace("depth_scale", "depth_scael")).unwrap();
+    let r = run(&["cloud-obb", "--ply", &arg("synth/boxes_0007.ply"), "--rig", typo.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["typo.json", "unknown field `depth_scael`"]);
+}
+
+#[test]
+fn an_eight_bit_depth_png_is_refused() {
+    let r = run(
+        &["cloud-obb", "--depth", &arg("real/box_floor/frame_20121214T142255.814212_rgb.png"), "--rig", &arg(RIG)],
+        None,
+    );
+    assert_fails(&r, 2, &["_rgb.png", "16-bit single-channel"]);
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let r = run(&["cloud-obb"], None);
+    assert_eq!(r.code, 2);
+    let r = run(&["cloud-obb", "--depth", &arg("real/box_floor/frame_20121214T142255.814212_depth.png")], None);
+    assert_eq!(r.code, 2, "--depth needs --rig");
+    assert!(r.stderr.contains("--rig"));
+}
+
+#[test]
+fn help_explains_every_flag_with_units() {
+    let r = run(&["cloud-obb", "--help"], None);
+    assert_eq!(r.code, 0);
+    for flag in ["--ply", "--depth", "--rig", "--min-height-m", "--radius-m", "--viz", "--square-tolerance-m"] {
+        assert!(r.stdout.contains(flag), "{flag}");
+    }
+    assert!(r.stdout.contains("metres"));
+}
