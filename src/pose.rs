@@ -1,9 +1,10 @@
 //! Box pose from a camera-frame cloud: into the platform frame (from the rig,
 //! or from the fitted support plane when the rig has none), then the boxes.
 
-use crate::cloud::boxfit::{BoxParams, BoxesResult, fit_boxes};
+use crate::cloud::PointCloud;
+use crate::cloud::boxfit::{BoxParams, BoxesResult, fit_boxes_above};
+use crate::cloud::filter::transform_crop;
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane};
-use crate::cloud::{Frame, PointCloud};
 use crate::error::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
 
@@ -55,10 +56,10 @@ pub fn box_pose(
             (PlatformSource::FittedPlane(fit), fit.plane.frame_transform(&origin, &Vector3::x()))
         }
     };
-    let platform = cloud.transformed(&t, Frame::Platform);
+    let above = transform_crop(&cloud.points, &t, &params.crop);
     let camera_origin = Point3::from(t.translation.vector);
     let lattice = t.rotation * Vector3::x();
     let params = BoxParams { lattice_angle_rad: lattice.y.atan2(lattice.x), ..params.clone() };
-    let result = fit_boxes(&platform, &camera_origin, &params)?;
+    let result = fit_boxes_above(above, cloud.len(), &camera_origin, &params)?;
     Ok(BoxPose { source, camera_to_platform: t, nonfinite_count, result })
 }

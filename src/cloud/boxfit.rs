@@ -163,23 +163,28 @@ pub struct BoxesResult {
     pub kept: Vec<[f32; 3]>,
 }
 
-/// Cap on neighbours kept per point: enough to decide outliers and connect
-/// clusters, bounded so a dense cloud costs a fixed amount per point.
-const MAX_NEIGHBORS: usize = 24;
-
 /// Finds the boxes in a platform-frame cloud seen from `camera_origin` (the
 /// camera centre in the platform frame; rays from it re-project the top points).
 pub fn fit_boxes(cloud: &PointCloud, camera_origin: &Point3<f64>, params: &BoxParams) -> Result<BoxesResult> {
-    let kept = crop(cloud, &params.crop);
-    let mut stats = FilterStats { input_count: cloud.len(), above_surface_count: kept.len(), ..Default::default() };
-    let pts = kept.points;
+    fit_boxes_above(crop(cloud, &params.crop).points, cloud.len(), camera_origin, params)
+}
+
+/// [`fit_boxes`] on the points already cropped to `params.crop` (of a cloud
+/// of `input_count` points).
+pub fn fit_boxes_above(
+    pts: Vec<[f32; 3]>,
+    input_count: usize,
+    camera_origin: &Point3<f64>,
+    params: &BoxParams,
+) -> Result<BoxesResult> {
+    let mut stats = FilterStats { input_count, above_surface_count: pts.len(), ..Default::default() };
     if pts.len() < params.min_cluster_points.max(3) {
         return Err(Error::not_found(
             "no_box",
             format!(
                 "no box above the surface: {} of {} points lie between {} m and {} m above it",
                 pts.len(),
-                cloud.len(),
+                input_count,
                 params.crop.min_z_m,
                 params.crop.max_z_m
             ),
@@ -188,13 +193,14 @@ pub fn fit_boxes(cloud: &PointCloud, camera_origin: &Point3<f64>, params: &BoxPa
     let tree = neighbors::build_tree(&pts).ok_or_else(|| Error::not_found("no_box", "no point above the surface"))?;
     let spacing = neighbors::median_spacing(&tree, &pts, 2000).unwrap_or(0.005).max(1e-4);
     let radius = params.radius_m.unwrap_or(params.radius_spacing_factor * spacing);
-    let graph = neighbors::radius_graph(&tree, &pts, radius, MAX_NEIGHBORS);
-    let keep = neighbors::radius_inliers(&graph, params.min_neighbors);
+    let grid = neighbors::CellGrid::new(&pts, radius);
+    let keep: Vec<bool> =
+        grid.neighbor_counts(params.min_neighbors).iter().map(|&c| c as usize >= params.min_neighbors).collect();
     stats.spacing_m = spacing as f64;
     stats.radius_m = radius as f64;
     stats.min_neighbor_count = params.min_neighbors;
     stats.outlier_count = keep.iter().filter(|k| !**k).count();
-    let clusters = neighbors::clusters(&graph, &keep, params.min_cluster_points);
+    let clusters = grid.clusters(&keep, params.min_cluster_points);
     stats.cluster_count = clusters.len();
 
     let mut boxes = Vec::new();
@@ -577,7 +583,7 @@ fn refine_rect(
 /// it: a point inside the edge is a top point (height residual ≈ 0); a point
 /// projected a distance `d` beyond the edge is a side-face point, which lies
 /// `d / tan θ` below the top (θ its ray's slope across the side). The robust
-/// cost is minimised over offsets on a 0.25 mm grid.
+/// cost is minimised over offsets on a 1 mm grid, then 0.1 mm around the best.
 fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, sigma: f64) -> Option<f64> {
     let line = rect.side(s);
     let normal = P2::new(line.dir.y, -line.dir.x);
@@ -600,6 +606,9 @@ fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, s
     if near.len() < 20 {
         return None;
     }
+    // An even subsample bounds the search's cost; 2000 points fix one offset.
+    let step = near.len().div_ceil(2000);
+    let near: Vec<(f64, f64, f64)> = near.into_iter().step_by(step).collect();
     let lo = near.iter().map(|x| x.0).fold(f64::INFINITY, f64::min);
     let hi = near.iter().map(|x| x.0).fold(f64::NEG_INFINITY, f64::max);
     let cost = |e: f64| -> f64 {

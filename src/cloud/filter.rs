@@ -31,6 +31,27 @@ pub fn crop(cloud: &PointCloud, crop: &Crop) -> PointCloud {
     out
 }
 
+/// The points of a cloud mapped through `t` and kept when inside `crop`, in
+/// one pass (a depth frame has ten times more points than lie above the
+/// surface, so no transformed copy of the whole cloud is made).
+pub fn transform_crop(points: &[[f32; 3]], t: &nalgebra::Isometry3<f64>, crop: &Crop) -> Vec<[f32; 3]> {
+    use rayon::prelude::*;
+    let m = t.to_homogeneous().cast::<f32>();
+    points
+        .par_chunks(16384)
+        .flat_map_iter(|chunk| {
+            chunk
+                .iter()
+                .map(|p| {
+                    let q = m.transform_point(&nalgebra::Point3::new(p[0], p[1], p[2]));
+                    [q.x, q.y, q.z]
+                })
+                .filter(|q| crop.contains(q))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,5 +1,5 @@
-//! Radius neighbourhoods through a kd-tree (kiddo): point spacing, radius
-//! outlier removal and Euclidean clustering share one neighbour graph.
+//! Neighbourhoods: point spacing through a kd-tree (kiddo), and the radius
+//! graph that radius outlier removal and Euclidean clustering share.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
@@ -42,96 +42,213 @@ pub fn median_spacing(tree: &Tree, points: &[[f32; 3]], samples: usize) -> Optio
     Some(d[mid])
 }
 
-/// Every point's neighbours within a radius, as compressed rows.
+/// Points sorted into cubes of side `radius` (a cell list): the spatial
+/// index for fixed-radius work. Every neighbour of a point within the radius
+/// lies in the 27 cells around its own.
+///
+/// A kd-tree answers the same question, but for a fixed radius the cell list
+/// needs no tree walk and keeps each cell's points contiguous in memory:
+/// measured on a 134k-point box cloud, kiddo's `within(..).unsorted()` graph
+/// took 200 ms, this grid's neighbour counts and clusters a small fraction of
+/// that (docs/BENCHMARKS.md). The kd-tree still serves the nearest-neighbour
+/// spacing estimate, where it is the right tool.
 #[derive(Debug, Clone)]
-pub struct NeighborGraph {
-    offsets: Vec<usize>,
-    neighbors: Vec<u32>,
+pub struct CellGrid {
+    radius: f32,
+    /// Original index of each point, in cell order.
+    order: Vec<u32>,
+    /// Coordinates in cell order.
+    sorted: Vec<[f32; 3]>,
+    /// Each occupied cell: its key and its run in `sorted`.
+    cells: Vec<(u64, u32, u32)>,
+    /// For each cell, its occupied neighbour cells (itself first, then the
+    /// face neighbours), as runs in `around`.
+    around_start: Vec<u32>,
+    around: Vec<u32>,
 }
 
-impl NeighborGraph {
-    /// The neighbours of point `i` (itself excluded).
-    pub fn of(&self, i: usize) -> &[u32] {
-        &self.neighbors[self.offsets[i]..self.offsets[i + 1]]
-    }
+type Cell = (i32, i32, i32);
 
-    /// Number of points.
-    pub fn len(&self) -> usize {
-        self.offsets.len() - 1
-    }
-
-    /// True when the graph has no point.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
+fn cell_key(c: Cell) -> u64 {
+    ((c.0 as u32 as u64) & 0x1F_FFFF)
+        | (((c.1 as u32 as u64) & 0x1F_FFFF) << 21)
+        | (((c.2 as u32 as u64) & 0x3F_FFFF) << 42)
 }
 
-/// The radius-`radius_m` neighbour graph of `points`, each point keeping at
-/// most its `max_neighbors` nearest (enough to decide outliers and connect
-/// clusters, and a fixed cost per point however dense the cloud).
-pub fn radius_graph(tree: &Tree, points: &[[f32; 3]], radius_m: f32, max_neighbors: usize) -> NeighborGraph {
-    let r2 = radius_m * radius_m;
-    let n = NonZero::new(max_neighbors + 1).expect("n + 1 is not zero");
-    let rows: Vec<Vec<u32>> = points
-        .par_iter()
-        .enumerate()
-        .with_min_len(1024)
-        .map(|(i, p)| {
-            tree.query(p)
-                .nearest_n::<SquaredEuclidean<f32>>(n)
-                .within(r2)
-                .unsorted()
-                .execute()
-                .into_iter()
-                .map(|x| x.item)
-                .filter(|&j| j as usize != i)
-                .collect()
-        })
+/// The 26 neighbour offsets, the 6 face neighbours first (they hold most
+/// neighbours, so counting can stop early).
+fn offsets() -> Vec<Cell> {
+    let mut v: Vec<Cell> = (-1..=1)
+        .flat_map(|z| (-1..=1).flat_map(move |y| (-1..=1).map(move |x| (x, y, z))))
+        .filter(|c| *c != (0, 0, 0))
         .collect();
-    let mut offsets = Vec::with_capacity(rows.len() + 1);
-    offsets.push(0);
-    for r in &rows {
-        offsets.push(offsets.last().copied().unwrap_or(0) + r.len());
-    }
-    NeighborGraph { offsets, neighbors: rows.concat() }
+    v.sort_by_key(|c| c.0.abs() + c.1.abs() + c.2.abs());
+    v
 }
 
-/// Radius outlier removal (PCL's `RadiusOutlierRemoval`, Open3D's
-/// `remove_radius_outlier`): true for points with at least `min_neighbors`
-/// others inside the graph's radius.
-pub fn radius_inliers(graph: &NeighborGraph, min_neighbors: usize) -> Vec<bool> {
-    (0..graph.len()).map(|i| graph.of(i).len() >= min_neighbors).collect()
-}
-
-/// Euclidean clustering (PCL's `EuclideanClusterExtraction`) over the kept
-/// points: connected components of the radius graph, largest first, each a
-/// list of point indices; components under `min_points` are dropped.
-pub fn clusters(graph: &NeighborGraph, keep: &[bool], min_points: usize) -> Vec<Vec<u32>> {
-    let mut label = vec![u32::MAX; graph.len()];
-    let mut out = Vec::new();
-    let mut stack = Vec::new();
-    for seed in 0..graph.len() {
-        if !keep[seed] || label[seed] != u32::MAX {
-            continue;
+impl CellGrid {
+    /// Sorts `points` into cells of side `radius_m`.
+    pub fn new(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
+        let inv = 1.0 / radius_m;
+        let cell_of = |p: &[f32; 3]| -> Cell {
+            ((p[0] * inv).floor() as i32, (p[1] * inv).floor() as i32, (p[2] * inv).floor() as i32)
+        };
+        let mut keyed: Vec<(u64, u32)> =
+            points.iter().enumerate().map(|(i, p)| (cell_key(cell_of(p)), i as u32)).collect();
+        keyed.par_sort_unstable();
+        let sorted: Vec<[f32; 3]> = keyed.iter().map(|&(_, i)| points[i as usize]).collect();
+        let mut cells = Vec::new();
+        let mut start = 0;
+        while start < keyed.len() {
+            let k = keyed[start].0;
+            let end = start + keyed[start..].iter().take_while(|e| e.0 == k).count();
+            cells.push((k, start as u32, end as u32));
+            start = end;
         }
-        let id = out.len() as u32;
-        let mut members = vec![seed as u32];
-        label[seed] = id;
-        stack.push(seed as u32);
-        while let Some(i) = stack.pop() {
-            for &j in graph.of(i as usize) {
-                if keep[j as usize] && label[j as usize] == u32::MAX {
-                    label[j as usize] = id;
-                    members.push(j);
-                    stack.push(j);
+        let mut lookup = rustc_hash::FxHashMap::default();
+        lookup.reserve(cells.len());
+        for (n, c) in cells.iter().enumerate() {
+            lookup.insert(c.0, n as u32);
+        }
+        let offs = offsets();
+        let lists: Vec<Vec<u32>> = cells
+            .par_iter()
+            .enumerate()
+            .with_min_len(256)
+            .map(|(n, &(_, s, _))| {
+                let c = cell_of(&sorted[s as usize]);
+                let mut out = vec![n as u32];
+                out.extend(
+                    offs.iter().filter_map(|o| lookup.get(&cell_key((c.0 + o.0, c.1 + o.1, c.2 + o.2))).copied()),
+                );
+                out
+            })
+            .collect();
+        let mut around_start = Vec::with_capacity(cells.len() + 1);
+        around_start.push(0);
+        for l in &lists {
+            around_start.push(around_start.last().copied().unwrap_or(0) + l.len() as u32);
+        }
+        CellGrid {
+            radius: radius_m,
+            order: keyed.into_iter().map(|(_, i)| i).collect(),
+            sorted,
+            cells,
+            around_start,
+            around: lists.concat(),
+        }
+    }
+
+    /// Cell `n` and its occupied neighbours.
+    fn neighbor_cells(&self, n: usize) -> &[u32] {
+        &self.around[self.around_start[n] as usize..self.around_start[n + 1] as usize]
+    }
+
+    /// For each point (in the caller's order), how many others lie within the
+    /// radius, counted up to `cap` (a count of `cap` means "at least").
+    pub fn neighbor_counts(&self, cap: usize) -> Vec<u32> {
+        let r2 = self.radius * self.radius;
+        let per_cell: Vec<Vec<(u32, u32)>> = (0..self.cells.len())
+            .into_par_iter()
+            .with_min_len(64)
+            .map(|n| {
+                let around = self.neighbor_cells(n);
+                let (_, s, e) = self.cells[n];
+                (s..e)
+                    .map(|k| {
+                        let p = self.sorted[k as usize];
+                        let mut count = 0usize;
+                        'cells: for &m in around {
+                            let (_, a, b) = self.cells[m as usize];
+                            for (j, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
+                                let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                                if d <= r2 && a as usize + j != k as usize {
+                                    count += 1;
+                                    if count >= cap {
+                                        break 'cells;
+                                    }
+                                }
+                            }
+                        }
+                        (self.order[k as usize], count as u32)
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut counts = vec![0; self.sorted.len()];
+        for (i, c) in per_cell.into_iter().flatten() {
+            counts[i as usize] = c;
+        }
+        counts
+    }
+
+    /// Euclidean clustering (PCL's `EuclideanClusterExtraction`) of the points
+    /// with `keep[i]`, at the grid's radius: two neighbouring cells join when
+    /// any two of their kept points are within the radius, and a cell's kept
+    /// points are one cluster (a cell is one radius across). Clusters are
+    /// point indices, largest first; those under `min_points` are dropped.
+    pub fn clusters(&self, keep: &[bool], min_points: usize) -> Vec<Vec<u32>> {
+        let r2 = self.radius * self.radius;
+        let kept: Vec<Vec<[f32; 3]>> = self
+            .cells
+            .iter()
+            .map(|&(_, s, e)| {
+                (s..e).filter(|&k| keep[self.order[k as usize] as usize]).map(|k| self.sorted[k as usize]).collect()
+            })
+            .collect();
+        let links: Vec<(u32, u32)> = (0..self.cells.len())
+            .into_par_iter()
+            .with_min_len(64)
+            .flat_map_iter(|n| {
+                let mut out = Vec::new();
+                if kept[n].is_empty() {
+                    return out;
                 }
+                // Each pair of cells is tested once, from its lower index.
+                for &m in self.neighbor_cells(n).iter().skip(1).filter(|&&m| m as usize > n) {
+                    let m = m as usize;
+                    let touch = kept[n].iter().any(|p| {
+                        kept[m]
+                            .iter()
+                            .any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= r2)
+                    });
+                    if touch {
+                        out.push((n as u32, m as u32));
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut parent: Vec<u32> = (0..self.cells.len() as u32).collect();
+        fn find(parent: &mut [u32], mut x: u32) -> u32 {
+            while parent[x as usize] != x {
+                parent[x as usize] = parent[parent[x as usize] as usize];
+                x = parent[x as usize];
+            }
+            x
+        }
+        for (a, b) in links {
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+            if ra != rb {
+                parent[ra.max(rb) as usize] = ra.min(rb);
             }
         }
-        out.push(members);
+        let mut groups: rustc_hash::FxHashMap<u32, Vec<u32>> = rustc_hash::FxHashMap::default();
+        for (n, (cell_kept, &(_, s, e))) in kept.iter().zip(&self.cells).enumerate() {
+            if cell_kept.is_empty() {
+                continue;
+            }
+            let root = find(&mut parent, n as u32);
+            let members = groups.entry(root).or_default();
+            members.extend((s..e).map(|k| self.order[k as usize]).filter(|&i| keep[i as usize]));
+        }
+        let mut out: Vec<Vec<u32>> = groups.into_values().filter(|c| c.len() >= min_points).collect();
+        for c in &mut out {
+            c.sort_unstable();
+        }
+        out.sort_by_key(|c| (std::cmp::Reverse(c.len()), c[0]));
+        out
     }
-    out.retain(|c| c.len() >= min_points);
-    out.sort_by_key(|c| std::cmp::Reverse(c.len()));
-    out
 }
 
 #[cfg(test)]
@@ -150,10 +267,12 @@ mod tests {
         let tree = build_tree(&pts).unwrap();
         let s = median_spacing(&tree, &pts, 100).unwrap();
         assert!((s - 0.002).abs() < 1e-5, "{s}");
-        let g = radius_graph(&tree, &pts, 3.0 * s, 24);
-        let keep = radius_inliers(&g, 4);
+        let grid = CellGrid::new(&pts, 3.0 * s);
+        let counts = grid.neighbor_counts(4);
+        let keep: Vec<bool> = counts.iter().map(|&c| c >= 4).collect();
         assert!(!keep[pts.len() - 1], "the lone point is an outlier");
-        let c = clusters(&g, &keep, 10);
+        assert_eq!(counts[25], 4, "counting stops at the cap");
+        let c = grid.clusters(&keep, 10);
         assert_eq!(c.len(), 2);
         assert_eq!((c[0].len(), c[1].len()), (400, 100));
     }

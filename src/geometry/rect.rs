@@ -102,7 +102,7 @@ pub fn ransac_line(points: &[P2], threshold: f64, iterations: usize, seed: u64) 
 /// Convex hull (Andrew's monotone chain), counter-clockwise, no repeated end.
 pub fn convex_hull(points: &[P2]) -> Vec<P2> {
     let mut pts: Vec<P2> = points.to_vec();
-    pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    pts.sort_unstable_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
     pts.dedup();
     if pts.len() < 3 {
         return pts;
@@ -181,10 +181,31 @@ impl Rect2 {
     }
 }
 
+/// The leftmost and rightmost point of each of about `sqrt(n)`·4 horizontal
+/// bands: every other point lies on the segment between its band's two, so
+/// these have the same convex hull as all points, at a fraction of the sort.
+fn row_extremes(points: &[P2]) -> Vec<P2> {
+    if points.len() < 64 {
+        return points.to_vec();
+    }
+    let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+    let bands = ((points.len() as f64).sqrt() * 4.0) as usize;
+    let scale = (bands as f64 - 1.0) / (hi - lo).max(1e-12);
+    let mut ext: Vec<Option<(P2, P2)>> = vec![None; bands];
+    for p in points {
+        let b = ((p.y - lo) * scale) as usize;
+        ext[b] = Some(match ext[b] {
+            None => (*p, *p),
+            Some((l, r)) => (if p.x < l.x { *p } else { l }, if p.x > r.x { *p } else { r }),
+        });
+    }
+    ext.into_iter().flatten().flat_map(|(l, r)| [l, r]).collect()
+}
+
 /// The minimum-area rectangle enclosing `points` (rotating calipers over the
 /// hull's edges), `None` for fewer than three non-collinear points.
 pub fn min_area_rect(points: &[P2]) -> Option<Rect2> {
-    let hull = convex_hull(points);
+    let hull = convex_hull(&row_extremes(points));
     if hull.len() < 3 {
         return None;
     }

@@ -165,33 +165,59 @@ fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std
     })();
     let n = def.count;
     let want = n.checked_mul(stride).ok_or("vertex count overflows")?;
-    let mut buf = Vec::new();
-    reader.take(want as u64).read_to_end(&mut buf).map_err(|e| format!("cannot read vertex data: {e}"))?;
-    if buf.len() < want {
-        return Err(format!(
-            "truncated: the header declares {n} vertices ({want} bytes) but the file holds {} bytes of \
-             vertex data ({} whole vertices)",
-            buf.len(),
-            buf.len() / stride.max(1)
-        ));
-    }
-    let points: Vec<[f32; 3]> = buf
-        .par_chunks_exact(stride)
-        .with_min_len(8192)
-        .map(|v| [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32])
-        .collect();
-    let colors = color.map(|c| {
-        buf.par_chunks_exact(stride)
-            .with_min_len(8192)
-            .map(|v| {
+    let mut points: Vec<[f32; 3]> = Vec::with_capacity(n);
+    let mut colors: Option<Vec<[u8; 3]>> = color.map(|_| Vec::with_capacity(n));
+    // Decoded a chunk at a time, so the raw bytes never sit in memory whole.
+    let chunk_vertices = (1 << 20) / stride.max(1) + 1;
+    let mut buf = vec![0u8; chunk_vertices * stride];
+    let mut done = 0usize;
+    while done < n {
+        let count = chunk_vertices.min(n - done);
+        let bytes = &mut buf[..count * stride];
+        let mut filled = 0;
+        while filled < bytes.len() {
+            match reader.read(&mut bytes[filled..]) {
+                Ok(0) => break,
+                Ok(k) => filled += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(format!("cannot read vertex data: {e}")),
+            }
+        }
+        if filled < bytes.len() {
+            let have = done * stride + filled;
+            return Err(format!(
+                "truncated: the header declares {n} vertices ({want} bytes) but the file holds {have} bytes of \
+                 vertex data ({} whole vertices)",
+                have / stride.max(1)
+            ));
+        }
+        let bytes = &bytes[..];
+        let f32_le = !be && xyz.iter().all(|f| matches!(f.ty, ScalarTypeCopy::F32));
+        if f32_le {
+            // The layout nearly every writer uses: skip the per-field dispatch.
+            let o = [xyz[0].offset, xyz[1].offset, xyz[2].offset];
+            let at = |v: &[u8], k: usize| f32::from_le_bytes([v[k], v[k + 1], v[k + 2], v[k + 3]]);
+            points.par_extend(
+                bytes.par_chunks_exact(stride).with_min_len(8192).map(|v| [at(v, o[0]), at(v, o[1]), at(v, o[2])]),
+            );
+        } else {
+            points.par_extend(
+                bytes.par_chunks_exact(stride).with_min_len(8192).map(|v| {
+                    [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
+                }),
+            );
+        }
+        if let (Some(c), Some(out)) = (color, colors.as_mut()) {
+            out.par_extend(bytes.par_chunks_exact(stride).with_min_len(8192).map(|v| {
                 [
                     color_u8(decode(v, c[0], be), c[0].ty),
                     color_u8(decode(v, c[1], be), c[1].ty),
                     color_u8(decode(v, c[2], be), c[2].ty),
                 ]
-            })
-            .collect()
-    });
+            }));
+        }
+        done += count;
+    }
     Ok(PointCloud { frame: Frame::Camera, points, colors })
 }
 
