@@ -346,17 +346,23 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     let band = (3.0 * sigma).clamp(0.003, 0.04);
     let mut idx: Vec<usize> = (0..pts.len()).filter(|&i| (z[i] - med).abs() < band).collect();
     let up = Point3::new(0.0, 0.0, 1e6);
-    let mut plane = Plane::fit(idx.iter().map(|&i| &pts[i])).ok_or("top layer is degenerate")?.facing(&up);
+    // 8000 points fix a plane to a small fraction of a millimetre; more only cost time.
+    let fit = |idx: &[usize]| -> Option<Plane> {
+        let step = idx.len().div_ceil(8000);
+        Some(Plane::fit(idx.iter().step_by(step).map(|&i| &pts[i]))?.facing(&up))
+    };
+    let mut plane = fit(&idx).ok_or("top layer is degenerate")?;
     for _ in 0..2 {
         idx = (0..pts.len()).filter(|&i| plane.signed_distance(&pts[i]).abs() < band).collect();
-        plane = Plane::fit(idx.iter().map(|&i| &pts[i])).ok_or("top layer is degenerate")?.facing(&up);
+        plane = fit(&idx).ok_or("top layer is degenerate")?;
     }
     let rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
     Ok((plane, idx, rms))
 }
 
 /// The top face within the top layer: the layer is eroded on an occupancy
-/// grid by a disk of half `min_width`, the largest connected core is kept, and
+/// grid by a disk of half `min_width` (a chamfer distance transform), the
+/// largest connected core is kept, and
 /// the face is every top point inside the core's minimum-area rectangle grown
 /// back by the erosion radius and one cell. Strips thinner than `min_width`
 /// (the top layer of an upright board) vanish; the rectangle keeps the face's
@@ -381,20 +387,9 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
         occ[cell_of(p)] = true;
     }
     let r = ((min_width / 2.0) / cell).ceil() as i64;
-    let disk: Vec<(i64, i64)> = (-r..=r)
-        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
-        .filter(|(dx, dy)| dx * dx + dy * dy <= r * r)
-        .collect();
-    let eroded: Vec<bool> = (0..w * h)
-        .map(|i| {
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
-            occ[i]
-                && disk.iter().all(|(dx, dy)| {
-                    let (nx, ny) = (x + dx, y + dy);
-                    nx >= 0 && ny >= 0 && (nx as usize) < w && (ny as usize) < h && occ[ny as usize * w + nx as usize]
-                })
-        })
-        .collect();
+    let dist = chamfer_distance(&occ, w, h);
+    // Chamfer 3-4 units: 3 per cell step.
+    let eroded: Vec<bool> = dist.iter().map(|&d| d as i64 > 3 * r).collect();
     let core = largest_component(&eroded, w, h)?;
     let core_pts: Vec<P2> = points.iter().filter(|p| core[cell_of(p)]).copied().collect();
     let mut rect = min_area_rect(&core_pts)?;
@@ -409,6 +404,43 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
         })
         .collect();
     (keep.len() >= 10).then_some(keep)
+}
+
+/// Chamfer (3-4) distance of every occupied cell to the nearest empty cell
+/// or the grid's border, in thirds of a cell: two raster passes, so eroding by
+/// a disk costs the same whatever its radius.
+fn chamfer_distance(occ: &[bool], w: usize, h: usize) -> Vec<u32> {
+    let mut d: Vec<u32> = occ.iter().map(|&o| if o { u32::MAX / 2 } else { 0 }).collect();
+    let at = |d: &[u32], x: isize, y: isize| -> u32 {
+        if x < 0 || y < 0 || x >= w as isize || y >= h as isize { 0 } else { d[y as usize * w + x as usize] }
+    };
+    for y in 0..h as isize {
+        for x in 0..w as isize {
+            let i = y as usize * w + x as usize;
+            if d[i] == 0 {
+                continue;
+            }
+            let m = (at(&d, x - 1, y) + 3)
+                .min(at(&d, x, y - 1) + 3)
+                .min(at(&d, x - 1, y - 1) + 4)
+                .min(at(&d, x + 1, y - 1) + 4);
+            d[i] = d[i].min(m);
+        }
+    }
+    for y in (0..h as isize).rev() {
+        for x in (0..w as isize).rev() {
+            let i = y as usize * w + x as usize;
+            if d[i] == 0 {
+                continue;
+            }
+            let m = (at(&d, x + 1, y) + 3)
+                .min(at(&d, x, y + 1) + 3)
+                .min(at(&d, x + 1, y + 1) + 4)
+                .min(at(&d, x - 1, y + 1) + 4);
+            d[i] = d[i].min(m);
+        }
+    }
+    d
 }
 
 fn largest_component(grid: &[bool], w: usize, h: usize) -> Option<Vec<bool>> {

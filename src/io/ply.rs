@@ -192,33 +192,62 @@ fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std
             ));
         }
         let bytes = &bytes[..];
-        let f32_le = !be && xyz.iter().all(|f| matches!(f.ty, ScalarTypeCopy::F32));
-        if f32_le {
-            // The layout nearly every writer uses: skip the per-field dispatch.
-            let o = [xyz[0].offset, xyz[1].offset, xyz[2].offset];
-            let at = |v: &[u8], k: usize| f32::from_le_bytes([v[k], v[k + 1], v[k + 2], v[k + 3]]);
-            points.par_extend(
-                bytes.par_chunks_exact(stride).with_min_len(8192).map(|v| [at(v, o[0]), at(v, o[1]), at(v, o[2])]),
-            );
-        } else {
-            points.par_extend(
-                bytes.par_chunks_exact(stride).with_min_len(8192).map(|v| {
-                    [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
-                }),
-            );
-        }
-        if let (Some(c), Some(out)) = (color, colors.as_mut()) {
-            out.par_extend(bytes.par_chunks_exact(stride).with_min_len(8192).map(|v| {
-                [
-                    color_u8(decode(v, c[0], be), c[0].ty),
-                    color_u8(decode(v, c[1], be), c[1].ty),
-                    color_u8(decode(v, c[2], be), c[2].ty),
-                ]
-            }));
-        }
+        decode_chunk(bytes, stride, &xyz, color.as_ref(), be, &mut points, colors.as_mut());
         done += count;
     }
     Ok(PointCloud { frame: Frame::Camera, points, colors })
+}
+
+/// Points and colours decoded from one run of vertices.
+type DecodedRun = (Vec<[f32; 3]>, Vec<[u8; 3]>);
+
+/// Decodes whole vertices of `bytes` into `points` (and `colors`). Runs of
+/// 16k vertices go to rayon; each run is a plain loop, with the layout nearly
+/// every writer uses (little-endian float x y z, uchar colour) read without the
+/// per-field type dispatch.
+fn decode_chunk(
+    bytes: &[u8],
+    stride: usize,
+    xyz: &[Field; 3],
+    color: Option<&[Field; 3]>,
+    be: bool,
+    points: &mut Vec<[f32; 3]>,
+    colors: Option<&mut Vec<[u8; 3]>>,
+) {
+    let f32_le = !be && xyz.iter().all(|f| matches!(f.ty, ScalarTypeCopy::F32));
+    let u8_color = color.is_some_and(|c| c.iter().all(|f| matches!(f.ty, ScalarTypeCopy::U8)));
+    let run = 16384 * stride;
+    let parts: Vec<DecodedRun> = bytes
+        .par_chunks(run)
+        .map(|part| {
+            let n = part.len() / stride;
+            let mut p = Vec::with_capacity(n);
+            let mut c = Vec::with_capacity(if color.is_some() { n } else { 0 });
+            for v in part.chunks_exact(stride) {
+                if f32_le {
+                    let at = |k: usize| f32::from_le_bytes([v[k], v[k + 1], v[k + 2], v[k + 3]]);
+                    p.push([at(xyz[0].offset), at(xyz[1].offset), at(xyz[2].offset)]);
+                } else {
+                    p.push([decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]);
+                }
+                if let Some(f) = color {
+                    c.push(if u8_color {
+                        [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
+                    } else {
+                        std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
+                    });
+                }
+            }
+            (p, c)
+        })
+        .collect();
+    let mut colors = colors;
+    for (p, c) in parts {
+        points.extend_from_slice(&p);
+        if let Some(out) = colors.as_deref_mut() {
+            out.extend_from_slice(&c);
+        }
+    }
 }
 
 /// A vertex as ply-rs's general (ASCII, list-property) path fills it.
