@@ -4,7 +4,7 @@
 
 use crate::camera::{CameraModel, Distortion};
 use crate::error::{Error, Result};
-use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -252,11 +252,6 @@ pub fn camera_info_from_yaml(text: &str) -> std::result::Result<CameraModel, Str
         return Err(format!("CameraInfo intrinsics are not valid: {width}×{height}, fx {} fy {}", cam.fx, cam.fy));
     }
     Ok(cam)
-}
-
-/// The homogeneous matrix of a transform, for code that wants plain nalgebra.
-pub fn to_matrix(t: &Isometry3<f64>) -> Matrix4<f64> {
-    t.to_homogeneous()
 }
 
 #[cfg(test)]

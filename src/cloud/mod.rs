@@ -6,7 +6,7 @@ pub mod filter;
 pub mod neighbors;
 pub mod plane;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Point3;
 
 /// The frame a cloud's coordinates are given in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,22 +69,6 @@ impl PointCloud {
                 keep[i - 1]
             });
         }
-    }
-
-    /// The cloud mapped through `t` into frame `to`.
-    pub fn transformed(&self, t: &Isometry3<f64>, to: Frame) -> PointCloud {
-        use rayon::prelude::*;
-        let m = t.to_homogeneous().cast::<f32>();
-        let points = self
-            .points
-            .par_iter()
-            .with_min_len(4096)
-            .map(|p| {
-                let q = m.transform_point(&Point3::new(p[0], p[1], p[2]));
-                [q.x, q.y, q.z]
-            })
-            .collect();
-        PointCloud { frame: to, points, colors: self.colors.clone() }
     }
 }
 
