@@ -41,10 +41,7 @@ pub fn box_pose(
 ) -> Result<BoxPose> {
     let nonfinite_count = cloud.retain_finite();
     if cloud.is_empty() {
-        return Err(Error::not_found(
-            "empty_cloud",
-            format!("the cloud has no finite point ({nonfinite_count} NaN or infinite points dropped)"),
-        ));
+        return Err(empty(nonfinite_count));
     }
     let (source, t) = match camera_to_platform {
         Some(t) => (PlatformSource::Rig, *t),
@@ -57,9 +54,35 @@ pub fn box_pose(
         }
     };
     let above = transform_crop(&cloud.points, &t, &params.crop);
+    box_pose_above(above, cloud.len() + nonfinite_count, nonfinite_count, source, &t, params)
+}
+
+fn empty(nonfinite_count: usize) -> Error {
+    Error::not_found(
+        "empty_cloud",
+        format!("the cloud has no finite point ({nonfinite_count} NaN or infinite points dropped)"),
+    )
+}
+
+/// The boxes from the points already mapped through `camera_to_platform` and
+/// cropped to `params.crop` (by [`crate::cloud::filter::platform_crop`], say
+/// while reading), of a cloud of `input_count` points of which
+/// `nonfinite_count` were dropped as NaN or infinite.
+pub fn box_pose_above(
+    above: Vec<[f32; 3]>,
+    input_count: usize,
+    nonfinite_count: usize,
+    source: PlatformSource,
+    camera_to_platform: &Isometry3<f64>,
+    params: &BoxParams,
+) -> Result<BoxPose> {
+    if input_count == nonfinite_count {
+        return Err(empty(nonfinite_count));
+    }
+    let t = *camera_to_platform;
     let camera_origin = Point3::from(t.translation.vector);
     let lattice = t.rotation * Vector3::x();
     let params = BoxParams { lattice_angle_rad: lattice.y.atan2(lattice.x), ..params.clone() };
-    let result = fit_boxes_above(above, cloud.len(), &camera_origin, &params)?;
+    let result = fit_boxes_above(above, input_count - nonfinite_count, &camera_origin, &params)?;
     Ok(BoxPose { source, camera_to_platform: t, nonfinite_count, result })
 }

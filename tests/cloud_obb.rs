@@ -218,6 +218,34 @@ fn nan_points_are_dropped_and_counted() {
     );
 }
 
+/// With a rig that places the platform, the PLY is filtered while it is read;
+/// NaN points are still dropped and counted, and truncation still named.
+#[test]
+fn nan_and_truncation_on_the_streaming_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cloud = freightsense::io::ply::read_ply(&data("synth/boxes_0007.ply")).unwrap();
+    for k in (0..cloud.points.len()).step_by(50) {
+        cloud.points[k][1] = f32::NAN;
+    }
+    let bad = cloud.points.len().div_ceil(50);
+    let p = dir.path().join("nan.ply");
+    freightsense::io::ply::write_ply(&p, &cloud, "nan test").unwrap();
+    let rig = arg("synth/boxes_0007.rig.json");
+    let r = run(&["cloud-obb", "--ply", p.to_str().unwrap(), "--rig", &rig], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let j = r.json();
+    assert_eq!(j["filter"]["nonfinite_count"].as_u64().unwrap() as usize, bad);
+    assert_eq!(j["filter"]["input_count"].as_u64().unwrap() as usize, cloud.points.len() - bad);
+    let bytes = std::fs::read(&p).unwrap();
+    let cut = dir.path().join("cut.ply");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert_fails(
+        &run(&["cloud-obb", "--ply", cut.to_str().unwrap(), "--rig", &rig], None),
+        2,
+        &["cut.ply", "truncated"],
+    );
+}
+
 #[test]
 fn an_empty_cloud_and_a_cloud_without_a_box_exit_1_with_json() {
     let dir = tempfile::tempdir().unwrap();

@@ -3,9 +3,11 @@
 use super::{emit_or_fail, parse_pair};
 use freightsense::cloud::boxfit::{BoxFit, BoxParams};
 use freightsense::cloud::filter::Crop;
+use freightsense::cloud::filter::platform_crop;
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::io::json::schema;
-use freightsense::pose::{PlatformSource, box_pose};
+use freightsense::io::ply;
+use freightsense::pose::{PlatformSource, box_pose, box_pose_above};
 use freightsense::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
@@ -87,25 +89,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
         )));
     }
     let rig = a.rig.as_deref().map(Rig::load).transpose()?;
-    let (cloud, input) = match (&a.ply, &a.depth) {
-        (Some(ply), _) => {
-            let cloud = if ply.as_os_str() == "-" {
-                let mut stdin = std::io::stdin().lock();
-                freightsense::io::ply::parse_ply(&mut stdin)
-                    .map_err(|m| Error::format(std::path::Path::new("<stdin>"), m))?
-            } else {
-                freightsense::io::ply::read_ply(ply)?
-            };
-            (cloud, json!({"ply": ply, "rig": a.rig}))
-        }
-        (None, Some(depth_path)) => {
-            let rig = rig.as_ref().expect("clap requires --rig with --depth");
-            let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
-            rig.check_size(depth.width, depth.height, depth_path)?;
-            (depth.to_cloud_with(&rig.camera, a.stride), json!({"depth": depth_path, "rig": a.rig}))
-        }
-        (None, None) => unreachable!("clap requires --ply or --depth"),
-    };
     let params = BoxParams {
         crop: Crop { min_z_m: a.min_height_m, max_z_m: a.max_height_m, x_m: a.x_range_m, y_m: a.y_range_m },
         radius_m: a.radius_m,
@@ -116,7 +99,44 @@ pub fn run(a: Args) -> Result<ExitCode> {
         ..BoxParams::default()
     };
     let plane = PlaneParams { threshold_m: a.plane_threshold_m, ..PlaneParams::default() };
-    let pose = box_pose(cloud, rig.as_ref().and_then(|r| r.camera_to_platform.as_ref()), &params, &plane)?;
+    let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
+    let stdin_name = std::path::Path::new("<stdin>");
+    let (pose, input) = match (&a.ply, &a.depth) {
+        (Some(ply), _) => {
+            let input = json!({"ply": ply, "rig": a.rig});
+            let from_stdin = ply.as_os_str() == "-";
+            let pose = match platform {
+                // With the platform known, only the points above it are kept while reading.
+                Some(t) => {
+                    let keep = platform_crop(&t, params.crop);
+                    let f = if from_stdin {
+                        ply::parse_ply_filtered(&mut std::io::stdin().lock(), &keep)
+                            .map_err(|m| Error::format(stdin_name, m))?
+                    } else {
+                        ply::read_ply_filtered(ply, &keep)?
+                    };
+                    box_pose_above(f.points, f.input_count, f.nonfinite_count, PlatformSource::Rig, &t, &params)?
+                }
+                None => {
+                    let cloud = if from_stdin {
+                        ply::parse_ply(&mut std::io::stdin().lock()).map_err(|m| Error::format(stdin_name, m))?
+                    } else {
+                        ply::read_ply(ply)?
+                    };
+                    box_pose(cloud, None, &params, &plane)?
+                }
+            };
+            (pose, input)
+        }
+        (None, Some(depth_path)) => {
+            let rig = rig.as_ref().expect("clap requires --rig with --depth");
+            let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
+            rig.check_size(depth.width, depth.height, depth_path)?;
+            let cloud = depth.to_cloud_with(&rig.camera, a.stride);
+            (box_pose(cloud, platform.as_ref(), &params, &plane)?, json!({"depth": depth_path, "rig": a.rig}))
+        }
+        (None, None) => unreachable!("clap requires --ply or --depth"),
+    };
 
     let t = &pose.camera_to_platform;
     let optical = t.rotation * Vector3::z();

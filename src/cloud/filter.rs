@@ -31,25 +31,33 @@ pub fn crop(cloud: &PointCloud, crop: &Crop) -> PointCloud {
     out
 }
 
+/// The map of a camera-frame point into the platform frame through `t`,
+/// kept when inside `crop`: the pass-through filter as one function, for
+/// readers that filter while they decode.
+pub fn platform_crop(t: &nalgebra::Isometry3<f64>, crop: Crop) -> impl Fn(&[f32; 3]) -> Option<[f32; 3]> + Sync {
+    let m = t.rotation.to_rotation_matrix().into_inner().cast::<f32>();
+    let r: [[f32; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
+    let o: [f32; 3] = t.translation.vector.cast::<f32>().into();
+    // Height first: most points are the surface itself and fail on z alone.
+    move |p| {
+        let z = r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + o[2];
+        if z < crop.min_z_m || z > crop.max_z_m {
+            return None;
+        }
+        let x = r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + o[0];
+        let y = r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + o[1];
+        let q = [x, y, z];
+        crop.contains(&q).then_some(q)
+    }
+}
+
 /// The points of a cloud mapped through `t` and kept when inside `crop`, in
 /// one pass (a depth frame has ten times more points than lie above the
 /// surface, so no transformed copy of the whole cloud is made).
 pub fn transform_crop(points: &[[f32; 3]], t: &nalgebra::Isometry3<f64>, crop: &Crop) -> Vec<[f32; 3]> {
     use rayon::prelude::*;
-    let m = t.to_homogeneous().cast::<f32>();
-    points
-        .par_chunks(16384)
-        .flat_map_iter(|chunk| {
-            chunk
-                .iter()
-                .map(|p| {
-                    let q = m.transform_point(&nalgebra::Point3::new(p[0], p[1], p[2]));
-                    [q.x, q.y, q.z]
-                })
-                .filter(|q| crop.contains(q))
-                .collect::<Vec<_>>()
-        })
-        .collect()
+    let keep = platform_crop(t, *crop);
+    points.par_chunks(16384).flat_map_iter(|chunk| chunk.iter().filter_map(&keep).collect::<Vec<_>>()).collect()
 }
 
 #[cfg(test)]

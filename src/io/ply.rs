@@ -1,10 +1,13 @@
 //! PLY point clouds through ply-rs: ASCII and binary (both endians), float or
 //! double coordinates, extra vertex properties, other elements skipped.
 //!
-//! ply-rs parses the header and every general case. For the common layout —
-//! a binary `vertex` element of fixed-size scalars — its per-property `String`
-//! keys cost more than the decoding itself, so that layout is decoded here
-//! from the byte stride ply-rs's header gives (see docs/BENCHMARKS.md).
+//! ply-rs parses the header, the elements before the vertices and vertices
+//! with list properties. Vertices of plain scalars, the layout every point
+//! cloud writer uses, are decoded here: in binary from the byte layout the
+//! header gives, since ply-rs's per-property `String` keys cost more than the
+//! decoding itself; in ASCII because ply-rs's grammar refuses the `nan` PCL
+//! writes for invalid points. `read_ply_filtered` keeps only what a map keeps
+//! while decoding (see docs/BENCHMARKS.md).
 
 use crate::cloud::{Frame, PointCloud};
 use crate::error::{Error, Result};
@@ -12,7 +15,6 @@ use ply_rs::parser::Parser;
 use ply_rs::ply::{
     Addable, ElementDef, Encoding, Header, Property, PropertyAccess, PropertyDef, PropertyType, ScalarType,
 };
-use rayon::prelude::*;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
 
@@ -23,17 +25,59 @@ pub fn read_ply(path: &Path) -> Result<PointCloud> {
     parse_ply(&mut reader).map_err(|m| Error::format(path, m))
 }
 
+/// Maps a finite vertex to the point to keep, or drops it.
+pub type PointMap<'a> = &'a (dyn Fn(&[f32; 3]) -> Option<[f32; 3]> + Sync);
+
+/// The points of a PLY that `map` keeps, read without holding the whole
+/// cloud: a 1280×720 frame has ten times more points than lie above the
+/// platform, and only those are wanted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FilteredPoints {
+    /// The kept points, as `map` returned them.
+    pub points: Vec<[f32; 3]>,
+    /// Vertices in the file.
+    pub input_count: usize,
+    /// Vertices with a NaN or infinite coordinate (dropped before `map`).
+    pub nonfinite_count: usize,
+}
+
+/// Reads a PLY file keeping what `map` keeps (colours are not read).
+pub fn read_ply_filtered(path: &Path, map: PointMap) -> Result<FilteredPoints> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = BufReader::with_capacity(1 << 20, file);
+    parse_ply_filtered(&mut reader, map).map_err(|m| Error::format(path, m))
+}
+
+/// [`read_ply_filtered`] from any buffered reader.
+pub fn parse_ply_filtered<R: BufRead>(reader: &mut R, map: PointMap) -> std::result::Result<FilteredPoints, String> {
+    let header = read_header(reader)?;
+    let def = seek_vertices(reader, &header)?;
+    let out = read_vertices(reader, &def, &header, Some(map))?;
+    Ok(FilteredPoints { points: out.points, input_count: def.count, nonfinite_count: out.nonfinite })
+}
+
 /// Reads a PLY from any buffered reader; errors are plain messages.
 pub fn parse_ply<R: BufRead>(reader: &mut R) -> std::result::Result<PointCloud, String> {
-    let header = Parser::<GeneralVertex>::new()
+    let header = read_header(reader)?;
+    let def = seek_vertices(reader, &header)?;
+    let out = read_vertices(reader, &def, &header, None)?;
+    Ok(PointCloud { frame: Frame::Camera, points: out.points, colors: out.colors })
+}
+
+fn read_header<R: BufRead>(reader: &mut R) -> std::result::Result<Header, String> {
+    Parser::<GeneralVertex>::new()
         .read_header(reader)
-        .map_err(|e| format!("not a valid PLY header: {}", first_line(&e.to_string())))?;
+        .map_err(|e| format!("not a valid PLY header: {}", first_line(&e.to_string())))
+}
+
+/// Consumes the elements before `vertex` and returns its definition.
+fn seek_vertices<R: BufRead>(reader: &mut R, header: &Header) -> std::result::Result<ElementDef, String> {
     for (name, def) in &header.elements {
         if name == "vertex" {
-            return read_vertices(reader, def, &header);
+            return Ok(def.clone());
         }
         // Elements before the vertices must be consumed to reach them.
-        Parser::<Skip>::new().read_payload_for_element(reader, def, &header).map_err(|e| {
+        Parser::<Skip>::new().read_payload_for_element(reader, def, header).map_err(|e| {
             format!("element `{name}` before the vertices is unreadable: {}", first_line(&e.to_string()))
         })?;
     }
@@ -56,11 +100,19 @@ fn scalar_size(t: &ScalarType) -> usize {
 const COLOR_NAMES: [[&str; 3]; 3] =
     [["red", "r", "diffuse_red"], ["green", "g", "diffuse_green"], ["blue", "b", "diffuse_blue"]];
 
+/// What the vertex readers return.
+struct Vertices {
+    points: Vec<[f32; 3]>,
+    colors: Option<Vec<[u8; 3]>>,
+    nonfinite: usize,
+}
+
 fn read_vertices<R: BufRead>(
     reader: &mut R,
     def: &ElementDef,
     header: &Header,
-) -> std::result::Result<PointCloud, String> {
+    map: Option<PointMap>,
+) -> std::result::Result<Vertices, String> {
     for axis in ["x", "y", "z"] {
         match def.properties.get(axis) {
             None => return Err(format!("vertex element has no `{axis}` property (needs x y z)")),
@@ -77,9 +129,89 @@ fn read_vertices<R: BufRead>(
         Encoding::BinaryLittleEndian => Some(false),
     };
     match big_endian {
-        Some(be) if all_scalar => read_fixed_binary(reader, def, be),
-        _ => read_general(reader, def, header),
+        Some(be) if all_scalar => read_fixed_binary(reader, def, be, map),
+        None if all_scalar => {
+            let cloud = read_ascii_scalars(reader, def)?;
+            Ok(apply_map(cloud, map))
+        }
+        _ => {
+            let cloud = read_general(reader, def, header)?;
+            Ok(match map {
+                None => Vertices { points: cloud.points, colors: cloud.colors, nonfinite: 0 },
+                Some(map) => {
+                    let finite: Vec<&[f32; 3]> =
+                        cloud.points.iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
+                    Vertices {
+                        nonfinite: cloud.points.len() - finite.len(),
+                        points: finite.into_iter().filter_map(map).collect(),
+                        colors: None,
+                    }
+                }
+            })
+        }
     }
+}
+
+/// A fully read cloud as [`Vertices`], through `map` when there is one.
+fn apply_map(cloud: PointCloud, map: Option<PointMap>) -> Vertices {
+    match map {
+        None => Vertices { points: cloud.points, colors: cloud.colors, nonfinite: 0 },
+        Some(map) => {
+            let finite: Vec<&[f32; 3]> = cloud.points.iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
+            Vertices {
+                nonfinite: cloud.points.len() - finite.len(),
+                points: finite.into_iter().filter_map(map).collect(),
+                colors: None,
+            }
+        }
+    }
+}
+
+/// ASCII vertices of scalar properties, one line each. ply-rs's grammar
+/// refuses `nan` and `inf`, which PCL writes for invalid points, so these
+/// lines are split and parsed here (Rust's float parser takes both).
+fn read_ascii_scalars<R: BufRead>(reader: &mut R, def: &ElementDef) -> std::result::Result<PointCloud, String> {
+    let names: Vec<&str> = def.properties.iter().map(|(n, _)| n.as_str()).collect();
+    let col = |n: &str| names.iter().position(|x| *x == n);
+    let xyz = [col("x"), col("y"), col("z")].map(|c| c.expect("checked by the caller"));
+    let rgb: Option<[usize; 3]> = (|| {
+        let mut c = [0; 3];
+        for (slot, alts) in c.iter_mut().zip(COLOR_NAMES) {
+            *slot = alts.iter().find_map(|n| col(n))?;
+        }
+        Some(c)
+    })();
+    let color_is_float: Vec<bool> = def
+        .properties
+        .iter()
+        .map(|(_, p)| matches!(p.data_type, PropertyType::Scalar(ScalarType::Float | ScalarType::Double)))
+        .collect();
+    let mut points = Vec::with_capacity(def.count);
+    let mut colors = rgb.map(|_| Vec::with_capacity(def.count));
+    let mut line = String::new();
+    let mut values: Vec<f64> = Vec::with_capacity(names.len());
+    for k in 0..def.count {
+        line.clear();
+        let got = reader.read_line(&mut line).map_err(|e| format!("cannot read vertex data: {e}"))?;
+        if got == 0 {
+            return Err(format!("truncated: the header declares {} vertices but the data ends after {k}", def.count));
+        }
+        values.clear();
+        for tok in line.split_ascii_whitespace().take(names.len()) {
+            values.push(tok.parse().map_err(|_| format!("vertex {k}: `{tok}` is not a number"))?);
+        }
+        if values.len() < names.len() {
+            return Err(format!("vertex {k} has {} values, the header declares {}", values.len(), names.len()));
+        }
+        points.push(xyz.map(|c| values[c] as f32));
+        if let (Some(c), Some(out)) = (rgb, colors.as_mut()) {
+            out.push(c.map(|i| {
+                let ty = if color_is_float[i] { ScalarTypeCopy::F64 } else { ScalarTypeCopy::U8 };
+                color_u8(values[i], ty)
+            }));
+        }
+    }
+    Ok(PointCloud { frame: Frame::Camera, points, colors })
 }
 
 #[derive(Clone, Copy)]
@@ -145,7 +277,12 @@ fn color_u8(value: f64, ty: ScalarTypeCopy) -> u8 {
     }
 }
 
-fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std::result::Result<PointCloud, String> {
+fn read_fixed_binary<R: Read>(
+    reader: &mut R,
+    def: &ElementDef,
+    be: bool,
+    map: Option<PointMap>,
+) -> std::result::Result<Vertices, String> {
     let mut offset = 0;
     let mut fields = std::collections::HashMap::new();
     for (name, p) in &def.properties {
@@ -157,6 +294,7 @@ fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std
     let stride = offset;
     let xyz = [fields["x"], fields["y"], fields["z"]];
     let color: Option<[Field; 3]> = (|| {
+        map.is_none().then_some(())?;
         let mut c = [xyz[0]; 3];
         for (slot, names) in c.iter_mut().zip(COLOR_NAMES) {
             *slot = *names.iter().find_map(|n| fields.get(n))?;
@@ -165,8 +303,9 @@ fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std
     })();
     let n = def.count;
     let want = n.checked_mul(stride).ok_or("vertex count overflows")?;
-    let mut points: Vec<[f32; 3]> = Vec::with_capacity(n);
+    let mut points: Vec<[f32; 3]> = Vec::with_capacity(if map.is_some() { n / 8 } else { n });
     let mut colors: Option<Vec<[u8; 3]>> = color.map(|_| Vec::with_capacity(n));
+    let mut nonfinite = 0;
     // Decoded a chunk at a time, so the raw bytes never sit in memory whole.
     let chunk_vertices = (1 << 20) / stride.max(1) + 1;
     let mut buf = vec![0u8; chunk_vertices * stride];
@@ -192,62 +331,89 @@ fn read_fixed_binary<R: Read>(reader: &mut R, def: &ElementDef, be: bool) -> std
             ));
         }
         let bytes = &bytes[..];
-        decode_chunk(bytes, stride, &xyz, color.as_ref(), be, &mut points, colors.as_mut());
+        nonfinite += decode_chunk(bytes, stride, &xyz, color.as_ref(), be, map, &mut points, colors.as_mut());
         done += count;
     }
-    Ok(PointCloud { frame: Frame::Camera, points, colors })
+    Ok(Vertices { points, colors, nonfinite })
 }
 
-/// Points and colours decoded from one run of vertices.
-type DecodedRun = (Vec<[f32; 3]>, Vec<[u8; 3]>);
+/// Points, colours and the non-finite count decoded from one run of vertices.
+type DecodedRun = (Vec<[f32; 3]>, Vec<[u8; 3]>, usize);
 
-/// Decodes whole vertices of `bytes` into `points` (and `colors`). Runs of
-/// 16k vertices go to rayon; each run is a plain loop, with the layout nearly
-/// every writer uses (little-endian float x y z, uchar colour) read without the
-/// per-field type dispatch.
+/// Decodes whole vertices of `bytes` into `points` (and `colors`), with the
+/// layout nearly every writer uses (little-endian float x y z, uchar colour)
+/// read without the per-field type dispatch. Sequential on purpose: decoding
+/// runs at memory speed, and handing 1 MB chunks to rayon cost more than it
+/// saved (measured: 7.8 ms sequential against 12 ms for a 902k-vertex file). With a `map`, non-finite vertices are counted and
+/// dropped and the rest go through it; returns the non-finite count.
+#[allow(clippy::too_many_arguments)]
 fn decode_chunk(
     bytes: &[u8],
     stride: usize,
     xyz: &[Field; 3],
     color: Option<&[Field; 3]>,
     be: bool,
+    map: Option<PointMap>,
     points: &mut Vec<[f32; 3]>,
     colors: Option<&mut Vec<[u8; 3]>>,
-) {
+) -> usize {
     let f32_le = !be && xyz.iter().all(|f| matches!(f.ty, ScalarTypeCopy::F32));
     let u8_color = color.is_some_and(|c| c.iter().all(|f| matches!(f.ty, ScalarTypeCopy::U8)));
     let run = 16384 * stride;
     let parts: Vec<DecodedRun> = bytes
-        .par_chunks(run)
+        .chunks(run)
         .map(|part| {
             let n = part.len() / stride;
-            let mut p = Vec::with_capacity(n);
+            let mut p = Vec::with_capacity(if map.is_some() { n / 8 } else { n });
             let mut c = Vec::with_capacity(if color.is_some() { n } else { 0 });
-            for v in part.chunks_exact(stride) {
+            let mut nonfinite = 0;
+            let [ox, oy, oz] = [xyz[0].offset, xyz[1].offset, xyz[2].offset];
+            // One 4-byte load per coordinate (a slice `try_into`), not four byte loads.
+            let at = |v: &[u8], k: usize| f32::from_le_bytes(v[k..k + 4].try_into().expect("4 bytes"));
+            let xyz_of = |v: &[u8]| {
                 if f32_le {
-                    let at = |k: usize| f32::from_le_bytes([v[k], v[k + 1], v[k + 2], v[k + 3]]);
-                    p.push([at(xyz[0].offset), at(xyz[1].offset), at(xyz[2].offset)]);
+                    [at(v, ox), at(v, oy), at(v, oz)]
                 } else {
-                    p.push([decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]);
+                    [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
                 }
-                if let Some(f) = color {
-                    c.push(if u8_color {
-                        [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
-                    } else {
-                        std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
-                    });
+            };
+            match map {
+                Some(map) => {
+                    for v in part.chunks_exact(stride) {
+                        let q = xyz_of(v);
+                        if q.iter().all(|x| x.is_finite()) {
+                            p.extend(map(&q));
+                        } else {
+                            nonfinite += 1;
+                        }
+                    }
+                }
+                None => {
+                    for v in part.chunks_exact(stride) {
+                        p.push(xyz_of(v));
+                        if let Some(f) = color {
+                            c.push(if u8_color {
+                                [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
+                            } else {
+                                std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
+                            });
+                        }
+                    }
                 }
             }
-            (p, c)
+            (p, c, nonfinite)
         })
         .collect();
     let mut colors = colors;
-    for (p, c) in parts {
+    let mut nonfinite = 0;
+    for (p, c, bad) in parts {
         points.extend_from_slice(&p);
+        nonfinite += bad;
         if let Some(out) = colors.as_deref_mut() {
             out.extend_from_slice(&c);
         }
     }
+    nonfinite
 }
 
 /// A vertex as ply-rs's general (ASCII, list-property) path fills it.
@@ -393,6 +559,27 @@ mod tests {
         let ascii = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n";
         assert!(parse(ascii.as_bytes()).unwrap_err().contains("truncated"));
         assert!(parse(b"PNG\x89 not a ply").unwrap_err().contains("not a valid PLY header"));
+    }
+
+    #[test]
+    fn filtered_reading_keeps_what_the_map_keeps_and_counts_nan() {
+        let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nend_header\n".to_vec();
+        for (p, r) in
+            [([0.0f32, 0.0, 1.0], 1u8), ([f32::NAN, 0.0, 2.0], 2), ([0.5, 0.5, 3.0], 3), ([1.0, 1.0, f32::INFINITY], 4)]
+        {
+            for c in p {
+                b.extend_from_slice(&c.to_le_bytes());
+            }
+            b.push(r);
+        }
+        let keep = |p: &[f32; 3]| (p[2] > 1.5).then_some([p[0], p[1], -p[2]]);
+        let f = parse_ply_filtered(&mut std::io::Cursor::new(&b), &keep).unwrap();
+        assert_eq!(f, FilteredPoints { points: vec![[0.5, 0.5, -3.0]], input_count: 4, nonfinite_count: 2 });
+        let ascii = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 2\nnan 0 2\n";
+        let f = parse_ply_filtered(&mut std::io::Cursor::new(ascii.as_bytes()), &keep).unwrap();
+        assert_eq!((f.points.len(), f.nonfinite_count), (1, 1));
+        b.truncate(b.len() - 20);
+        assert!(parse_ply_filtered(&mut std::io::Cursor::new(&b), &keep).unwrap_err().contains("truncated"));
     }
 
     #[test]
