@@ -18,6 +18,7 @@ use crate::geometry::plane::mean_and_covariance;
 use crate::geometry::rect::{P2, Rect2, fit_shared_orientation, min_area_rect, ransac_line, rect_from_offsets};
 use crate::geometry::{Plane, wrap_square_yaw_deg, wrap_yaw_deg};
 use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Tuning of [`fit_boxes`]; `Default` is what the CLI uses.
@@ -203,18 +204,26 @@ pub fn fit_boxes_above(
     let clusters = grid.clusters(&keep, params.min_cluster_points);
     stats.cluster_count = clusters.len();
 
-    let mut boxes = Vec::new();
-    let mut rejected = Vec::new();
-    for (k, members) in clusters.iter().enumerate() {
-        let cluster: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
-        match fit_one(&cluster, camera_origin, params, params.seed.wrapping_add(k as u64)) {
-            Ok(b) => boxes.push(b),
-            Err(reason) => {
+    // Clusters are independent: one per worker.
+    let fits: Vec<std::result::Result<BoxFit, Rejected>> = clusters
+        .par_iter()
+        .enumerate()
+        .map(|(k, members)| {
+            let cluster: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
+            fit_one(&cluster, camera_origin, params, params.seed.wrapping_add(k as u64)).map_err(|reason| {
                 let pts: Vec<Point3<f64>> = cluster.iter().map(p64).collect();
                 let c = mean_and_covariance(pts.iter()).0;
                 let axis_deg = footprint_axis_deg(&pts);
-                rejected.push(Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], axis_deg, reason })
-            }
+                Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], axis_deg, reason }
+            })
+        })
+        .collect();
+    let mut boxes = Vec::new();
+    let mut rejected = Vec::new();
+    for f in fits {
+        match f {
+            Ok(b) => boxes.push(b),
+            Err(r) => rejected.push(r),
         }
     }
     if boxes.is_empty() {
