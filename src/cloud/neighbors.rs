@@ -189,36 +189,15 @@ impl CellGrid {
     /// point indices, largest first; those under `min_points` are dropped.
     pub fn clusters(&self, keep: &[bool], min_points: usize) -> Vec<Vec<u32>> {
         let r2 = self.radius * self.radius;
-        let kept: Vec<Vec<[f32; 3]>> = self
-            .cells
-            .iter()
-            .map(|&(_, s, e)| {
-                (s..e).filter(|&k| keep[self.order[k as usize] as usize]).map(|k| self.sorted[k as usize]).collect()
-            })
-            .collect();
-        let links: Vec<(u32, u32)> = (0..self.cells.len())
-            .into_par_iter()
-            .with_min_len(64)
-            .flat_map_iter(|n| {
-                let mut out = Vec::new();
-                if kept[n].is_empty() {
-                    return out;
-                }
-                // Each pair of cells is tested once, from its lower index.
-                for &m in self.neighbor_cells(n).iter().skip(1).filter(|&&m| m as usize > n) {
-                    let m = m as usize;
-                    let touch = kept[n].iter().any(|p| {
-                        kept[m]
-                            .iter()
-                            .any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= r2)
-                    });
-                    if touch {
-                        out.push((n as u32, m as u32));
-                    }
-                }
-                out
-            })
-            .collect();
+        // Kept points stay in cell order, so each cell's are one slice.
+        let mut kept_pts: Vec<[f32; 3]> = Vec::with_capacity(self.sorted.len());
+        let mut kept_run: Vec<(u32, u32)> = Vec::with_capacity(self.cells.len());
+        for &(_, s, e) in &self.cells {
+            let start = kept_pts.len() as u32;
+            kept_pts.extend((s..e).filter(|&k| keep[self.order[k as usize] as usize]).map(|k| self.sorted[k as usize]));
+            kept_run.push((start, kept_pts.len() as u32));
+        }
+        let cell_pts = |n: usize| &kept_pts[kept_run[n].0 as usize..kept_run[n].1 as usize];
         let mut parent: Vec<u32> = (0..self.cells.len() as u32).collect();
         fn find(parent: &mut [u32], mut x: u32) -> u32 {
             while parent[x as usize] != x {
@@ -227,15 +206,30 @@ impl CellGrid {
             }
             x
         }
-        for (a, b) in links {
-            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-            if ra != rb {
-                parent[ra.max(rb) as usize] = ra.min(rb);
+        // Union-find over cells; a pair already joined through others needs
+        // no point test, which skips most pairs inside an object.
+        for n in 0..self.cells.len() {
+            let a = cell_pts(n);
+            if a.is_empty() {
+                continue;
+            }
+            for &m in self.neighbor_cells(n).iter().skip(1).filter(|&&m| m as usize > n) {
+                let (ra, rb) = (find(&mut parent, n as u32), find(&mut parent, m));
+                if ra == rb {
+                    continue;
+                }
+                let b = cell_pts(m as usize);
+                let touch = a.iter().any(|p| {
+                    b.iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= r2)
+                });
+                if touch {
+                    parent[ra.max(rb) as usize] = ra.min(rb);
+                }
             }
         }
         let mut groups: rustc_hash::FxHashMap<u32, Vec<u32>> = rustc_hash::FxHashMap::default();
-        for (n, (cell_kept, &(_, s, e))) in kept.iter().zip(&self.cells).enumerate() {
-            if cell_kept.is_empty() {
+        for (n, &(_, s, e)) in self.cells.iter().enumerate() {
+            if kept_run[n].0 == kept_run[n].1 {
                 continue;
             }
             let root = find(&mut parent, n as u32);
