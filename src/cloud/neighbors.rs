@@ -86,6 +86,47 @@ fn offsets() -> Vec<Cell> {
     v
 }
 
+/// Cell coordinates → position in the cell list: a dense table over the
+/// occupied bounding box when it is small (the usual case above a platform),
+/// a hash map otherwise.
+enum CellIndex {
+    Dense { lo: Cell, dims: (i64, i64, i64), table: Vec<u32> },
+    Sparse(rustc_hash::FxHashMap<u64, u32>),
+}
+
+impl CellIndex {
+    fn new(coords: &[Cell]) -> CellIndex {
+        let lo = coords.iter().fold((i32::MAX, i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1), a.2.min(c.2)));
+        let hi = coords.iter().fold((i32::MIN, i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1), a.2.max(c.2)));
+        let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1, hi.2 as i64 - lo.2 as i64 + 1);
+        let volume = dims.0.saturating_mul(dims.1).saturating_mul(dims.2);
+        if !coords.is_empty() && volume <= 2_000_000 {
+            let mut table = vec![u32::MAX; volume as usize];
+            for (n, c) in coords.iter().enumerate() {
+                let i = (c.0 - lo.0) as i64 + dims.0 * ((c.1 - lo.1) as i64 + dims.1 * (c.2 - lo.2) as i64);
+                table[i as usize] = n as u32;
+            }
+            CellIndex::Dense { lo, dims, table }
+        } else {
+            CellIndex::Sparse(coords.iter().enumerate().map(|(n, c)| (cell_key(*c), n as u32)).collect())
+        }
+    }
+
+    fn get(&self, c: Cell) -> Option<u32> {
+        match self {
+            CellIndex::Dense { lo, dims, table } => {
+                let (x, y, z) = (c.0 as i64 - lo.0 as i64, c.1 as i64 - lo.1 as i64, c.2 as i64 - lo.2 as i64);
+                if x < 0 || y < 0 || z < 0 || x >= dims.0 || y >= dims.1 || z >= dims.2 {
+                    return None;
+                }
+                let n = table[(x + dims.0 * (y + dims.1 * z)) as usize];
+                (n != u32::MAX).then_some(n)
+            }
+            CellIndex::Sparse(map) => map.get(&cell_key(c)).copied(),
+        }
+    }
+}
+
 impl CellGrid {
     /// Sorts `points` into cells of side `radius_m`.
     pub fn new(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
@@ -105,29 +146,16 @@ impl CellGrid {
             cells.push((k, start as u32, end as u32));
             start = end;
         }
-        let mut lookup = rustc_hash::FxHashMap::default();
-        lookup.reserve(cells.len());
-        for (n, c) in cells.iter().enumerate() {
-            lookup.insert(c.0, n as u32);
-        }
+        let coords: Vec<Cell> = cells.iter().map(|&(_, s, _)| cell_of(&sorted[s as usize])).collect();
+        let index = CellIndex::new(&coords);
         let offs = offsets();
-        let lists: Vec<Vec<u32>> = cells
-            .par_iter()
-            .enumerate()
-            .with_min_len(256)
-            .map(|(n, &(_, s, _))| {
-                let c = cell_of(&sorted[s as usize]);
-                let mut out = vec![n as u32];
-                out.extend(
-                    offs.iter().filter_map(|o| lookup.get(&cell_key((c.0 + o.0, c.1 + o.1, c.2 + o.2))).copied()),
-                );
-                out
-            })
-            .collect();
         let mut around_start = Vec::with_capacity(cells.len() + 1);
+        let mut around = Vec::with_capacity(cells.len() * 10);
         around_start.push(0);
-        for l in &lists {
-            around_start.push(around_start.last().copied().unwrap_or(0) + l.len() as u32);
+        for (n, c) in coords.iter().enumerate() {
+            around.push(n as u32);
+            around.extend(offs.iter().filter_map(|o| index.get((c.0 + o.0, c.1 + o.1, c.2 + o.2))));
+            around_start.push(around.len() as u32);
         }
         CellGrid {
             radius: radius_m,
@@ -135,7 +163,7 @@ impl CellGrid {
             sorted,
             cells,
             around_start,
-            around: lists.concat(),
+            around,
         }
     }
 
