@@ -97,6 +97,11 @@ fn scalar_size(t: &ScalarType) -> usize {
     }
 }
 
+/// Most vertices reserved up front: a header may declare more than the file
+/// holds (a truncated or hostile file), and that must end in an error, not an
+/// allocation failure.
+const MAX_RESERVE: usize = 1 << 24;
+
 const COLOR_NAMES: [[&str; 3]; 3] =
     [["red", "r", "diffuse_red"], ["green", "g", "diffuse_green"], ["blue", "b", "diffuse_blue"]];
 
@@ -186,8 +191,9 @@ fn read_ascii_scalars<R: BufRead>(reader: &mut R, def: &ElementDef) -> std::resu
         .iter()
         .map(|(_, p)| matches!(p.data_type, PropertyType::Scalar(ScalarType::Float | ScalarType::Double)))
         .collect();
-    let mut points = Vec::with_capacity(def.count);
-    let mut colors = rgb.map(|_| Vec::with_capacity(def.count));
+    let reserve = def.count.min(MAX_RESERVE);
+    let mut points = Vec::with_capacity(reserve);
+    let mut colors = rgb.map(|_| Vec::with_capacity(reserve));
     let mut line = String::new();
     let mut values: Vec<f64> = Vec::with_capacity(names.len());
     for k in 0..def.count {
@@ -303,8 +309,9 @@ fn read_fixed_binary<R: Read>(
     })();
     let n = def.count;
     let want = n.checked_mul(stride).ok_or("vertex count overflows")?;
-    let mut points: Vec<[f32; 3]> = Vec::with_capacity(if map.is_some() { n / 8 } else { n });
-    let mut colors: Option<Vec<[u8; 3]>> = color.map(|_| Vec::with_capacity(n));
+    let reserve = n.min(MAX_RESERVE);
+    let mut points: Vec<[f32; 3]> = Vec::with_capacity(if map.is_some() { reserve / 8 } else { reserve });
+    let mut colors: Option<Vec<[u8; 3]>> = color.map(|_| Vec::with_capacity(reserve));
     let mut nonfinite = 0;
     // Decoded a chunk at a time, so the raw bytes never sit in memory whole.
     let chunk_vertices = (1 << 20) / stride.max(1) + 1;
@@ -580,6 +587,15 @@ mod tests {
         assert_eq!((f.points.len(), f.nonfinite_count), (1, 1));
         b.truncate(b.len() - 20);
         assert!(parse_ply_filtered(&mut std::io::Cursor::new(&b), &keep).unwrap_err().contains("truncated"));
+    }
+
+    #[test]
+    fn a_header_declaring_billions_of_vertices_is_a_clean_error() {
+        let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+        b.extend_from_slice(&[0u8; 24]);
+        assert!(parse(&b).unwrap_err().contains("truncated"));
+        let a = "ply\nformat ascii 1.0\nelement vertex 4000000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n";
+        assert!(parse(a.as_bytes()).unwrap_err().contains("truncated"));
     }
 
     #[test]
