@@ -59,12 +59,14 @@ pub struct CellGrid {
     order: Vec<u32>,
     /// Coordinates in cell order.
     sorted: Vec<[f32; 3]>,
-    /// Each occupied cell: its key and its run in `sorted`.
-    cells: Vec<(u64, u32, u32)>,
+    /// Each occupied cell's run in `sorted`.
+    cells: Vec<(u32, u32)>,
     /// For each cell, its occupied neighbour cells (itself first, then the
     /// face neighbours), as runs in `around`.
     around_start: Vec<u32>,
     around: Vec<u32>,
+    /// Whether the dense column table served the neighbour lookups.
+    dense: bool,
 }
 
 type Cell = (i32, i32, i32);
@@ -86,68 +88,99 @@ fn offsets() -> Vec<Cell> {
     v
 }
 
-/// Cell coordinates → position in the cell list: a dense table over the
-/// occupied bounding box when it is small (the usual case above a platform),
-/// a hash map otherwise.
+/// Cell coordinates → position in the cell list: through a dense table of
+/// (x, y) columns when the occupied footprint is small (the usual case above
+/// a platform: a column holds a few cells, stacked in z), a hash map otherwise.
 enum CellIndex {
-    Dense { lo: Cell, dims: (i64, i64, i64), table: Vec<u32> },
+    Columns { lo: (i32, i32), dims: (i64, i64), first: Vec<u32>, coords: Vec<Cell> },
     Sparse(rustc_hash::FxHashMap<u64, u32>),
 }
 
 impl CellIndex {
-    fn new(coords: &[Cell]) -> CellIndex {
-        let lo = coords.iter().fold((i32::MAX, i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1), a.2.min(c.2)));
-        let hi = coords.iter().fold((i32::MIN, i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1), a.2.max(c.2)));
-        let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1, hi.2 as i64 - lo.2 as i64 + 1);
-        let volume = dims.0.saturating_mul(dims.1).saturating_mul(dims.2);
-        if !coords.is_empty() && volume <= 2_000_000 {
-            let mut table = vec![u32::MAX; volume as usize];
-            for (n, c) in coords.iter().enumerate() {
-                let i = (c.0 - lo.0) as i64 + dims.0 * ((c.1 - lo.1) as i64 + dims.1 * (c.2 - lo.2) as i64);
-                table[i as usize] = n as u32;
-            }
-            CellIndex::Dense { lo, dims, table }
-        } else {
-            CellIndex::Sparse(coords.iter().enumerate().map(|(n, c)| (cell_key(*c), n as u32)).collect())
-        }
-    }
-
     fn get(&self, c: Cell) -> Option<u32> {
         match self {
-            CellIndex::Dense { lo, dims, table } => {
-                let (x, y, z) = (c.0 as i64 - lo.0 as i64, c.1 as i64 - lo.1 as i64, c.2 as i64 - lo.2 as i64);
-                if x < 0 || y < 0 || z < 0 || x >= dims.0 || y >= dims.1 || z >= dims.2 {
+            CellIndex::Columns { lo, dims, first, coords } => {
+                let (x, y) = (c.0 as i64 - lo.0 as i64, c.1 as i64 - lo.1 as i64);
+                if x < 0 || y < 0 || x >= dims.0 || y >= dims.1 {
                     return None;
                 }
-                let n = table[(x + dims.0 * (y + dims.1 * z)) as usize];
-                (n != u32::MAX).then_some(n)
+                let col = (x + dims.0 * y) as usize;
+                (first[col]..first[col + 1]).find(|&n| coords[n as usize].2 == c.2)
             }
             CellIndex::Sparse(map) => map.get(&cell_key(c)).copied(),
         }
     }
 }
 
+/// Columns of a footprint up to this many cells get the dense table (16 MB).
+const MAX_COLUMNS: i64 = 4_000_000;
+
 impl CellGrid {
     /// Sorts `points` into cells of side `radius_m`.
     pub fn new(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
         let inv = 1.0 / radius_m;
-        let cell_of = |p: &[f32; 3]| -> Cell {
-            ((p[0] * inv).floor() as i32, (p[1] * inv).floor() as i32, (p[2] * inv).floor() as i32)
+        let cell: Vec<Cell> = points
+            .iter()
+            .map(|p| ((p[0] * inv).floor() as i32, (p[1] * inv).floor() as i32, (p[2] * inv).floor() as i32))
+            .collect();
+        let lo = cell.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
+        let hi = cell.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
+        let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1);
+        let (order, dense) = if !cell.is_empty() && dims.0.saturating_mul(dims.1) <= MAX_COLUMNS {
+            // A counting sort by column, then by z inside each (short) column.
+            let columns = (dims.0 * dims.1) as usize;
+            let col = |c: &Cell| ((c.0 - lo.0) as i64 + dims.0 * (c.1 - lo.1) as i64) as usize;
+            let mut start = vec![0u32; columns + 1];
+            for c in &cell {
+                start[col(c) + 1] += 1;
+            }
+            for i in 0..columns {
+                start[i + 1] += start[i];
+            }
+            let mut fill = start.clone();
+            let mut order = vec![0u32; points.len()];
+            for (i, c) in cell.iter().enumerate() {
+                let k = col(c);
+                order[fill[k] as usize] = i as u32;
+                fill[k] += 1;
+            }
+            for k in 0..columns {
+                let run = &mut order[start[k] as usize..start[k + 1] as usize];
+                if run.len() > 1 {
+                    run.sort_unstable_by_key(|&i| cell[i as usize].2);
+                }
+            }
+            (order, Some(columns))
+        } else {
+            let mut keyed: Vec<(u64, u32)> = cell.iter().enumerate().map(|(i, c)| (cell_key(*c), i as u32)).collect();
+            keyed.par_sort_unstable();
+            (keyed.into_iter().map(|(_, i)| i).collect(), None)
         };
-        let mut keyed: Vec<(u64, u32)> =
-            points.iter().enumerate().map(|(i, p)| (cell_key(cell_of(p)), i as u32)).collect();
-        keyed.par_sort_unstable();
-        let sorted: Vec<[f32; 3]> = keyed.iter().map(|&(_, i)| points[i as usize]).collect();
+        let sorted: Vec<[f32; 3]> = order.iter().map(|&i| points[i as usize]).collect();
         let mut cells = Vec::new();
-        let mut start = 0;
-        while start < keyed.len() {
-            let k = keyed[start].0;
-            let end = start + keyed[start..].iter().take_while(|e| e.0 == k).count();
-            cells.push((k, start as u32, end as u32));
-            start = end;
+        let mut coords = Vec::new();
+        let mut s = 0;
+        while s < order.len() {
+            let c = cell[order[s] as usize];
+            let e = s + order[s..].iter().take_while(|&&i| cell[i as usize] == c).count();
+            cells.push((s as u32, e as u32));
+            coords.push(c);
+            s = e;
         }
-        let coords: Vec<Cell> = cells.iter().map(|&(_, s, _)| cell_of(&sorted[s as usize])).collect();
-        let index = CellIndex::new(&coords);
+        let index = match dense {
+            Some(columns) => {
+                let col = |c: &Cell| ((c.0 - lo.0) as i64 + dims.0 * (c.1 - lo.1) as i64) as usize;
+                let mut first = vec![0u32; columns + 1];
+                for c in &coords {
+                    first[col(c) + 1] += 1;
+                }
+                for i in 0..columns {
+                    first[i + 1] += first[i];
+                }
+                CellIndex::Columns { lo, dims, first, coords: coords.clone() }
+            }
+            None => CellIndex::Sparse(coords.iter().enumerate().map(|(n, c)| (cell_key(*c), n as u32)).collect()),
+        };
         let offs = offsets();
         let mut around_start = Vec::with_capacity(cells.len() + 1);
         let mut around = Vec::with_capacity(cells.len() * 10);
@@ -157,14 +190,12 @@ impl CellGrid {
             around.extend(offs.iter().filter_map(|o| index.get((c.0 + o.0, c.1 + o.1, c.2 + o.2))));
             around_start.push(around.len() as u32);
         }
-        CellGrid {
-            radius: radius_m,
-            order: keyed.into_iter().map(|(_, i)| i).collect(),
-            sorted,
-            cells,
-            around_start,
-            around,
-        }
+        CellGrid { radius: radius_m, order, sorted, cells, around_start, around, dense: dense.is_some() }
+    }
+
+    /// Which cell index was built: `columns` (dense) or `hashed`.
+    pub fn index_kind(&self) -> &'static str {
+        if self.dense { "columns" } else { "hashed" }
     }
 
     /// Cell `n` and its occupied neighbours.
@@ -181,13 +212,13 @@ impl CellGrid {
             .with_min_len(64)
             .map(|n| {
                 let around = self.neighbor_cells(n);
-                let (_, s, e) = self.cells[n];
+                let (s, e) = self.cells[n];
                 (s..e)
                     .map(|k| {
                         let p = self.sorted[k as usize];
                         let mut count = 0usize;
                         'cells: for &m in around {
-                            let (_, a, b) = self.cells[m as usize];
+                            let (a, b) = self.cells[m as usize];
                             for (j, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
                                 let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
                                 if d <= r2 && a as usize + j != k as usize {
@@ -220,7 +251,7 @@ impl CellGrid {
         // Kept points stay in cell order, so each cell's are one slice.
         let mut kept_pts: Vec<[f32; 3]> = Vec::with_capacity(self.sorted.len());
         let mut kept_run: Vec<(u32, u32)> = Vec::with_capacity(self.cells.len());
-        for &(_, s, e) in &self.cells {
+        for &(s, e) in &self.cells {
             let start = kept_pts.len() as u32;
             kept_pts.extend((s..e).filter(|&k| keep[self.order[k as usize] as usize]).map(|k| self.sorted[k as usize]));
             kept_run.push((start, kept_pts.len() as u32));
@@ -256,7 +287,7 @@ impl CellGrid {
             }
         }
         let mut groups: rustc_hash::FxHashMap<u32, Vec<u32>> = rustc_hash::FxHashMap::default();
-        for (n, &(_, s, e)) in self.cells.iter().enumerate() {
+        for (n, &(s, e)) in self.cells.iter().enumerate() {
             if kept_run[n].0 == kept_run[n].1 {
                 continue;
             }
@@ -279,6 +310,25 @@ mod tests {
 
     fn grid(x0: f32, n: usize, s: f32) -> Vec<[f32; 3]> {
         (0..n * n).map(|k| [x0 + (k % n) as f32 * s, (k / n) as f32 * s, 0.1]).collect()
+    }
+
+    #[test]
+    fn a_wide_footprint_takes_the_hashed_index_and_agrees() {
+        // Two patches 140 m apart diagonally: far more columns than the dense table takes.
+        let near = grid(0.0, 20, 0.002);
+        let mut pts = near.clone();
+        pts.extend(grid(100.0, 10, 0.002).into_iter().map(|[x, y, z]| [x, y + 100.0, z]));
+        let wide = CellGrid::new(&pts, 0.0061);
+        assert!(matches!(wide.index_kind(), "hashed"));
+        let dense = CellGrid::new(&near, 0.0061);
+        assert!(matches!(dense.index_kind(), "columns"));
+        let counts = wide.neighbor_counts(1000);
+        // A lattice point well inside has 28 others within 6.1 mm (i² + j² ≤ 9).
+        assert_eq!(counts[10 * 20 + 10], 28);
+        assert_eq!(&counts[..near.len()], &dense.neighbor_counts(1000)[..], "both indexes find the same neighbours");
+        let keep = vec![true; pts.len()];
+        let c = wide.clusters(&keep, 10);
+        assert_eq!((c.len(), c[0].len(), c[1].len()), (2, 400, 100));
     }
 
     #[test]
