@@ -605,11 +605,9 @@ fn refine_rect(
         rect = rect_from_offsets(a, o);
         // Points far off their side's line (flying pixels, a dent) are dropped
         // before the next round; lines through the outline, not the edges.
-        let (axis_a, _) = fit_shared_orientation(&sets, rect.angle_rad)?;
         for s in 0..4 {
             let Some(line) = crate::geometry::Line2::fit(&sets[s]) else { continue };
-            let line =
-                crate::geometry::Line2 { dir: if s % 2 == 0 { P2::new(-axis_a.y, axis_a.x) } else { axis_a }, ..line };
+            let line = crate::geometry::Line2 { dir: if s % 2 == 0 { P2::new(-a.y, a.x) } else { a }, ..line };
             let d: Vec<f64> = sides[s].iter().map(|p| line.distance(p)).collect();
             let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
             let limit = (2.5 * rms).max(0.5 * spacing);

@@ -112,6 +112,19 @@ impl CellIndex {
     }
 }
 
+/// Where each column's run starts, for items given by their column: a
+/// histogram turned into prefix sums (`columns + 1` entries).
+fn column_starts(columns_of: impl Iterator<Item = usize>, columns: usize) -> Vec<u32> {
+    let mut start = vec![0u32; columns + 1];
+    for k in columns_of {
+        start[k + 1] += 1;
+    }
+    for i in 0..columns {
+        start[i + 1] += start[i];
+    }
+    start
+}
+
 /// Columns of a footprint up to this many cells get the dense table (16 MB).
 const MAX_COLUMNS: i64 = 4_000_000;
 
@@ -126,17 +139,11 @@ impl CellGrid {
         let lo = cell.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
         let hi = cell.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
         let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1);
+        let col = |c: &Cell| ((c.0 - lo.0) as i64 + dims.0 * (c.1 - lo.1) as i64) as usize;
         let (order, dense) = if !cell.is_empty() && dims.0.saturating_mul(dims.1) <= MAX_COLUMNS {
             // A counting sort by column, then by z inside each (short) column.
             let columns = (dims.0 * dims.1) as usize;
-            let col = |c: &Cell| ((c.0 - lo.0) as i64 + dims.0 * (c.1 - lo.1) as i64) as usize;
-            let mut start = vec![0u32; columns + 1];
-            for c in &cell {
-                start[col(c) + 1] += 1;
-            }
-            for i in 0..columns {
-                start[i + 1] += start[i];
-            }
+            let start = column_starts(cell.iter().map(col), columns);
             let mut fill = start.clone();
             let mut order = vec![0u32; points.len()];
             for (i, c) in cell.iter().enumerate() {
@@ -169,14 +176,7 @@ impl CellGrid {
         }
         let index = match dense {
             Some(columns) => {
-                let col = |c: &Cell| ((c.0 - lo.0) as i64 + dims.0 * (c.1 - lo.1) as i64) as usize;
-                let mut first = vec![0u32; columns + 1];
-                for c in &coords {
-                    first[col(c) + 1] += 1;
-                }
-                for i in 0..columns {
-                    first[i + 1] += first[i];
-                }
+                let first = column_starts(coords.iter().map(col), columns);
                 CellIndex::Columns { lo, dims, first, coords: coords.clone() }
             }
             None => CellIndex::Sparse(coords.iter().enumerate().map(|(n, c)| (cell_key(*c), n as u32)).collect()),
