@@ -191,8 +191,8 @@ pub fn fit_boxes_above(
             ),
         ));
     }
-    let tree = neighbors::build_tree(&pts).ok_or_else(|| Error::not_found("no_box", "no point above the surface"))?;
-    let spacing = neighbors::median_spacing(&tree, &pts, 2000).unwrap_or(0.005).max(1e-4);
+
+    let spacing = neighbors::median_spacing(&pts, 2000).unwrap_or(0.005).max(1e-4);
     let radius = params.radius_m.unwrap_or(params.radius_spacing_factor * spacing);
     let grid = neighbors::CellGrid::new(&pts, radius);
     let keep: Vec<bool> =

@@ -1,45 +1,50 @@
-//! Neighbourhoods: point spacing through a kd-tree (kiddo), and the radius
+//! Neighbourhoods through a cell list: the point spacing, and the radius
 //! graph that radius outlier removal and Euclidean clustering share.
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
-use std::num::NonZero;
-
-/// A kd-tree over 3D points in metres.
-pub type Tree = ImmutableKdTree<f32, 3>;
-
-/// Builds the tree; `None` for an empty set.
-pub fn build_tree(points: &[[f32; 3]]) -> Option<Tree> {
-    if points.is_empty() {
-        return None;
-    }
-    ImmutableKdTree::new_from_slice(points).ok()
-}
 
 /// The median distance from a point to its nearest neighbour, over an evenly
 /// spaced sample of at most `samples` points: the cloud's sampling density,
 /// from which radii are scaled so one default serves 848×480 and decimated
 /// clouds alike.
-pub fn median_spacing(tree: &Tree, points: &[[f32; 3]], samples: usize) -> Option<f32> {
+///
+/// The nearest neighbours are found on a cell grid sized from the cloud's
+/// footprint: a neighbour found nearer than the cell side is the nearest, so
+/// the median is exact once more than half the sample finds one; otherwise
+/// the cells grow and the search repeats. (A kd-tree gives the same answer;
+/// building one over the points cost more than the whole search here.)
+pub fn median_spacing(points: &[[f32; 3]], samples: usize) -> Option<f32> {
     if points.len() < 2 {
         return None;
     }
     let step = (points.len() / samples.max(1)).max(1);
-    let two = NonZero::new(2).expect("2 is not zero");
-    let mut d: Vec<f32> = points
-        .par_iter()
-        .step_by(step)
-        .filter_map(|p| {
-            let r = tree.query(p).nearest_n::<SquaredEuclidean<f32>>(two).execute();
-            r.get(1).map(|x| x.distance.sqrt())
-        })
-        .collect();
-    if d.is_empty() {
-        return None;
+    let sample: Vec<usize> = (0..points.len()).step_by(step).collect();
+    let mut cell = 1.5 * footprint_spacing(points, &sample);
+    for _ in 0..16 {
+        let grid = CellGrid::sorted(points, cell);
+        let mut d = grid.nearest_distances(&sample);
+        let mid = d.len() / 2;
+        d.select_nth_unstable_by(mid, f32::total_cmp);
+        if d[mid] <= cell {
+            return Some(d[mid]);
+        }
+        cell *= 4.0;
     }
-    let mid = d.len() / 2;
-    d.select_nth_unstable_by(mid, f32::total_cmp);
-    Some(d[mid])
+    None
+}
+
+/// A first guess of the spacing: the side of the square each point would
+/// cover if the points tiled the central 90 % of their (x, y) footprint.
+fn footprint_spacing(points: &[[f32; 3]], sample: &[usize]) -> f32 {
+    let spread = |axis: usize| {
+        let mut v: Vec<f32> = sample.iter().map(|&i| points[i][axis]).collect();
+        let (lo, hi) = (v.len() / 20, v.len() - 1 - v.len() / 20);
+        let a = *v.select_nth_unstable_by(lo, f32::total_cmp).1;
+        let b = *v.select_nth_unstable_by(hi, f32::total_cmp).1;
+        (b - a).max(0.0)
+    };
+    let area = spread(0) * spread(1) / 0.81;
+    (area / points.len() as f32).sqrt().max(1e-4)
 }
 
 /// Points sorted into cubes of side `radius` (a cell list): the spatial
@@ -50,8 +55,7 @@ pub fn median_spacing(tree: &Tree, points: &[[f32; 3]], samples: usize) -> Optio
 /// needs no tree walk and keeps each cell's points contiguous in memory:
 /// measured on a 134k-point box cloud, kiddo's `within(..).unsorted()` graph
 /// took 200 ms, this grid's neighbour counts and clusters a small fraction of
-/// that (docs/BENCHMARKS.md). The kd-tree still serves the nearest-neighbour
-/// spacing estimate, where it is the right tool.
+/// that (docs/BENCHMARKS.md).
 #[derive(Debug, Clone)]
 pub struct CellGrid {
     radius: f32,
@@ -59,58 +63,23 @@ pub struct CellGrid {
     order: Vec<u32>,
     /// Coordinates in cell order.
     sorted: Vec<[f32; 3]>,
+    /// The cell of each point, in cell order.
+    cell_of: Vec<u32>,
     /// Each occupied cell's run in `sorted`.
     cells: Vec<(u32, u32)>,
-    /// For each cell, its occupied neighbour cells (itself first, then the
-    /// face neighbours), as runs in `around`.
+    /// Each occupied cell's coordinates, in cell order.
+    coords: Vec<Cell>,
+    /// Column lookup, and where each column's cells start in `cells`.
+    columns: Columns,
+    first: Vec<u32>,
+    /// For each cell, its occupied neighbour cells (itself first, then those
+    /// of its own column, then the rest), as runs in `around`; empty for a
+    /// grid built only for a few nearest-neighbour queries.
     around_start: Vec<u32>,
     around: Vec<u32>,
-    /// Whether the dense column table served the neighbour lookups.
-    dense: bool,
 }
 
 type Cell = (i32, i32, i32);
-
-fn cell_key(c: Cell) -> u64 {
-    ((c.0 as u32 as u64) & 0x1F_FFFF)
-        | (((c.1 as u32 as u64) & 0x1F_FFFF) << 21)
-        | (((c.2 as u32 as u64) & 0x3F_FFFF) << 42)
-}
-
-/// The 26 neighbour offsets, the 6 face neighbours first (they hold most
-/// neighbours, so counting can stop early).
-fn offsets() -> Vec<Cell> {
-    let mut v: Vec<Cell> = (-1..=1)
-        .flat_map(|z| (-1..=1).flat_map(move |y| (-1..=1).map(move |x| (x, y, z))))
-        .filter(|c| *c != (0, 0, 0))
-        .collect();
-    v.sort_by_key(|c| c.0.abs() + c.1.abs() + c.2.abs());
-    v
-}
-
-/// Cell coordinates → position in the cell list: through a dense table of
-/// (x, y) columns when the occupied footprint is small (the usual case above
-/// a platform: a column holds a few cells, stacked in z), a hash map otherwise.
-enum CellIndex {
-    Columns { lo: (i32, i32), dims: (i64, i64), first: Vec<u32>, coords: Vec<Cell> },
-    Sparse(rustc_hash::FxHashMap<u64, u32>),
-}
-
-impl CellIndex {
-    fn get(&self, c: Cell) -> Option<u32> {
-        match self {
-            CellIndex::Columns { lo, dims, first, coords } => {
-                let (x, y) = (c.0 as i64 - lo.0 as i64, c.1 as i64 - lo.1 as i64);
-                if x < 0 || y < 0 || x >= dims.0 || y >= dims.1 {
-                    return None;
-                }
-                let col = (x + dims.0 * y) as usize;
-                (first[col]..first[col + 1]).find(|&n| coords[n as usize].2 == c.2)
-            }
-            CellIndex::Sparse(map) => map.get(&cell_key(c)).copied(),
-        }
-    }
-}
 
 /// Where each column's run starts, for items given by their column: a
 /// histogram turned into prefix sums (`columns + 1` entries).
@@ -125,77 +94,146 @@ fn column_starts(columns_of: impl Iterator<Item = usize>, columns: usize) -> Vec
     start
 }
 
-/// Columns of a footprint up to this many cells get the dense table (16 MB).
-const MAX_COLUMNS: i64 = 4_000_000;
+/// `v.floor() as i32`, without the libm call that baseline x86-64 (no
+/// SSE4.1 `roundss`) makes of `floor`: a third of the grid's build time.
+#[inline(always)]
+fn floor(v: f32) -> i32 {
+    let t = v as i32;
+    t - ((t as f32) > v) as i32
+}
+
+#[derive(Debug, Clone)]
+/// (x, y) cell column → column number: a dense table over the footprint's
+/// bounding rectangle when that is not much larger than the point count (the
+/// usual case above a platform), a hash map of the occupied columns otherwise
+/// (scattered points, or cells much finer than the footprint).
+enum Columns {
+    Dense { lo: (i32, i32), dims: (i64, i64) },
+    Hashed(rustc_hash::FxHashMap<(i32, i32), u32>),
+}
+
+impl Columns {
+    fn get(&self, x: i32, y: i32) -> Option<usize> {
+        match self {
+            Columns::Dense { lo, dims } => {
+                let (x, y) = (x as i64 - lo.0 as i64, y as i64 - lo.1 as i64);
+                (x >= 0 && y >= 0 && x < dims.0 && y < dims.1).then(|| (x + dims.0 * y) as usize)
+            }
+            Columns::Hashed(map) => map.get(&(x, y)).map(|&k| k as usize),
+        }
+    }
+}
 
 impl CellGrid {
-    /// Sorts `points` into cells of side `radius_m`.
+    /// Sorts `points` into cells of side `radius_m`: a counting sort by
+    /// (x, y) column, then by z inside each (short) column, so a cell's
+    /// neighbours are found by scanning nine columns.
     pub fn new(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
+        let mut grid = CellGrid::sorted(points, radius_m);
+        let mut around = Vec::with_capacity(grid.cells.len() * 16);
+        let mut around_start = Vec::with_capacity(grid.cells.len() + 1);
+        around_start.push(0);
+        for n in 0..grid.cells.len() {
+            grid.push_neighbor_cells(n, &mut around);
+            around_start.push(around.len() as u32);
+        }
+        grid.around = around;
+        grid.around_start = around_start;
+        grid
+    }
+
+    /// The points sorted into cells, without the neighbour table.
+    fn sorted(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
         let inv = 1.0 / radius_m;
-        let cell: Vec<Cell> = points
-            .iter()
-            .map(|p| ((p[0] * inv).floor() as i32, (p[1] * inv).floor() as i32, (p[2] * inv).floor() as i32))
-            .collect();
+        let cell: Vec<Cell> =
+            points.iter().map(|p| (floor(p[0] * inv), floor(p[1] * inv), floor(p[2] * inv))).collect();
         let lo = cell.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
         let hi = cell.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
         let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1);
-        let col = |c: &Cell| ((c.0 - lo.0) as i64 + dims.0 * (c.1 - lo.1) as i64) as usize;
-        let (order, dense) = if !cell.is_empty() && dims.0.saturating_mul(dims.1) <= MAX_COLUMNS {
-            // A counting sort by column, then by z inside each (short) column.
-            let columns = (dims.0 * dims.1) as usize;
-            let start = column_starts(cell.iter().map(col), columns);
-            let mut fill = start.clone();
-            let mut order = vec![0u32; points.len()];
-            for (i, c) in cell.iter().enumerate() {
-                let k = col(c);
-                order[fill[k] as usize] = i as u32;
-                fill[k] += 1;
-            }
-            for k in 0..columns {
-                let run = &mut order[start[k] as usize..start[k + 1] as usize];
-                if run.len() > 1 {
-                    run.sort_unstable_by_key(|&i| cell[i as usize].2);
-                }
-            }
-            (order, Some(columns))
+        let (columns, point_col, count) = if dims.0.saturating_mul(dims.1) <= (2 * points.len() as i64).max(4096) {
+            let columns = Columns::Dense { lo, dims };
+            let point_col: Vec<u32> = cell.iter().map(|c| columns.get(c.0, c.1).unwrap_or(0) as u32).collect();
+            (columns, point_col, (dims.0 * dims.1).max(0) as usize)
         } else {
-            let mut keyed: Vec<(u64, u32)> = cell.iter().enumerate().map(|(i, c)| (cell_key(*c), i as u32)).collect();
-            keyed.par_sort_unstable();
-            (keyed.into_iter().map(|(_, i)| i).collect(), None)
+            let mut map = rustc_hash::FxHashMap::default();
+            let point_col: Vec<u32> = cell
+                .iter()
+                .map(|c| {
+                    let next = map.len() as u32;
+                    *map.entry((c.0, c.1)).or_insert(next)
+                })
+                .collect();
+            let count = map.len();
+            (Columns::Hashed(map), point_col, count)
         };
+        let start = column_starts(point_col.iter().map(|&k| k as usize), count);
+        let mut fill = start.clone();
+        let mut order = vec![0u32; points.len()];
+        for (i, &k) in point_col.iter().enumerate() {
+            order[fill[k as usize] as usize] = i as u32;
+            fill[k as usize] += 1;
+        }
+        let mut s = 0;
+        while s < order.len() {
+            let e = start[point_col[order[s] as usize] as usize + 1] as usize;
+            if e - s > 1 {
+                order[s..e].sort_unstable_by_key(|&i| cell[i as usize].2);
+            }
+            s = e;
+        }
         let sorted: Vec<[f32; 3]> = order.iter().map(|&i| points[i as usize]).collect();
         let mut cells = Vec::new();
         let mut coords = Vec::new();
+        let mut cell_col = Vec::new();
+        let mut cell_of = vec![0u32; order.len()];
         let mut s = 0;
         while s < order.len() {
             let c = cell[order[s] as usize];
             let e = s + order[s..].iter().take_while(|&&i| cell[i as usize] == c).count();
+            cell_of[s..e].fill(cells.len() as u32);
             cells.push((s as u32, e as u32));
             coords.push(c);
+            cell_col.push(point_col[order[s] as usize] as usize);
             s = e;
         }
-        let index = match dense {
-            Some(columns) => {
-                let first = column_starts(coords.iter().map(col), columns);
-                CellIndex::Columns { lo, dims, first, coords: coords.clone() }
-            }
-            None => CellIndex::Sparse(coords.iter().enumerate().map(|(n, c)| (cell_key(*c), n as u32)).collect()),
-        };
-        let offs = offsets();
-        let mut around_start = Vec::with_capacity(cells.len() + 1);
-        let mut around = Vec::with_capacity(cells.len() * 10);
-        around_start.push(0);
-        for (n, c) in coords.iter().enumerate() {
-            around.push(n as u32);
-            around.extend(offs.iter().filter_map(|o| index.get((c.0 + o.0, c.1 + o.1, c.2 + o.2))));
-            around_start.push(around.len() as u32);
+        let first = column_starts(cell_col.iter().copied(), count);
+        CellGrid {
+            radius: radius_m,
+            order,
+            sorted,
+            cell_of,
+            cells,
+            coords,
+            columns,
+            first,
+            around_start: Vec::new(),
+            around: Vec::new(),
         }
-        CellGrid { radius: radius_m, order, sorted, cells, around_start, around, dense: dense.is_some() }
+    }
+
+    /// Appends cell `n` and its occupied neighbours to `out`.
+    fn push_neighbor_cells(&self, n: usize, out: &mut Vec<u32>) {
+        let c = self.coords[n];
+        out.push(n as u32);
+        for (dx, dy) in [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            let Some(k) = self.columns.get(c.0 + dx, c.1 + dy) else { continue };
+            // A column's cells are in z order (a box's side is a tall column).
+            let (a, b) = (self.first[k] as usize, self.first[k + 1] as usize);
+            let from = a + self.coords[a..b].partition_point(|d| d.2 < c.2 - 1);
+            for (m, d) in self.coords[from..b].iter().enumerate() {
+                if d.2 > c.2 + 1 {
+                    break;
+                }
+                if from + m != n {
+                    out.push((from + m) as u32);
+                }
+            }
+        }
     }
 
     /// Which cell index was built: `columns` (dense) or `hashed`.
     pub fn index_kind(&self) -> &'static str {
-        if self.dense { "columns" } else { "hashed" }
+        if matches!(self.columns, Columns::Dense { .. }) { "columns" } else { "hashed" }
     }
 
     /// Cell `n` and its occupied neighbours.
@@ -203,40 +241,66 @@ impl CellGrid {
         &self.around[self.around_start[n] as usize..self.around_start[n + 1] as usize]
     }
 
+    /// The distance from each given point (by its index in the caller's
+    /// order) to its nearest other point among the 27 cells around it;
+    /// infinite when those cells hold no other point.
+    fn nearest_distances(&self, points: &[usize]) -> Vec<f32> {
+        let mut position = vec![0u32; self.order.len()];
+        for (k, &i) in self.order.iter().enumerate() {
+            position[i as usize] = k as u32;
+        }
+        let mut around = Vec::with_capacity(32);
+        points
+            .iter()
+            .map(|&i| {
+                let k = position[i] as usize;
+                let p = self.sorted[k];
+                let mut best = f32::INFINITY;
+                around.clear();
+                self.push_neighbor_cells(self.cell_of[k] as usize, &mut around);
+                for &m in &around {
+                    let (a, b) = self.cells[m as usize];
+                    for (j, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
+                        let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                        if d < best && a as usize + j != k {
+                            best = d;
+                        }
+                    }
+                }
+                best.sqrt()
+            })
+            .collect()
+    }
+
     /// For each point (in the caller's order), how many others lie within the
     /// radius, counted up to `cap` (a count of `cap` means "at least").
     pub fn neighbor_counts(&self, cap: usize) -> Vec<u32> {
         let r2 = self.radius * self.radius;
-        let per_cell: Vec<Vec<(u32, u32)>> = (0..self.cells.len())
-            .into_par_iter()
-            .with_min_len(64)
-            .map(|n| {
-                let around = self.neighbor_cells(n);
-                let (s, e) = self.cells[n];
-                (s..e)
-                    .map(|k| {
-                        let p = self.sorted[k as usize];
-                        let mut count = 0usize;
-                        'cells: for &m in around {
-                            let (a, b) = self.cells[m as usize];
-                            for (j, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
-                                let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                                if d <= r2 && a as usize + j != k as usize {
-                                    count += 1;
-                                    if count >= cap {
-                                        break 'cells;
-                                    }
-                                }
+        let mut in_order = vec![0u32; self.sorted.len()];
+        const CHUNK: usize = 4096;
+        in_order.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
+            for (j, slot) in out.iter_mut().enumerate() {
+                let k = c * CHUNK + j;
+                let p = self.sorted[k];
+                let mut count = 0usize;
+                'cells: for &m in self.neighbor_cells(self.cell_of[k] as usize) {
+                    let (a, b) = self.cells[m as usize];
+                    for (i, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
+                        let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                        if d <= r2 && a as usize + i != k {
+                            count += 1;
+                            if count >= cap {
+                                break 'cells;
                             }
                         }
-                        (self.order[k as usize], count as u32)
-                    })
-                    .collect()
-            })
-            .collect();
+                    }
+                }
+                *slot = count as u32;
+            }
+        });
         let mut counts = vec![0; self.sorted.len()];
-        for (i, c) in per_cell.into_iter().flatten() {
-            counts[i as usize] = c;
+        for (k, &i) in self.order.iter().enumerate() {
+            counts[i as usize] = in_order[k];
         }
         counts
     }
@@ -336,8 +400,7 @@ mod tests {
         let mut pts = grid(0.0, 20, 0.002);
         pts.extend(grid(0.5, 10, 0.002));
         pts.push([0.3, 0.3, 0.3]);
-        let tree = build_tree(&pts).unwrap();
-        let s = median_spacing(&tree, &pts, 100).unwrap();
+        let s = median_spacing(&pts, 100).unwrap();
         assert!((s - 0.002).abs() < 1e-5, "{s}");
         let grid = CellGrid::new(&pts, 3.0 * s);
         let counts = grid.neighbor_counts(4);

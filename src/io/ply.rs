@@ -20,13 +20,15 @@ use std::path::Path;
 
 /// Reads a PLY file's `vertex` element (camera frame unless told otherwise).
 pub fn read_ply(path: &Path) -> Result<PointCloud> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = BufReader::with_capacity(1 << 20, file);
-    parse_ply(&mut reader).map_err(|m| Error::format(path, m))
+    with_file(path, |src| parse_source(src, None::<&NoMap>).map(|(v, _)| v.into_cloud()))
 }
 
 /// Maps a finite vertex to the point to keep, or drops it.
-pub type PointMap<'a> = &'a (dyn Fn(&[f32; 3]) -> Option<[f32; 3]> + Sync);
+pub trait PointMap: Fn(&[f32; 3]) -> Option<[f32; 3]> + Sync {}
+impl<F: Fn(&[f32; 3]) -> Option<[f32; 3]> + Sync> PointMap for F {}
+
+/// The map of a plain read (never called).
+type NoMap = fn(&[f32; 3]) -> Option<[f32; 3]>;
 
 /// The points of a PLY that `map` keeps, read without holding the whole
 /// cloud: a 1280×720 frame has ten times more points than lie above the
@@ -42,42 +44,141 @@ pub struct FilteredPoints {
 }
 
 /// Reads a PLY file keeping what `map` keeps (colours are not read).
-pub fn read_ply_filtered(path: &Path, map: PointMap) -> Result<FilteredPoints> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = BufReader::with_capacity(1 << 20, file);
-    parse_ply_filtered(&mut reader, map).map_err(|m| Error::format(path, m))
+pub fn read_ply_filtered(path: &Path, map: &impl PointMap) -> Result<FilteredPoints> {
+    with_file(path, |src| parse_source(src, Some(map)).map(|(v, n)| v.into_filtered(n)))
 }
 
 /// [`read_ply_filtered`] from any buffered reader.
-pub fn parse_ply_filtered<R: BufRead>(reader: &mut R, map: PointMap) -> std::result::Result<FilteredPoints, String> {
-    let header = read_header(reader)?;
-    let def = seek_vertices(reader, &header)?;
-    let out = read_vertices(reader, &def, &header, Some(map))?;
-    Ok(FilteredPoints { points: out.points, input_count: def.count, nonfinite_count: out.nonfinite })
+pub fn parse_ply_filtered<R: BufRead>(
+    reader: &mut R,
+    map: &impl PointMap,
+) -> std::result::Result<FilteredPoints, String> {
+    parse_source(&mut Streamed::new(reader), Some(map)).map(|(v, n)| v.into_filtered(n))
 }
 
 /// Reads a PLY from any buffered reader; errors are plain messages.
 pub fn parse_ply<R: BufRead>(reader: &mut R) -> std::result::Result<PointCloud, String> {
-    let header = read_header(reader)?;
-    let def = seek_vertices(reader, &header)?;
-    let out = read_vertices(reader, &def, &header, None)?;
-    Ok(PointCloud { frame: Frame::Camera, points: out.points, colors: out.colors })
+    parse_source(&mut Streamed::new(reader), None::<&NoMap>).map(|(v, _)| v.into_cloud())
 }
 
-fn read_header<R: BufRead>(reader: &mut R) -> std::result::Result<Header, String> {
+/// Runs `parse` over a file: mapped into memory when it is a regular file
+/// (the vertex data is then decoded in place, with no copy through a read
+/// buffer: a third of the reading time of a full frame), streamed otherwise.
+fn with_file<T>(path: &Path, parse: impl FnOnce(&mut dyn VertexSource) -> std::result::Result<T, String>) -> Result<T> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let regular = file.metadata().map(|m| m.is_file() && m.len() > 0).unwrap_or(false);
+    // SAFETY: the map is only read while this function runs. Another process
+    // truncating or rewriting the file meanwhile could change or fault the
+    // bytes under us, the same caveat every mmap reader (ripgrep among them)
+    // accepts for files given on the command line.
+    let mapped = regular.then(|| unsafe { memmap2::MmapOptions::new().populate().map(&file) }.ok()).flatten();
+    let out = match &mapped {
+        Some(m) => parse(&mut Mapped(&m[..])),
+        None => parse(&mut Streamed::new(BufReader::with_capacity(1 << 20, file))),
+    };
+    out.map_err(|m| Error::format(path, m))
+}
+
+/// Where the parser reads from: a buffered reader that can also hand out the
+/// next `len` bytes of vertex data, in place when the data is in memory.
+trait VertexSource: BufRead {
+    /// The next `len` bytes, or all that is left when fewer remain.
+    fn next_bytes(&mut self, len: usize) -> std::io::Result<&[u8]>;
+}
+
+/// Bytes already in memory (a mapped file): vertex data is read in place.
+struct Mapped<'a>(&'a [u8]);
+
+impl Read for Mapped<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.0.read(buf)
+    }
+}
+
+impl BufRead for Mapped<'_> {
+    fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+        Ok(self.0)
+    }
+    fn consume(&mut self, amount: usize) {
+        self.0 = &self.0[amount.min(self.0.len())..];
+    }
+}
+
+impl VertexSource for Mapped<'_> {
+    fn next_bytes(&mut self, len: usize) -> std::io::Result<&[u8]> {
+        let (head, rest) = self.0.split_at(len.min(self.0.len()));
+        self.0 = rest;
+        Ok(head)
+    }
+}
+
+/// A stream (stdin, a pipe): vertex data is copied into a reused buffer.
+struct Streamed<R> {
+    inner: R,
+    buf: Vec<u8>,
+}
+
+impl<R> Streamed<R> {
+    fn new(inner: R) -> Self {
+        Streamed { inner, buf: Vec::new() }
+    }
+}
+
+impl<R: BufRead> Read for Streamed<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.inner.read(buf)
+    }
+}
+
+impl<R: BufRead> BufRead for Streamed<R> {
+    fn fill_buf(&mut self) -> std::io::Result<&[u8]> {
+        self.inner.fill_buf()
+    }
+    fn consume(&mut self, amount: usize) {
+        self.inner.consume(amount)
+    }
+}
+
+impl<R: BufRead> VertexSource for Streamed<R> {
+    fn next_bytes(&mut self, len: usize) -> std::io::Result<&[u8]> {
+        self.buf.resize(len, 0);
+        let mut filled = 0;
+        while filled < len {
+            match self.inner.read(&mut self.buf[filled..]) {
+                Ok(0) => break,
+                Ok(k) => filled += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(&self.buf[..filled])
+    }
+}
+
+/// Header, elements before the vertices, then the vertices (and their count).
+fn parse_source<S: VertexSource + ?Sized, M: PointMap>(
+    src: &mut S,
+    map: Option<&M>,
+) -> std::result::Result<(Vertices, usize), String> {
+    let header = read_header(src)?;
+    let def = seek_vertices(src, &header)?;
+    Ok((read_vertices(src, &def, &header, map)?, def.count))
+}
+
+fn read_header<R: BufRead + ?Sized>(reader: &mut R) -> std::result::Result<Header, String> {
     Parser::<GeneralVertex>::new()
-        .read_header(reader)
+        .read_header(&mut &mut *reader)
         .map_err(|e| format!("not a valid PLY header: {}", first_line(&e.to_string())))
 }
 
 /// Consumes the elements before `vertex` and returns its definition.
-fn seek_vertices<R: BufRead>(reader: &mut R, header: &Header) -> std::result::Result<ElementDef, String> {
+fn seek_vertices<R: BufRead + ?Sized>(reader: &mut R, header: &Header) -> std::result::Result<ElementDef, String> {
     for (name, def) in &header.elements {
         if name == "vertex" {
             return Ok(def.clone());
         }
         // Elements before the vertices must be consumed to reach them.
-        Parser::<Skip>::new().read_payload_for_element(reader, def, header).map_err(|e| {
+        Parser::<Skip>::new().read_payload_for_element(&mut &mut *reader, def, header).map_err(|e| {
             format!("element `{name}` before the vertices is unreadable: {}", first_line(&e.to_string()))
         })?;
     }
@@ -112,11 +213,20 @@ struct Vertices {
     nonfinite: usize,
 }
 
-fn read_vertices<R: BufRead>(
-    reader: &mut R,
+impl Vertices {
+    fn into_cloud(self) -> PointCloud {
+        PointCloud { frame: Frame::Camera, points: self.points, colors: self.colors }
+    }
+    fn into_filtered(self, input_count: usize) -> FilteredPoints {
+        FilteredPoints { points: self.points, input_count, nonfinite_count: self.nonfinite }
+    }
+}
+
+fn read_vertices<S: VertexSource + ?Sized, M: PointMap>(
+    reader: &mut S,
     def: &ElementDef,
     header: &Header,
-    map: Option<PointMap>,
+    map: Option<&M>,
 ) -> std::result::Result<Vertices, String> {
     for axis in ["x", "y", "z"] {
         match def.properties.get(axis) {
@@ -158,7 +268,7 @@ fn read_vertices<R: BufRead>(
 }
 
 /// A fully read cloud as [`Vertices`], through `map` when there is one.
-fn apply_map(cloud: PointCloud, map: Option<PointMap>) -> Vertices {
+fn apply_map<M: PointMap>(cloud: PointCloud, map: Option<&M>) -> Vertices {
     match map {
         None => Vertices { points: cloud.points, colors: cloud.colors, nonfinite: 0 },
         Some(map) => {
@@ -175,7 +285,10 @@ fn apply_map(cloud: PointCloud, map: Option<PointMap>) -> Vertices {
 /// ASCII vertices of scalar properties, one line each. ply-rs's grammar
 /// refuses `nan` and `inf`, which PCL writes for invalid points, so these
 /// lines are split and parsed here (Rust's float parser takes both).
-fn read_ascii_scalars<R: BufRead>(reader: &mut R, def: &ElementDef) -> std::result::Result<PointCloud, String> {
+fn read_ascii_scalars<R: BufRead + ?Sized>(
+    reader: &mut R,
+    def: &ElementDef,
+) -> std::result::Result<PointCloud, String> {
     let names: Vec<&str> = def.properties.iter().map(|(n, _)| n.as_str()).collect();
     let col = |n: &str| names.iter().position(|x| *x == n);
     let xyz = [col("x"), col("y"), col("z")].map(|c| c.expect("checked by the caller"));
@@ -283,11 +396,11 @@ fn color_u8(value: f64, ty: ScalarTypeCopy) -> u8 {
     }
 }
 
-fn read_fixed_binary<R: Read>(
-    reader: &mut R,
+fn read_fixed_binary<S: VertexSource + ?Sized, M: PointMap>(
+    src: &mut S,
     def: &ElementDef,
     be: bool,
-    map: Option<PointMap>,
+    map: Option<&M>,
 ) -> std::result::Result<Vertices, String> {
     let mut offset = 0;
     let mut fields = std::collections::HashMap::new();
@@ -310,117 +423,79 @@ fn read_fixed_binary<R: Read>(
     let n = def.count;
     let want = n.checked_mul(stride).ok_or("vertex count overflows")?;
     let reserve = n.min(MAX_RESERVE);
-    let mut points: Vec<[f32; 3]> = Vec::with_capacity(if map.is_some() { reserve / 8 } else { reserve });
-    let mut colors: Option<Vec<[u8; 3]>> = color.map(|_| Vec::with_capacity(reserve));
-    let mut nonfinite = 0;
-    // Decoded a chunk at a time, so the raw bytes never sit in memory whole.
+    let mut out = Vertices {
+        points: Vec::with_capacity(if map.is_some() { reserve / 8 } else { reserve }),
+        colors: color.map(|_| Vec::with_capacity(reserve)),
+        nonfinite: 0,
+    };
+    // A chunk at a time, so a streamed file's bytes never sit in memory whole.
     let chunk_vertices = (1 << 20) / stride.max(1) + 1;
-    let mut buf = vec![0u8; chunk_vertices * stride];
     let mut done = 0usize;
     while done < n {
         let count = chunk_vertices.min(n - done);
-        let bytes = &mut buf[..count * stride];
-        let mut filled = 0;
-        while filled < bytes.len() {
-            match reader.read(&mut bytes[filled..]) {
-                Ok(0) => break,
-                Ok(k) => filled += k,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(format!("cannot read vertex data: {e}")),
-            }
-        }
-        if filled < bytes.len() {
-            let have = done * stride + filled;
+        let bytes = src.next_bytes(count * stride).map_err(|e| format!("cannot read vertex data: {e}"))?;
+        if bytes.len() < count * stride {
+            let have = done * stride + bytes.len();
             return Err(format!(
                 "truncated: the header declares {n} vertices ({want} bytes) but the file holds {have} bytes of \
                  vertex data ({} whole vertices)",
                 have / stride.max(1)
             ));
         }
-        let bytes = &bytes[..];
-        nonfinite += decode_chunk(bytes, stride, &xyz, color.as_ref(), be, map, &mut points, colors.as_mut());
+        decode_chunk(bytes, stride, &xyz, color.as_ref(), be, map, &mut out);
         done += count;
     }
-    Ok(Vertices { points, colors, nonfinite })
+    Ok(out)
 }
 
-/// Points, colours and the non-finite count decoded from one run of vertices.
-type DecodedRun = (Vec<[f32; 3]>, Vec<[u8; 3]>, usize);
-
-/// Decodes whole vertices of `bytes` into `points` (and `colors`), with the
-/// layout nearly every writer uses (little-endian float x y z, uchar colour)
-/// read without the per-field type dispatch. Sequential on purpose: decoding
-/// runs at memory speed, and handing 1 MB chunks to rayon cost more than it
-/// saved (measured: 7.8 ms sequential against 12 ms for a 902k-vertex file). With a `map`, non-finite vertices are counted and
-/// dropped and the rest go through it; returns the non-finite count.
-#[allow(clippy::too_many_arguments)]
-fn decode_chunk(
+/// Decodes whole vertices of `bytes` into `out`, through `map` when given.
+fn decode_chunk<M: PointMap>(
     bytes: &[u8],
     stride: usize,
     xyz: &[Field; 3],
     color: Option<&[Field; 3]>,
     be: bool,
-    map: Option<PointMap>,
-    points: &mut Vec<[f32; 3]>,
-    colors: Option<&mut Vec<[u8; 3]>>,
-) -> usize {
+    map: Option<&M>,
+    out: &mut Vertices,
+) {
     let f32_le = !be && xyz.iter().all(|f| matches!(f.ty, ScalarTypeCopy::F32));
     let u8_color = color.is_some_and(|c| c.iter().all(|f| matches!(f.ty, ScalarTypeCopy::U8)));
-    let run = 16384 * stride;
-    let parts: Vec<DecodedRun> = bytes
-        .chunks(run)
-        .map(|part| {
-            let n = part.len() / stride;
-            let mut p = Vec::with_capacity(if map.is_some() { n / 8 } else { n });
-            let mut c = Vec::with_capacity(if color.is_some() { n } else { 0 });
-            let mut nonfinite = 0;
-            let [ox, oy, oz] = [xyz[0].offset, xyz[1].offset, xyz[2].offset];
-            // One 4-byte load per coordinate (a slice `try_into`), not four byte loads.
-            let at = |v: &[u8], k: usize| f32::from_le_bytes(v[k..k + 4].try_into().expect("4 bytes"));
-            let xyz_of = |v: &[u8]| {
-                if f32_le {
-                    [at(v, ox), at(v, oy), at(v, oz)]
+    let [ox, oy, oz] = [xyz[0].offset, xyz[1].offset, xyz[2].offset];
+    // One 4-byte load per coordinate (a slice `try_into`), not four byte loads.
+    let at = |v: &[u8], k: usize| f32::from_le_bytes(v[k..k + 4].try_into().expect("4 bytes"));
+    let xyz_of = |v: &[u8]| {
+        if f32_le {
+            [at(v, ox), at(v, oy), at(v, oz)]
+        } else {
+            [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
+        }
+    };
+    match map {
+        Some(map) => {
+            for v in bytes.chunks_exact(stride) {
+                let q = xyz_of(v);
+                if q.iter().all(|x| x.is_finite()) {
+                    if let Some(p) = map(&q) {
+                        out.points.push(p);
+                    }
                 } else {
-                    [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
-                }
-            };
-            match map {
-                Some(map) => {
-                    for v in part.chunks_exact(stride) {
-                        let q = xyz_of(v);
-                        if q.iter().all(|x| x.is_finite()) {
-                            p.extend(map(&q));
-                        } else {
-                            nonfinite += 1;
-                        }
-                    }
-                }
-                None => {
-                    for v in part.chunks_exact(stride) {
-                        p.push(xyz_of(v));
-                        if let Some(f) = color {
-                            c.push(if u8_color {
-                                [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
-                            } else {
-                                std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
-                            });
-                        }
-                    }
+                    out.nonfinite += 1;
                 }
             }
-            (p, c, nonfinite)
-        })
-        .collect();
-    let mut colors = colors;
-    let mut nonfinite = 0;
-    for (p, c, bad) in parts {
-        points.extend_from_slice(&p);
-        nonfinite += bad;
-        if let Some(out) = colors.as_deref_mut() {
-            out.extend_from_slice(&c);
+        }
+        None => {
+            for v in bytes.chunks_exact(stride) {
+                out.points.push(xyz_of(v));
+                if let (Some(f), Some(c)) = (color, out.colors.as_mut()) {
+                    c.push(if u8_color {
+                        [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
+                    } else {
+                        std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
+                    });
+                }
+            }
         }
     }
-    nonfinite
 }
 
 /// A vertex as ply-rs's general (ASCII, list-property) path fills it.
@@ -475,19 +550,20 @@ impl PropertyAccess for Skip {
     }
 }
 
-fn read_general<R: BufRead>(
+fn read_general<R: BufRead + ?Sized>(
     reader: &mut R,
     def: &ElementDef,
     header: &Header,
 ) -> std::result::Result<PointCloud, String> {
-    let verts = Parser::<GeneralVertex>::new().read_payload_for_element(reader, def, header).map_err(|e| {
-        let msg = e.to_string();
-        if e.kind() == std::io::ErrorKind::UnexpectedEof || msg.contains("found nothing") || msg.contains("''") {
-            format!("truncated: the header declares {} vertices but the data ends early", def.count)
-        } else {
-            format!("malformed vertex data: {}", first_line(&msg))
-        }
-    })?;
+    let verts =
+        Parser::<GeneralVertex>::new().read_payload_for_element(&mut &mut *reader, def, header).map_err(|e| {
+            let msg = e.to_string();
+            if e.kind() == std::io::ErrorKind::UnexpectedEof || msg.contains("found nothing") || msg.contains("''") {
+                format!("truncated: the header declares {} vertices but the data ends early", def.count)
+            } else {
+                format!("malformed vertex data: {}", first_line(&msg))
+            }
+        })?;
     let points = verts.iter().map(|v| [v.xyz[0] as f32, v.xyz[1] as f32, v.xyz[2] as f32]).collect();
     let colors = (verts.first().map(|v| v.has_rgb) == Some(7)).then(|| verts.iter().map(|v| v.rgb).collect());
     Ok(PointCloud { frame: Frame::Camera, points, colors })
