@@ -622,7 +622,7 @@ fn refine_rect(
 /// it: a point inside the edge is a top point (height residual ≈ 0); a point
 /// projected a distance `d` beyond the edge is a side-face point, which lies
 /// `d / tan θ` below the top (θ its ray's slope across the side). The robust
-/// cost is minimised over offsets on a 1 mm grid, then 0.1 mm around the best.
+/// cost is minimised over offsets on a 1 mm grid, then 0.05 mm around the best.
 fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, sigma: f64) -> Option<f64> {
     let line = rect.side(s);
     let normal = P2::new(line.dir.y, -line.dir.x);
@@ -658,8 +658,18 @@ fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, s
             })
             .sum()
     };
-    let steps = (((hi - lo) / 0.00025).ceil() as usize).min(400);
-    (0..=steps).map(|k| lo + (hi - lo) * k as f64 / steps.max(1) as f64).min_by(|x, y| cost(*x).total_cmp(&cost(*y)))
+    // The cost is smooth at the scale of the noise (millimetres): a 1 mm scan
+    // finds the basin, a 0.05 mm scan ±1 mm around it the minimum.
+    let best = |from: f64, to: f64, step: f64| -> f64 {
+        let n = (((to - from) / step).ceil() as usize).min(400);
+        (0..=n)
+            .map(|k| from + (to - from) * k as f64 / n.max(1) as f64)
+            .map(|e| (e, cost(e)))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .map_or(from, |(e, _)| e)
+    };
+    let coarse = best(lo, hi, 0.001);
+    Some(best(coarse - 0.001, coarse + 0.001, 0.00005))
 }
 
 /// Direction of the major axis of the points' XY footprint, degrees.
