@@ -83,8 +83,10 @@ pub fn emit(value: &Value) -> std::io::Result<()> {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
     if cli.threads > 0 {
+        // The main thread is one of the workers: with one thread the parallel
+        // steps run inline, with no hand-off to a second thread and back.
         // Only fails if a pool already exists, which cannot happen this early.
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global();
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).use_current_thread().build_global();
     }
     match cli.command {
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
