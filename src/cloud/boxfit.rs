@@ -113,7 +113,7 @@ pub struct BoxFit {
     /// The fitted top rectangle (long side first), for drawing.
     #[serde(skip)]
     pub rect: Rect2,
-    /// The cluster's points, for drawing.
+    /// The cluster's points, for drawing (moved in by `fit_boxes_above`).
     #[serde(skip)]
     pub cluster: Vec<[f32; 3]>,
 }
@@ -210,12 +210,15 @@ pub fn fit_boxes_above(
         .enumerate()
         .map(|(k, members)| {
             let cluster: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
-            fit_one(&cluster, camera_origin, params, params.seed.wrapping_add(k as u64)).map_err(|reason| {
-                let pts: Vec<Point3<f64>> = cluster.iter().map(p64).collect();
-                let c = mean_and_covariance(pts.iter()).0;
-                let axis_deg = footprint_axis_deg(&pts);
-                Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], axis_deg, reason }
-            })
+            match fit_one(&cluster, camera_origin, params, params.seed.wrapping_add(k as u64)) {
+                Ok(fit) => Ok(BoxFit { cluster, ..fit }),
+                Err(reason) => {
+                    let pts: Vec<Point3<f64>> = cluster.iter().map(p64).collect();
+                    let c = mean_and_covariance(pts.iter()).0;
+                    let axis_deg = footprint_axis_deg(&pts);
+                    Err(Rejected { points_count: cluster.len(), centroid_m: [c.x, c.y, c.z], axis_deg, reason })
+                }
+            }
         })
         .collect();
     let mut boxes = Vec::new();
@@ -235,7 +238,9 @@ pub fn fit_boxes_above(
         return Err(Error::not_found("no_box", format!("no box found: {why}")));
     }
     boxes.sort_by(|a, b| (b.size_m[0] * b.size_m[1]).total_cmp(&(a.size_m[0] * a.size_m[1])));
-    let kept = keep.iter().zip(&pts).filter(|(k, _)| **k).map(|(_, p)| *p).collect();
+    let mut kept = pts;
+    let mut flags = keep.iter();
+    kept.retain(|_| *flags.next().expect("one flag per point"));
     Ok(BoxesResult { boxes, rejected, stats, kept })
 }
 
@@ -297,8 +302,19 @@ fn fit_one(
     let keep = open_top_face(&flat, spacing, params.min_top_width_m).ok_or_else(|| {
         format!("no part of its top layer is {} m wide (a thin upright object, not a box)", params.min_top_width_m)
     })?;
-    let top: Vec<TopPoint> = keep.iter().map(|&i| top[i]).collect();
-    let face: Vec<P2> = top.iter().map(|t| t.flat).collect();
+    // Filtered in place: these vectors hold every top point, and fresh pages
+    // cost more than the copy (a page fault per 4 KiB).
+    let (top, face) = {
+        let (mut top, mut flat) = (top, flat);
+        // `keep` is ascending, so each point moves down or stays.
+        for (j, &i) in keep.iter().enumerate() {
+            top[j] = top[i];
+            flat[j] = flat[i];
+        }
+        top.truncate(keep.len());
+        flat.truncate(keep.len());
+        (top, flat)
+    };
     let rect0 = min_area_rect(&face).ok_or("its top face has no area")?.long_first();
     let spacing = (rect0.area() / face.len() as f64).sqrt();
     let sides = boundary_points(&face, &rect0, spacing);
@@ -336,7 +352,7 @@ fn fit_one(
         top_rms_m: top_rms,
         method: "top-face rectangle (shared-orientation fit of the four sides)",
         rect,
-        cluster: cluster.to_vec(),
+        cluster: Vec::new(),
     })
 }
 
@@ -362,7 +378,8 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     };
     let mut plane = fit(&idx).ok_or("top layer is degenerate")?;
     for _ in 0..2 {
-        idx = (0..pts.len()).filter(|&i| plane.signed_distance(&pts[i]).abs() < band).collect();
+        idx.clear();
+        idx.extend((0..pts.len()).filter(|&i| plane.signed_distance(&pts[i]).abs() < band));
         plane = fit(&idx).ok_or("top layer is degenerate")?;
     }
     let rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
@@ -375,7 +392,8 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
 /// the face is every top point inside the core's minimum-area rectangle grown
 /// back by the erosion radius and one cell. Strips thinner than `min_width`
 /// (the top layer of an upright board) vanish; the rectangle keeps the face's
-/// corners, which a grid opening would round off. Returns point indices.
+/// corners, which a grid opening would round off. Returns point indices,
+/// ascending.
 fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usize>> {
     let cell = 2.0 * spacing.max(1e-4);
     let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
