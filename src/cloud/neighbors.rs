@@ -182,19 +182,24 @@ impl CellGrid {
             s = e;
         }
         let sorted: Vec<[f32; 3]> = order.iter().map(|&i| points[i as usize]).collect();
-        let mut cells = Vec::new();
+        let mut cells: Vec<(u32, u32)> = Vec::new();
         let mut coords = Vec::new();
         let mut cell_col = Vec::new();
-        let mut cell_of = vec![0u32; order.len()];
-        let mut s = 0;
-        while s < order.len() {
-            let c = cell[order[s] as usize];
-            let e = s + order[s..].iter().take_while(|&&i| cell[i as usize] == c).count();
-            cell_of[s..e].fill(cells.len() as u32);
-            cells.push((s as u32, e as u32));
-            coords.push(c);
-            cell_col.push(point_col[order[s] as usize] as usize);
-            s = e;
+        let mut cell_of = Vec::with_capacity(order.len());
+        for (s, &i) in order.iter().enumerate() {
+            let c = cell[i as usize];
+            if coords.last() != Some(&c) {
+                if let Some(last) = cells.last_mut() {
+                    *last = (last.0, s as u32);
+                }
+                cells.push((s as u32, s as u32));
+                coords.push(c);
+                cell_col.push(point_col[i as usize] as usize);
+            }
+            cell_of.push(cells.len() as u32 - 1);
+        }
+        if let Some(last) = cells.last_mut() {
+            *last = (last.0, order.len() as u32);
         }
         let first = column_starts(cell_col.iter().copied(), count);
         CellGrid {
