@@ -6,8 +6,11 @@
 pub mod camera;
 pub mod cloud;
 pub mod depth;
+pub mod edges;
 pub mod error;
+pub mod fusion;
 pub mod geometry;
+pub mod hough;
 pub mod io;
 pub mod pose;
 pub mod rig;

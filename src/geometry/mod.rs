@@ -5,7 +5,7 @@ pub mod plane;
 pub mod rect;
 
 pub use plane::Plane;
-pub use rect::{Line2, Rect2};
+pub use rect::{Line2, P2, Rect2};
 
 /// Wraps an angle in degrees into `[lo, lo + period)`.
 pub fn wrap_deg(a: f64, lo: f64, period: f64) -> f64 {

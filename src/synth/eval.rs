@@ -188,6 +188,92 @@ pub fn evaluate_cloud_obb(
     sum
 }
 
+/// Yaw errors of the image path and the fusion against the truth.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FuseSummary {
+    /// Scenes run.
+    pub scenes: usize,
+    /// Boxes the cloud stage found and matched (the rest count as missed).
+    pub boxes: usize,
+    /// True boxes not found.
+    pub missed: usize,
+    /// Per matched box: (seed, cloud yaw error, image yaw error if any, fused yaw error, source).
+    pub rows: Vec<(u64, f64, Option<f64>, f64, crate::fusion::Source)>,
+}
+
+impl FuseSummary {
+    /// The Markdown table for docs/BENCHMARKS.md.
+    pub fn markdown(&self) -> String {
+        let col = |f: &dyn Fn(&(u64, f64, Option<f64>, f64, crate::fusion::Source)) -> Option<f64>| {
+            let v: Vec<f64> = self.rows.iter().filter_map(f).collect();
+            if v.is_empty() {
+                return "| – | – | – | – |".to_string();
+            }
+            let mut s = v.clone();
+            s.sort_by(f64::total_cmp);
+            format!("| {} | {:.3} | {:.3} | {:.3} |", v.len(), percentile(&s, 50.0), percentile(&s, 95.0), s[s.len() - 1])
+        };
+        let fused = self.rows.iter().filter(|r| r.4 == crate::fusion::Source::Fused).count();
+        format!(
+            "| yaw error (°) | boxes | median | p95 | max |\n|---|---|---|---|---|\n| fused {}\n| image (hough-angle) {}\n| cloud (cloud-obb) {}\n\n{} scenes, {} boxes, {} missed by the cloud stage; {} fused, {} from the cloud alone.\n",
+            col(&|r| Some(r.3)),
+            col(&|r| r.2),
+            col(&|r| Some(r.1)),
+            self.scenes,
+            self.boxes,
+            self.missed,
+            fused,
+            self.rows.len() - fused
+        )
+    }
+}
+
+/// The whole `fuse` path on raw generated frames (depth → cloud boxes, colour
+/// → image sides, fusion), measured against the truth.
+pub fn evaluate_fuse(
+    seeds: impl Iterator<Item = u64>,
+    opts: &BoxSceneOptions,
+    noise: &D455Noise,
+    params: &BoxParams,
+    image: &crate::fusion::ImageParams,
+    rules: &crate::fusion::FuseParams,
+) -> FuseSummary {
+    use crate::fusion::{CloudBox, View, fuse_frame};
+    let mut sum = FuseSummary::default();
+    for seed in seeds {
+        let scene = BoxScene::sample(seed, opts);
+        let (rgb, depth) = scene.render(noise);
+        sum.scenes += 1;
+        let Ok(pose) = box_pose(depth.to_cloud_with(&scene.camera, 1), Some(&scene.camera_to_platform), params, &PlaneParams::default()) else {
+            sum.missed += scene.boxes.len();
+            continue;
+        };
+        let found: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
+        let view = View { camera: &scene.camera, camera_to_platform: &pose.camera_to_platform };
+        let fused = fuse_frame(&rgb, &view, &found, 20.0, image, rules);
+        for t in &scene.boxes {
+            let tc = t.top_center_m();
+            let hit = fused.iter().find(|f| (f.fused.center_m[0] - tc[0]).hypot(f.fused.center_m[1] - tc[1]) < 0.1);
+            let Some(f) = hit else {
+                sum.missed += 1;
+                continue;
+            };
+            sum.boxes += 1;
+            let near_square = t.size_m[0] - t.size_m[1] < 2.0 * params.square_tolerance_m;
+            let period = if near_square || f.fused.square { 90.0 } else { 180.0 };
+            let err = |y: f64| angle_diff_deg(y, t.yaw_deg, period);
+            sum.rows.push((
+                seed,
+                err(f.fused.cloud_yaw_deg),
+                f.image.as_ref().and_then(|i| i.yaw_deg).map(err),
+                err(f.fused.yaw_deg),
+                f.fused.source,
+            ));
+        }
+    }
+    sum
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

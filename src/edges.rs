@@ -1,0 +1,287 @@
+//! Edges of a colour image region: Canny on the colour gradient, with a
+//! sub-pixel position for every edge pixel.
+//!
+//! Not imageproc's `canny`: that takes a grey image, and grey levels lose
+//! kraft cardboard against aluminium (close in luminance, far apart in hue).
+//! Here the gradient of a pixel is the strongest of its three channels'
+//! gradients (colour Canny), and each edge pixel is moved along its gradient
+//! to the peak of the magnitude (a parabola through three samples), which the
+//! line fits downstream need for angles finer than a tenth of a degree.
+
+use image::RgbImage;
+use serde::Serialize;
+
+/// A pixel rectangle: left column, top row, width, height.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Roi {
+    /// Left column.
+    pub u: u32,
+    /// Top row.
+    pub v: u32,
+    /// Width, pixels.
+    pub w: u32,
+    /// Height, pixels.
+    pub h: u32,
+}
+
+impl Roi {
+    /// The whole image.
+    pub fn full(width: u32, height: u32) -> Roi {
+        Roi { u: 0, v: 0, w: width, h: height }
+    }
+
+    /// The part of this rectangle inside a `width`×`height` image, if any.
+    pub fn clip(self, width: u32, height: u32) -> Option<Roi> {
+        let (u1, v1) = ((self.u as u64 + self.w as u64).min(width as u64), (self.v as u64 + self.h as u64).min(height as u64));
+        (self.u < width && self.v < height && u1 > self.u as u64 && v1 > self.v as u64)
+            .then(|| Roi { u: self.u, v: self.v, w: (u1 - self.u as u64) as u32, h: (v1 - self.v as u64) as u32 })
+    }
+
+    /// The bounding rectangle of points (pixels), grown by `margin_px` and
+    /// clipped to the image.
+    pub fn around(points: &[[f64; 2]], margin_px: f64, width: u32, height: u32) -> Option<Roi> {
+        let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for p in points {
+            u0 = u0.min(p[0]);
+            v0 = v0.min(p[1]);
+            u1 = u1.max(p[0]);
+            v1 = v1.max(p[1]);
+        }
+        let (u0, v0) = ((u0 - margin_px).floor().max(0.0), (v0 - margin_px).floor().max(0.0));
+        let (u1, v1) = ((u1 + margin_px).ceil(), (v1 + margin_px).ceil());
+        if !(u0.is_finite() && v0.is_finite() && u1.is_finite() && v1.is_finite()) || u1 <= u0 || v1 <= v0 {
+            return None;
+        }
+        let w = (u1 - u0 + 1.0).min(u32::MAX as f64) as u32;
+        let h = (v1 - v0 + 1.0).min(u32::MAX as f64) as u32;
+        Roi { u: u0.min(u32::MAX as f64) as u32, v: v0.min(u32::MAX as f64) as u32, w, h }.clip(width, height)
+    }
+}
+
+/// Canny's hysteresis thresholds on the gradient magnitude, in grey levels
+/// per pixel; `None` chooses each from the region's gradient statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CannyParams {
+    /// Weak threshold: an edge continues through pixels above it.
+    pub low: Option<f32>,
+    /// Strong threshold: an edge starts only at a pixel above it.
+    pub high: Option<f32>,
+}
+
+/// One edge pixel: sub-pixel position (full-image pixel coordinates) and
+/// gradient (grey levels per pixel).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgePixel {
+    /// Column, sub-pixel.
+    pub u: f32,
+    /// Row, sub-pixel.
+    pub v: f32,
+    /// Gradient along `u`.
+    pub gx: f32,
+    /// Gradient along `v`.
+    pub gy: f32,
+}
+
+/// The edges of a region.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Edges {
+    /// The region searched.
+    pub roi: Roi,
+    /// Edge pixels, row by row.
+    pub pixels: Vec<EdgePixel>,
+    /// The thresholds used (low, high).
+    pub thresholds: (f32, f32),
+}
+
+// Separable 5-tap binomial smoothing and its derivative: the gradient of a
+// ramp of one grey level per pixel comes out as 8 · 16 = 128.
+const SMOOTH: [i32; 5] = [1, 4, 6, 4, 1];
+const DERIV: [i32; 5] = [-1, -2, 0, 2, 1];
+const GAIN: f32 = 1.0 / 128.0;
+
+/// Canny edges of `img` inside `roi` (which must lie in the image).
+pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
+    let (iw, ih) = img.dimensions();
+    // The work area: the ROI and two pixels around it for the kernels.
+    let x0 = roi.u.saturating_sub(2) as usize;
+    let y0 = roi.v.saturating_sub(2) as usize;
+    let x1 = ((roi.u + roi.w + 2).min(iw)) as usize;
+    let y1 = ((roi.v + roi.h + 2).min(ih)) as usize;
+    let (w, h) = (x1 - x0, y1 - y0);
+    let raw = img.as_raw();
+    let at = |x: usize, y: usize, c: usize| raw[((y0 + y) * iw as usize + x0 + x) * 3 + c] as i32;
+    // Per channel: horizontal pass (smooth and derivative), then vertical.
+    let mut gx = vec![0f32; w * h];
+    let mut gy = vec![0f32; w * h];
+    let mut best = vec![0f32; w * h];
+    let mut sx = vec![0i32; w * h];
+    let mut dx = vec![0i32; w * h];
+    for c in 0..3 {
+        for y in 0..h {
+            for x in 2..w.saturating_sub(2) {
+                let (mut s, mut d) = (0, 0);
+                for k in 0..5 {
+                    let p = at(x + k - 2, y, c);
+                    s += SMOOTH[k] * p;
+                    d += DERIV[k] * p;
+                }
+                sx[y * w + x] = s;
+                dx[y * w + x] = d;
+            }
+        }
+        for y in 2..h.saturating_sub(2) {
+            for x in 2..w.saturating_sub(2) {
+                let (mut ex, mut ey) = (0, 0);
+                for k in 0..5 {
+                    let i = (y + k - 2) * w + x;
+                    ex += SMOOTH[k] * dx[i];
+                    ey += DERIV[k] * sx[i];
+                }
+                let (fx, fy) = (ex as f32 * GAIN, ey as f32 * GAIN);
+                let m = fx * fx + fy * fy;
+                let i = y * w + x;
+                if m > best[i] {
+                    best[i] = m;
+                    gx[i] = fx;
+                    gy[i] = fy;
+                }
+            }
+        }
+    }
+    let mag: Vec<f32> = best.iter().map(|m| m.sqrt()).collect();
+    let inside = |x: usize, y: usize| {
+        let (u, v) = ((x0 + x) as u32, (y0 + y) as u32);
+        u >= roi.u && v >= roi.v && u < roi.u + roi.w && v < roi.v + roi.h && x >= 2 && y >= 2 && x + 2 < w && y + 2 < h
+    };
+    let (low, high) = thresholds(&mag, w, h, &inside, params);
+
+    // Non-maximum suppression along the gradient, quantised to 8 directions.
+    let mut peak = vec![false; w * h];
+    let mut offset = vec![0f32; w * h];
+    for y in 2..h.saturating_sub(2) {
+        for x in 2..w.saturating_sub(2) {
+            let i = y * w + x;
+            let m = mag[i];
+            if m < low || !inside(x, y) {
+                continue;
+            }
+            let (sx, sy) = step(gx[i], gy[i]);
+            let a = mag[(y as isize + sy) as usize * w + (x as isize + sx) as usize];
+            let b = mag[(y as isize - sy) as usize * w + (x as isize - sx) as usize];
+            if m > a && m >= b {
+                peak[i] = true;
+                let denom = a - 2.0 * m + b;
+                offset[i] = if denom < 0.0 { (0.5 * (b - a) / denom).clamp(-0.5, 0.5) } else { 0.0 };
+            }
+        }
+    }
+    // Hysteresis: edges grow from strong peaks through weak ones.
+    let mut edge = vec![false; w * h];
+    let mut stack: Vec<usize> = (0..w * h).filter(|&i| peak[i] && mag[i] >= high).collect();
+    for &i in &stack {
+        edge[i] = true;
+    }
+    while let Some(i) = stack.pop() {
+        let (x, y) = ((i % w) as isize, (i / w) as isize);
+        for (ox, oy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+            let j = (y + oy) as usize * w + (x + ox) as usize;
+            if peak[j] && !edge[j] {
+                edge[j] = true;
+                stack.push(j);
+            }
+        }
+    }
+    let mut pixels = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if edge[i] {
+                // The offset is along the (quantised) step, towards `+step`.
+                let (sx, sy) = step(gx[i], gy[i]);
+                pixels.push(EdgePixel {
+                    u: (x0 + x) as f32 + offset[i] * sx as f32,
+                    v: (y0 + y) as f32 + offset[i] * sy as f32,
+                    gx: gx[i],
+                    gy: gy[i],
+                });
+            }
+        }
+    }
+    Edges { roi, pixels, thresholds: (low, high) }
+}
+
+/// The neighbour step closest to the gradient direction.
+fn step(gx: f32, gy: f32) -> (isize, isize) {
+    let a = gy.atan2(gx).to_degrees();
+    let k = ((a + 360.0 + 22.5) / 45.0) as usize % 8;
+    [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)][k]
+}
+
+/// Thresholds from the region's gradient statistics unless given: the
+/// strong threshold above the busiest fifth of the region and well above its
+/// noise (four times the median magnitude), the weak one at 40 % of it.
+fn thresholds(
+    mag: &[f32],
+    w: usize,
+    h: usize,
+    inside: &impl Fn(usize, usize) -> bool,
+    params: &CannyParams,
+) -> (f32, f32) {
+    let auto_high = || {
+        let mut m: Vec<f32> = (0..w * h).filter(|&i| inside(i % w, i / w)).map(|i| mag[i]).collect();
+        if m.is_empty() {
+            return 8.0;
+        }
+        let n = m.len();
+        let p80 = *m.select_nth_unstable_by(n * 4 / 5, f32::total_cmp).1;
+        let median = *m.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+        p80.max(4.0 * median).max(2.0)
+    };
+    let high = params.high.unwrap_or_else(auto_high);
+    let low = params.low.unwrap_or(0.4 * high).min(high);
+    (low, high)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+
+    /// A square of one colour on another, anti-aliased by 4×4 supersampling.
+    fn square(angle_deg: f64, fg: [u8; 3], bg: [u8; 3]) -> RgbImage {
+        let (c, s) = (angle_deg.to_radians().cos(), angle_deg.to_radians().sin());
+        RgbImage::from_fn(160, 160, |x, y| {
+            let mut inside = 0;
+            for k in 0..16 {
+                let (px, py) = (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 80.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 80.0);
+                let (a, b) = (c * px + s * py, -s * px + c * py);
+                inside += (a.abs() < 40.0 && b.abs() < 40.0) as u32;
+            }
+            let t = inside as f64 / 16.0;
+            Rgb(std::array::from_fn(|k| (fg[k] as f64 * t + bg[k] as f64 * (1.0 - t)).round() as u8))
+        })
+    }
+
+    #[test]
+    fn colour_edges_where_grey_levels_are_equal() {
+        // Equal luminance (0.299 R + 0.587 G + 0.114 B ≈ 150), different hue.
+        let img = square(0.0, [200, 140, 60], [120, 170, 180]);
+        let e = canny(&img, Roi::full(160, 160), &CannyParams::default());
+        // The left side lies at u = 40 (pixel centres at integers): sub-pixel positions find it.
+        let left: Vec<&EdgePixel> = e.pixels.iter().filter(|p| (p.u - 40.0).abs() < 1.5 && (p.v - 80.0).abs() < 30.0).collect();
+        assert!(left.len() > 50, "{} pixels on the left side", left.len());
+        let mean = left.iter().map(|p| p.u).sum::<f32>() / left.len() as f32;
+        assert!((mean - 40.0).abs() < 0.05, "left side at {mean}");
+        // Nothing but the outline: no edge far inside or outside the square.
+        assert!(e.pixels.iter().all(|p| (p.u - 80.0).abs() > 35.0 || (p.v - 80.0).abs() > 35.0));
+    }
+
+    #[test]
+    fn roi_clipping_and_bounds() {
+        assert_eq!(Roi { u: 10, v: 10, w: 100, h: 100 }.clip(50, 60), Some(Roi { u: 10, v: 10, w: 40, h: 50 }));
+        assert_eq!(Roi { u: 60, v: 0, w: 10, h: 10 }.clip(50, 60), None);
+        let r = Roi::around(&[[10.2, 20.0], [30.0, 40.7]], 2.0, 100, 100).unwrap();
+        assert_eq!(r, Roi { u: 8, v: 18, w: 25, h: 26 });
+        assert_eq!(Roi::around(&[[-50.0, -50.0], [-10.0, -10.0]], 2.0, 100, 100), None);
+    }
+}

@@ -1,0 +1,522 @@
+//! The image path of the box pose and its fusion with the cloud's.
+//!
+//! The cloud knows where the box is and which side is long; the image knows
+//! where its top edges are to a fraction of a pixel. So the cloud's top
+//! rectangle, projected into the image, picks the image lines that are box
+//! edges (platform seams, wheel slots, tape and labels are not where the
+//! outline is), each chosen line is mapped onto the box's top plane through
+//! the camera model (a tilted camera's perspective then biases nothing), and
+//! the fused yaw keeps only image edges the cloud confirms.
+
+use crate::camera::CameraModel;
+use crate::cloud::boxfit::BoxFit;
+use crate::edges::{CannyParams, Edges, Roi, canny};
+use crate::geometry::{P2, angle_diff_deg, wrap_square_yaw_deg, wrap_yaw_deg};
+use crate::hough::{HoughLine, HoughParams, hough_lines};
+use image::RgbImage;
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// A box as the cloud stage reports it (platform frame, metres, degrees).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CloudBox {
+    /// Yaw of the long top edge.
+    pub yaw_deg: f64,
+    /// Long and short sides equal within the noise.
+    pub square: bool,
+    /// Centre of the top face.
+    pub center_m: [f64; 3],
+    /// Long side, short side, height.
+    pub size_m: [f64; 3],
+}
+
+impl From<&BoxFit> for CloudBox {
+    fn from(b: &BoxFit) -> Self {
+        CloudBox { yaw_deg: b.yaw_deg, square: b.square, center_m: b.center_m, size_m: b.size_m }
+    }
+}
+
+impl CloudBox {
+    /// The top face's corners, platform frame: sides 0 and 2 are the long
+    /// sides, 1 and 3 the short ones (side `s` runs from corner `s` to `s + 1`).
+    pub fn top_corners(&self) -> [Point3<f64>; 4] {
+        let (c, s) = (self.yaw_deg.to_radians().cos(), self.yaw_deg.to_radians().sin());
+        let (a, b) = (self.size_m[0] / 2.0, self.size_m[1] / 2.0);
+        [(-a, -b), (a, -b), (a, b), (-a, b)].map(|(x, y)| {
+            Point3::new(self.center_m[0] + c * x - s * y, self.center_m[1] + s * x + c * y, self.center_m[2])
+        })
+    }
+}
+
+/// Where the ray through pixel `(u, v)` meets the plane `z = height_m` of the
+/// platform frame.
+pub fn pixel_on_plane(
+    camera: &CameraModel,
+    camera_to_platform: &Isometry3<f64>,
+    u: f64,
+    v: f64,
+    height_m: f64,
+) -> Option<Point3<f64>> {
+    let (x, y) = camera.pixel_to_normalized(u, v);
+    let origin = Point3::from(camera_to_platform.translation.vector);
+    let dir = camera_to_platform.rotation * Vector3::new(x, y, 1.0);
+    if dir.z.abs() < 1e-9 {
+        return None;
+    }
+    let t = (height_m - origin.z) / dir.z;
+    (t > 0.0).then(|| origin + dir * t)
+}
+
+/// The camera geometry the image path needs to reason in the platform frame.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// Intrinsics.
+    pub camera: &'a CameraModel,
+    /// The frame the box is expressed in.
+    pub camera_to_platform: &'a Isometry3<f64>,
+}
+
+impl View<'_> {
+    /// The image of a platform-frame point.
+    pub fn project(&self, p: &Point3<f64>) -> Option<P2> {
+        let q = self.camera.project(&(self.camera_to_platform.inverse() * p))?;
+        Some(P2::new(q.x, q.y))
+    }
+}
+
+/// How the image path searches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImageParams {
+    /// Canny thresholds.
+    pub canny: CannyParams,
+    /// Hough resolution and line rules.
+    pub hough: HoughParams,
+    /// Edge pixels farther than this from the projected outline are ignored, pixels.
+    pub outline_band_px: f64,
+    /// An image line belongs to an outline side within this angle, degrees.
+    pub side_angle_deg: f64,
+}
+
+impl Default for ImageParams {
+    fn default() -> Self {
+        ImageParams {
+            canny: CannyParams::default(),
+            hough: HoughParams::default(),
+            outline_band_px: 6.0,
+            side_angle_deg: 6.0,
+        }
+    }
+}
+
+/// An image line chosen as one side of the box's top, mapped onto its plane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SideEdge {
+    /// Which side of the outline (0 and 2 long, 1 and 3 short).
+    pub side: usize,
+    /// Index of the line in `lines`.
+    pub line: usize,
+    /// Image angle of the line, degrees.
+    pub image_angle_deg: f64,
+    /// The line's extent (outermost segment ends) on the top plane, platform frame, metres.
+    pub start_m: [f64; 3],
+    /// See `start_m`.
+    pub end_m: [f64; 3],
+    /// Direction of that segment, CCW from platform `+x`, `[-90, 90)`.
+    pub direction_deg: f64,
+    /// Its length, metres.
+    pub length_m: f64,
+}
+
+/// What the image path found for one box.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImageResult {
+    /// The region searched.
+    pub roi_px: Roi,
+    /// Canny thresholds used (low, high), grey levels per pixel.
+    pub canny_thresholds: [f32; 2],
+    /// Edge pixels found (inside the outline band when there is an outline).
+    pub edge_count: usize,
+    /// Hough lines, strongest first.
+    pub lines: Vec<HoughLine>,
+    /// Index of the line taken as the box's long edge.
+    pub long_edge: Option<usize>,
+    /// Image angle of the long edge, degrees, `[-90, 90)`.
+    pub image_angle_deg: Option<f64>,
+    /// Outline sides matched to lines, mapped onto the top plane.
+    pub sides: Vec<SideEdge>,
+    /// Yaw of the long side in the platform frame from the matched sides.
+    pub yaw_deg: Option<f64>,
+    /// Height of the top plane used, metres.
+    pub top_height_m: Option<f64>,
+    /// The edge pixels, for drawing.
+    #[serde(skip)]
+    pub edges: Edges,
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+fn segment_distance(p: &P2, a: &P2, b: &P2) -> f64 {
+    let d = b - a;
+    let t = ((p - a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+    (p - (a + d * t)).norm()
+}
+
+/// Canny and Hough in `roi`; with an outline (the cloud's top rectangle in
+/// the image), only edge pixels near it vote and lines are matched to its
+/// sides; with `plane` (view and top height), the matched sides are mapped
+/// onto the top plane and give a platform yaw.
+pub fn image_path(
+    rgb: &RgbImage,
+    roi: Roi,
+    outline: Option<&[P2; 4]>,
+    plane: Option<(&View, f64)>,
+    square: bool,
+    params: &ImageParams,
+) -> ImageResult {
+    let mut edges = canny(rgb, roi, &params.canny);
+    if let Some(o) = outline {
+        edges.pixels.retain(|e| {
+            let p = P2::new(e.u as f64, e.v as f64);
+            (0..4).any(|s| segment_distance(&p, &o[s], &o[(s + 1) % 4]) <= params.outline_band_px)
+        });
+    }
+    let lines = hough_lines(&edges, &params.hough);
+    let mut result = ImageResult {
+        roi_px: roi,
+        canny_thresholds: [edges.thresholds.0, edges.thresholds.1],
+        edge_count: edges.pixels.len(),
+        long_edge: None,
+        image_angle_deg: None,
+        sides: Vec::new(),
+        yaw_deg: None,
+        top_height_m: plane.map(|p| p.1),
+        lines,
+        edges,
+    };
+    let side_lines: Vec<(usize, usize)> = match outline {
+        Some(o) => match_sides(&result.lines, o, params),
+        None => rectangle_lines(&result.lines, params),
+    };
+    // The long edge: the longest line on a long side.
+    result.long_edge = side_lines
+        .iter()
+        .filter(|(s, _)| s % 2 == 0)
+        .max_by(|a, b| result.lines[a.1].length_px.total_cmp(&result.lines[b.1].length_px))
+        .map(|&(_, l)| l);
+    result.image_angle_deg = result.long_edge.map(|l| result.lines[l].angle_deg);
+    if let Some((view, h)) = plane {
+        for &(side, l) in &side_lines {
+            let (start, end) = result.lines[l].extent();
+            let on = |q: [f64; 2]| pixel_on_plane(view.camera, view.camera_to_platform, q[0], q[1], h);
+            let (Some(a), Some(b)) = (on(start), on(end)) else { continue };
+            let d = b - a;
+            result.sides.push(SideEdge {
+                side,
+                line: l,
+                image_angle_deg: result.lines[l].angle_deg,
+                start_m: a.into(),
+                end_m: b.into(),
+                direction_deg: wrap_yaw_deg(d.y.atan2(d.x).to_degrees()),
+                length_m: d.xy().norm(),
+            });
+        }
+        result.yaw_deg = combined_yaw(&result.sides, square);
+    }
+    result
+}
+
+/// For each outline side, the longest line along it: within the angle
+/// tolerance of the side's image direction and with its midpoint within the
+/// outline band of the side.
+fn match_sides(lines: &[HoughLine], outline: &[P2; 4], p: &ImageParams) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    for s in 0..4 {
+        let (a, b) = (outline[s], outline[(s + 1) % 4]);
+        let side_angle = (b.y - a.y).atan2(b.x - a.x).to_degrees();
+        let best = lines
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| angle_diff_deg(l.angle_deg, side_angle, 180.0) <= p.side_angle_deg)
+            .filter(|(_, l)| {
+                let seg = &l.segments[0];
+                let mid = P2::new(0.5 * (seg.start_px[0] + seg.end_px[0]), 0.5 * (seg.start_px[1] + seg.end_px[1]));
+                segment_distance(&mid, &a, &b) <= 2.0 * p.outline_band_px
+            })
+            .max_by(|x, y| x.1.length_px.total_cmp(&y.1.length_px));
+        if let Some((i, _)) = best {
+            out.push((s, i));
+        }
+    }
+    out
+}
+
+/// Without an outline: the pair of perpendicular directions with the most
+/// line length (a box top is a rectangle; a lone platform seam is not), the
+/// longer-lined direction taken as the long sides (0, 2), the other as 1, 3.
+fn rectangle_lines(lines: &[HoughLine], p: &ImageParams) -> Vec<(usize, usize)> {
+    let tol = p.side_angle_deg.min(2.0);
+    let along = |dir: f64| -> Vec<usize> {
+        (0..lines.len()).filter(|&i| angle_diff_deg(lines[i].angle_deg, dir, 180.0) <= tol).collect()
+    };
+    let total = |ids: &[usize]| ids.iter().map(|&i| lines[i].length_px).sum::<f64>();
+    let best = (0..lines.len())
+        .map(|i| {
+            let (a, b) = (along(lines[i].angle_deg), along(lines[i].angle_deg + 90.0));
+            let score = if b.is_empty() { 0.5 * total(&a) } else { total(&a) + total(&b) };
+            (score, a, b)
+        })
+        .max_by(|x, y| x.0.total_cmp(&y.0));
+    let Some((_, a, b)) = best else { return Vec::new() };
+    let longest = |ids: &[usize]| ids.iter().map(|&i| lines[i].length_px).fold(0.0, f64::max);
+    let (long, short) = if longest(&a) >= longest(&b) { (a, b) } else { (b, a) };
+    // The two longest lines of each direction stand for its two sides.
+    let pick = |ids: Vec<usize>, sides: [usize; 2]| {
+        let mut ids = ids;
+        ids.sort_by(|x, y| lines[*y].length_px.total_cmp(&lines[*x].length_px));
+        ids.into_iter().take(2).zip(sides).map(|(i, s)| (s, i)).collect::<Vec<_>>()
+    };
+    let mut out = pick(long, [0, 2]);
+    out.extend(pick(short, [1, 3]));
+    out
+}
+
+/// The long sides' direction from the matched sides (short sides turned by
+/// 90°), weighted by length on the plane.
+fn combined_yaw(sides: &[SideEdge], square: bool) -> Option<f64> {
+    let reference = sides.iter().max_by(|a, b| a.length_m.total_cmp(&b.length_m))?;
+    let base = reference.direction_deg + if reference.side % 2 == 1 { 90.0 } else { 0.0 };
+    let (mut sum, mut weight) = (0.0, 0.0);
+    for s in sides {
+        let d = s.direction_deg + if s.side % 2 == 1 { 90.0 } else { 0.0 };
+        // Into ±90° of the reference (a side's direction is only known mod 180°).
+        let d = base + crate::geometry::wrap_deg(d - base, -90.0, 180.0);
+        sum += d * s.length_m;
+        weight += s.length_m;
+    }
+    let yaw = sum / weight.max(1e-12);
+    Some(if square { wrap_square_yaw_deg(yaw) } else { wrap_yaw_deg(yaw) })
+}
+
+/// Which rule gave the fused yaw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// Image and cloud agreed: their weighted mean.
+    Fused,
+    /// The image alone (not produced by the default rules, kept for the contract's vocabulary).
+    Image,
+    /// The cloud alone.
+    Cloud,
+}
+
+/// The fusion rules' settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FuseParams {
+    /// Image and cloud yaw agree within this, degrees.
+    pub agree_deg: f64,
+    /// An image side counts only if it lies within this of the cloud's side, metres.
+    pub max_offset_m: f64,
+    /// Weight of the image yaw against the cloud's (1 = equal).
+    pub image_weight: f64,
+}
+
+impl Default for FuseParams {
+    fn default() -> Self {
+        FuseParams { agree_deg: 1.0, max_offset_m: 0.012, image_weight: 1.0 }
+    }
+}
+
+/// The fused pose of one box.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FusedBox {
+    /// Fused yaw of the long side, degrees.
+    pub yaw_deg: f64,
+    /// Centre of the top face, platform frame (the cloud's), metres.
+    pub center_m: [f64; 3],
+    /// Long, short, height (the cloud's), metres.
+    pub size_m: [f64; 3],
+    /// Whether the top is square (yaw then wraps to `[-45, 45)`).
+    pub square: bool,
+    /// Which rule fired.
+    pub source: Source,
+    /// The image's yaw from the edges the cloud confirmed, degrees.
+    pub image_yaw_deg: Option<f64>,
+    /// The cloud's yaw, degrees.
+    pub cloud_yaw_deg: f64,
+    /// Image sides confirmed by the cloud, of those matched.
+    pub sides_confirmed: usize,
+    /// Image sides matched to the outline.
+    pub sides_matched: usize,
+    /// Why that rule fired.
+    pub decision: String,
+}
+
+/// Fuses one box's cloud pose with the image sides found for it.
+///
+/// An image side is a box edge only if the cloud confirms it: parallel to
+/// the cloud's side (within `agree_deg`, modulo 90° so the cloud alone says
+/// which side is long) and lying within `max_offset_m` of it on the top
+/// plane. The confirmed sides' yaw is averaged with the cloud's, the image
+/// weighted `image_weight` times (its edges are sub-pixel, the cloud's are a
+/// few millimetres); with no confirmed side the cloud's yaw stands.
+pub fn fuse(cloud: &CloudBox, sides: &[SideEdge], p: &FuseParams) -> FusedBox {
+    let corners = cloud.top_corners();
+    let confirmed: Vec<SideEdge> = sides
+        .iter()
+        .filter(|s| {
+            let d = s.direction_deg + if s.side % 2 == 1 { 90.0 } else { 0.0 };
+            let parallel = angle_diff_deg(d, cloud.yaw_deg, 180.0) <= p.agree_deg;
+            let (a, b) = (corners[s.side % 4], corners[(s.side + 1) % 4]);
+            let (a, b) = (P2::new(a.x, a.y), P2::new(b.x, b.y));
+            let mid = P2::new(0.5 * (s.start_m[0] + s.end_m[0]), 0.5 * (s.start_m[1] + s.end_m[1]));
+            let dir = (b - a).normalize();
+            let offset = ((mid - a).x * dir.y - (mid - a).y * dir.x).abs();
+            parallel && offset <= p.max_offset_m
+        })
+        .copied()
+        .collect();
+    let image_yaw = combined_yaw(&confirmed, cloud.square);
+    let wrap = |y: f64| if cloud.square { wrap_square_yaw_deg(y) } else { wrap_yaw_deg(y) };
+    let (yaw, source, decision) = match image_yaw {
+        Some(iy) => {
+            let diff = crate::geometry::wrap_deg(iy - cloud.yaw_deg, -90.0, 180.0);
+            let w = p.image_weight;
+            let yaw = wrap(cloud.yaw_deg + diff * w / (w + 1.0));
+            (
+                yaw,
+                Source::Fused,
+                format!(
+                    "{} of {} image sides confirmed by the cloud (parallel within {}°, within {} m of its side); \
+                     image {:.3}° and cloud {:.3}° differ by {:.3}°: weighted mean, image ×{}",
+                    confirmed.len(),
+                    sides.len(),
+                    p.agree_deg,
+                    p.max_offset_m,
+                    iy,
+                    cloud.yaw_deg,
+                    diff.abs(),
+                    w
+                ),
+            )
+        }
+        None if sides.is_empty() => (
+            cloud.yaw_deg,
+            Source::Cloud,
+            "no image edge along the box's outline: the cloud's yaw".to_string(),
+        ),
+        None => (
+            cloud.yaw_deg,
+            Source::Cloud,
+            format!(
+                "{} image side(s) found, none confirmed by the cloud (parallel within {}°, within {} m of its \
+                 side): not box edges, the cloud's yaw",
+                sides.len(),
+                p.agree_deg,
+                p.max_offset_m
+            ),
+        ),
+    };
+    FusedBox {
+        yaw_deg: yaw,
+        center_m: cloud.center_m,
+        size_m: cloud.size_m,
+        square: cloud.square,
+        source,
+        image_yaw_deg: image_yaw,
+        cloud_yaw_deg: cloud.yaw_deg,
+        sides_confirmed: confirmed.len(),
+        sides_matched: sides.len(),
+        decision,
+    }
+}
+
+/// The outline and ROI of a cloud box in the image: the top rectangle's
+/// corners, and the bounds of the whole box (top and its footprint on the
+/// surface) grown by `margin_px`.
+pub fn box_in_image(view: &View, b: &CloudBox, margin_px: f64) -> Option<([P2; 4], Roi)> {
+    let top = b.top_corners();
+    let outline = [view.project(&top[0])?, view.project(&top[1])?, view.project(&top[2])?, view.project(&top[3])?];
+    let mut pts: Vec<[f64; 2]> = outline.iter().map(|p| [p.x, p.y]).collect();
+    for c in &top {
+        let q = view.project(&Point3::new(c.x, c.y, 0.0))?;
+        pts.push([q.x, q.y]);
+    }
+    let roi = Roi::around(&pts, margin_px, view.camera.width, view.camera.height)?;
+    Some((outline, roi))
+}
+
+/// One box through the image path and the fusion.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BoxFusion {
+    /// The fused pose.
+    pub fused: FusedBox,
+    /// The image path's findings (`None` when the box is not in the image).
+    pub image: Option<ImageResult>,
+}
+
+/// The image path and the fusion for each cloud box of a frame.
+pub fn fuse_frame(
+    rgb: &RgbImage,
+    view: &View,
+    boxes: &[CloudBox],
+    margin_px: f64,
+    image: &ImageParams,
+    rules: &FuseParams,
+) -> Vec<BoxFusion> {
+    boxes
+        .iter()
+        .map(|b| {
+            let found = box_in_image(view, b, margin_px)
+                .map(|(outline, roi)| image_path(rgb, roi, Some(&outline), Some((view, b.center_m[2])), b.square, image));
+            let sides = found.as_ref().map(|r| r.sides.as_slice()).unwrap_or(&[]);
+            BoxFusion { fused: fuse(b, sides, rules), image: found }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn side(side: usize, a: [f64; 2], b: [f64; 2]) -> SideEdge {
+        let d = [b[0] - a[0], b[1] - a[1]];
+        SideEdge {
+            side,
+            line: 0,
+            image_angle_deg: 0.0,
+            start_m: [a[0], a[1], 0.2],
+            end_m: [b[0], b[1], 0.2],
+            direction_deg: wrap_yaw_deg(d[1].atan2(d[0]).to_degrees()),
+            length_m: d[0].hypot(d[1]),
+        }
+    }
+
+    #[test]
+    fn confirmed_sides_refine_the_cloud_and_others_are_vetoed() {
+        let cloud = CloudBox { yaw_deg: 0.3, square: false, center_m: [0.0, 0.0, 0.2], size_m: [0.4, 0.2, 0.2] };
+        // The box's true long sides at 0° (y = ±0.1), a platform seam at 0° 5 cm off.
+        let good = [side(0, [-0.2, -0.1], [0.2, -0.1]), side(2, [0.2, 0.1], [-0.2, 0.1])];
+        let f = fuse(&cloud, &good, &FuseParams::default());
+        assert_eq!(f.source, Source::Fused);
+        assert_eq!(f.sides_confirmed, 2);
+        assert!((f.yaw_deg - 0.06).abs() < 1e-9, "{}", f.yaw_deg);
+        let seam = [side(0, [-0.2, -0.15], [0.2, -0.15])];
+        let f = fuse(&cloud, &seam, &FuseParams::default());
+        assert_eq!((f.source, f.yaw_deg), (Source::Cloud, 0.3));
+        assert!(f.decision.contains("none confirmed"), "{}", f.decision);
+        // A wheel slot at 45° through the side's middle: not parallel.
+        let slot = [side(0, [-0.05, -0.15], [0.05, -0.05])];
+        assert_eq!(fuse(&cloud, &slot, &FuseParams::default()).source, Source::Cloud);
+        assert_eq!(fuse(&cloud, &[], &FuseParams::default()).source, Source::Cloud);
+    }
+
+    #[test]
+    fn short_sides_count_turned_by_a_right_angle() {
+        let cloud = CloudBox { yaw_deg: 89.8, square: false, center_m: [0.0, 0.0, 0.2], size_m: [0.4, 0.2, 0.2] };
+        // Long sides along y; the short sides run along x (at y = ±0.2).
+        let s = [side(1, [0.1, 0.2], [-0.1, 0.2]), side(3, [-0.1, -0.2], [0.1, -0.2])];
+        let f = fuse(&cloud, &s, &FuseParams::default());
+        assert_eq!(f.source, Source::Fused);
+        // Image says −90 ≡ 90; fused 89.8 + 0.2·4/5 = 89.96.
+        assert!((f.yaw_deg - 89.96).abs() < 1e-9, "{}", f.yaw_deg);
+    }
+}
