@@ -26,12 +26,25 @@ fn main() {
         &ImageParams::default(),
         &FuseParams::default(),
     );
-    println!("seeds {first}..{}, {}×{}, tilted fraction {}\n", first + count, opts.width, opts.height, opts.tilted_fraction);
+    println!(
+        "seeds {first}..{}, {}×{}, tilted fraction {}\n",
+        first + count,
+        opts.width,
+        opts.height,
+        opts.tilted_fraction
+    );
     print!("{}", s.markdown());
     let mut worst = s.rows.clone();
     worst.sort_by(|a, b| b.3.total_cmp(&a.3));
     for r in worst.iter().take(5) {
-        eprintln!("seed {}: cloud {:.3}° image {:?} fused {:.3}° ({:?})", r.0, r.1, r.2.map(|x| (x * 1000.0).round() / 1000.0), r.3, r.4);
+        eprintln!(
+            "seed {}: cloud {:.3}° image {:?} fused {:.3}° ({:?})",
+            r.0,
+            r.1,
+            r.2.map(|x| (x * 1000.0).round() / 1000.0),
+            r.3,
+            r.4
+        );
     }
     eprintln!("({:.1} s)", t.elapsed().as_secs_f64());
 }

@@ -32,9 +32,14 @@ impl Roi {
 
     /// The part of this rectangle inside a `width`×`height` image, if any.
     pub fn clip(self, width: u32, height: u32) -> Option<Roi> {
-        let (u1, v1) = ((self.u as u64 + self.w as u64).min(width as u64), (self.v as u64 + self.h as u64).min(height as u64));
-        (self.u < width && self.v < height && u1 > self.u as u64 && v1 > self.v as u64)
-            .then(|| Roi { u: self.u, v: self.v, w: (u1 - self.u as u64) as u32, h: (v1 - self.v as u64) as u32 })
+        let (u1, v1) =
+            ((self.u as u64 + self.w as u64).min(width as u64), (self.v as u64 + self.h as u64).min(height as u64));
+        (self.u < width && self.v < height && u1 > self.u as u64 && v1 > self.v as u64).then(|| Roi {
+            u: self.u,
+            v: self.v,
+            w: (u1 - self.u as u64) as u32,
+            h: (v1 - self.v as u64) as u32,
+        })
     }
 
     /// The bounding rectangle of points (pixels), grown by `margin_px` and
@@ -253,7 +258,8 @@ mod tests {
         RgbImage::from_fn(160, 160, |x, y| {
             let mut inside = 0;
             for k in 0..16 {
-                let (px, py) = (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 80.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 80.0);
+                let (px, py) =
+                    (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 80.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 80.0);
                 let (a, b) = (c * px + s * py, -s * px + c * py);
                 inside += (a.abs() < 40.0 && b.abs() < 40.0) as u32;
             }
@@ -268,7 +274,8 @@ mod tests {
         let img = square(0.0, [200, 140, 60], [120, 170, 180]);
         let e = canny(&img, Roi::full(160, 160), &CannyParams::default());
         // The left side lies at u = 40 (pixel centres at integers): sub-pixel positions find it.
-        let left: Vec<&EdgePixel> = e.pixels.iter().filter(|p| (p.u - 40.0).abs() < 1.5 && (p.v - 80.0).abs() < 30.0).collect();
+        let left: Vec<&EdgePixel> =
+            e.pixels.iter().filter(|p| (p.u - 40.0).abs() < 1.5 && (p.v - 80.0).abs() < 30.0).collect();
         assert!(left.len() > 50, "{} pixels on the left side", left.len());
         let mean = left.iter().map(|p| p.u).sum::<f32>() / left.len() as f32;
         assert!((mean - 40.0).abs() < 0.05, "left side at {mean}");

@@ -398,11 +398,9 @@ pub fn fuse(cloud: &CloudBox, sides: &[SideEdge], p: &FuseParams) -> FusedBox {
                 ),
             )
         }
-        None if sides.is_empty() => (
-            cloud.yaw_deg,
-            Source::Cloud,
-            "no image edge along the box's outline: the cloud's yaw".to_string(),
-        ),
+        None if sides.is_empty() => {
+            (cloud.yaw_deg, Source::Cloud, "no image edge along the box's outline: the cloud's yaw".to_string())
+        }
         None => (
             cloud.yaw_deg,
             Source::Cloud,
@@ -444,6 +442,40 @@ pub fn box_in_image(view: &View, b: &CloudBox, margin_px: f64) -> Option<([P2; 4
     Some((outline, roi))
 }
 
+/// The height of the densest layer of depth points above 2 cm inside `roi`
+/// (platform frame): the top of a box seen from above, for `yaw_deg` when no
+/// cloud result gives it.
+pub fn top_height_in(
+    depth: &crate::depth::DepthImage,
+    camera: &CameraModel,
+    camera_to_platform: &Isometry3<f64>,
+    roi: Roi,
+) -> Option<f64> {
+    let mut z = Vec::new();
+    for v in roi.v..(roi.v + roi.h).min(depth.height) {
+        for u in roi.u..(roi.u + roi.w).min(depth.width) {
+            if let Some(d) = depth.metres(u, v) {
+                let p = camera_to_platform * camera.back_project(u as f64, v as f64, d);
+                if p.z > 0.02 {
+                    z.push(p.z);
+                }
+            }
+        }
+    }
+    if z.len() < 20 {
+        return None;
+    }
+    // 5 mm bins, the fullest wins (its centre).
+    let lo = z.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut hist = std::collections::HashMap::<i64, usize>::new();
+    for v in &z {
+        *hist.entry(((v - lo) / 0.005) as i64).or_default() += 1;
+    }
+    let (bin, _) = hist.into_iter().max_by_key(|&(b, n)| (n, b))?;
+    let inside: Vec<f64> = z.into_iter().filter(|v| ((v - lo) / 0.005) as i64 == bin).collect();
+    Some(inside.iter().sum::<f64>() / inside.len() as f64)
+}
+
 /// One box through the image path and the fusion.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BoxFusion {
@@ -465,8 +497,9 @@ pub fn fuse_frame(
     boxes
         .iter()
         .map(|b| {
-            let found = box_in_image(view, b, margin_px)
-                .map(|(outline, roi)| image_path(rgb, roi, Some(&outline), Some((view, b.center_m[2])), b.square, image));
+            let found = box_in_image(view, b, margin_px).map(|(outline, roi)| {
+                image_path(rgb, roi, Some(&outline), Some((view, b.center_m[2])), b.square, image)
+            });
             let sides = found.as_ref().map(|r| r.sides.as_slice()).unwrap_or(&[]);
             BoxFusion { fused: fuse(b, sides, rules), image: found }
         })

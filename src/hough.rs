@@ -88,7 +88,8 @@ pub struct HoughLine {
 impl HoughLine {
     /// The two outermost segment ends: the line's extent, pixels.
     pub fn extent(&self) -> ([f64; 2], [f64; 2]) {
-        let t = |q: &[f64; 2]| (q[0] - self.line.point.x) * self.line.dir.x + (q[1] - self.line.point.y) * self.line.dir.y;
+        let t =
+            |q: &[f64; 2]| (q[0] - self.line.point.x) * self.line.dir.x + (q[1] - self.line.point.y) * self.line.dir.y;
         let ends = self.segments.iter().flat_map(|s| [s.start_px, s.end_px]);
         let lo = ends.clone().min_by(|a, b| t(a).total_cmp(&t(b))).unwrap_or_default();
         let hi = ends.max_by(|a, b| t(a).total_cmp(&t(b))).unwrap_or_default();
@@ -204,7 +205,14 @@ fn peaks(acc: &Accumulator, p: &HoughParams) -> Vec<(usize, usize, u32)> {
 }
 
 /// The support, fit and segments of the peak (θ, ρ about `origin`).
-fn refine(pixels: &[EdgePixel], theta_deg: f64, rho: f64, origin: (f64, f64), votes: u32, p: &HoughParams) -> Option<HoughLine> {
+fn refine(
+    pixels: &[EdgePixel],
+    theta_deg: f64,
+    rho: f64,
+    origin: (f64, f64),
+    votes: u32,
+    p: &HoughParams,
+) -> Option<HoughLine> {
     let th = theta_deg.to_radians();
     let normal = P2::new(th.cos(), th.sin());
     let mut line = Line2 { point: P2::new(origin.0, origin.1) + normal * rho, dir: P2::new(-normal.y, normal.x) };
@@ -236,7 +244,8 @@ fn refine(pixels: &[EdgePixel], theta_deg: f64, rho: f64, origin: (f64, f64), vo
         line = Line2::fit(&support)?;
     }
     // Segments: the support ordered along the line, split at gaps.
-    let mut ts: Vec<(f64, usize)> = support.iter().enumerate().map(|(i, q)| ((q - line.point).dot(&line.dir), i)).collect();
+    let mut ts: Vec<(f64, usize)> =
+        support.iter().enumerate().map(|(i, q)| ((q - line.point).dot(&line.dir), i)).collect();
     ts.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut runs: Vec<(usize, usize)> = Vec::new();
     let mut s = 0;
@@ -257,7 +266,8 @@ fn refine(pixels: &[EdgePixel], theta_deg: f64, rho: f64, origin: (f64, f64), vo
     let mut segments: Vec<Segment> = runs
         .iter()
         .map(|&(a, b)| {
-            let (t0, t1) = ((support[ts[a].1] - line.point).dot(&line.dir), (support[ts[b - 1].1] - line.point).dot(&line.dir));
+            let (t0, t1) =
+                ((support[ts[a].1] - line.point).dot(&line.dir), (support[ts[b - 1].1] - line.point).dot(&line.dir));
             let (p0, p1) = (at(t0), at(t1));
             Segment { start_px: [p0.x, p0.y], end_px: [p1.x, p1.y], length_px: (t1 - t0).abs() }
         })
@@ -290,7 +300,8 @@ mod tests {
         RgbImage::from_fn(240, 200, |x, y| {
             let mut inside = 0;
             for k in 0..16 {
-                let (px, py) = (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 120.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 100.0);
+                let (px, py) =
+                    (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 120.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 100.0);
                 let (a, b) = (c * px + s * py, -s * px + c * py);
                 inside += (a.abs() < 90.0 && b.abs() < 20.0) as u32;
             }

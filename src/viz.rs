@@ -65,3 +65,85 @@ pub fn top_view(result: &BoxesResult, width_px: u32) -> RgbImage {
     }
     img
 }
+
+/// The colour frame with, per region: its rectangle (yellow), edge pixels
+/// (cyan), Hough lines' segments (blue), the sides matched to the box
+/// (green) and the long edge (red).
+pub fn hough_overlay(rgb: &RgbImage, results: &[crate::fusion::ImageResult]) -> RgbImage {
+    use imageproc::drawing::draw_hollow_rect_mut;
+    use imageproc::rect::Rect;
+    let mut img = rgb.clone();
+    for r in results {
+        let roi = r.roi_px;
+        draw_hollow_rect_mut(&mut img, Rect::at(roi.u as i32, roi.v as i32).of_size(roi.w, roi.h), Rgb([240, 228, 66]));
+        for e in &r.edges.pixels {
+            let (u, v) = (e.u.round() as u32, e.v.round() as u32);
+            if u < img.width() && v < img.height() {
+                img.put_pixel(u, v, Rgb([86, 220, 233]));
+            }
+        }
+        let seg = |img: &mut RgbImage, a: [f64; 2], b: [f64; 2], c: [u8; 3], thick: bool| {
+            for o in if thick { [-1.0f32, 0.0, 1.0].as_slice() } else { [0.0f32].as_slice() } {
+                draw_line_segment_mut(img, (a[0] as f32 + o, a[1] as f32), (b[0] as f32 + o, b[1] as f32), Rgb(c));
+                draw_line_segment_mut(img, (a[0] as f32, a[1] as f32 + o), (b[0] as f32, b[1] as f32 + o), Rgb(c));
+            }
+        };
+        for l in &r.lines {
+            for s in &l.segments {
+                seg(&mut img, s.start_px, s.end_px, [0, 114, 178], false);
+            }
+        }
+        for s in &r.sides {
+            let (a, b) = r.lines[s.line].extent();
+            seg(&mut img, a, b, [0, 200, 115], true);
+        }
+        if let Some(l) = r.long_edge {
+            let (a, b) = r.lines[l].extent();
+            seg(&mut img, a, b, [230, 40, 40], true);
+        }
+    }
+    img
+}
+
+/// The colour frame with each fused box's top outline (white) and, from its
+/// centre, the cloud's yaw (orange), the image's (cyan) and the fused one
+/// (white), each drawn along the box's long side.
+pub fn fuse_overlay(rgb: &RgbImage, view: &crate::fusion::View, fused: &[crate::fusion::FusedBox]) -> RgbImage {
+    use crate::fusion::CloudBox;
+    use nalgebra::Point3;
+    let mut img = rgb.clone();
+    for f in fused {
+        let b = CloudBox { yaw_deg: f.yaw_deg, square: f.square, center_m: f.center_m, size_m: f.size_m };
+        let corners: Vec<_> = b.top_corners().iter().filter_map(|c| view.project(c)).collect();
+        if corners.len() == 4 {
+            for s in 0..4 {
+                let (p, q) = (corners[s], corners[(s + 1) % 4]);
+                draw_line_segment_mut(
+                    &mut img,
+                    (p.x as f32, p.y as f32),
+                    (q.x as f32, q.y as f32),
+                    Rgb([255, 255, 255]),
+                );
+            }
+        }
+        let c = Point3::new(f.center_m[0], f.center_m[1], f.center_m[2]);
+        let ray = |yaw: f64, colour: [u8; 3], img: &mut RgbImage| {
+            let r = 0.5 * f.size_m[0];
+            let e = Point3::new(c.x + r * yaw.to_radians().cos(), c.y + r * yaw.to_radians().sin(), c.z);
+            if let (Some(p), Some(q)) = (view.project(&c), view.project(&e)) {
+                for o in [-1.0f32, 0.0, 1.0] {
+                    draw_line_segment_mut(img, (p.x as f32 + o, p.y as f32), (q.x as f32 + o, q.y as f32), Rgb(colour));
+                }
+            }
+        };
+        ray(f.cloud_yaw_deg, [230, 159, 0], &mut img);
+        if let Some(y) = f.image_yaw_deg {
+            ray(y, [86, 220, 233], &mut img);
+        }
+        ray(f.yaw_deg, [255, 255, 255], &mut img);
+        if let Some(p) = view.project(&c) {
+            draw_filled_circle_mut(&mut img, (p.x as i32, p.y as i32), 3, Rgb([255, 255, 255]));
+        }
+    }
+    img
+}

@@ -2,6 +2,8 @@
 //! JSON. Errors become the contract's exit status here and nowhere else.
 
 mod cloud_obb;
+mod fuse;
+mod hough_angle;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -29,7 +31,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    HoughAngle(hough_angle::Args),
     CloudObb(cloud_obb::Args),
+    Fuse(fuse::Args),
     Synth(synth::Args),
 }
 
@@ -89,7 +93,9 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).use_current_thread().build_global();
     }
     match cli.command {
+        Command::HoughAngle(a) => hough_angle::run(a).map_err(|e| CliError::new("hough-angle", e)),
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
+        Command::Fuse(a) => fuse::run(a).map_err(|e| CliError::new("fuse", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }

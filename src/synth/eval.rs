@@ -211,7 +211,13 @@ impl FuseSummary {
             }
             let mut s = v.clone();
             s.sort_by(f64::total_cmp);
-            format!("| {} | {:.3} | {:.3} | {:.3} |", v.len(), percentile(&s, 50.0), percentile(&s, 95.0), s[s.len() - 1])
+            format!(
+                "| {} | {:.3} | {:.3} | {:.3} |",
+                v.len(),
+                percentile(&s, 50.0),
+                percentile(&s, 95.0),
+                s[s.len() - 1]
+            )
         };
         let fused = self.rows.iter().filter(|r| r.4 == crate::fusion::Source::Fused).count();
         format!(
@@ -244,7 +250,12 @@ pub fn evaluate_fuse(
         let scene = BoxScene::sample(seed, opts);
         let (rgb, depth) = scene.render(noise);
         sum.scenes += 1;
-        let Ok(pose) = box_pose(depth.to_cloud_with(&scene.camera, 1), Some(&scene.camera_to_platform), params, &PlaneParams::default()) else {
+        let Ok(pose) = box_pose(
+            depth.to_cloud_with(&scene.camera, 1),
+            Some(&scene.camera_to_platform),
+            params,
+            &PlaneParams::default(),
+        ) else {
             sum.missed += scene.boxes.len();
             continue;
         };

@@ -1,0 +1,261 @@
+//! `hough-angle`: the box's edges and yaw from the colour image (Canny + Hough).
+
+use super::emit_or_fail;
+use freightsense::edges::{CannyParams, Roi};
+use freightsense::fusion::{CloudBox, ImageParams, ImageResult, View, box_in_image, image_path};
+use freightsense::hough::HoughParams;
+use freightsense::io::json::{expect_schema, read_values, schema};
+use freightsense::rig::{Rig, isometry_from_rows};
+use freightsense::{Error, Result};
+use image::RgbImage;
+use nalgebra::Isometry3;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Edges and yaw of boxes in a colour frame: Canny on the colour gradient, the
+/// standard Hough transform, and a total-least-squares fit of each line.
+///
+/// The region comes from `--roi` or from an upstream `cloud-obb` result
+/// (`--roi-from`, through `--rig`): then only edge pixels near each box's
+/// projected top outline vote, lines are matched to its sides, and each side
+/// is mapped onto the box's top plane, so `yaw_deg` is in the platform frame
+/// and free of a tilted camera's perspective. With `--roi` and `--rig`, the top
+/// plane's height comes from `--depth` or `--top-height-m`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Colour image (PNG or JPEG, 8-bit RGB).
+    #[arg(long, value_name = "F")]
+    rgb: PathBuf,
+    /// Region to search, `u,v,w,h` in pixels (left, top, width, height).
+    #[arg(long, value_name = "U,V,W,H", value_parser = parse_roi, conflicts_with = "roi_from")]
+    roi: Option<Roi>,
+    /// Upstream `cloud-obb` JSON (a file or `-` for stdin): one region per box, its top outline projected through --rig.
+    #[arg(long, value_name = "F", requires = "rig")]
+    roi_from: Option<PathBuf>,
+    /// Camera rig (intrinsics; and camera_to_platform for a yaw with --roi).
+    #[arg(long, value_name = "F")]
+    rig: Option<PathBuf>,
+    /// Depth image registered to the colour image: the top plane's height for `yaw_deg` with --roi.
+    #[arg(long, value_name = "F", requires = "rig", conflicts_with = "roi_from")]
+    depth: Option<PathBuf>,
+    /// Height of the box's top above the platform, metres: the plane `yaw_deg` is measured in (with --roi).
+    #[arg(long, value_name = "M", requires = "rig", conflicts_with_all = ["roi_from", "depth"])]
+    top_height_m: Option<f64>,
+    /// Pixels added around each box's projected bounds (with --roi-from).
+    #[arg(long, default_value_t = 20.0, value_name = "PX")]
+    margin_px: f64,
+    #[command(flatten)]
+    image: ImageArgs,
+    /// Write the frame with the region, edges, Hough lines and chosen edges to this PNG.
+    #[arg(long, value_name = "F.png")]
+    viz: Option<PathBuf>,
+}
+
+/// Canny and Hough settings, shared with `fuse`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ImageArgs {
+    /// Canny weak threshold, gradient magnitude in grey levels per pixel (default: 40 % of the strong one).
+    #[arg(long, value_name = "G")]
+    canny_low: Option<f32>,
+    /// Canny strong threshold, grey levels per pixel (default: from the region's gradient statistics).
+    #[arg(long, value_name = "G")]
+    canny_high: Option<f32>,
+    /// Hough ρ resolution, pixels.
+    #[arg(long, default_value_t = 1.0, value_name = "PX")]
+    rho_res_px: f64,
+    /// Hough θ resolution, degrees (the reported angles are refined below it).
+    #[arg(long, default_value_t = 1.0, value_name = "DEG")]
+    theta_res_deg: f64,
+    /// Most Hough lines per region.
+    #[arg(long, default_value_t = 16, value_name = "N")]
+    max_lines: usize,
+    /// Fewest votes of a Hough peak.
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    min_votes: u32,
+    /// Edge pixels farther than this from a box's projected outline are ignored, pixels.
+    #[arg(long, default_value_t = 6.0, value_name = "PX")]
+    outline_band_px: f64,
+}
+
+impl ImageArgs {
+    /// The library's settings, checked.
+    pub fn params(&self) -> Result<ImageParams> {
+        for (name, v) in [
+            ("rho-res-px", self.rho_res_px),
+            ("theta-res-deg", self.theta_res_deg),
+            ("outline-band-px", self.outline_band_px),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
+            }
+        }
+        if self.theta_res_deg > 45.0 || self.rho_res_px > 100.0 {
+            return Err(Error::Invalid("--theta-res-deg must be at most 45 and --rho-res-px at most 100".into()));
+        }
+        Ok(ImageParams {
+            canny: CannyParams { low: self.canny_low, high: self.canny_high },
+            hough: HoughParams {
+                rho_res_px: self.rho_res_px,
+                theta_res_deg: self.theta_res_deg,
+                max_lines: self.max_lines.max(1),
+                min_votes: self.min_votes.max(1),
+                ..HoughParams::default()
+            },
+            outline_band_px: self.outline_band_px,
+            ..ImageParams::default()
+        })
+    }
+}
+
+fn parse_roi(s: &str) -> std::result::Result<Roi, String> {
+    let v: Vec<u32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<u32>().map_err(|_| format!("`{p}` is not a whole number of pixels")))
+        .collect::<std::result::Result<_, _>>()?;
+    match v[..] {
+        [u, v, w, h] if w > 0 && h > 0 => Ok(Roi { u, v, w, h }),
+        [_, _, _, _] => Err("width and height must be positive".into()),
+        _ => Err(format!("expected `u,v,w,h`, got `{s}`")),
+    }
+}
+
+/// The boxes of an upstream `cloud-obb` result and the frame they are in.
+pub struct Upstream {
+    /// The boxes, largest first.
+    pub boxes: Vec<CloudBox>,
+    /// The camera-to-platform transform the boxes are expressed in.
+    pub camera_to_platform: Isometry3<f64>,
+}
+
+/// Reads a `cloud-obb` result; an upstream failure ("no box") is a failure here.
+pub fn read_cloud_obb(path: &Path) -> Result<Upstream> {
+    let shown = if path == Path::new("-") { Path::new("<stdin>") } else { path };
+    let v = read_values(path)?.swap_remove(0);
+    expect_schema(&v, &schema("cloud-obb"), shown)?;
+    if let Some(e) = v.get("error") {
+        let msg = e.get("message").and_then(Value::as_str).unwrap_or("no box");
+        return Err(Error::not_found(
+            "no_box",
+            format!("upstream cloud-obb ({}) found no box: {msg}", shown.display()),
+        ));
+    }
+    let rows: [[f64; 4]; 4] = serde_json::from_value(v["camera_to_platform"].clone())
+        .map_err(|e| Error::format(shown, format!("`camera_to_platform`: {e}")))?;
+    let camera_to_platform = isometry_from_rows(&rows, "camera_to_platform").map_err(|m| Error::format(shown, m))?;
+    let boxes: Vec<CloudBox> =
+        serde_json::from_value(v["boxes"].clone()).map_err(|e| Error::format(shown, format!("`boxes`: {e}")))?;
+    if boxes.is_empty() {
+        return Err(Error::format(shown, "holds no box"));
+    }
+    Ok(Upstream { boxes, camera_to_platform })
+}
+
+/// Loads the colour image and checks it against the rig.
+pub fn load_rgb_for(path: &Path, rig: Option<&Rig>) -> Result<RgbImage> {
+    let rgb = freightsense::io::image::load_rgb(path)?;
+    if let Some(r) = rig {
+        r.check_size(rgb.width(), rgb.height(), path)?;
+    }
+    Ok(rgb)
+}
+
+/// One region's result as JSON.
+pub fn image_json(r: &ImageResult) -> Value {
+    serde_json::to_value(r).expect("an image result serialises")
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let params = a.image.params()?;
+    let rig = a.rig.as_deref().map(Rig::load).transpose()?;
+    let rgb = load_rgb_for(&a.rgb, rig.as_ref())?;
+    let (w, h) = rgb.dimensions();
+    let mut results: Vec<ImageResult> = Vec::new();
+    let input = json!({"rgb": a.rgb, "rig": a.rig, "roi_from": a.roi_from, "depth": a.depth});
+    match (&a.roi_from, a.roi) {
+        (Some(path), _) => {
+            let rig = rig.as_ref().expect("clap requires --rig with --roi-from");
+            let up = read_cloud_obb(path)?;
+            let view = View { camera: &rig.camera, camera_to_platform: &up.camera_to_platform };
+            for (k, b) in up.boxes.iter().enumerate() {
+                let Some((outline, roi)) = box_in_image(&view, b, a.margin_px) else {
+                    return Err(Error::Invalid(format!(
+                        "box {k} of {} does not project into the {w}×{h} image {} through the rig",
+                        path.display(),
+                        a.rgb.display()
+                    )));
+                };
+                results.push(image_path(&rgb, roi, Some(&outline), Some((&view, b.center_m[2])), b.square, &params));
+            }
+        }
+        (None, roi) => {
+            let asked = roi.unwrap_or(Roi::full(w, h));
+            let roi = asked.clip(w, h).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "--roi {},{},{},{} lies outside the {w}×{h} image {}",
+                    asked.u,
+                    asked.v,
+                    asked.w,
+                    asked.h,
+                    a.rgb.display()
+                ))
+            })?;
+            let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
+            let height = match (&a.depth, a.top_height_m) {
+                (_, Some(h)) => Some(h),
+                (Some(d), None) => {
+                    let rig = rig.as_ref().expect("clap requires --rig with --depth");
+                    let t = platform.ok_or_else(|| {
+                        Error::Invalid(format!(
+                            "--depth needs a camera_to_platform in the rig {}",
+                            a.rig.as_ref().map(|p| p.display().to_string()).unwrap_or_default()
+                        ))
+                    })?;
+                    let depth = freightsense::io::image::load_depth(d, rig.depth_scale)?;
+                    rig.check_size(depth.width, depth.height, d)?;
+                    if (depth.width, depth.height) != (w, h) {
+                        return Err(Error::Invalid(format!(
+                            "the depth image {} is {}×{} but the colour image {} is {w}×{h}",
+                            d.display(),
+                            depth.width,
+                            depth.height,
+                            a.rgb.display()
+                        )));
+                    }
+                    Some(freightsense::fusion::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
+                        Error::not_found(
+                            "no_plane",
+                            format!("no depth above the platform inside the region in {}", d.display()),
+                        )
+                    })?)
+                }
+                (None, None) => None,
+            };
+            let plane = match (rig.as_ref(), platform.as_ref(), height) {
+                (Some(r), Some(t), Some(h)) => Some((View { camera: &r.camera, camera_to_platform: t }, h)),
+                _ => None,
+            };
+            results.push(image_path(&rgb, roi, None, plane.as_ref().map(|(v, h)| (v, *h)), false, &params));
+        }
+    }
+    if results.iter().all(|r| r.image_angle_deg.is_none()) {
+        let edges: usize = results.iter().map(|r| r.edge_count).sum();
+        return Err(Error::not_found(
+            "no_line",
+            format!("no box edge found in {}: {edges} edge pixels, no line along a box side", a.rgb.display()),
+        ));
+    }
+    if let Some(path) = &a.viz {
+        freightsense::io::image::save_rgb(path, &freightsense::viz::hough_overlay(&rgb, &results))?;
+    }
+    let boxes: Vec<Value> = results.iter().map(image_json).collect();
+    let mut out = json!({"schema": schema("hough-angle"), "input": input});
+    if let (Value::Object(top), Value::Object(first)) = (&mut out, &boxes[0]) {
+        for (k, v) in first {
+            top.insert(k.clone(), v.clone());
+        }
+    }
+    out["boxes"] = Value::Array(boxes);
+    emit_or_fail(&out)?;
+    Ok(ExitCode::SUCCESS)
+}
