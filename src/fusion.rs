@@ -194,7 +194,7 @@ pub fn image_path(
     };
     let side_lines: Vec<(usize, usize)> = match outline {
         Some(o) => match_sides(&result.lines, o, params),
-        None => rectangle_lines(&result.lines, params),
+        None => rectangle_lines(&result.lines, roi, params),
     };
     // The long edge: the longest line on a long side.
     result.long_edge = side_lines
@@ -249,16 +249,32 @@ fn match_sides(lines: &[HoughLine], outline: &[P2; 4], p: &ImageParams) -> Vec<(
     out
 }
 
-/// Without an outline: the pair of perpendicular directions with the most
-/// line length (a box top is a rectangle; a lone platform seam is not), the
+/// Without an outline: among the lines that end inside the region, the pair
+/// of perpendicular directions with the most line length (a box top is a rectangle; a lone platform seam is not), the
 /// longer-lined direction taken as the long sides (0, 2), the other as 1, 3.
-fn rectangle_lines(lines: &[HoughLine], p: &ImageParams) -> Vec<(usize, usize)> {
+fn rectangle_lines(lines: &[HoughLine], roi: Roi, p: &ImageParams) -> Vec<(usize, usize)> {
     let tol = p.side_angle_deg.min(2.0);
+    // A line that runs out of the region is platform structure (a seam, a
+    // wheel row), not the edge of a box inside it.
+    let at_border = |q: [f64; 2]| {
+        q[0] < roi.u as f64 + 3.0
+            || q[1] < roi.v as f64 + 3.0
+            || q[0] > (roi.u + roi.w) as f64 - 4.0
+            || q[1] > (roi.v + roi.h) as f64 - 4.0
+    };
+    let inside: Vec<bool> = lines
+        .iter()
+        .map(|l| {
+            let (a, b) = l.extent();
+            !at_border(a) && !at_border(b)
+        })
+        .collect();
     let along = |dir: f64| -> Vec<usize> {
-        (0..lines.len()).filter(|&i| angle_diff_deg(lines[i].angle_deg, dir, 180.0) <= tol).collect()
+        (0..lines.len()).filter(|&i| inside[i] && angle_diff_deg(lines[i].angle_deg, dir, 180.0) <= tol).collect()
     };
     let total = |ids: &[usize]| ids.iter().map(|&i| lines[i].length_px).sum::<f64>();
     let best = (0..lines.len())
+        .filter(|&i| inside[i])
         .map(|i| {
             let (a, b) = (along(lines[i].angle_deg), along(lines[i].angle_deg + 90.0));
             let score = if b.is_empty() { 0.5 * total(&a) } else { total(&a) + total(&b) };

@@ -27,3 +27,88 @@ fn cloud_obb_meets_the_accuracy_figures_on_generated_scenes() {
     assert!(percentile(&s.center(), 95.0) <= 0.0025, "centre p95 {}", percentile(&s.center(), 95.0));
     assert!(percentile(&s.size(), 95.0) <= 0.005, "size p95 {}", percentile(&s.size(), 95.0));
 }
+
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+/// The figures for `hough-angle` and `fuse`: 50 generated scenes with
+/// the platform's distractors (wheel rows and slots, module seams) and the
+/// boxes' tape, labels and print, 35 % of the cameras tilted 5–15°.
+#[test]
+fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
+    use freightsense::fusion::{FuseParams, ImageParams, Source};
+    use freightsense::synth::eval::evaluate_fuse;
+    let s = evaluate_fuse(
+        3000..3050,
+        &BoxSceneOptions::default(),
+        &D455Noise::default(),
+        &BoxParams::default(),
+        &ImageParams::default(),
+        &FuseParams::default(),
+    );
+    println!("{}", s.markdown());
+    assert_eq!(s.missed, 0, "no failure");
+    assert!(s.boxes >= 80, "{} boxes", s.boxes);
+    let fused = sorted(s.rows.iter().map(|r| r.3).collect());
+    assert!(percentile(&fused, 95.0) <= 0.3, "fused yaw p95 {}", percentile(&fused, 95.0));
+    assert!(fused[fused.len() - 1] <= 1.0, "fused yaw max {}", fused[fused.len() - 1]);
+    let centre = sorted(s.center_m.clone());
+    assert!(percentile(&centre, 95.0) <= 0.0025, "centre p95 {}", percentile(&centre, 95.0));
+    // The image path sees (almost) every box and the cloud confirms it.
+    let fused_count = s.rows.iter().filter(|r| r.4 == Source::Fused).count();
+    assert!(fused_count * 10 >= s.rows.len() * 9, "{fused_count} of {} fused", s.rows.len());
+}
+
+/// `hough-angle` alone (its platform yaw from the matched sides), cameras
+/// straight down: p95 ≤ 0.5°.
+#[test]
+fn hough_angle_alone_straight_down() {
+    use freightsense::fusion::{FuseParams, ImageParams};
+    use freightsense::synth::eval::evaluate_fuse;
+    let opts = BoxSceneOptions { tilted_fraction: 0.0, ..BoxSceneOptions::default() };
+    let s = evaluate_fuse(
+        4000..4030,
+        &opts,
+        &D455Noise::default(),
+        &BoxParams::default(),
+        &ImageParams::default(),
+        &FuseParams::default(),
+    );
+    println!("{}", s.markdown());
+    let image: Vec<f64> = s.rows.iter().filter_map(|r| r.2).collect();
+    assert!(image.len() * 10 >= s.rows.len() * 9, "the image path measured {} of {} boxes", image.len(), s.rows.len());
+    let image = sorted(image);
+    assert!(percentile(&image, 95.0) <= 0.5, "hough-angle yaw p95 {}", percentile(&image, 95.0));
+}
+
+/// The paper's experiment: one box turned through ~90° in ten ~10° steps;
+/// every step's measured change within 0.3° of the true change, the total
+/// within 0.5° (the paper: up to 0.7° per step, 1.24° in total).
+#[test]
+fn a_box_turned_in_ten_steps() {
+    use freightsense::fusion::{FuseParams, ImageParams};
+    use freightsense::geometry::wrap_deg;
+    use freightsense::synth::eval::turning_box;
+    for seed in [11, 12] {
+        let frames = turning_box(
+            seed,
+            &BoxSceneOptions::default(),
+            &D455Noise::default(),
+            &BoxParams::default(),
+            &ImageParams::default(),
+            &FuseParams::default(),
+        );
+        assert_eq!(frames.len(), 11);
+        let measured: Vec<f64> = frames.iter().map(|f| f.1.expect("the box is found in every frame")).collect();
+        for k in 1..frames.len() {
+            let truth = frames[k].0 - frames[k - 1].0;
+            let got = wrap_deg(measured[k] - measured[k - 1], -90.0, 180.0);
+            assert!((got - truth).abs() <= 0.3, "seed {seed} step {k}: turned {truth:.3}°, measured {got:.3}°");
+        }
+        let truth = frames[10].0 - frames[0].0;
+        let got: f64 = (1..frames.len()).map(|k| wrap_deg(measured[k] - measured[k - 1], -90.0, 180.0)).sum();
+        assert!((got - truth).abs() <= 0.5, "seed {seed}: total {truth:.3}°, measured {got:.3}°");
+    }
+}

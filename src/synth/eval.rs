@@ -199,6 +199,8 @@ pub struct FuseSummary {
     pub missed: usize,
     /// Per matched box: (seed, cloud yaw error, image yaw error if any, fused yaw error, source).
     pub rows: Vec<(u64, f64, Option<f64>, f64, crate::fusion::Source)>,
+    /// Per matched box: distance of the fused top centre from the truth, metres.
+    pub center_m: Vec<f64>,
 }
 
 impl FuseSummary {
@@ -232,6 +234,48 @@ impl FuseSummary {
             self.rows.len() - fused
         )
     }
+}
+
+/// The paper's experiment: one box turned through about 90° in ten steps of
+/// about 10° (seeded), each frame through the whole `fuse` path. Returns the
+/// true and the measured yaw of each frame (`None` where the box was missed).
+pub fn turning_box(
+    seed: u64,
+    opts: &BoxSceneOptions,
+    noise: &D455Noise,
+    params: &BoxParams,
+    image: &crate::fusion::ImageParams,
+    rules: &crate::fusion::FuseParams,
+) -> Vec<(f64, Option<f64>)> {
+    use crate::fusion::{CloudBox, View, fuse_frame};
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut scene = BoxScene::sample(seed, &BoxSceneOptions { box_count: (1, 1), ..*opts });
+    let mut yaw: f64 = rng.random_range(-60.0..-40.0);
+    let mut out = Vec::new();
+    for step in 0..=10 {
+        if step > 0 {
+            yaw += rng.random_range(8.5..11.5);
+        }
+        scene.boxes =
+            vec![BoxSpec { center_xy_m: [0.0, 0.0], yaw_deg: yaw, size_m: [0.40, 0.27, 0.22], texture_seed: seed }];
+        scene.seed = seed * 100 + step;
+        let (rgb, depth) = scene.render(noise);
+        let measured = box_pose(
+            depth.to_cloud_with(&scene.camera, 1),
+            Some(&scene.camera_to_platform),
+            params,
+            &PlaneParams::default(),
+        )
+        .ok()
+        .and_then(|pose| {
+            let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
+            let view = View { camera: &scene.camera, camera_to_platform: &pose.camera_to_platform };
+            fuse_frame(&rgb, &view, &boxes, 20.0, image, rules).first().map(|f| f.fused.yaw_deg)
+        });
+        out.push((yaw, measured));
+    }
+    out
 }
 
 /// The whole `fuse` path on raw generated frames (depth → cloud boxes, colour
@@ -273,6 +317,8 @@ pub fn evaluate_fuse(
             let near_square = t.size_m[0] - t.size_m[1] < 2.0 * params.square_tolerance_m;
             let period = if near_square || f.fused.square { 90.0 } else { 180.0 };
             let err = |y: f64| angle_diff_deg(y, t.yaw_deg, period);
+            let c = f.fused.center_m;
+            sum.center_m.push(((c[0] - tc[0]).powi(2) + (c[1] - tc[1]).powi(2) + (c[2] - tc[2]).powi(2)).sqrt());
             sum.rows.push((
                 seed,
                 err(f.fused.cloud_yaw_deg),
