@@ -98,10 +98,9 @@ pub struct Edges {
     pub thresholds: (f32, f32),
 }
 
-// Separable 5-tap binomial smoothing and its derivative: the gradient of a
-// ramp of one grey level per pixel comes out as 8 · 16 = 128.
-const SMOOTH: [i32; 5] = [1, 4, 6, 4, 1];
-const DERIV: [i32; 5] = [-1, -2, 0, 2, 1];
+// Separable 5-tap binomial smoothing [1 4 6 4 1] and its derivative
+// [-1 -2 0 2 1]: the gradient of a ramp of one grey level per pixel comes out
+// as 8 · 16 = 128.
 const GAIN: f32 = 1.0 / 128.0;
 
 /// Canny edges of `img` inside `roi` (which must lie in the image).
@@ -114,35 +113,47 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     let y1 = ((roi.v + roi.h + 2).min(ih)) as usize;
     let (w, h) = (x1 - x0, y1 - y0);
     let raw = img.as_raw();
-    let at = |x: usize, y: usize, c: usize| raw[((y0 + y) * iw as usize + x0 + x) * 3 + c] as i32;
-    // Per channel: horizontal pass (smooth and derivative), then vertical.
+    // Per channel: the work area as a plane, a horizontal pass (smooth and
+    // derivative), then a vertical one; rows as slices, so the loops vectorise.
     let mut gx = vec![0f32; w * h];
     let mut gy = vec![0f32; w * h];
     let mut best = vec![0f32; w * h];
+    let mut plane = vec![0i32; w * h];
     let mut sx = vec![0i32; w * h];
     let mut dx = vec![0i32; w * h];
+    let (mut ex, mut ey) = (vec![0i32; w], vec![0i32; w]);
     for c in 0..3 {
         for y in 0..h {
+            let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
+            for (d, px) in plane[y * w..(y + 1) * w].iter_mut().zip(src.chunks_exact(3)) {
+                *d = px[c] as i32;
+            }
+        }
+        for y in 0..h {
+            let row = &plane[y * w..(y + 1) * w];
+            let (srow, drow) = (&mut sx[y * w..(y + 1) * w], &mut dx[y * w..(y + 1) * w]);
             for x in 2..w.saturating_sub(2) {
-                let (mut s, mut d) = (0, 0);
-                for k in 0..5 {
-                    let p = at(x + k - 2, y, c);
-                    s += SMOOTH[k] * p;
-                    d += DERIV[k] * p;
-                }
-                sx[y * w + x] = s;
-                dx[y * w + x] = d;
+                let q = &row[x - 2..x + 3];
+                srow[x] = q[0] + 4 * q[1] + 6 * q[2] + 4 * q[3] + q[4];
+                drow[x] = -q[0] - 2 * q[1] + 2 * q[3] + q[4];
             }
         }
         for y in 2..h.saturating_sub(2) {
+            let r = |k: usize| (y + k - 2) * w;
+            let (d0, d1, d2, d3, d4) = (
+                &dx[r(0)..r(0) + w],
+                &dx[r(1)..r(1) + w],
+                &dx[r(2)..r(2) + w],
+                &dx[r(3)..r(3) + w],
+                &dx[r(4)..r(4) + w],
+            );
+            let (s0, s1, s3, s4) = (&sx[r(0)..r(0) + w], &sx[r(1)..r(1) + w], &sx[r(3)..r(3) + w], &sx[r(4)..r(4) + w]);
+            for x in 0..w {
+                ex[x] = d0[x] + 4 * d1[x] + 6 * d2[x] + 4 * d3[x] + d4[x];
+                ey[x] = -s0[x] - 2 * s1[x] + 2 * s3[x] + s4[x];
+            }
             for x in 2..w.saturating_sub(2) {
-                let (mut ex, mut ey) = (0, 0);
-                for k in 0..5 {
-                    let i = (y + k - 2) * w + x;
-                    ex += SMOOTH[k] * dx[i];
-                    ey += DERIV[k] * sx[i];
-                }
-                let (fx, fy) = (ex as f32 * GAIN, ey as f32 * GAIN);
+                let (fx, fy) = (ex[x] as f32 * GAIN, ey[x] as f32 * GAIN);
                 let m = fx * fx + fy * fy;
                 let i = y * w + x;
                 if m > best[i] {
@@ -217,9 +228,18 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
 
 /// The neighbour step closest to the gradient direction.
 fn step(gx: f32, gy: f32) -> (isize, isize) {
-    let a = gy.atan2(gx).to_degrees();
-    let k = ((a + 360.0 + 22.5) / 45.0) as usize % 8;
-    [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)][k]
+    // Octants by slope (tan 22.5° = 0.4142), without an `atan2` per pixel.
+    const T: f32 = 0.414_213_57;
+    let (ax, ay) = (gx.abs(), gy.abs());
+    let sx = if gx >= 0.0 { 1 } else { -1 };
+    let sy = if gy >= 0.0 { 1 } else { -1 };
+    if ay <= T * ax {
+        (sx, 0)
+    } else if ax <= T * ay {
+        (0, sy)
+    } else {
+        (sx, sy)
+    }
 }
 
 /// Thresholds from the region's gradient statistics unless given: the
@@ -233,7 +253,8 @@ fn thresholds(
     params: &CannyParams,
 ) -> (f32, f32) {
     let auto_high = || {
-        let mut m: Vec<f32> = (0..w * h).filter(|&i| inside(i % w, i / w)).map(|i| mag[i]).collect();
+        // Every third pixel is a fair sample of the statistics, at a third of the cost.
+        let mut m: Vec<f32> = (0..w * h).step_by(3).filter(|&i| inside(i % w, i / w)).map(|i| mag[i]).collect();
         if m.is_empty() {
             return 8.0;
         }

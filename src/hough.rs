@@ -117,9 +117,11 @@ fn accumulate(pixels: &[EdgePixel], origin: (f64, f64), half_diag: f64, p: &Houg
         let th = (t as f64 * 180.0 / n_theta as f64).to_radians();
         let (c, s) = (th.cos() as f32, th.sin() as f32);
         let row = &mut votes[t * n_rho..(t + 1) * n_rho];
+        let offset = half as f32 + 0.5;
         for (x, y) in xs.iter().zip(&ys) {
-            let r = (x * c + y * s).round() as isize + half as isize;
-            let cell = &mut row[r as usize];
+            // Non-negative, so truncation rounds (`round` is a libm call on baseline x86-64).
+            let r = (x * c + y * s + offset) as usize;
+            let cell = &mut row[r];
             *cell = cell.saturating_add(1);
         }
     }
@@ -178,6 +180,14 @@ fn peaks(acc: &Accumulator, p: &HoughParams) -> Vec<(usize, usize, u32)> {
             if (v as u32) < p.min_votes {
                 continue;
             }
+            // A cheap look at the 3×3 neighbourhood first: most cells fail it.
+            if (t > 0 && acc.votes[((t - 1) * nr + r) as usize] > v)
+                || (t + 1 < nt && acc.votes[((t + 1) * nr + r) as usize] > v)
+                || (r > 0 && acc.votes[(t * nr + r - 1) as usize] > v)
+                || (r + 1 < nr && acc.votes[(t * nr + r + 1) as usize] > v)
+            {
+                continue;
+            }
             // Strictly above earlier cells, at least later ones: one peak per plateau.
             let mut is_max = true;
             'win: for dt in -wt..=wt {
@@ -223,10 +233,18 @@ fn refine(
         g > 0.0 && ((e.gx as f64 * l.dir.x + e.gy as f64 * l.dir.y) / g).abs() < 0.5
     };
     let band = p.support_px.max(0.5 * p.rho_res_px + 1.0);
+    // Candidates once, by a plain distance test: the rounds below look at a
+    // few hundred pixels, not the whole edge map.
+    let reach = 3.0 * band + 2.0;
+    let candidates: Vec<EdgePixel> = pixels
+        .iter()
+        .filter(|e| ((e.u as f64 - line.point.x) * normal.x + (e.v as f64 - line.point.y) * normal.y).abs() <= reach)
+        .copied()
+        .collect();
     let mut support: Vec<P2> = Vec::new();
     for round in 0..3 {
         let tol = if round == 0 { band } else { p.support_px };
-        let near: Vec<&EdgePixel> = pixels
+        let near: Vec<&EdgePixel> = candidates
             .iter()
             .filter(|e| across(e, &line) && line.distance(&P2::new(e.u as f64, e.v as f64)) <= tol)
             .collect();

@@ -188,6 +188,9 @@ pub fn evaluate_cloud_obb(
     sum
 }
 
+/// One box's yaw errors: seed, cloud, image (if measured), fused, and the rule that fired.
+pub type FuseRow = (u64, f64, Option<f64>, f64, crate::fusion::Source);
+
 /// Yaw errors of the image path and the fusion against the truth.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FuseSummary {
@@ -198,7 +201,7 @@ pub struct FuseSummary {
     /// True boxes not found.
     pub missed: usize,
     /// Per matched box: (seed, cloud yaw error, image yaw error if any, fused yaw error, source).
-    pub rows: Vec<(u64, f64, Option<f64>, f64, crate::fusion::Source)>,
+    pub rows: Vec<FuseRow>,
     /// Per matched box: distance of the fused top centre from the truth, metres.
     pub center_m: Vec<f64>,
 }
@@ -206,7 +209,7 @@ pub struct FuseSummary {
 impl FuseSummary {
     /// The Markdown table for docs/BENCHMARKS.md.
     pub fn markdown(&self) -> String {
-        let col = |f: &dyn Fn(&(u64, f64, Option<f64>, f64, crate::fusion::Source)) -> Option<f64>| {
+        let col = |f: &dyn Fn(&FuseRow) -> Option<f64>| {
             let v: Vec<f64> = self.rows.iter().filter_map(f).collect();
             if v.is_empty() {
                 return "| – | – | – | – |".to_string();
