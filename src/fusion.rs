@@ -318,9 +318,9 @@ fn combined_yaw(sides: &[SideEdge], square: bool) -> Option<f64> {
 pub enum Source {
     /// Image and cloud agreed: their weighted mean.
     Fused,
-    /// The image alone (not produced by the default rules, kept for the contract's vocabulary).
-    Image,
-    /// The cloud alone.
+    /// The cloud alone (no image side it could confirm). There is no
+    /// image-only outcome: an image angle the cloud cannot confirm is not
+    /// trusted (docs/CONVENTIONS.md).
     Cloud,
 }
 
