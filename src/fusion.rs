@@ -547,7 +547,8 @@ mod tests {
         let f = fuse(&cloud, &good, &FuseParams::default());
         assert_eq!(f.source, Source::Fused);
         assert_eq!(f.sides_confirmed, 2);
-        assert!((f.yaw_deg - 0.06).abs() < 1e-9, "{}", f.yaw_deg);
+        // Equal weights: the mean of 0.3 (cloud) and 0 (image).
+        assert!((f.yaw_deg - 0.15).abs() < 1e-9, "{}", f.yaw_deg);
         let seam = [side(0, [-0.2, -0.15], [0.2, -0.15])];
         let f = fuse(&cloud, &seam, &FuseParams::default());
         assert_eq!((f.source, f.yaw_deg), (Source::Cloud, 0.3));
@@ -565,7 +566,7 @@ mod tests {
         let s = [side(1, [0.1, 0.2], [-0.1, 0.2]), side(3, [-0.1, -0.2], [0.1, -0.2])];
         let f = fuse(&cloud, &s, &FuseParams::default());
         assert_eq!(f.source, Source::Fused);
-        // Image says −90 ≡ 90; fused 89.8 + 0.2·4/5 = 89.96.
-        assert!((f.yaw_deg - 89.96).abs() < 1e-9, "{}", f.yaw_deg);
+        // Image says −90 ≡ 90; fused (89.8 + 90) / 2 = 89.9.
+        assert!((f.yaw_deg - 89.9).abs() < 1e-9, "{}", f.yaw_deg);
     }
 }
