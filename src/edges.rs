@@ -113,31 +113,37 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     let y1 = ((roi.v + roi.h + 2).min(ih)) as usize;
     let (w, h) = (x1 - x0, y1 - y0);
     let raw = img.as_raw();
-    // Per channel: the work area as a plane, a horizontal pass (smooth and
-    // derivative), then a vertical one; rows as slices, so the loops vectorise.
-    let mut gx = vec![0f32; w * h];
-    let mut gy = vec![0f32; w * h];
-    let mut best = vec![0f32; w * h];
-    let mut plane = vec![0i32; w * h];
-    let mut sx = vec![0i32; w * h];
-    let mut dx = vec![0i32; w * h];
-    let (mut ex, mut ey) = (vec![0i32; w], vec![0i32; w]);
-    for c in 0..3 {
-        for y in 0..h {
-            let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
-            for (d, px) in plane[y * w..(y + 1) * w].iter_mut().zip(src.chunks_exact(3)) {
-                *d = px[c] as i32;
-            }
+    // Per channel: a horizontal pass (smooth and derivative) straight from the
+    // interleaved pixels, then a vertical one, all in i16 (the largest value,
+    // 16 · 6 · 255, fits), and the squared magnitude in i32; rows as slices,
+    // so the loops vectorise.
+    let mut gx = vec![0i16; w * h];
+    let mut gy = vec![0i16; w * h];
+    let mut best = vec![0i32; w * h];
+    // Horizontal passes of all three channels, each row deinterleaved once.
+    let mut sx = vec![0i16; 3 * w * h];
+    let mut dx = vec![0i16; 3 * w * h];
+    let mut planar = vec![0i16; 3 * w];
+    for y in 0..h {
+        let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
+        for (x, px) in src.chunks_exact(3).enumerate() {
+            planar[x] = px[0] as i16;
+            planar[w + x] = px[1] as i16;
+            planar[2 * w + x] = px[2] as i16;
         }
-        for y in 0..h {
-            let row = &plane[y * w..(y + 1) * w];
-            let (srow, drow) = (&mut sx[y * w..(y + 1) * w], &mut dx[y * w..(y + 1) * w]);
+        for c in 0..3 {
+            let q = &planar[c * w..(c + 1) * w];
+            let o = (c * h + y) * w;
+            let (srow, drow) = (&mut sx[o..o + w], &mut dx[o..o + w]);
             for x in 2..w.saturating_sub(2) {
-                let q = &row[x - 2..x + 3];
-                srow[x] = q[0] + 4 * q[1] + 6 * q[2] + 4 * q[3] + q[4];
-                drow[x] = -q[0] - 2 * q[1] + 2 * q[3] + q[4];
+                srow[x] = q[x - 2] + 4 * q[x - 1] + 6 * q[x] + 4 * q[x + 1] + q[x + 2];
+                drow[x] = -q[x - 2] - 2 * q[x - 1] + 2 * q[x + 1] + q[x + 2];
             }
         }
+    }
+    let (mut ex, mut ey) = (vec![0i16; w], vec![0i16; w]);
+    for c in 0..3 {
+        let (sx, dx) = (&sx[c * w * h..(c + 1) * w * h], &dx[c * w * h..(c + 1) * w * h]);
         for y in 2..h.saturating_sub(2) {
             let r = |k: usize| (y + k - 2) * w;
             let (d0, d1, d2, d3, d4) = (
@@ -152,24 +158,34 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
                 ex[x] = d0[x] + 4 * d1[x] + 6 * d2[x] + 4 * d3[x] + d4[x];
                 ey[x] = -s0[x] - 2 * s1[x] + 2 * s3[x] + s4[x];
             }
-            for x in 2..w.saturating_sub(2) {
-                let (fx, fy) = (ex[x] as f32 * GAIN, ey[x] as f32 * GAIN);
-                let m = fx * fx + fy * fy;
-                let i = y * w + x;
-                if m > best[i] {
-                    best[i] = m;
-                    gx[i] = fx;
-                    gy[i] = fy;
-                }
+            let (brow, xrow, yrow) =
+                (&mut best[y * w..(y + 1) * w], &mut gx[y * w..(y + 1) * w], &mut gy[y * w..(y + 1) * w]);
+            for x in 0..w {
+                let m = ex[x] as i32 * ex[x] as i32 + ey[x] as i32 * ey[x] as i32;
+                // Branch-free: which channel wins is as good as random.
+                let take = m > brow[x];
+                brow[x] = if take { m } else { brow[x] };
+                xrow[x] = if take { ex[x] } else { xrow[x] };
+                yrow[x] = if take { ey[x] } else { yrow[x] };
             }
         }
     }
-    let mag: Vec<f32> = best.iter().map(|m| m.sqrt()).collect();
+    // Only rows and columns two in from the work area's border hold gradients.
+    for y in 0..h {
+        for x in 0..w {
+            if x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
+                best[y * w + x] = 0;
+            }
+        }
+    }
     let inside = |x: usize, y: usize| {
         let (u, v) = ((x0 + x) as u32, (y0 + y) as u32);
         u >= roi.u && v >= roi.v && u < roi.u + roi.w && v < roi.v + roi.h && x >= 2 && y >= 2 && x + 2 < w && y + 2 < h
     };
-    let (low, high) = thresholds(&mag, w, h, &inside, params);
+    let (low, high) = thresholds(&best, w, h, &inside, params);
+    // Thresholds in the raw units, squared: magnitudes stay squared until a peak needs them.
+    let raw2 = |t: f32| ((t / GAIN) as f64).powi(2).min(i32::MAX as f64) as i32;
+    let (low2, high2) = (raw2(low), raw2(high));
 
     // Non-maximum suppression along the gradient, quantised to 8 directions.
     let mut peak = vec![false; w * h];
@@ -177,15 +193,17 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     for y in 2..h.saturating_sub(2) {
         for x in 2..w.saturating_sub(2) {
             let i = y * w + x;
-            let m = mag[i];
-            if m < low || !inside(x, y) {
+            let m2 = best[i];
+            if m2 < low2 || !inside(x, y) {
                 continue;
             }
-            let (sx, sy) = step(gx[i], gy[i]);
-            let a = mag[(y as isize + sy) as usize * w + (x as isize + sx) as usize];
-            let b = mag[(y as isize - sy) as usize * w + (x as isize - sx) as usize];
-            if m > a && m >= b {
+            let (sx, sy) = step(gx[i] as f32, gy[i] as f32);
+            let a2 = best[(y as isize + sy) as usize * w + (x as isize + sx) as usize];
+            let b2 = best[(y as isize - sy) as usize * w + (x as isize - sx) as usize];
+            if m2 > a2 && m2 >= b2 {
                 peak[i] = true;
+                // The parabola through the magnitudes (not their squares).
+                let (m, a, b) = ((m2 as f32).sqrt(), (a2 as f32).sqrt(), (b2 as f32).sqrt());
                 let denom = a - 2.0 * m + b;
                 offset[i] = if denom < 0.0 { (0.5 * (b - a) / denom).clamp(-0.5, 0.5) } else { 0.0 };
             }
@@ -193,7 +211,7 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     }
     // Hysteresis: edges grow from strong peaks through weak ones.
     let mut edge = vec![false; w * h];
-    let mut stack: Vec<usize> = (0..w * h).filter(|&i| peak[i] && mag[i] >= high).collect();
+    let mut stack: Vec<usize> = (0..w * h).filter(|&i| peak[i] && best[i] >= high2).collect();
     for &i in &stack {
         edge[i] = true;
     }
@@ -213,12 +231,13 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
             let i = y * w + x;
             if edge[i] {
                 // The offset is along the (quantised) step, towards `+step`.
-                let (sx, sy) = step(gx[i], gy[i]);
+                let (fx, fy) = (gx[i] as f32 * GAIN, gy[i] as f32 * GAIN);
+                let (sx, sy) = step(fx, fy);
                 pixels.push(EdgePixel {
                     u: (x0 + x) as f32 + offset[i] * sx as f32,
                     v: (y0 + y) as f32 + offset[i] * sy as f32,
-                    gx: gx[i],
-                    gy: gy[i],
+                    gx: fx,
+                    gy: fy,
                 });
             }
         }
@@ -246,7 +265,7 @@ fn step(gx: f32, gy: f32) -> (isize, isize) {
 /// strong threshold above the busiest fifth of the region and well above its
 /// noise (four times the median magnitude), the weak one at 40 % of it.
 fn thresholds(
-    mag: &[f32],
+    mag2: &[i32],
     w: usize,
     h: usize,
     inside: &impl Fn(usize, usize) -> bool,
@@ -254,13 +273,14 @@ fn thresholds(
 ) -> (f32, f32) {
     let auto_high = || {
         // Every third pixel is a fair sample of the statistics, at a third of the cost.
-        let mut m: Vec<f32> = (0..w * h).step_by(3).filter(|&i| inside(i % w, i / w)).map(|i| mag[i]).collect();
+        let mut m: Vec<i32> = (0..w * h).step_by(3).filter(|&i| inside(i % w, i / w)).map(|i| mag2[i]).collect();
         if m.is_empty() {
             return 8.0;
         }
         let n = m.len();
-        let p80 = *m.select_nth_unstable_by(n * 4 / 5, f32::total_cmp).1;
-        let median = *m.select_nth_unstable_by(n / 2, f32::total_cmp).1;
+        let grey = |v: i32| (v as f32).sqrt() * GAIN;
+        let p80 = grey(*m.select_nth_unstable(n * 4 / 5).1);
+        let median = grey(*m.select_nth_unstable(n / 2).1);
         p80.max(4.0 * median).max(2.0)
     };
     let high = params.high.unwrap_or_else(auto_high);

@@ -99,33 +99,45 @@ impl HoughLine {
 
 /// The Hough accumulator over (θ, ρ), ρ measured from `origin`.
 struct Accumulator {
-    votes: Vec<u16>,
+    votes: Vec<u32>,
     n_theta: usize,
     n_rho: usize,
-    origin: (f64, f64),
 }
+
+/// Fixed point of the voting loop: positions in up to 1/16 ρ-bin, cos and
+/// sin in 1/2¹⁴, so a vote is i32 arithmetic (no float-to-int conversion).
+const MAX_POS_BITS: u32 = 4;
+const TRIG_BITS: u32 = 14;
 
 fn accumulate(pixels: &[EdgePixel], origin: (f64, f64), half_diag: f64, p: &HoughParams) -> Accumulator {
     let n_theta = (180.0 / p.theta_res_deg).round().max(1.0) as usize;
     let half = (half_diag / p.rho_res_px).ceil() as usize + 1;
     let n_rho = 2 * half + 1;
-    let xs: Vec<f32> = pixels.iter().map(|e| ((e.u as f64 - origin.0) / p.rho_res_px) as f32).collect();
-    let ys: Vec<f32> = pixels.iter().map(|e| ((e.v as f64 - origin.1) / p.rho_res_px) as f32).collect();
-    let mut votes = vec![0u16; n_theta * n_rho];
-    // θ outside, pixels inside: one accumulator row stays in cache.
+    // As many position bits as keep |x c + y s| + offset below 2³¹.
+    let pos_bits = ((65536.0 / (half as f64 + 1.0)).log2().floor() as i64 - 1).clamp(0, MAX_POS_BITS as i64) as u32;
+    let fix = |v: f64| (v * (1u32 << pos_bits) as f64).round() as i32;
+    let xs: Vec<i32> = pixels.iter().map(|e| fix((e.u as f64 - origin.0) / p.rho_res_px)).collect();
+    let ys: Vec<i32> = pixels.iter().map(|e| fix((e.v as f64 - origin.1) / p.rho_res_px)).collect();
+    let shift = pos_bits + TRIG_BITS;
+    // `half` bins and a half, in the product's fixed point: the sum is never negative.
+    let offset = ((half as i32) << shift) + (1 << (shift - 1));
+    let mut votes = vec![0u32; n_theta * n_rho];
+    let mut bins = vec![0i32; pixels.len()];
+    // θ outside, pixels inside: one accumulator row stays in cache, and the
+    // bin computation is one vectorisable pass.
     for t in 0..n_theta {
         let th = (t as f64 * 180.0 / n_theta as f64).to_radians();
-        let (c, s) = (th.cos() as f32, th.sin() as f32);
+        let (c, s) =
+            ((th.cos() * (1 << TRIG_BITS) as f64).round() as i32, (th.sin() * (1 << TRIG_BITS) as f64).round() as i32);
+        for ((b, x), y) in bins.iter_mut().zip(&xs).zip(&ys) {
+            *b = (x * c + y * s + offset) >> shift;
+        }
         let row = &mut votes[t * n_rho..(t + 1) * n_rho];
-        let offset = half as f32 + 0.5;
-        for (x, y) in xs.iter().zip(&ys) {
-            // Non-negative, so truncation rounds (`round` is a libm call on baseline x86-64).
-            let r = (x * c + y * s + offset) as usize;
-            let cell = &mut row[r];
-            *cell = cell.saturating_add(1);
+        for &b in &bins {
+            row[b as usize] += 1;
         }
     }
-    Accumulator { votes, n_theta, n_rho, origin }
+    Accumulator { votes, n_theta, n_rho }
 }
 
 /// Lines of an edge map, strongest first.
@@ -162,7 +174,7 @@ fn peaks(acc: &Accumulator, p: &HoughParams) -> Vec<(usize, usize, u32)> {
     let wr = (p.nms_rho_px / p.rho_res_px).round().max(1.0) as isize;
     let wt = (p.nms_theta_deg / p.theta_res_deg).round().max(1.0) as isize;
     let (nt, nr) = (acc.n_theta as isize, acc.n_rho as isize);
-    let at = |t: isize, r: isize| -> u16 {
+    let at = |t: isize, r: isize| -> u32 {
         // θ wraps around with ρ negated: (θ + 180°, ρ) is (θ, −ρ).
         let (t, r) = if t < 0 {
             (t + nt, nr - 1 - r)
@@ -210,7 +222,6 @@ fn peaks(acc: &Accumulator, p: &HoughParams) -> Vec<(usize, usize, u32)> {
     }
     out.sort_by_key(|&(t, r, v)| (std::cmp::Reverse(v), t, r));
     out.truncate(p.max_lines * 4);
-    let _ = acc.origin;
     out
 }
 
@@ -229,8 +240,9 @@ fn refine(
     // A pixel supports the line only if its gradient is across it (within
     // 30°): crossing edges and texture do not pull the fit.
     let across = |e: &EdgePixel, l: &Line2| {
-        let g = (e.gx as f64).hypot(e.gy as f64);
-        g > 0.0 && ((e.gx as f64 * l.dir.x + e.gy as f64 * l.dir.y) / g).abs() < 0.5
+        let g2 = (e.gx as f64).powi(2) + (e.gy as f64).powi(2);
+        let along = e.gx as f64 * l.dir.x + e.gy as f64 * l.dir.y;
+        g2 > 0.0 && along * along < 0.25 * g2
     };
     let band = p.support_px.max(0.5 * p.rho_res_px + 1.0);
     // Candidates once, by a plain distance test: the rounds below look at a
