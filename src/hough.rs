@@ -104,37 +104,38 @@ struct Accumulator {
     n_rho: usize,
 }
 
-/// Fixed point of the voting loop: positions in up to 1/16 ρ-bin, cos and
-/// sin in 1/2¹⁴, so a vote is i32 arithmetic (no float-to-int conversion).
+/// Most fractional bits of a position in the voting loop (1/16 ρ-bin).
 const MAX_POS_BITS: u32 = 4;
-const TRIG_BITS: u32 = 14;
 
 fn accumulate(pixels: &[EdgePixel], origin: (f64, f64), half_diag: f64, p: &HoughParams) -> Accumulator {
     let n_theta = (180.0 / p.theta_res_deg).round().max(1.0) as usize;
     let half = (half_diag / p.rho_res_px).ceil() as usize + 1;
     let n_rho = 2 * half + 1;
-    // As many position bits as keep |x c + y s| + offset below 2³¹.
-    let pos_bits = ((65536.0 / (half as f64 + 1.0)).log2().floor() as i64 - 1).clamp(0, MAX_POS_BITS as i64) as u32;
-    let fix = |v: f64| (v * (1u32 << pos_bits) as f64).round() as i32;
-    let xs: Vec<i32> = pixels.iter().map(|e| fix((e.u as f64 - origin.0) / p.rho_res_px)).collect();
-    let ys: Vec<i32> = pixels.iter().map(|e| fix((e.v as f64 - origin.1) / p.rho_res_px)).collect();
-    let shift = pos_bits + TRIG_BITS;
-    // `half` bins and a half, in the product's fixed point: the sum is never negative.
-    let offset = ((half as i32) << shift) + (1 << (shift - 1));
+    // Positions in 1/2^b bin as i16 and cos, sin in 1/2¹⁵ as i16: each
+    // product's high half (SSE2's `pmulhw`, eight pixels at once) is the
+    // position's projection in 1/2^(b-1) bin. `b` as large as keeps |x| < 2¹⁵.
+    let pos_bits = ((32767.0 / (half as f64 + 1.0)).log2().floor() as i64).clamp(1, MAX_POS_BITS as i64) as u32;
+    let fix = |v: f64| (v * (1u32 << pos_bits) as f64).round().clamp(-32767.0, 32767.0) as i16;
+    let xs: Vec<i16> = pixels.iter().map(|e| fix((e.u as f64 - origin.0) / p.rho_res_px)).collect();
+    let ys: Vec<i16> = pixels.iter().map(|e| fix((e.v as f64 - origin.1) / p.rho_res_px)).collect();
+    let shift = pos_bits - 1;
+    // `half` bins and a half in the projection's fixed point: never negative.
+    // (+1: the two truncated products are low by one unit on average.)
+    let offset = ((half as i32) << shift) + ((1 << shift) >> 1) + 1;
     let mut votes = vec![0u32; n_theta * n_rho];
-    let mut bins = vec![0i32; pixels.len()];
+    let mut proj = vec![0i16; pixels.len()];
+    let trig = |v: f64| (v * 32768.0).round().clamp(-32767.0, 32767.0) as i16;
     // θ outside, pixels inside: one accumulator row stays in cache, and the
-    // bin computation is one vectorisable pass.
+    // projections are one vectorised pass.
     for t in 0..n_theta {
         let th = (t as f64 * 180.0 / n_theta as f64).to_radians();
-        let (c, s) =
-            ((th.cos() * (1 << TRIG_BITS) as f64).round() as i32, (th.sin() * (1 << TRIG_BITS) as f64).round() as i32);
-        for ((b, x), y) in bins.iter_mut().zip(&xs).zip(&ys) {
-            *b = (x * c + y * s + offset) >> shift;
+        let (c, s) = (trig(th.cos()) as i32, trig(th.sin()) as i32);
+        for ((q, &x), &y) in proj.iter_mut().zip(&xs).zip(&ys) {
+            *q = (((x as i32 * c) >> 16) + ((y as i32 * s) >> 16)) as i16;
         }
         let row = &mut votes[t * n_rho..(t + 1) * n_rho];
-        for &b in &bins {
-            row[b as usize] += 1;
+        for &q in &proj {
+            row[((q as i32 + offset) >> shift) as usize] += 1;
         }
     }
     Accumulator { votes, n_theta, n_rho }
@@ -185,43 +186,50 @@ fn peaks(acc: &Accumulator, p: &HoughParams) -> Vec<(usize, usize, u32)> {
         };
         if r < 0 || r >= nr { 0 } else { acc.votes[(t * nr + r) as usize] }
     };
-    let mut out = Vec::new();
+    // Candidates: cells with enough votes not beaten by a direct neighbour
+    // (cheap, and most cells fail it); then the full window, strongest first,
+    // only until enough peaks are confirmed.
+    let mut candidates: Vec<(u32, isize, isize)> = Vec::new();
     for t in 0..nt {
-        for r in 0..nr {
-            let v = acc.votes[(t * nr + r) as usize];
-            if (v as u32) < p.min_votes {
+        let row = &acc.votes[(t * nr) as usize..((t + 1) * nr) as usize];
+        for r in 1..nr - 1 {
+            let v = row[r as usize];
+            if v < p.min_votes || row[r as usize - 1] > v || row[r as usize + 1] > v {
                 continue;
             }
-            // A cheap look at the 3×3 neighbourhood first: most cells fail it.
             if (t > 0 && acc.votes[((t - 1) * nr + r) as usize] > v)
                 || (t + 1 < nt && acc.votes[((t + 1) * nr + r) as usize] > v)
-                || (r > 0 && acc.votes[(t * nr + r - 1) as usize] > v)
-                || (r + 1 < nr && acc.votes[(t * nr + r + 1) as usize] > v)
             {
                 continue;
             }
-            // Strictly above earlier cells, at least later ones: one peak per plateau.
-            let mut is_max = true;
-            'win: for dt in -wt..=wt {
-                for dr in -wr..=wr {
-                    if dt == 0 && dr == 0 {
-                        continue;
-                    }
-                    let o = at(t + dt, r + dr);
-                    let earlier = (dt, dr) < (0, 0);
-                    if o > v || (earlier && o == v) {
-                        is_max = false;
-                        break 'win;
-                    }
+            candidates.push((v, t, r));
+        }
+    }
+    candidates.sort_unstable_by_key(|&(v, t, r)| (std::cmp::Reverse(v), t, r));
+    let mut out = Vec::new();
+    for (v, t, r) in candidates {
+        // Strictly above earlier cells, at least later ones: one peak per plateau.
+        let mut is_max = true;
+        'win: for dt in -wt..=wt {
+            for dr in -wr..=wr {
+                if dt == 0 && dr == 0 {
+                    continue;
+                }
+                let o = at(t + dt, r + dr);
+                let earlier = (dt, dr) < (0, 0);
+                if o > v || (earlier && o == v) {
+                    is_max = false;
+                    break 'win;
                 }
             }
-            if is_max {
-                out.push((t as usize, r as usize, v as u32));
+        }
+        if is_max {
+            out.push((t as usize, r as usize, v));
+            if out.len() >= p.max_lines * 4 {
+                break;
             }
         }
     }
-    out.sort_by_key(|&(t, r, v)| (std::cmp::Reverse(v), t, r));
-    out.truncate(p.max_lines * 4);
     out
 }
 
