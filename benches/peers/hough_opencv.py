@@ -4,8 +4,10 @@
 For each generated 1280x720 scene (one box), the ROI is the box's projected
 bounds as `hough-angle --roi-from` computes it. Alternating, one thread each:
   * freightsense: Canny (colour gradient, sub-pixel) + standard Hough (rho 1 px,
-    theta 1 deg) + peak/segment refinement, timed inside the process by
-    `examples/hough_timing.rs` (median of 21 runs);
+    theta 1 deg) + peak/segment refinement over the whole ROI, timed inside the
+    process by `examples/hough_timing.rs` (median of 21 runs); and the image
+    path as `hough-angle --roi-from` runs it (Canny, only edge pixels near the
+    cloud's projected outline voting, Hough, side matching, top-plane mapping);
   * OpenCV: cv2.cvtColor to grey + cv2.Canny (freightsense's thresholds scaled
     to Sobel-3 units, L2 gradient) + cv2.HoughLines (rho 1 px, theta 1 deg),
     median of 21 runs;
@@ -32,7 +34,7 @@ def main():
     ap.add_argument("--seed", type=int, default=5000)
     a = ap.parse_args()
     cv2.setNumThreads(1)
-    ratios = []
+    ratios, run_ratios = [], []
     with tempfile.TemporaryDirectory() as d:
         subprocess.run([BIN, "synth", "boxes", "--out", d, "--seed", str(a.seed), "--count", str(a.scenes), "--max-boxes", "1"],
                        check=True, stdout=subprocess.DEVNULL)
@@ -44,9 +46,13 @@ def main():
                                            "--roi-from", "-"], input=obb, check=True, capture_output=True).stdout)
             r = h["roi_px"]
             low, high = h["canny_thresholds"]
-            out = subprocess.run([TIMING, name + ".rgb.png", f"{r['u']},{r['v']},{r['w']},{r['h']}", "21"],
-                                 check=True, capture_output=True, text=True).stdout.split()
+            obb_file = name + ".obb.json"
+            with open(obb_file, "wb") as f:
+                f.write(obb)
+            out = subprocess.run([TIMING, name + ".rgb.png", f"{r['u']},{r['v']},{r['w']},{r['h']}", "21",
+                                  name + ".rig.json", obb_file], check=True, capture_output=True, text=True).stdout.split()
             fs_ms = float(out[0]) + float(out[1])
+            run_ms = float(out[4])
             img = cv2.imread(name + ".rgb.png")
             roi = img[r["v"]:r["v"] + r["h"], r["u"]:r["u"] + r["w"]]
             times = []
@@ -59,11 +65,14 @@ def main():
                 times.append((time.perf_counter() - t0) * 1e3)
             cv_ms = statistics.median(times)
             ratios.append(cv_ms / fs_ms)
+            run_ratios.append(cv_ms / run_ms)
             print(f"scene {a.seed + k}: roi {r['w']}x{r['h']}  freightsense {fs_ms:6.2f} ms ({out[2]} edge px, {out[3]} lines)  "
                   f"OpenCV {cv_ms:6.2f} ms ({int(np.count_nonzero(edges))} edge px, {0 if lines is None else len(lines)} lines)  "
-                  f"OpenCV/freightsense {cv_ms / fs_ms:4.2f}", flush=True)
+                  f"OpenCV/freightsense {cv_ms / fs_ms:4.2f}; as hough-angle runs it {run_ms:6.2f} ms, {cv_ms / run_ms:4.2f}",
+                  flush=True)
     print(f"\n{len(ratios)} scenes, one thread each: OpenCV/freightsense time ratio median {statistics.median(ratios):.2f}, "
-          f"min {min(ratios):.2f} (above 1: freightsense faster)")
+          f"min {min(ratios):.2f}; as hough-angle runs it (outline band, side matching, plane mapping) median "
+          f"{statistics.median(run_ratios):.2f}, min {min(run_ratios):.2f} (above 1: freightsense faster)")
 
 
 if __name__ == "__main__":
