@@ -37,7 +37,8 @@ fn main() {
     print!("{:.3} {:.3} {n_edges} {n_lines}", median(tc), median(th));
     if let (Some(rig), Some(obb)) = (args.get(3), args.get(4)) {
         let rig = freightsense::rig::Rig::load(std::path::Path::new(rig)).expect("a rig");
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(obb).expect("the cloud-obb JSON")).expect("JSON");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(obb).expect("the cloud-obb JSON")).expect("JSON");
         let b: CloudBox = serde_json::from_value(v["boxes"][0].clone()).expect("a box");
         let rows: [[f64; 4]; 4] = serde_json::from_value(v["camera_to_platform"].clone()).expect("a transform");
         let t = freightsense::rig::isometry_from_rows(&rows, "camera_to_platform").expect("a rigid transform");
@@ -46,7 +47,8 @@ fn main() {
         for _ in 0..repeat {
             let t0 = Instant::now();
             let (outline, roi) = box_in_image(&view, &b, 20.0).expect("the box is in view");
-            let r = image_path(&rgb, roi, Some(&outline), Some((&view, b.center_m[2])), b.square, &ImageParams::default());
+            let r =
+                image_path(&rgb, roi, Some(&outline), Some((&view, b.center_m[2])), b.square, &ImageParams::default());
             ta.push(t0.elapsed().as_secs_f64() * 1e3);
             assert!(r.yaw_deg.is_some());
         }

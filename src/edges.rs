@@ -170,19 +170,11 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
             }
         }
     }
-    // Only rows and columns two in from the work area's border hold gradients.
-    for y in 0..h {
-        for x in 0..w {
-            if x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
-                best[y * w + x] = 0;
-            }
-        }
-    }
-    let inside = |x: usize, y: usize| {
-        let (u, v) = ((x0 + x) as u32, (y0 + y) as u32);
-        u >= roi.u && v >= roi.v && u < roi.u + roi.w && v < roi.v + roi.h && x >= 2 && y >= 2 && x + 2 < w && y + 2 < h
-    };
-    let (low, high) = thresholds(&best, w, h, &inside, params);
+    // The ROI inside the work area, two pixels in from its border (where the
+    // kernels reach outside it, `best` stayed 0).
+    let (xa, xb) = ((roi.u as usize - x0).max(2), (roi.u as usize + roi.w as usize - x0).min(w.saturating_sub(2)));
+    let (ya, yb) = ((roi.v as usize - y0).max(2), (roi.v as usize + roi.h as usize - y0).min(h.saturating_sub(2)));
+    let (low, high) = thresholds(&best, w, (xa, xb), (ya, yb), params);
     // Thresholds in the raw units, squared: magnitudes stay squared until a peak needs them.
     let raw2 = |t: f32| ((t / GAIN) as f64).powi(2).min(i32::MAX as f64) as i32;
     let (low2, high2) = (raw2(low), raw2(high));
@@ -190,11 +182,11 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     // Non-maximum suppression along the gradient, quantised to 8 directions.
     let mut peak = vec![false; w * h];
     let mut offset = vec![0f32; w * h];
-    for y in 2..h.saturating_sub(2) {
-        for x in 2..w.saturating_sub(2) {
+    for y in ya..yb {
+        for x in xa..xb {
             let i = y * w + x;
             let m2 = best[i];
-            if m2 < low2 || !inside(x, y) {
+            if m2 < low2 {
                 continue;
             }
             let (sx, sy) = step(gx[i] as f32, gy[i] as f32);
@@ -267,13 +259,14 @@ fn step(gx: f32, gy: f32) -> (isize, isize) {
 fn thresholds(
     mag2: &[i32],
     w: usize,
-    h: usize,
-    inside: &impl Fn(usize, usize) -> bool,
+    (xa, xb): (usize, usize),
+    (ya, yb): (usize, usize),
     params: &CannyParams,
 ) -> (f32, f32) {
     let auto_high = || {
         // Every third pixel is a fair sample of the statistics, at a third of the cost.
-        let mut m: Vec<i32> = (0..w * h).step_by(3).filter(|&i| inside(i % w, i / w)).map(|i| mag2[i]).collect();
+        let mut m: Vec<i32> =
+            (ya..yb).flat_map(|y| mag2[y * w + xa..y * w + xb.max(xa)].iter().step_by(3).copied()).collect();
         if m.is_empty() {
             return 8.0;
         }
