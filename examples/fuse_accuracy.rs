@@ -1,7 +1,7 @@
 //! Prints the yaw figures of `hough-angle` and `fuse` over generated scenes,
 //! as the Markdown table in docs/BENCHMARKS.md.
 //!
-//! `cargo run --release --example fuse_accuracy -- [FIRST_SEED] [COUNT] [TILTED_FRACTION]`
+//! `cargo run --release --example fuse_accuracy -- [FIRST_SEED] [COUNT] [TILTED_FRACTION] [AGREE_DEG] [IMAGE_WEIGHT]`
 
 use freightsense::cloud::boxfit::BoxParams;
 use freightsense::fusion::{FuseParams, ImageParams};
@@ -24,7 +24,11 @@ fn main() {
         &D455Noise::default(),
         &BoxParams::default(),
         &ImageParams::default(),
-        &FuseParams::default(),
+        &FuseParams {
+            agree_deg: args.get(3).and_then(|a| a.parse().ok()).unwrap_or(FuseParams::default().agree_deg),
+            image_weight: args.get(4).and_then(|a| a.parse().ok()).unwrap_or(FuseParams::default().image_weight),
+            ..FuseParams::default()
+        },
     );
     println!(
         "seeds {first}..{}, {}×{}, tilted fraction {}\n",

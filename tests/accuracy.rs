@@ -107,8 +107,12 @@ fn a_box_turned_in_ten_steps() {
             let got = wrap_deg(measured[k] - measured[k - 1], -90.0, 180.0);
             assert!((got - truth).abs() <= 0.3, "seed {seed} step {k}: turned {truth:.3}°, measured {got:.3}°");
         }
+        let worst = (1..frames.len())
+            .map(|k| (wrap_deg(measured[k] - measured[k - 1], -90.0, 180.0) - (frames[k].0 - frames[k - 1].0)).abs())
+            .fold(0.0, f64::max);
         let truth = frames[10].0 - frames[0].0;
         let got: f64 = (1..frames.len()).map(|k| wrap_deg(measured[k] - measured[k - 1], -90.0, 180.0)).sum();
+        println!("seed {seed}: turned {truth:.3}° in 10 steps, measured {got:.3}°; worst step error {worst:.3}°");
         assert!((got - truth).abs() <= 0.5, "seed {seed}: total {truth:.3}°, measured {got:.3}°");
     }
 }

@@ -226,7 +226,7 @@ impl FuseSummary {
         };
         let fused = self.rows.iter().filter(|r| r.4 == crate::fusion::Source::Fused).count();
         format!(
-            "| yaw error (°) | boxes | median | p95 | max |\n|---|---|---|---|---|\n| fused {}\n| image (hough-angle) {}\n| cloud (cloud-obb) {}\n\n{} scenes, {} boxes, {} missed by the cloud stage; {} fused, {} from the cloud alone.\n",
+            "| yaw error (°) | boxes | median | p95 | max |\n|---|---|---|---|---|\n| fused {}\n| image (hough-angle) {}\n| cloud (cloud-obb) {}\n\n{} scenes, {} boxes, {} missed by the cloud stage; {} fused, {} from the cloud alone; centre p95 {:.1} mm.\n",
             col(&|r| Some(r.3)),
             col(&|r| r.2),
             col(&|r| Some(r.1)),
@@ -234,7 +234,12 @@ impl FuseSummary {
             self.boxes,
             self.missed,
             fused,
-            self.rows.len() - fused
+            self.rows.len() - fused,
+            {
+                let mut c = self.center_m.clone();
+                c.sort_by(f64::total_cmp);
+                if c.is_empty() { f64::NAN } else { percentile(&c, 95.0) * 1e3 }
+            }
         )
     }
 }
