@@ -112,8 +112,10 @@ impl Default for ImageParams {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SideEdge {
     /// Which side of the outline (0 and 2 long, 1 and 3 short).
+    #[serde(rename = "side_index")]
     pub side: usize,
     /// Index of the line in `lines`.
+    #[serde(rename = "line_index")]
     pub line: usize,
     /// Image angle of the line, degrees.
     pub image_angle_deg: f64,
@@ -130,15 +132,19 @@ pub struct SideEdge {
 /// What the image path found for one box.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ImageResult {
-    /// The region searched.
+    /// The region searched: `u, v, w, h`.
+    #[serde(serialize_with = "roi_as_array")]
     pub roi_px: Roi,
-    /// Canny thresholds used (low, high), grey levels per pixel.
-    pub canny_thresholds: [f32; 2],
+    /// Canny's weak threshold used, grey levels per pixel.
+    pub canny_low_grey_per_px: f32,
+    /// Canny's strong threshold used, grey levels per pixel.
+    pub canny_high_grey_per_px: f32,
     /// Edge pixels found (inside the outline band when there is an outline).
     pub edge_count: usize,
     /// Hough lines, strongest first.
     pub lines: Vec<HoughLine>,
     /// Index of the line taken as the box's long edge.
+    #[serde(rename = "long_edge_index")]
     pub long_edge: Option<usize>,
     /// Image angle of the long edge, degrees, `[-90, 90)`.
     pub image_angle_deg: Option<f64>,
@@ -151,6 +157,10 @@ pub struct ImageResult {
     /// The edge pixels, for drawing.
     #[serde(skip)]
     pub edges: Edges,
+}
+
+fn roi_as_array<S: serde::Serializer>(r: &Roi, s: S) -> std::result::Result<S::Ok, S::Error> {
+    [r.u, r.v, r.w, r.h].serialize(s)
 }
 
 /// Distance from `p` to the segment `a`–`b`.
@@ -182,7 +192,8 @@ pub fn image_path(
     let lines = hough_lines(&edges, &params.hough);
     let mut result = ImageResult {
         roi_px: roi,
-        canny_thresholds: [edges.thresholds.0, edges.thresholds.1],
+        canny_low_grey_per_px: edges.thresholds.0,
+        canny_high_grey_per_px: edges.thresholds.1,
         edge_count: edges.pixels.len(),
         long_edge: None,
         image_angle_deg: None,
@@ -359,8 +370,10 @@ pub struct FusedBox {
     /// The cloud's yaw, degrees.
     pub cloud_yaw_deg: f64,
     /// Image sides confirmed by the cloud, of those matched.
+    #[serde(rename = "confirmed_side_count")]
     pub sides_confirmed: usize,
     /// Image sides matched to the outline.
+    #[serde(rename = "matched_side_count")]
     pub sides_matched: usize,
     /// Why that rule fired.
     pub decision: String,

@@ -73,6 +73,7 @@ pub struct HoughLine {
     /// Image angle of the refined line, `atan2(dv, du)` in [-90, 90).
     pub angle_deg: f64,
     /// Edge pixels supporting the refined line.
+    #[serde(rename = "support_count")]
     pub support: usize,
     /// RMS distance of the support from the line, pixels.
     pub rms_px: f64,

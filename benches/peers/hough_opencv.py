@@ -44,8 +44,9 @@ def main():
                                  check=True, capture_output=True).stdout
             h = json.loads(subprocess.run([BIN, "hough-angle", "--rgb", name + ".rgb.png", "--rig", name + ".rig.json",
                                            "--roi-from", "-"], input=obb, check=True, capture_output=True).stdout)
-            r = h["roi_px"]
-            low, high = h["canny_thresholds"]
+            u, v, w, hh = h["roi_px"]
+            r = {"u": u, "v": v, "w": w, "h": hh}
+            low, high = h["canny_low_grey_per_px"], h["canny_high_grey_per_px"]
             obb_file = name + ".obb.json"
             with open(obb_file, "wb") as f:
                 f.write(obb)
