@@ -282,20 +282,30 @@ fn thresholds(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use image::Rgb;
 
-    /// A square of one colour on another, anti-aliased by 4×4 supersampling.
-    fn square(angle_deg: f64, fg: [u8; 3], bg: [u8; 3]) -> RgbImage {
+    /// A `w`×`h` image of a rectangle (half sides `half`, turned by
+    /// `angle_deg` about the image centre) in `fg` on `bg`, anti-aliased by
+    /// 4×4 supersampling: a test scene with exactly known edges.
+    pub(crate) fn rectangle_image(
+        w: u32,
+        h: u32,
+        half: (f64, f64),
+        angle_deg: f64,
+        fg: [u8; 3],
+        bg: [u8; 3],
+    ) -> RgbImage {
         let (c, s) = (angle_deg.to_radians().cos(), angle_deg.to_radians().sin());
-        RgbImage::from_fn(160, 160, |x, y| {
+        let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+        RgbImage::from_fn(w, h, |x, y| {
             let mut inside = 0;
             for k in 0..16 {
                 let (px, py) =
-                    (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 80.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 80.0);
+                    (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - cx, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - cy);
                 let (a, b) = (c * px + s * py, -s * px + c * py);
-                inside += (a.abs() < 40.0 && b.abs() < 40.0) as u32;
+                inside += (a.abs() < half.0 && b.abs() < half.1) as u32;
             }
             let t = inside as f64 / 16.0;
             Rgb(std::array::from_fn(|k| (fg[k] as f64 * t + bg[k] as f64 * (1.0 - t)).round() as u8))
@@ -305,7 +315,7 @@ mod tests {
     #[test]
     fn colour_edges_where_grey_levels_are_equal() {
         // Equal luminance (0.299 R + 0.587 G + 0.114 B ≈ 150), different hue.
-        let img = square(0.0, [200, 140, 60], [120, 170, 180]);
+        let img = rectangle_image(160, 160, (40.0, 40.0), 0.0, [200, 140, 60], [120, 170, 180]);
         let e = canny(&img, Roi::full(160, 160), &CannyParams::default());
         // The left side lies at u = 40 (pixel centres at integers): sub-pixel positions find it.
         let left: Vec<&EdgePixel> =

@@ -333,20 +333,9 @@ mod tests {
     use crate::edges::{CannyParams, Roi, canny};
     use image::{Rgb, RgbImage};
 
-    /// A dark bar on light ground at `angle_deg`, supersampled 4×4.
+    /// A dark bar on light ground at `angle_deg`.
     fn bar(angle_deg: f64) -> RgbImage {
-        let (c, s) = (angle_deg.to_radians().cos(), angle_deg.to_radians().sin());
-        RgbImage::from_fn(240, 200, |x, y| {
-            let mut inside = 0;
-            for k in 0..16 {
-                let (px, py) =
-                    (x as f64 + (k % 4) as f64 / 4.0 - 0.375 - 120.0, y as f64 + (k / 4) as f64 / 4.0 - 0.375 - 100.0);
-                let (a, b) = (c * px + s * py, -s * px + c * py);
-                inside += (a.abs() < 90.0 && b.abs() < 20.0) as u32;
-            }
-            let v = (200.0 - 150.0 * inside as f64 / 16.0) as u8;
-            Rgb([v, v, v])
-        })
+        crate::edges::tests::rectangle_image(240, 200, (90.0, 20.0), angle_deg, [50, 50, 50], [200, 200, 200])
     }
 
     #[test]

@@ -14,6 +14,13 @@ fn truth_yaw(scene: &str) -> f64 {
     t["boxes"][0]["yaw_deg"].as_f64().unwrap()
 }
 
+/// `fuse` on a scene's raw frames, with another colour image if given.
+fn fuse_raw(scene: &str, rgb: Option<&str>) -> common::Run {
+    let rgb = rgb.map(str::to_string).unwrap_or_else(|| arg(&format!("{scene}.rgb.png")));
+    let (depth, rig) = (arg(&format!("{scene}.depth.png")), arg(&format!("{scene}.rig.json")));
+    run(&["fuse", "--rgb", &rgb, "--depth", &depth, "--rig", &rig], None)
+}
+
 fn yaw_err(a: f64, b: f64) -> f64 {
     freightsense::geometry::angle_diff_deg(a, b, 180.0)
 }
@@ -21,18 +28,7 @@ fn yaw_err(a: f64, b: f64) -> f64 {
 #[test]
 fn fuse_on_raw_frames_reports_the_contract_fields() {
     for s in SCENES {
-        let r = run(
-            &[
-                "fuse",
-                "--rgb",
-                &arg(&format!("{s}.rgb.png")),
-                "--depth",
-                &arg(&format!("{s}.depth.png")),
-                "--rig",
-                &arg(&format!("{s}.rig.json")),
-            ],
-            None,
-        );
+        let r = fuse_raw(s, None);
         assert_eq!(r.code, 0, "{}", r.stderr);
         let v = r.json();
         assert_eq!(v["schema"], "freightsense.fuse.v1");
@@ -122,18 +118,7 @@ fn no_edges_in_the_image_falls_back_to_the_cloud() {
     let dir = tempfile::tempdir().unwrap();
     let flat = dir.path().join("flat.png");
     image::RgbImage::from_pixel(848, 480, image::Rgb([120, 120, 120])).save(&flat).unwrap();
-    let r = run(
-        &[
-            "fuse",
-            "--rgb",
-            flat.to_str().unwrap(),
-            "--depth",
-            &arg(&format!("{s}.depth.png")),
-            "--rig",
-            &arg(&format!("{s}.rig.json")),
-        ],
-        None,
-    );
+    let r = fuse_raw(s, flat.to_str());
     assert_eq!(r.code, 0, "{}", r.stderr);
     let v = r.json();
     assert_eq!(v["source"], "cloud");
