@@ -206,9 +206,20 @@ fn peaks(acc: &Accumulator, p: &HoughParams) -> Vec<(usize, usize, u32)> {
             candidates.push((v, t, r));
         }
     }
-    candidates.sort_unstable_by_key(|&(v, t, r)| (std::cmp::Reverse(v), t, r));
+    // Most confirmed peaks are among the strongest few hundred candidates:
+    // order those first and the rest only if they do not suffice.
+    let key = |&(v, t, r): &(u32, isize, isize)| (std::cmp::Reverse(v), t, r);
+    let head = candidates.len().min(32 * p.max_lines.max(1));
+    if head < candidates.len() {
+        candidates.select_nth_unstable_by_key(head, key);
+    }
+    candidates[..head].sort_unstable_by_key(key);
     let mut out = Vec::new();
-    for (v, t, r) in candidates {
+    for k in 0..candidates.len() {
+        if k == head {
+            candidates[head..].sort_unstable_by_key(key);
+        }
+        let (v, t, r) = candidates[k];
         // Strictly above earlier cells, at least later ones: one peak per plateau.
         let mut is_max = true;
         'win: for dt in -wt..=wt {
