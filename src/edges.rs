@@ -117,8 +117,7 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     // interleaved pixels, then a vertical one, all in i16 (the largest value,
     // 16 · 6 · 255, fits), and the squared magnitude in i32; rows as slices,
     // so the loops vectorise.
-    let mut gx = vec![0i16; w * h];
-    let mut gy = vec![0i16; w * h];
+    let mut packed = vec![0u32; w * h];
     let mut best = vec![0i32; w * h];
     // Horizontal passes of all three channels, each row deinterleaved once.
     let mut sx = vec![0i16; 3 * w * h];
@@ -158,15 +157,15 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
                 ex[x] = d0[x] + 4 * d1[x] + 6 * d2[x] + 4 * d3[x] + d4[x];
                 ey[x] = -s0[x] - 2 * s1[x] + 2 * s3[x] + s4[x];
             }
-            let (brow, xrow, yrow) =
-                (&mut best[y * w..(y + 1) * w], &mut gx[y * w..(y + 1) * w], &mut gy[y * w..(y + 1) * w]);
+            let (brow, grow) = (&mut best[y * w..(y + 1) * w], &mut packed[y * w..(y + 1) * w]);
             for x in 0..w {
                 let m = ex[x] as i32 * ex[x] as i32 + ey[x] as i32 * ey[x] as i32;
-                // Branch-free: which channel wins is as good as random.
+                // Branch-free, all in 32-bit lanes (the gradient packed as two
+                // i16): which channel wins is as good as random.
+                let g = (ex[x] as u16 as u32) | ((ey[x] as u16 as u32) << 16);
                 let take = m > brow[x];
                 brow[x] = if take { m } else { brow[x] };
-                xrow[x] = if take { ex[x] } else { xrow[x] };
-                yrow[x] = if take { ey[x] } else { yrow[x] };
+                grow[x] = if take { g } else { grow[x] };
             }
         }
     }
@@ -189,7 +188,8 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
             if m2 < low2 {
                 continue;
             }
-            let (sx, sy) = step(gx[i] as f32, gy[i] as f32);
+            let (gxi, gyi) = unpack(packed[i]);
+            let (sx, sy) = step(gxi as f32, gyi as f32);
             let a2 = best[(y as isize + sy) as usize * w + (x as isize + sx) as usize];
             let b2 = best[(y as isize - sy) as usize * w + (x as isize - sx) as usize];
             if m2 > a2 && m2 >= b2 {
@@ -223,7 +223,8 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
             let i = y * w + x;
             if edge[i] {
                 // The offset is along the (quantised) step, towards `+step`.
-                let (fx, fy) = (gx[i] as f32 * GAIN, gy[i] as f32 * GAIN);
+                let (gxi, gyi) = unpack(packed[i]);
+                let (fx, fy) = (gxi as f32 * GAIN, gyi as f32 * GAIN);
                 let (sx, sy) = step(fx, fy);
                 pixels.push(EdgePixel {
                     u: (x0 + x) as f32 + offset[i] * sx as f32,
@@ -235,6 +236,11 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
         }
     }
     Edges { roi, pixels, thresholds: (low, high) }
+}
+
+/// The two i16 gradient components packed in a u32.
+fn unpack(g: u32) -> (i16, i16) {
+    (g as u16 as i16, (g >> 16) as u16 as i16)
 }
 
 /// The neighbour step closest to the gradient direction.
