@@ -119,30 +119,24 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     // so the loops vectorise.
     let mut packed = vec![0u32; w * h];
     let mut best = vec![0i32; w * h];
-    // Horizontal passes of all three channels, each row deinterleaved once.
-    let mut sx = vec![0i16; 3 * w * h];
-    let mut dx = vec![0i16; 3 * w * h];
-    let mut planar = vec![0i16; 3 * w];
-    for y in 0..h {
-        let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
-        for (x, px) in src.chunks_exact(3).enumerate() {
-            planar[x] = px[0] as i16;
-            planar[w + x] = px[1] as i16;
-            planar[2 * w + x] = px[2] as i16;
-        }
-        for c in 0..3 {
-            let q = &planar[c * w..(c + 1) * w];
-            let o = (c * h + y) * w;
-            let (srow, drow) = (&mut sx[o..o + w], &mut dx[o..o + w]);
+    // One plane of horizontal passes, reused by each channel (fewer fresh
+    // pages: on small regions, faulting memory in costs more than the maths).
+    let mut sx = vec![0i16; w * h];
+    let mut dx = vec![0i16; w * h];
+    let mut q = vec![0i16; w];
+    let (mut ex, mut ey) = (vec![0i16; w], vec![0i16; w]);
+    for c in 0..3 {
+        for y in 0..h {
+            let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
+            for (d, px) in q.iter_mut().zip(src.chunks_exact(3)) {
+                *d = px[c] as i16;
+            }
+            let (srow, drow) = (&mut sx[y * w..(y + 1) * w], &mut dx[y * w..(y + 1) * w]);
             for x in 2..w.saturating_sub(2) {
                 srow[x] = q[x - 2] + 4 * q[x - 1] + 6 * q[x] + 4 * q[x + 1] + q[x + 2];
                 drow[x] = -q[x - 2] - 2 * q[x - 1] + 2 * q[x + 1] + q[x + 2];
             }
         }
-    }
-    let (mut ex, mut ey) = (vec![0i16; w], vec![0i16; w]);
-    for c in 0..3 {
-        let (sx, dx) = (&sx[c * w * h..(c + 1) * w * h], &dx[c * w * h..(c + 1) * w * h]);
         for y in 2..h.saturating_sub(2) {
             let r = |k: usize| (y + k - 2) * w;
             let (d0, d1, d2, d3, d4) = (
@@ -178,9 +172,16 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     let raw2 = |t: f32| ((t / GAIN) as f64).powi(2).min(i32::MAX as f64) as i32;
     let (low2, high2) = (raw2(low), raw2(high));
 
-    // Non-maximum suppression along the gradient, quantised to 8 directions.
-    let mut peak = vec![false; w * h];
-    let mut offset = vec![0f32; w * h];
+    // Non-maximum suppression along the gradient, quantised to 8 directions:
+    // one state byte per pixel (0 nothing, 1 a peak, 2 an edge).
+    const PEAK: u8 = 1;
+    const EDGE: u8 = 2;
+    let mut state = vec![0u8; w * h];
+    let neighbours = |i: usize, (sx, sy): (isize, isize)| {
+        let (x, y) = ((i % w) as isize, (i / w) as isize);
+        (best[((y + sy) * w as isize + x + sx) as usize], best[((y - sy) * w as isize + x - sx) as usize])
+    };
+    let mut stack = Vec::new();
     for y in ya..yb {
         for x in xa..xb {
             let i = y * w + x;
@@ -189,51 +190,44 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
                 continue;
             }
             let (gxi, gyi) = unpack(packed[i]);
-            let (sx, sy) = step(gxi as f32, gyi as f32);
-            let a2 = best[(y as isize + sy) as usize * w + (x as isize + sx) as usize];
-            let b2 = best[(y as isize - sy) as usize * w + (x as isize - sx) as usize];
+            let (a2, b2) = neighbours(i, step(gxi as f32, gyi as f32));
             if m2 > a2 && m2 >= b2 {
-                peak[i] = true;
-                // The parabola through the magnitudes (not their squares).
-                let (m, a, b) = ((m2 as f32).sqrt(), (a2 as f32).sqrt(), (b2 as f32).sqrt());
-                let denom = a - 2.0 * m + b;
-                offset[i] = if denom < 0.0 { (0.5 * (b - a) / denom).clamp(-0.5, 0.5) } else { 0.0 };
+                state[i] = PEAK;
+                if m2 >= high2 {
+                    state[i] = EDGE;
+                    stack.push(i);
+                }
             }
         }
     }
     // Hysteresis: edges grow from strong peaks through weak ones.
-    let mut edge = vec![false; w * h];
-    let mut stack: Vec<usize> = (0..w * h).filter(|&i| peak[i] && best[i] >= high2).collect();
-    for &i in &stack {
-        edge[i] = true;
-    }
     while let Some(i) = stack.pop() {
         let (x, y) = ((i % w) as isize, (i / w) as isize);
         for (ox, oy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
             let j = (y + oy) as usize * w + (x + ox) as usize;
-            if peak[j] && !edge[j] {
-                edge[j] = true;
+            if state[j] == PEAK {
+                state[j] = EDGE;
                 stack.push(j);
             }
         }
     }
     let mut pixels = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            if edge[i] {
-                // The offset is along the (quantised) step, towards `+step`.
-                let (gxi, gyi) = unpack(packed[i]);
-                let (fx, fy) = (gxi as f32 * GAIN, gyi as f32 * GAIN);
-                let (sx, sy) = step(fx, fy);
-                pixels.push(EdgePixel {
-                    u: (x0 + x) as f32 + offset[i] * sx as f32,
-                    v: (y0 + y) as f32 + offset[i] * sy as f32,
-                    gx: fx,
-                    gy: fy,
-                });
-            }
-        }
+    for (i, _) in state.iter().enumerate().filter(|(_, s)| **s == EDGE) {
+        let (gxi, gyi) = unpack(packed[i]);
+        let (fx, fy) = (gxi as f32 * GAIN, gyi as f32 * GAIN);
+        let st = step(fx, fy);
+        // The peak of the parabola through the magnitudes (not their squares),
+        // along the (quantised) step, towards `+step`.
+        let (a2, b2) = neighbours(i, st);
+        let (m, a, b) = ((best[i] as f32).sqrt(), (a2 as f32).sqrt(), (b2 as f32).sqrt());
+        let denom = a - 2.0 * m + b;
+        let offset = if denom < 0.0 { (0.5 * (b - a) / denom).clamp(-0.5, 0.5) } else { 0.0 };
+        pixels.push(EdgePixel {
+            u: (x0 + i % w) as f32 + offset * st.0 as f32,
+            v: (y0 + i / w) as f32 + offset * st.1 as f32,
+            gx: fx,
+            gy: fy,
+        });
     }
     Edges { roi, pixels, thresholds: (low, high) }
 }
