@@ -5,13 +5,13 @@ For each generated 1280x720 scene (one box), the ROI is the box's projected
 bounds as `hough-angle --roi-from` computes it. Alternating, one thread each:
   * freightsense: Canny (colour gradient, sub-pixel) + standard Hough (rho 1 px,
     theta 1 deg) + peak/segment refinement over the whole ROI, timed inside the
-    process by `examples/hough_timing.rs` (median of 21 runs); and the image
+    process by `examples/hough_timing.rs`; and the image
     path as `hough-angle --roi-from` runs it (Canny, only edge pixels near the
     cloud's projected outline voting, Hough, side matching, top-plane mapping);
   * OpenCV: cv2.cvtColor to grey + cv2.Canny (freightsense's thresholds scaled
-    to Sobel-3 units, L2 gradient) + cv2.HoughLines (rho 1 px, theta 1 deg),
-    median of 21 runs;
-and prints both medians and their ratio.
+    to Sobel-3 units, L2 gradient) + cv2.HoughLines (rho 1 px, theta 1 deg);
+each side in three alternating rounds of 21 runs, the best round's median
+(this shared VM's noise comes in bursts), and prints both and their ratio.
 
 Setup (once): python3 -m venv /tmp/peers && /tmp/peers/bin/pip install opencv-python-headless numpy
 Run:   cargo build --release --examples && /tmp/peers/bin/python benches/peers/hough_opencv.py [--scenes N]
@@ -50,21 +50,26 @@ def main():
             obb_file = name + ".obb.json"
             with open(obb_file, "wb") as f:
                 f.write(obb)
-            out = subprocess.run([TIMING, name + ".rgb.png", f"{r['u']},{r['v']},{r['w']},{r['h']}", "21",
-                                  name + ".rig.json", obb_file], check=True, capture_output=True, text=True).stdout.split()
-            fs_ms = float(out[0]) + float(out[1])
-            run_ms = float(out[4])
             img = cv2.imread(name + ".rgb.png")
             roi = img[r["v"]:r["v"] + r["h"], r["u"]:r["u"] + r["w"]]
-            times = []
-            for _ in range(21):
-                t0 = time.perf_counter()
-                grey = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
-                # freightsense's thresholds are in grey levels per pixel; Sobel-3 gains 8.
-                edges = cv2.Canny(grey, 8 * low, 8 * high, L2gradient=True)
-                lines = cv2.HoughLines(edges, 1, np.pi / 180, 20)
-                times.append((time.perf_counter() - t0) * 1e3)
-            cv_ms = statistics.median(times)
+            # Three alternating rounds of 21 runs each side; the best round's
+            # median of each (this shared VM's noise comes in bursts).
+            fs_rounds, run_rounds, cv_rounds = [], [], []
+            for _ in range(3):
+                out = subprocess.run([TIMING, name + ".rgb.png", f"{r['u']},{r['v']},{r['w']},{r['h']}", "21",
+                                      name + ".rig.json", obb_file], check=True, capture_output=True, text=True).stdout.split()
+                fs_rounds.append(float(out[0]) + float(out[1]))
+                run_rounds.append(float(out[4]))
+                times = []
+                for _ in range(21):
+                    t0 = time.perf_counter()
+                    grey = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
+                    # freightsense's thresholds are in grey levels per pixel; Sobel-3 gains 8.
+                    edges = cv2.Canny(grey, 8 * low, 8 * high, L2gradient=True)
+                    lines = cv2.HoughLines(edges, 1, np.pi / 180, 20)
+                    times.append((time.perf_counter() - t0) * 1e3)
+                cv_rounds.append(statistics.median(times))
+            fs_ms, run_ms, cv_ms = min(fs_rounds), min(run_rounds), min(cv_rounds)
             ratios.append(cv_ms / fs_ms)
             run_ratios.append(cv_ms / run_ms)
             print(f"scene {a.seed + k}: roi {r['w']}x{r['h']}  freightsense {fs_ms:6.2f} ms ({out[2]} edge px, {out[3]} lines)  "
