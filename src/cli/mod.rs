@@ -114,7 +114,12 @@ pub fn parse_pair(s: &str) -> Result<(f32, f32), String> {
     Ok((a, b))
 }
 
-/// Writes JSON output or reports that stdout is gone.
+/// Writes JSON output; a closed pipe (the reader is gone) is not an error,
+/// any other write failure is.
 pub fn emit_or_fail(value: &Value) -> freightsense::Result<()> {
-    emit(value).map_err(|e| Error::io(std::path::Path::new("<stdout>"), e))
+    match emit(value) {
+        // The reader went away (`| head`): nothing is lost that anyone reads.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other.map_err(|e| Error::io(std::path::Path::new("<stdout>"), e)),
+    }
 }
