@@ -113,54 +113,52 @@ pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     let y1 = ((roi.v + roi.h + 2).min(ih)) as usize;
     let (w, h) = (x1 - x0, y1 - y0);
     let raw = img.as_raw();
-    // Per channel: a horizontal pass (smooth and derivative) straight from the
-    // interleaved pixels, then a vertical one, all in i16 (the largest value,
-    // 16 · 6 · 255, fits), and the squared magnitude in i32; rows as slices,
-    // so the loops vectorise.
+    // All three channels at once on the interleaved rows (a channel's
+    // neighbour is three values away): a horizontal pass (smooth and
+    // derivative) into a ring of five rows, then the vertical pass for the row
+    // in the middle, all in i16 (the largest value, 16 · 6 · 255, fits); the
+    // squared magnitude in i32, the strongest channel kept.
     let mut packed = vec![0u32; w * h];
     let mut best = vec![0i32; w * h];
-    // One plane of horizontal passes, reused by each channel (fewer fresh
-    // pages: on small regions, faulting memory in costs more than the maths).
-    let mut sx = vec![0i16; w * h];
-    let mut dx = vec![0i16; w * h];
-    let mut q = vec![0i16; w];
-    let (mut ex, mut ey) = (vec![0i16; w], vec![0i16; w]);
-    for c in 0..3 {
-        for y in 0..h {
-            let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
-            for (d, px) in q.iter_mut().zip(src.chunks_exact(3)) {
-                *d = px[c] as i16;
-            }
-            let (srow, drow) = (&mut sx[y * w..(y + 1) * w], &mut dx[y * w..(y + 1) * w]);
-            for x in 2..w.saturating_sub(2) {
-                srow[x] = q[x - 2] + 4 * q[x - 1] + 6 * q[x] + 4 * q[x + 1] + q[x + 2];
-                drow[x] = -q[x - 2] - 2 * q[x - 1] + 2 * q[x + 1] + q[x + 2];
-            }
+    let n = 3 * w;
+    let mut ring_s = vec![0i16; 5 * n];
+    let mut ring_d = vec![0i16; 5 * n];
+    let (mut ex, mut ey) = (vec![0i16; n], vec![0i16; n]);
+    for y in 0..h {
+        let src = &raw[((y0 + y) * iw as usize + x0) * 3..((y0 + y) * iw as usize + x1) * 3];
+        let slot = (y % 5) * n;
+        let (srow, drow) = (&mut ring_s[slot..slot + n], &mut ring_d[slot..slot + n]);
+        for i in 6..n.saturating_sub(6) {
+            let q = |k: usize| src[k] as i16;
+            let (q0, q1, q2, q3, q4) = (q(i - 6), q(i - 3), q(i), q(i + 3), q(i + 6));
+            srow[i] = q0 + 4 * q1 + 6 * q2 + 4 * q3 + q4;
+            drow[i] = -q0 - 2 * q1 + 2 * q3 + q4;
         }
-        for y in 2..h.saturating_sub(2) {
-            let r = |k: usize| (y + k - 2) * w;
-            let (d0, d1, d2, d3, d4) = (
-                &dx[r(0)..r(0) + w],
-                &dx[r(1)..r(1) + w],
-                &dx[r(2)..r(2) + w],
-                &dx[r(3)..r(3) + w],
-                &dx[r(4)..r(4) + w],
-            );
-            let (s0, s1, s3, s4) = (&sx[r(0)..r(0) + w], &sx[r(1)..r(1) + w], &sx[r(3)..r(3) + w], &sx[r(4)..r(4) + w]);
-            for x in 0..w {
-                ex[x] = d0[x] + 4 * d1[x] + 6 * d2[x] + 4 * d3[x] + d4[x];
-                ey[x] = -s0[x] - 2 * s1[x] + 2 * s3[x] + s4[x];
+        if y < 4 {
+            continue;
+        }
+        // Rows y − 4 … y are in the ring; the output row is y − 2.
+        let row = |k: usize| ((y - 4 + k) % 5) * n..((y - 4 + k) % 5) * n + n;
+        let (d0, d1, d2, d3, d4) =
+            (&ring_d[row(0)], &ring_d[row(1)], &ring_d[row(2)], &ring_d[row(3)], &ring_d[row(4)]);
+        let (s0, s1, s3, s4) = (&ring_s[row(0)], &ring_s[row(1)], &ring_s[row(3)], &ring_s[row(4)]);
+        for i in 0..n {
+            ex[i] = d0[i] + 4 * d1[i] + 6 * d2[i] + 4 * d3[i] + d4[i];
+            ey[i] = -s0[i] - 2 * s1[i] + 2 * s3[i] + s4[i];
+        }
+        let yo = y - 2;
+        let (brow, grow) = (&mut best[yo * w..(yo + 1) * w], &mut packed[yo * w..(yo + 1) * w]);
+        for x in 2..w.saturating_sub(2) {
+            let (mut bm, mut bg) = (0i32, 0u32);
+            for c in 0..3 {
+                let (gx, gy) = (ex[3 * x + c], ey[3 * x + c]);
+                let m = gx as i32 * gx as i32 + gy as i32 * gy as i32;
+                let take = m > bm;
+                bm = if take { m } else { bm };
+                bg = if take { (gx as u16 as u32) | ((gy as u16 as u32) << 16) } else { bg };
             }
-            let (brow, grow) = (&mut best[y * w..(y + 1) * w], &mut packed[y * w..(y + 1) * w]);
-            for x in 0..w {
-                let m = ex[x] as i32 * ex[x] as i32 + ey[x] as i32 * ey[x] as i32;
-                // Branch-free, all in 32-bit lanes (the gradient packed as two
-                // i16): which channel wins is as good as random.
-                let g = (ex[x] as u16 as u32) | ((ey[x] as u16 as u32) << 16);
-                let take = m > brow[x];
-                brow[x] = if take { m } else { brow[x] };
-                grow[x] = if take { g } else { grow[x] };
-            }
+            brow[x] = bm;
+            grow[x] = bg;
         }
     }
     // The ROI inside the work area, two pixels in from its border (where the
