@@ -397,9 +397,8 @@ pub fn fuse(cloud: &CloudBox, sides: &[SideEdge], p: &FuseParams) -> FusedBox {
             let (a, b) = (corners[s.side % 4], corners[(s.side + 1) % 4]);
             let (a, b) = (P2::new(a.x, a.y), P2::new(b.x, b.y));
             let mid = P2::new(0.5 * (s.start_m[0] + s.end_m[0]), 0.5 * (s.start_m[1] + s.end_m[1]));
-            let dir = (b - a).normalize();
-            let offset = ((mid - a).x * dir.y - (mid - a).y * dir.x).abs();
-            parallel && offset <= p.max_offset_m
+            let side = crate::geometry::Line2 { point: a, dir: (b - a).normalize() };
+            parallel && side.distance(&mid) <= p.max_offset_m
         })
         .copied()
         .collect();
@@ -494,15 +493,11 @@ pub fn top_height_in(
     if z.len() < 20 {
         return None;
     }
-    // 5 mm bins, the fullest wins (its centre).
-    let lo = z.iter().copied().fold(f64::INFINITY, f64::min);
-    let mut hist = std::collections::HashMap::<i64, usize>::new();
-    for v in &z {
-        *hist.entry(((v - lo) / 0.005) as i64).or_default() += 1;
-    }
-    let (bin, _) = hist.into_iter().max_by_key(|&(b, n)| (n, b))?;
-    let inside: Vec<f64> = z.into_iter().filter(|v| ((v - lo) / 0.005) as i64 == bin).collect();
-    Some(inside.iter().sum::<f64>() / inside.len() as f64)
+    // The densest 5 mm layer (as the cloud stage finds a top), then the mean
+    // of the points in it.
+    let peak = crate::cloud::boxfit::top_layer_height(&z, 0.005);
+    let inside: Vec<f64> = z.into_iter().filter(|v| (v - peak).abs() <= 0.0025).collect();
+    (!inside.is_empty()).then(|| inside.iter().sum::<f64>() / inside.len() as f64)
 }
 
 /// One box through the image path and the fusion.

@@ -5,7 +5,7 @@ use super::hough_angle::{ImageArgs, Upstream, load_rgb_for, read_cloud_obb};
 use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::fusion::{CloudBox, FuseParams, FusedBox, SideEdge, View, fuse, fuse_frame};
-use freightsense::io::json::{expect_schema, read_values, schema};
+use freightsense::io::json::{expect_schema, read_values, schema, shown};
 use freightsense::pose::box_pose;
 use freightsense::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
@@ -57,10 +57,6 @@ pub struct Args {
     /// Write the frame with each fused outline and the cloud (orange), image (cyan) and fused (white) yaw.
     #[arg(long, value_name = "F.png", requires = "rgb")]
     viz: Option<PathBuf>,
-}
-
-fn shown(p: &Path) -> &Path {
-    if p == Path::new("-") { Path::new("<stdin>") } else { p }
 }
 
 /// The sides of each `hough-angle` box, matched to the cloud boxes by where

@@ -130,7 +130,7 @@ pub struct Upstream {
 
 /// Reads a `cloud-obb` result; an upstream failure ("no box") is a failure here.
 pub fn read_cloud_obb(path: &Path) -> Result<Upstream> {
-    let shown = if path == Path::new("-") { Path::new("<stdin>") } else { path };
+    let shown = freightsense::io::json::shown(path);
     let v = read_values(path)?.swap_remove(0);
     expect_schema(&v, &schema("cloud-obb"), shown)?;
     if let Some(e) = v.get("error") {

@@ -246,7 +246,7 @@ pub fn fit_boxes_above(
 
 /// The height of the densest layer of `z` values (the top face of a box
 /// seen from above: its points pile up at one height, the sides spread out).
-fn top_layer_height(z: &[f64], bin_m: f64) -> f64 {
+pub(crate) fn top_layer_height(z: &[f64], bin_m: f64) -> f64 {
     let lo = z.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let n = (((hi - lo) / bin_m).ceil() as usize).max(1) + 1;

@@ -11,6 +11,11 @@ pub fn schema(subcommand: &str) -> String {
     format!("freightsense.{subcommand}.v1")
 }
 
+/// How a path argument is named in messages: `-` is `<stdin>`.
+pub fn shown(path: &Path) -> &Path {
+    if path == Path::new("-") { Path::new("<stdin>") } else { path }
+}
+
 /// Reads every JSON value in a file or in stdin when `path` is `-`: one
 /// object, or JSON Lines.
 pub fn read_values(path: &Path) -> Result<Vec<Value>> {
@@ -21,7 +26,7 @@ pub fn read_values(path: &Path) -> Result<Vec<Value>> {
     } else {
         std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?
     };
-    let shown = if path == Path::new("-") { Path::new("<stdin>") } else { path };
+    let shown = shown(path);
     let values: std::result::Result<Vec<Value>, _> = serde_json::Deserializer::from_str(&text).into_iter().collect();
     let values = values.map_err(|e| Error::format(shown, format!("not JSON: {e}")))?;
     if values.is_empty() {

@@ -244,6 +244,24 @@ impl FuseSummary {
     }
 }
 
+/// The `fuse` path on a rendered frame of `scene`, as `fuse --rgb --depth
+/// --rig` runs it; `None` when the cloud stage finds no box.
+fn fuse_scene(
+    scene: &BoxScene,
+    rgb: &image::RgbImage,
+    depth: &crate::depth::DepthImage,
+    params: &BoxParams,
+    image: &crate::fusion::ImageParams,
+    rules: &crate::fusion::FuseParams,
+) -> Option<Vec<crate::fusion::BoxFusion>> {
+    use crate::fusion::{CloudBox, View, fuse_frame};
+    let cloud = depth.to_cloud_with(&scene.camera, 1);
+    let pose = box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()).ok()?;
+    let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
+    let view = View { camera: &scene.camera, camera_to_platform: &pose.camera_to_platform };
+    Some(fuse_frame(rgb, &view, &boxes, 20.0, image, rules))
+}
+
 /// The paper's experiment: one box turned through about 90° in ten steps of
 /// about 10° (seeded), each frame through the whole `fuse` path. Returns the
 /// true and the measured yaw of each frame (`None` where the box was missed).
@@ -255,7 +273,6 @@ pub fn turning_box(
     image: &crate::fusion::ImageParams,
     rules: &crate::fusion::FuseParams,
 ) -> Vec<(f64, Option<f64>)> {
-    use crate::fusion::{CloudBox, View, fuse_frame};
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut scene = BoxScene::sample(seed, &BoxSceneOptions { box_count: (1, 1), ..*opts });
@@ -269,18 +286,8 @@ pub fn turning_box(
             vec![BoxSpec { center_xy_m: [0.0, 0.0], yaw_deg: yaw, size_m: [0.40, 0.27, 0.22], texture_seed: seed }];
         scene.seed = seed * 100 + step;
         let (rgb, depth) = scene.render(noise);
-        let measured = box_pose(
-            depth.to_cloud_with(&scene.camera, 1),
-            Some(&scene.camera_to_platform),
-            params,
-            &PlaneParams::default(),
-        )
-        .ok()
-        .and_then(|pose| {
-            let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
-            let view = View { camera: &scene.camera, camera_to_platform: &pose.camera_to_platform };
-            fuse_frame(&rgb, &view, &boxes, 20.0, image, rules).first().map(|f| f.fused.yaw_deg)
-        });
+        let measured =
+            fuse_scene(&scene, &rgb, &depth, params, image, rules).and_then(|f| f.first().map(|f| f.fused.yaw_deg));
         out.push((yaw, measured));
     }
     out
@@ -296,24 +303,15 @@ pub fn evaluate_fuse(
     image: &crate::fusion::ImageParams,
     rules: &crate::fusion::FuseParams,
 ) -> FuseSummary {
-    use crate::fusion::{CloudBox, View, fuse_frame};
     let mut sum = FuseSummary::default();
     for seed in seeds {
         let scene = BoxScene::sample(seed, opts);
         let (rgb, depth) = scene.render(noise);
         sum.scenes += 1;
-        let Ok(pose) = box_pose(
-            depth.to_cloud_with(&scene.camera, 1),
-            Some(&scene.camera_to_platform),
-            params,
-            &PlaneParams::default(),
-        ) else {
+        let Some(fused) = fuse_scene(&scene, &rgb, &depth, params, image, rules) else {
             sum.missed += scene.boxes.len();
             continue;
         };
-        let found: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
-        let view = View { camera: &scene.camera, camera_to_platform: &pose.camera_to_platform };
-        let fused = fuse_frame(&rgb, &view, &found, 20.0, image, rules);
         for t in &scene.boxes {
             let tc = t.top_center_m();
             let hit = fused.iter().find(|f| (f.fused.center_m[0] - tc[0]).hypot(f.fused.center_m[1] - tc[1]) < 0.1);
