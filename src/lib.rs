@@ -10,6 +10,7 @@ pub mod edges;
 pub mod error;
 pub mod fusion;
 pub mod geometry;
+pub mod height;
 pub mod hough;
 pub mod io;
 pub mod pose;

@@ -46,6 +46,40 @@ impl Plane {
         Some(Plane { normal, d: normal.dot(&mean.coords) })
     }
 
+    /// The plane that best explains points measured along rays from the
+    /// origin by a stereo depth camera, `None` when they do not fix one.
+    ///
+    /// A stereo camera's depth error grows with the square of the depth, so
+    /// its inverse depth has a constant error; and the rays are exact. With
+    /// the plane written `m · p = 1`, a point `z · r` on it has `1/z = m · r`:
+    /// linear least squares on inverse depth is then the maximum-likelihood
+    /// plane. A total-least-squares fit instead treats the error as isotropic
+    /// and is pulled a degree or more off by the noise along the rays of a
+    /// platform seen at a grazing angle.
+    pub fn fit_inverse_depth<'a>(points: impl Iterator<Item = &'a Point3<f64>>) -> Option<Plane> {
+        let mut a = Matrix3::zeros();
+        let mut b = Vector3::zeros();
+        let mut n = 0usize;
+        for p in points {
+            if p.z <= 0.0 {
+                continue;
+            }
+            let r = p.coords / p.z;
+            a += r * r.transpose();
+            b += r / p.z;
+            n += 1;
+        }
+        if n < 3 {
+            return None;
+        }
+        let m = a.cholesky()?.solve(&b);
+        let len = m.norm();
+        if !len.is_finite() || len < 1e-12 {
+            return None;
+        }
+        Some(Plane { normal: Unit::new_unchecked(m / len), d: 1.0 / len })
+    }
+
     /// Where the ray `origin + t · dir` meets the plane (t > 0), if it does.
     pub fn intersect_ray(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Point3<f64>> {
         let denom = self.normal.dot(dir);

@@ -268,9 +268,9 @@ impl BoxScene {
 
     /// Renders the scene through the noise model: colour and depth.
     pub fn render(&self, noise: &D455Noise) -> (RgbImage, DepthImage) {
-        let (clean_depth, clean_rgb) = render(self, &self.camera, &self.camera_to_platform);
-        let depth = noise.apply_depth(&clean_depth, self.camera.width, self.camera.height, 0.001, self.seed ^ 0xD455);
-        let rgb = noise.apply_rgb(&clean_rgb, self.seed ^ 0xC0105);
+        let clean = render(self, &self.camera, &self.camera_to_platform);
+        let depth = noise.apply_depth(&clean.depth, self.camera.width, self.camera.height, 0.001, self.seed ^ 0xD455);
+        let rgb = noise.apply_rgb(&clean.rgb, self.seed ^ 0xC0105);
         (rgb, depth)
     }
 
@@ -380,7 +380,7 @@ impl BoxScene {
 impl Scene for BoxScene {
     fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
         let mut best: Option<Hit> = None;
-        for b in &self.boxes {
+        for (k, b) in self.boxes.iter().enumerate() {
             let to_local = b.local_frame().inverse();
             let o = to_local * origin;
             let d = to_local.rotation * dir;
@@ -389,7 +389,7 @@ impl Scene for BoxScene {
                 && best.is_none_or(|h| t < h.t)
             {
                 let local = o + d * t;
-                best = Some(Hit { t, rgb: self.box_color(b, &local.coords, &n) });
+                best = Some(Hit { t, rgb: self.box_color(b, &local.coords, &n), id: k as u32 + 1 });
             }
         }
         if best.is_some() {
@@ -399,16 +399,16 @@ impl Scene for BoxScene {
             let p = origin + dir * t;
             if self.wheel_at(p.x, p.y, 0.0).is_some() {
                 let hub = (p.x * 300.0).sin() * 12.0;
-                return Some(Hit { t, rgb: [38.0 + hub.abs(), 38.0, 42.0] });
+                return Some(Hit { t, rgb: [38.0 + hub.abs(), 38.0, 42.0], id: 0 });
             }
         }
         if let Some(t) = ray_plane_z(origin, dir, DECK_Z) {
             let p = origin + dir * t;
             if p.x.abs() < PLATFORM_HALF[0] && p.y.abs() < PLATFORM_HALF[1] {
-                return Some(Hit { t, rgb: self.platform_color(p.x, p.y) });
+                return Some(Hit { t, rgb: self.platform_color(p.x, p.y), id: 0 });
             }
         }
-        ray_plane_z(origin, dir, FLOOR_Z).map(|t| Hit { t, rgb: [60.0, 62.0, 58.0] })
+        ray_plane_z(origin, dir, FLOOR_Z).map(|t| Hit { t, rgb: [60.0, 62.0, 58.0], id: 0 })
     }
 }
 

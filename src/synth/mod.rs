@@ -4,7 +4,9 @@
 
 pub mod boxes;
 pub mod eval;
+pub mod height_eval;
 pub mod noise;
 pub mod render;
+pub mod trailer;
 
 pub use noise::D455Noise;

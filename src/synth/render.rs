@@ -13,6 +13,8 @@ pub struct Hit {
     pub t: f64,
     /// Colour of the surface at the hit.
     pub rgb: [f64; 3],
+    /// The object hit (0 = background), for ground-truth masks.
+    pub id: u32,
 }
 
 /// Something a ray can hit, in world (platform) coordinates.
@@ -21,15 +23,27 @@ pub trait Scene: Sync {
     fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Hit>;
 }
 
-/// Renders clean z-depth (metres, `NaN` where nothing is hit) and colour.
-pub fn render(scene: &dyn Scene, camera: &CameraModel, camera_to_world: &Isometry3<f64>) -> (Vec<f64>, RgbImage) {
+/// A clean rendering: z-depth, colour and the object seen in each pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rendered {
+    /// Z-depth in metres, row-major, `NaN` where nothing is hit.
+    pub depth: Vec<f64>,
+    /// Colour.
+    pub rgb: RgbImage,
+    /// [`Hit::id`] per pixel, row-major.
+    pub ids: Vec<u32>,
+}
+
+/// Renders clean z-depth, colour and object ids.
+pub fn render(scene: &dyn Scene, camera: &CameraModel, camera_to_world: &Isometry3<f64>) -> Rendered {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let origin = Point3::from(camera_to_world.translation.vector);
-    let rows: Vec<(Vec<f64>, Vec<u8>)> = (0..h)
+    let rows: Vec<(Vec<f64>, Vec<u8>, Vec<u32>)> = (0..h)
         .into_par_iter()
         .map(|v| {
             let mut depth = Vec::with_capacity(w);
             let mut rgb = Vec::with_capacity(w * 3);
+            let mut ids = Vec::with_capacity(w);
             for u in 0..w {
                 let (x, y) = camera.pixel_to_normalized(u as f64, v as f64);
                 // Direction with camera-frame z = 1: the hit's t is its z-depth.
@@ -38,23 +52,27 @@ pub fn render(scene: &dyn Scene, camera: &CameraModel, camera_to_world: &Isometr
                     Some(hit) => {
                         depth.push(hit.t);
                         rgb.extend(hit.rgb.iter().map(|c| c.round().clamp(0.0, 255.0) as u8));
+                        ids.push(hit.id);
                     }
                     None => {
                         depth.push(f64::NAN);
                         rgb.extend([0, 0, 0]);
+                        ids.push(0);
                     }
                 }
             }
-            (depth, rgb)
+            (depth, rgb, ids)
         })
         .collect();
     let mut depth = Vec::with_capacity(w * h);
     let mut rgb = Vec::with_capacity(w * h * 3);
-    for (d, c) in rows {
+    let mut ids = Vec::with_capacity(w * h);
+    for (d, c, i) in rows {
         depth.extend(d);
         rgb.extend(c);
+        ids.extend(i);
     }
-    (depth, RgbImage::from_raw(camera.width, camera.height, rgb).expect("sized"))
+    Rendered { depth, rgb: RgbImage::from_raw(camera.width, camera.height, rgb).expect("sized"), ids }
 }
 
 /// Ray against an axis-aligned box `[-half, half]` in its own frame: the
@@ -79,6 +97,24 @@ pub fn ray_box(origin: &Point3<f64>, dir: &Vector3<f64>, half: &Vector3<f64>) ->
         t1 = t1.min(far);
     }
     (t0 <= t1 && t0 > 0.0).then_some((t0, normal))
+}
+
+/// Ray against a sphere: the entry distance and the outward normal there.
+pub fn ray_sphere(
+    origin: &Point3<f64>,
+    dir: &Vector3<f64>,
+    center: &Point3<f64>,
+    radius: f64,
+) -> Option<(f64, Vector3<f64>)> {
+    let oc = origin - center;
+    let a = dir.norm_squared();
+    let b = oc.dot(dir);
+    let disc = b * b - a * (oc.norm_squared() - radius * radius);
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-b - disc.sqrt()) / a;
+    (t > 0.0).then(|| (t, (origin + dir * t - center) / radius))
 }
 
 /// Ray against the horizontal plane `z = height`.

@@ -1,0 +1,46 @@
+//! Height, layer and load-volume accuracy of `height-layers` on generated
+//! trailer scenes, this project's method beside the paper's.
+//!
+//! `cargo run --release --example height_accuracy -- [FIRST] [COUNT]`
+
+use freightsense::height::{FrameParams, ModelChoice, Statistic};
+use freightsense::synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
+use freightsense::synth::D455Noise;
+use freightsense::synth::trailer::TrailerOptions;
+
+fn main() {
+    let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
+    let (first, count) = (args.first().copied().unwrap_or(6000), args.get(1).copied().unwrap_or(40));
+    let opts = TrailerOptions::default();
+    let noise = if std::env::var_os("NO_NOISE").is_some() { D455Noise::none() } else { D455Noise::default() };
+    let ours = FrameParams::default();
+    let paper = FrameParams {
+        model: ModelChoice::Seed { h0_m: None, p1_ray: None },
+        statistic: Statistic::Mean,
+        samples: Some(200),
+        ..FrameParams::default()
+    };
+    let methods = [
+        (PlaneFrom::Fit, ours),
+        (PlaneFrom::Rig, ours),
+        (PlaneFrom::Rig, paper),
+        (PlaneFrom::Rig, FrameParams { statistic: Statistic::Top, samples: None, ..paper }),
+    ];
+    let names = ["plane fit + top surface (ours, --plane fit)", "rig plane + top surface (--plane rig)", "paper: seed model + mean of 200 samples", "seed model + top surface"];
+    let evals = evaluate_height(first, count, &opts, &noise, &methods);
+    if std::env::var_os("HEIGHT_ROWS").is_some() {
+        for r in &evals[0].rows {
+            println!("{} {:>10} {:.2} {:?} {}", r.seed, r.class, r.distance_m, r.error_m.map(|e| (e * 1000.0).round()), r.layer_ok);
+        }
+    }
+    println!("seeds {first}..{} ({} detections)\n", first + count, evals[0].rows.len());
+    for (name, e) in names.iter().zip(&evals) {
+        println!("### {name}\n\n{}", e.markdown());
+    }
+    let carried = evaluate_sequence(first, &opts, &ours, true);
+    let alone = evaluate_sequence(first, &opts, &ours, false);
+    let wrong = |rows: &[freightsense::synth::height_eval::FrameRow]| {
+        rows.iter().filter(|r| (r.volume_m3 - r.truth_m3).abs() > 1e-9 || !r.baskets_ok).count()
+    };
+    println!("loading run seed {first}: {} frames; volume wrong carried {} / frame alone {}", carried.len(), wrong(&carried), wrong(&alone));
+}

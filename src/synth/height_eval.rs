@@ -1,0 +1,194 @@
+//! `height-layers` measured against the trailer generator's truth: height
+//! error binned by horizontal distance as in the paper's table, layers, and
+//! the load volume of every frame, for this project's method and the paper's.
+
+use super::D455Noise;
+use super::eval::percentile;
+use super::trailer::{BASKET_M, TrailerOptions, TrailerScene};
+use crate::height::{Detection, FrameParams, FrameResult, LayerCounts, PlaneChoice, Rays, measure_frame, platform_plane};
+
+/// One detection's outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeightRow {
+    /// Scene seed.
+    pub seed: u64,
+    /// Detected class.
+    pub class: String,
+    /// True horizontal distance, metres.
+    pub distance_m: f64,
+    /// Measured minus true height, metres (`None`: no height reported).
+    pub error_m: Option<f64>,
+    /// Layer right.
+    pub layer_ok: bool,
+}
+
+/// One frame's load outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRow {
+    /// Scene seed.
+    pub seed: u64,
+    /// Measured load volume, m³.
+    pub volume_m3: f64,
+    /// True load volume, m³.
+    pub truth_m3: f64,
+    /// Measured baskets per layer equal the truth.
+    pub baskets_ok: bool,
+}
+
+/// The rows of a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct HeightEval {
+    /// Per detection.
+    pub rows: Vec<HeightRow>,
+    /// Per frame.
+    pub frames: Vec<FrameRow>,
+}
+
+/// Distance bins of the table, metres.
+pub const BINS_M: [(f64, f64); 5] = [(0.0, 0.5), (0.5, 0.8), (0.8, 1.1), (1.1, 1.4), (1.4, 1.8)];
+
+impl HeightEval {
+    /// Absolute errors of the detections in `[lo, hi)` metres (all classes
+    /// when `class` is `None`); missing heights count as infinite.
+    pub fn errors(&self, lo: f64, hi: f64, class: Option<&str>) -> Vec<f64> {
+        self.rows
+            .iter()
+            .filter(|r| r.distance_m >= lo && r.distance_m < hi && class.is_none_or(|c| r.class == c))
+            .map(|r| r.error_m.map_or(f64::INFINITY, f64::abs))
+            .collect()
+    }
+
+    /// Detections whose layer is wrong.
+    pub fn layer_errors(&self) -> usize {
+        self.rows.iter().filter(|r| !r.layer_ok).count()
+    }
+
+    /// Frames whose load volume is not the truth.
+    pub fn volume_errors(&self) -> usize {
+        self.frames.iter().filter(|f| (f.volume_m3 - f.truth_m3).abs() > 1e-9 || !f.baskets_ok).count()
+    }
+
+    /// The markdown table: per bin count, mean, p95 and max error in mm.
+    pub fn markdown(&self) -> String {
+        let mut s = String::from("| distance m | n | mean mm | p95 mm | max mm |\n|---|---|---|---|---|\n");
+        for (lo, hi) in BINS_M.iter().copied().chain([(0.0, 10.0)]) {
+            let e = self.errors(lo, hi, None);
+            if e.is_empty() {
+                continue;
+            }
+            let label = if hi > 5.0 { "all".to_string() } else { format!("{lo:.1}–{hi:.1}") };
+            let mean = e.iter().sum::<f64>() / e.len() as f64;
+            s += &format!(
+                "| {label} | {} | {:.1} | {:.1} | {:.1} |\n",
+                e.len(),
+                mean * 1000.0,
+                percentile(&e, 95.0) * 1000.0,
+                e.iter().cloned().fold(0.0, f64::max) * 1000.0
+            );
+        }
+        s + &format!(
+            "\nlayer wrong: {} of {}; load volume wrong: {} of {} frames\n",
+            self.layer_errors(),
+            self.rows.len(),
+            self.volume_errors(),
+            self.frames.len()
+        )
+    }
+}
+
+/// How a scene's platform is given to the method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlaneFrom {
+    /// The rig file's (wrong on sloped scenes).
+    Rig,
+    /// Fitted near the rig's.
+    Fit,
+}
+
+/// Measures one rendered scene.
+pub fn measure_scene(
+    scene: &TrailerScene,
+    depth: &crate::depth::DepthImage,
+    detections: &[Detection],
+    plane: PlaneFrom,
+    params: &FrameParams,
+) -> crate::Result<FrameResult> {
+    let rig_plane = platform_plane(&scene.rig_camera_to_platform);
+    let choice = match plane {
+        PlaneFrom::Rig => PlaneChoice::Rig(rig_plane),
+        PlaneFrom::Fit => PlaneChoice::Fit { prior: Some(rig_plane) },
+    };
+    measure_frame(depth, &Rays::of(&scene.camera), detections, &choice, params)
+}
+
+/// Runs `methods` (each a plane source and parameters) on the scenes
+/// `first..first + count`, rendering each scene once through `noise`.
+pub fn evaluate_height(
+    first: u64,
+    count: u64,
+    opts: &TrailerOptions,
+    noise: &D455Noise,
+    methods: &[(PlaneFrom, FrameParams)],
+) -> Vec<HeightEval> {
+    let mut out = vec![HeightEval::default(); methods.len()];
+    for seed in first..first + count {
+        let scene = TrailerScene::sample(seed, opts);
+        let (_, depth, clean) = scene.render(noise);
+        let truth = scene.detections(&clean);
+        let dets: Vec<Detection> = truth.iter().map(|t| t.detection.clone()).collect();
+        let load = scene.load_truth();
+        for (eval, (plane, params)) in out.iter_mut().zip(methods) {
+            let Ok(r) = measure_scene(&scene, &depth, &dets, *plane, params) else {
+                eval.frames.push(FrameRow { seed, volume_m3: f64::NAN, truth_m3: load.load_volume_m3, baskets_ok: false });
+                continue;
+            };
+            for (t, o) in truth.iter().zip(&r.objects) {
+                eval.rows.push(HeightRow {
+                    seed,
+                    class: t.detection.class.clone(),
+                    distance_m: t.distance_m,
+                    error_m: o.stats.map(|s| s.height_m - t.height_m),
+                    layer_ok: o.layer == Some(t.layer),
+                });
+            }
+            eval.frames.push(frame_row(seed, &r.counts, &load));
+        }
+    }
+    out
+}
+
+fn frame_row(seed: u64, counts: &LayerCounts, load: &super::trailer::LoadTruth) -> FrameRow {
+    let mut baskets = counts.baskets.clone();
+    while baskets.len() > 1 && baskets.last() == Some(&0) {
+        baskets.pop();
+    }
+    FrameRow {
+        seed,
+        volume_m3: counts.volume_m3(BASKET_M.iter().product()),
+        truth_m3: load.load_volume_m3,
+        baskets_ok: baskets == load.baskets_per_layer || (baskets.is_empty() && load.baskets_per_layer == [0]),
+    }
+}
+
+/// A loading run measured frame by frame, with the counts carried from
+/// frame to frame (`carry`) or each frame alone.
+pub fn evaluate_sequence(seed: u64, opts: &TrailerOptions, params: &FrameParams, carry: bool) -> Vec<FrameRow> {
+    let mut state = LayerCounts::default();
+    let mut rows = Vec::new();
+    for scene in TrailerScene::loading_sequence(seed, opts) {
+        let (_, depth, clean) = scene.render(&D455Noise::default());
+        let dets: Vec<Detection> = scene.detections(&clean).into_iter().map(|t| t.detection).collect();
+        let load = scene.load_truth();
+        let counts = match measure_scene(&scene, &depth, &dets, PlaneFrom::Rig, params) {
+            Ok(r) => r.counts,
+            Err(_) => LayerCounts::default(),
+        };
+        if carry {
+            state.keep_max(&counts);
+        } else {
+            state = counts;
+        }
+        rows.push(frame_row(scene.seed, &state, &load));
+    }
+    rows
+}
