@@ -4,8 +4,8 @@
 //! `cargo run --release --example height_accuracy -- [FIRST] [COUNT]`
 
 use freightsense::height::{FrameParams, ModelChoice, Statistic};
-use freightsense::synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
 use freightsense::synth::D455Noise;
+use freightsense::synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
 use freightsense::synth::trailer::TrailerOptions;
 
 fn main() {
@@ -26,11 +26,23 @@ fn main() {
         (PlaneFrom::Rig, paper),
         (PlaneFrom::Rig, FrameParams { statistic: Statistic::Top, samples: None, ..paper }),
     ];
-    let names = ["plane fit + top surface (ours, --plane fit)", "rig plane + top surface (--plane rig)", "paper: seed model + mean of 200 samples", "seed model + top surface"];
+    let names = [
+        "plane fit + top surface (ours, --plane fit)",
+        "rig plane + top surface (--plane rig)",
+        "paper: seed model + mean of 200 samples",
+        "seed model + top surface",
+    ];
     let evals = evaluate_height(first, count, &opts, &noise, &methods);
     if std::env::var_os("HEIGHT_ROWS").is_some() {
         for r in &evals[0].rows {
-            println!("{} {:>10} {:.2} {:?} {}", r.seed, r.class, r.distance_m, r.error_m.map(|e| (e * 1000.0).round()), r.layer_ok);
+            println!(
+                "{} {:>10} {:.2} {:?} {}",
+                r.seed,
+                r.class,
+                r.distance_m,
+                r.error_m.map(|e| (e * 1000.0).round()),
+                r.layer_ok
+            );
         }
     }
     println!("seeds {first}..{} ({} detections)\n", first + count, evals[0].rows.len());
@@ -42,5 +54,10 @@ fn main() {
     let wrong = |rows: &[freightsense::synth::height_eval::FrameRow]| {
         rows.iter().filter(|r| (r.volume_m3 - r.truth_m3).abs() > 1e-9 || !r.baskets_ok).count()
     };
-    println!("loading run seed {first}: {} frames; volume wrong carried {} / frame alone {}", carried.len(), wrong(&carried), wrong(&alone));
+    println!(
+        "loading run seed {first}: {} frames; volume wrong carried {} / frame alone {}",
+        carried.len(),
+        wrong(&carried),
+        wrong(&alone)
+    );
 }

@@ -18,7 +18,6 @@ use serde::{Deserialize, Serialize};
 
 /// One detector output: class, confidence and box in pixels.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Detection {
     /// Class name (`basket`, `fullbasket`, `orange`, …).
     pub class: String,
@@ -382,13 +381,7 @@ pub struct RoiStats {
 
 impl HeightHistogram {
     fn new() -> Self {
-        HeightHistogram {
-            bins: vec![0; HIST_BINS],
-            central: vec![0; HIST_BINS],
-            valid: 0,
-            looked: 0,
-            sum_m: 0.0,
-        }
+        HeightHistogram { bins: vec![0; HIST_BINS], central: vec![0; HIST_BINS], valid: 0, looked: 0, sum_m: 0.0 }
     }
 
     fn add(&mut self, h: f64, central: bool) {
@@ -869,10 +862,7 @@ pub fn measure_frame(
         (PlaneChoice::Fit { prior: None }, None) => {
             return Err(crate::Error::not_found(
                 "no_plane",
-                format!(
-                    "no platform plane: {} (give a rig with camera_to_platform and --plane rig)",
-                    weak(&fit)
-                ),
+                format!("no platform plane: {} (give a rig with camera_to_platform and --plane rig)", weak(&fit)),
             ));
         }
     };
@@ -923,8 +913,8 @@ pub fn measure_frame(
         match obj.stats {
             Some(s) => {
                 obj.layer = Some(params.layers.layer_of(s.height_m));
-                obj.distance_m = roi_point_at_height(rays, &HeightModel::above(&platform.plane), &r, s.height_m)
-                    .map(|p| {
+                obj.distance_m =
+                    roi_point_at_height(rays, &HeightModel::above(&platform.plane), &r, s.height_m).map(|p| {
                         let d = p - foot;
                         (d - platform.plane.normal.into_inner() * platform.plane.normal.dot(&d)).norm()
                     });
@@ -1022,7 +1012,10 @@ mod tests {
     #[test]
     fn layers_and_hidden_baskets() {
         let p = LayerParams::default();
-        assert_eq!((p.layer_of(0.07), p.layer_of(0.26), p.layer_of(0.31), p.layer_of(0.52), p.layer_of(0.79)), (1, 1, 2, 2, 3));
+        assert_eq!(
+            (p.layer_of(0.07), p.layer_of(0.26), p.layer_of(0.31), p.layer_of(0.52), p.layer_of(0.79)),
+            (1, 1, 2, 2, 3)
+        );
         let c = LayerCounts::from_seen([
             (Cargo::Full, 1),
             (Cargo::Empty, 1),

@@ -147,3 +147,107 @@ pub fn fuse_overlay(rgb: &RgbImage, view: &crate::fusion::View, fused: &[crate::
     }
     img
 }
+
+/// Glyphs 3 × 5 for the labels of [`height_overlay`] (rows top down, bit 2 = left).
+const GLYPHS: [(char, [u8; 5]); 15] = [
+    ('0', [7, 5, 5, 5, 7]),
+    ('1', [2, 6, 2, 2, 7]),
+    ('2', [7, 1, 7, 4, 7]),
+    ('3', [7, 1, 7, 1, 7]),
+    ('4', [5, 5, 7, 1, 1]),
+    ('5', [7, 4, 7, 1, 7]),
+    ('6', [7, 4, 7, 5, 7]),
+    ('7', [7, 1, 1, 1, 1]),
+    ('8', [7, 5, 7, 5, 7]),
+    ('9', [7, 5, 7, 1, 7]),
+    ('.', [0, 0, 0, 0, 2]),
+    ('-', [0, 0, 7, 0, 0]),
+    ('L', [4, 4, 4, 4, 7]),
+    ('m', [0, 0, 7, 7, 5]),
+    ('?', [7, 1, 3, 0, 2]),
+];
+
+/// Writes `text` with the 3 × 5 glyphs scaled by `scale`, on a dark backing.
+fn draw_label(img: &mut RgbImage, x: i64, y: i64, text: &str, scale: i64, color: [u8; 3]) {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let mut put = |px: i64, py: i64, c: [u8; 3]| {
+        if px >= 0 && py >= 0 && px < w && py < h {
+            img.put_pixel(px as u32, py as u32, Rgb(c));
+        }
+    };
+    let width = text.chars().count() as i64 * 4 * scale;
+    for py in y - scale..y + 6 * scale {
+        for px in x - scale..x + width {
+            put(px, py, [0, 0, 0]);
+        }
+    }
+    for (k, ch) in text.chars().enumerate() {
+        let Some((_, rows)) = GLYPHS.iter().find(|(c, _)| *c == ch) else { continue };
+        for (r, bits) in rows.iter().enumerate() {
+            for col in 0..3 {
+                if bits & (4 >> col) != 0 {
+                    for dy in 0..scale {
+                        for dx in 0..scale {
+                            put(x + (k as i64 * 4 + col) * scale + dx, y + r as i64 * scale + dy, color);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A colour ramp (blue, cyan, green, yellow, red) for `t` in [0, 1].
+fn ramp(t: f64) -> [u8; 3] {
+    let stops =
+        [[40.0, 40.0, 160.0], [0.0, 170.0, 220.0], [40.0, 190.0, 60.0], [240.0, 220.0, 40.0], [220.0, 40.0, 30.0]];
+    let x = t.clamp(0.0, 1.0) * (stops.len() - 1) as f64;
+    let (i, f) = ((x.floor() as usize).min(stops.len() - 2), x - x.floor());
+    let c = |k: usize| stops[i][k] + (stops[i + 1][k] - stops[i][k]) * f;
+    [c(0) as u8, c(1) as u8, c(2) as u8]
+}
+
+/// The height map of a frame in colour (blue at the platform to red at
+/// `max_height_m`; black where there is no depth), each detection's box in
+/// its layer's colour with its height in metres and its layer (`0.26 L1`).
+pub fn height_overlay(
+    depth: &crate::depth::DepthImage,
+    rays: &crate::height::Rays,
+    frame: &crate::height::FrameResult,
+    max_height_m: f64,
+) -> RgbImage {
+    let mut img = RgbImage::new(depth.width, depth.height);
+    let m = &frame.model;
+    for v in 0..depth.height {
+        for u in 0..depth.width {
+            if let Some(z) = depth.metres(u, v) {
+                let (x, y) = rays.at(u, v);
+                let h = m.height(&nalgebra::Point3::new(x * z, y * z, z));
+                img.put_pixel(u, v, Rgb(if h < -0.05 { [60, 60, 60] } else { ramp(h / max_height_m) }));
+            }
+        }
+    }
+    let layer_color = |l: Option<u32>| match l {
+        Some(1) => [255, 255, 255],
+        Some(2) => [255, 150, 0],
+        Some(_) => [255, 60, 200],
+        None => [140, 140, 140],
+    };
+    for o in &frame.objects {
+        let Some(r) = o.roi else { continue };
+        let c = layer_color(o.layer);
+        let rect = imageproc::rect::Rect::at(r.u0 as i32, r.v0 as i32).of_size(r.u1 - r.u0, r.v1 - r.v0);
+        imageproc::drawing::draw_hollow_rect_mut(&mut img, rect, Rgb(c));
+        if r.u1 - r.u0 > 4 && r.v1 - r.v0 > 4 {
+            let inner =
+                imageproc::rect::Rect::at(r.u0 as i32 + 1, r.v0 as i32 + 1).of_size(r.u1 - r.u0 - 2, r.v1 - r.v0 - 2);
+            imageproc::drawing::draw_hollow_rect_mut(&mut img, inner, Rgb(c));
+        }
+        let label = match (o.stats, o.layer) {
+            (Some(s), Some(l)) => format!("{:.2}m L{l}", s.height_m),
+            _ => "?".to_string(),
+        };
+        draw_label(&mut img, r.u0 as i64 + 4, r.v0 as i64 + 4, &label, 3, c);
+    }
+    img
+}

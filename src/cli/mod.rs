@@ -3,6 +3,7 @@
 
 mod cloud_obb;
 mod fuse;
+mod height_layers;
 mod hough_angle;
 mod synth;
 
@@ -34,6 +35,7 @@ enum Command {
     HoughAngle(hough_angle::Args),
     CloudObb(cloud_obb::Args),
     Fuse(fuse::Args),
+    HeightLayers(height_layers::Args),
     Synth(synth::Args),
 }
 
@@ -49,13 +51,8 @@ pub struct CliError {
 
 impl CliError {
     fn new(subcommand: &'static str, err: Error) -> Self {
-        let (code, kind) = match &err {
-            Error::NotFound { kind, .. } => (1, *kind),
-            Error::Io { .. } => (2, "unreadable_input"),
-            Error::Format { .. } => (2, "bad_input"),
-            Error::Invalid(_) => (2, "invalid_input"),
-        };
-        CliError { subcommand, code, message: err.to_string(), kind }
+        let code = if err.is_input() { 2 } else { 1 };
+        CliError { subcommand, code, message: err.to_string(), kind: error_kind(&err) }
     }
 
     /// Prints the error as the contract says and returns the exit status.
@@ -70,6 +67,16 @@ impl CliError {
         }
         eprintln!("freightsense {}: {}", self.subcommand, self.message.replace('\n', " "));
         ExitCode::from(self.code)
+    }
+}
+
+/// The machine-readable kind of an error, as the `{"error": {"kind"}}` objects give it.
+pub fn error_kind(e: &Error) -> &'static str {
+    match e {
+        Error::NotFound { kind, .. } => kind,
+        Error::Io { .. } => "unreadable_input",
+        Error::Format { .. } => "bad_input",
+        Error::Invalid(_) => "invalid_input",
     }
 }
 
@@ -96,6 +103,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::HoughAngle(a) => hough_angle::run(a).map_err(|e| CliError::new("hough-angle", e)),
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
         Command::Fuse(a) => fuse::run(a).map_err(|e| CliError::new("fuse", e)),
+        Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }

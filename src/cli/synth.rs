@@ -2,19 +2,25 @@
 //! who want to try a pipeline on scenes with known truth.
 
 use super::emit_or_fail;
+use clap::ValueEnum;
 use freightsense::Result;
 use freightsense::io::json::schema;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
+use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Generate scenes with ground truth (D455-like noise, deterministic from the seed).
 ///
-/// `boxes`: express boxes on an omni-wheel conveyor platform seen from above.
-/// Writes NAME.rgb.png, NAME.depth.png, NAME.ply (camera frame), NAME.rig.json
-/// and NAME.truth.json per scene, and prints one JSON line per scene.
+/// `boxes`: express boxes on an omni-wheel conveyor platform seen from above;
+/// writes NAME.rgb.png, NAME.depth.png, NAME.ply (camera frame), NAME.rig.json
+/// and NAME.truth.json per scene. `trailer`: orchard baskets on a transporter's
+/// trailer seen by a tilted camera; writes NAME.rgb.png, NAME.depth.png,
+/// NAME.rig.json, NAME.detections.json and NAME.truth.json. `trailer-run`: a
+/// loading run of trailer frames, as a frame folder (depth PNGs named by
+/// timestamp, rig.json, detections.jsonl, truth.jsonl). Prints one JSON line per scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The kind of scene.
@@ -50,26 +56,79 @@ pub struct Args {
 enum SceneKind {
     /// Boxes on an omni-wheel conveyor, camera 0.9–1.4 m above.
     Boxes,
+    /// Baskets on a trailer, camera 0.75–0.95 m above, tilted 30–60° down.
+    Trailer,
+    /// A loading run of a trailer: one frame per basket put on.
+    TrailerRun,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let opts =
-        BoxSceneOptions { width: a.width, height: a.height, box_count: (1, a.max_boxes.max(1)), ..Default::default() };
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
+    let topts = TrailerOptions { width: a.width, height: a.height, ..Default::default() };
     for k in 0..a.count {
         let seed = a.seed + k;
-        let SceneKind::Boxes = a.scene;
-        let scene = BoxScene::sample(seed, &opts);
-        let name = format!("boxes_{seed:04}");
-        scene.write(&a.out, &name, &noise, a.ply_stride)?;
+        let (name, truth) = match a.scene {
+            SceneKind::Boxes => {
+                let opts = BoxSceneOptions {
+                    width: a.width,
+                    height: a.height,
+                    box_count: (1, a.max_boxes.max(1)),
+                    ..Default::default()
+                };
+                let scene = BoxScene::sample(seed, &opts);
+                let name = format!("boxes_{seed:04}");
+                scene.write(&a.out, &name, &noise, a.ply_stride)?;
+                (name, scene.truth_json())
+            }
+            SceneKind::Trailer => {
+                let name = format!("trailer_{seed:04}");
+                let truth = TrailerScene::sample(seed, &topts).write(&a.out, &name, &noise)?;
+                (name, truth)
+            }
+            SceneKind::TrailerRun => {
+                let name = format!("trailer_run_{seed:04}");
+                let truth = write_run(&a.out.join(&name), seed, &topts, &noise)?;
+                (name, truth)
+            }
+        };
         emit_or_fail(&json!({
             "schema": schema("synth"),
-            "scene": "boxes",
+            "scene": a.scene.to_possible_value().map(|v| v.get_name().to_string()),
             "seed": seed,
             "name": name,
             "files_prefix": a.out.join(&name),
-            "truth": scene.truth_json(),
+            "truth": truth,
         }))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A loading run as a frame folder: `NNN.png` depth frames (timestamps one
+/// second apart), `rig.json`, `detections.jsonl` and `truth.jsonl` keyed by frame.
+fn write_run(dir: &std::path::Path, seed: u64, opts: &TrailerOptions, noise: &D455Noise) -> Result<serde_json::Value> {
+    use freightsense::Error;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let (mut dets, mut truths) = (String::new(), String::new());
+    let frames = TrailerScene::loading_sequence(seed, opts);
+    for (k, scene) in frames.iter().enumerate() {
+        let name = format!("{}", (k as u64 + 1) * 1_000_000_000);
+        let (_, depth, clean) = scene.render(noise);
+        freightsense::io::image::save_depth(&dir.join(format!("{name}.png")), &depth)?;
+        let d = scene.detections(&clean);
+        let list: Vec<_> = d.iter().map(|t| serde_json::to_value(&t.detection).expect("json")).collect();
+        dets += &(json!({"frame": name, "detections": list}).to_string() + "\n");
+        let mut t = scene.truth_json(&d);
+        t["frame"] = json!(name);
+        truths += &(t.to_string() + "\n");
+        if k == 0 {
+            let p = dir.join("rig.json");
+            std::fs::write(&p, serde_json::to_string_pretty(&scene.rig().to_json()).expect("json") + "\n")
+                .map_err(|e| Error::io(&p, e))?;
+        }
+    }
+    for (file, text) in [("detections.jsonl", dets), ("truth.jsonl", truths)] {
+        let p = dir.join(file);
+        std::fs::write(&p, text).map_err(|e| Error::io(&p, e))?;
+    }
+    Ok(json!({"frames": frames.len(), "final": frames.last().map(|f| f.truth_json(&[]))}))
 }

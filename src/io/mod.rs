@@ -1,6 +1,8 @@
 //! Reading and writing the contract's file formats. Every function names the
 //! file in its errors.
 
+pub mod detections;
+pub mod frames;
 pub mod image;
 pub mod json;
 pub mod ply;

@@ -5,7 +5,9 @@
 use super::D455Noise;
 use super::eval::percentile;
 use super::trailer::{BASKET_M, TrailerOptions, TrailerScene};
-use crate::height::{Detection, FrameParams, FrameResult, LayerCounts, PlaneChoice, Rays, measure_frame, platform_plane};
+use crate::height::{
+    Detection, FrameParams, FrameResult, LayerCounts, PlaneChoice, Rays, measure_frame, platform_plane,
+};
 
 /// One detection's outcome.
 #[derive(Debug, Clone, PartialEq)]
@@ -139,7 +141,12 @@ pub fn evaluate_height(
         let load = scene.load_truth();
         for (eval, (plane, params)) in out.iter_mut().zip(methods) {
             let Ok(r) = measure_scene(&scene, &depth, &dets, *plane, params) else {
-                eval.frames.push(FrameRow { seed, volume_m3: f64::NAN, truth_m3: load.load_volume_m3, baskets_ok: false });
+                eval.frames.push(FrameRow {
+                    seed,
+                    volume_m3: f64::NAN,
+                    truth_m3: load.load_volume_m3,
+                    baskets_ok: false,
+                });
                 continue;
             };
             for (t, o) in truth.iter().zip(&r.objects) {

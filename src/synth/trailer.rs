@@ -527,7 +527,11 @@ impl TrailerScene {
             ];
             let score = (0.97 - rng.random_range(0.0..0.3f64)).clamp(0.3, 1.0);
             out.push(TruthDetection {
-                detection: Detection { class: class.to_string(), score: Some((score * 1000.0).round() / 1000.0), bbox_px: bbox },
+                detection: Detection {
+                    class: class.to_string(),
+                    score: Some((score * 1000.0).round() / 1000.0),
+                    bbox_px: bbox,
+                },
                 height_m,
                 layer,
                 distance_m: ((xy[0] - foot.x).powi(2) + (xy[1] - foot.y).powi(2)).sqrt(),
@@ -617,8 +621,18 @@ impl Scene for TrailerScene {
             let (a, s, z) = (half.x, half.y, half.z);
             part(Vector3::new(0.0, 0.0, -z + BOTTOM_M / 2.0), Vector3::new(a, s, BOTTOM_M / 2.0), &mut best, b.color);
             for sign in [-1.0, 1.0] {
-                part(Vector3::new(sign * (a - WALL_M / 2.0), 0.0, 0.0), Vector3::new(WALL_M / 2.0, s, z), &mut best, b.color);
-                part(Vector3::new(0.0, sign * (s - WALL_M / 2.0), 0.0), Vector3::new(a, WALL_M / 2.0, z), &mut best, b.color);
+                part(
+                    Vector3::new(sign * (a - WALL_M / 2.0), 0.0, 0.0),
+                    Vector3::new(WALL_M / 2.0, s, z),
+                    &mut best,
+                    b.color,
+                );
+                part(
+                    Vector3::new(0.0, sign * (s - WALL_M / 2.0), 0.0),
+                    Vector3::new(a, WALL_M / 2.0, z),
+                    &mut best,
+                    b.color,
+                );
             }
             if b.full {
                 let orange = [232.0, 128.0, 24.0];
@@ -650,9 +664,11 @@ impl Scene for TrailerScene {
                 return Some(Hit { t, rgb: shade(self.deck_color(p.x, p.y), &Vector3::z()), id: 0 });
             }
         }
-        ray_plane_z(origin, dir, GROUND_Z)
-            .filter(|t| t * dir.norm() < MAX_RANGE_M)
-            .map(|t| Hit { t, rgb: [92.0, 104.0, 60.0], id: 0 })
+        ray_plane_z(origin, dir, GROUND_Z).filter(|t| t * dir.norm() < MAX_RANGE_M).map(|t| Hit {
+            t,
+            rgb: [92.0, 104.0, 60.0],
+            id: 0,
+        })
     }
 }
 

@@ -1,0 +1,435 @@
+//! `height-layers`: heights of detected baskets above the loading platform,
+//! their layers and the load volume, for one depth frame or a loading run.
+
+use super::emit_or_fail;
+use freightsense::height::{
+    Cargo, FitParams, FrameParams, FrameResult, LayerCounts, LayerParams, ModelChoice, PlaneChoice, Rays, Statistic,
+    TopParams, measure_frame, platform_plane,
+};
+use freightsense::io::detections::parse_detections;
+use freightsense::io::frames::list_frames;
+use freightsense::io::json::{read_values, schema, shown};
+use freightsense::rig::Rig;
+use freightsense::{Error, Result};
+use nalgebra::Vector3;
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Heights of detected objects above a loading platform from a tilted depth camera.
+///
+/// Each detection box (JSON or YOLO) becomes a depth ROI; every valid pixel
+/// becomes a height above the platform plane (z-depth × the pixel's ray, then
+/// the point-to-plane distance); the object's height is the top surface of
+/// the box's heights (the highest well-supported mode's upper edge), not the
+/// box mean. Heights give layers; classes and layers give the load volume,
+/// counting the baskets hidden under upper-layer ones. With --frames the
+/// counts are carried through the loading run, so a layer the next one hides
+/// still counts.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Depth image, 16-bit PNG registered to the rig's camera.
+    #[arg(long, value_name = "F", required_unless_present = "frames", conflicts_with = "frames")]
+    depth: Option<PathBuf>,
+    /// A loading run: a folder of depth PNGs named by timestamp (ns) or listed in frames.txt
+    /// (a depth/ subfolder with depth.txt is used when present); rig.json there is the default rig.
+    #[arg(long, value_name = "DIR")]
+    frames: Option<PathBuf>,
+    /// Camera rig (rig.json).
+    #[arg(long, value_name = "F")]
+    rig: Option<PathBuf>,
+    /// Detections: JSON {"detections":[{"class","score","bbox_px":[x1,y1,x2,y2]}]} or YOLO text
+    /// (class cx cy w h [score], normalised); `-` reads stdin. With --frames: a JSON Lines file with
+    /// a "frame" (file name without extension) per line, or a folder of NAME.json / NAME.txt.
+    #[arg(long, value_name = "F")]
+    detections: PathBuf,
+    /// Class names of YOLO class indices, in order.
+    #[arg(long, value_name = "A,B,..", value_delimiter = ',', default_value = "basket,orange,fullbasket")]
+    classes: Vec<String>,
+    /// Platform plane: `rig` (camera_to_platform) or `fit` (RANSAC on the depth outside the
+    /// detections, near the rig's plane if it has one). Default: rig when the rig has camera_to_platform.
+    #[arg(long, value_enum)]
+    plane: Option<PlaneArg>,
+    /// Height model: `plane` (point-to-plane distance) or `seed` (the paper's h0 − |OcP2|·cos θ).
+    #[arg(long, value_enum, default_value = "plane")]
+    model: ModelArg,
+    /// For --model seed: the pixel of P1 (the platform point marked below the camera), `u,v`
+    /// (default: the foot of the perpendicular from the camera to the platform).
+    #[arg(long, value_name = "U,V", value_parser = super::parse_pair)]
+    p1_px: Option<(f32, f32)>,
+    /// For --model seed: the camera's height above the platform, metres (default: from the plane).
+    #[arg(long, value_name = "M")]
+    camera_height_m: Option<f64>,
+    /// Box statistic: `top` (top surface) or `mean` (the paper's Hc). Default: top, mean for --model seed.
+    #[arg(long, value_enum)]
+    statistic: Option<StatisticArg>,
+    /// Use N random pixels of each box, as the paper does (default: every pixel).
+    #[arg(long, value_name = "N")]
+    samples: Option<usize>,
+    /// Height of one layer (a basket), metres.
+    #[arg(long, default_value_t = 0.26, value_name = "M")]
+    layer_height_m: f64,
+    /// From this height an object is on the second layer (each further layer height one more), metres.
+    #[arg(long, default_value_t = 0.30, value_name = "M")]
+    layer_threshold_m: f64,
+    /// Basket outer size for the load volume, `long,short,height` in metres.
+    #[arg(long, value_name = "L,W,H", value_delimiter = ',', default_value = "0.49,0.35,0.26")]
+    basket_size_m: Vec<f64>,
+    /// The rated load in layers of full baskets (for at_capacity).
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    capacity_layers: u32,
+    /// Full baskets that make a layer full (layers_full counts layers with at least this many).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    baskets_per_layer: u32,
+    /// The top surface must hold this fraction of a box's valid pixels.
+    #[arg(long, default_value_t = 0.05, value_name = "FRACTION")]
+    min_top_fraction: f64,
+    /// Write the height map with each box, its height and layer to this PNG (with --frames: a folder, NAME.png each).
+    #[arg(long, value_name = "F.png")]
+    viz: Option<PathBuf>,
+    /// Heights above this are red in --viz, metres.
+    #[arg(long, default_value_t = 0.8, value_name = "M")]
+    viz_max_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum PlaneArg {
+    Rig,
+    Fit,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
+enum ModelArg {
+    Plane,
+    Seed,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum StatisticArg {
+    Top,
+    Mean,
+}
+
+/// Everything fixed for a run: the rig, its rays and plane, the parameters.
+struct Setup {
+    rig: Rig,
+    rays: Rays,
+    plane: PlaneChoice,
+    params: FrameParams,
+    basket_volume_m3: f64,
+    capacity_layers: u32,
+    per_layer: u32,
+}
+
+fn positive(name: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::Invalid(format!("--{name} must be positive, got {v}"))) }
+}
+
+fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
+    positive("layer-height-m", a.layer_height_m)?;
+    positive("layer-threshold-m", a.layer_threshold_m)?;
+    positive("viz-max-m", a.viz_max_m)?;
+    if a.basket_size_m.len() != 3 || a.basket_size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err(Error::Invalid(format!(
+            "--basket-size-m wants three positive lengths `long,short,height`, got {:?}",
+            a.basket_size_m
+        )));
+    }
+    if !(0.0..1.0).contains(&a.min_top_fraction) {
+        return Err(Error::Invalid(format!("--min-top-fraction must be in [0, 1), got {}", a.min_top_fraction)));
+    }
+    if a.samples == Some(0) {
+        return Err(Error::Invalid("--samples must be at least 1".into()));
+    }
+    let rig = Rig::load(rig_path)?;
+    let rig_plane = rig.camera_to_platform.as_ref().map(platform_plane);
+    let plane = match (a.plane, rig_plane) {
+        (Some(PlaneArg::Rig), None) => {
+            return Err(Error::Invalid(format!(
+                "{}: --plane rig needs camera_to_platform in the rig (or use --plane fit)",
+                rig_path.display()
+            )));
+        }
+        (Some(PlaneArg::Rig), Some(p)) | (None, Some(p)) => PlaneChoice::Rig(p),
+        (Some(PlaneArg::Fit), prior) | (None, prior @ None) => PlaneChoice::Fit { prior },
+    };
+    let p1_ray = a.p1_px.map(|(u, v)| {
+        let (x, y) = rig.camera.pixel_to_normalized(u as f64, v as f64);
+        Vector3::new(x, y, 1.0)
+    });
+    if a.model != ModelArg::Seed && (a.p1_px.is_some() || a.camera_height_m.is_some()) {
+        return Err(Error::Invalid("--p1-px and --camera-height-m belong to --model seed".into()));
+    }
+    let model = match a.model {
+        ModelArg::Plane => ModelChoice::Plane,
+        ModelArg::Seed => ModelChoice::Seed { h0_m: a.camera_height_m, p1_ray },
+    };
+    let statistic = match (a.statistic, a.model) {
+        (Some(StatisticArg::Top), _) | (None, ModelArg::Plane) => Statistic::Top,
+        (Some(StatisticArg::Mean), _) | (None, ModelArg::Seed) => Statistic::Mean,
+    };
+    let params = FrameParams {
+        model,
+        statistic,
+        samples: a.samples,
+        top: TopParams { min_fraction: a.min_top_fraction, ..TopParams::default() },
+        layers: LayerParams { layer_height_m: a.layer_height_m, threshold_m: a.layer_threshold_m },
+        fit: FitParams::default(),
+        ..FrameParams::default()
+    };
+    Ok(Setup {
+        rays: Rays::of(&rig.camera),
+        rig,
+        plane,
+        params,
+        basket_volume_m3: a.basket_size_m.iter().product(),
+        capacity_layers: a.capacity_layers,
+        per_layer: a.baskets_per_layer,
+    })
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    match a.frames.clone() {
+        Some(dir) => run_frames(&a, &dir),
+        None => {
+            let rig_path = a.rig.clone().ok_or_else(|| Error::Invalid("--depth needs --rig".into()))?;
+            let s = setup(&a, &rig_path)?;
+            let depth_path = a.depth.clone().expect("clap requires --depth without --frames");
+            let text = read_text(&a.detections)?;
+            let (frame, depth) = measure(&s, &depth_path, &text, &a.detections, &a.classes)?;
+            let mut counts = LayerCounts::default();
+            counts.keep_max(&frame.counts);
+            let obj = frame_json(&s, &depth_path, &frame, &counts, None);
+            if let Some(viz) = &a.viz {
+                save_viz(viz, &depth, &s, &frame, a.viz_max_m)?;
+            }
+            for w in &frame.warnings {
+                eprintln!("freightsense height-layers: warning: {w}");
+            }
+            emit_or_fail(&obj)?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    if path == Path::new("-") {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut std::io::stdin(), &mut s).map_err(|e| Error::io(shown(path), e))?;
+        Ok(s)
+    } else {
+        std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    }
+}
+
+fn measure(
+    s: &Setup,
+    depth_path: &Path,
+    det_text: &str,
+    det_path: &Path,
+    classes: &[String],
+) -> Result<(FrameResult, freightsense::depth::DepthImage)> {
+    let depth = freightsense::io::image::load_depth(depth_path, s.rig.depth_scale)?;
+    s.rig.check_size(depth.width, depth.height, depth_path)?;
+    let dets = parse_detections(det_text, shown(det_path), depth.width, depth.height, classes)?;
+    Ok((measure_frame(&depth, &s.rays, &dets, &s.plane, &s.params)?, depth))
+}
+
+fn save_viz(
+    path: &Path,
+    depth: &freightsense::depth::DepthImage,
+    s: &Setup,
+    frame: &FrameResult,
+    max_m: f64,
+) -> Result<()> {
+    let img = freightsense::viz::height_overlay(depth, &s.rays, frame, max_m);
+    freightsense::io::image::save_rgb(path, &img)
+}
+
+fn layer_vec(v: &[u32]) -> Vec<u32> {
+    let mut v = v.to_vec();
+    while v.len() > 1 && v.last() == Some(&0) {
+        v.pop();
+    }
+    if v.is_empty() { vec![0] } else { v }
+}
+
+/// The output object of one frame; `counts` is the load (this frame's, or
+/// the run's so far).
+fn frame_json(
+    s: &Setup,
+    depth_path: &Path,
+    f: &FrameResult,
+    counts: &LayerCounts,
+    frame: Option<(&str, Option<u64>)>,
+) -> Value {
+    let p = &f.platform;
+    let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
+    let total: u32 = counts.baskets.iter().sum();
+    let layers_full = counts.layers_full(s.per_layer);
+    let detections: Vec<Value> = f
+        .objects
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let stat = |g: fn(&freightsense::height::RoiStats) -> f64| o.stats.as_ref().map(g);
+            let mut d = json!({
+                "index": k,
+                "class": o.detection.class,
+                "score": o.detection.score,
+                "bbox_px": o.detection.bbox_px,
+                "roi_px": o.roi.map(|r| [r.u0, r.v0, r.u1, r.v1]),
+                "height_m": stat(|s| s.height_m),
+                "height_p10_m": stat(|s| s.p10_m),
+                "height_p90_m": stat(|s| s.p90_m),
+                "height_mean_m": stat(|s| s.mean_m),
+                "valid_fraction": o.valid_fraction,
+                "valid_pixels": o.valid_pixels,
+                "layer": o.layer,
+                "distance_m": o.distance_m,
+                "counted": match (o.cargo, o.layer) {
+                    (Cargo::Full, Some(_)) => "full",
+                    (Cargo::Empty, Some(_)) => "empty",
+                    _ => "no",
+                },
+            });
+            if let Some(r) = o.reason {
+                d["reason"] = json!(r);
+            }
+            d
+        })
+        .collect();
+    let mut obj = json!({
+        "schema": schema("height-layers"),
+        "depth": depth_path,
+        "model": match s.params.model { ModelChoice::Plane => "plane", ModelChoice::Seed { .. } => "seed" },
+        "statistic": match s.params.statistic { Statistic::Top => "top", Statistic::Mean => "mean" },
+        "plane": {
+            "source": p.source,
+            "normal_camera": p.plane.normal.as_slice(),
+            "camera_height_m": p.camera_height_m(),
+            "fit": p.fit.map(|f| json!({
+                "inlier_count": f.inlier_count,
+                "inlier_fraction": f.inlier_fraction,
+                "residual_m": f.residual_m,
+            })),
+            "rig_vs_fit_deg": p.rig_vs_fit_deg,
+            "rig_vs_fit_m": p.rig_vs_fit_m,
+        },
+        "detections": detections,
+        "baskets_per_layer": layer_vec(&counts.baskets),
+        "full_baskets_per_layer": layer_vec(&counts.full),
+        "hidden_baskets": total.saturating_sub(seen_baskets),
+        "load_volume_m3": counts.volume_m3(s.basket_volume_m3),
+        "layers_full": layers_full,
+        "at_capacity": layers_full >= s.capacity_layers,
+        "warnings": f.warnings,
+    });
+    if let Some((name, ts)) = frame {
+        obj["frame"] = json!(name);
+        if let Some(ts) = ts {
+            obj["timestamp_ns"] = json!(ts);
+        }
+    }
+    obj
+}
+
+/// Per-frame detections of a run: a folder of NAME.json / NAME.txt, or a
+/// JSON Lines file keyed by `frame`.
+enum RunDetections {
+    Folder(PathBuf),
+    Lines(HashMap<String, Value>, PathBuf),
+}
+
+impl RunDetections {
+    fn open(path: &Path) -> Result<RunDetections> {
+        if path.is_dir() {
+            return Ok(RunDetections::Folder(path.to_path_buf()));
+        }
+        let mut map = HashMap::new();
+        for (k, v) in read_values(path)?.into_iter().enumerate() {
+            let name = match v.get("frame") {
+                Some(Value::String(s)) => s.clone(),
+                Some(Value::Number(n)) => n.to_string(),
+                _ => {
+                    return Err(Error::format(
+                        shown(path),
+                        format!(
+                            "object {k}: a run's detections need a `frame` (the depth file's name without extension)"
+                        ),
+                    ));
+                }
+            };
+            map.insert(name, v);
+        }
+        Ok(RunDetections::Lines(map, shown(path).to_path_buf()))
+    }
+
+    /// The detections text of frame `name` and the path to name in errors.
+    fn get(&self, name: &str) -> Result<(String, PathBuf)> {
+        match self {
+            RunDetections::Folder(dir) => {
+                for ext in ["json", "txt"] {
+                    let p = dir.join(format!("{name}.{ext}"));
+                    if p.is_file() {
+                        return Ok((std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?, p));
+                    }
+                }
+                Err(Error::format(dir, format!("no detections for frame {name} ({name}.json or {name}.txt)")))
+            }
+            RunDetections::Lines(map, path) => map
+                .get(name)
+                .map(|v| (v.to_string(), path.clone()))
+                .ok_or_else(|| Error::format(path, format!("no detections for frame {name}"))),
+        }
+    }
+}
+
+fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
+    let depth_dir = if dir.join("depth").is_dir() { dir.join("depth") } else { dir.to_path_buf() };
+    let index = if depth_dir == dir { "frames.txt" } else { "depth.txt" };
+    let frames = list_frames(&depth_dir, index)?;
+    let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
+    let s = setup(a, &rig_path)?;
+    let dets = RunDetections::open(&a.detections)?;
+    if let Some(v) = &a.viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+    }
+    let bar = indicatif::ProgressBar::new(frames.len() as u64);
+    let mut counts = LayerCounts::default();
+    let mut failed = 0usize;
+    for f in &frames {
+        bar.inc(1);
+        let result = dets.get(&f.name).and_then(|(text, path)| measure(&s, &f.path, &text, &path, &a.classes));
+        let obj = match result {
+            Ok((frame, depth)) => {
+                counts.keep_max(&frame.counts);
+                if let Some(v) = &a.viz {
+                    save_viz(&v.join(format!("{}.png", f.name)), &depth, &s, &frame, a.viz_max_m)?;
+                }
+                let mut obj = frame_json(&s, &f.path, &frame, &counts, Some((&f.name, f.timestamp_ns)));
+                obj["seen_baskets_per_layer"] = json!(layer_vec(&frame.counts.baskets));
+                obj
+            }
+            Err(e) => {
+                failed += 1;
+                bar.suspend(|| eprintln!("freightsense height-layers: frame {}: {e}", f.name));
+                json!({
+                    "schema": schema("height-layers"),
+                    "frame": f.name,
+                    "timestamp_ns": f.timestamp_ns,
+                    "depth": f.path,
+                    "error": {"kind": super::error_kind(&e), "message": e.to_string()},
+                })
+            }
+        };
+        emit_or_fail(&obj)?;
+    }
+    bar.finish_and_clear();
+    if failed > 0 {
+        eprintln!("freightsense height-layers: {failed} of {} frames failed", frames.len());
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
