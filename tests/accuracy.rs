@@ -116,3 +116,46 @@ fn a_box_turned_in_ten_steps() {
         assert!((got - truth).abs() <= 0.5, "seed {seed}: total {truth:.3}°, measured {got:.3}°");
     }
 }
+
+/// The figures for `height-layers` over 40 generated trailer scenes
+/// (seeds not used while the method was tuned): 45°, 30° and 60° mountings,
+/// sloped platforms, one and two layers, loose oranges, jittered and loose
+/// detection boxes; the paper's model beside it.
+#[test]
+fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
+    use freightsense::height::{FrameParams, ModelChoice, Statistic};
+    use freightsense::synth::height_eval::{BINS_M, PlaneFrom, evaluate_height, evaluate_sequence};
+    use freightsense::synth::trailer::TrailerOptions;
+    let ours = FrameParams::default();
+    let paper = FrameParams {
+        model: ModelChoice::Seed { h0_m: None, p1_ray: None },
+        statistic: Statistic::Mean,
+        samples: Some(200),
+        ..FrameParams::default()
+    };
+    let opts = TrailerOptions::default();
+    let evals =
+        evaluate_height(8000, 40, &opts, &D455Noise::default(), &[(PlaneFrom::Fit, ours), (PlaneFrom::Rig, paper)]);
+    let (e, p) = (&evals[0], &evals[1]);
+    println!("ours:\n{}\npaper:\n{}", e.markdown(), p.markdown());
+    assert!(e.rows.len() >= 200, "{} detections", e.rows.len());
+    for (lo, hi) in BINS_M {
+        let errs = e.errors(lo, hi, None);
+        assert!(errs.len() >= 10, "{lo}–{hi} m: {} detections", errs.len());
+        assert!(percentile(&errs, 95.0) <= 0.010, "{lo}–{hi} m: p95 {}", percentile(&errs, 95.0));
+    }
+    assert_eq!(e.layer_errors(), 0, "every detection on its layer");
+    assert_eq!(e.volume_errors(), 0, "load volume exact on every frame");
+    let paper_all = p.errors(0.0, 10.0, None);
+    assert!(percentile(&paper_all, 95.0) > 0.1, "the paper's ROI mean sits far below the tops");
+    // A loading run: carried counts are right on every frame, each frame
+    // alone is not (a basket hidden behind a stack).
+    let carried = evaluate_sequence(6000, &opts, &ours, true);
+    let alone = evaluate_sequence(6000, &opts, &ours, false);
+    let wrong = |rows: &[freightsense::synth::height_eval::FrameRow]| {
+        rows.iter().filter(|r| (r.volume_m3 - r.truth_m3).abs() > 1e-9 || !r.baskets_ok).count()
+    };
+    assert!(carried.len() >= 10);
+    assert_eq!(wrong(&carried), 0);
+    assert!(wrong(&alone) >= 1);
+}

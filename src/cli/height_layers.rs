@@ -268,6 +268,9 @@ fn frame_json(
     let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
     let total: u32 = counts.baskets.iter().sum();
     let layers_full = counts.layers_full(s.per_layer);
+    // As long as baskets_per_layer, so the two read side by side.
+    let mut full_per_layer = counts.full.clone();
+    full_per_layer.resize(layer_vec(&counts.baskets).len(), 0);
     let detections: Vec<Value> = f
         .objects
         .iter()
@@ -319,7 +322,7 @@ fn frame_json(
         },
         "detections": detections,
         "baskets_per_layer": layer_vec(&counts.baskets),
-        "full_baskets_per_layer": layer_vec(&counts.full),
+        "full_baskets_per_layer": full_per_layer,
         "hidden_baskets": total.saturating_sub(seen_baskets),
         "load_volume_m3": counts.volume_m3(s.basket_volume_m3),
         "layers_full": layers_full,
