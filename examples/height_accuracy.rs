@@ -30,7 +30,7 @@ fn main() {
         "plane fit + top surface (ours, --plane fit)",
         "rig plane + top surface (--plane rig)",
         "paper: seed model + mean of 200 samples",
-        "seed model + top surface",
+        "the paper's seed formula (P1, h0 from the rig) + top surface",
     ];
     let evals = evaluate_height(first, count, &opts, &noise, &methods);
     if std::env::var_os("HEIGHT_ROWS").is_some() {
@@ -48,6 +48,14 @@ fn main() {
     println!("seeds {first}..{} ({} detections)\n", first + count, evals[0].rows.len());
     for (name, e) in names.iter().zip(&evals) {
         println!("### {name}\n\n{}", e.markdown());
+        let (level, sloped) = (e.only_sloped(false), e.only_sloped(true));
+        println!(
+            "level scenes: {} detections, p95 {:.1} mm; sloped scenes: {} detections, p95 {:.1} mm\n",
+            level.rows.len(),
+            freightsense::synth::eval::percentile(&level.errors(0.0, 10.0, None), 95.0) * 1000.0,
+            sloped.rows.len(),
+            freightsense::synth::eval::percentile(&sloped.errors(0.0, 10.0, None), 95.0) * 1000.0
+        );
     }
     let carried = evaluate_sequence(first, &opts, &ours, true);
     let alone = evaluate_sequence(first, &opts, &ours, false);

@@ -22,6 +22,8 @@ pub struct HeightRow {
     pub error_m: Option<f64>,
     /// Layer right.
     pub layer_ok: bool,
+    /// The scene's platform is tilted against the rig's mounting.
+    pub sloped: bool,
 }
 
 /// One frame's load outcome.
@@ -35,6 +37,8 @@ pub struct FrameRow {
     pub truth_m3: f64,
     /// Measured baskets per layer equal the truth.
     pub baskets_ok: bool,
+    /// The scene's platform is tilted against the rig's mounting.
+    pub sloped: bool,
 }
 
 /// The rows of a run.
@@ -50,6 +54,14 @@ pub struct HeightEval {
 pub const BINS_M: [(f64, f64); 5] = [(0.0, 0.5), (0.5, 0.8), (0.8, 1.1), (1.1, 1.4), (1.4, 1.8)];
 
 impl HeightEval {
+    /// The rows and frames of sloped (or level) scenes only.
+    pub fn only_sloped(&self, sloped: bool) -> HeightEval {
+        HeightEval {
+            rows: self.rows.iter().filter(|r| r.sloped == sloped).cloned().collect(),
+            frames: self.frames.iter().filter(|f| f.sloped == sloped).cloned().collect(),
+        }
+    }
+
     /// Absolute errors of the detections in `[lo, hi)` metres (all classes
     /// when `class` is `None`); missing heights count as infinite.
     pub fn errors(&self, lo: f64, hi: f64, class: Option<&str>) -> Vec<f64> {
@@ -139,6 +151,7 @@ pub fn evaluate_height(
         let truth = scene.detections(&clean);
         let dets: Vec<Detection> = truth.iter().map(|t| t.detection.clone()).collect();
         let load = scene.load_truth();
+        let sloped = scene.slope_deg > 0.0;
         for (eval, (plane, params)) in out.iter_mut().zip(methods) {
             let Ok(r) = measure_scene(&scene, &depth, &dets, *plane, params) else {
                 eval.frames.push(FrameRow {
@@ -146,6 +159,7 @@ pub fn evaluate_height(
                     volume_m3: f64::NAN,
                     truth_m3: load.load_volume_m3,
                     baskets_ok: false,
+                    sloped,
                 });
                 continue;
             };
@@ -156,15 +170,16 @@ pub fn evaluate_height(
                     distance_m: t.distance_m,
                     error_m: o.stats.map(|s| s.height_m - t.height_m),
                     layer_ok: o.layer == Some(t.layer),
+                    sloped,
                 });
             }
-            eval.frames.push(frame_row(seed, &r.counts, &load));
+            eval.frames.push(frame_row(seed, &r.counts, &load, sloped));
         }
     }
     out
 }
 
-fn frame_row(seed: u64, counts: &LayerCounts, load: &super::trailer::LoadTruth) -> FrameRow {
+fn frame_row(seed: u64, counts: &LayerCounts, load: &super::trailer::LoadTruth, sloped: bool) -> FrameRow {
     let mut baskets = counts.baskets.clone();
     while baskets.len() > 1 && baskets.last() == Some(&0) {
         baskets.pop();
@@ -174,6 +189,7 @@ fn frame_row(seed: u64, counts: &LayerCounts, load: &super::trailer::LoadTruth) 
         volume_m3: counts.volume_m3(BASKET_M.iter().product()),
         truth_m3: load.load_volume_m3,
         baskets_ok: baskets == load.baskets_per_layer || (baskets.is_empty() && load.baskets_per_layer == [0]),
+        sloped,
     }
 }
 
@@ -195,7 +211,7 @@ pub fn evaluate_sequence(seed: u64, opts: &TrailerOptions, params: &FrameParams,
         } else {
             state = counts;
         }
-        rows.push(frame_row(scene.seed, &state, &load));
+        rows.push(frame_row(scene.seed, &state, &load, false));
     }
     rows
 }
