@@ -6,9 +6,7 @@
 //! `cargo bench --bench height`; results in docs/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use freightsense::height::{
-    Detection, FrameParams, ModelChoice, PlaneChoice, Rays, Statistic, measure_frame, platform_plane,
-};
+use freightsense::height::{Detection, FrameParams, PlaneChoice, Rays, measure_frame, platform_plane};
 use freightsense::synth::D455Noise;
 use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
 use std::hint::black_box;
@@ -31,12 +29,7 @@ fn bench_height(c: &mut Criterion) {
     let mut g = c.benchmark_group("height_layers_1280x720_10_detections");
     g.sample_size(50);
     let ours = FrameParams::default();
-    let paper = FrameParams {
-        model: ModelChoice::Seed { h0_m: None, p1_ray: None },
-        statistic: Statistic::Mean,
-        samples: Some(200),
-        ..FrameParams::default()
-    };
+    let paper = FrameParams::paper();
     for (name, plane, params) in [
         ("plane_rig_checked_by_fit", PlaneChoice::Rig(rig_plane), ours),
         ("plane_fit", PlaneChoice::Fit { prior: Some(rig_plane) }, ours),

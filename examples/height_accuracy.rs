@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release --example height_accuracy -- [FIRST] [COUNT]`
 
-use freightsense::height::{FrameParams, ModelChoice, Statistic};
+use freightsense::height::{FrameParams, Statistic};
 use freightsense::synth::D455Noise;
 use freightsense::synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
 use freightsense::synth::trailer::TrailerOptions;
@@ -14,12 +14,7 @@ fn main() {
     let opts = TrailerOptions::default();
     let noise = if std::env::var_os("NO_NOISE").is_some() { D455Noise::none() } else { D455Noise::default() };
     let ours = FrameParams::default();
-    let paper = FrameParams {
-        model: ModelChoice::Seed { h0_m: None, p1_ray: None },
-        statistic: Statistic::Mean,
-        samples: Some(200),
-        ..FrameParams::default()
-    };
+    let paper = FrameParams::paper();
     let methods = [
         (PlaneFrom::Fit, ours),
         (PlaneFrom::Rig, ours),

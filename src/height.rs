@@ -705,6 +705,14 @@ impl LayerCounts {
         }
     }
 
+    /// Baskets and full baskets per layer up to the highest layer in use
+    /// (at least one), the two of the same length.
+    pub fn per_layer(&self) -> (Vec<u32>, Vec<u32>) {
+        let n = self.baskets.iter().rposition(|&b| b > 0).map_or(1, |i| i + 1);
+        let take = |v: &[u32]| (0..n).map(|i| v.get(i).copied().unwrap_or(0)).collect();
+        (take(&self.baskets), take(&self.full))
+    }
+
     /// Full baskets × `basket_volume_m3`.
     pub fn volume_m3(&self, basket_volume_m3: f64) -> f64 {
         self.full.iter().sum::<u32>() as f64 * basket_volume_m3
@@ -763,6 +771,19 @@ pub struct FrameParams {
     pub warn_tilt_deg: f64,
     /// … or further than this at the camera's foot, metres.
     pub warn_offset_m: f64,
+}
+
+impl FrameParams {
+    /// The paper's method: its seed model (P1 and h0 from the platform
+    /// plane) and the mean of 200 random pixels of each box.
+    pub fn paper() -> FrameParams {
+        FrameParams {
+            model: ModelChoice::Seed { h0_m: None, p1_ray: None },
+            statistic: Statistic::Mean,
+            samples: Some(200),
+            ..FrameParams::default()
+        }
+    }
 }
 
 impl Default for FrameParams {

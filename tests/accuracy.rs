@@ -123,16 +123,11 @@ fn a_box_turned_in_ten_steps() {
 /// detection boxes; the paper's model beside it.
 #[test]
 fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
-    use freightsense::height::{FrameParams, ModelChoice, Statistic};
+    use freightsense::height::FrameParams;
     use freightsense::synth::height_eval::{BINS_M, PlaneFrom, evaluate_height, evaluate_sequence};
     use freightsense::synth::trailer::TrailerOptions;
     let ours = FrameParams::default();
-    let paper = FrameParams {
-        model: ModelChoice::Seed { h0_m: None, p1_ray: None },
-        statistic: Statistic::Mean,
-        samples: Some(200),
-        ..FrameParams::default()
-    };
+    let paper = FrameParams::paper();
     let opts = TrailerOptions::default();
     let evals =
         evaluate_height(8000, 40, &opts, &D455Noise::default(), &[(PlaneFrom::Fit, ours), (PlaneFrom::Rig, paper)]);

@@ -247,14 +247,6 @@ fn save_viz(
     freightsense::io::image::save_rgb(path, &img)
 }
 
-fn layer_vec(v: &[u32]) -> Vec<u32> {
-    let mut v = v.to_vec();
-    while v.len() > 1 && v.last() == Some(&0) {
-        v.pop();
-    }
-    if v.is_empty() { vec![0] } else { v }
-}
-
 /// The output object of one frame; `counts` is the load (this frame's, or
 /// the run's so far).
 fn frame_json(
@@ -268,9 +260,7 @@ fn frame_json(
     let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
     let total: u32 = counts.baskets.iter().sum();
     let layers_full = counts.layers_full(s.per_layer);
-    // As long as baskets_per_layer, so the two read side by side.
-    let mut full_per_layer = counts.full.clone();
-    full_per_layer.resize(layer_vec(&counts.baskets).len(), 0);
+    let (baskets_per_layer, full_per_layer) = counts.per_layer();
     let detections: Vec<Value> = f
         .objects
         .iter()
@@ -321,7 +311,7 @@ fn frame_json(
             "rig_vs_fit_m": p.rig_vs_fit_m,
         },
         "detections": detections,
-        "baskets_per_layer": layer_vec(&counts.baskets),
+        "baskets_per_layer": baskets_per_layer,
         "full_baskets_per_layer": full_per_layer,
         "hidden_baskets": total.saturating_sub(seen_baskets),
         "load_volume_m3": counts.volume_m3(s.basket_volume_m3),
@@ -412,7 +402,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
                     save_viz(&v.join(format!("{}.png", f.name)), &depth, &s, &frame, a.viz_max_m)?;
                 }
                 let mut obj = frame_json(&s, &f.path, &frame, &counts, Some((&f.name, f.timestamp_ns)));
-                obj["seen_baskets_per_layer"] = json!(layer_vec(&frame.counts.baskets));
+                obj["seen_baskets_per_layer"] = json!(frame.counts.per_layer().0);
                 obj
             }
             Err(e) => {

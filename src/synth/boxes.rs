@@ -6,7 +6,7 @@
 //! boxes carry tape, labels with barcodes and print on their tops.
 
 use super::noise::D455Noise;
-use super::render::{Hit, Scene, ray_box, ray_plane_z, render};
+use super::render::{Hit, Scene, ray_box, ray_plane_z, rect_outline, render};
 use crate::camera::CameraModel;
 use crate::cloud::PointCloud;
 use crate::depth::DepthImage;
@@ -55,15 +55,9 @@ impl BoxSpec {
     fn top_outline_samples(&self) -> Vec<Point3<f64>> {
         let (c, s) = (self.yaw_deg.to_radians().cos(), self.yaw_deg.to_radians().sin());
         let (ha, hb) = (self.size_m[0] / 2.0 - 0.001, self.size_m[1] / 2.0 - 0.001);
-        (0..32)
-            .map(|k| {
-                let t = k as f64 / 32.0 * 4.0;
-                let (a, b) = match t as usize {
-                    0 => (-ha + 2.0 * ha * t.fract(), hb),
-                    1 => (ha, hb - 2.0 * hb * t.fract()),
-                    2 => (ha - 2.0 * ha * t.fract(), -hb),
-                    _ => (-ha, -hb + 2.0 * hb * t.fract()),
-                };
+        rect_outline(ha, hb, 32)
+            .into_iter()
+            .map(|(a, b)| {
                 Point3::new(self.center_xy_m[0] + c * a - s * b, self.center_xy_m[1] + s * a + c * b, self.size_m[2])
             })
             .collect()
@@ -155,14 +149,7 @@ impl BoxScene {
     /// Samples a scene from `seed`: the same seed gives the same scene.
     pub fn sample(seed: u64, opts: &BoxSceneOptions) -> BoxScene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let camera = CameraModel::pinhole(
-            opts.width,
-            opts.height,
-            opts.width as f64 / 2.0,
-            opts.width as f64 / 2.0,
-            (opts.width as f64 - 1.0) / 2.0,
-            (opts.height as f64 - 1.0) / 2.0,
-        );
+        let camera = super::d455_camera(opts.width, opts.height);
         let height = rng.random_range(0.9..1.4);
         let tilted = rng.random::<f64>() < opts.tilted_fraction;
         let tilt_deg: f64 = if tilted { rng.random_range(5.0..15.0) } else { rng.random_range(0.0..1.0) };

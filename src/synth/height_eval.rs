@@ -180,15 +180,12 @@ pub fn evaluate_height(
 }
 
 fn frame_row(seed: u64, counts: &LayerCounts, load: &super::trailer::LoadTruth, sloped: bool) -> FrameRow {
-    let mut baskets = counts.baskets.clone();
-    while baskets.len() > 1 && baskets.last() == Some(&0) {
-        baskets.pop();
-    }
+    let (baskets, _) = counts.per_layer();
     FrameRow {
         seed,
         volume_m3: counts.volume_m3(BASKET_M.iter().product()),
         truth_m3: load.load_volume_m3,
-        baskets_ok: baskets == load.baskets_per_layer || (baskets.is_empty() && load.baskets_per_layer == [0]),
+        baskets_ok: baskets == load.baskets_per_layer,
         sloped,
     }
 }

@@ -10,3 +10,10 @@ pub mod render;
 pub mod trailer;
 
 pub use noise::D455Noise;
+
+/// The generator's colour camera: a pinhole with fx = fy = width / 2 (90°
+/// horizontal field of view, as the D455's colour stream), centred.
+pub fn d455_camera(width: u32, height: u32) -> crate::camera::CameraModel {
+    let (w, h) = (width as f64, height as f64);
+    crate::camera::CameraModel::pinhole(width, height, w / 2.0, w / 2.0, (w - 1.0) / 2.0, (h - 1.0) / 2.0)
+}

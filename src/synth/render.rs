@@ -117,6 +117,22 @@ pub fn ray_sphere(
     (t > 0.0).then(|| (t, (origin + dir * t - center) / radius))
 }
 
+/// `n` points evenly around the outline of the rectangle `[-a, a] × [-b, b]`,
+/// starting at `(-a, b)` and going clockwise.
+pub fn rect_outline(a: f64, b: f64, n: usize) -> Vec<(f64, f64)> {
+    (0..n)
+        .map(|k| {
+            let t = k as f64 / n as f64 * 4.0;
+            match t as usize {
+                0 => (-a + 2.0 * a * t.fract(), b),
+                1 => (a, b - 2.0 * b * t.fract()),
+                2 => (a - 2.0 * a * t.fract(), -b),
+                _ => (-a, -b + 2.0 * b * t.fract()),
+            }
+        })
+        .collect()
+}
+
 /// Ray against the horizontal plane `z = height`.
 pub fn ray_plane_z(origin: &Point3<f64>, dir: &Vector3<f64>, height: f64) -> Option<f64> {
     if dir.z.abs() < 1e-15 {

@@ -12,10 +12,10 @@
 //! them right.
 
 use super::noise::D455Noise;
-use super::render::{Hit, Rendered, Scene, ray_box, ray_plane_z, ray_sphere, render};
+use super::render::{Hit, Rendered, Scene, ray_box, ray_plane_z, ray_sphere, rect_outline, render};
 use crate::camera::CameraModel;
 use crate::error::{Error, Result};
-use crate::height::Detection;
+use crate::height::{Detection, LayerCounts};
 use crate::rig::Rig;
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
@@ -78,18 +78,7 @@ impl Basket {
     fn rim_samples(&self) -> Vec<Point3<f64>> {
         let f = self.frame();
         let (a, b, z) = (BASKET_M[0] / 2.0 - WALL_M / 2.0, BASKET_M[1] / 2.0 - WALL_M / 2.0, BASKET_M[2] / 2.0);
-        (0..24)
-            .map(|k| {
-                let t = k as f64 / 24.0 * 4.0;
-                let (x, y) = match t as usize {
-                    0 => (-a + 2.0 * a * t.fract(), b),
-                    1 => (a, b - 2.0 * b * t.fract()),
-                    2 => (a - 2.0 * a * t.fract(), -b),
-                    _ => (-a, -b + 2.0 * b * t.fract()),
-                };
-                f * Point3::new(x, y, z)
-            })
-            .collect()
+        rect_outline(a, b, 24).into_iter().map(|(x, y)| f * Point3::new(x, y, z)).collect()
     }
 }
 
@@ -209,14 +198,7 @@ enum Placement {
 
 impl TrailerScene {
     fn empty(seed: u64, opts: &TrailerOptions, rng: &mut ChaCha8Rng) -> TrailerScene {
-        let camera = CameraModel::pinhole(
-            opts.width,
-            opts.height,
-            opts.width as f64 / 2.0,
-            opts.width as f64 / 2.0,
-            (opts.width as f64 - 1.0) / 2.0,
-            (opts.height as f64 - 1.0) / 2.0,
-        );
+        let camera = super::d455_camera(opts.width, opts.height);
         let pitch_deg: f64 = if rng.random::<f64>() < opts.other_pitch_fraction {
             if rng.random::<bool>() { 30.0 } else { 60.0 }
         } else {
@@ -446,18 +428,14 @@ impl TrailerScene {
 
     /// The true load, hidden baskets included.
     pub fn load_truth(&self) -> LoadTruth {
-        let mut baskets = vec![0u32; 2];
-        let mut full = vec![0u32; 2];
+        let mut counts = LayerCounts { baskets: vec![0u32; 2], full: vec![0u32; 2] };
         for b in &self.baskets {
             let l = b.layer() as usize - 1;
-            baskets[l] += 1;
-            full[l] += b.full as u32;
+            counts.baskets[l] += 1;
+            counts.full[l] += b.full as u32;
         }
-        while baskets.len() > 1 && baskets.last() == Some(&0) {
-            baskets.pop();
-            full.pop();
-        }
-        let volume = full.iter().sum::<u32>() as f64 * BASKET_M.iter().product::<f64>();
+        let volume = counts.volume_m3(BASKET_M.iter().product::<f64>());
+        let (baskets, full) = counts.per_layer();
         LoadTruth { baskets_per_layer: baskets, full_per_layer: full, load_volume_m3: volume }
     }
 
