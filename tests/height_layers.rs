@@ -149,6 +149,21 @@ fn the_papers_model_is_available_and_its_roi_mean_sits_below_the_tops() {
         .map(|(d, td)| td["height_m"].as_f64().unwrap() - d["height_m"].as_f64().unwrap())
         .collect();
     assert!(below.iter().all(|&b| b > 0.02), "{below:?}");
+    // P1 marked elsewhere than below the camera (a QR code in view): the
+    // paper's formula then no longer measures heights above the platform.
+    let moved = run(
+        &strs(&with(
+            scene_args("trailer_6012"),
+            &["--detections", &det, "--model", "seed", "--statistic", "top", "--p1-px", "640,700"],
+        )),
+        None,
+    );
+    assert_eq!(moved.code, 0, "{}", moved.stderr);
+    let off =
+        moved.json()["detections"][0]["height_m"].as_f64().unwrap() - t["detections"][0]["height_m"].as_f64().unwrap();
+    assert!(off.abs() > 0.05, "{off}");
+    let r = run(&strs(&with(scene_args("trailer_6012"), &["--detections", &det, "--p1-px", "640,700"])), None);
+    assert_fails(&r, 2, &["--model seed"]);
     let top = run(
         &strs(&with(scene_args("trailer_6012"), &["--detections", &det, "--model", "seed", "--statistic", "top"])),
         None,
