@@ -13,6 +13,7 @@ pub mod geometry;
 pub mod height;
 pub mod hough;
 pub mod io;
+pub mod platform;
 pub mod pose;
 pub mod rig;
 pub mod synth;
