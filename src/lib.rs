@@ -16,6 +16,7 @@ pub mod io;
 pub mod platform;
 pub mod pose;
 pub mod rig;
+pub mod serial;
 pub mod synth;
 pub mod viz;
 

@@ -269,7 +269,8 @@ pub fn forward_motion(wheels: &[(&Wheel, f64)], center: &[f64; 2]) -> Option<(Mo
     let rows: Vec<(Vector3<f64>, f64)> = wheels
         .iter()
         .map(|(w, s)| {
-            let (d, r) = (Vector2::from(w.drive_dir), Vector2::new(w.position_m[0] - center[0], w.position_m[1] - center[1]));
+            let (d, r) =
+                (Vector2::from(w.drive_dir), Vector2::new(w.position_m[0] - center[0], w.position_m[1] - center[1]));
             (Vector3::new(d.x, d.y, d.x * -r.y + d.y * r.x), *s)
         })
         .collect();
@@ -428,13 +429,10 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
         let dir = if inward.norm() > 1e-9 { inward / inward.norm() } else { Vector2::from(edge[0].drive_dir) };
         // Until no corner is beyond the innermost edge wheel along the inward direction.
         let reach = edge.iter().map(|w| Vector2::from(w.position_m).dot(&dir)).fold(f64::NEG_INFINITY, f64::max);
-        let depth = pose
-            .corners()
-            .iter()
-            .map(|q| reach - Vector2::from(*q).dot(&dir))
-            .fold(0.0, f64::max);
+        let depth = pose.corners().iter().map(|q| reach - Vector2::from(*q).dot(&dir)).fold(0.0, f64::max);
         let motion = Motion { v_mps: (dir * params.speed_mps).into(), omega_rad_s: 0.0 };
-        let phase = make_phase(PhaseKind::Inward, motion, depth.max(params.tolerance_m) / params.speed_mps, &wheels_now, pose)?;
+        let phase =
+            make_phase(PhaseKind::Inward, motion, depth.max(params.tolerance_m) / params.speed_mps, &wheels_now, pose)?;
         return Ok(Plan {
             modules,
             translate_s: phase.duration_s,
@@ -451,7 +449,8 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
     if yaw_error_deg.abs() >= params.stop_deg {
         let omega = params.omega_deg_s.to_radians() * yaw_error_deg.signum();
         let motion = Motion { v_mps: [0.0, 0.0], omega_rad_s: omega };
-        let phase = make_phase(PhaseKind::Rotate, motion, yaw_error_deg.to_radians().abs() / omega.abs(), &wheels_now, pose)?;
+        let phase =
+            make_phase(PhaseKind::Rotate, motion, yaw_error_deg.to_radians().abs() / omega.abs(), &wheels_now, pose)?;
         // The paper: ω = (va + vb + vc + vd) / R = θ / t, so t = θR / (4 v0).
         let rc = &platform.rotation_circle;
         let v0 = rc.radius_m * phase.motion.omega_rad_s.abs();
@@ -463,7 +462,8 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
         let delta = Vector2::new(t[0] - c[0], t[1] - c[1]);
         if delta.norm() >= params.tolerance_m {
             let motion = Motion { v_mps: (delta / delta.norm() * params.speed_mps).into(), omega_rad_s: 0.0 };
-            let phase = make_phase(PhaseKind::Translate, motion, delta.norm() / params.speed_mps, &under(&after), &after)?;
+            let phase =
+                make_phase(PhaseKind::Translate, motion, delta.norm() / params.speed_mps, &under(&after), &after)?;
             phases.push(phase);
         }
     }
@@ -481,7 +481,13 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
 
 /// The wheel commands for `motion` held `duration_s`, scaled down together
 /// when a wheel would exceed its max rpm (the duration grows alike).
-fn make_phase(kind: PhaseKind, motion: Motion, duration_s: f64, wheels: &[&Wheel], pose: &BoxPose) -> Result<Phase, PlanError> {
+fn make_phase(
+    kind: PhaseKind,
+    motion: Motion,
+    duration_s: f64,
+    wheels: &[&Wheel],
+    pose: &BoxPose,
+) -> Result<Phase, PlanError> {
     if wheels.is_empty() {
         return Err(PlanError::NoWheels(format!(
             "no wheel of an active module lies under the box at ({:.3}, {:.3}) m",
@@ -497,7 +503,8 @@ fn make_phase(kind: PhaseKind, motion: Motion, duration_s: f64, wheels: &[&Wheel
             if r > w.max_rpm { w.max_rpm / r } else { 1.0 }
         })
         .fold(1.0, f64::min);
-    let motion = Motion { v_mps: [motion.v_mps[0] * scale, motion.v_mps[1] * scale], omega_rad_s: motion.omega_rad_s * scale };
+    let motion =
+        Motion { v_mps: [motion.v_mps[0] * scale, motion.v_mps[1] * scale], omega_rad_s: motion.omega_rad_s * scale };
     let duration_s = duration_s / scale;
     let commands: Vec<WheelCommand> = wheels
         .iter()
@@ -559,7 +566,8 @@ mod tests {
     fn rigid_body_speeds_invert_exactly_and_the_paper_counts_the_circle_four_times() {
         let p = Platform::paper();
         let pose = BoxPose { center_m: [0.0, 0.0], yaw_deg: 20.0, size_m: [0.4, 0.3] };
-        let plan = plan(&p, &pose, &Goal { yaw_deg: Some(50.0), xy_m: Some([0.3, 0.3]) }, &PlanParams::default()).unwrap();
+        let plan =
+            plan(&p, &pose, &Goal { yaw_deg: Some(50.0), xy_m: Some([0.3, 0.3]) }, &PlanParams::default()).unwrap();
         assert_eq!(plan.phases.len(), 2);
         for ph in &plan.phases {
             let (m, res) = ph.forward.unwrap();

@@ -251,3 +251,60 @@ pub fn height_overlay(
     }
     img
 }
+
+/// A top view of an omni-wheel platform (`+x` right, `+y` up): modules
+/// (active ones lit), wheels (edge wheels red), the box outline, and each
+/// commanded wheel's speed as an arrow along its drive direction (the plan's
+/// first phase, full length at the wheel's max rpm).
+pub fn platform_view(
+    platform: &crate::platform::Platform,
+    pose: &crate::platform::BoxPose,
+    plan: &crate::platform::Plan,
+    width_px: u32,
+) -> RgbImage {
+    let (lo, hi) = platform.extent();
+    let pad = 0.05;
+    let scale = width_px as f64 / (hi[0] - lo[0] + 2.0 * pad);
+    let height_px = ((hi[1] - lo[1] + 2.0 * pad) * scale).ceil() as u32;
+    let mut img = RgbImage::from_pixel(width_px, height_px, Rgb([24, 24, 28]));
+    let to_px = |x: f64, y: f64| (((x - lo[0] + pad) * scale) as f32, ((hi[1] + pad - y) * scale) as f32);
+    let active: std::collections::HashSet<u32> = plan.modules.iter().filter(|m| m.active).map(|m| m.id).collect();
+    for m in &platform.modules {
+        let half = m.radius_m / std::f64::consts::SQRT_2;
+        let (x0, y0) = to_px(m.center_m[0] - half, m.center_m[1] + half);
+        let side = (2.0 * half * scale) as u32;
+        let color = if active.contains(&m.id) { Rgb([60, 90, 60]) } else { Rgb([44, 44, 50]) };
+        let rect = imageproc::rect::Rect::at(x0 as i32 + 1, y0 as i32 + 1)
+            .of_size(side.saturating_sub(2).max(1), side.saturating_sub(2).max(1));
+        imageproc::drawing::draw_filled_rect_mut(&mut img, rect, color);
+    }
+    for w in &platform.wheels {
+        let (u, v) = to_px(w.position_m[0], w.position_m[1]);
+        let c = if w.edge { Rgb([200, 70, 60]) } else { Rgb([150, 150, 160]) };
+        draw_filled_circle_mut(&mut img, (u as i32, v as i32), 3, c);
+    }
+    let corners = pose.corners();
+    for i in 0..4 {
+        let (a, b) = (corners[i], corners[(i + 1) % 4]);
+        draw_line_segment_mut(&mut img, to_px(a[0], a[1]), to_px(b[0], b[1]), Rgb([255, 255, 255]));
+    }
+    if let Some(phase) = plan.phases.first() {
+        for cmd in &phase.wheels {
+            let Some(w) = platform.wheels.iter().find(|w| w.id == cmd.id) else { continue };
+            let len = 0.08 * cmd.speed_rpm / w.max_rpm;
+            let (x, y) = (w.position_m[0], w.position_m[1]);
+            let tip = (x + w.drive_dir[0] * len, y + w.drive_dir[1] * len);
+            draw_line_segment_mut(&mut img, to_px(x, y), to_px(tip.0, tip.1), Rgb([240, 200, 40]));
+            draw_filled_circle_mut(
+                &mut img,
+                {
+                    let (u, v) = to_px(tip.0, tip.1);
+                    (u as i32, v as i32)
+                },
+                2,
+                Rgb([240, 200, 40]),
+            );
+        }
+    }
+    img
+}

@@ -5,6 +5,8 @@ mod cloud_obb;
 mod fuse;
 mod height_layers;
 mod hough_angle;
+mod plan_wheels;
+mod send;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +38,8 @@ enum Command {
     CloudObb(cloud_obb::Args),
     Fuse(fuse::Args),
     HeightLayers(height_layers::Args),
+    PlanWheels(plan_wheels::Args),
+    Send(send::Args),
     Synth(synth::Args),
 }
 
@@ -104,6 +108,8 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
         Command::Fuse(a) => fuse::run(a).map_err(|e| CliError::new("fuse", e)),
         Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),
+        Command::PlanWheels(a) => plan_wheels::run(a).map_err(|e| CliError::new("plan-wheels", e)),
+        Command::Send(a) => send::run(a).map_err(|e| CliError::new("send", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }

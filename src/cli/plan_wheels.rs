@@ -1,0 +1,212 @@
+//! `plan-wheels`: which modules of an omni-wheel platform to run and how
+//! fast each wheel turns to rotate and move a measured box into place.
+
+use super::emit_or_fail;
+use freightsense::io::json::{read_values, schema, shown};
+use freightsense::platform::{
+    BoxPose, Goal, Motion, Phase, PhaseKind, Plan, PlanError, PlanParams, Platform, StopRule, WheelCommand, plan,
+};
+use freightsense::{Error, Result};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Wheel commands that rotate and move a box on an omni-wheel conveyor.
+///
+/// Reads a measured pose (a `fuse` or `cloud-obb` result in the platform
+/// frame) and a goal; switches on the modules under the box (d < r1 + r2)
+/// and gives each wheel under the footprint its speed from rigid-body motion,
+/// d · (v + ω ẑ × (p − c)), all scaled down together when one would pass its
+/// max rpm. Rotation first (about the box centre), then translation. A box on
+/// the edge wheels is only drawn inward (`pose_used: false`). With --poses,
+/// one command per measured pose and the paper's stop rule with hysteresis.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Platform description (JSON, schema freightsense.platform.v1; testdata/platform/paper.json is the paper's).
+    #[arg(long, value_name = "F")]
+    platform: PathBuf,
+    /// One measured pose: a fuse or cloud-obb JSON (platform frame); `-` reads stdin.
+    #[arg(long, value_name = "F", required_unless_present = "poses", conflicts_with = "poses")]
+    pose: Option<PathBuf>,
+    /// A recorded sequence of measured poses, JSON Lines; one command per pose (closed loop).
+    #[arg(long, value_name = "F")]
+    poses: Option<PathBuf>,
+    /// Target yaw of the box's long side, degrees (platform frame).
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    target_yaw_deg: Option<f64>,
+    /// Target centre of the box, `x,y` in metres (platform frame).
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    target_xy_m: Option<[f64; 2]>,
+    /// Conveying speed, m/s (scaled down when a wheel would exceed its max rpm).
+    #[arg(long, default_value_t = 0.2, value_name = "MPS")]
+    speed_mps: f64,
+    /// Rotation rate, degrees per second (scaled down alike).
+    #[arg(long, default_value_t = 30.0, value_name = "DEG_PER_S")]
+    omega_deg_s: f64,
+    /// Rotation stops once the yaw deviation is below this, degrees (the paper's 1°).
+    #[arg(long, default_value_t = 1.0, value_name = "DEG")]
+    stop_deg: f64,
+    /// Once stopped (--poses), rotation restarts only when the deviation grows past this, degrees.
+    #[arg(long, default_value_t = 2.0, value_name = "DEG")]
+    restart_deg: f64,
+    /// A position error below this is not moved, metres.
+    #[arg(long, default_value_t = 0.005, value_name = "M")]
+    tolerance_m: f64,
+    /// Draw the platform, the box, the active modules and each wheel's speed as an arrow (the first phase).
+    #[arg(long, value_name = "F.png")]
+    viz: Option<PathBuf>,
+}
+
+fn parse_xy(s: &str) -> std::result::Result<[f64; 2], String> {
+    let p: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("`{t}` is not a number")))
+        .collect::<std::result::Result<_, _>>()?;
+    match p.as_slice() {
+        [x, y] if x.is_finite() && y.is_finite() => Ok([*x, *y]),
+        _ => Err(format!("expected `x,y` in metres, got `{s}`")),
+    }
+}
+
+/// The box pose in a `fuse` or `cloud-obb` result (or a bare object with
+/// `center_m`, `yaw_deg`, `size_m`).
+fn pose_of(v: &Value, path: &Path) -> Result<BoxPose> {
+    let bad = |why: String| Error::format(path, why);
+    if let Some(s) = v.get("schema").and_then(Value::as_str)
+        && s != schema("fuse")
+        && s != schema("cloud-obb")
+    {
+        return Err(bad(format!("expected a fuse or cloud-obb result, got schema `{s}`")));
+    }
+    if v.get("error").is_some() {
+        return Err(bad("the upstream stage found no box (an error object)".into()));
+    }
+    if let Some(f) = v.get("frame").and_then(Value::as_str)
+        && f != "platform"
+    {
+        return Err(bad(format!(
+            "the pose is in the `{f}` frame, not the platform's: give the upstream stage a rig with camera_to_platform"
+        )));
+    }
+    let nums = |key: &str, n: usize| -> Result<Vec<f64>> {
+        let a = v.get(key).and_then(Value::as_array).ok_or_else(|| bad(format!("no `{key}` array")))?;
+        let out: Vec<f64> = a.iter().filter_map(Value::as_f64).filter(|x| x.is_finite()).collect();
+        if out.len() < n {
+            return Err(bad(format!("`{key}` needs {n} finite numbers")));
+        }
+        Ok(out)
+    };
+    let c = nums("center_m", 2)?;
+    let s = nums("size_m", 2)?;
+    let yaw =
+        v.get("yaw_deg").and_then(Value::as_f64).filter(|y| y.is_finite()).ok_or_else(|| bad("no `yaw_deg`".into()))?;
+    Ok(BoxPose { center_m: [c[0], c[1]], yaw_deg: yaw, size_m: [s[0], s[1]] })
+}
+
+fn commands_json(w: &[WheelCommand]) -> Vec<Value> {
+    w.iter()
+        .map(|c| json!({"id": c.id, "module": c.module, "speed_rpm": c.speed_rpm, "duration_s": c.duration_s}))
+        .collect()
+}
+
+fn motion_json(m: &Motion) -> Value {
+    json!({"v_mps": m.v_mps, "omega_deg_s": m.omega_rad_s.to_degrees()})
+}
+
+fn phase_json(p: &Phase) -> Value {
+    json!({
+        "kind": match p.kind { PhaseKind::Rotate => "rotate", PhaseKind::Translate => "translate", PhaseKind::Inward => "inward" },
+        "duration_s": p.duration_s,
+        "scale": p.scale,
+        "motion": motion_json(&p.motion),
+        "wheels": commands_json(&p.wheels),
+        "forward_check": p.forward.map(|(m, r)| {
+            let mut o = motion_json(&m);
+            o["max_residual_mps"] = json!(r);
+            o
+        }),
+    })
+}
+
+fn plan_json(pose: &BoxPose, goal: &Goal, p: &Plan) -> Value {
+    json!({
+        "schema": schema("plan-wheels"),
+        "pose": {"center_m": pose.center_m, "yaw_deg": pose.yaw_deg, "size_m": pose.size_m},
+        "goal": {"yaw_deg": goal.yaw_deg, "xy_m": goal.xy_m},
+        "pose_used": p.pose_used,
+        "yaw_error_deg": p.yaw_error_deg,
+        "modules": p.modules.iter().map(|m| json!({"id": m.id, "active": m.active, "d_m": m.d_m})).collect::<Vec<_>>(),
+        "wheels": p.phases.first().map(|ph| commands_json(&ph.wheels)).unwrap_or_default(),
+        "phases": p.phases.iter().map(phase_json).collect::<Vec<_>>(),
+        "rotate_s": p.rotate_s,
+        "translate_s": p.translate_s,
+        "paper_rotate_s": p.paper_rotate_s,
+    })
+}
+
+fn plan_error(e: PlanError) -> Error {
+    match e {
+        PlanError::OutsidePlatform(m) => Error::not_found("outside_platform", m),
+        PlanError::NoWheels(m) => Error::not_found("no_wheels", m),
+    }
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    for (name, v) in [("speed-mps", a.speed_mps), ("omega-deg-s", a.omega_deg_s), ("tolerance-m", a.tolerance_m)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
+        }
+    }
+    if !(a.stop_deg >= 0.0 && a.restart_deg >= a.stop_deg) {
+        return Err(Error::Invalid(format!(
+            "--restart-deg ({}) must be at least --stop-deg ({}), both non-negative",
+            a.restart_deg, a.stop_deg
+        )));
+    }
+    if a.target_yaw_deg.is_none() && a.target_xy_m.is_none() {
+        return Err(Error::Invalid("give a goal: --target-yaw-deg and/or --target-xy-m".into()));
+    }
+    let text = std::fs::read_to_string(&a.platform).map_err(|e| Error::io(&a.platform, e))?;
+    let platform = Platform::from_json(&text).map_err(|m| Error::format(&a.platform, m))?;
+    let params = PlanParams {
+        speed_mps: a.speed_mps,
+        omega_deg_s: a.omega_deg_s,
+        stop_deg: a.stop_deg,
+        tolerance_m: a.tolerance_m,
+    };
+    let goal = Goal { yaw_deg: a.target_yaw_deg, xy_m: a.target_xy_m };
+    if let Some(path) = &a.pose {
+        let values = read_values(path)?;
+        let pose = pose_of(&values[0], shown(path))?;
+        let p = plan(&platform, &pose, &goal, &params).map_err(plan_error)?;
+        if let Some(viz) = &a.viz {
+            freightsense::io::image::save_rgb(viz, &freightsense::viz::platform_view(&platform, &pose, &p, 800))?;
+        }
+        emit_or_fail(&plan_json(&pose, &goal, &p))?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let path = a.poses.as_ref().expect("clap requires --pose or --poses");
+    let mut rule = StopRule::new(a.stop_deg, a.restart_deg);
+    let mut failed = 0usize;
+    for (k, v) in read_values(path)?.iter().enumerate() {
+        let out = pose_of(v, shown(path)).and_then(|pose| {
+            let deviation = a.target_yaw_deg.map_or(0.0, |t| (t - pose.yaw_deg + 90.0).rem_euclid(180.0) - 90.0);
+            let rotate = rule.rotate(deviation);
+            // Stopped: only the translation goal (if any) is planned.
+            let g = Goal { yaw_deg: if rotate { goal.yaw_deg } else { None }, ..goal };
+            let p = plan(&platform, &pose, &g, &PlanParams { stop_deg: 0.0, ..params }).map_err(plan_error)?;
+            let mut o = plan_json(&pose, &goal, &p);
+            o["yaw_error_deg"] = json!(deviation);
+            o["stopped"] = json!(rule.stopped);
+            Ok(o)
+        });
+        let mut obj = out.unwrap_or_else(|e| {
+            failed += 1;
+            eprintln!("freightsense plan-wheels: pose {k}: {e}");
+            json!({"schema": schema("plan-wheels"), "error": {"kind": super::error_kind(&e), "message": e.to_string()}})
+        });
+        obj["frame"] = json!(k);
+        emit_or_fail(&obj)?;
+    }
+    Ok(if failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}

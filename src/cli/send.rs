@@ -1,0 +1,187 @@
+//! `send`: framed commands to the platform's master controller over a serial
+//! port, each verified by the controller's echo.
+
+use super::emit_or_fail;
+use freightsense::io::json::{read_values, schema, shown};
+use freightsense::serial::{
+    Command, EchoCheck, MAX_WHEELS_PER_FRAME, SendReport, encode, encode_raw_f32, hex, send_frame,
+};
+use freightsense::{Error, Result};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Send commands to the platform's master controller, verifying each echo.
+///
+/// Input: a `plan-wheels` result (one v1 `wheels` frame per module with its
+/// wheels' rpm and duration, or `stop_all` when nothing turns), a `fuse` or
+/// `cloud-obb` result (its `yaw_deg` as `set_angle`), or `--angle-deg`. The
+/// v1 frame: A5, version 01, command, length, little-endian payload,
+/// CRC-16/CCITT-FALSE (docs/CONVENTIONS.md). The controller echoes each
+/// frame; v1 compares it byte for byte, `raw-f32` (the paper's bare 4-byte
+/// angle) within --echo-tolerance-deg. One JSON line per frame; exit 1 when
+/// any frame is not verified.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Input: plan-wheels, fuse or cloud-obb JSON (JSON Lines for several); `-` reads stdin.
+    #[arg(value_name = "INPUT", required_unless_present = "angle_deg", conflicts_with = "angle_deg")]
+    input: Option<PathBuf>,
+    /// Send this box angle, degrees, instead of an input file.
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    angle_deg: Option<f64>,
+    /// Serial port (/dev/ttyUSB0, COM3).
+    #[arg(long, value_name = "P", required_unless_present = "dry_run", conflicts_with = "dry_run")]
+    port: Option<String>,
+    /// Print the frames in hex without opening a port.
+    #[arg(long)]
+    dry_run: bool,
+    /// Baud rate.
+    #[arg(long, default_value_t = 115_200, value_name = "N")]
+    baud: u32,
+    /// Frame format: `v1` (framed, CRC) or `raw-f32` (the paper's legacy 4-byte angle).
+    #[arg(long, value_enum, default_value = "v1")]
+    protocol: Protocol,
+    /// How long to wait for each echo, seconds.
+    #[arg(long, default_value_t = 0.5, value_name = "S")]
+    echo_timeout_s: f64,
+    /// Resend a frame this many times when its echo is missing or wrong.
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    retries: u32,
+    /// raw-f32: the echoed angle may differ by this much, degrees (the legacy echo can lose its low byte).
+    #[arg(long, default_value_t = 0.001, value_name = "DEG")]
+    echo_tolerance_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
+enum Protocol {
+    V1,
+    RawF32,
+}
+
+/// The frames an input value asks for: (command name, bytes).
+fn frames_of(v: &Value, path: &Path, protocol: Protocol) -> Result<Vec<(&'static str, Vec<u8>)>> {
+    let bad = |why: String| Error::format(path, why);
+    let s = v.get("schema").and_then(Value::as_str).unwrap_or("");
+    let angle = |a: f64| -> Result<Vec<(&'static str, Vec<u8>)>> {
+        if !a.is_finite() {
+            return Err(bad("the angle is not finite".into()));
+        }
+        Ok(vec![match protocol {
+            Protocol::RawF32 => ("raw_f32_angle", encode_raw_f32(a as f32)),
+            Protocol::V1 => ("set_angle", encode(&Command::SetAngle(a as f32)).expect("4-byte payload")),
+        }])
+    };
+    if v.get("error").is_some() {
+        return Err(bad("the input is an error object (the upstream stage found nothing)".into()));
+    }
+    if s == schema("fuse") || s == schema("cloud-obb") {
+        return angle(v.get("yaw_deg").and_then(Value::as_f64).ok_or_else(|| bad("no `yaw_deg`".into()))?);
+    }
+    if s != schema("plan-wheels") {
+        return Err(bad(format!("expected a plan-wheels, fuse or cloud-obb result, got schema `{s}`")));
+    }
+    if protocol == Protocol::RawF32 {
+        return Err(bad("raw-f32 carries only an angle: send a fuse/cloud-obb result or --angle-deg".into()));
+    }
+    let wheels = v.get("wheels").and_then(Value::as_array).ok_or_else(|| bad("no `wheels` array".into()))?;
+    if wheels.is_empty() {
+        return Ok(vec![("stop_all", encode(&Command::StopAll).expect("empty payload"))]);
+    }
+    let mut by_module: BTreeMap<u16, Vec<(u16, f32, u32)>> = BTreeMap::new();
+    for w in wheels {
+        let num = |k: &str| w.get(k).and_then(Value::as_f64).filter(|x| x.is_finite());
+        let (Some(id), Some(module), Some(rpm), Some(dur)) =
+            (num("id"), num("module"), num("speed_rpm"), num("duration_s"))
+        else {
+            return Err(bad(format!("a wheel command needs id, module, speed_rpm, duration_s: {w}")));
+        };
+        if id > u16::MAX as f64 || module > u16::MAX as f64 || id < 0.0 || module < 0.0 || dur < 0.0 {
+            return Err(bad(format!("wheel command out of range: {w}")));
+        }
+        by_module.entry(module as u16).or_default().push((id as u16, rpm as f32, (dur * 1000.0).round() as u32));
+    }
+    let mut out = Vec::new();
+    for (module, list) in by_module {
+        for chunk in list.chunks(MAX_WHEELS_PER_FRAME) {
+            out.push(("wheels", encode(&Command::Wheels { module, wheels: chunk.to_vec() }).expect("fits one frame")));
+        }
+    }
+    Ok(out)
+}
+
+fn report_json(index: usize, command: &str, frame: &[u8], r: Option<&SendReport>) -> Value {
+    let mut o = json!({"schema": schema("send"), "index": index, "command": command, "frame_hex": hex(frame)});
+    match r {
+        None => o["result"] = json!("dry_run"),
+        Some(r) => {
+            o["result"] = json!(r.result);
+            o["attempts"] = json!(r.attempts);
+            o["echo_hex"] = json!(hex(&r.echo));
+            if let Some(a) = r.echo_angle_deg {
+                o["echo_angle_deg"] = json!(a);
+            }
+            if let Some(e) = &r.error {
+                o["error"] = json!(e);
+            }
+        }
+    }
+    o
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    if !(a.echo_timeout_s.is_finite() && a.echo_timeout_s > 0.0) {
+        return Err(Error::Invalid(format!("--echo-timeout-s must be positive, got {}", a.echo_timeout_s)));
+    }
+    let mut frames = Vec::new();
+    match (&a.input, a.angle_deg) {
+        (_, Some(angle)) => frames.extend(frames_of(
+            &json!({"schema": schema("fuse"), "yaw_deg": angle}),
+            Path::new("--angle-deg"),
+            a.protocol,
+        )?),
+        (Some(path), None) => {
+            for v in read_values(path)? {
+                frames.extend(frames_of(&v, shown(path), a.protocol)?);
+            }
+        }
+        (None, None) => unreachable!("clap requires an input or --angle-deg"),
+    }
+    let Some(port_name) = a.port.as_deref() else {
+        for (k, (cmd, f)) in frames.iter().enumerate() {
+            emit_or_fail(&report_json(k, cmd, f, None))?;
+        }
+        return Ok(ExitCode::SUCCESS);
+    };
+    let timeout = Duration::from_secs_f64(a.echo_timeout_s);
+    let mut port = serialport::new(port_name, a.baud)
+        .timeout(Duration::from_millis(20).min(timeout))
+        .open()
+        .map_err(|e| Error::format(Path::new(port_name), format!("cannot open the serial port: {e}")))?;
+    let check = match a.protocol {
+        Protocol::V1 => EchoCheck::Exact,
+        Protocol::RawF32 => EchoCheck::AngleWithin(a.echo_tolerance_deg),
+    };
+    let mut failed = 0usize;
+    for (k, (cmd, f)) in frames.iter().enumerate() {
+        let r = send_frame(&mut port, f, check, timeout, a.retries);
+        emit_or_fail(&report_json(k, cmd, f, Some(&r)))?;
+        if r.result != "ok" {
+            failed += 1;
+            eprintln!(
+                "freightsense send: {port_name}: frame {k} ({cmd}): {}{}",
+                r.result,
+                r.error.as_deref().map(|e| format!(": {e}")).unwrap_or_default()
+            );
+            if r.result == "port_lost" {
+                eprintln!(
+                    "freightsense send: {port_name}: the port went away; {} frame(s) not sent",
+                    frames.len() - k - 1
+                );
+                return Ok(ExitCode::from(1));
+            }
+        }
+    }
+    Ok(if failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
