@@ -113,7 +113,7 @@ impl Platform {
                 return Err(format!("wheel {}: diameter_m and max_rpm must be positive", w.id));
             }
             let off = (Vector2::from(w.position_m) - Vector2::from(m.center_m)).norm();
-            if !(off <= m.radius_m + 1e-9) {
+            if off.is_nan() || off > m.radius_m + 1e-9 {
                 return Err(format!(
                     "wheel {} at {:?} is outside its module {} ({:.3} m from its centre, radius {:.3} m)",
                     w.id, w.position_m, m.id, off, m.radius_m
