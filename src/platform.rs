@@ -7,7 +7,7 @@
 //! paper's formulas are its special cases (two wheel rows; the rotation
 //! circle), kept beside for comparison.
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
 
@@ -261,26 +261,22 @@ pub fn rpm(w: &Wheel, speed_mps: f64) -> f64 {
 }
 
 /// The motion that wheel surface speeds imply, by least squares (the forward
-/// check of a plan), and the largest residual, m/s; `None` when the wheels
-/// cannot fix a planar motion (fewer than three independent constraints).
+/// check of a plan), and the largest residual, m/s. Where the wheels leave a
+/// motion free (all driving one way, say) the smallest motion that explains
+/// them is taken; `None` without wheels.
 pub fn forward_motion(wheels: &[(&Wheel, f64)], center: &[f64; 2]) -> Option<(Motion, f64)> {
-    let mut a = Matrix3::zeros();
-    let mut b = Vector3::zeros();
-    let rows: Vec<(Vector3<f64>, f64)> = wheels
-        .iter()
-        .map(|(w, s)| {
-            let (d, r) =
-                (Vector2::from(w.drive_dir), Vector2::new(w.position_m[0] - center[0], w.position_m[1] - center[1]));
-            (Vector3::new(d.x, d.y, d.x * -r.y + d.y * r.x), *s)
-        })
-        .collect();
-    for (row, s) in &rows {
-        a += row * row.transpose();
-        b += row * *s;
+    if wheels.is_empty() {
+        return None;
     }
-    let x = a.cholesky()?.solve(&b);
-    let residual = rows.iter().map(|(row, s)| (row.dot(&x) - s).abs()).fold(0.0, f64::max);
-    Some((Motion { v_mps: [x.x, x.y], omega_rad_s: x.z }, residual))
+    let a = nalgebra::DMatrix::from_fn(wheels.len(), 3, |i, j| {
+        let w = wheels[i].0;
+        let (d, r) = (w.drive_dir, [w.position_m[0] - center[0], w.position_m[1] - center[1]]);
+        [d[0], d[1], -d[0] * r[1] + d[1] * r[0]][j]
+    });
+    let b = nalgebra::DVector::from_iterator(wheels.len(), wheels.iter().map(|(_, s)| *s));
+    let x = a.clone().svd(true, true).solve(&b, 1e-12).ok()?;
+    let residual = (&a * &x - &b).amax();
+    Some((Motion { v_mps: [x[0], x[1]], omega_rad_s: x[2] }, residual))
 }
 
 /// Parameters of a plan.
@@ -513,6 +509,21 @@ fn make_phase(
         .collect();
     let pairs: Vec<(&Wheel, f64)> = wheels.iter().zip(&speeds).map(|(w, s)| (*w, s * scale)).collect();
     let forward = forward_motion(&pairs, &pose.center_m);
+    // Wheels that all drive one way cannot turn a box or move it across:
+    // the motion they imply must be the one commanded.
+    if let Some((m, _)) = forward {
+        let off = (m.v_mps[0] - motion.v_mps[0]).abs().max((m.v_mps[1] - motion.v_mps[1]).abs());
+        if off > 1e-9 || (m.omega_rad_s - motion.omega_rad_s).abs() > 1e-9 {
+            return Err(PlanError::NoWheels(format!(
+                "the {} wheels under the box at ({:.3}, {:.3}) m cannot produce this motion (v {:?} m/s, ω {:.1}°/s)",
+                wheels.len(),
+                pose.center_m[0],
+                pose.center_m[1],
+                motion.v_mps,
+                motion.omega_rad_s.to_degrees()
+            )));
+        }
+    }
     Ok(Phase { kind, motion, duration_s, scale, wheels: commands, forward })
 }
 
