@@ -53,9 +53,8 @@ fn controller(behaviour: Controller, frame_len: usize) -> (String, TTYPort, std:
         let (mut buf, mut frames) = (Vec::new(), 0usize);
         let mut chunk = [0u8; 256];
         while Instant::now() < deadline {
-            match master.read(&mut chunk) {
-                Ok(n) => buf.extend(&chunk[..n]),
-                Err(_) => {}
+            if let Ok(n) = master.read(&mut chunk) {
+                buf.extend(&chunk[..n]);
             }
             while buf.len() >= frame_len {
                 let frame: Vec<u8> = buf.drain(..frame_len).collect();
