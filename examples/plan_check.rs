@@ -5,32 +5,15 @@
 //!
 //! `cargo run --release --example plan_check -- [COUNT]`
 
-use freightsense::platform::{BoxPose, Goal, PlanParams, Platform, plan};
-use rand::{RngExt, SeedableRng};
+use freightsense::platform::{Platform, plan};
+use freightsense::synth::plan_cases::plan_cases;
 
 fn main() {
     let count: usize = std::env::args().nth(1).map_or(10_000, |a| a.parse().expect("a number"));
     let p = Platform::paper();
-    let (lo, hi) = p.extent();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     let (mut planned, mut refused, mut phases, mut scaled) = (0, 0, 0, 0);
     let (mut worst_v, mut worst_w, mut worst_rpm) = (0.0f64, 0.0f64, 0.0f64);
-    for _ in 0..count {
-        let long = rng.random_range(0.2..0.6);
-        let pose = BoxPose {
-            center_m: [rng.random_range(lo[0] + 0.3..hi[0] - 0.3), rng.random_range(lo[1] + 0.3..hi[1] - 0.3)],
-            yaw_deg: rng.random_range(-90.0..90.0),
-            size_m: [long, long / rng.random_range(1.0..2.0)],
-        };
-        let goal = Goal {
-            yaw_deg: Some(rng.random_range(-90.0..90.0)),
-            xy_m: Some([rng.random_range(-0.3..0.3), rng.random_range(-0.2..0.4)]),
-        };
-        let params = PlanParams {
-            speed_mps: rng.random_range(0.05..0.5),
-            omega_deg_s: rng.random_range(5.0..90.0),
-            ..PlanParams::default()
-        };
+    for (pose, goal, params) in plan_cases(&p, 9, count) {
         let Ok(pl) = plan(&p, &pose, &goal, &params) else {
             refused += 1;
             continue;

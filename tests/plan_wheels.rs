@@ -6,7 +6,6 @@ mod common;
 
 use common::{arg, assert_fails, data, run};
 use freightsense::platform::{BoxPose, Goal, PlanParams, Platform, plan, rpm, surface_speed};
-use rand::{RngExt, SeedableRng};
 use serde_json::{Value, json};
 
 #[test]
@@ -19,25 +18,8 @@ fn the_shipped_platform_is_the_papers() {
 #[test]
 fn every_plan_on_generated_poses_is_exact_rigid_motion_within_max_rpm() {
     let p = Platform::paper();
-    let (lo, hi) = p.extent();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     let (mut plans, mut phases, mut scaled) = (0, 0, 0);
-    for _ in 0..2000 {
-        let long = rng.random_range(0.2..0.6);
-        let pose = BoxPose {
-            center_m: [rng.random_range(lo[0] + 0.3..hi[0] - 0.3), rng.random_range(lo[1] + 0.3..hi[1] - 0.3)],
-            yaw_deg: rng.random_range(-90.0..90.0),
-            size_m: [long, long / rng.random_range(1.0..2.0)],
-        };
-        let goal = Goal {
-            yaw_deg: Some(rng.random_range(-90.0..90.0)),
-            xy_m: Some([rng.random_range(-0.3..0.3), rng.random_range(-0.2..0.4)]),
-        };
-        let params = PlanParams {
-            speed_mps: rng.random_range(0.05..0.5),
-            omega_deg_s: rng.random_range(5.0..90.0),
-            ..PlanParams::default()
-        };
+    for (pose, goal, params) in freightsense::synth::plan_cases::plan_cases(&p, 9, 2000) {
         let Ok(pl) = plan(&p, &pose, &goal, &params) else { continue };
         plans += 1;
         for ph in &pl.phases {

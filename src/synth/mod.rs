@@ -6,6 +6,7 @@ pub mod boxes;
 pub mod eval;
 pub mod height_eval;
 pub mod noise;
+pub mod plan_cases;
 pub mod render;
 pub mod trailer;
 
