@@ -9,7 +9,7 @@
 //! the box's mean.
 
 use crate::camera::{CameraModel, Distortion};
-use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane};
+use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, inverse_depth_covariance, refine_on_inverse_depth};
 use crate::geometry::Plane;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -276,27 +276,9 @@ pub fn fit_platform(
     if points.len() < 3 {
         return None;
     }
-    let mut fit = dominant_plane(&points, &Point3::origin(), &params.ransac)?;
-    // The depth noise at a few metres is along the rays and tilts a
-    // total-least-squares plane; refit on inverse depth (the stereo noise
-    // model) in a band wider than RANSAC's, until it settles.
+    let fit = dominant_plane(&points, &Point3::origin(), &params.ransac)?;
     let all: Vec<Point3<f64>> = points.iter().map(crate::cloud::p64).collect();
-    let band = 2.0 * params.ransac.threshold_m;
-    let mut inliers: Vec<Point3<f64>> = Vec::new();
-    for _ in 0..6 {
-        inliers = all.iter().filter(|p| fit.plane.signed_distance(p).abs() < band).copied().collect();
-        let Some(plane) = Plane::fit_inverse_depth(inliers.iter()) else { break };
-        let plane = plane.facing(&Point3::origin());
-        let moved = plane.normal.angle(&fit.plane.normal) + (plane.d - fit.plane.d).abs();
-        fit.plane = plane;
-        if moved < 1e-6 {
-            break;
-        }
-    }
-    let n = inliers.len().max(1) as f64;
-    fit.inlier_count = inliers.len();
-    fit.inlier_fraction = inliers.len() as f64 / all.len() as f64;
-    fit.residual_m = (inliers.iter().map(|p| fit.plane.signed_distance(p).powi(2)).sum::<f64>() / n).sqrt();
+    let (fit, inliers) = refine_on_inverse_depth(&all, &fit, 2.0 * params.ransac.threshold_m);
     Some(PlatformFit { fit, height_sigma_m: height_sigma(&fit.plane, &inliers, rays, probes) })
 }
 
@@ -304,18 +286,7 @@ pub fn fit_platform(
 /// depth carries at the worst of `probes` (the linear least-squares
 /// covariance, carried from inverse depth to height along each ray).
 fn height_sigma(plane: &Plane, inliers: &[Point3<f64>], rays: &Rays, probes: &[(u32, u32)]) -> f64 {
-    // The plane as m · p = 1 (m = n / d, with d < 0 for a normal towards the camera).
-    let m = plane.normal.into_inner() / plane.d;
-    let mut a = nalgebra::Matrix3::zeros();
-    let mut ss = 0.0;
-    for p in inliers {
-        let r = p.coords / p.z;
-        a += r * r.transpose();
-        ss += (1.0 / p.z - m.dot(&r)).powi(2);
-    }
-    let dof = inliers.len().saturating_sub(3).max(1) as f64;
-    let Some(a_inv) = a.try_inverse() else { return f64::INFINITY };
-    let s = (ss / dof).sqrt();
+    let Some((m, cov)) = inverse_depth_covariance(plane, inliers) else { return f64::INFINITY };
     probes
         .iter()
         .map(|&(u, v)| {
@@ -325,7 +296,7 @@ fn height_sigma(plane: &Plane, inliers: &[Point3<f64>], rays: &Rays, probes: &[(
             if inv_z <= 0.0 {
                 return f64::INFINITY; // the ray does not meet the platform
             }
-            let sigma_inv_z = s * (r.transpose() * a_inv * r)[0].max(0.0).sqrt();
+            let sigma_inv_z = (r.transpose() * cov * r)[0].max(0.0).sqrt();
             sigma_inv_z / (inv_z * inv_z) * plane.normal.dot(&r).abs()
         })
         .fold(0.0, f64::max)

@@ -14,6 +14,7 @@ pub mod height;
 pub mod hough;
 pub mod io;
 pub mod platform;
+pub mod mounting;
 pub mod pose;
 pub mod rig;
 pub mod serial;

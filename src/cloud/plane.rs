@@ -1,7 +1,7 @@
 //! The dominant plane of a cloud by RANSAC, refined by least squares.
 
 use crate::geometry::Plane;
-use nalgebra::Point3;
+use nalgebra::{Matrix3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -76,6 +76,48 @@ pub fn dominant_plane(points: &[[f32; 3]], viewer: &Point3<f64>, params: &PlaneP
         inlier_fraction: inliers.len() as f64 / points.len() as f64,
         residual_m: residual,
     })
+}
+
+/// The RANSAC plane `start` refined on inverse depth ([`Plane::fit_inverse_depth`])
+/// over the points within `band_m` of it, refitted until it settles; the
+/// refined fit and its inliers. The depth noise of a stereo camera at a few
+/// metres is along the rays and tilts a total-least-squares plane.
+pub fn refine_on_inverse_depth(all: &[Point3<f64>], start: &PlaneFit, band_m: f64) -> (PlaneFit, Vec<Point3<f64>>) {
+    let mut fit = *start;
+    let mut inliers: Vec<Point3<f64>> = Vec::new();
+    for _ in 0..6 {
+        inliers = all.iter().filter(|p| fit.plane.signed_distance(p).abs() < band_m).copied().collect();
+        let Some(plane) = Plane::fit_inverse_depth(inliers.iter()) else { break };
+        let plane = plane.facing(&Point3::origin());
+        let moved = plane.normal.angle(&fit.plane.normal) + (plane.d - fit.plane.d).abs();
+        fit.plane = plane;
+        if moved < 1e-6 {
+            break;
+        }
+    }
+    let n = inliers.len().max(1) as f64;
+    fit.inlier_count = inliers.len();
+    fit.inlier_fraction = inliers.len() as f64 / all.len().max(1) as f64;
+    fit.residual_m = (inliers.iter().map(|p| fit.plane.signed_distance(p).powi(2)).sum::<f64>() / n).sqrt();
+    (fit, inliers)
+}
+
+/// The uncertainty of a plane fitted to `inliers` on inverse depth: the
+/// plane as `m · p = 1` and the covariance of `m` (linear least squares,
+/// from the residuals), `None` when the points do not fix it.
+pub fn inverse_depth_covariance(plane: &Plane, inliers: &[Point3<f64>]) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    // m = n / d, with d < 0 for a normal towards the camera.
+    let m = plane.normal.into_inner() / plane.d;
+    let mut a = Matrix3::zeros();
+    let mut ss = 0.0;
+    for p in inliers {
+        let r = p.coords / p.z;
+        a += r * r.transpose();
+        ss += (1.0 / p.z - m.dot(&r)).powi(2);
+    }
+    let dof = inliers.len().saturating_sub(3).max(1) as f64;
+    let a_inv = a.try_inverse()?;
+    Some((m, a_inv * (ss / dof)))
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@
 
 pub mod boxes;
 pub mod eval;
+pub mod floor;
 pub mod height_eval;
 pub mod noise;
 pub mod plan_cases;
