@@ -84,7 +84,8 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
         return Err(no_plane(format!("only {} pixels with depth within {} m", points.len(), params.max_range_m)));
     }
     let flat: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
-    let start = dominant_plane(&flat, &Point3::origin(), &params.ransac).ok_or_else(|| no_plane("RANSAC found none".into()))?;
+    let start =
+        dominant_plane(&flat, &Point3::origin(), &params.ransac).ok_or_else(|| no_plane("RANSAC found none".into()))?;
     let band = 2.0 * params.ransac.threshold_m;
     let (fit, inliers) = refine_on_inverse_depth(&points, &start, band);
     if fit.inlier_fraction < params.min_inlier_fraction {
@@ -103,7 +104,8 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
     // Inverse depth is biased by the noise: E[1/z'] = (1/z)(1 + σ²/z²), so
     // the fitted plane sits nearer by that factor; undo it with the noise
     // the residuals show (a tenth of a millimetre at 1.4 m).
-    let rel2 = inliers.iter().map(|p| ((p.z - on_plane(p)) / on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64;
+    let rel2 =
+        inliers.iter().map(|p| ((p.z - on_plane(p)) / on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64;
     let camera_height_m = plane.signed_distance(&Point3::origin()) * (1.0 + rel2);
     let tilt_deg = (-n.z).clamp(-1.0, 1.0).acos().to_degrees();
     let (sigma_height_m, sigma_tilt_deg) = match inverse_depth_covariance(&plane, &inliers) {
@@ -123,12 +125,8 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
     let median_depth_m = *zs.select_nth_unstable_by(mid, f64::total_cmp).1;
     let depth_noise_m =
         (inliers.iter().map(|p| (p.z - on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64).sqrt();
-    let inlier_pixels = points
-        .iter()
-        .zip(&pixels)
-        .filter(|(p, _)| plane.signed_distance(p).abs() < band)
-        .map(|(_, &i)| i)
-        .collect();
+    let inlier_pixels =
+        points.iter().zip(&pixels).filter(|(p, _)| plane.signed_distance(p).abs() < band).map(|(_, &i)| i).collect();
     Ok(SurfaceFit {
         fit,
         camera_height_m,
@@ -202,10 +200,19 @@ pub fn platform_frame(
 
 /// Where the ray of pixel `px` meets the surface, after checking the pixel
 /// has depth and that depth lies on the surface.
-fn surface_point(plane: &Plane, camera: &CameraModel, depth: &DepthImage, px: (f64, f64), flag: &str) -> Result<Point3<f64>> {
+fn surface_point(
+    plane: &Plane,
+    camera: &CameraModel,
+    depth: &DepthImage,
+    px: (f64, f64),
+    flag: &str,
+) -> Result<Point3<f64>> {
     let (u, v) = (px.0.round(), px.1.round());
     if !(u >= 0.0 && v >= 0.0 && u < depth.width as f64 && v < depth.height as f64) {
-        return Err(Error::Invalid(format!("{flag} {},{} is outside the {}×{} image", px.0, px.1, depth.width, depth.height)));
+        return Err(Error::Invalid(format!(
+            "{flag} {},{} is outside the {}×{} image",
+            px.0, px.1, depth.width, depth.height
+        )));
     }
     let z = depth
         .metres(u as u32, v as u32)
@@ -259,7 +266,12 @@ pub const HEIGHT_FLOOR_M: f64 = 0.0002;
 /// [`TILT_FLOOR_DEG`] / [`HEIGHT_FLOOR_M`] — is within `max_tilt_deg` and
 /// `max_height_error_m`, so a mounting moved by a threshold is flagged, not
 /// passed by the noise.
-pub fn check_mount(surface: &SurfaceFit, camera_to_platform: &Isometry3<f64>, max_tilt_deg: f64, max_height_error_m: f64) -> MountCheck {
+pub fn check_mount(
+    surface: &SurfaceFit,
+    camera_to_platform: &Isometry3<f64>,
+    max_tilt_deg: f64,
+    max_height_error_m: f64,
+) -> MountCheck {
     let rig = crate::height::platform_plane(camera_to_platform);
     let tilt_deg = rig.normal.angle(&surface.fit.plane.normal).to_degrees();
     let height_error_m = surface.camera_height_m - rig.signed_distance(&Point3::origin());
@@ -285,7 +297,8 @@ mod tests {
         let c = check_mount(&s, &scene.camera_to_platform, 0.5, 0.005);
         assert!(c.ok && c.tilt_deg < 0.1, "{c:?}");
         // The fitted frame's z is the surface normal: the true frame's up.
-        let up = (t.inverse().rotation * Vector3::z()).dot(&(scene.camera_to_platform.inverse().rotation * Vector3::z()));
+        let up =
+            (t.inverse().rotation * Vector3::z()).dot(&(scene.camera_to_platform.inverse().rotation * Vector3::z()));
         assert!(up > (0.1f64).to_radians().cos());
         let knocked = scene.knocked(1.0, 0.0, 30.0).render_depth(&D455Noise::default(), 1);
         let k = fit_surface(&knocked, &Rays::of(&scene.camera), &SurfaceParams::default()).unwrap();

@@ -56,8 +56,8 @@ pub struct Args {
     model: ModelArg,
     /// For --model seed: the pixel of P1 (the platform point marked below the camera), `u,v`
     /// (default: the foot of the perpendicular from the camera to the platform).
-    #[arg(long, value_name = "U,V", value_parser = super::parse_pair)]
-    p1_px: Option<(f32, f32)>,
+    #[arg(long, value_name = "U,V", value_parser = super::parse_xy)]
+    p1_px: Option<[f64; 2]>,
     /// For --model seed: the camera's height above the platform, metres (default: from the plane).
     #[arg(long, value_name = "M")]
     camera_height_m: Option<f64>,
@@ -154,8 +154,8 @@ fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
         (Some(PlaneArg::Rig), Some(p)) | (None, Some(p)) => PlaneChoice::Rig(p),
         (Some(PlaneArg::Fit), prior) | (None, prior @ None) => PlaneChoice::Fit { prior },
     };
-    let p1_ray = a.p1_px.map(|(u, v)| {
-        let (x, y) = rig.camera.pixel_to_normalized(u as f64, v as f64);
+    let p1_ray = a.p1_px.map(|[u, v]| {
+        let (x, y) = rig.camera.pixel_to_normalized(u, v);
         Vector3::new(x, y, 1.0)
     });
     if a.model != ModelArg::Seed && (a.p1_px.is_some() || a.camera_height_m.is_some()) {

@@ -6,6 +6,7 @@ mod fuse;
 mod height_layers;
 mod hough_angle;
 mod plan_wheels;
+mod rig;
 mod send;
 mod synth;
 
@@ -40,6 +41,7 @@ enum Command {
     HeightLayers(height_layers::Args),
     PlanWheels(plan_wheels::Args),
     Send(send::Args),
+    Rig(rig::Args),
     Synth(synth::Args),
 }
 
@@ -110,6 +112,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),
         Command::PlanWheels(a) => plan_wheels::run(a).map_err(|e| CliError::new("plan-wheels", e)),
         Command::Send(a) => send::run(a).map_err(|e| CliError::new("send", e)),
+        Command::Rig(a) => rig::run(a).map_err(|e| CliError::new("rig", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }
@@ -126,6 +129,19 @@ pub fn parse_pair(s: &str) -> Result<(f32, f32), String> {
         return Err(format!("expected finite `min,max` with min < max, got `{s}`"));
     }
     Ok((a, b))
+}
+
+/// Parses `x,y` into two finite numbers in either order (a point or a
+/// pixel; clap value parser).
+pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let p: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("`{}` is not a number", t.trim())))
+        .collect::<Result<_, _>>()?;
+    match p.as_slice() {
+        [x, y] if x.is_finite() && y.is_finite() => Ok([*x, *y]),
+        _ => Err(format!("expected two finite numbers `x,y`, got `{s}`")),
+    }
 }
 
 /// Writes JSON output; a closed pipe (the reader is gone) is not an error,

@@ -35,7 +35,7 @@ pub struct Args {
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
     target_yaw_deg: Option<f64>,
     /// Target centre of the box, `x,y` in metres (platform frame).
-    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    #[arg(long, value_name = "X,Y", value_parser = super::parse_xy, allow_hyphen_values = true)]
     target_xy_m: Option<[f64; 2]>,
     /// Conveying speed, m/s (scaled down when a wheel would exceed its max rpm).
     #[arg(long, default_value_t = 0.2, value_name = "MPS")]
@@ -55,17 +55,6 @@ pub struct Args {
     /// Draw the platform, the box, the active modules and each wheel's speed as an arrow (the first phase).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
-}
-
-fn parse_xy(s: &str) -> std::result::Result<[f64; 2], String> {
-    let p: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("`{t}` is not a number")))
-        .collect::<std::result::Result<_, _>>()?;
-    match p.as_slice() {
-        [x, y] if x.is_finite() && y.is_finite() => Ok([*x, *y]),
-        _ => Err(format!("expected `x,y` in metres, got `{s}`")),
-    }
 }
 
 /// The box pose in a `fuse` or `cloud-obb` result (or a bare object with

@@ -35,7 +35,8 @@ impl FloorScene {
             Vector3::new(psi.sin(), -psi.cos(), 0.0),
             -Vector3::z(),
         ]));
-        let rot = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0)), tilt) * down;
+        let rot =
+            Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0)), tilt) * down;
         let t = Isometry3::from_parts(
             Translation3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), h),
             UnitQuaternion::from_rotation_matrix(&rot),
@@ -47,7 +48,10 @@ impl FloorScene {
     /// horizontal axis through the camera, and shifted `up_m` upwards.
     pub fn knocked(&self, tilt_deg: f64, up_m: f64, axis_deg: f64) -> FloorScene {
         let a = axis_deg.to_radians();
-        let turn = UnitQuaternion::from_axis_angle(&Unit::new_normalize(Vector3::new(a.cos(), a.sin(), 0.0)), tilt_deg.to_radians());
+        let turn = UnitQuaternion::from_axis_angle(
+            &Unit::new_normalize(Vector3::new(a.cos(), a.sin(), 0.0)),
+            tilt_deg.to_radians(),
+        );
         let mut t = self.camera_to_platform;
         t.rotation = turn * t.rotation;
         t.translation.vector.z += up_m;
@@ -56,7 +60,12 @@ impl FloorScene {
 
     /// The rig of this mounting.
     pub fn rig(&self) -> Rig {
-        Rig { camera: self.camera, depth_scale: 0.001, camera_to_platform: Some(self.camera_to_platform), camera_to_robot: None }
+        Rig {
+            camera: self.camera,
+            depth_scale: 0.001,
+            camera_to_platform: Some(self.camera_to_platform),
+            camera_to_robot: None,
+        }
     }
 
     /// The depth frame through the noise model (`noise_seed` varies the noise only).
@@ -108,7 +117,8 @@ pub fn evaluate_mounting(first: u64, count: u64, width: u32, height: u32) -> Vec
         .map(|seed| {
             let scene = FloorScene::sample(seed, width, height);
             let rays = Rays::of(&scene.camera);
-            let fit = |s: &FloorScene| fit_surface(&s.render_depth(&noise, seed ^ 0xF1), &rays, &params).expect("a floor");
+            let fit =
+                |s: &FloorScene| fit_surface(&s.render_depth(&noise, seed ^ 0xF1), &rays, &params).expect("a floor");
             let f = fit(&scene);
             let true_plane = crate::height::platform_plane(&scene.camera_to_platform);
             let flagged = |s: &FloorScene| !check_mount(&fit(s), &scene.camera_to_platform, 0.5, 0.005).ok;

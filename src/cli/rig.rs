@@ -1,0 +1,274 @@
+//! `rig fit` and `rig check`: make a camera mounting from a frame of the
+//! empty platform, and check one before a shift.
+
+use super::{emit_or_fail, parse_xy};
+use freightsense::height::Rays;
+use freightsense::io::json::schema;
+use freightsense::mounting::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
+use freightsense::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
+use freightsense::synth::D455Noise;
+use freightsense::{Error, Result};
+use nalgebra::{Isometry3, Point3};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Make or check a camera mounting (rig.json) from a depth frame of the empty platform.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    action: Action,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Action {
+    Fit(FitArgs),
+    Check(CheckArgs),
+}
+
+/// The inputs both share.
+#[derive(Debug, clap::Args)]
+struct Frame {
+    /// Depth image (16-bit PNG) of the empty platform, trailer or floor.
+    #[arg(long, value_name = "F")]
+    depth: PathBuf,
+    /// Colour image of the same frame: the background of --viz.
+    #[arg(long, value_name = "F")]
+    rgb: Option<PathBuf>,
+    /// Surface RANSAC inlier band, metres.
+    #[arg(long, default_value_t = 0.02, value_name = "M")]
+    plane_threshold_m: f64,
+    /// Depth farther than this is not used, metres.
+    #[arg(long, default_value_t = 6.0, value_name = "M")]
+    max_range_m: f64,
+    /// Draw the depth with the surface's inliers, the origin and the axes to this PNG.
+    #[arg(long, value_name = "F.png")]
+    viz: Option<PathBuf>,
+}
+
+/// Fit the surface and write a complete rig with its camera_to_platform.
+///
+/// The plane fixes z and the camera height; the origin and x come from two
+/// pixels on the surface (--origin-px, --x-px), from the surface's
+/// rectangular outline (--outline: its centre, x along its long side), or by
+/// default from the point below the camera with x along the camera's x.
+#[derive(Debug, clap::Args)]
+struct FitArgs {
+    #[command(flatten)]
+    frame: Frame,
+    /// Intrinsics: a rig.json (its camera_to_platform is replaced) or a ROS CameraInfo YAML.
+    #[arg(long, value_name = "F", required_unless_present = "camera_info", conflicts_with = "camera_info")]
+    rig: Option<PathBuf>,
+    /// Intrinsics from a ROS CameraInfo YAML (calibration file or message dump).
+    #[arg(long, value_name = "F")]
+    camera_info: Option<PathBuf>,
+    /// Metres per depth unit, with --camera-info.
+    #[arg(long, default_value_t = 0.001, value_name = "M")]
+    depth_scale: f64,
+    /// The platform origin's pixel `u,v` (on the surface; needs --x-px).
+    #[arg(long, value_name = "U,V", value_parser = parse_xy, requires = "x_px", conflicts_with = "outline")]
+    origin_px: Option<[f64; 2]>,
+    /// A pixel `u,v` on the surface along the platform's +x from the origin.
+    #[arg(long, value_name = "U,V", value_parser = parse_xy, requires = "origin_px")]
+    x_px: Option<[f64; 2]>,
+    /// Origin at the centre of the surface's rectangular outline, x along its long side.
+    #[arg(long)]
+    outline: bool,
+    /// Write the rig file here (only the rig's own keys, so it loads as any rig).
+    #[arg(long, value_name = "F")]
+    out: Option<PathBuf>,
+}
+
+/// Compare a frame of the empty platform with a rig; exit 1 when the mounting moved.
+#[derive(Debug, clap::Args)]
+struct CheckArgs {
+    #[command(flatten)]
+    frame: Frame,
+    /// The rig to check (needs camera_to_platform).
+    #[arg(long, value_name = "F")]
+    rig: PathBuf,
+    /// The surface may tilt this much against the rig's, degrees.
+    #[arg(long, default_value_t = 0.5, value_name = "DEG")]
+    max_tilt_deg: f64,
+    /// The camera height may differ this much from the rig's, metres.
+    #[arg(long, default_value_t = 0.005, value_name = "M")]
+    max_height_error_m: f64,
+}
+
+fn load_frame(f: &Frame, rig: &Rig) -> Result<(freightsense::depth::DepthImage, SurfaceFit)> {
+    for (name, v) in [("plane-threshold-m", f.plane_threshold_m), ("max-range-m", f.max_range_m)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
+        }
+    }
+    let depth = freightsense::io::image::load_depth(&f.depth, rig.depth_scale)?;
+    rig.check_size(depth.width, depth.height, &f.depth)?;
+    let defaults = SurfaceParams::default();
+    let params = SurfaceParams {
+        max_range_m: f.max_range_m,
+        ransac: freightsense::cloud::plane::PlaneParams { threshold_m: f.plane_threshold_m, ..defaults.ransac },
+        ..defaults
+    };
+    let surface = fit_surface(&depth, &Rays::of(&rig.camera), &params)?;
+    Ok((depth, surface))
+}
+
+/// The figures both reports carry.
+fn surface_json(s: &SurfaceFit) -> Value {
+    let model = D455Noise::default().depth_sigma_m(s.median_depth_m);
+    json!({
+        "residual_m": s.fit.residual_m,
+        "inlier_fraction": s.fit.inlier_fraction,
+        "inlier_count": s.fit.inlier_count,
+        "height_m": s.camera_height_m,
+        "sigma_height_m": s.sigma_height_m,
+        "sigma_tilt_deg": s.sigma_tilt_deg,
+        "fill_fraction": s.fill_fraction,
+        "median_depth_m": s.median_depth_m,
+        "depth_noise_m": s.depth_noise_m,
+        "depth_noise_d455_model_m": model,
+        "depth_noise_ratio": s.depth_noise_m / model,
+    })
+}
+
+fn viz(
+    path: &Path,
+    f: &Frame,
+    depth: &freightsense::depth::DepthImage,
+    rig: &Rig,
+    s: &SurfaceFit,
+    t: &Isometry3<f64>,
+) -> Result<()> {
+    let mut img = match &f.rgb {
+        Some(p) => {
+            let rgb = freightsense::io::image::load_rgb(p)?;
+            rig.check_size(rgb.width(), rgb.height(), p)?;
+            rgb
+        }
+        None => {
+            let far = s.median_depth_m * 2.0;
+            image::RgbImage::from_fn(depth.width, depth.height, |u, v| {
+                let g = depth.metres(u, v).map_or(0, |z| (255.0 * (1.0 - z / far).clamp(0.1, 1.0)) as u8);
+                image::Rgb([g, g, g])
+            })
+        }
+    };
+    for &i in &s.inlier_pixels {
+        let (u, v) = (i % depth.width, i / depth.width);
+        let p = img.get_pixel_mut(u, v);
+        p.0 = [p.0[0] / 2, (p.0[1] / 2).saturating_add(110), p.0[2] / 2];
+    }
+    let to_cam = t.inverse();
+    let px = |x: f64, y: f64| rig.camera.project(&(to_cam * Point3::new(x, y, 0.0))).map(|p| (p.x as f32, p.y as f32));
+    if let Some(o) = px(0.0, 0.0) {
+        for (axis, color) in [((0.2, 0.0), [230, 40, 40]), ((0.0, 0.2), [40, 230, 40])] {
+            if let Some(e) = px(axis.0, axis.1) {
+                for d in [-1.0f32, 0.0, 1.0] {
+                    imageproc::drawing::draw_line_segment_mut(
+                        &mut img,
+                        (o.0 + d, o.1),
+                        (e.0 + d, e.1),
+                        image::Rgb(color),
+                    );
+                }
+            }
+        }
+        imageproc::drawing::draw_filled_circle_mut(&mut img, (o.0 as i32, o.1 as i32), 5, image::Rgb([255, 255, 255]));
+    }
+    freightsense::io::image::save_rgb(path, &img)
+}
+
+fn run_fit(a: FitArgs) -> Result<ExitCode> {
+    let mut rig = match (&a.rig, &a.camera_info) {
+        (Some(p), _) => Rig::load(p)?,
+        (None, Some(p)) => {
+            let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+            let camera = camera_info_from_yaml(&text).map_err(|m| Error::format(p, m))?;
+            if !(a.depth_scale.is_finite() && a.depth_scale > 0.0) {
+                return Err(Error::Invalid(format!("--depth-scale must be positive, got {}", a.depth_scale)));
+            }
+            Rig { depth_scale: a.depth_scale, ..Rig::from_camera(camera) }
+        }
+        (None, None) => unreachable!("clap requires --rig or --camera-info"),
+    };
+    let (depth, surface) = load_frame(&a.frame, &rig)?;
+    let origin = match (a.origin_px, a.x_px, a.outline) {
+        (Some(o), Some(x), _) => Origin::Pixels { origin_px: (o[0], o[1]), x_px: (x[0], x[1]) },
+        (_, _, true) => Origin::Outline,
+        _ => Origin::Foot,
+    };
+    let t = platform_frame(&surface, &rig.camera, &depth, &origin)?;
+    rig.camera_to_platform = Some(t);
+    let rig_json = rig.to_json();
+    if let Some(out) = &a.out {
+        std::fs::write(out, serde_json::to_string_pretty(&rig_json).expect("json") + "\n")
+            .map_err(|e| Error::io(out, e))?;
+    }
+    if let Some(v) = &a.frame.viz {
+        viz(v, &a.frame, &depth, &rig, &surface, &t)?;
+    }
+    let mut o = surface_json(&surface);
+    o["schema"] = json!(schema("rig-fit"));
+    o["rig"] = rig_json;
+    o["tilt_deg"] = json!(surface.tilt_deg);
+    o["origin"] = json!(match origin {
+        Origin::Foot => "foot",
+        Origin::Pixels { .. } => "pixels",
+        Origin::Outline => "outline",
+    });
+    o["camera_to_platform"] = json!(isometry_to_rows(&t));
+    emit_or_fail(&o)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_check(a: CheckArgs) -> Result<ExitCode> {
+    for (name, v) in [("max-tilt-deg", a.max_tilt_deg), ("max-height-error-m", a.max_height_error_m)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
+        }
+    }
+    let rig = Rig::load(&a.rig)?;
+    let Some(t) = rig.camera_to_platform else {
+        return Err(Error::Invalid(format!("{}: rig check needs camera_to_platform in the rig", a.rig.display())));
+    };
+    let (depth, surface) = load_frame(&a.frame, &rig)?;
+    let c = check_mount(&surface, &t, a.max_tilt_deg, a.max_height_error_m);
+    if let Some(v) = &a.frame.viz {
+        viz(v, &a.frame, &depth, &rig, &surface, &t)?;
+    }
+    let mut o = surface_json(&surface);
+    o["schema"] = json!(schema("rig-check"));
+    o["rig"] = rig.to_json();
+    o["tilt_deg"] = json!(c.tilt_deg);
+    o["height_error_m"] = json!(c.height_error_m);
+    o["camera_tilt_deg"] = json!(surface.tilt_deg);
+    o["max_tilt_deg"] = json!(a.max_tilt_deg);
+    o["max_height_error_m"] = json!(a.max_height_error_m);
+    o["ok"] = json!(c.ok);
+    if c.ok {
+        emit_or_fail(&o)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let message = format!(
+        "{}: the mounting moved: the surface is {:.3}° and {:+.1} mm off the rig's (allowed {}° and {} mm, with a margin of \
+         {:.3}° and {:.2} mm for the measurement)",
+        a.rig.display(),
+        c.tilt_deg,
+        c.height_error_m * 1000.0,
+        a.max_tilt_deg,
+        a.max_height_error_m * 1000.0,
+        (2.0 * surface.sigma_tilt_deg).max(freightsense::mounting::TILT_FLOOR_DEG),
+        (2.0 * surface.sigma_height_m).max(freightsense::mounting::HEIGHT_FLOOR_M) * 1000.0
+    );
+    o["error"] = json!({"kind": "rig_moved", "message": message});
+    emit_or_fail(&o)?;
+    eprintln!("freightsense rig check: {message}");
+    Ok(ExitCode::from(1))
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    match a.action {
+        Action::Fit(f) => run_fit(f),
+        Action::Check(c) => run_check(c),
+    }
+}

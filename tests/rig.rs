@@ -1,0 +1,213 @@
+//! `rig fit` and `rig check`: the fitted mounting against the truth of
+//! generated empty-platform frames, the check's verdicts, the origin
+//! options, the real Kinect floor frames, and bad input.
+
+mod common;
+
+use common::{arg, assert_fails, run};
+use freightsense::depth::DepthImage;
+use freightsense::synth::D455Noise;
+use freightsense::synth::eval::percentile;
+use freightsense::synth::floor::{FloorScene, evaluate_mounting};
+use serde_json::{Value, json};
+use std::path::Path;
+
+#[test]
+fn fitted_mountings_meet_the_figures_and_the_check_flags_only_a_moved_camera() {
+    let rows = evaluate_mounting(9100, 50, 848, 480);
+    let h: Vec<f64> = rows.iter().map(|r| r.height_error_m.abs()).collect();
+    let t: Vec<f64> = rows.iter().map(|r| r.tilt_error_deg).collect();
+    println!("height p95 {:.5} m, tilt p95 {:.4}°", percentile(&h, 95.0), percentile(&t, 95.0));
+    assert!(rows.iter().all(|r| (0.9..1.5).contains(&r.height_m)));
+    assert!(h.iter().all(|&e| e <= 0.002), "height within 2 mm: {h:?}");
+    assert!(t.iter().all(|&e| e <= 0.1), "tilt within 0.1°: {t:?}");
+    assert!(rows.iter().all(|r| r.untouched_ok), "no false alarm over 50 noisy frames");
+    assert!(rows.iter().all(|r| r.knocked_flagged), "a 0.5° knock is flagged");
+    assert!(rows.iter().all(|r| r.moved_flagged), "a 5 mm move is flagged");
+}
+
+/// Writes a scene's depth (optionally masked) and rig into `dir`.
+fn write_scene(dir: &Path, scene: &FloorScene, keep: impl Fn(u32, u32) -> bool) -> (String, String) {
+    let mut d: DepthImage = scene.render_depth(&D455Noise::default(), 5);
+    for v in 0..d.height {
+        for u in 0..d.width {
+            if !keep(u, v) {
+                d.data[(v * d.width + u) as usize] = 0;
+            }
+        }
+    }
+    let dp = dir.join(format!("floor_{}.png", scene.seed));
+    freightsense::io::image::save_depth(&dp, &d).unwrap();
+    let rp = dir.join(format!("rig_{}.json", scene.seed));
+    std::fs::write(&rp, scene.rig().to_json().to_string()).unwrap();
+    (dp.to_string_lossy().into_owned(), rp.to_string_lossy().into_owned())
+}
+
+fn rows(v: &Value) -> nalgebra::Isometry3<f64> {
+    let m: [[f64; 4]; 4] = serde_json::from_value(v.clone()).unwrap();
+    freightsense::rig::isometry_from_rows(&m, "camera_to_platform").unwrap()
+}
+
+#[test]
+fn rig_fit_writes_a_rig_that_loads_and_places_the_origin_where_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = FloorScene::sample(31, 848, 480);
+    let (depth, rig) = write_scene(dir.path(), &scene, |_, _| true);
+    let out = dir.path().join("fitted.json");
+    let viz = dir.path().join("fit.png");
+    let r = run(
+        &[
+            "rig",
+            "fit",
+            "--depth",
+            &depth,
+            "--rig",
+            &rig,
+            "--origin-px",
+            "300,200",
+            "--x-px",
+            "500,260",
+            "--out",
+            out.to_str().unwrap(),
+            "--viz",
+            viz.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let o = r.json();
+    assert_eq!(o["schema"], "freightsense.rig-fit.v1");
+    assert_eq!(o["origin"], "pixels");
+    let truth_h = scene.camera_to_platform.translation.vector.z;
+    assert!((o["height_m"].as_f64().unwrap() - truth_h).abs() < 0.002);
+    for k in ["residual_m", "inlier_fraction", "tilt_deg", "fill_fraction", "depth_noise_m", "depth_noise_d455_model_m"]
+    {
+        assert!(o[k].is_number(), "{k}");
+    }
+    // The D455 model's noise at that depth is what the frame shows.
+    assert!((o["depth_noise_ratio"].as_f64().unwrap() - 1.0).abs() < 0.15, "{}", o["depth_noise_ratio"]);
+    let loaded = freightsense::rig::Rig::load(&out).unwrap();
+    assert_eq!(loaded.to_json()["camera"], o["rig"]["camera"]);
+    let t = loaded.camera_to_platform.unwrap();
+    let reported = rows(&o["rig"]["camera_to_platform"]);
+    assert!((t.to_homogeneous() - reported.to_homogeneous()).abs().max() < 1e-12, "the file holds the reported rig");
+    // The origin pixel's surface point is the new origin; the x pixel lies on +x.
+    let cam = &scene.camera;
+    let on_floor = |u: f64, v: f64| {
+        let (x, y) = cam.pixel_to_normalized(u, v);
+        let ray = nalgebra::Vector3::new(x, y, 1.0);
+        let to_floor = scene.camera_to_platform;
+        let o = to_floor * nalgebra::Point3::origin();
+        let d = to_floor.rotation * ray;
+        o + d * (-o.z / d.z)
+    };
+    let p0 = t * (scene.camera_to_platform.inverse() * on_floor(300.0, 200.0));
+    let p1 = t * (scene.camera_to_platform.inverse() * on_floor(500.0, 260.0));
+    assert!(p0.coords.norm() < 0.003, "origin at {p0}");
+    assert!(p1.y.abs() < 0.003 && p1.x > 0.1, "x pixel at {p1}");
+    assert!(image::open(&viz).is_ok());
+}
+
+#[test]
+fn the_outline_puts_the_origin_at_the_platforms_centre_along_its_long_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = FloorScene::sample(40, 848, 480);
+    // The platform is the part of the floor inside a rectangle of platform
+    // coordinates: 0.8 × 0.5 m centred at (0.1, -0.05), long side along x.
+    let inside = |u: u32, v: u32| {
+        let (x, y) = scene.camera.pixel_to_normalized(u as f64, v as f64);
+        let o = scene.camera_to_platform * nalgebra::Point3::origin();
+        let d = scene.camera_to_platform.rotation * nalgebra::Vector3::new(x, y, 1.0);
+        let p = o + d * (-o.z / d.z);
+        (p.x - 0.1).abs() < 0.4 && (p.y + 0.05).abs() < 0.25
+    };
+    let (depth, rig) = write_scene(dir.path(), &scene, inside);
+    let r = run(&["rig", "fit", "--depth", &depth, "--rig", &rig, "--outline"], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let t = rows(&r.json()["camera_to_platform"]);
+    let centre = t * (scene.camera_to_platform.inverse() * nalgebra::Point3::new(0.1, -0.05, 0.0));
+    assert!(centre.coords.norm() < 0.01, "centre at {centre}");
+    let along = t.rotation * (scene.camera_to_platform.inverse().rotation * nalgebra::Vector3::x());
+    assert!(along.x.abs() > (1.0f64).to_radians().cos(), "x along the long side: {along}");
+}
+
+#[test]
+fn rig_check_passes_an_untouched_mounting_and_stops_on_a_knocked_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = FloorScene::sample(52, 848, 480);
+    let (depth, rig) = write_scene(dir.path(), &scene, |_, _| true);
+    let r = run(&["rig", "check", "--depth", &depth, "--rig", &rig], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let o = r.json();
+    assert_eq!((o["schema"].as_str(), o["ok"].as_bool()), (Some("freightsense.rig-check.v1"), Some(true)));
+    assert!(o["tilt_deg"].as_f64().unwrap() < 0.05 && o["height_error_m"].as_f64().unwrap().abs() < 0.001);
+    let knocked = scene.knocked(0.8, 0.0, 10.0);
+    let (kd, _) = write_scene(dir.path(), &FloorScene { seed: 99, ..knocked }, |_, _| true);
+    let r = run(&["rig", "check", "--depth", &kd, "--rig", &rig], None);
+    assert_fails(&r, 1, &["rig_", "the mounting moved", "0.8"]);
+    let o = r.json();
+    assert_eq!((o["ok"].as_bool(), o["error"]["kind"].as_str()), (Some(false), Some("rig_moved")));
+    assert!((o["tilt_deg"].as_f64().unwrap() - 0.8).abs() < 0.05);
+}
+
+#[test]
+fn the_real_kinect_floor_frames_find_the_floor() {
+    let mut fits = Vec::new();
+    for f in ["142255.814212", "142256.068683", "142256.332395"] {
+        let depth = arg(&format!("real/box_floor/frame_20121214T{f}_depth.png"));
+        let r = run(&["rig", "fit", "--depth", &depth, "--rig", &arg("real/box_floor/rig.json")], None);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        fits.push(r.json());
+    }
+    let h: Vec<f64> = fits.iter().map(|o| o["height_m"].as_f64().unwrap()).collect();
+    let t: Vec<f64> = fits.iter().map(|o| o["tilt_deg"].as_f64().unwrap()).collect();
+    for o in &fits {
+        assert!(o["inlier_fraction"].as_f64().unwrap() > 0.7 && o["residual_m"].as_f64().unwrap() < 0.01, "{o}");
+    }
+    let spread = |v: &[f64]| v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread(&h) <= 0.003, "heights {h:?}");
+    // The handheld Kinect moved between these frames (the box shifts 1.2–2 cm
+    // and 1.6° in the floor's frame, the depth images differ by 3–10 mm
+    // median): the tilts differ by that motion, 0.6°, not by the fit
+    // (whose own σ is 0.007°). docs/BENCHMARKS.md has the figures.
+    assert!(spread(&t) < 1.0, "tilts {t:?}");
+    assert!(t.iter().all(|&x| (43.0..45.0).contains(&x)));
+}
+
+#[test]
+fn bad_frames_and_inputs_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = FloorScene::sample(60, 424, 240);
+    let (depth, rig) = write_scene(dir.path(), &scene, |u, _| u > 200);
+    // A frame of clutter: random depths.
+    let mut rng = 12345u64;
+    let clutter = DepthImage {
+        width: 424,
+        height: 240,
+        data: (0..424 * 240)
+            .map(|_| {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                500 + (rng >> 33) as u16 % 3000
+            })
+            .collect(),
+        scale: 0.001,
+    };
+    let cp = dir.path().join("clutter.png");
+    freightsense::io::image::save_depth(&cp, &clutter).unwrap();
+    let r = run(&["rig", "fit", "--depth", cp.to_str().unwrap(), "--rig", &rig], None);
+    assert_fails(&r, 1, &["no surface plane"]);
+    assert_eq!(r.json()["error"]["kind"], "no_plane");
+    // The origin pixel is in the masked half: no depth there.
+    let r = run(&["rig", "fit", "--depth", &depth, "--rig", &rig, "--origin-px", "50,100", "--x-px", "300,100"], None);
+    assert_fails(&r, 2, &["--origin-px 50,100", "no depth"]);
+    // A CameraInfo of another size than the depth.
+    let info = dir.path().join("info.yaml");
+    std::fs::write(&info, "image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [500, 0, 319.5, 0, 500, 239.5, 0, 0, 1]\n").unwrap();
+    let r = run(&["rig", "fit", "--depth", &depth, "--camera-info", info.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["floor_60.png", "640×480", "424×240"]);
+    // rig check needs a mounting to check.
+    let bare = dir.path().join("bare.json");
+    std::fs::write(&bare, json!({"camera": scene.rig().to_json()["camera"]}).to_string()).unwrap();
+    let r = run(&["rig", "check", "--depth", &depth, "--rig", bare.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["bare.json", "camera_to_platform"]);
+}
