@@ -102,6 +102,11 @@ impl Rig {
         Rig { camera, depth_scale: 0.001, camera_to_platform: None, camera_to_robot: None }
     }
 
+    /// A camera mounted over a platform, at the RealSense depth scale (1 mm).
+    pub fn over_platform(camera: CameraModel, camera_to_platform: Isometry3<f64>) -> Self {
+        Rig { camera, depth_scale: 0.001, camera_to_platform: Some(camera_to_platform), camera_to_robot: None }
+    }
+
     /// Loads `rig.json`, or a ROS `CameraInfo` YAML (intrinsics only, depth
     /// scale 0.001) when the file is YAML.
     pub fn load(path: &Path) -> Result<Rig> {

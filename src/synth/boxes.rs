@@ -229,12 +229,7 @@ impl BoxScene {
 
     /// The rig a user would have for this mounting.
     pub fn rig(&self) -> Rig {
-        Rig {
-            camera: self.camera,
-            depth_scale: 0.001,
-            camera_to_platform: Some(self.camera_to_platform),
-            camera_to_robot: None,
-        }
+        Rig::over_platform(self.camera, self.camera_to_platform)
     }
 
     /// Ground truth as the `*.truth.json` object.

@@ -60,12 +60,7 @@ impl FloorScene {
 
     /// The rig of this mounting.
     pub fn rig(&self) -> Rig {
-        Rig {
-            camera: self.camera,
-            depth_scale: 0.001,
-            camera_to_platform: Some(self.camera_to_platform),
-            camera_to_robot: None,
-        }
+        Rig::over_platform(self.camera, self.camera_to_platform)
     }
 
     /// The depth frame through the noise model (`noise_seed` varies the noise only).

@@ -418,12 +418,7 @@ impl TrailerScene {
 
     /// The rig a user has for this mounting (the stated, not the true, mounting).
     pub fn rig(&self) -> Rig {
-        Rig {
-            camera: self.camera,
-            depth_scale: 0.001,
-            camera_to_platform: Some(self.rig_camera_to_platform),
-            camera_to_robot: None,
-        }
+        Rig::over_platform(self.camera, self.rig_camera_to_platform)
     }
 
     /// The true load, hidden baskets included.
