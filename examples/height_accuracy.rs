@@ -28,18 +28,6 @@ fn main() {
         "the paper's seed formula (P1, h0 from the rig) + top surface",
     ];
     let evals = evaluate_height(first, count, &opts, &noise, &methods);
-    if std::env::var_os("HEIGHT_ROWS").is_some() {
-        for r in &evals[0].rows {
-            println!(
-                "{} {:>10} {:.2} {:?} {}",
-                r.seed,
-                r.class,
-                r.distance_m,
-                r.error_m.map(|e| (e * 1000.0).round()),
-                r.layer_ok
-            );
-        }
-    }
     println!("seeds {first}..{} ({} detections)\n", first + count, evals[0].rows.len());
     for (name, e) in names.iter().zip(&evals) {
         println!("### {name}\n\n{}", e.markdown());

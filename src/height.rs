@@ -95,8 +95,6 @@ pub enum Rays {
         cx: f64,
         /// Principal point v, px.
         cy: f64,
-        /// Image width, px.
-        width: u32,
     },
     /// Undistorted normalised coordinates per pixel, row-major.
     Table {
@@ -111,9 +109,7 @@ impl Rays {
     /// The rays of `camera` (a table is built only when it has distortion).
     pub fn of(camera: &CameraModel) -> Rays {
         match camera.distortion {
-            Distortion::None => {
-                Rays::Pinhole { fx: camera.fx, fy: camera.fy, cx: camera.cx, cy: camera.cy, width: camera.width }
-            }
+            Distortion::None => Rays::Pinhole { fx: camera.fx, fy: camera.fy, cx: camera.cx, cy: camera.cy },
             Distortion::BrownConrady { .. } => Rays::Table { grid: camera.normalized_grid(), width: camera.width },
         }
     }
@@ -121,7 +117,7 @@ impl Rays {
     /// The normalised coordinates of pixel `(u, v)`.
     pub fn at(&self, u: u32, v: u32) -> (f64, f64) {
         match self {
-            Rays::Pinhole { fx, fy, cx, cy, .. } => ((u as f64 - cx) / fx, (v as f64 - cy) / fy),
+            Rays::Pinhole { fx, fy, cx, cy } => ((u as f64 - cx) / fx, (v as f64 - cy) / fy),
             Rays::Table { grid, width } => {
                 let [x, y] = grid[(v * width + u) as usize];
                 (x as f64, y as f64)
@@ -530,7 +526,7 @@ pub fn roi_histogram(
             }
             hist.looked = n;
         }
-        (None, Rays::Pinhole { fx, fy, cx, cy, .. }) => {
+        (None, Rays::Pinhole { fx, fy, cx, cy }) => {
             // Along a row the ray factor k · r grows by k.x / fx per pixel;
             // in bin units a pixel's bin is raw · g + c.
             let to_bins = scale / BIN_M;
