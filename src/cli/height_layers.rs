@@ -8,7 +8,7 @@ use freightsense::height::{
 };
 use freightsense::io::detections::parse_detections;
 use freightsense::io::frames::list_frames;
-use freightsense::io::json::{read_values, schema, shown};
+use freightsense::io::json::{read_text, read_values, schema, shown};
 use freightsense::rig::Rig;
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
@@ -210,16 +210,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
             emit_or_fail(&obj)?;
             Ok(ExitCode::SUCCESS)
         }
-    }
-}
-
-fn read_text(path: &Path) -> Result<String> {
-    if path == Path::new("-") {
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut std::io::stdin(), &mut s).map_err(|e| Error::io(shown(path), e))?;
-        Ok(s)
-    } else {
-        std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
     }
 }
 

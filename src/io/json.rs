@@ -16,16 +16,21 @@ pub fn shown(path: &Path) -> &Path {
     if path == Path::new("-") { Path::new("<stdin>") } else { path }
 }
 
+/// The whole text of a file, or of stdin when `path` is `-`.
+pub fn read_text(path: &Path) -> Result<String> {
+    if path == Path::new("-") {
+        let mut s = String::new();
+        std::io::stdin().read_to_string(&mut s).map_err(|e| Error::io(Path::new("<stdin>"), e))?;
+        Ok(s)
+    } else {
+        std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    }
+}
+
 /// Reads every JSON value in a file or in stdin when `path` is `-`: one
 /// object, or JSON Lines.
 pub fn read_values(path: &Path) -> Result<Vec<Value>> {
-    let text = if path == Path::new("-") {
-        let mut s = String::new();
-        std::io::stdin().read_to_string(&mut s).map_err(|e| Error::io(Path::new("<stdin>"), e))?;
-        s
-    } else {
-        std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?
-    };
+    let text = read_text(path)?;
     let shown = shown(path);
     let values: std::result::Result<Vec<Value>, _> = serde_json::Deserializer::from_str(&text).into_iter().collect();
     let values = values.map_err(|e| Error::format(shown, format!("not JSON: {e}")))?;
