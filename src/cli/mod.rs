@@ -9,6 +9,7 @@ mod plan_wheels;
 mod rig;
 mod send;
 mod synth;
+mod topics;
 
 use clap::{Parser, Subcommand};
 use freightsense::Error;
@@ -42,6 +43,7 @@ enum Command {
     PlanWheels(plan_wheels::Args),
     Send(send::Args),
     Rig(rig::Args),
+    Topics(topics::Args),
     Synth(synth::Args),
 }
 
@@ -113,6 +115,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::PlanWheels(a) => plan_wheels::run(a).map_err(|e| CliError::new("plan-wheels", e)),
         Command::Send(a) => send::run(a).map_err(|e| CliError::new("send", e)),
         Command::Rig(a) => rig::run(a).map_err(|e| CliError::new("rig", e)),
+        Command::Topics(a) => topics::run(a).map_err(|e| CliError::new("topics", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }

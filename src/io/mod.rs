@@ -5,4 +5,5 @@ pub mod detections;
 pub mod frames;
 pub mod image;
 pub mod json;
+pub mod mcap;
 pub mod ply;

@@ -1,0 +1,56 @@
+//! `topics`: what an MCAP recording holds.
+
+use super::emit_or_fail;
+use freightsense::io::json::schema;
+use freightsense::io::mcap::recording_info;
+use freightsense::{Error, Result};
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// List the channels of an MCAP recording: topic, schema, encodings, message
+/// count and time range (log time, ns), read through the whole file.
+///
+/// A damaged file lists what was read before the damage and then fails with
+/// the damage named (exit 2).
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The recording (F.mcap).
+    #[arg(value_name = "F.mcap")]
+    file: PathBuf,
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let info = recording_info(&a.file)?;
+    let times: Vec<(u64, u64)> = info.channels.iter().filter_map(|c| c.time_range_ns).collect();
+    let start = times.iter().map(|t| t.0).min();
+    let end = times.iter().map(|t| t.1).max();
+    let obj = json!({
+        "schema": schema("topics"),
+        "file": a.file,
+        "profile": info.profile,
+        "library": info.library,
+        "message_count": info.message_count,
+        "start_time_ns": start,
+        "end_time_ns": end,
+        "duration_s": start.zip(end).map(|(s, e)| (e - s) as f64 * 1e-9),
+        "channels": info.channels.iter().map(|c| json!({
+            "id": c.id,
+            "topic": c.topic,
+            "schema": c.schema,
+            "schema_encoding": c.schema_encoding,
+            "message_encoding": c.message_encoding,
+            "message_count": c.message_count,
+            "start_time_ns": c.time_range_ns.map(|t| t.0),
+            "end_time_ns": c.time_range_ns.map(|t| t.1),
+        })).collect::<Vec<_>>(),
+        "complete": info.damage.is_none(),
+    });
+    emit_or_fail(&obj)?;
+    match info.damage {
+        None => Ok(ExitCode::SUCCESS),
+        Some(d) => {
+            Err(Error::format(&a.file, format!("damaged: {d}; the channels listed are those before the damage")))
+        }
+    }
+}

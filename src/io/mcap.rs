@@ -1,0 +1,136 @@
+//! MCAP recordings through the `mcap` crate: what a recording holds.
+
+use crate::error::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One channel of a recording and its messages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelInfo {
+    /// Channel id.
+    pub id: u16,
+    /// Topic name.
+    pub topic: String,
+    /// Schema name (`sensor_msgs/msg/Image`), empty without a schema.
+    pub schema: String,
+    /// Schema encoding (`ros2msg`, `jsonschema`, …).
+    pub schema_encoding: String,
+    /// Message encoding (`cdr`, `json`, …).
+    pub message_encoding: String,
+    /// Messages on it.
+    pub message_count: u64,
+    /// Log time of its first and last message, ns.
+    pub time_range_ns: Option<(u64, u64)>,
+}
+
+/// What a recording holds, as far as it could be read.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RecordingInfo {
+    /// The header's profile (`ros2`, …).
+    pub profile: String,
+    /// The header's writer library.
+    pub library: String,
+    /// Channels by id.
+    pub channels: Vec<ChannelInfo>,
+    /// Messages in all.
+    pub message_count: u64,
+    /// The first problem met, with how far the file could be read: the
+    /// channels above are those before it.
+    pub damage: Option<String>,
+}
+
+/// Lists the channels of an MCAP file by reading it through (chunks
+/// decompressed one at a time, so memory stays bounded by a chunk). A file
+/// that is not MCAP is an error; a damaged one gives what was read before the
+/// damage, with `damage` saying what went wrong.
+pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    // SAFETY: the map is read only; a file changed under it gives wrong bytes, not unsafety in this reader.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
+        return Err(Error::format(path, "not an MCAP file (no MCAP magic at its start)"));
+    }
+    let records =
+        mcap::read::ChunkFlattener::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
+    let mut info = RecordingInfo::default();
+    let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
+    for record in records {
+        let record = match record {
+            Ok(r) => r,
+            Err(e) => {
+                info.damage = Some(format!("{e} (after {} messages)", info.message_count));
+                break;
+            }
+        };
+        match record {
+            mcap::records::Record::Header(h) => {
+                info.profile = h.profile;
+                info.library = h.library;
+            }
+            mcap::records::Record::Schema { header, .. } => {
+                schemas.insert(header.id, (header.name, header.encoding));
+            }
+            mcap::records::Record::Channel(c) => {
+                let (schema, schema_encoding) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                channels.entry(c.id).or_insert(ChannelInfo {
+                    id: c.id,
+                    topic: c.topic,
+                    schema,
+                    schema_encoding,
+                    message_encoding: c.message_encoding,
+                    message_count: 0,
+                    time_range_ns: None,
+                });
+            }
+            mcap::records::Record::Message { header, .. } => {
+                info.message_count += 1;
+                if let Some(c) = channels.get_mut(&header.channel_id) {
+                    c.message_count += 1;
+                    let t = header.log_time;
+                    c.time_range_ns = Some(c.time_range_ns.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+                }
+            }
+            _ => {}
+        }
+    }
+    info.channels = channels.into_values().collect();
+    Ok(info)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recording_written_here_lists_its_channels() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.mcap");
+        {
+            let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&p).unwrap())).unwrap();
+            let schema = w.add_schema("std_msgs/msg/String", "ros2msg", b"string data").unwrap();
+            let ch = w.add_channel(schema, "/chatter", "cdr", &BTreeMap::new()).unwrap();
+            for k in 0..5u64 {
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: k as u32,
+                    log_time: 100 + k,
+                    publish_time: 100 + k,
+                };
+                w.write_to_known_channel(&header, &[0, 1, 0, 0, 2, 0, 0, 0, b'h', 0]).unwrap();
+            }
+            w.finish().unwrap();
+        }
+        let info = recording_info(&p).unwrap();
+        assert_eq!(info.message_count, 5);
+        assert_eq!(info.channels.len(), 1);
+        let c = &info.channels[0];
+        assert_eq!(
+            (c.topic.as_str(), c.schema.as_str(), c.message_encoding.as_str()),
+            ("/chatter", "std_msgs/msg/String", "cdr")
+        );
+        assert_eq!((c.message_count, c.time_range_ns), (5, Some((100, 104))));
+        assert!(info.damage.is_none());
+    }
+}
