@@ -246,12 +246,23 @@ pub fn camera_info_from_yaml(text: &str) -> std::result::Result<CameraModel, Str
         .iter()
         .find_map(|key| list(&doc[*key]))
         .ok_or("CameraInfo has no camera_matrix/k")?;
+    let d = ["distortion_coefficients", "d", "D"].iter().find_map(|key| list(&doc[*key])).unwrap_or_default();
+    let model = doc["distortion_model"].as_str().unwrap_or("plumb_bob");
+    camera_from_info(width, height, &k, &d, model)
+}
+
+/// The camera of a ROS `CameraInfo`'s fields (from YAML or a recorded message).
+pub fn camera_from_info(
+    width: u32,
+    height: u32,
+    k: &[f64],
+    d: &[f64],
+    model: &str,
+) -> std::result::Result<CameraModel, String> {
     if k.len() != 9 {
         return Err(format!("camera matrix has {} entries, want 9", k.len()));
     }
-    let d = ["distortion_coefficients", "d", "D"].iter().find_map(|key| list(&doc[*key])).unwrap_or_default();
-    let model = doc["distortion_model"].as_str().unwrap_or("plumb_bob");
-    let distortion = distortion_from(model, &d)?;
+    let distortion = distortion_from(model, d)?;
     let cam = CameraModel { width, height, fx: k[0], fy: k[4], cx: k[2], cy: k[5], distortion };
     if !(cam.fx > 0.0 && cam.fy > 0.0) || width == 0 || height == 0 {
         return Err(format!("CameraInfo intrinsics are not valid: {width}×{height}, fx {} fy {}", cam.fx, cam.fy));

@@ -211,3 +211,37 @@ fn bad_frames_and_inputs_are_named() {
     let r = run(&["rig", "check", "--depth", &depth, "--rig", bare.to_str().unwrap()], None);
     assert_fails(&r, 2, &["bare.json", "camera_to_platform"]);
 }
+
+#[test]
+fn intrinsics_come_from_a_recordings_camera_info() {
+    let depth = arg("real/box_floor/frame_20121214T142255.814212_depth.png");
+    let from_rig = run(&["rig", "fit", "--depth", &depth, "--rig", &arg("real/box_floor/rig.json")], None).json();
+    let r = run(&["rig", "fit", "--depth", &depth, "--camera-info", &arg("mcap/pcl_box_floor_rgbd.mcap")], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let o = r.json();
+    assert_eq!(o["rig"]["camera"], from_rig["rig"]["camera"], "K = [525 0 320; 0 525 240] in the recording");
+    assert_eq!(o["height_m"], from_rig["height_m"]);
+    let r = run(
+        &[
+            "rig",
+            "fit",
+            "--depth",
+            &depth,
+            "--camera-info",
+            &arg("mcap/pcl_box_floor_rgbd.mcap"),
+            "--camera-info-topic",
+            "/nope",
+        ],
+        None,
+    );
+    assert_fails(
+        &r,
+        2,
+        &[
+            "pcl_box_floor_rgbd.mcap",
+            "/nope",
+            "/camera/camera/color/camera_info",
+            "/camera/camera/aligned_depth_to_color/camera_info",
+        ],
+    );
+}

@@ -59,9 +59,13 @@ struct FitArgs {
     /// Intrinsics: a rig.json (its camera_to_platform is replaced) or a ROS CameraInfo YAML.
     #[arg(long, value_name = "F", required_unless_present = "camera_info", conflicts_with = "camera_info")]
     rig: Option<PathBuf>,
-    /// Intrinsics from a ROS CameraInfo YAML (calibration file or message dump).
+    /// Intrinsics from a ROS CameraInfo: a YAML (calibration file or message dump) or an MCAP recording's
+    /// sensor_msgs/msg/CameraInfo (CDR).
     #[arg(long, value_name = "F")]
     camera_info: Option<PathBuf>,
+    /// With --camera-info F.mcap: the CameraInfo topic (default: the RealSense wrapper's /camera/camera/color/camera_info).
+    #[arg(long, value_name = "TOPIC", requires = "camera_info")]
+    camera_info_topic: Option<String>,
     /// Metres per depth unit, with --camera-info.
     #[arg(long, default_value_t = 0.001, value_name = "M")]
     depth_scale: f64,
@@ -178,12 +182,26 @@ fn viz(
     freightsense::io::image::save_rgb(path, &img)
 }
 
+/// True for a file that starts with the MCAP magic.
+fn is_mcap(p: &Path) -> bool {
+    use std::io::Read;
+    let mut magic = [0u8; 8];
+    std::fs::File::open(p).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == b"\x89MCAP0\r\n"
+}
+
 fn run_fit(a: FitArgs) -> Result<ExitCode> {
     let mut rig = match (&a.rig, &a.camera_info) {
         (Some(p), _) => Rig::load(p)?,
         (None, Some(p)) => {
-            let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-            let camera = camera_info_from_yaml(&text).map_err(|m| Error::format(p, m))?;
+            let camera = if is_mcap(p) {
+                freightsense::io::mcap::camera_info(p, a.camera_info_topic.as_deref())?
+            } else {
+                if a.camera_info_topic.is_some() {
+                    return Err(Error::Invalid("--camera-info-topic belongs to an MCAP --camera-info".into()));
+                }
+                let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+                camera_info_from_yaml(&text).map_err(|m| Error::format(p, m))?
+            };
             if !(a.depth_scale.is_finite() && a.depth_scale > 0.0) {
                 return Err(Error::Invalid(format!("--depth-scale must be positive, got {}", a.depth_scale)));
             }

@@ -99,6 +99,91 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
     Ok(info)
 }
 
+/// The RealSense ROS 2 wrapper's colour camera_info topic, the default.
+pub const DEFAULT_CAMERA_INFO_TOPIC: &str = "/camera/camera/color/camera_info";
+
+#[derive(serde::Deserialize)]
+#[allow(dead_code)] // every field is read to keep the CDR alignment; not all are used
+struct RosTime {
+    sec: i32,
+    nanosec: u32,
+}
+
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct RosHeader {
+    stamp: RosTime,
+    frame_id: String,
+}
+
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct RosRoi {
+    x_offset: u32,
+    y_offset: u32,
+    height: u32,
+    width: u32,
+    do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo` as CDR lays it out.
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct RosCameraInfo {
+    header: RosHeader,
+    height: u32,
+    width: u32,
+    distortion_model: String,
+    d: Vec<f64>,
+    k: [f64; 9],
+    r: [f64; 9],
+    p: [f64; 12],
+    binning_x: u32,
+    binning_y: u32,
+    roi: RosRoi,
+}
+
+/// The intrinsics in the first `sensor_msgs/msg/CameraInfo` (CDR) on `topic`
+/// (default: the RealSense wrapper's colour camera_info). An unknown topic is
+/// an error that lists the CameraInfo topics the recording has.
+pub fn camera_info(path: &Path, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    // SAFETY: read only, as in `recording_info`.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    let info = recording_info(path)?;
+    let candidates: Vec<&ChannelInfo> =
+        info.channels.iter().filter(|c| c.schema == "sensor_msgs/msg/CameraInfo" && c.message_count > 0).collect();
+    let want = topic.unwrap_or(DEFAULT_CAMERA_INFO_TOPIC);
+    let channel =
+        candidates.iter().find(|c| c.topic == want).or(if topic.is_none() { candidates.first() } else { None });
+    let Some(channel) = channel else {
+        let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
+        return Err(Error::format(
+            path,
+            format!("no sensor_msgs/msg/CameraInfo on `{want}`; the recording has it on: [{}]", names.join(", ")),
+        ));
+    };
+    if channel.message_encoding != "cdr" {
+        return Err(Error::format(
+            path,
+            format!("{}: message encoding `{}`, not cdr", channel.topic, channel.message_encoding),
+        ));
+    }
+    let stream =
+        mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
+    for m in stream {
+        let m = m.map_err(|e| Error::format(path, format!("damaged before a CameraInfo on {}: {e}", channel.topic)))?;
+        if m.channel.id != channel.id {
+            continue;
+        }
+        let msg: RosCameraInfo = cdr::deserialize(&m.data)
+            .map_err(|e| Error::format(path, format!("{}: not a CDR CameraInfo: {e}", channel.topic)))?;
+        return crate::rig::camera_from_info(msg.width, msg.height, &msg.k, &msg.d, &msg.distortion_model)
+            .map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)));
+    }
+    Err(Error::format(path, format!("{}: no message", channel.topic)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
