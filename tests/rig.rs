@@ -245,3 +245,41 @@ fn intrinsics_come_from_a_recordings_camera_info() {
         ],
     );
 }
+
+#[test]
+fn a_recording_is_fitted_frame_by_frame_with_the_spread() {
+    let mcap = arg("mcap/pcl_box_floor_rgbd.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rig.json");
+    let r = run(&["rig", "fit", "--mcap", &mcap, "--camera-info", &mcap, "--out", out.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let o = r.json();
+    let frames = o["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    assert_eq!(frames[0]["timestamp_ns"], 1_355_494_975_814_212_000u64);
+    // The same frames as the PNGs: the same fits.
+    let png = run(
+        &[
+            "rig",
+            "fit",
+            "--depth",
+            &arg("real/box_floor/frame_20121214T142255.814212_depth.png"),
+            "--rig",
+            &arg("real/box_floor/rig.json"),
+        ],
+        None,
+    )
+    .json();
+    assert!((frames[0]["height_m"].as_f64().unwrap() - png["height_m"].as_f64().unwrap()).abs() < 1e-9);
+    assert!(o["spread"]["height_m"].as_f64().unwrap() <= 0.003);
+    assert!((o["spread"]["tilt_deg"].as_f64().unwrap() - 0.58).abs() < 0.02, "{}", o["spread"]);
+    // Checked against its own fit, the recording shows the hand-held camera moving.
+    let r = run(&["rig", "check", "--mcap", &mcap, "--rig", out.to_str().unwrap()], None);
+    assert_fails(&r, 1, &["the mounting moved"]);
+    let c = r.json();
+    let oks: Vec<bool> = c["frames"].as_array().unwrap().iter().map(|f| f["ok"].as_bool().unwrap()).collect();
+    // The rig is the fit of the median frame by height (the third): it passes, the moved one does not.
+    assert!(oks[2] && oks.iter().any(|k| !k), "{oks:?}");
+    let r = run(&["rig", "fit", "--mcap", &mcap, "--camera-info", &mcap, "--depth-topic", "/depth"], None);
+    assert_fails(&r, 2, &["/depth", "/camera/camera/aligned_depth_to_color/image_raw"]);
+}

@@ -30,8 +30,14 @@ enum Action {
 #[derive(Debug, clap::Args)]
 struct Frame {
     /// Depth image (16-bit PNG) of the empty platform, trailer or floor.
-    #[arg(long, value_name = "F")]
-    depth: PathBuf,
+    #[arg(long, value_name = "F", required_unless_present = "mcap", conflicts_with = "mcap")]
+    depth: Option<PathBuf>,
+    /// An MCAP recording of the empty platform: every depth frame is fitted and the spread reported.
+    #[arg(long, value_name = "F.mcap")]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the depth topic (sensor_msgs/msg/Image, 16UC1; default: the RealSense wrapper's aligned depth).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    depth_topic: Option<String>,
     /// Colour image of the same frame: the background of --viz.
     #[arg(long, value_name = "F")]
     rgb: Option<PathBuf>,
@@ -99,22 +105,74 @@ struct CheckArgs {
     max_height_error_m: f64,
 }
 
-fn load_frame(f: &Frame, rig: &Rig) -> Result<(freightsense::depth::DepthImage, SurfaceFit)> {
+/// One fitted depth frame: its time (from a recording) and the fit.
+struct Fitted {
+    timestamp_ns: Option<u64>,
+    depth: freightsense::depth::DepthImage,
+    surface: SurfaceFit,
+}
+
+/// Fits the `--depth` frame, or every frame of the `--mcap` recording.
+fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
     for (name, v) in [("plane-threshold-m", f.plane_threshold_m), ("max-range-m", f.max_range_m)] {
         if !(v.is_finite() && v > 0.0) {
             return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
         }
     }
-    let depth = freightsense::io::image::load_depth(&f.depth, rig.depth_scale)?;
-    rig.check_size(depth.width, depth.height, &f.depth)?;
+    let frames: Vec<(Option<u64>, freightsense::depth::DepthImage, &Path)> = match (&f.depth, &f.mcap) {
+        (Some(p), _) => vec![(None, freightsense::io::image::load_depth(p, rig.depth_scale)?, p.as_path())],
+        (None, Some(m)) => freightsense::io::mcap::depth_frames(m, f.depth_topic.as_deref(), rig.depth_scale)?
+            .into_iter()
+            .map(|(t, d)| (Some(t), d, m.as_path()))
+            .collect(),
+        (None, None) => unreachable!("clap requires --depth or --mcap"),
+    };
     let defaults = SurfaceParams::default();
     let params = SurfaceParams {
         max_range_m: f.max_range_m,
         ransac: freightsense::cloud::plane::PlaneParams { threshold_m: f.plane_threshold_m, ..defaults.ransac },
         ..defaults
     };
-    let surface = fit_surface(&depth, &Rays::of(&rig.camera), &params)?;
-    Ok((depth, surface))
+    frames
+        .into_iter()
+        .map(|(timestamp_ns, depth, path)| {
+            rig.check_size(depth.width, depth.height, path)?;
+            let surface = fit_surface(&depth, &Rays::of(&rig.camera), &params)?;
+            Ok(Fitted { timestamp_ns, depth, surface })
+        })
+        .collect()
+}
+
+/// Per-frame figures and their spread, for a recording.
+fn frames_json(frames: &[Fitted]) -> (Value, Value) {
+    let list: Vec<Value> = frames
+        .iter()
+        .map(|f| {
+            json!({
+                "timestamp_ns": f.timestamp_ns,
+                "height_m": f.surface.camera_height_m,
+                "tilt_deg": f.surface.tilt_deg,
+                "residual_m": f.surface.fit.residual_m,
+                "inlier_fraction": f.surface.fit.inlier_fraction,
+            })
+        })
+        .collect();
+    let spread = |g: fn(&Fitted) -> f64| {
+        let v: Vec<f64> = frames.iter().map(g).collect();
+        v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)
+    };
+    let normals: Vec<_> = frames.iter().map(|f| f.surface.fit.plane.normal).collect();
+    let mut normal_spread = 0.0f64;
+    for a in &normals {
+        for b in &normals {
+            normal_spread = normal_spread.max(a.angle(b).to_degrees());
+        }
+    }
+    (
+        Value::Array(list),
+        json!({"height_m": spread(|f| f.surface.camera_height_m), "tilt_deg": spread(|f| f.surface.tilt_deg),
+               "normal_deg": normal_spread}),
+    )
 }
 
 /// The figures both reports carry.
@@ -209,7 +267,11 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
         }
         (None, None) => unreachable!("clap requires --rig or --camera-info"),
     };
-    let (depth, surface) = load_frame(&a.frame, &rig)?;
+    let mut frames = load_frames(&a.frame, &rig)?;
+    let (list, spread) = frames_json(&frames);
+    // With several frames the rig is the fit of the median frame by height.
+    frames.sort_by(|x, y| x.surface.camera_height_m.total_cmp(&y.surface.camera_height_m));
+    let Fitted { depth, surface, .. } = frames.swap_remove(frames.len() / 2);
     let origin = match (a.origin_px, a.x_px, a.outline) {
         (Some(o), Some(x), _) => Origin::Pixels { origin_px: (o[0], o[1]), x_px: (x[0], x[1]) },
         (_, _, true) => Origin::Outline,
@@ -235,6 +297,10 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
         Origin::Outline => "outline",
     });
     o["camera_to_platform"] = json!(isometry_to_rows(&t));
+    if a.frame.mcap.is_some() {
+        o["frames"] = list;
+        o["spread"] = spread;
+    }
     emit_or_fail(&o)?;
     Ok(ExitCode::SUCCESS)
 }
@@ -249,13 +315,35 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
     let Some(t) = rig.camera_to_platform else {
         return Err(Error::Invalid(format!("{}: rig check needs camera_to_platform in the rig", a.rig.display())));
     };
-    let (depth, surface) = load_frame(&a.frame, &rig)?;
-    let c = check_mount(&surface, &t, a.max_tilt_deg, a.max_height_error_m);
-    if let Some(v) = &a.frame.viz {
-        viz(v, &a.frame, &depth, &rig, &surface, &t)?;
+    let frames = load_frames(&a.frame, &rig)?;
+    let (mut list, spread) = frames_json(&frames);
+    let checks: Vec<_> =
+        frames.iter().map(|f| check_mount(&f.surface, &t, a.max_tilt_deg, a.max_height_error_m)).collect();
+    for (entry, c) in list.as_array_mut().expect("an array").iter_mut().zip(&checks) {
+        entry["check_tilt_deg"] = json!(c.tilt_deg);
+        entry["height_error_m"] = json!(c.height_error_m);
+        entry["ok"] = json!(c.ok);
     }
-    let mut o = surface_json(&surface);
+    // The report is the worst frame's; ok only when every frame is.
+    let worst = (0..frames.len())
+        .max_by(|&i, &j| {
+            (checks[i].ok as u8)
+                .cmp(&(checks[j].ok as u8))
+                .reverse()
+                .then(checks[i].tilt_deg.total_cmp(&checks[j].tilt_deg))
+        })
+        .expect("at least one frame");
+    let Fitted { depth, surface, .. } = &frames[worst];
+    let c = checks[worst];
+    if let Some(v) = &a.frame.viz {
+        viz(v, &a.frame, depth, &rig, surface, &t)?;
+    }
+    let mut o = surface_json(surface);
     o["schema"] = json!(schema("rig-check"));
+    if a.frame.mcap.is_some() {
+        o["frames"] = list;
+        o["spread"] = spread;
+    }
     o["rig"] = rig.to_json();
     o["tilt_deg"] = json!(c.tilt_deg);
     o["height_error_m"] = json!(c.height_error_m);

@@ -184,6 +184,80 @@ pub fn camera_info(path: &Path, topic: Option<&str>) -> Result<crate::camera::Ca
     Err(Error::format(path, format!("{}: no message", channel.topic)))
 }
 
+/// The RealSense ROS 2 wrapper's aligned depth topic, the default.
+pub const DEFAULT_DEPTH_TOPIC: &str = "/camera/camera/aligned_depth_to_color/image_raw";
+
+/// `sensor_msgs/msg/Image` as CDR lays it out.
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct RosImage {
+    header: RosHeader,
+    height: u32,
+    width: u32,
+    encoding: String,
+    is_bigendian: u8,
+    step: u32,
+    data: Vec<u8>,
+}
+
+/// Every depth frame (`sensor_msgs/msg/Image`, `16UC1` or `mono16`, CDR) on
+/// `topic` (default: the RealSense wrapper's aligned depth), with its log
+/// time in ns, at `scale` metres per unit.
+pub fn depth_frames(path: &Path, topic: Option<&str>, scale: f64) -> Result<Vec<(u64, crate::depth::DepthImage)>> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    // SAFETY: read only, as in `recording_info`.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    let info = recording_info(path)?;
+    let want = topic.unwrap_or(DEFAULT_DEPTH_TOPIC);
+    let Some(channel) = info.channels.iter().find(|c| c.topic == want) else {
+        let names: Vec<&str> =
+            info.channels.iter().filter(|c| c.schema == "sensor_msgs/msg/Image").map(|c| c.topic.as_str()).collect();
+        return Err(Error::format(path, format!("no topic `{want}`; its Image topics are: [{}]", names.join(", "))));
+    };
+    if channel.schema != "sensor_msgs/msg/Image" || channel.message_encoding != "cdr" {
+        return Err(Error::format(
+            path,
+            format!("{want}: {} in {}, not a CDR sensor_msgs/msg/Image", channel.schema, channel.message_encoding),
+        ));
+    }
+    let stream =
+        mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
+    let mut out = Vec::new();
+    for m in stream {
+        let m = m.map_err(|e| Error::format(path, format!("damaged after {} depth frames: {e}", out.len())))?;
+        if m.channel.id != channel.id {
+            continue;
+        }
+        let img: RosImage =
+            cdr::deserialize(&m.data).map_err(|e| Error::format(path, format!("{want}: not a CDR Image: {e}")))?;
+        let at = format!("{want} at {} ns", m.log_time);
+        if img.encoding != "16UC1" && img.encoding != "mono16" {
+            return Err(Error::format(path, format!("{at}: depth encoding `{}`, want 16UC1 or mono16", img.encoding)));
+        }
+        let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+        if step < 2 * w || img.data.len() < step * h {
+            return Err(Error::format(path, format!("{at}: {} bytes for {w}×{h} at step {step}", img.data.len())));
+        }
+        let data = (0..h)
+            .flat_map(|v| {
+                let row = &img.data[v * step..v * step + 2 * w];
+                row.chunks_exact(2).map(|b| {
+                    if img.is_bigendian != 0 {
+                        u16::from_be_bytes([b[0], b[1]])
+                    } else {
+                        u16::from_le_bytes([b[0], b[1]])
+                    }
+                })
+            })
+            .collect();
+        out.push((m.log_time, crate::depth::DepthImage { width: img.width, height: img.height, data, scale }));
+    }
+    if out.is_empty() {
+        return Err(Error::format(path, format!("{want}: no message")));
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
