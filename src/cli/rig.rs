@@ -240,18 +240,11 @@ fn viz(
     freightsense::io::image::save_rgb(path, &img)
 }
 
-/// True for a file that starts with the MCAP magic.
-fn is_mcap(p: &Path) -> bool {
-    use std::io::Read;
-    let mut magic = [0u8; 8];
-    std::fs::File::open(p).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == b"\x89MCAP0\r\n"
-}
-
 fn run_fit(a: FitArgs) -> Result<ExitCode> {
     let mut rig = match (&a.rig, &a.camera_info) {
         (Some(p), _) => Rig::load(p)?,
         (None, Some(p)) => {
-            let camera = if is_mcap(p) {
+            let camera = if freightsense::io::mcap::is_mcap(p) {
                 freightsense::io::mcap::camera_info(p, a.camera_info_topic.as_deref())?
             } else {
                 if a.camera_info_topic.is_some() {

@@ -39,18 +39,33 @@ pub struct RecordingInfo {
     pub damage: Option<String>,
 }
 
+/// The eight bytes every MCAP file starts with.
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// True for a file that starts with the MCAP magic.
+pub fn is_mcap(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok() && head == MAGIC
+}
+
+/// The file mapped into memory, refused when it does not start with the MCAP magic.
+fn open_map(path: &Path) -> Result<memmap2::Mmap> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    // SAFETY: the map is read only; a file changed under it gives wrong bytes, not unsafety in this reader.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
+        return Err(Error::format(path, "not an MCAP file (no MCAP magic at its start)"));
+    }
+    Ok(map)
+}
+
 /// Lists the channels of an MCAP file by reading it through (chunks
 /// decompressed one at a time, so memory stays bounded by a chunk). A file
 /// that is not MCAP is an error; a damaged one gives what was read before the
 /// damage, with `damage` saying what went wrong.
 pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    // SAFETY: the map is read only; a file changed under it gives wrong bytes, not unsafety in this reader.
-    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
-    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-    if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
-        return Err(Error::format(path, "not an MCAP file (no MCAP magic at its start)"));
-    }
+    let map = open_map(path)?;
     let records =
         mcap::read::ChunkFlattener::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
     let mut info = RecordingInfo::default();
@@ -147,9 +162,7 @@ struct RosCameraInfo {
 /// (default: the RealSense wrapper's colour camera_info). An unknown topic is
 /// an error that lists the CameraInfo topics the recording has.
 pub fn camera_info(path: &Path, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    // SAFETY: read only, as in `recording_info`.
-    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    let map = open_map(path)?;
     let info = recording_info(path)?;
     let candidates: Vec<&ChannelInfo> =
         info.channels.iter().filter(|c| c.schema == "sensor_msgs/msg/CameraInfo" && c.message_count > 0).collect();
@@ -204,9 +217,7 @@ struct RosImage {
 /// `topic` (default: the RealSense wrapper's aligned depth), with its log
 /// time in ns, at `scale` metres per unit.
 pub fn depth_frames(path: &Path, topic: Option<&str>, scale: f64) -> Result<Vec<(u64, crate::depth::DepthImage)>> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    // SAFETY: read only, as in `recording_info`.
-    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    let map = open_map(path)?;
     let info = recording_info(path)?;
     let want = topic.unwrap_or(DEFAULT_DEPTH_TOPIC);
     let Some(channel) = info.channels.iter().find(|c| c.topic == want) else {
