@@ -114,6 +114,65 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
     Ok(info)
 }
 
+/// The channels of a recording: from its summary section when it has one
+/// (no chunk is decompressed), else by reading it through.
+fn channel_list(path: &Path, map: &[u8]) -> Result<Vec<ChannelInfo>> {
+    if let Ok(Some(summary)) = mcap::Summary::read(map)
+        && let Some(stats) = &summary.stats
+    {
+        let mut list: Vec<ChannelInfo> = summary
+            .channels
+            .values()
+            .map(|c| ChannelInfo {
+                id: c.id,
+                topic: c.topic.clone(),
+                schema: c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+                schema_encoding: c.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
+                message_encoding: c.message_encoding.clone(),
+                message_count: stats.channel_message_counts.get(&c.id).copied().unwrap_or(0),
+                time_range_ns: None,
+            })
+            .collect();
+        list.sort_by_key(|c| c.id);
+        return Ok(list);
+    }
+    Ok(recording_info(path)?.channels)
+}
+
+/// The CDR channel of `schema` with messages on `topic`, or without a topic
+/// on `default` (or, with `any_without_topic`, the first such channel). An
+/// unknown topic is an error listing the topics that carry `schema`.
+fn find_channel<'c>(
+    path: &Path,
+    channels: &'c [ChannelInfo],
+    schema: &str,
+    topic: Option<&str>,
+    default: &str,
+    any_without_topic: bool,
+) -> Result<&'c ChannelInfo> {
+    let candidates: Vec<&ChannelInfo> = channels.iter().filter(|c| c.schema == schema && c.message_count > 0).collect();
+    let want = topic.unwrap_or(default);
+    let channel = candidates.iter().find(|c| c.topic == want).or(if topic.is_none() && any_without_topic {
+        candidates.first()
+    } else {
+        None
+    });
+    let Some(channel) = channel else {
+        let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
+        return Err(Error::format(
+            path,
+            format!("no {schema} on `{want}`; the recording has it on: [{}]", names.join(", ")),
+        ));
+    };
+    if channel.message_encoding != "cdr" {
+        return Err(Error::format(
+            path,
+            format!("{}: message encoding `{}`, not cdr", channel.topic, channel.message_encoding),
+        ));
+    }
+    Ok(channel)
+}
+
 /// The RealSense ROS 2 wrapper's colour camera_info topic, the default.
 pub const DEFAULT_CAMERA_INFO_TOPIC: &str = "/camera/camera/color/camera_info";
 
@@ -163,25 +222,8 @@ struct RosCameraInfo {
 /// an error that lists the CameraInfo topics the recording has.
 pub fn camera_info(path: &Path, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
     let map = open_map(path)?;
-    let info = recording_info(path)?;
-    let candidates: Vec<&ChannelInfo> =
-        info.channels.iter().filter(|c| c.schema == "sensor_msgs/msg/CameraInfo" && c.message_count > 0).collect();
-    let want = topic.unwrap_or(DEFAULT_CAMERA_INFO_TOPIC);
-    let channel =
-        candidates.iter().find(|c| c.topic == want).or(if topic.is_none() { candidates.first() } else { None });
-    let Some(channel) = channel else {
-        let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
-        return Err(Error::format(
-            path,
-            format!("no sensor_msgs/msg/CameraInfo on `{want}`; the recording has it on: [{}]", names.join(", ")),
-        ));
-    };
-    if channel.message_encoding != "cdr" {
-        return Err(Error::format(
-            path,
-            format!("{}: message encoding `{}`, not cdr", channel.topic, channel.message_encoding),
-        ));
-    }
+    let channels = channel_list(path, &map)?;
+    let channel = find_channel(path, &channels, "sensor_msgs/msg/CameraInfo", topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
     let stream =
         mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
     for m in stream {
@@ -218,19 +260,9 @@ struct RosImage {
 /// time in ns, at `scale` metres per unit.
 pub fn depth_frames(path: &Path, topic: Option<&str>, scale: f64) -> Result<Vec<(u64, crate::depth::DepthImage)>> {
     let map = open_map(path)?;
-    let info = recording_info(path)?;
-    let want = topic.unwrap_or(DEFAULT_DEPTH_TOPIC);
-    let Some(channel) = info.channels.iter().find(|c| c.topic == want) else {
-        let names: Vec<&str> =
-            info.channels.iter().filter(|c| c.schema == "sensor_msgs/msg/Image").map(|c| c.topic.as_str()).collect();
-        return Err(Error::format(path, format!("no topic `{want}`; its Image topics are: [{}]", names.join(", "))));
-    };
-    if channel.schema != "sensor_msgs/msg/Image" || channel.message_encoding != "cdr" {
-        return Err(Error::format(
-            path,
-            format!("{want}: {} in {}, not a CDR sensor_msgs/msg/Image", channel.schema, channel.message_encoding),
-        ));
-    }
+    let channels = channel_list(path, &map)?;
+    let channel = find_channel(path, &channels, "sensor_msgs/msg/Image", topic, DEFAULT_DEPTH_TOPIC, false)?;
+    let want = channel.topic.as_str();
     let stream =
         mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
     let mut out = Vec::new();
