@@ -19,6 +19,7 @@ pub mod pose;
 pub mod rig;
 pub mod serial;
 pub mod synth;
+pub mod tags;
 pub mod viz;
 
 pub use error::{Error, Result};

@@ -1,0 +1,429 @@
+//! AprilTag detection by the reference C library (AprilRobotics apriltag,
+//! bundled by `apriltag-sys` and compiled statically).
+//!
+//! The crate's own safe binding (`apriltag`) does not say which family a
+//! detection belongs to and hides the families' bit layouts, both of which
+//! this toolkit needs (several families at once; the scene generator draws
+//! real codes), so this module is the one thin safe wrapper over the C calls.
+//! Every pointer the library returns is copied into plain Rust values and
+//! freed before the function returns.
+
+use crate::error::{Error, Result};
+use apriltag_sys as sys;
+use image::GrayImage;
+use nalgebra::Point2;
+use std::ffi::CStr;
+use std::fmt;
+use std::str::FromStr;
+
+/// A tag family the detector knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Family {
+    /// 36-bit codes, minimum Hamming distance 11: the common default.
+    Tag36h11,
+    /// 41-bit "standard" codes (the paper's family), border inside the data.
+    TagStandard41h12,
+    /// 52-bit standard codes.
+    TagStandard52h13,
+    /// 25-bit codes, distance 9.
+    Tag25h9,
+    /// 16-bit codes, distance 5 (few, large cells, more false positives).
+    Tag16h5,
+    /// Circular 21-bit codes.
+    TagCircle21h7,
+    /// Circular 49-bit codes.
+    TagCircle49h12,
+    /// 48-bit custom layout with a recursive centre.
+    TagCustom48h12,
+}
+
+impl Family {
+    /// Every family, in the order `--help` lists them.
+    pub const ALL: [Family; 8] = [
+        Family::Tag36h11,
+        Family::TagStandard41h12,
+        Family::TagStandard52h13,
+        Family::Tag25h9,
+        Family::Tag16h5,
+        Family::TagCircle21h7,
+        Family::TagCircle49h12,
+        Family::TagCustom48h12,
+    ];
+
+    /// The reference library's name of the family.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Tag36h11 => "tag36h11",
+            Family::TagStandard41h12 => "tagStandard41h12",
+            Family::TagStandard52h13 => "tagStandard52h13",
+            Family::Tag25h9 => "tag25h9",
+            Family::Tag16h5 => "tag16h5",
+            Family::TagCircle21h7 => "tagCircle21h7",
+            Family::TagCircle49h12 => "tagCircle49h12",
+            Family::TagCustom48h12 => "tagCustom48h12",
+        }
+    }
+
+    /// A fresh C family object (owned by the caller).
+    fn create(self) -> *mut sys::apriltag_family_t {
+        // SAFETY: the constructors allocate and fill a static table; no input.
+        unsafe {
+            match self {
+                Family::Tag36h11 => sys::tag36h11_create(),
+                Family::TagStandard41h12 => sys::tagStandard41h12_create(),
+                Family::TagStandard52h13 => sys::tagStandard52h13_create(),
+                Family::Tag25h9 => sys::tag25h9_create(),
+                Family::Tag16h5 => sys::tag16h5_create(),
+                Family::TagCircle21h7 => sys::tagCircle21h7_create(),
+                Family::TagCircle49h12 => sys::tagCircle49h12_create(),
+                Family::TagCustom48h12 => sys::tagCustom48h12_create(),
+            }
+        }
+    }
+
+    /// Frees a family object made by [`Family::create`].
+    fn destroy(self, fam: *mut sys::apriltag_family_t) {
+        // SAFETY: `fam` came from this family's constructor and is freed once.
+        unsafe {
+            match self {
+                Family::Tag36h11 => sys::tag36h11_destroy(fam),
+                Family::TagStandard41h12 => sys::tagStandard41h12_destroy(fam),
+                Family::TagStandard52h13 => sys::tagStandard52h13_destroy(fam),
+                Family::Tag25h9 => sys::tag25h9_destroy(fam),
+                Family::Tag16h5 => sys::tag16h5_destroy(fam),
+                Family::TagCircle21h7 => sys::tagCircle21h7_destroy(fam),
+                Family::TagCircle49h12 => sys::tagCircle49h12_destroy(fam),
+                Family::TagCustom48h12 => sys::tagCustom48h12_destroy(fam),
+            }
+        }
+    }
+
+    /// The family's codes and bit positions, for drawing tags.
+    pub fn layout(self) -> FamilyLayout {
+        let fam = self.create();
+        // SAFETY: `fam` is a valid family; its arrays hold `ncodes` and `nbits`
+        // entries as the C header documents; everything is copied out before
+        // the family is freed.
+        let layout = unsafe {
+            let f = &*fam;
+            FamilyLayout {
+                codes: std::slice::from_raw_parts(f.codes, f.ncodes as usize).to_vec(),
+                bits: (0..f.nbits as usize)
+                    .map(|i| (*f.bit_x.add(i) as i32, *f.bit_y.add(i) as i32))
+                    .collect(),
+                width_at_border: f.width_at_border,
+                total_width: f.total_width,
+                reversed_border: f.reversed_border,
+            }
+        };
+        self.destroy(fam);
+        layout
+    }
+}
+
+impl fmt::Display for Family {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Family {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Family::ALL.into_iter().find(|f| f.name().eq_ignore_ascii_case(s)).ok_or_else(|| {
+            let names: Vec<&str> = Family::ALL.iter().map(|f| f.name()).collect();
+            format!("unknown tag family \"{s}\" (known: {})", names.join(", "))
+        })
+    }
+}
+
+/// How a family's code is laid out on the tag, in cells.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FamilyLayout {
+    /// The valid codes, one bit per data cell, most significant bit first.
+    pub codes: Vec<u64>,
+    /// Cell `(x, y)` of each bit, counted from the top-left cell inside the
+    /// border (negative or past the border for the standard families).
+    pub bits: Vec<(i32, i32)>,
+    /// Cells across the detection square (the border's outer edge).
+    pub width_at_border: i32,
+    /// Cells across the whole printed tag, quiet zone included.
+    pub total_width: i32,
+    /// Whether the border is white inside a black ring (the standard families).
+    pub reversed_border: bool,
+}
+
+impl FamilyLayout {
+    /// The tag's cells as printed, `total_width²` row-major, `true` for white.
+    pub fn cells(&self, id: usize) -> Option<Vec<bool>> {
+        let code = *self.codes.get(id)?;
+        let n = self.total_width as usize;
+        // As the reference library's `apriltag_to_image`: black, one white
+        // ring (the quiet zone of the classic families, the inner border of
+        // the reversed ones), then the data cells relative to the detection
+        // square's top-left corner.
+        let mut white = vec![false; n * n];
+        let ring_width = (self.width_at_border + if self.reversed_border { 0 } else { 2 }) as usize;
+        let ring_start = (n - ring_width.min(n)) / 2;
+        let ring_end = ring_start + ring_width - 1;
+        for y in ring_start..=ring_end {
+            for x in ring_start..=ring_end {
+                if x == ring_start || y == ring_start || x == ring_end || y == ring_end {
+                    white[y * n + x] = true;
+                }
+            }
+        }
+        let border_start = (self.total_width - self.width_at_border) / 2;
+        let nbits = self.bits.len();
+        for (i, &(bx, by)) in self.bits.iter().enumerate() {
+            let (x, y) = (bx + border_start, by + border_start);
+            if (0..n as i32).contains(&x) && (0..n as i32).contains(&y) {
+                white[y as usize * n + x as usize] = (code >> (nbits - 1 - i)) & 1 == 1;
+            }
+        }
+        Some(white)
+    }
+}
+
+/// The detector's settings (the reference library's, with its defaults).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorParams {
+    /// Families to look for.
+    pub families: Vec<Family>,
+    /// Bit errors corrected per family (0–2; the reference library's default 2).
+    pub max_hamming: u8,
+    /// Quad detection on an image decimated by this factor (1 = full resolution).
+    pub decimate: f32,
+    /// Gaussian blur before quad detection, pixels (0 = none).
+    pub sigma: f32,
+    /// Snap the quad edges to the full-resolution gradient.
+    pub refine_edges: bool,
+    /// Sharpening of the decoded bit image.
+    pub decode_sharpening: f64,
+    /// Threads the C library may use.
+    pub threads: u8,
+}
+
+impl Default for DetectorParams {
+    fn default() -> Self {
+        DetectorParams {
+            families: vec![Family::Tag36h11],
+            max_hamming: 2,
+            decimate: 1.0,
+            sigma: 0.0,
+            refine_edges: true,
+            decode_sharpening: 0.25,
+            threads: 1,
+        }
+    }
+}
+
+/// One tag the detector found, in the contract's pixel convention.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// The tag's family.
+    pub family: Family,
+    /// The tag's id in its family.
+    pub id: u32,
+    /// Bits corrected to reach the code.
+    pub hamming: u32,
+    /// The reference library's decoding confidence (grey levels).
+    pub decision_margin: f32,
+    /// The four detection corners in the reference library's order
+    /// (`[BL, BR, TR, TL]` for an upright tag, counter-clockwise as seen),
+    /// pixel-centre origin.
+    pub corners_px: [Point2<f64>; 4],
+    /// The tag centre (the diagonals' crossing), pixels.
+    pub center_px: Point2<f64>,
+}
+
+/// The reference library puts pixel centres at `i + 0.5`; the contract at `i`.
+pub const REFERENCE_PIXEL_OFFSET: f64 = 0.5;
+
+/// The C detector with its families, reusable across images.
+pub struct Detector {
+    td: *mut sys::apriltag_detector_t,
+    families: Vec<(Family, *mut sys::apriltag_family_t)>,
+}
+
+// SAFETY: the detector owns its C objects exclusively; the C library keeps no
+// thread-local state, so moving it to another thread is sound.
+unsafe impl Send for Detector {}
+
+impl Detector {
+    /// A detector for `params`, or an error for parameters out of range.
+    pub fn new(params: &DetectorParams) -> Result<Detector> {
+        if params.families.is_empty() {
+            return Err(Error::Invalid("no tag family to detect".into()));
+        }
+        if params.max_hamming > 2 {
+            return Err(Error::Invalid(format!(
+                "--max-hamming {} is over 2 (the reference library's tables stop there)",
+                params.max_hamming
+            )));
+        }
+        if !(params.decimate >= 1.0 && params.decimate.is_finite()) {
+            return Err(Error::Invalid(format!("--decimate {} must be at least 1", params.decimate)));
+        }
+        if !(params.sigma >= 0.0 && params.sigma.is_finite()) {
+            return Err(Error::Invalid(format!("--sigma {} must be 0 or more", params.sigma)));
+        }
+        // SAFETY: creation has no preconditions; a null return is checked.
+        let td = unsafe { sys::apriltag_detector_create() };
+        if td.is_null() {
+            return Err(Error::Invalid("the AprilTag detector could not be created".into()));
+        }
+        let mut det = Detector { td, families: Vec::new() };
+        let mut seen = params.families.clone();
+        seen.sort();
+        seen.dedup();
+        for family in seen {
+            let fam = family.create();
+            // SAFETY: `td` and `fam` are valid; the family outlives the
+            // detector because `Drop` destroys the detector first.
+            unsafe { sys::apriltag_detector_add_family_bits(td, fam, params.max_hamming as i32) };
+            det.families.push((family, fam));
+        }
+        // SAFETY: `td` is valid and exclusively ours; plain field writes.
+        unsafe {
+            let t = &mut *td;
+            t.quad_decimate = params.decimate;
+            t.quad_sigma = params.sigma;
+            t.refine_edges = params.refine_edges as i32;
+            t.decode_sharpening = params.decode_sharpening;
+            t.nthreads = params.threads.max(1) as i32;
+        }
+        Ok(det)
+    }
+
+    /// Every tag in a grey image, in the detector's order.
+    pub fn detect(&mut self, gray: &GrayImage) -> Vec<Detection> {
+        let (w, h) = gray.dimensions();
+        if w == 0 || h == 0 {
+            return Vec::new();
+        }
+        let mut im = sys::image_u8 {
+            width: w as i32,
+            height: h as i32,
+            stride: w as i32,
+            // The library only reads the input image.
+            buf: gray.as_raw().as_ptr() as *mut u8,
+        };
+        let mut out = Vec::new();
+        // SAFETY: `im` describes `gray`'s buffer exactly (stride = width) and
+        // lives across the call; the returned array holds `size` detection
+        // pointers, copied out and then freed with the library's destructor.
+        unsafe {
+            let za = sys::apriltag_detector_detect(self.td, &mut im);
+            if za.is_null() {
+                return out;
+            }
+            let n = (*za).size.max(0) as usize;
+            let items = (*za).data as *const *mut sys::apriltag_detection_t;
+            for i in 0..n {
+                let d = &**items.add(i);
+                let family = self.family_of(d.family);
+                let Some(family) = family else { continue };
+                let p = |q: [f64; 2]| Point2::new(q[0] - REFERENCE_PIXEL_OFFSET, q[1] - REFERENCE_PIXEL_OFFSET);
+                out.push(Detection {
+                    family,
+                    id: d.id as u32,
+                    hamming: d.hamming as u32,
+                    decision_margin: d.decision_margin,
+                    corners_px: [p(d.p[0]), p(d.p[1]), p(d.p[2]), p(d.p[3])],
+                    center_px: p(d.c),
+                });
+            }
+            sys::apriltag_detections_destroy(za);
+        }
+        out
+    }
+
+    fn family_of(&self, ptr: *mut sys::apriltag_family_t) -> Option<Family> {
+        self.families.iter().find(|(_, f)| *f == ptr).map(|(fam, _)| *fam).or_else(|| {
+            // SAFETY: a detection's family pointer is one we added, or at
+            // least a valid family whose name is a C string.
+            let name = unsafe { CStr::from_ptr((*ptr).name) }.to_str().ok()?;
+            name.parse().ok()
+        })
+    }
+}
+
+impl Drop for Detector {
+    fn drop(&mut self) {
+        // SAFETY: the detector is destroyed before the families it points to,
+        // each exactly once.
+        unsafe { sys::apriltag_detector_destroy(self.td) };
+        for (family, fam) in self.families.drain(..) {
+            family.destroy(fam);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn family_names_round_trip_and_unknown_ones_list_the_known() {
+        for f in Family::ALL {
+            assert_eq!(f.name().parse::<Family>().unwrap(), f);
+        }
+        let e = "tag99h1".parse::<Family>().unwrap_err();
+        assert!(e.contains("tag99h1") && e.contains("tagStandard41h12"), "{e}");
+    }
+
+    #[test]
+    fn layouts_match_the_published_family_sizes() {
+        let l = Family::Tag36h11.layout();
+        assert_eq!((l.codes.len(), l.bits.len(), l.width_at_border, l.total_width), (587, 36, 8, 10));
+        assert!(!l.reversed_border);
+        let s = Family::TagStandard41h12.layout();
+        assert_eq!((s.codes.len(), s.bits.len(), s.width_at_border, s.total_width), (2115, 41, 5, 9));
+        assert!(s.reversed_border);
+    }
+
+    #[test]
+    fn a_drawn_tag_is_found_with_its_id_and_corners() {
+        // Draw tag36h11 id 7 at 20 px a cell, axis-aligned, on white.
+        let l = Family::Tag36h11.layout();
+        let cells = l.cells(7).unwrap();
+        let n = l.total_width as u32;
+        let cell = 20u32;
+        let margin = 40u32;
+        let size = n * cell + 2 * margin;
+        let img = GrayImage::from_fn(size, size, |x, y| {
+            let (cx, cy) = (x.wrapping_sub(margin) / cell, y.wrapping_sub(margin) / cell);
+            let inside = x >= margin && y >= margin && cx < n && cy < n;
+            let white = !inside || cells[(cy * n + cx) as usize];
+            image::Luma([if white { 230 } else { 25 }])
+        });
+        // A lens never draws a hard step; the edge refinement needs a gradient.
+        let img = imageproc::filter::gaussian_blur_f32(&img, 1.2);
+        let mut det = Detector::new(&DetectorParams::default()).unwrap();
+        let found = det.detect(&img);
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!((found[0].family, found[0].id, found[0].hamming), (Family::Tag36h11, 7, 0));
+        // Pixel i spans [i - 0.5, i + 0.5] in the contract's convention, so the
+        // border's outer edge at pixel boundary `margin + cell` lies at that − 0.5.
+        // The library's own edge fit is ~0.15 px inside on a blurred step; a
+        // wrong half-pixel convention would be 0.35–0.65 px off.
+        let lo = (margin + cell) as f64 - 0.5;
+        let hi = (margin + (n - 1) * cell) as f64 - 0.5;
+        let expect = [(lo, hi), (hi, hi), (hi, lo), (lo, lo)];
+        for (c, (eu, ev)) in found[0].corners_px.iter().zip(expect) {
+            assert!((c.x - eu).abs() < 0.25 && (c.y - ev).abs() < 0.25, "{c} vs ({eu}, {ev})");
+        }
+    }
+
+    #[test]
+    fn out_of_range_parameters_are_refused() {
+        let p = DetectorParams { max_hamming: 3, ..Default::default() };
+        assert!(Detector::new(&p).is_err());
+        let p = DetectorParams { decimate: 0.5, ..Default::default() };
+        assert!(Detector::new(&p).is_err());
+        let p = DetectorParams { families: vec![], ..Default::default() };
+        assert!(Detector::new(&p).is_err());
+    }
+}
