@@ -263,10 +263,10 @@ impl Detector {
                 params.max_hamming
             )));
         }
-        if !(params.decimate >= 1.0 && params.decimate.is_finite()) {
+        if params.decimate.is_nan() || params.decimate < 1.0 || params.decimate.is_infinite() {
             return Err(Error::Invalid(format!("--decimate {} must be at least 1", params.decimate)));
         }
-        if !(params.sigma >= 0.0 && params.sigma.is_finite()) {
+        if params.sigma.is_nan() || params.sigma < 0.0 || params.sigma.is_infinite() {
             return Err(Error::Invalid(format!("--sigma {} must be 0 or more", params.sigma)));
         }
         // SAFETY: creation has no preconditions; a null return is checked.

@@ -75,7 +75,7 @@ fn ippe_rotations(h: &Matrix3<f64>) -> Option<[Rotation3<f64>; 2]> {
     let a = b.try_inverse()? * j;
     // The largest singular value of A scales it to the top-left 2×2 of a rotation.
     let gamma = a.svd(false, false).singular_values[0];
-    if !(gamma > 1e-12) {
+    if gamma.is_nan() || gamma <= 1e-12 {
         return None;
     }
     let r = a / gamma;
@@ -245,7 +245,7 @@ pub fn estimate_tag_pose(camera: &CameraModel, corners_px: &[Point2<f64>; 4], si
         candidates.push((pose, err, start_err));
     }
     candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
-    let (best, best_err, _) = candidates.first()?.clone();
+    let (best, best_err, _) = *candidates.first()?;
     let (alternative, alt_err) = match candidates.get(1) {
         // The second solution may refine onto the first: then there is no
         // second minimum near, and its unrefined error bounds the ambiguity.
