@@ -308,3 +308,41 @@ pub fn platform_view(
     }
     img
 }
+
+/// The frame dimmed, each tag's outline (green when its pose is sure, orange
+/// when ambiguous, grey without a pose), its first corner marked, its id, and
+/// its axes projected from the pose (x red, y green, z blue, half a side long).
+pub fn tag_overlay(rgb: &RgbImage, camera: &crate::camera::CameraModel, tags: &[crate::tags::Observation]) -> RgbImage {
+    let mut img = rgb.clone();
+    for p in img.pixels_mut() {
+        p.0 = p.0.map(|c| (c as u16 * 3 / 5) as u8);
+    }
+    for o in tags {
+        let d = &o.detection;
+        let c = match (&o.pose, o.ambiguous) {
+            (None, _) => [170, 170, 170],
+            (Some(_), true) => [255, 150, 0],
+            (Some(_), false) => [60, 230, 90],
+        };
+        for i in 0..4 {
+            let (a, b) = (d.corners_px[i], d.corners_px[(i + 1) % 4]);
+            draw_line_segment_mut(&mut img, (a.x as f32, a.y as f32), (b.x as f32, b.y as f32), Rgb(c));
+        }
+        let c0 = d.corners_px[0];
+        draw_filled_circle_mut(&mut img, (c0.x as i32, c0.y as i32), 3, Rgb(c));
+        if let (Some(p), Some(size)) = (&o.pose, o.size_m) {
+            let origin = p.tag_to_camera * nalgebra::Point3::origin();
+            let axes = [(nalgebra::Vector3::x(), [230, 40, 40]), (nalgebra::Vector3::y(), [40, 230, 40]), (nalgebra::Vector3::z(), [60, 90, 255])];
+            if let Some(o2) = camera.project(&origin) {
+                for (axis, color) in axes {
+                    let end = p.tag_to_camera * nalgebra::Point3::from(axis * size / 2.0);
+                    if let Some(e2) = camera.project(&end) {
+                        draw_line_segment_mut(&mut img, (o2.x as f32, o2.y as f32), (e2.x as f32, e2.y as f32), Rgb(color));
+                    }
+                }
+            }
+        }
+        draw_label(&mut img, d.center_px.x as i64 + 6, d.center_px.y as i64 - 18, &d.id.to_string(), 3, c);
+    }
+    img
+}

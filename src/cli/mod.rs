@@ -9,6 +9,7 @@ mod plan_wheels;
 mod rig;
 mod send;
 mod synth;
+mod tag_pose;
 mod topics;
 
 use clap::{Parser, Subcommand};
@@ -42,6 +43,7 @@ enum Command {
     HeightLayers(height_layers::Args),
     PlanWheels(plan_wheels::Args),
     Send(send::Args),
+    TagPose(tag_pose::Args),
     Rig(rig::Args),
     Topics(topics::Args),
     Synth(synth::Args),
@@ -114,6 +116,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),
         Command::PlanWheels(a) => plan_wheels::run(a).map_err(|e| CliError::new("plan-wheels", e)),
         Command::Send(a) => send::run(a).map_err(|e| CliError::new("send", e)),
+        Command::TagPose(a) => tag_pose::run(a).map_err(|e| CliError::new("tag-pose", e)),
         Command::Rig(a) => rig::run(a).map_err(|e| CliError::new("rig", e)),
         Command::Topics(a) => topics::run(a).map_err(|e| CliError::new("topics", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),

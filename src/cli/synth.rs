@@ -7,6 +7,7 @@ use freightsense::Result;
 use freightsense::io::json::schema;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
+use freightsense::synth::tags::{TagScene, TagSceneOptions};
 use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
 use serde_json::json;
 use std::path::PathBuf;
@@ -20,7 +21,13 @@ use std::process::ExitCode;
 /// trailer seen by a tilted camera; writes NAME.rgb.png, NAME.depth.png,
 /// NAME.rig.json, NAME.detections.json and NAME.truth.json. `trailer-run`: a
 /// loading run of trailer frames, as a frame folder (depth PNGs named by
-/// timestamp, rig.json, detections.jsonl, truth.jsonl). Prints one JSON line per scene.
+/// timestamp, rig.json, detections.jsonl, truth.jsonl). `tags`: AprilTags
+/// (tagStandard41h12 and tag36h11, 6.4–21.6 cm) standing or lying 0.5–1.5 m
+/// in front of an AGV's forward colour camera, a quarter of the scenes with a
+/// hard case (glare, a cable, blur); writes NAME.rgb.png, NAME.rig.json (with
+/// camera_to_robot), NAME.tagmap.json (the tags' world poses) and
+/// NAME.truth.json (tag poses, corners, the robot's world pose). Prints one
+/// JSON line per scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The kind of scene.
@@ -60,6 +67,8 @@ enum SceneKind {
     Trailer,
     /// A loading run of a trailer: one frame per basket put on.
     TrailerRun,
+    /// AprilTags seen by an AGV's forward camera 0.24 m above the floor.
+    Tags,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -83,6 +92,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
             SceneKind::Trailer => {
                 let name = format!("trailer_{seed:04}");
                 let truth = TrailerScene::sample(seed, &topts).write(&a.out, &name, &noise)?;
+                (name, truth)
+            }
+            SceneKind::Tags => {
+                let name = format!("tags_{seed:04}");
+                let opts = TagSceneOptions { width: a.width, height: a.height, ..Default::default() };
+                let truth = TagScene::sample(seed, &opts).write(&a.out, &name, &noise)?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

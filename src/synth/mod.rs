@@ -9,6 +9,8 @@ pub mod height_eval;
 pub mod noise;
 pub mod plan_cases;
 pub mod render;
+pub mod tag_eval;
+pub mod tags;
 pub mod trailer;
 
 pub use noise::D455Noise;

@@ -237,10 +237,18 @@ pub fn estimate_tag_pose(camera: &CameraModel, corners_px: &[Point2<f64>; 4], si
         if t.z <= 0.0 {
             continue;
         }
+        // The printed face must look at the camera: a solution seen from
+        // behind is no pose at all.
+        if (rot * Vector3::z()).dot(&t) <= 0.0 {
+            continue;
+        }
         let start = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot));
         let start_err = reprojection_rms(camera, &start, &model, corners_px);
         let refined = refine(camera, start, &model, corners_px);
-        let err = reprojection_rms(camera, &refined, &model, corners_px);
+        let mut err = reprojection_rms(camera, &refined, &model, corners_px);
+        if (refined.rotation * Vector3::z()).dot(&refined.translation.vector) <= 0.0 {
+            err = f64::INFINITY;
+        }
         let (pose, err) = if err <= start_err { (refined, err) } else { (start, start_err) };
         candidates.push((pose, err, start_err));
     }

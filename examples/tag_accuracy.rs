@@ -1,0 +1,36 @@
+//! Recall, false positives and pose accuracy of `tag-pose` on generated
+//! scenes (a D455 colour camera 0.24 m above the floor, mild distortion),
+//! split by placement and by hard case.
+//!
+//! `cargo run --release --example tag_accuracy -- [FIRST] [COUNT]`
+
+use freightsense::synth::D455Noise;
+use freightsense::synth::tag_eval::evaluate_tags;
+use freightsense::synth::tags::{Placement, TagSceneOptions};
+use freightsense::tags::{Ambiguity, DetectorParams};
+
+fn main() {
+    let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
+    let (first, count) = (args.first().copied().unwrap_or(9000), args.get(1).copied().unwrap_or(200));
+    let opts = TagSceneOptions::default();
+    let params = DetectorParams { families: opts.families.clone(), ..Default::default() };
+    let e = evaluate_tags(first, count, &opts, &D455Noise::default(), &params, &Ambiguity::default());
+    println!("seeds {first}..{}: {} tags, {} false positives\n", first + count, e.rows.len(), e.false_positives);
+    println!("| set | tags | recall | corner p95 | position p95 (of distance) | rotation p95 | poses > 10° off |");
+    println!("|---|---|---|---|---|---|---|");
+    let normal = e.only(|r| r.hard.is_none());
+    println!("{}", normal.markdown_row("all, no hard case"));
+    for p in [Placement::Frontal, Placement::Turned, Placement::Floor] {
+        println!("{}", normal.only(|r| r.placement == p).markdown_row(p.name()));
+    }
+    for h in ["glare", "cable", "blur"] {
+        println!("{}", e.only(|r| r.hard.map(|x| x.name()) == Some(h)).markdown_row(&format!("hard: {h}")));
+    }
+    let standing = normal.only(|r| r.placement != Placement::Floor);
+    println!("{}", standing.markdown_row("standing (frontal + turned)"));
+    println!("{}", normal.only(|r| r.found && !r.ambiguous).markdown_row("poses not flagged ambiguous"));
+    println!("{}", normal.only(|r| r.ambiguous).markdown_row("poses flagged ambiguous"));
+    let amb: Vec<f64> = normal.rows.iter().filter(|r| r.found).map(|r| r.ambiguity_ratio).collect();
+    let flagged = normal.rows.iter().filter(|r| r.ambiguous).count();
+    println!("\nambiguity ratio p50 {:.3}, p95 {:.3}; flagged {flagged} of {}", freightsense::synth::eval::percentile(&amb, 50.0), freightsense::synth::eval::percentile(&amb, 95.0), amb.len());
+}

@@ -1,0 +1,247 @@
+//! `tag-pose`: AprilTags in a colour frame, each one's 6-DoF pose, the
+//! robot's pose from a tag map, and the docking point of tagged carts.
+
+use super::emit_or_fail;
+use clap::ValueEnum;
+use freightsense::io::json::{read_text, schema};
+use freightsense::rig::Rig;
+use freightsense::tags::map::{Combine, TagFix, carts_from_json, combine, dock, robot_from_tag, sizes_from_json};
+use freightsense::tags::{Ambiguity, Detector, DetectorParams, Family, Observation, TagKey, TagMap, TagSizes};
+use freightsense::{Error, Result};
+use nalgebra::{Isometry3, UnitQuaternion};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// AprilTags in a colour frame and their 6-DoF poses in the camera frame.
+///
+/// Detection is the AprilRobotics reference C library (3.2, compiled in);
+/// each pose comes from the four corners by IPPE, refined by
+/// Levenberg–Marquardt on the reprojection error through the rig's lens
+/// model (distortion included). Both planar solutions are weighed: a pose is
+/// flagged `ambiguous` when the mirror solution explains the corners nearly as
+/// well. The tag frame: origin at the tag centre, x right and y down as the
+/// tag is read, z into the tag. With --tag-map and the rig's camera_to_robot,
+/// the robot's pose in the world; with --carts, each cart's docking point in
+/// the robot frame.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Colour image (PNG or JPEG; grey from RGB by BT.601).
+    #[arg(long, value_name = "F")]
+    rgb: PathBuf,
+    /// Camera rig: intrinsics and distortion (camera_to_robot for --tag-map and --carts).
+    #[arg(long, value_name = "F")]
+    rig: PathBuf,
+    /// Side of every tag between its detection corners, metres: the black
+    /// border's outer edge for the classic families (tag36h11, tag25h9,
+    /// tag16h5), the white border's outer edge for the standard ones, as the
+    /// reference library defines it.
+    #[arg(long, value_name = "M", value_parser = positive_metres, required_unless_present_any = ["tag_sizes", "tag_map"])]
+    tag_size: Option<f64>,
+    /// Per-tag sides: JSON `{"tags": [{"id", "family", "size_m"}]}`; tags not listed take --tag-size.
+    #[arg(long, value_name = "F")]
+    tag_sizes: Option<PathBuf>,
+    /// Tag families to detect (repeat or comma-separate): tag36h11,
+    /// tagStandard41h12, tagStandard52h13, tag25h9, tag16h5, tagCircle21h7,
+    /// tagCircle49h12, tagCustom48h12.
+    #[arg(long, value_name = "NAME", value_delimiter = ',', default_value = "tag36h11")]
+    family: Vec<Family>,
+    /// Bit errors corrected when decoding (0–2).
+    #[arg(long, default_value_t = 2, value_name = "BITS")]
+    max_hamming: u8,
+    /// Detect quads on the image decimated by this factor (faster, loses small tags; corners are still refined at full resolution).
+    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
+    decimate: f32,
+    /// Gaussian blur before quad detection, pixels (0 = none; helps on noisy images).
+    #[arg(long, default_value_t = 0.0, value_name = "PX")]
+    sigma_px: f32,
+    /// Skip the snapping of quad edges to the full-resolution gradient.
+    #[arg(long)]
+    no_refine_edges: bool,
+    /// Sharpening of the decoded bit image.
+    #[arg(long, default_value_t = 0.25, value_name = "K")]
+    decode_sharpening: f64,
+    /// Flag a pose ambiguous above this ratio of its error to the mirror solution's.
+    #[arg(long, default_value_t = Ambiguity::default().max_ratio, value_name = "RATIO")]
+    max_ambiguity_ratio: f64,
+    /// Flag a pose ambiguous when the mirror solution's reprojection error is below this, pixels.
+    #[arg(long, default_value_t = Ambiguity::default().min_alternative_px, value_name = "PX")]
+    min_alternative_error_px: f64,
+    /// Tag map: JSON `{"tags": [{"id", "family", "size_m"?, "position_m": [x, y, z], "rotation_quat_xyzw": [x, y, z, w]}]}`,
+    /// each tag frame's pose in the world frame; gives `robot_pose` (needs camera_to_robot in the rig).
+    #[arg(long, value_name = "F")]
+    tag_map: Option<PathBuf>,
+    /// How mapped tags make the robot pose: the best-determined tag, or all weighted by (f·size/distance²)².
+    #[arg(long, value_enum, default_value_t = Combine::Weighted)]
+    combine: Combine,
+    /// Carts: JSON `{"carts": [{"id", "family", "name"?, "dx_m", "dy_m", "dz_m"}]}`, the hooking point's offset
+    /// from the cart's tag in the tag frame; gives each cart tag's docking point (needs camera_to_robot).
+    #[arg(long, value_name = "F")]
+    carts: Option<PathBuf>,
+    /// Write the frame with each tag's outline, id and axes (x red, y green, z blue) to this PNG.
+    #[arg(long, value_name = "F.png")]
+    viz: Option<PathBuf>,
+}
+
+fn positive_metres(s: &str) -> std::result::Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(format!("a tag size must be positive metres, got {s}")) }
+}
+
+fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
+    [q.i, q.j, q.k, q.w]
+}
+
+fn pose_json(p: &Isometry3<f64>) -> (Vec<f64>, [f64; 4]) {
+    (p.translation.vector.as_slice().to_vec(), quat_xyzw(&p.rotation))
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let rig = Rig::load(&a.rig)?;
+    let rgb = freightsense::io::image::load_rgb(&a.rgb)?;
+    let (w, h) = rgb.dimensions();
+    let families = if a.family.is_empty() { vec![Family::Tag36h11] } else { a.family.clone() };
+    let smallest = families.iter().map(|f| f.layout().total_width as u32 + 2).min().unwrap_or(10);
+    if w < smallest || h < smallest {
+        return Err(Error::format(
+            &a.rgb,
+            format!("image is {w}×{h}, smaller than the smallest tag of these families can be ({smallest}×{smallest} px)"),
+        ));
+    }
+    rig.check_size(w, h, &a.rgb)?;
+    for (name, v) in [("max-ambiguity-ratio", a.max_ambiguity_ratio), ("min-alternative-error-px", a.min_alternative_error_px)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Error::Invalid(format!("--{name} must be 0 or more, got {v}")));
+        }
+    }
+    let map = match &a.tag_map {
+        Some(p) => Some(TagMap::from_json(&read_text(p)?).map_err(|m| Error::format(p, m))?),
+        None => None,
+    };
+    let carts = match &a.carts {
+        Some(p) => carts_from_json(&read_text(p)?).map_err(|m| Error::format(p, m))?,
+        None => BTreeMap::new(),
+    };
+    let camera_to_robot = rig.camera_to_robot;
+    if (map.is_some() || a.carts.is_some()) && camera_to_robot.is_none() {
+        return Err(Error::format(
+            &a.rig,
+            "has no camera_to_robot, which --tag-map and --carts need to place the robot",
+        ));
+    }
+    let mut sizes = TagSizes { default_m: a.tag_size, by_tag: BTreeMap::new() };
+    if let Some(m) = &map {
+        sizes.by_tag.extend(m.sizes());
+    }
+    if let Some(p) = &a.tag_sizes {
+        sizes.by_tag.extend(sizes_from_json(&read_text(p)?).map_err(|m| Error::format(p, m))?);
+    }
+    let params = DetectorParams {
+        families,
+        max_hamming: a.max_hamming,
+        decimate: a.decimate,
+        sigma: a.sigma_px,
+        refine_edges: !a.no_refine_edges,
+        decode_sharpening: a.decode_sharpening,
+        threads: rayon::current_num_threads().clamp(1, 64) as u8,
+    };
+    let mut detector = Detector::new(&params)?;
+    let ambiguity = Ambiguity { max_ratio: a.max_ambiguity_ratio, min_alternative_px: a.min_alternative_error_px };
+    let gray = freightsense::tags::gray_bt601(&rgb);
+    let obs = freightsense::tags::observe(&mut detector, &gray, &rig.camera, &sizes, &ambiguity);
+
+    let mut fixes = Vec::new();
+    let mut tags = Vec::new();
+    for o in &obs {
+        let mut t = tag_json(o);
+        if let (Some(pose), Some(c2r)) = (&o.pose, &camera_to_robot) {
+            if let Some(cart) = carts.get(&o.key()) {
+                let d = dock(cart, &pose.tag_to_camera, c2r);
+                t["cart"] = json!({
+                    "name": cart.name,
+                    "dock_point_robot_m": d.point_robot_m.coords.as_slice(),
+                    "dock_heading_deg": d.heading_deg,
+                });
+            }
+            if let Some(mapped) = map.as_ref().and_then(|m| m.tags.get(&o.key())) {
+                let robot_to_world = robot_from_tag(&mapped.tag_to_world, &pose.tag_to_camera, c2r);
+                let dist = pose.tag_to_camera.translation.vector.norm().max(1e-3);
+                let size = o.size_m.unwrap_or(1.0);
+                let weight = (rig.camera.fx * size / (dist * dist)).powi(2);
+                fixes.push(TagFix { key: o.key(), robot_to_world, weight, ambiguous: o.ambiguous });
+            }
+        }
+        tags.push(t);
+    }
+    let mut out = json!({
+        "schema": schema("tag-pose"),
+        "image": a.rgb,
+        "families": params.families.iter().map(|f| f.name()).collect::<Vec<_>>(),
+        "tags": tags,
+    });
+    if map.is_some() {
+        out["robot_pose"] = match combine(&fixes, a.combine) {
+            Some(r) => {
+                let (position_m, rotation_quat_xyzw) = pose_json(&r.robot_to_world);
+                json!({
+                    "x_m": r.robot_to_world.translation.x,
+                    "y_m": r.robot_to_world.translation.y,
+                    "yaw_deg": r.yaw_deg,
+                    "position_m": position_m,
+                    "rotation_quat_xyzw": rotation_quat_xyzw,
+                    "combine": a.combine.to_possible_value().map(|v| v.get_name().to_string()),
+                    "tags_used": r.used.iter().map(key_json).collect::<Vec<_>>(),
+                    "spread_m": r.spread_m,
+                    "ambiguous": r.ambiguous,
+                })
+            }
+            None => Value::Null,
+        };
+        if fixes.is_empty() {
+            eprintln!("freightsense tag-pose: no tag of the map is in view with a pose; robot_pose is null");
+        }
+    }
+    if let Some(p) = &a.viz {
+        let img = freightsense::viz::tag_overlay(&rgb, &rig.camera, &obs);
+        freightsense::io::image::save_rgb(p, &img)?;
+    }
+    emit_or_fail(&out)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn key_json(k: &TagKey) -> Value {
+    json!({"family": k.family.name(), "id": k.id})
+}
+
+fn tag_json(o: &Observation) -> Value {
+    let d = &o.detection;
+    let mut t = json!({
+        "id": d.id,
+        "family": d.family.name(),
+        "hamming": d.hamming,
+        "decision_margin": d.decision_margin,
+        "corners_px": d.corners_px.iter().map(|c| [c.x, c.y]).collect::<Vec<_>>(),
+        "center_px": [d.center_px.x, d.center_px.y],
+        "size_m": o.size_m,
+        "position_m": Value::Null,
+        "rotation_quat_xyzw": Value::Null,
+        "reprojection_error_px": Value::Null,
+        "distance_m": Value::Null,
+        "ambiguity_ratio": Value::Null,
+        "alternative_error_px": Value::Null,
+        "ambiguous": o.ambiguous,
+    });
+    if let Some(p) = &o.pose {
+        let (position_m, q) = pose_json(&p.tag_to_camera);
+        let (alt_p, alt_q) = pose_json(&p.alternative);
+        t["position_m"] = json!(position_m);
+        t["rotation_quat_xyzw"] = json!(q);
+        t["reprojection_error_px"] = json!(p.reprojection_error_px);
+        t["distance_m"] = json!(p.tag_to_camera.translation.vector.norm());
+        t["ambiguity_ratio"] = json!(p.ambiguity_ratio);
+        t["alternative_error_px"] = if p.alternative_error_px.is_finite() { json!(p.alternative_error_px) } else { Value::Null };
+        t["alternative"] = json!({"position_m": alt_p, "rotation_quat_xyzw": alt_q});
+    }
+    t
+}
