@@ -32,5 +32,10 @@ fn main() {
     println!("{}", normal.only(|r| r.ambiguous).markdown_row("poses flagged ambiguous"));
     let amb: Vec<f64> = normal.rows.iter().filter(|r| r.found).map(|r| r.ambiguity_ratio).collect();
     let flagged = normal.rows.iter().filter(|r| r.ambiguous).count();
-    println!("\nambiguity ratio p50 {:.3}, p95 {:.3}; flagged {flagged} of {}", freightsense::synth::eval::percentile(&amb, 50.0), freightsense::synth::eval::percentile(&amb, 95.0), amb.len());
+    println!(
+        "\nambiguity ratio p50 {:.3}, p95 {:.3}; flagged {flagged} of {}",
+        freightsense::synth::eval::percentile(&amb, 50.0),
+        freightsense::synth::eval::percentile(&amb, 95.0),
+        amb.len()
+    );
 }

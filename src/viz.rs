@@ -332,12 +332,21 @@ pub fn tag_overlay(rgb: &RgbImage, camera: &crate::camera::CameraModel, tags: &[
         draw_filled_circle_mut(&mut img, (c0.x as i32, c0.y as i32), 3, Rgb(c));
         if let (Some(p), Some(size)) = (&o.pose, o.size_m) {
             let origin = p.tag_to_camera * nalgebra::Point3::origin();
-            let axes = [(nalgebra::Vector3::x(), [230, 40, 40]), (nalgebra::Vector3::y(), [40, 230, 40]), (nalgebra::Vector3::z(), [60, 90, 255])];
+            let axes = [
+                (nalgebra::Vector3::x(), [230, 40, 40]),
+                (nalgebra::Vector3::y(), [40, 230, 40]),
+                (nalgebra::Vector3::z(), [60, 90, 255]),
+            ];
             if let Some(o2) = camera.project(&origin) {
                 for (axis, color) in axes {
                     let end = p.tag_to_camera * nalgebra::Point3::from(axis * size / 2.0);
                     if let Some(e2) = camera.project(&end) {
-                        draw_line_segment_mut(&mut img, (o2.x as f32, o2.y as f32), (e2.x as f32, e2.y as f32), Rgb(color));
+                        draw_line_segment_mut(
+                            &mut img,
+                            (o2.x as f32, o2.y as f32),
+                            (e2.x as f32, e2.y as f32),
+                            Rgb(color),
+                        );
                     }
                 }
             }

@@ -106,11 +106,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if w < smallest || h < smallest {
         return Err(Error::format(
             &a.rgb,
-            format!("image is {w}×{h}, smaller than the smallest tag of these families can be ({smallest}×{smallest} px)"),
+            format!(
+                "image is {w}×{h}, smaller than the smallest tag of these families can be ({smallest}×{smallest} px)"
+            ),
         ));
     }
     rig.check_size(w, h, &a.rgb)?;
-    for (name, v) in [("max-ambiguity-ratio", a.max_ambiguity_ratio), ("min-alternative-error-px", a.min_alternative_error_px)] {
+    for (name, v) in
+        [("max-ambiguity-ratio", a.max_ambiguity_ratio), ("min-alternative-error-px", a.min_alternative_error_px)]
+    {
         if !(v.is_finite() && v >= 0.0) {
             return Err(Error::Invalid(format!("--{name} must be 0 or more, got {v}")));
         }
@@ -240,7 +244,8 @@ fn tag_json(o: &Observation) -> Value {
         t["reprojection_error_px"] = json!(p.reprojection_error_px);
         t["distance_m"] = json!(p.tag_to_camera.translation.vector.norm());
         t["ambiguity_ratio"] = json!(p.ambiguity_ratio);
-        t["alternative_error_px"] = if p.alternative_error_px.is_finite() { json!(p.alternative_error_px) } else { Value::Null };
+        t["alternative_error_px"] =
+            if p.alternative_error_px.is_finite() { json!(p.alternative_error_px) } else { Value::Null };
         t["alternative"] = json!({"position_m": alt_p, "rotation_quat_xyzw": alt_q});
     }
     t

@@ -97,7 +97,8 @@ pub fn evaluate_tags(
                     if let Some(p) = &o.pose {
                         let dt = p.tag_to_camera.translation.vector - t.tag_to_camera.translation.vector;
                         row.position_err_fraction = dt.norm() / row.distance_m;
-                        row.rotation_err_deg = p.tag_to_camera.rotation.angle_to(&t.tag_to_camera.rotation).to_degrees();
+                        row.rotation_err_deg =
+                            p.tag_to_camera.rotation.angle_to(&t.tag_to_camera.rotation).to_degrees();
                         row.ambiguity_ratio = p.ambiguity_ratio;
                         row.ambiguous = o.ambiguous;
                     }
@@ -122,7 +123,11 @@ fn truth_centre(c: &[nalgebra::Point2<f64>; 4]) -> nalgebra::Point2<f64> {
 impl TagEval {
     /// The rows that pass a filter.
     pub fn only(&self, keep: impl Fn(&TagRow) -> bool) -> TagEval {
-        TagEval { scenes: self.scenes, rows: self.rows.iter().filter(|r| keep(r)).cloned().collect(), false_positives: 0 }
+        TagEval {
+            scenes: self.scenes,
+            rows: self.rows.iter().filter(|r| keep(r)).cloned().collect(),
+            false_positives: 0,
+        }
     }
 
     /// Fraction of the tags found.

@@ -251,7 +251,8 @@ impl TagScene {
         let gain = rng.random_range(0.65..1.15);
         let clutter = (0..rng.random_range(2..6))
             .map(|_| {
-                let c = Point2::new(rng.random_range(0.0..opts.width as f64), rng.random_range(0.0..opts.height as f64));
+                let c =
+                    Point2::new(rng.random_range(0.0..opts.width as f64), rng.random_range(0.0..opts.height as f64));
                 let half = Point2::new(rng.random_range(15.0..120.0), rng.random_range(15.0..120.0));
                 (c, half, rng.random_range(20.0..90.0))
             })
@@ -304,9 +305,8 @@ impl TagScene {
 
     /// The true corners of each tag in the image (reference order, pixels).
     pub fn corners_px(&self, tag: &TagSpec) -> [Point2<f64>; 4] {
-        tag_corners_m(tag.size_m).map(|p| {
-            self.camera.project(&(tag.tag_to_camera * p)).unwrap_or(Point2::new(f64::NAN, f64::NAN))
-        })
+        tag_corners_m(tag.size_m)
+            .map(|p| self.camera.project(&(tag.tag_to_camera * p)).unwrap_or(Point2::new(f64::NAN, f64::NAN)))
     }
 
     /// Renders the scene through the noise model (plus the hard case).
@@ -419,7 +419,8 @@ impl TagScene {
             [("rig.json", self.rig().to_json()), ("tagmap.json", self.tag_map_json()), ("truth.json", truth.clone())]
         {
             let p = dir.join(format!("{name}.{suffix}"));
-            std::fs::write(&p, serde_json::to_string_pretty(&value).expect("json") + "\n").map_err(|e| Error::io(&p, e))?;
+            std::fs::write(&p, serde_json::to_string_pretty(&value).expect("json") + "\n")
+                .map_err(|e| Error::io(&p, e))?;
         }
         Ok(truth)
     }
@@ -492,7 +493,11 @@ fn tag_sample(
 
 /// The pixel bounding box of a square of side `side_m` centred on the tag, or
 /// `None` when part of it is behind the camera.
-fn projected_box(camera: &CameraModel, tag_to_camera: &Isometry3<f64>, side_m: f64) -> Option<(Point2<f64>, Point2<f64>)> {
+fn projected_box(
+    camera: &CameraModel,
+    tag_to_camera: &Isometry3<f64>,
+    side_m: f64,
+) -> Option<(Point2<f64>, Point2<f64>)> {
     let mut lo = Point2::new(f64::INFINITY, f64::INFINITY);
     let mut hi = Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
     // Edges sampled, since distortion bends them.

@@ -108,9 +108,7 @@ impl Family {
             let f = &*fam;
             FamilyLayout {
                 codes: std::slice::from_raw_parts(f.codes, f.ncodes as usize).to_vec(),
-                bits: (0..f.nbits as usize)
-                    .map(|i| (*f.bit_x.add(i) as i32, *f.bit_y.add(i) as i32))
-                    .collect(),
+                bits: (0..f.nbits as usize).map(|i| (*f.bit_x.add(i) as i32, *f.bit_y.add(i) as i32)).collect(),
                 width_at_border: f.width_at_border,
                 total_width: f.total_width,
                 reversed_border: f.reversed_border,

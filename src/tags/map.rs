@@ -266,8 +266,7 @@ pub fn combine(fixes: &[TagFix], how: Combine) -> Option<RobotPose> {
     }
     let rotation = UnitQuaternion::from_quaternion(Quaternion::from(quat));
     let robot_to_world = Isometry3::from_parts(Translation3::from(position), rotation);
-    let spread_m =
-        pool.iter().map(|f| (f.robot_to_world.translation.vector - position).norm()).fold(0.0, f64::max);
+    let spread_m = pool.iter().map(|f| (f.robot_to_world.translation.vector - position).norm()).fold(0.0, f64::max);
     Some(RobotPose {
         yaw_deg: yaw_deg(&robot_to_world),
         robot_to_world,
@@ -313,11 +312,26 @@ mod tests {
         assert_eq!(m.tags[&k].size_m, Some(0.216));
         assert_eq!(m.sizes()[&k], 0.216);
         let bad = [
-            (r#"{"tags": [{"id": 1, "family": "tag99", "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,1]}]}"#, "tags[0] (id 1): unknown tag family \"tag99\""),
-            (r#"{"tags": [{"id": 1, "family": "tag36h11", "position_m": [0,0], "rotation_quat_xyzw": [0,0,0,1]}]}"#, "tags[0] (id 1): position_m must be three"),
-            (r#"{"tags": [{"id": 1, "family": "tag36h11", "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,2]}]}"#, "not a unit quaternion"),
-            (r#"{"tags": [{"id": 1, "family": "tag36h11", "size_m": -1, "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,1]}]}"#, "size_m must be a positive"),
-            (r#"{"tags": [{"id": 1, "family": "tag36h11", "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,1], "yaw": 3}]}"#, "unknown field `yaw`"),
+            (
+                r#"{"tags": [{"id": 1, "family": "tag99", "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,1]}]}"#,
+                "tags[0] (id 1): unknown tag family \"tag99\"",
+            ),
+            (
+                r#"{"tags": [{"id": 1, "family": "tag36h11", "position_m": [0,0], "rotation_quat_xyzw": [0,0,0,1]}]}"#,
+                "tags[0] (id 1): position_m must be three",
+            ),
+            (
+                r#"{"tags": [{"id": 1, "family": "tag36h11", "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,2]}]}"#,
+                "not a unit quaternion",
+            ),
+            (
+                r#"{"tags": [{"id": 1, "family": "tag36h11", "size_m": -1, "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,1]}]}"#,
+                "size_m must be a positive",
+            ),
+            (
+                r#"{"tags": [{"id": 1, "family": "tag36h11", "position_m": [0,0,0], "rotation_quat_xyzw": [0,0,0,1], "yaw": 3}]}"#,
+                "unknown field `yaw`",
+            ),
         ];
         for (text, want) in bad {
             let e = TagMap::from_json(text).unwrap_err();
@@ -353,9 +367,12 @@ mod tests {
         assert!((yaw_deg(&est) - 30.0).abs() < 1e-9);
 
         let k = |id| TagKey { family: Family::Tag36h11, id };
-        let a = TagFix { key: k(1), robot_to_world: iso([2.0, 1.0, 0.0], [0.0, 0.0, 30.0]), weight: 3.0, ambiguous: false };
-        let b = TagFix { key: k(2), robot_to_world: iso([2.4, 1.0, 0.0], [0.0, 0.0, 34.0]), weight: 1.0, ambiguous: false };
-        let c = TagFix { key: k(3), robot_to_world: iso([9.0, 9.0, 0.0], [0.0, 0.0, 90.0]), weight: 50.0, ambiguous: true };
+        let a =
+            TagFix { key: k(1), robot_to_world: iso([2.0, 1.0, 0.0], [0.0, 0.0, 30.0]), weight: 3.0, ambiguous: false };
+        let b =
+            TagFix { key: k(2), robot_to_world: iso([2.4, 1.0, 0.0], [0.0, 0.0, 34.0]), weight: 1.0, ambiguous: false };
+        let c =
+            TagFix { key: k(3), robot_to_world: iso([9.0, 9.0, 0.0], [0.0, 0.0, 90.0]), weight: 50.0, ambiguous: true };
         let w = combine(&[a.clone(), b.clone(), c.clone()], Combine::Weighted).unwrap();
         assert_eq!(w.used, vec![k(1), k(2)], "the ambiguous tag is left out while sure ones exist");
         assert!((w.robot_to_world.translation.x - 2.1).abs() < 1e-12);

@@ -8,7 +8,9 @@
 //! pose, and the ratio of the two errors says how sure that choice is.
 
 use crate::camera::CameraModel;
-use nalgebra::{Isometry3, Matrix3, Point2, Point3, Rotation3, SMatrix, SVector, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Point2, Point3, Rotation3, SMatrix, SVector, Translation3, UnitQuaternion, Vector2, Vector3,
+};
 
 /// The tag's corners in the tag frame (`x` right, `y` down as read, `z` into
 /// the tag), in the reference library's order `[BL, BR, TR, TL]`.
@@ -120,7 +122,12 @@ fn translation_for(r: &Rotation3<f64>, model: &[Point3<f64>; 4], norm: &[Vector2
 }
 
 /// RMS reprojection error of a pose, pixels (infinite if a corner is behind).
-pub fn reprojection_rms(camera: &CameraModel, pose: &Isometry3<f64>, model: &[Point3<f64>; 4], px: &[Point2<f64>; 4]) -> f64 {
+pub fn reprojection_rms(
+    camera: &CameraModel,
+    pose: &Isometry3<f64>,
+    model: &[Point3<f64>; 4],
+    px: &[Point2<f64>; 4],
+) -> f64 {
     let mut sum = 0.0;
     for (p, m) in model.iter().zip(px) {
         match camera.project(&(pose * p)) {
@@ -133,7 +140,12 @@ pub fn reprojection_rms(camera: &CameraModel, pose: &Isometry3<f64>, model: &[Po
 
 /// Levenberg–Marquardt on the eight corner residuals, the rotation updated on
 /// the left by an axis-angle step and the translation additively.
-fn refine(camera: &CameraModel, start: Isometry3<f64>, model: &[Point3<f64>; 4], px: &[Point2<f64>; 4]) -> Isometry3<f64> {
+fn refine(
+    camera: &CameraModel,
+    start: Isometry3<f64>,
+    model: &[Point3<f64>; 4],
+    px: &[Point2<f64>; 4],
+) -> Isometry3<f64> {
     let residuals = |pose: &Isometry3<f64>| -> Option<SVector<f64, 8>> {
         let mut r = SVector::<f64, 8>::zeros();
         for (i, (p, m)) in model.iter().zip(px).enumerate() {

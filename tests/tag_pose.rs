@@ -1,0 +1,349 @@
+//! `tag-pose` on real photos (parity with the reference library's own output)
+//! and on generated scenes (accuracy against truth), its JSON and its errors.
+
+mod common;
+
+use common::{arg, assert_fails, data, run};
+use freightsense::synth::D455Noise;
+use freightsense::synth::tag_eval::evaluate_tags;
+use freightsense::synth::tags::{Placement, TagSceneOptions};
+use freightsense::tags::detector::REFERENCE_PIXEL_OFFSET;
+use freightsense::tags::{Ambiguity, Detector, DetectorParams, gray_bt601};
+use nalgebra::{Quaternion, UnitQuaternion};
+use serde_json::Value;
+
+fn reference() -> Value {
+    serde_json::from_str(&std::fs::read_to_string(data("apriltag/reference_detections.json")).unwrap()).unwrap()
+}
+
+fn centre(c: &[[f64; 2]]) -> [f64; 2] {
+    let n = c.len() as f64;
+    [c.iter().map(|p| p[0]).sum::<f64>() / n, c.iter().map(|p| p[1]).sum::<f64>() / n]
+}
+
+/// The detections the C library's own test expects (`id, (x y), …` per line).
+fn c_test_expected(image: &str) -> Vec<(u32, [f64; 2])> {
+    let txt = data(&format!("apriltag/{}", image.replace(".jpg", ".txt")));
+    let Ok(text) = std::fs::read_to_string(txt) else { return Vec::new() };
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let (id, rest) = l.split_once(',').unwrap();
+            let nums: Vec<f64> =
+                rest.replace(['(', ')', ','], " ").split_whitespace().map(|t| t.parse().unwrap()).collect();
+            let pts: Vec<[f64; 2]> = nums.chunks(2).map(|p| [p[0], p[1]]).collect();
+            (id.trim().parse().unwrap(), centre(&pts))
+        })
+        .collect()
+}
+
+#[test]
+fn every_reference_tag_is_found_within_a_fifth_of_a_pixel_and_nothing_else() {
+    let r = reference();
+    let mut det = Detector::new(&DetectorParams::default()).unwrap();
+    let mut checked = 0;
+    for (name, v) in r["images"].as_object().unwrap() {
+        let refs = v["tags"].as_array().unwrap();
+        let rgb = freightsense::io::image::load_rgb(&data(&format!("apriltag/{name}"))).unwrap();
+        let found = det.detect(&gray_bt601(&rgb));
+        let mut matched = vec![false; found.len()];
+        for t in refs {
+            let c: Vec<[f64; 2]> = serde_json::from_value(t["corners_px"].clone()).unwrap();
+            let id = t["id"].as_u64().unwrap() as u32;
+            // The reference's pixel centres are at i + 0.5, ours at i.
+            let best = found
+                .iter()
+                .enumerate()
+                .filter(|(_, d)| d.id == id)
+                .map(|(i, d)| {
+                    let e = d
+                        .corners_px
+                        .iter()
+                        .zip(&c)
+                        .map(|(a, b)| (a.x + REFERENCE_PIXEL_OFFSET - b[0]).hypot(a.y + REFERENCE_PIXEL_OFFSET - b[1]))
+                        .fold(0.0, f64::max);
+                    (i, e)
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let (i, e) = best.unwrap_or_else(|| panic!("{name}: tag {id} at {:?} not found", centre(&c)));
+            assert!(e <= 0.2, "{name}: tag {id} corners {e:.3} px from the reference");
+            matched[i] = true;
+            checked += 1;
+        }
+        // A tag the reference run lost (its JPEG decoder differs from ours)
+        // must at least be one the C library's own test expects.
+        let expected = c_test_expected(name);
+        for (d, _) in found.iter().zip(&matched).filter(|(_, m)| !**m) {
+            let c = [d.center_px.x + 0.5, d.center_px.y + 0.5];
+            assert!(
+                expected.iter().any(|(id, e)| *id == d.id && (e[0] - c[0]).hypot(e[1] - c[1]) < 2.0),
+                "{name}: tag {} at {c:?} is in neither the reference nor the C test's expected list",
+                d.id
+            );
+        }
+    }
+    assert_eq!(checked, 64);
+}
+
+fn tag_pose(args: &[&str]) -> Value {
+    let r = run(args, None);
+    assert_eq!(r.code, 0, "stderr: {}", r.stderr);
+    r.json()
+}
+
+fn quat(v: &Value) -> UnitQuaternion<f64> {
+    let q: Vec<f64> = serde_json::from_value(v.clone()).unwrap();
+    UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]))
+}
+
+#[test]
+fn duckietown_poses_agree_with_the_reference_library() {
+    let r = reference();
+    let refs = r["images"]["duckietown/test_image.png"]["tags"].as_array().unwrap().clone();
+    let out = tag_pose(&[
+        "tag-pose",
+        "--rgb",
+        &arg("apriltag/duckietown/test_image.png"),
+        "--rig",
+        &arg("apriltag/duckietown/test_image.rig.json"),
+        "--tag-size",
+        "0.065",
+    ]);
+    let tags = out["tags"].as_array().unwrap();
+    assert_eq!(tags.len(), 5);
+    for t in tags {
+        let want = refs.iter().find(|x| x["id"] == t["id"]).unwrap();
+        let p: Vec<f64> = serde_json::from_value(t["position_m"].clone()).unwrap();
+        let q: Vec<f64> = serde_json::from_value(want["position_m"].clone()).unwrap();
+        let d = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let dp = p.iter().zip(&q).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        assert!(dp / d < 0.01, "tag {}: {:.3} % of the distance apart", t["id"], 100.0 * dp / d);
+        let angle = quat(&t["rotation_quat_xyzw"]).angle_to(&quat(&want["rotation_quat_xyzw"])).to_degrees();
+        assert!(angle < 2.0, "tag {}: rotations {angle:.2}° apart", t["id"]);
+        assert_eq!(t["family"], "tag36h11");
+        assert!((t["distance_m"].as_f64().unwrap() - d).abs() / d < 0.01);
+    }
+}
+
+#[test]
+fn a_tag_turned_by_a_known_angle_measures_that_angle() {
+    let pose = |angle: &str| {
+        let out = tag_pose(&[
+            "tag-pose",
+            "--rgb",
+            &arg(&format!("apriltag/duckietown/test_image_rotation_{angle}.png")),
+            "--rig",
+            &arg("apriltag/duckietown/rotation.rig.json"),
+            "--tag-size",
+            "0.065",
+        ]);
+        let t = &out["tags"].as_array().unwrap()[0];
+        assert_eq!(t["id"], 76);
+        quat(&t["rotation_quat_xyzw"])
+    };
+    let zero = pose("0");
+    // The stand turns the tag about its vertical axis: the rotation between
+    // two images is the difference of their nominal angles (the README's
+    // tolerance: the stand's angles hold to a few degrees).
+    for (name, deg) in [("30", 30.0), ("-30", 30.0), ("60", 60.0), ("-60", 60.0)] {
+        let turned = zero.angle_to(&pose(name)).to_degrees();
+        assert!((turned - deg).abs() < 4.0, "{name}: turned {turned:.1}°");
+    }
+}
+
+#[test]
+fn generated_scenes_meet_the_recall_and_pose_figures() {
+    let opts = TagSceneOptions::default();
+    let params = DetectorParams { families: opts.families.clone(), ..Default::default() };
+    let e = evaluate_tags(9300, 40, &opts, &D455Noise::default(), &params, &Ambiguity::default());
+    assert_eq!(e.false_positives, 0, "no tag is found that is not there");
+    let normal = e.only(|r| r.hard.is_none());
+    // Standing tags carry the figures; tags lying on the floor, seen at 9–14°
+    // elevation from 0.24 m, are reported apart (docs/BENCHMARKS.md).
+    let standing = normal.only(|r| r.placement != Placement::Floor);
+    assert!(standing.rows.len() >= 40);
+    assert!(standing.recall() >= 0.97, "recall {}", standing.recall());
+    assert!(standing.position_p95() <= 0.0075, "position p95 {:.3} %", 100.0 * standing.position_p95());
+    let sure = standing.only(|r| r.found && !r.ambiguous);
+    assert!(sure.rotation_p95() <= 1.0, "rotation p95 of sure poses {:.2}°", sure.rotation_p95());
+    // Every pose that is badly off is one the output flags.
+    for r in &normal.rows {
+        if r.rotation_err_deg > 3.0 {
+            assert!(r.ambiguous, "{r:?} is {:.1}° off and not flagged", r.rotation_err_deg);
+        }
+    }
+}
+
+#[test]
+fn the_robot_pose_from_the_tag_map_matches_the_truth() {
+    for scene in ["tags_9005", "tags_9006"] {
+        let truth: Value =
+            serde_json::from_str(&std::fs::read_to_string(data(&format!("synth/{scene}.truth.json"))).unwrap())
+                .unwrap();
+        let out = tag_pose(&[
+            "tag-pose",
+            "--rgb",
+            &arg(&format!("synth/{scene}.rgb.png")),
+            "--rig",
+            &arg(&format!("synth/{scene}.rig.json")),
+            "--tag-map",
+            &arg(&format!("synth/{scene}.tagmap.json")),
+            "--family",
+            "tagStandard41h12,tag36h11",
+        ]);
+        assert_eq!(out["schema"], "freightsense.tag-pose.v1");
+        let rp = &out["robot_pose"];
+        let t = &truth["robot_pose"];
+        let dx = rp["x_m"].as_f64().unwrap() - t["x_m"].as_f64().unwrap();
+        let dy = rp["y_m"].as_f64().unwrap() - t["y_m"].as_f64().unwrap();
+        assert!(dx.hypot(dy) < 0.02, "{scene}: {dx:.4}, {dy:.4} m off");
+        let dyaw = (rp["yaw_deg"].as_f64().unwrap() - t["yaw_deg"].as_f64().unwrap() + 540.0) % 360.0 - 180.0;
+        assert!(dyaw.abs() < 1.0, "{scene}: yaw {dyaw:.2}° off");
+        assert!(!rp["tags_used"].as_array().unwrap().is_empty());
+        for t in out["tags"].as_array().unwrap() {
+            for key in [
+                "id",
+                "family",
+                "hamming",
+                "decision_margin",
+                "corners_px",
+                "position_m",
+                "rotation_quat_xyzw",
+                "reprojection_error_px",
+                "distance_m",
+                "ambiguity_ratio",
+                "ambiguous",
+            ] {
+                assert!(t.get(key).is_some_and(|v| !v.is_null()), "{scene}: tag lacks {key}");
+            }
+        }
+    }
+}
+
+#[test]
+fn cart_tags_give_their_docking_point_in_the_robot_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(data("synth/tags_9005.truth.json")).unwrap()).unwrap();
+    let t0 = &truth["tags"][0];
+    let carts = dir.path().join("carts.json");
+    std::fs::write(
+        &carts,
+        format!(
+            r#"{{"carts": [{{"id": {}, "family": {}, "name": "cart A", "dx_m": 0.0, "dy_m": 0.2, "dz_m": 0.5}}]}}"#,
+            t0["id"], t0["family"]
+        ),
+    )
+    .unwrap();
+    let sizes: Vec<Value> = truth["tags"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| serde_json::json!({"id": t["id"], "family": t["family"], "size_m": t["size_m"]}))
+        .collect();
+    let sizes_file = dir.path().join("sizes.json");
+    std::fs::write(&sizes_file, serde_json::json!({ "tags": sizes }).to_string()).unwrap();
+    let out = tag_pose(&[
+        "tag-pose",
+        "--rgb",
+        &arg("synth/tags_9005.rgb.png"),
+        "--rig",
+        &arg("synth/tags_9005.rig.json"),
+        "--tag-size",
+        "0.1",
+        "--tag-sizes",
+        sizes_file.to_str().unwrap(),
+        "--family",
+        "tagStandard41h12,tag36h11",
+        "--carts",
+        carts.to_str().unwrap(),
+    ]);
+    let tags = out["tags"].as_array().unwrap();
+    let cart_tag = tags.iter().find(|t| t["id"] == t0["id"] && t["family"] == t0["family"]).unwrap();
+    // The truth's hooking point: the tag's true pose carried into the robot frame.
+    let p: Vec<f64> = serde_json::from_value(t0["position_m"].clone()).unwrap();
+    let q = quat(&t0["rotation_quat_xyzw"]);
+    let rig = freightsense::rig::Rig::load(&data("synth/tags_9005.rig.json")).unwrap();
+    let tag_to_camera = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), q);
+    let want = rig.camera_to_robot.unwrap() * tag_to_camera * nalgebra::Point3::new(0.0, 0.2, 0.5);
+    let got: Vec<f64> = serde_json::from_value(cart_tag["cart"]["dock_point_robot_m"].clone()).unwrap();
+    let err = ((got[0] - want.x).powi(2) + (got[1] - want.y).powi(2) + (got[2] - want.z).powi(2)).sqrt();
+    assert!(err < 0.02, "dock point {err:.4} m off");
+    assert_eq!(cart_tag["cart"]["name"], "cart A");
+    assert!(cart_tag["cart"]["dock_heading_deg"].as_f64().unwrap().abs() < 90.0);
+    assert!(tags.iter().filter(|t| t.get("cart").is_some()).count() == 1);
+}
+
+#[test]
+fn no_tag_is_a_valid_empty_result_and_the_overlay_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let viz = dir.path().join("v.png");
+    // The box frame holds no tag.
+    let out = tag_pose(&[
+        "tag-pose",
+        "--rgb",
+        &arg("synth/boxes_0007.rgb.png"),
+        "--rig",
+        &arg("synth/boxes_0007.rig.json"),
+        "--tag-size",
+        "0.1",
+        "--viz",
+        viz.to_str().unwrap(),
+    ]);
+    assert_eq!(out["tags"], serde_json::json!([]));
+    assert!(image::open(&viz).is_ok());
+}
+
+#[test]
+fn bad_input_is_named_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let rgb = arg("synth/tags_9005.rgb.png");
+    let rig = arg("synth/tags_9005.rig.json");
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_string_lossy().into_owned()
+    };
+    // A tag size of zero or less.
+    let r = run(&["tag-pose", "--rgb", &rgb, "--rig", &rig, "--tag-size", "0"], None);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("positive metres"), "{}", r.stderr);
+    // An image smaller than a tag can be.
+    let tiny = dir.path().join("tiny.png");
+    image::RgbImage::new(8, 8).save(&tiny).unwrap();
+    let r = run(&["tag-pose", "--rgb", tiny.to_str().unwrap(), "--rig", &rig, "--tag-size", "0.1"], None);
+    assert_fails(&r, 2, &["tiny.png", "smaller than the smallest tag"]);
+    // A rig of another size.
+    let r = run(
+        &["tag-pose", "--rgb", &rgb, "--rig", &arg("apriltag/duckietown/test_image.rig.json"), "--tag-size", "0.1"],
+        None,
+    );
+    assert_fails(&r, 2, &["1280×720", "640×480"]);
+    // A tag map naming an unknown family, and one with a malformed pose.
+    let map = write(
+        "map.json",
+        r#"{"tags": [{"id": 3, "family": "tag37h9", "position_m": [0, 0, 0], "rotation_quat_xyzw": [0, 0, 0, 1]}]}"#,
+    );
+    let r = run(&["tag-pose", "--rgb", &rgb, "--rig", &rig, "--tag-size", "0.1", "--tag-map", &map], None);
+    assert_fails(&r, 2, &["map.json", "tags[0] (id 3)", "unknown tag family \"tag37h9\""]);
+    let map = write(
+        "map2.json",
+        r#"{"tags": [{"id": 3, "family": "tag36h11", "position_m": [0, 0], "rotation_quat_xyzw": [0, 0, 0, 1]}]}"#,
+    );
+    let r = run(&["tag-pose", "--rgb", &rgb, "--rig", &rig, "--tag-size", "0.1", "--tag-map", &map], None);
+    assert_fails(&r, 2, &["map2.json", "position_m must be three"]);
+    let carts = write("carts.json", r#"{"carts": [{"id": 1, "family": "tagfoo", "dx_m": 0, "dy_m": 0, "dz_m": 0}]}"#);
+    let r = run(&["tag-pose", "--rgb", &rgb, "--rig", &rig, "--tag-size", "0.1", "--carts", &carts], None);
+    assert_fails(&r, 2, &["carts.json", "carts[0] (id 1)", "unknown tag family"]);
+    // A map without camera_to_robot in the rig.
+    let map = arg("synth/tags_9005.tagmap.json");
+    let r = run(&["tag-pose", "--rgb", &rgb, "--rig", &arg("synth/boxes_0007.rig.json"), "--tag-map", &map], None);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    // An unknown --family.
+    let r = run(&["tag-pose", "--rgb", &rgb, "--rig", &rig, "--tag-size", "0.1", "--family", "tag99"], None);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("unknown tag family"), "{}", r.stderr);
+    // A missing file.
+    let r = run(&["tag-pose", "--rgb", "/nonexistent/a.png", "--rig", &rig, "--tag-size", "0.1"], None);
+    assert_fails(&r, 2, &["/nonexistent/a.png"]);
+}
