@@ -7,14 +7,16 @@
 use freightsense::synth::D455Noise;
 use freightsense::synth::tag_eval::evaluate_tags;
 use freightsense::synth::tags::{Placement, TagSceneOptions};
-use freightsense::tags::{Ambiguity, DetectorParams};
+use freightsense::tags::{DetectorParams, PoseParams};
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
     let (first, count) = (args.first().copied().unwrap_or(9000), args.get(1).copied().unwrap_or(200));
     let opts = TagSceneOptions::default();
     let params = DetectorParams { families: opts.families.clone(), ..Default::default() };
-    let e = evaluate_tags(first, count, &opts, &D455Noise::default(), &params, &Ambiguity::default());
+    let refine = std::env::var_os("NO_REFINE").is_none();
+    let pose = PoseParams { refine_corners: refine, ..Default::default() };
+    let e = evaluate_tags(first, count, &opts, &D455Noise::default(), &params, &pose);
     println!("seeds {first}..{}: {} tags, {} false positives\n", first + count, e.rows.len(), e.false_positives);
     println!("| set | tags | recall | corner p95 | position p95 (of distance) | rotation p95 | poses > 10° off |");
     println!("|---|---|---|---|---|---|---|");

@@ -8,7 +8,7 @@ use freightsense::synth::D455Noise;
 use freightsense::synth::tag_eval::evaluate_tags;
 use freightsense::synth::tags::{Placement, TagSceneOptions};
 use freightsense::tags::detector::REFERENCE_PIXEL_OFFSET;
-use freightsense::tags::{Ambiguity, Detector, DetectorParams, gray_bt601};
+use freightsense::tags::{Detector, DetectorParams, PoseParams, gray_bt601};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde_json::Value;
 
@@ -96,19 +96,16 @@ fn quat(v: &Value) -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]))
 }
 
-#[test]
-fn duckietown_poses_agree_with_the_reference_library() {
+/// The poses of the Duckietown tags against the reference library's, within
+/// `pos` of the distance and `rot_deg`.
+fn agree_with_reference(extra: &[&str], pos: f64, rot_deg: f64) {
     let r = reference();
     let refs = r["images"]["duckietown/test_image.png"]["tags"].as_array().unwrap().clone();
-    let out = tag_pose(&[
-        "tag-pose",
-        "--rgb",
-        &arg("apriltag/duckietown/test_image.png"),
-        "--rig",
-        &arg("apriltag/duckietown/test_image.rig.json"),
-        "--tag-size",
-        "0.065",
-    ]);
+    let rgb = arg("apriltag/duckietown/test_image.png");
+    let rig = arg("apriltag/duckietown/test_image.rig.json");
+    let mut args = vec!["tag-pose", "--rgb", &rgb, "--rig", &rig, "--tag-size", "0.065"];
+    args.extend_from_slice(extra);
+    let out = tag_pose(&args);
     let tags = out["tags"].as_array().unwrap();
     assert_eq!(tags.len(), 5);
     for t in tags {
@@ -117,12 +114,22 @@ fn duckietown_poses_agree_with_the_reference_library() {
         let q: Vec<f64> = serde_json::from_value(want["position_m"].clone()).unwrap();
         let d = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         let dp = p.iter().zip(&q).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
-        assert!(dp / d < 0.01, "tag {}: {:.3} % of the distance apart", t["id"], 100.0 * dp / d);
+        assert!(dp / d < pos, "{extra:?} tag {}: {:.3} % of the distance apart", t["id"], 100.0 * dp / d);
         let angle = quat(&t["rotation_quat_xyzw"]).angle_to(&quat(&want["rotation_quat_xyzw"])).to_degrees();
-        assert!(angle < 2.0, "tag {}: rotations {angle:.2}° apart", t["id"]);
+        assert!(angle < rot_deg, "{extra:?} tag {}: rotations {angle:.2}° apart", t["id"]);
         assert_eq!(t["family"], "tag36h11");
-        assert!((t["distance_m"].as_f64().unwrap() - d).abs() / d < 0.01);
+        assert!((t["distance_m"].as_f64().unwrap() - d).abs() / d < pos);
     }
+}
+
+#[test]
+fn duckietown_poses_agree_with_the_reference_library() {
+    // From the detector's own corners, IPPE + LM and the reference's
+    // orthogonal iteration land on the same poses.
+    agree_with_reference(&["--no-refine-corners"], 0.005, 0.5);
+    // The refined corners move these small (22 px), far tags' poses by up to
+    // 1.2 % and 2°; the truth of these photos is not known.
+    agree_with_reference(&[], 0.015, 2.5);
 }
 
 #[test]
@@ -155,17 +162,14 @@ fn a_tag_turned_by_a_known_angle_measures_that_angle() {
 fn generated_scenes_meet_the_recall_and_pose_figures() {
     let opts = TagSceneOptions::default();
     let params = DetectorParams { families: opts.families.clone(), ..Default::default() };
-    let e = evaluate_tags(9300, 40, &opts, &D455Noise::default(), &params, &Ambiguity::default());
+    let e = evaluate_tags(9300, 40, &opts, &D455Noise::default(), &params, &PoseParams::default());
     assert_eq!(e.false_positives, 0, "no tag is found that is not there");
     let normal = e.only(|r| r.hard.is_none());
-    // Standing tags carry the figures; tags lying on the floor, seen at 9–14°
-    // elevation from 0.24 m, are reported apart (docs/BENCHMARKS.md).
     let standing = normal.only(|r| r.placement != Placement::Floor);
     assert!(standing.rows.len() >= 40);
     assert!(standing.recall() >= 0.97, "recall {}", standing.recall());
-    assert!(standing.position_p95() <= 0.0075, "position p95 {:.3} %", 100.0 * standing.position_p95());
-    let sure = standing.only(|r| r.found && !r.ambiguous);
-    assert!(sure.rotation_p95() <= 1.0, "rotation p95 of sure poses {:.2}°", sure.rotation_p95());
+    assert!(normal.position_p95() <= 0.0075, "position p95 {:.3} %", 100.0 * normal.position_p95());
+    assert!(normal.rotation_p95() <= 1.0, "rotation p95 {:.2}°", normal.rotation_p95());
     // Every pose that is badly off is one the output flags.
     for r in &normal.rows {
         if r.rotation_err_deg > 3.0 {

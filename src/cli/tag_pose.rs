@@ -6,7 +6,9 @@ use clap::ValueEnum;
 use freightsense::io::json::{read_text, schema};
 use freightsense::rig::Rig;
 use freightsense::tags::map::{Combine, TagFix, carts_from_json, combine, dock, robot_from_tag, sizes_from_json};
-use freightsense::tags::{Ambiguity, Detector, DetectorParams, Family, Observation, TagKey, TagMap, TagSizes};
+use freightsense::tags::{
+    Ambiguity, Detector, DetectorParams, Family, Observation, PoseParams, TagKey, TagMap, TagSizes,
+};
 use freightsense::{Error, Result};
 use nalgebra::{Isometry3, UnitQuaternion};
 use serde_json::{Value, json};
@@ -59,6 +61,10 @@ pub struct Args {
     /// Skip the snapping of quad edges to the full-resolution gradient.
     #[arg(long)]
     no_refine_edges: bool,
+    /// Keep the detector's corners instead of refining them from the whole
+    /// undistorted edges (the refinement lowers the pose error; see docs/BENCHMARKS.md).
+    #[arg(long)]
+    no_refine_corners: bool,
     /// Sharpening of the decoded bit image.
     #[arg(long, default_value_t = 0.25, value_name = "K")]
     decode_sharpening: f64,
@@ -151,9 +157,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
         threads: rayon::current_num_threads().clamp(1, 64) as u8,
     };
     let mut detector = Detector::new(&params)?;
-    let ambiguity = Ambiguity { max_ratio: a.max_ambiguity_ratio, min_alternative_px: a.min_alternative_error_px };
+    let pose_params = PoseParams {
+        ambiguity: Ambiguity { max_ratio: a.max_ambiguity_ratio, min_alternative_px: a.min_alternative_error_px },
+        refine_corners: !a.no_refine_corners,
+    };
     let gray = freightsense::tags::gray_bt601(&rgb);
-    let obs = freightsense::tags::observe(&mut detector, &gray, &rig.camera, &sizes, &ambiguity);
+    let obs = freightsense::tags::observe(&mut detector, &gray, &rig.camera, &sizes, &pose_params);
 
     let mut fixes = Vec::new();
     let mut tags = Vec::new();

@@ -4,7 +4,7 @@
 use super::eval::percentile;
 use super::noise::D455Noise;
 use super::tags::{Hard, Placement, TagScene, TagSceneOptions};
-use crate::tags::{Ambiguity, Detector, DetectorParams, TagSizes, gray_bt601, observe};
+use crate::tags::{Detector, DetectorParams, PoseParams, TagSizes, gray_bt601, observe};
 use rayon::prelude::*;
 
 /// One true tag and what was found of it.
@@ -50,7 +50,7 @@ pub fn evaluate_tags(
     opts: &TagSceneOptions,
     noise: &D455Noise,
     params: &DetectorParams,
-    ambiguity: &Ambiguity,
+    params_pose: &PoseParams,
 ) -> TagEval {
     let per_scene: Vec<(Vec<TagRow>, usize)> = (first..first + count)
         .into_par_iter()
@@ -66,7 +66,7 @@ pub fn evaluate_tags(
                     .map(|t| (crate::tags::TagKey { family: t.family, id: t.id }, t.size_m))
                     .collect(),
             };
-            let obs = observe(&mut det, &gray, &scene.camera, &sizes, ambiguity);
+            let obs = observe(&mut det, &gray, &scene.camera, &sizes, params_pose);
             let mut used = vec![false; obs.len()];
             let mut rows = Vec::new();
             for t in &scene.tags {

@@ -64,6 +64,20 @@ impl Family {
         }
     }
 
+    /// Cells across the detection square (the reference tables' `width_at_border`).
+    pub fn width_at_border(self) -> u32 {
+        match self {
+            Family::Tag36h11 => 8,
+            Family::TagStandard41h12 => 5,
+            Family::TagStandard52h13 => 6,
+            Family::Tag25h9 => 7,
+            Family::Tag16h5 => 6,
+            Family::TagCircle21h7 => 5,
+            Family::TagCircle49h12 => 5,
+            Family::TagCustom48h12 => 6,
+        }
+    }
+
     /// A fresh C family object (owned by the caller).
     fn create(self) -> *mut sys::apriltag_family_t {
         // SAFETY: the constructors allocate and fill a static table; no input.
@@ -377,6 +391,9 @@ mod tests {
         let l = Family::Tag36h11.layout();
         assert_eq!((l.codes.len(), l.bits.len(), l.width_at_border, l.total_width), (587, 36, 8, 10));
         assert!(!l.reversed_border);
+        for f in Family::ALL {
+            assert_eq!(f.layout().width_at_border as u32, f.width_at_border(), "{f}");
+        }
         let s = Family::TagStandard41h12.layout();
         assert_eq!((s.codes.len(), s.bits.len(), s.width_at_border, s.total_width), (2115, 41, 5, 9));
         assert!(s.reversed_border);

@@ -4,6 +4,7 @@
 pub mod detector;
 pub mod map;
 pub mod pose;
+pub mod refine;
 
 pub use detector::{Detection, Detector, DetectorParams, Family, FamilyLayout};
 pub use map::{Cart, Combine, Dock, MappedTag, RobotPose, TagFix, TagKey, TagMap};
@@ -90,18 +91,40 @@ pub fn gray_bt601(rgb: &RgbImage) -> GrayImage {
     GrayImage::from_raw(w, h, data).expect("one grey value per pixel")
 }
 
+/// How detections become poses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseParams {
+    /// When a pose counts as ambiguous.
+    pub ambiguity: Ambiguity,
+    /// Refine the corners from the whole edges before the pose (see [`refine`]).
+    pub refine_corners: bool,
+}
+
+impl Default for PoseParams {
+    fn default() -> Self {
+        PoseParams { ambiguity: Ambiguity::default(), refine_corners: true }
+    }
+}
+
 /// Detects the tags in a grey image and estimates each one's pose.
 pub fn observe(
     detector: &mut Detector,
     gray: &GrayImage,
     camera: &CameraModel,
     sizes: &TagSizes,
-    ambiguity: &Ambiguity,
+    params: &PoseParams,
 ) -> Vec<Observation> {
     detector
         .detect(gray)
         .into_iter()
-        .map(|detection| {
+        .map(|mut detection| {
+            if params.refine_corners {
+                let cells = detection.family.width_at_border();
+                if let Some(c) = refine::refine_corners(gray, camera, &detection.corners_px, cells) {
+                    detection.corners_px = c;
+                }
+            }
+            let ambiguity = &params.ambiguity;
             let key = TagKey { family: detection.family, id: detection.id };
             let size_m = sizes.of(&key);
             let pose = size_m.and_then(|s| estimate_tag_pose(camera, &detection.corners_px, s));
