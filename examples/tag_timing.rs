@@ -2,7 +2,7 @@
 //! on a folder of `freightsense synth tags` scenes, with each image's tags,
 //! as JSON lines for `benches/peers/tags_pupil.py`.
 //!
-//! `cargo run --release --example tag_timing -- DIR [REPEAT]`
+//! `cargo run --release --example tag_timing -- DIR [REPEAT] [FAMILY,FAMILY]`
 
 use freightsense::rig::Rig;
 use freightsense::tags::{Detector, DetectorParams, Family, PoseParams, TagKey, TagSizes, gray_bt601, observe};

@@ -141,7 +141,7 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
 }
 
 /// Where the platform frame's origin and `x` axis come from.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Origin {
     /// The surface point below the camera, `x` along the camera's `x`.
     Foot,
@@ -154,7 +154,19 @@ pub enum Origin {
     },
     /// The surface's rectangular outline in the depth: its centre, `x` along its long side.
     Outline,
+    /// An AprilTag lying on the surface: origin at its centre, `x` along its `x` axis.
+    Tag {
+        /// The tag frame in the camera frame (from `tags::estimate_tag_pose`).
+        tag_to_camera: Isometry3<f64>,
+        /// The tag's name for messages (`tag36h11 id 3`).
+        name: String,
+    },
 }
+
+/// Farthest a tag may tilt against the surface to count as lying on it, degrees.
+pub const TAG_MAX_TILT_DEG: f64 = 10.0;
+/// Farthest a tag's centre may be off the surface to count as lying on it, metres.
+pub const TAG_MAX_OFFSET_M: f64 = 0.03;
 
 /// The platform frame of a fitted surface: `camera_to_platform`.
 pub fn platform_frame(
@@ -165,11 +177,33 @@ pub fn platform_frame(
 ) -> Result<Isometry3<f64>> {
     let plane = surface.fit.plane;
     let foot = plane.frame_transform(&Point3::origin(), &Vector3::x());
-    match *origin {
+    match origin {
         Origin::Foot => Ok(foot),
+        Origin::Tag { tag_to_camera, name } => {
+            let centre = Point3::from(tag_to_camera.translation.vector);
+            // Tag z points into the tag, i.e. into the surface it lies on.
+            let tag_z = tag_to_camera.rotation * Vector3::z();
+            let tilt = (-tag_z).angle(&plane.normal).to_degrees();
+            let off = plane.signed_distance(&centre).abs();
+            if tilt > TAG_MAX_TILT_DEG || off > TAG_MAX_OFFSET_M {
+                return Err(Error::not_found(
+                    "tag_not_on_surface",
+                    format!(
+                        "{name} is not lying on the surface: tilted {tilt:.1}° against it, its centre {:.0} mm off \
+                         (at most {TAG_MAX_TILT_DEG}° and {:.0} mm)",
+                        off * 1000.0,
+                        TAG_MAX_OFFSET_M * 1000.0
+                    ),
+                ));
+            }
+            // The origin where the ray through the tag's centre meets the
+            // fitted surface: the depth fixes the height, the tag the place.
+            let o = plane.intersect_ray(&Point3::origin(), &centre.coords).unwrap_or(centre);
+            Ok(frame(&plane, &o, &(tag_to_camera.rotation * Vector3::x())))
+        }
         Origin::Pixels { origin_px, x_px } => {
-            let o = surface_point(&plane, camera, depth, origin_px, "--origin-px")?;
-            let x = surface_point(&plane, camera, depth, x_px, "--x-px")?;
+            let o = surface_point(&plane, camera, depth, *origin_px, "--origin-px")?;
+            let x = surface_point(&plane, camera, depth, *x_px, "--x-px")?;
             let along = x - o;
             if along.norm() < 0.01 {
                 return Err(Error::Invalid("--origin-px and --x-px are less than 1 cm apart on the surface".into()));

@@ -283,3 +283,70 @@ fn a_recording_is_fitted_frame_by_frame_with_the_spread() {
     let r = run(&["rig", "fit", "--mcap", &mcap, "--camera-info", &mcap, "--depth-topic", "/depth"], None);
     assert_fails(&r, 2, &["/depth", "/camera/camera/aligned_depth_to_color/image_raw"]);
 }
+
+/// An RGB frame of the scene's floor with tag36h11 `id` of side `size_m`
+/// lying on it at platform `(x, y)`, its x axis at `yaw_deg`.
+fn write_tag_rgb(dir: &Path, scene: &FloorScene, id: u32, size_m: f64, at: [f64; 2], yaw_deg: f64) -> String {
+    use freightsense::synth::tags::{Placement, TagPainter, TagSpec};
+    use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+    let yaw = yaw_deg.to_radians();
+    let x = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+    let z = -Vector3::z();
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, z.cross(&x), z]));
+    let tag_to_platform =
+        Isometry3::from_parts(Translation3::new(at[0], at[1], 0.0), UnitQuaternion::from_rotation_matrix(&r));
+    let tag = TagSpec {
+        family: freightsense::tags::Family::Tag36h11,
+        id,
+        size_m,
+        tag_to_camera: scene.camera_to_platform.inverse() * tag_to_platform,
+        placement: Placement::Floor,
+    };
+    let tags = [tag];
+    let painter = TagPainter::new(&scene.camera, &tags);
+    let clean = image::RgbImage::from_fn(scene.camera.width, scene.camera.height, |u, v| {
+        let g = painter.paint(u as f64, v as f64, 120.0, 225.0, 30.0).round() as u8;
+        image::Rgb([g, g, g])
+    });
+    let rgb = D455Noise::default().apply_rgb(&clean, 77);
+    let p = dir.join("tag.png");
+    rgb.save(&p).unwrap();
+    p.to_string_lossy().into_owned()
+}
+
+#[test]
+fn a_tag_on_the_surface_gives_the_origin_and_the_conveying_direction() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = FloorScene::sample(33, 848, 480);
+    let (depth, rig) = write_scene(dir.path(), &scene, |_, _| true);
+    let rgb = write_tag_rgb(dir.path(), &scene, 7, 0.15, [0.1, -0.05], 30.0);
+    let r = run(
+        &["rig", "fit", "--depth", &depth, "--rig", &rig, "--rgb", &rgb, "--tag-id", "7", "--tag-size", "0.15"],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let v = r.json();
+    assert_eq!(v["origin"], "tag");
+    let t = rows(&v["camera_to_platform"]);
+    // The tag's centre is the new origin, its x axis the new x.
+    let centre = t * (scene.camera_to_platform.inverse() * nalgebra::Point3::new(0.1, -0.05, 0.0));
+    assert!(centre.coords.norm() < 0.005, "centre at {centre}");
+    let yaw = 30f64.to_radians();
+    let along =
+        t.rotation * (scene.camera_to_platform.inverse().rotation * nalgebra::Vector3::new(yaw.cos(), yaw.sin(), 0.0));
+    assert!(along.x > (0.5f64).to_radians().cos(), "x along the tag's x: {along}");
+    let height = t.translation.vector.z;
+    let truth_height = scene.camera_to_platform.translation.vector.z;
+    assert!((height - truth_height).abs() < 0.002, "height {height} vs {truth_height}");
+
+    // A tag id that is not there is named with the ones that are.
+    let r = run(
+        &["rig", "fit", "--depth", &depth, "--rig", &rig, "--rgb", &rgb, "--tag-id", "8", "--tag-size", "0.15"],
+        None,
+    );
+    assert_fails(&r, 1, &["tag36h11 id 8 is not in the image (seen: 7)"]);
+    assert_eq!(r.json()["error"]["kind"], "no_tag");
+    // --tag-id without the colour frame is a usage error.
+    let r = run(&["rig", "fit", "--depth", &depth, "--rig", &rig, "--tag-id", "7", "--tag-size", "0.15"], None);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+}

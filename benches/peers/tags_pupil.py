@@ -12,7 +12,8 @@ pupil-apriltags detects one family per detector, so it runs once per family
 both in one pass. Poses: pupil with the rig's fx, fy, cx, cy as users pass them
 (it knows no distortion, and its corners are 0.5 px off the contract's pixel
 convention, which the comparison corrects for its corners but not its poses,
-as a user of it gets them); tag sizes per tag from the truth.
+as a user of it gets them); tag sizes per tag from the truth. Its stderr line
+"Error, more than one new minima found." is the reference pose solver's own.
 """
 import argparse, json, os, subprocess, sys, tempfile, time
 import numpy as np, cv2
@@ -134,7 +135,22 @@ def main():
             print(f"| {g} | {tool} | {len(s['rows'])} | {100 * rec:.1f} % | {fp} | {c:.2f} px | {100 * p:.2f} % | {r:.2f}° | {flips} | {ms:.1f} ms |")
         a_ms = summary(sets[("no hard case", "tag-pose")]["rows"], 0, sets[("no hard case", "tag-pose")]["ms"])[-1]
         b_ms = summary(sets[("no hard case", "pupil-apriltags")]["rows"], 0, sets[("no hard case", "pupil-apriltags")]["ms"])[-1]
-        print(f"\ntime ratio pupil-apriltags / tag-pose (median per image, no hard case): {b_ms / a_ms:.2f}x")
+        print(f"\ntime ratio pupil-apriltags / tag-pose (median per image, no hard case, both families): {b_ms / a_ms:.2f}x")
+        # One family each, the like-for-like detector time.
+        ours1 = [json.loads(l)["ms"] for l in subprocess.run([EXAMPLE, d, "3", "tag36h11"], check=True, capture_output=True, text=True).stdout.splitlines()]
+        det = dets["tag36h11"]
+        theirs1 = []
+        for name in sorted(ours):
+            rig = json.load(open(os.path.join(d, name + ".rig.json")))["camera"]
+            gray = cv2.cvtColor(cv2.imread(os.path.join(d, name + ".rgb.png")), cv2.COLOR_BGR2GRAY)
+            ts = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                det.detect(gray, estimate_tag_pose=True, camera_params=(rig["fx"], rig["fy"], rig["cx"], rig["cy"]), tag_size=1.0)
+                ts.append((time.perf_counter() - t0) * 1e3)
+            theirs1.append(float(np.median(ts)))
+        m_ours, m_theirs = float(np.median(ours1)), float(np.median(theirs1))
+        print(f"tag36h11 only, every scene: tag-pose {m_ours:.1f} ms, pupil-apriltags {m_theirs:.1f} ms per image (median): ratio {m_theirs / m_ours:.2f}x")
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ struct Frame {
     /// With --mcap: the depth topic (sensor_msgs/msg/Image, 16UC1; default: the RealSense wrapper's aligned depth).
     #[arg(long, value_name = "TOPIC", requires = "mcap")]
     depth_topic: Option<String>,
-    /// Colour image of the same frame: the background of --viz.
+    /// Colour image of the same frame, registered to the depth: the tag of --tag-id, the background of --viz.
     #[arg(long, value_name = "F")]
     rgb: Option<PathBuf>,
     /// Surface RANSAC inlier band, metres.
@@ -82,8 +82,18 @@ struct FitArgs {
     #[arg(long, value_name = "U,V", value_parser = parse_xy, requires = "origin_px")]
     x_px: Option<[f64; 2]>,
     /// Origin at the centre of the surface's rectangular outline, x along its long side.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "tag_id")]
     outline: bool,
+    /// Origin at the centre of this AprilTag lying on the surface, x along the tag's x axis (the
+    /// conveying direction); the tag is found in --rgb, which must be registered to the depth.
+    #[arg(long, value_name = "N", requires_all = ["tag_size", "rgb"], conflicts_with = "origin_px")]
+    tag_id: Option<u32>,
+    /// With --tag-id: the tag's side between its detection corners, metres (see `tag-pose --help`).
+    #[arg(long, value_name = "M", requires = "tag_id")]
+    tag_size: Option<f64>,
+    /// With --tag-id: the tag's family.
+    #[arg(long, value_name = "NAME", default_value = "tag36h11", requires = "tag_id")]
+    tag_family: freightsense::tags::Family,
     /// Write the rig file here (only the rig's own keys, so it loads as any rig).
     #[arg(long, value_name = "F")]
     out: Option<PathBuf>,
@@ -240,6 +250,41 @@ fn viz(
     freightsense::io::image::save_rgb(path, &img)
 }
 
+/// The pose of tag `id` in `--rgb`, for the platform origin.
+fn tag_origin(a: &FitArgs, id: u32, rig: &Rig) -> Result<Origin> {
+    use freightsense::tags::{Detector, DetectorParams, PoseParams, TagKey, TagSizes, gray_bt601, observe};
+    let (Some(path), Some(size)) = (&a.frame.rgb, a.tag_size) else {
+        unreachable!("clap requires --rgb and --tag-size with --tag-id")
+    };
+    if !(size.is_finite() && size > 0.0) {
+        return Err(Error::Invalid(format!("--tag-size must be positive metres, got {size}")));
+    }
+    let rgb = freightsense::io::image::load_rgb(path)?;
+    rig.check_size(rgb.width(), rgb.height(), path)?;
+    let mut det = Detector::new(&DetectorParams { families: vec![a.tag_family], ..Default::default() })?;
+    let sizes = TagSizes { default_m: Some(size), ..Default::default() };
+    let seen = observe(&mut det, &gray_bt601(&rgb), &rig.camera, &sizes, &PoseParams::default());
+    let key = TagKey { family: a.tag_family, id };
+    let name = format!("{} id {id}", a.tag_family);
+    match seen.iter().find(|o| o.key() == key) {
+        Some(o) => match &o.pose {
+            Some(p) => Ok(Origin::Tag { tag_to_camera: p.tag_to_camera, name }),
+            None => Err(Error::not_found("no_tag", format!("{}: {name} is seen but gives no pose", path.display()))),
+        },
+        None => {
+            let ids: Vec<String> = seen.iter().map(|o| o.detection.id.to_string()).collect();
+            Err(Error::not_found(
+                "no_tag",
+                format!(
+                    "{}: {name} is not in the image (seen: {})",
+                    path.display(),
+                    if ids.is_empty() { "no tag".to_string() } else { ids.join(", ") }
+                ),
+            ))
+        }
+    }
+}
+
 fn run_fit(a: FitArgs) -> Result<ExitCode> {
     let mut rig = match (&a.rig, &a.camera_info) {
         (Some(p), _) => Rig::load(p)?,
@@ -265,9 +310,10 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
     // With several frames the rig is the fit of the median frame by height.
     frames.sort_by(|x, y| x.surface.camera_height_m.total_cmp(&y.surface.camera_height_m));
     let Fitted { depth, surface, .. } = frames.swap_remove(frames.len() / 2);
-    let origin = match (a.origin_px, a.x_px, a.outline) {
-        (Some(o), Some(x), _) => Origin::Pixels { origin_px: (o[0], o[1]), x_px: (x[0], x[1]) },
-        (_, _, true) => Origin::Outline,
+    let origin = match (a.origin_px, a.x_px, a.outline, a.tag_id) {
+        (Some(o), Some(x), _, _) => Origin::Pixels { origin_px: (o[0], o[1]), x_px: (x[0], x[1]) },
+        (_, _, true, _) => Origin::Outline,
+        (_, _, _, Some(id)) => tag_origin(&a, id, &rig)?,
         _ => Origin::Foot,
     };
     let t = platform_frame(&surface, &rig.camera, &depth, &origin)?;
@@ -288,6 +334,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
         Origin::Foot => "foot",
         Origin::Pixels { .. } => "pixels",
         Origin::Outline => "outline",
+        Origin::Tag { .. } => "tag",
     });
     o["camera_to_platform"] = json!(isometry_to_rows(&t));
     if a.frame.mcap.is_some() {

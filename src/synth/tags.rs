@@ -313,18 +313,7 @@ impl TagScene {
     pub fn render(&self, noise: &D455Noise) -> RgbImage {
         let cam = &self.camera;
         let (w, h) = (cam.width, cam.height);
-        let layouts: HashMap<Family, FamilyLayout> = self.tags.iter().map(|t| (t.family, t.family.layout())).collect();
-        let cells: Vec<Vec<bool>> =
-            self.tags.iter().map(|t| layouts[&t.family].cells(t.id as usize).unwrap_or_default()).collect();
-        let inverse: Vec<Isometry3<f64>> = self.tags.iter().map(|t| t.tag_to_camera.inverse()).collect();
-        let boxes: Vec<Option<(Point2<f64>, Point2<f64>)>> = self
-            .tags
-            .iter()
-            .map(|t| {
-                let l = &layouts[&t.family];
-                projected_box(cam, &t.tag_to_camera, t.size_m * l.total_width as f64 / l.width_at_border as f64 * 1.05)
-            })
-            .collect();
+        let painter = TagPainter::new(cam, &self.tags);
         let look = &self.look;
         let horizon_v = cam.cy;
         let mut raw = vec![0u8; (w * h * 3) as usize];
@@ -341,31 +330,7 @@ impl TagScene {
                         grey = *g;
                     }
                 }
-                for (i, t) in self.tags.iter().enumerate() {
-                    let Some(bb) = boxes[i] else { continue };
-                    if uf < bb.0.x || uf > bb.1.x || vf < bb.0.y || vf > bb.1.y {
-                        continue;
-                    }
-                    let l = &layouts[&t.family];
-                    // 4×4 supersampling: the tag's edges are where the corners
-                    // are measured, so they must be drawn without aliasing.
-                    let (mut sum, mut hits) = (0.0, 0);
-                    for sy in 0..4 {
-                        for sx in 0..4 {
-                            let su = uf - 0.375 + sx as f64 * 0.25;
-                            let sv = vf - 0.375 + sy as f64 * 0.25;
-                            let (x, y) = cam.pixel_to_normalized(su, sv);
-                            let ray = Vector3::new(x, y, 1.0);
-                            if let Some(s) = tag_sample(&inverse[i], &ray, t.size_m, l, &cells[i]) {
-                                sum += if s { look.white } else { look.black };
-                                hits += 1;
-                            }
-                        }
-                    }
-                    if hits > 0 {
-                        grey = (sum + grey * (16 - hits) as f64) / 16.0;
-                    }
-                }
+                grey = painter.paint(uf, vf, grey, look.white, look.black);
                 if let Some((c, r)) = look.glare {
                     let d2 = ((uf - c.x).powi(2) + (vf - c.y).powi(2)) / (r * r);
                     grey += 400.0 * (-d2).exp();
@@ -456,6 +421,65 @@ impl TagScene {
             },
             "tags": tags,
         })
+    }
+}
+
+/// Draws printed tags (with a cell of white paper around each) into an image,
+/// supersampled 4×4: the tags' edges are where the corners are measured, so
+/// they must be drawn without aliasing.
+pub struct TagPainter<'a> {
+    camera: &'a CameraModel,
+    tags: &'a [TagSpec],
+    layouts: HashMap<Family, FamilyLayout>,
+    cells: Vec<Vec<bool>>,
+    inverse: Vec<Isometry3<f64>>,
+    boxes: Vec<Option<(Point2<f64>, Point2<f64>)>>,
+}
+
+impl<'a> TagPainter<'a> {
+    /// Prepares the tags' cells and image bounds.
+    pub fn new(camera: &'a CameraModel, tags: &'a [TagSpec]) -> TagPainter<'a> {
+        let layouts: HashMap<Family, FamilyLayout> = tags.iter().map(|t| (t.family, t.family.layout())).collect();
+        let cells = tags.iter().map(|t| layouts[&t.family].cells(t.id as usize).unwrap_or_default()).collect();
+        let inverse = tags.iter().map(|t| t.tag_to_camera.inverse()).collect();
+        let boxes = tags
+            .iter()
+            .map(|t| {
+                let l = &layouts[&t.family];
+                let side = t.size_m * (l.total_width + 2) as f64 / l.width_at_border as f64 * 1.05;
+                projected_box(camera, &t.tag_to_camera, side)
+            })
+            .collect();
+        TagPainter { camera, tags, layouts, cells, inverse, boxes }
+    }
+
+    /// The grey level of pixel `(u, v)` with the tags over `background`.
+    pub fn paint(&self, u: f64, v: f64, background: f64, white: f64, black: f64) -> f64 {
+        let mut grey = background;
+        for (i, t) in self.tags.iter().enumerate() {
+            let Some(bb) = self.boxes[i] else { continue };
+            if u < bb.0.x || u > bb.1.x || v < bb.0.y || v > bb.1.y {
+                continue;
+            }
+            let l = &self.layouts[&t.family];
+            let (mut sum, mut hits) = (0.0, 0);
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let su = u - 0.375 + sx as f64 * 0.25;
+                    let sv = v - 0.375 + sy as f64 * 0.25;
+                    let (x, y) = self.camera.pixel_to_normalized(su, sv);
+                    let ray = Vector3::new(x, y, 1.0);
+                    if let Some(s) = tag_sample(&self.inverse[i], &ray, t.size_m, l, &self.cells[i]) {
+                        sum += if s { white } else { black };
+                        hits += 1;
+                    }
+                }
+            }
+            if hits > 0 {
+                grey = (sum + grey * (16 - hits) as f64) / 16.0;
+            }
+        }
+        grey
     }
 }
 
