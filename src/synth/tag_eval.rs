@@ -71,10 +71,13 @@ pub fn evaluate_tags(
             let mut rows = Vec::new();
             for t in &scene.tags {
                 let truth = scene.corners_px(t);
+                // The same tag where it is: every corner within 5 px (the
+                // diagonals' crossing is no test, perspective moves it off
+                // the corners' mean by 10 px on a near, tilted tag).
                 let hit = obs.iter().enumerate().find(|(_, o)| {
                     o.detection.family == t.family
                         && o.detection.id == t.id
-                        && (o.detection.center_px - truth_centre(&truth)).norm() < 10.0
+                        && o.detection.corners_px.iter().zip(&truth).all(|(a, b)| (a - b).norm() < 5.0)
                 });
                 let mut row = TagRow {
                     seed,
@@ -116,9 +119,6 @@ pub fn evaluate_tags(
     eval
 }
 
-fn truth_centre(c: &[nalgebra::Point2<f64>; 4]) -> nalgebra::Point2<f64> {
-    nalgebra::Point2::from((c[0].coords + c[1].coords + c[2].coords + c[3].coords) / 4.0)
-}
 
 impl TagEval {
     /// The rows that pass a filter.

@@ -108,7 +108,12 @@ impl Candidate for C345 {
     }
     fn detect(&mut self, gray: &[u8], w: usize, h: usize) -> Found {
         unsafe {
-            let mut im = apriltag_sys::image_u8 { width: w as i32, height: h as i32, stride: w as i32, buf: gray.as_ptr() as *mut u8 };
+            let mut im = apriltag_sys::image_u8 {
+                width: w as i32,
+                height: h as i32,
+                stride: w as i32,
+                buf: gray.as_ptr() as *mut u8,
+            };
             let za = apriltag_sys::apriltag_detector_detect(self.td, &mut im);
             let items = (*za).data as *const *mut apriltag_sys::apriltag_detection_t;
             let out = (0..(*za).size as usize)
@@ -170,7 +175,8 @@ fn candidates(family: &str) -> Vec<Box<dyn Candidate>> {
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../testdata/apriltag");
-    let r: Value = serde_json::from_str(&std::fs::read_to_string(root.join("reference_detections.json")).unwrap()).unwrap();
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("reference_detections.json")).unwrap()).unwrap();
     println!("## Real photos against the reference library (tag36h11, 64 tags)\n");
     println!("| candidate | tags matched | missed | extra | worst corner |");
     println!("|---|---|---|---|---|");
@@ -185,7 +191,12 @@ fn main() {
             for t in v["tags"].as_array().unwrap() {
                 let c: Quad = serde_json::from_value(t["corners_px"].clone()).unwrap();
                 let id = t["id"].as_u64().unwrap() as u32;
-                let best = found.iter().enumerate().filter(|(_, d)| d.1 == id).map(|(i, d)| (i, quad_err(&c, &d.2))).min_by(|a, b| a.1.total_cmp(&b.1));
+                let best = found
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, d)| d.1 == id)
+                    .map(|(i, d)| (i, quad_err(&c, &d.2)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
                 match best {
                     Some((i, e)) if e < 3.0 => {
                         used[i] = true;
@@ -200,7 +211,12 @@ fn main() {
         println!("| {} | {matched} | {missed} | {extra} | {worst:.3} px |", names[k]);
     }
     let Some(dir) = std::env::args().nth(1) else { return };
-    let mut scenes: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.to_string_lossy().ends_with(".truth.json")).collect();
+    let mut scenes: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with(".truth.json"))
+        .collect();
     scenes.sort();
     println!("\n## Generated scenes ({} scenes in {dir}, no hard case; one thread, full resolution)\n", scenes.len());
     println!("| candidate | tags | recall | false positives | corner error p95 | time per image (both families) |");
@@ -231,7 +247,14 @@ fn main() {
                 let c: Quad = [0, 1, 2, 3].map(|i| [c[i][0] + 0.5, c[i][1] + 0.5]);
                 let id = tag["id"].as_u64().unwrap() as u32;
                 let fam = tag["family"].as_str().unwrap();
-                if let Some((i, e)) = found.iter().enumerate().filter(|(_, d)| d.1 == id && d.0 == fam).map(|(i, d)| (i, quad_err(&c, &d.2))).filter(|x| x.1 < 5.0).min_by(|a, b| a.1.total_cmp(&b.1)) {
+                if let Some((i, e)) = found
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, d)| d.1 == id && d.0 == fam)
+                    .map(|(i, d)| (i, quad_err(&c, &d.2)))
+                    .filter(|x| x.1 < 5.0)
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                {
                     used[i] = true;
                     found_n += 1;
                     errs.push(e);
@@ -242,6 +265,11 @@ fn main() {
         errs.sort_by(f64::total_cmp);
         ms.sort_by(f64::total_cmp);
         let p95 = errs.get(((errs.len() as f64) * 0.95) as usize).or(errs.last()).copied().unwrap_or(f64::NAN);
-        println!("| {} | {tags} | {:.1} % | {fp} | {p95:.3} px | {:.1} ms (median) |", names[k], 100.0 * found_n as f64 / tags.max(1) as f64, ms[ms.len() / 2]);
+        println!(
+            "| {} | {tags} | {:.1} % | {fp} | {p95:.3} px | {:.1} ms (median) |",
+            names[k],
+            100.0 * found_n as f64 / tags.max(1) as f64,
+            ms[ms.len() / 2]
+        );
     }
 }
