@@ -119,7 +119,6 @@ pub fn evaluate_tags(
     eval
 }
 
-
 impl TagEval {
     /// The rows that pass a filter.
     pub fn only(&self, keep: impl Fn(&TagRow) -> bool) -> TagEval {
