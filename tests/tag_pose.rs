@@ -351,3 +351,45 @@ fn bad_input_is_named_with_exit_2() {
     let r = run(&["tag-pose", "--rgb", "/nonexistent/a.png", "--rig", &rig, "--tag-size", "0.1"], None);
     assert_fails(&r, 2, &["/nonexistent/a.png"]);
 }
+
+#[test]
+fn a_frame_folder_gives_one_line_per_frame_in_order_and_a_bad_frame_an_error_record() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::copy(data("synth/tags_9005.rgb.png"), d.join("1000000000.png")).unwrap();
+    std::fs::write(d.join("1500000000.png"), b"not a png").unwrap();
+    std::fs::copy(data("synth/tags_9006.rgb.png"), d.join("2000000000.png")).unwrap();
+    std::fs::copy(data("synth/tags_9005.rig.json"), d.join("rig.json")).unwrap();
+    let viz = d.join("viz");
+    let r = run(
+        &[
+            "tag-pose",
+            "--frames",
+            d.to_str().unwrap(),
+            "--tag-size",
+            "0.1",
+            "--family",
+            "tagStandard41h12,tag36h11",
+            "--viz",
+            viz.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(r.code, 1, "a failed frame makes the batch exit 1: {}", r.stderr);
+    let lines: Vec<Value> = r.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 3);
+    let frames: Vec<&str> = lines.iter().map(|l| l["frame"].as_str().unwrap()).collect();
+    assert_eq!(frames, ["1000000000", "1500000000", "2000000000"]);
+    assert_eq!(lines[0]["timestamp_ns"], 1_000_000_000u64);
+    assert_eq!(lines[1]["error"]["kind"], "bad_input");
+    assert!(lines[1]["error"]["message"].as_str().unwrap().contains("1500000000.png"));
+    for (line, scene) in [(&lines[0], "tags_9005"), (&lines[2], "tags_9006")] {
+        let truth: Value =
+            serde_json::from_str(&std::fs::read_to_string(data(&format!("synth/{scene}.truth.json"))).unwrap())
+                .unwrap();
+        assert_eq!(line["schema"], "freightsense.tag-pose.v1");
+        assert_eq!(line["tags"].as_array().unwrap().len(), truth["tags"].as_array().unwrap().len());
+    }
+    assert!(viz.join("1000000000.png").is_file() && viz.join("2000000000.png").is_file());
+    assert!(r.stderr.contains("1 of 3 frames failed"), "{}", r.stderr);
+}

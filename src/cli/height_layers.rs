@@ -398,13 +398,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
             Err(e) => {
                 failed += 1;
                 bar.suspend(|| eprintln!("freightsense height-layers: frame {}: {e}", f.name));
-                json!({
-                    "schema": schema("height-layers"),
-                    "frame": f.name,
-                    "timestamp_ns": f.timestamp_ns,
-                    "depth": f.path,
-                    "error": {"kind": super::error_kind(&e), "message": e.to_string()},
-                })
+                super::frame_error("height-layers", &f.name, f.timestamp_ns, ("depth", &f.path), &e)
             }
         };
         emit_or_fail(&obj)?;

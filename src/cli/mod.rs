@@ -150,6 +150,24 @@ pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
+/// The error record of one frame of a batch: the batch goes on past it.
+pub fn frame_error(
+    subcommand: &str,
+    frame: &str,
+    timestamp_ns: Option<u64>,
+    input: (&str, &std::path::Path),
+    err: &Error,
+) -> Value {
+    let mut v = json!({
+        "schema": freightsense::io::json::schema(subcommand),
+        "frame": frame,
+        "timestamp_ns": timestamp_ns,
+        "error": {"kind": error_kind(err), "message": err.to_string()},
+    });
+    v[input.0] = json!(input.1);
+    v
+}
+
 /// Writes JSON output; a closed pipe (the reader is gone) is not an error,
 /// any other write failure is.
 pub fn emit_or_fail(value: &Value) -> freightsense::Result<()> {

@@ -3,6 +3,7 @@
 
 use super::emit_or_fail;
 use clap::ValueEnum;
+use freightsense::io::frames::list_frames;
 use freightsense::io::json::{read_text, schema};
 use freightsense::rig::Rig;
 use freightsense::tags::map::{Combine, TagFix, carts_from_json, combine, dock, robot_from_tag, sizes_from_json};
@@ -11,9 +12,10 @@ use freightsense::tags::{
 };
 use freightsense::{Error, Result};
 use nalgebra::{Isometry3, UnitQuaternion};
+use rayon::prelude::*;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// AprilTags in a colour frame and their 6-DoF poses in the camera frame.
@@ -30,11 +32,16 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Colour image (PNG or JPEG; grey from RGB by BT.601).
-    #[arg(long, value_name = "F")]
-    rgb: PathBuf,
-    /// Camera rig: intrinsics and distortion (camera_to_robot for --tag-map and --carts).
-    #[arg(long, value_name = "F")]
-    rig: PathBuf,
+    #[arg(long, value_name = "F", required_unless_present = "frames", conflicts_with = "frames")]
+    rgb: Option<PathBuf>,
+    /// A frame folder (colour images named by their timestamps in ns, or listed in frames.txt): one JSON
+    /// line per frame with `frame` and `timestamp_ns`, frames in parallel; a bad frame is an error record.
+    #[arg(long, value_name = "DIR")]
+    frames: Option<PathBuf>,
+    /// Camera rig: intrinsics and distortion (camera_to_robot for --tag-map and --carts); with --frames,
+    /// by default the folder's rig.json.
+    #[arg(long, value_name = "F", required_unless_present = "frames")]
+    rig: Option<PathBuf>,
     /// Side of every tag between its detection corners, metres: the black
     /// border's outer edge for the classic families (tag36h11, tag25h9,
     /// tag16h5), the white border's outer edge for the standard ones, as the
@@ -85,7 +92,8 @@ pub struct Args {
     /// from the cart's tag in the tag frame; gives each cart tag's docking point (needs camera_to_robot).
     #[arg(long, value_name = "F")]
     carts: Option<PathBuf>,
-    /// Write the frame with each tag's outline, id and axes (x red, y green, z blue) to this PNG.
+    /// Write the frame with each tag's outline, id and axes (x red, y green, z blue) to this PNG
+    /// (with --frames: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
 }
@@ -103,21 +111,22 @@ fn pose_json(p: &Isometry3<f64>) -> (Vec<f64>, [f64; 4]) {
     (p.translation.vector.as_slice().to_vec(), quat_xyzw(&p.rotation))
 }
 
-pub fn run(a: Args) -> Result<ExitCode> {
-    let rig = Rig::load(&a.rig)?;
-    let rgb = freightsense::io::image::load_rgb(&a.rgb)?;
-    let (w, h) = rgb.dimensions();
+/// Everything a frame needs besides its image.
+struct Setup {
+    rig: Rig,
+    params: DetectorParams,
+    pose: PoseParams,
+    sizes: TagSizes,
+    map: Option<TagMap>,
+    carts: BTreeMap<TagKey, freightsense::tags::Cart>,
+    combine: Combine,
+    smallest_px: u32,
+}
+
+fn setup(a: &Args, rig_path: PathBuf) -> Result<Setup> {
+    let rig = Rig::load(&rig_path)?;
     let families = if a.family.is_empty() { vec![Family::Tag36h11] } else { a.family.clone() };
-    let smallest = families.iter().map(|f| f.layout().total_width as u32 + 2).min().unwrap_or(10);
-    if w < smallest || h < smallest {
-        return Err(Error::format(
-            &a.rgb,
-            format!(
-                "image is {w}×{h}, smaller than the smallest tag of these families can be ({smallest}×{smallest} px)"
-            ),
-        ));
-    }
-    rig.check_size(w, h, &a.rgb)?;
+    let smallest_px = families.iter().map(|f| f.layout().total_width as u32 + 2).min().unwrap_or(10);
     for (name, v) in
         [("max-ambiguity-ratio", a.max_ambiguity_ratio), ("min-alternative-error-px", a.min_alternative_error_px)]
     {
@@ -133,10 +142,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(p) => carts_from_json(&read_text(p)?).map_err(|m| Error::format(p, m))?,
         None => BTreeMap::new(),
     };
-    let camera_to_robot = rig.camera_to_robot;
-    if (map.is_some() || a.carts.is_some()) && camera_to_robot.is_none() {
+    if (map.is_some() || a.carts.is_some()) && rig.camera_to_robot.is_none() {
         return Err(Error::format(
-            &a.rig,
+            &rig_path,
             "has no camera_to_robot, which --tag-map and --carts need to place the robot",
         ));
     }
@@ -147,6 +155,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if let Some(p) = &a.tag_sizes {
         sizes.by_tag.extend(sizes_from_json(&read_text(p)?).map_err(|m| Error::format(p, m))?);
     }
+    // One frame: the C library's own threads; a batch: one frame per thread.
+    let threads = if a.frames.is_some() { 1 } else { rayon::current_num_threads().clamp(1, 64) as u8 };
     let params = DetectorParams {
         families,
         max_hamming: a.max_hamming,
@@ -154,22 +164,40 @@ pub fn run(a: Args) -> Result<ExitCode> {
         sigma: a.sigma_px,
         refine_edges: !a.no_refine_edges,
         decode_sharpening: a.decode_sharpening,
-        threads: rayon::current_num_threads().clamp(1, 64) as u8,
+        threads,
     };
-    let mut detector = Detector::new(&params)?;
-    let pose_params = PoseParams {
+    // Fails early on bad detector settings rather than once per frame.
+    Detector::new(&params)?;
+    let pose = PoseParams {
         ambiguity: Ambiguity { max_ratio: a.max_ambiguity_ratio, min_alternative_px: a.min_alternative_error_px },
         refine_corners: !a.no_refine_corners,
     };
-    let gray = freightsense::tags::gray_bt601(&rgb);
-    let obs = freightsense::tags::observe(&mut detector, &gray, &rig.camera, &sizes, &pose_params);
+    Ok(Setup { rig, params, pose, sizes, map, carts, combine: a.combine, smallest_px })
+}
 
+/// The tags of one colour image as the output object, and the overlay when asked.
+fn process(s: &Setup, detector: &mut Detector, rgb_path: &Path, viz: Option<&Path>) -> Result<Value> {
+    let rgb = freightsense::io::image::load_rgb(rgb_path)?;
+    let (w, h) = rgb.dimensions();
+    if w < s.smallest_px || h < s.smallest_px {
+        return Err(Error::format(
+            rgb_path,
+            format!(
+                "image is {w}×{h}, smaller than the smallest tag of these families can be ({0}×{0} px)",
+                s.smallest_px
+            ),
+        ));
+    }
+    s.rig.check_size(w, h, rgb_path)?;
+    let gray = freightsense::tags::gray_bt601(&rgb);
+    let obs = freightsense::tags::observe(detector, &gray, &s.rig.camera, &s.sizes, &s.pose);
+    let camera_to_robot = s.rig.camera_to_robot;
     let mut fixes = Vec::new();
     let mut tags = Vec::new();
     for o in &obs {
         let mut t = tag_json(o);
         if let (Some(pose), Some(c2r)) = (&o.pose, &camera_to_robot) {
-            if let Some(cart) = carts.get(&o.key()) {
+            if let Some(cart) = s.carts.get(&o.key()) {
                 let d = dock(cart, &pose.tag_to_camera, c2r);
                 t["cart"] = json!({
                     "name": cart.name,
@@ -177,11 +205,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     "dock_heading_deg": d.heading_deg,
                 });
             }
-            if let Some(mapped) = map.as_ref().and_then(|m| m.tags.get(&o.key())) {
+            if let Some(mapped) = s.map.as_ref().and_then(|m| m.tags.get(&o.key())) {
                 let robot_to_world = robot_from_tag(&mapped.tag_to_world, &pose.tag_to_camera, c2r);
                 let dist = pose.tag_to_camera.translation.vector.norm().max(1e-3);
                 let size = o.size_m.unwrap_or(1.0);
-                let weight = (rig.camera.fx * size / (dist * dist)).powi(2);
+                let weight = (s.rig.camera.fx * size / (dist * dist)).powi(2);
                 fixes.push(TagFix { key: o.key(), robot_to_world, weight, ambiguous: o.ambiguous });
             }
         }
@@ -189,12 +217,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let mut out = json!({
         "schema": schema("tag-pose"),
-        "image": a.rgb,
-        "families": params.families.iter().map(|f| f.name()).collect::<Vec<_>>(),
+        "image": rgb_path,
+        "families": s.params.families.iter().map(|f| f.name()).collect::<Vec<_>>(),
         "tags": tags,
     });
-    if map.is_some() {
-        out["robot_pose"] = match combine(&fixes, a.combine) {
+    if s.map.is_some() {
+        out["robot_pose"] = match combine(&fixes, s.combine) {
             Some(r) => {
                 let (position_m, rotation_quat_xyzw) = pose_json(&r.robot_to_world);
                 json!({
@@ -203,7 +231,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     "yaw_deg": r.yaw_deg,
                     "position_m": position_m,
                     "rotation_quat_xyzw": rotation_quat_xyzw,
-                    "combine": a.combine.to_possible_value().map(|v| v.get_name().to_string()),
+                    "combine": s.combine.to_possible_value().map(|v| v.get_name().to_string()),
                     "tags_used": r.used.iter().map(key_json).collect::<Vec<_>>(),
                     "spread_m": r.spread_m,
                     "ambiguous": r.ambiguous,
@@ -211,15 +239,76 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
             None => Value::Null,
         };
-        if fixes.is_empty() {
-            eprintln!("freightsense tag-pose: no tag of the map is in view with a pose; robot_pose is null");
-        }
     }
-    if let Some(p) = &a.viz {
-        let img = freightsense::viz::tag_overlay(&rgb, &rig.camera, &obs);
+    if let Some(p) = viz {
+        let img = freightsense::viz::tag_overlay(&rgb, &s.rig.camera, &obs);
         freightsense::io::image::save_rgb(p, &img)?;
     }
+    Ok(out)
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    if let Some(dir) = a.frames.clone() {
+        return run_frames(&a, &dir);
+    }
+    let (Some(rgb), Some(rig)) = (&a.rgb, &a.rig) else {
+        unreachable!("clap requires --rgb and --rig without --frames")
+    };
+    let s = setup(&a, rig.clone())?;
+    let mut detector = Detector::new(&s.params)?;
+    let out = process(&s, &mut detector, rgb, a.viz.as_deref())?;
+    if s.map.is_some() && out["robot_pose"].is_null() {
+        eprintln!("freightsense tag-pose: no tag of the map is in view with a pose; robot_pose is null");
+    }
     emit_or_fail(&out)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Every frame of a folder, one JSON line each in time order, frames in
+/// parallel (one detector per thread); a bad frame is an error record.
+fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
+    let frames = list_frames(dir, "frames.txt")?;
+    let s = setup(a, a.rig.clone().unwrap_or_else(|| dir.join("rig.json")))?;
+    if let Some(v) = &a.viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+    }
+    let bar = indicatif::ProgressBar::new(frames.len() as u64);
+    let mut failed = 0usize;
+    // Chunks keep the output streaming and in order while frames run in parallel.
+    for chunk in frames.chunks(4 * rayon::current_num_threads().max(1)) {
+        let results: Vec<Result<Value>> = chunk
+            .par_iter()
+            .map_init(
+                || Detector::new(&s.params),
+                |det, f| {
+                    let det = det.as_mut().map_err(|e| Error::Invalid(e.to_string()))?;
+                    let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
+                    process(&s, det, &f.path, viz.as_deref())
+                },
+            )
+            .collect();
+        for (f, r) in chunk.iter().zip(results) {
+            bar.inc(1);
+            let obj = match r {
+                Ok(mut obj) => {
+                    obj["frame"] = json!(f.name);
+                    obj["timestamp_ns"] = json!(f.timestamp_ns);
+                    obj
+                }
+                Err(e) => {
+                    failed += 1;
+                    bar.suspend(|| eprintln!("freightsense tag-pose: frame {}: {e}", f.name));
+                    super::frame_error("tag-pose", &f.name, f.timestamp_ns, ("rgb", &f.path), &e)
+                }
+            };
+            emit_or_fail(&obj)?;
+        }
+    }
+    bar.finish_and_clear();
+    if failed > 0 {
+        eprintln!("freightsense tag-pose: {failed} of {} frames failed", frames.len());
+        return Ok(ExitCode::from(1));
+    }
     Ok(ExitCode::SUCCESS)
 }
 
