@@ -393,3 +393,150 @@ fn a_frame_folder_gives_one_line_per_frame_in_order_and_a_bad_frame_an_error_rec
     assert!(viz.join("1000000000.png").is_file() && viz.join("2000000000.png").is_file());
     assert!(r.stderr.contains("1 of 3 frames failed"), "{}", r.stderr);
 }
+
+#[derive(serde::Serialize)]
+struct Stamp {
+    sec: i32,
+    nanosec: u32,
+}
+
+#[derive(serde::Serialize)]
+struct Header {
+    stamp: Stamp,
+    frame_id: String,
+}
+
+/// `sensor_msgs/msg/Image` for CDR.
+#[derive(serde::Serialize)]
+struct RosImage {
+    header: Header,
+    height: u32,
+    width: u32,
+    encoding: String,
+    is_bigendian: u8,
+    step: u32,
+    data: Vec<u8>,
+}
+
+/// `sensor_msgs/msg/CompressedImage` for CDR.
+#[derive(serde::Serialize)]
+struct RosCompressed {
+    header: Header,
+    format: String,
+    data: Vec<u8>,
+}
+
+fn cdr_bytes<T: serde::Serialize>(v: &T) -> Vec<u8> {
+    cdr::serialize::<_, _, cdr::CdrLe>(v, cdr::Infinite).unwrap()
+}
+
+fn header(t: u64) -> Header {
+    Header {
+        stamp: Stamp { sec: (t / 1_000_000_000) as i32, nanosec: (t % 1_000_000_000) as u32 },
+        frame_id: "color".into(),
+    }
+}
+
+#[test]
+fn a_recording_gives_one_line_per_colour_frame_raw_or_compressed() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("tags.mcap");
+    let scenes = ["tags_9005", "tags_9006"];
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&p).unwrap());
+        let opts = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
+        let mut w = opts.create(file).unwrap();
+        let img_schema = w.add_schema("sensor_msgs/msg/Image", "ros2msg", b"").unwrap();
+        let cmp_schema = w.add_schema("sensor_msgs/msg/CompressedImage", "ros2msg", b"").unwrap();
+        let raw = w.add_channel(img_schema, "/camera/camera/color/image_raw", "cdr", &Default::default()).unwrap();
+        let cmp =
+            w.add_channel(cmp_schema, "/camera/camera/color/image_raw/compressed", "cdr", &Default::default()).unwrap();
+        let mut seq = 0;
+        let mut put = |w: &mut mcap::Writer<_>, ch: u16, t: u64, data: &[u8]| {
+            seq += 1;
+            let h = mcap::records::MessageHeader { channel_id: ch, sequence: seq, log_time: t, publish_time: t };
+            w.write_to_known_channel(&h, data).unwrap();
+        };
+        for (k, scene) in scenes.iter().enumerate() {
+            let t = (k as u64 + 1) * 1_000_000_000;
+            let rgb = image::open(data(&format!("synth/{scene}.rgb.png"))).unwrap().to_rgb8();
+            let (w_px, h_px) = rgb.dimensions();
+            // The first as rgb8, the second as bgr8.
+            let (encoding, bytes) = if k == 0 {
+                ("rgb8", rgb.as_raw().clone())
+            } else {
+                ("bgr8", rgb.as_raw().chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]).collect())
+            };
+            let msg = RosImage {
+                header: header(t),
+                height: h_px,
+                width: w_px,
+                encoding: encoding.into(),
+                is_bigendian: 0,
+                step: w_px * 3,
+                data: bytes,
+            };
+            put(&mut w, raw, t, &cdr_bytes(&msg));
+            let mut png = Vec::new();
+            rgb.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+            put(&mut w, cmp, t, &cdr_bytes(&RosCompressed { header: header(t), format: "png".into(), data: png }));
+        }
+        // A frame of the wrong encoding, between the two.
+        let bad = RosImage {
+            header: header(1_500_000_000),
+            height: 720,
+            width: 1280,
+            encoding: "32FC1".into(),
+            is_bigendian: 0,
+            step: 1280 * 4,
+            data: vec![0; 16],
+        };
+        put(&mut w, raw, 1_500_000_000, &cdr_bytes(&bad));
+        w.finish().unwrap();
+    }
+    let mcap_arg = p.to_str().unwrap();
+    let rig = arg("synth/tags_9005.rig.json");
+    let families = "tagStandard41h12,tag36h11";
+    let r = run(&["tag-pose", "--mcap", mcap_arg, "--rig", &rig, "--tag-size", "0.1", "--family", families], None);
+    assert_eq!(r.code, 1, "the bad frame fails the batch at the end: {}", r.stderr);
+    let lines: Vec<Value> = r.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let frames: Vec<&str> = lines.iter().map(|l| l["frame"].as_str().unwrap()).collect();
+    assert_eq!(frames, ["1000000000", "1500000000", "2000000000"], "log-time order");
+    assert!(lines[1]["error"]["message"].as_str().unwrap().contains("32FC1"));
+    let counts: Vec<usize> = [0, 2].iter().map(|&i| lines[i]["tags"].as_array().unwrap().len()).collect();
+    let truth_counts: Vec<usize> = scenes
+        .iter()
+        .map(|s| {
+            let t: Value =
+                serde_json::from_str(&std::fs::read_to_string(data(&format!("synth/{s}.truth.json"))).unwrap())
+                    .unwrap();
+            t["tags"].as_array().unwrap().len()
+        })
+        .collect();
+    assert_eq!(counts, truth_counts);
+    // The compressed topic gives the same tags at the same corners.
+    let c = run(
+        &[
+            "tag-pose",
+            "--mcap",
+            mcap_arg,
+            "--rig",
+            &rig,
+            "--tag-size",
+            "0.1",
+            "--family",
+            families,
+            "--rgb-topic",
+            "/camera/camera/color/image_raw/compressed",
+        ],
+        None,
+    );
+    assert_eq!(c.code, 0, "{}", c.stderr);
+    let clines: Vec<Value> = c.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(clines.len(), 2);
+    assert_eq!(clines[0]["tags"], lines[0]["tags"]);
+    assert_eq!(clines[1]["tags"], lines[2]["tags"]);
+    // An unknown topic lists the ones there.
+    let u = run(&["tag-pose", "--mcap", mcap_arg, "--rig", &rig, "--tag-size", "0.1", "--rgb-topic", "/x"], None);
+    assert_fails(&u, 2, &["/x", "/camera/camera/color/image_raw"]);
+}

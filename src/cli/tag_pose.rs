@@ -32,15 +32,25 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Colour image (PNG or JPEG; grey from RGB by BT.601).
-    #[arg(long, value_name = "F", required_unless_present = "frames", conflicts_with = "frames")]
+    #[arg(long, value_name = "F", required_unless_present_any = ["frames", "mcap"], conflicts_with_all = ["frames", "mcap"])]
     rgb: Option<PathBuf>,
     /// A frame folder (colour images named by their timestamps in ns, or listed in frames.txt): one JSON
     /// line per frame with `frame` and `timestamp_ns`, frames in parallel; a bad frame is an error record.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "mcap")]
     frames: Option<PathBuf>,
+    /// An MCAP recording: every colour frame (sensor_msgs/msg/Image rgb8/bgr8/rgba8/bgra8/mono8, or a
+    /// CompressedImage topic, CDR), one JSON line per frame with `frame` and `timestamp_ns` (log time).
+    #[arg(long, value_name = "F.mcap")]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the colour topic (default: the RealSense wrapper's /camera/camera/color/image_raw).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    rgb_topic: Option<String>,
+    /// With --mcap and no --rig: the CameraInfo topic for the intrinsics (default: /camera/camera/color/camera_info).
+    #[arg(long, value_name = "TOPIC", requires = "mcap", conflicts_with = "rig")]
+    camera_info_topic: Option<String>,
     /// Camera rig: intrinsics and distortion (camera_to_robot for --tag-map and --carts); with --frames,
-    /// by default the folder's rig.json.
-    #[arg(long, value_name = "F", required_unless_present = "frames")]
+    /// by default the folder's rig.json; with --mcap, by default the recording's CameraInfo.
+    #[arg(long, value_name = "F", required_unless_present_any = ["frames", "mcap"])]
     rig: Option<PathBuf>,
     /// Side of every tag between its detection corners, metres: the black
     /// border's outer edge for the classic families (tag36h11, tag25h9,
@@ -93,7 +103,7 @@ pub struct Args {
     #[arg(long, value_name = "F")]
     carts: Option<PathBuf>,
     /// Write the frame with each tag's outline, id and axes (x red, y green, z blue) to this PNG
-    /// (with --frames: a folder, one NAME.png per frame).
+    /// (with --frames or --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
 }
@@ -123,8 +133,7 @@ struct Setup {
     smallest_px: u32,
 }
 
-fn setup(a: &Args, rig_path: PathBuf) -> Result<Setup> {
-    let rig = Rig::load(&rig_path)?;
+fn setup(a: &Args, rig: Rig, rig_path: &Path) -> Result<Setup> {
     let families = if a.family.is_empty() { vec![Family::Tag36h11] } else { a.family.clone() };
     let smallest_px = families.iter().map(|f| f.layout().total_width as u32 + 2).min().unwrap_or(10);
     for (name, v) in
@@ -144,7 +153,7 @@ fn setup(a: &Args, rig_path: PathBuf) -> Result<Setup> {
     };
     if (map.is_some() || a.carts.is_some()) && rig.camera_to_robot.is_none() {
         return Err(Error::format(
-            &rig_path,
+            rig_path,
             "has no camera_to_robot, which --tag-map and --carts need to place the robot",
         ));
     }
@@ -156,7 +165,8 @@ fn setup(a: &Args, rig_path: PathBuf) -> Result<Setup> {
         sizes.by_tag.extend(sizes_from_json(&read_text(p)?).map_err(|m| Error::format(p, m))?);
     }
     // One frame: the C library's own threads; a batch: one frame per thread.
-    let threads = if a.frames.is_some() { 1 } else { rayon::current_num_threads().clamp(1, 64) as u8 };
+    let threads =
+        if a.frames.is_some() || a.mcap.is_some() { 1 } else { rayon::current_num_threads().clamp(1, 64) as u8 };
     let params = DetectorParams {
         families,
         max_hamming: a.max_hamming,
@@ -178,6 +188,17 @@ fn setup(a: &Args, rig_path: PathBuf) -> Result<Setup> {
 /// The tags of one colour image as the output object, and the overlay when asked.
 fn process(s: &Setup, detector: &mut Detector, rgb_path: &Path, viz: Option<&Path>) -> Result<Value> {
     let rgb = freightsense::io::image::load_rgb(rgb_path)?;
+    process_image(s, detector, &rgb, rgb_path, viz)
+}
+
+/// [`process`] on an image already decoded; `rgb_path` names it in messages.
+fn process_image(
+    s: &Setup,
+    detector: &mut Detector,
+    rgb: &image::RgbImage,
+    rgb_path: &Path,
+    viz: Option<&Path>,
+) -> Result<Value> {
     let (w, h) = rgb.dimensions();
     if w < s.smallest_px || h < s.smallest_px {
         return Err(Error::format(
@@ -189,7 +210,7 @@ fn process(s: &Setup, detector: &mut Detector, rgb_path: &Path, viz: Option<&Pat
         ));
     }
     s.rig.check_size(w, h, rgb_path)?;
-    let gray = freightsense::tags::gray_bt601(&rgb);
+    let gray = freightsense::tags::gray_bt601(rgb);
     let obs = freightsense::tags::observe(detector, &gray, &s.rig.camera, &s.sizes, &s.pose);
     let camera_to_robot = s.rig.camera_to_robot;
     let mut fixes = Vec::new();
@@ -241,7 +262,7 @@ fn process(s: &Setup, detector: &mut Detector, rgb_path: &Path, viz: Option<&Pat
         };
     }
     if let Some(p) = viz {
-        let img = freightsense::viz::tag_overlay(&rgb, &s.rig.camera, &obs);
+        let img = freightsense::viz::tag_overlay(rgb, &s.rig.camera, &obs);
         freightsense::io::image::save_rgb(p, &img)?;
     }
     Ok(out)
@@ -251,10 +272,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if let Some(dir) = a.frames.clone() {
         return run_frames(&a, &dir);
     }
+    if let Some(mcap) = a.mcap.clone() {
+        return run_mcap(&a, &mcap);
+    }
     let (Some(rgb), Some(rig)) = (&a.rgb, &a.rig) else {
-        unreachable!("clap requires --rgb and --rig without --frames")
+        unreachable!("clap requires --rgb and --rig without --frames or --mcap")
     };
-    let s = setup(&a, rig.clone())?;
+    let s = setup(&a, Rig::load(rig)?, rig)?;
     let mut detector = Detector::new(&s.params)?;
     let out = process(&s, &mut detector, rgb, a.viz.as_deref())?;
     if s.map.is_some() && out["robot_pose"].is_null() {
@@ -268,7 +292,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
 /// parallel (one detector per thread); a bad frame is an error record.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     let frames = list_frames(dir, "frames.txt")?;
-    let s = setup(a, a.rig.clone().unwrap_or_else(|| dir.join("rig.json")))?;
+    let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
+    let s = setup(a, Rig::load(&rig_path)?, &rig_path)?;
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
@@ -307,6 +332,62 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     bar.finish_and_clear();
     if failed > 0 {
         eprintln!("freightsense tag-pose: {failed} of {} frames failed", frames.len());
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Every colour frame of a recording, one JSON line each in time order, with
+/// `frame` (its log time in ns, as a frame folder names it) and `timestamp_ns`.
+fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
+    use freightsense::io::mcap::{camera_info, decode_colour, stream_colour};
+    let (rig, rig_path) = match &a.rig {
+        Some(p) => (Rig::load(p)?, p.clone()),
+        None => (Rig::from_camera(camera_info(mcap, a.camera_info_topic.as_deref())?), mcap.to_path_buf()),
+    };
+    let s = setup(a, rig, &rig_path)?;
+    if let Some(v) = &a.viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+    }
+    let bar = indicatif::ProgressBar::no_length();
+    let mut failed = 0usize;
+    let topic = a.rgb_topic.as_deref();
+    let total = stream_colour(mcap, topic, 4 * rayon::current_num_threads().max(1), |kind, batch| {
+        let results: Vec<Result<Value>> = batch
+            .par_iter()
+            .map_init(
+                || Detector::new(&s.params),
+                |det, (t, bytes)| {
+                    let det = det.as_mut().map_err(|e| Error::Invalid(e.to_string()))?;
+                    let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+                    let rgb = decode_colour(kind, bytes).map_err(|m| Error::format(&label, m))?;
+                    let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
+                    process_image(&s, det, &rgb, &label, viz.as_deref())
+                },
+            )
+            .collect();
+        for ((t, _), r) in batch.iter().zip(results) {
+            bar.inc(1);
+            let name = t.to_string();
+            let obj = match r {
+                Ok(mut obj) => {
+                    obj["frame"] = json!(name);
+                    obj["timestamp_ns"] = json!(t);
+                    obj
+                }
+                Err(e) => {
+                    failed += 1;
+                    bar.suspend(|| eprintln!("freightsense tag-pose: frame {name}: {e}"));
+                    super::frame_error("tag-pose", &name, Some(*t), ("mcap", mcap), &e)
+                }
+            };
+            emit_or_fail(&obj)?;
+        }
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    if failed > 0 {
+        eprintln!("freightsense tag-pose: {failed} of {total} frames failed");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)

@@ -301,6 +301,146 @@ pub fn depth_frames(path: &Path, topic: Option<&str>, scale: f64) -> Result<Vec<
     Ok(out)
 }
 
+/// The RealSense ROS 2 wrapper's colour topic, the default.
+pub const DEFAULT_COLOUR_TOPIC: &str = "/camera/camera/color/image_raw";
+
+/// How a colour topic's messages carry their image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColourKind {
+    /// `sensor_msgs/msg/Image` (rgb8, bgr8, rgba8, bgra8, mono8).
+    Raw,
+    /// `sensor_msgs/msg/CompressedImage` (JPEG or PNG).
+    Compressed,
+}
+
+/// `sensor_msgs/msg/CompressedImage` as CDR lays it out.
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct RosCompressedImage {
+    header: RosHeader,
+    format: String,
+    data: Vec<u8>,
+}
+
+/// One colour message's image, or why it has none (the frame's error, not the recording's).
+pub fn decode_colour(kind: ColourKind, bytes: &[u8]) -> std::result::Result<image::RgbImage, String> {
+    match kind {
+        ColourKind::Compressed => {
+            let msg: RosCompressedImage =
+                cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
+            let img = image::load_from_memory(&msg.data)
+                .map_err(|e| format!("CompressedImage ({}) does not decode: {e}", msg.format))?;
+            Ok(img.to_rgb8())
+        }
+        ColourKind::Raw => {
+            let img: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
+            let channels = match img.encoding.as_str() {
+                "rgb8" | "bgr8" => 3,
+                "rgba8" | "bgra8" => 4,
+                "mono8" | "8UC1" => 1,
+                other => return Err(format!("colour encoding `{other}`, want rgb8, bgr8, rgba8, bgra8 or mono8")),
+            };
+            let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+            if w == 0 || h == 0 || step < channels * w || img.data.len() < step * h {
+                return Err(format!("{} bytes for {w}×{h} {} at step {step}", img.data.len(), img.encoding));
+            }
+            let swap = img.encoding.starts_with("bgr");
+            let mut rgb = Vec::with_capacity(w * h * 3);
+            for v in 0..h {
+                for px in img.data[v * step..v * step + channels * w].chunks_exact(channels) {
+                    match (channels, swap) {
+                        (1, _) => rgb.extend_from_slice(&[px[0]; 3]),
+                        (_, true) => rgb.extend_from_slice(&[px[2], px[1], px[0]]),
+                        _ => rgb.extend_from_slice(&px[..3]),
+                    }
+                }
+            }
+            Ok(image::RgbImage::from_raw(w as u32, h as u32, rgb).expect("sized"))
+        }
+    }
+}
+
+/// Streams the colour messages on `topic` (default: the RealSense wrapper's
+/// colour topic; an Image or a CompressedImage topic) in chunks of at most
+/// `chunk` messages, each `(log_time_ns, raw CDR bytes)`, in log-time order
+/// (file order in an unindexed file), so a recording of any length is read in
+/// bounded memory. Returns the number of messages.
+pub fn stream_colour(
+    path: &Path,
+    topic: Option<&str>,
+    chunk: usize,
+    mut f: impl FnMut(ColourKind, &[(u64, Vec<u8>)]) -> Result<()>,
+) -> Result<usize> {
+    let map = open_map(path)?;
+    let channels = channel_list(path, &map)?;
+    let compressed =
+        topic.is_some_and(|t| channels.iter().any(|c| c.topic == t && c.schema == "sensor_msgs/msg/CompressedImage"));
+    let (schema, kind) = if compressed {
+        ("sensor_msgs/msg/CompressedImage", ColourKind::Compressed)
+    } else {
+        ("sensor_msgs/msg/Image", ColourKind::Raw)
+    };
+    let channel = find_channel(path, &channels, schema, topic, DEFAULT_COLOUR_TOPIC, false)?;
+    let (mut batch, mut total) = (Vec::with_capacity(chunk), 0usize);
+    let mut push = |t: u64, data: Vec<u8>, batch: &mut Vec<(u64, Vec<u8>)>| -> Result<()> {
+        batch.push((t, data));
+        if batch.len() >= chunk.max(1) {
+            f(kind, batch)?;
+            batch.clear();
+        }
+        Ok(())
+    };
+    // Frame order is log-time order: an indexed file is read through its
+    // chunk indexes in that order (recorders may write out of order); an
+    // unindexed one can only be read as it lies.
+    let summary = mcap::Summary::read(&map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
+    if let Some(summary) = summary {
+        use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
+        let opts = IndexedReaderOptions::new().include_topics([channel.topic.clone()]);
+        let mut reader = IndexedReader::new_with_options(&summary, opts)
+            .map_err(|e| Error::format(path, format!("its chunk index is not readable: {e}")))?;
+        let damaged =
+            |e: mcap::McapError, n: usize| Error::format(path, format!("damaged after {n} colour frames: {e}"));
+        loop {
+            let request = match reader.next_event() {
+                None => break,
+                Some(Err(e)) => return Err(damaged(e, total)),
+                Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => (offset, length),
+                Some(Ok(IndexedReadEvent::Message { header, data })) => {
+                    total += 1;
+                    let owned = data.to_vec();
+                    push(header.log_time, owned, &mut batch)?;
+                    continue;
+                }
+            };
+            let (offset, length) = request;
+            let start = offset as usize;
+            let bytes = map.get(start..start.saturating_add(length)).ok_or_else(|| {
+                Error::format(path, format!("a chunk at byte {offset} runs past the end of the file"))
+            })?;
+            reader.insert_chunk_record_data(offset, bytes).map_err(|e| damaged(e, total))?;
+        }
+    } else {
+        let stream =
+            mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
+        for m in stream {
+            let m = m.map_err(|e| Error::format(path, format!("damaged after {total} colour frames: {e}")))?;
+            if m.channel.id != channel.id {
+                continue;
+            }
+            total += 1;
+            push(m.log_time, m.data.into_owned(), &mut batch)?;
+        }
+    }
+    if !batch.is_empty() {
+        f(kind, &batch)?;
+    }
+    if total == 0 {
+        return Err(Error::format(path, format!("{}: no message", channel.topic)));
+    }
+    Ok(total)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
