@@ -47,6 +47,7 @@ fn every_reference_tag_is_found_within_a_fifth_of_a_pixel_and_nothing_else() {
         let rgb = freightsense::io::image::load_rgb(&data(&format!("apriltag/{name}"))).unwrap();
         let found = det.detect(&gray_bt601(&rgb));
         let mut matched = vec![false; found.len()];
+        let mut worst: f64 = 0.0;
         for t in refs {
             let c: Vec<[f64; 2]> = serde_json::from_value(t["corners_px"].clone()).unwrap();
             let id = t["id"].as_u64().unwrap() as u32;
@@ -69,7 +70,9 @@ fn every_reference_tag_is_found_within_a_fifth_of_a_pixel_and_nothing_else() {
             assert!(e <= 0.2, "{name}: tag {id} corners {e:.3} px from the reference");
             matched[i] = true;
             checked += 1;
+            worst = worst.max(e);
         }
+        println!("{name}: {} reference tags, {} found, worst corner {worst:.3} px", refs.len(), found.len());
         // A tag the reference run lost (its JPEG decoder differs from ours)
         // must at least be one the C library's own test expects.
         let expected = c_test_expected(name);

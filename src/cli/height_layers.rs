@@ -379,13 +379,11 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
-    let bar = indicatif::ProgressBar::new(frames.len() as u64);
+    let mut batch = super::Batch::new("height-layers", Some(frames.len() as u64));
     let mut counts = LayerCounts::default();
-    let mut failed = 0usize;
     for f in &frames {
-        bar.inc(1);
         let result = dets.get(&f.name).and_then(|(text, path)| measure(&s, &f.path, &text, &path, &a.classes));
-        let obj = match result {
+        let result = match result {
             Ok((frame, depth)) => {
                 counts.keep_max(&frame.counts);
                 if let Some(v) = &a.viz {
@@ -393,20 +391,11 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
                 }
                 let mut obj = frame_json(&s, &f.path, &frame, &counts, Some((&f.name, f.timestamp_ns)));
                 obj["seen_baskets_per_layer"] = json!(frame.counts.per_layer().0);
-                obj
+                Ok(obj)
             }
-            Err(e) => {
-                failed += 1;
-                bar.suspend(|| eprintln!("freightsense height-layers: frame {}: {e}", f.name));
-                super::frame_error("height-layers", &f.name, f.timestamp_ns, ("depth", &f.path), &e)
-            }
+            Err(e) => Err(e),
         };
-        emit_or_fail(&obj)?;
+        batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), result)?;
     }
-    bar.finish_and_clear();
-    if failed > 0 {
-        eprintln!("freightsense height-layers: {failed} of {} frames failed", frames.len());
-        return Ok(ExitCode::from(1));
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(batch.finish())
 }

@@ -150,22 +150,64 @@ pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
-/// The error record of one frame of a batch: the batch goes on past it.
-pub fn frame_error(
-    subcommand: &str,
-    frame: &str,
-    timestamp_ns: Option<u64>,
-    input: (&str, &std::path::Path),
-    err: &Error,
-) -> Value {
-    let mut v = json!({
-        "schema": freightsense::io::json::schema(subcommand),
-        "frame": frame,
-        "timestamp_ns": timestamp_ns,
-        "error": {"kind": error_kind(err), "message": err.to_string()},
-    });
-    v[input.0] = json!(input.1);
-    v
+/// A batch's output: one JSON line per frame in order (with `frame` and
+/// `timestamp_ns`), an error record for a bad frame while the batch goes on,
+/// a progress bar on a terminal, and exit 1 at the end if any frame failed.
+pub struct Batch {
+    subcommand: &'static str,
+    bar: indicatif::ProgressBar,
+    failed: usize,
+    total: usize,
+}
+
+impl Batch {
+    /// A batch of `len` frames (unknown for a recording read as it streams).
+    pub fn new(subcommand: &'static str, len: Option<u64>) -> Batch {
+        let bar = len.map(indicatif::ProgressBar::new).unwrap_or_else(indicatif::ProgressBar::no_length);
+        Batch { subcommand, bar, failed: 0, total: 0 }
+    }
+
+    /// Writes one frame's result, or its error record (`input` names the file it came from).
+    pub fn emit(
+        &mut self,
+        frame: &str,
+        timestamp_ns: Option<u64>,
+        input: (&str, &std::path::Path),
+        result: freightsense::Result<Value>,
+    ) -> freightsense::Result<()> {
+        self.bar.inc(1);
+        self.total += 1;
+        let obj = match result {
+            Ok(mut obj) => {
+                obj["frame"] = json!(frame);
+                obj["timestamp_ns"] = json!(timestamp_ns);
+                obj
+            }
+            Err(e) => {
+                self.failed += 1;
+                self.bar.suspend(|| eprintln!("freightsense {}: frame {frame}: {e}", self.subcommand));
+                let mut v = json!({
+                    "schema": freightsense::io::json::schema(self.subcommand),
+                    "frame": frame,
+                    "timestamp_ns": timestamp_ns,
+                    "error": {"kind": error_kind(&e), "message": e.to_string()},
+                });
+                v[input.0] = json!(input.1);
+                v
+            }
+        };
+        emit_or_fail(&obj)
+    }
+
+    /// Clears the bar; exit 1 (with a count on stderr) if any frame failed.
+    pub fn finish(self) -> ExitCode {
+        self.bar.finish_and_clear();
+        if self.failed > 0 {
+            eprintln!("freightsense {}: {} of {} frames failed", self.subcommand, self.failed, self.total);
+            return ExitCode::from(1);
+        }
+        ExitCode::SUCCESS
+    }
 }
 
 /// Writes JSON output; a closed pipe (the reader is gone) is not an error,

@@ -297,8 +297,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
-    let bar = indicatif::ProgressBar::new(frames.len() as u64);
-    let mut failed = 0usize;
+    let mut batch = super::Batch::new("tag-pose", Some(frames.len() as u64));
     // Chunks keep the output streaming and in order while frames run in parallel.
     for chunk in frames.chunks(4 * rayon::current_num_threads().max(1)) {
         let results: Vec<Result<Value>> = chunk
@@ -313,28 +312,10 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
             )
             .collect();
         for (f, r) in chunk.iter().zip(results) {
-            bar.inc(1);
-            let obj = match r {
-                Ok(mut obj) => {
-                    obj["frame"] = json!(f.name);
-                    obj["timestamp_ns"] = json!(f.timestamp_ns);
-                    obj
-                }
-                Err(e) => {
-                    failed += 1;
-                    bar.suspend(|| eprintln!("freightsense tag-pose: frame {}: {e}", f.name));
-                    super::frame_error("tag-pose", &f.name, f.timestamp_ns, ("rgb", &f.path), &e)
-                }
-            };
-            emit_or_fail(&obj)?;
+            batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r)?;
         }
     }
-    bar.finish_and_clear();
-    if failed > 0 {
-        eprintln!("freightsense tag-pose: {failed} of {} frames failed", frames.len());
-        return Ok(ExitCode::from(1));
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(batch.finish())
 }
 
 /// Every colour frame of a recording, one JSON line each in time order, with
@@ -349,10 +330,9 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
-    let bar = indicatif::ProgressBar::no_length();
-    let mut failed = 0usize;
+    let mut out = super::Batch::new("tag-pose", None);
     let topic = a.rgb_topic.as_deref();
-    let total = stream_colour(mcap, topic, 4 * rayon::current_num_threads().max(1), |kind, batch| {
+    stream_colour(mcap, topic, 4 * rayon::current_num_threads().max(1), |kind, batch| {
         let results: Vec<Result<Value>> = batch
             .par_iter()
             .map_init(
@@ -367,30 +347,11 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
             )
             .collect();
         for ((t, _), r) in batch.iter().zip(results) {
-            bar.inc(1);
-            let name = t.to_string();
-            let obj = match r {
-                Ok(mut obj) => {
-                    obj["frame"] = json!(name);
-                    obj["timestamp_ns"] = json!(t);
-                    obj
-                }
-                Err(e) => {
-                    failed += 1;
-                    bar.suspend(|| eprintln!("freightsense tag-pose: frame {name}: {e}"));
-                    super::frame_error("tag-pose", &name, Some(*t), ("mcap", mcap), &e)
-                }
-            };
-            emit_or_fail(&obj)?;
+            out.emit(&t.to_string(), Some(*t), ("mcap", mcap), r)?;
         }
         Ok(())
     })?;
-    bar.finish_and_clear();
-    if failed > 0 {
-        eprintln!("freightsense tag-pose: {failed} of {total} frames failed");
-        return Ok(ExitCode::from(1));
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(out.finish())
 }
 
 fn key_json(k: &TagKey) -> Value {
