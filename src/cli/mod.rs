@@ -137,6 +137,12 @@ pub fn parse_pair(s: &str) -> Result<(f32, f32), String> {
     Ok((a, b))
 }
 
+/// Parses a tag's side in metres, which must be positive (clap value parser).
+pub fn parse_tag_size(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(format!("a tag size must be positive metres, got {s}")) }
+}
+
 /// Parses `x,y` into two finite numbers in either order (a point or a
 /// pixel; clap value parser).
 pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {

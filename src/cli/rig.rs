@@ -89,7 +89,7 @@ struct FitArgs {
     #[arg(long, value_name = "N", requires_all = ["tag_size", "rgb"], conflicts_with = "origin_px")]
     tag_id: Option<u32>,
     /// With --tag-id: the tag's side between its detection corners, metres (see `tag-pose --help`).
-    #[arg(long, value_name = "M", requires = "tag_id")]
+    #[arg(long, value_name = "M", value_parser = super::parse_tag_size, requires = "tag_id")]
     tag_size: Option<f64>,
     /// With --tag-id: the tag's family.
     #[arg(long, value_name = "NAME", default_value = "tag36h11", requires = "tag_id")]
@@ -256,9 +256,6 @@ fn tag_origin(a: &FitArgs, id: u32, rig: &Rig) -> Result<Origin> {
     let (Some(path), Some(size)) = (&a.frame.rgb, a.tag_size) else {
         unreachable!("clap requires --rgb and --tag-size with --tag-id")
     };
-    if !(size.is_finite() && size > 0.0) {
-        return Err(Error::Invalid(format!("--tag-size must be positive metres, got {size}")));
-    }
     let rgb = freightsense::io::image::load_rgb(path)?;
     rig.check_size(rgb.width(), rgb.height(), path)?;
     let mut det = Detector::new(&DetectorParams { families: vec![a.tag_family], ..Default::default() })?;

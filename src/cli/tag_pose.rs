@@ -56,7 +56,7 @@ pub struct Args {
     /// border's outer edge for the classic families (tag36h11, tag25h9,
     /// tag16h5), the white border's outer edge for the standard ones, as the
     /// reference library defines it.
-    #[arg(long, value_name = "M", value_parser = positive_metres, required_unless_present_any = ["tag_sizes", "tag_map"])]
+    #[arg(long, value_name = "M", value_parser = super::parse_tag_size, required_unless_present_any = ["tag_sizes", "tag_map"])]
     tag_size: Option<f64>,
     /// Per-tag sides: JSON `{"tags": [{"id", "family", "size_m"}]}`; tags not listed take --tag-size.
     #[arg(long, value_name = "F")]
@@ -106,11 +106,6 @@ pub struct Args {
     /// (with --frames or --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
-}
-
-fn positive_metres(s: &str) -> std::result::Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
-    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(format!("a tag size must be positive metres, got {s}")) }
 }
 
 fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
