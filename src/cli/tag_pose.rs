@@ -2,7 +2,6 @@
 //! robot's pose from a tag map, and the docking point of tagged carts.
 
 use super::emit_or_fail;
-use clap::ValueEnum;
 use freightsense::io::frames::list_frames;
 use freightsense::io::json::{read_text, schema};
 use freightsense::rig::Rig;
@@ -96,7 +95,7 @@ pub struct Args {
     #[arg(long, value_name = "F")]
     tag_map: Option<PathBuf>,
     /// How mapped tags make the robot pose: the best-determined tag, or all weighted by (f·size/distance²)².
-    #[arg(long, value_enum, default_value_t = Combine::Weighted)]
+    #[arg(long, value_name = "best|weighted", default_value = "weighted")]
     combine: Combine,
     /// Carts: JSON `{"carts": [{"id", "family", "name"?, "dx_m", "dy_m", "dz_m"}]}`, the hooking point's offset
     /// from the cart's tag in the tag frame; gives each cart tag's docking point (needs camera_to_robot).
@@ -247,7 +246,7 @@ fn process_image(
                     "yaw_deg": r.yaw_deg,
                     "position_m": position_m,
                     "rotation_quat_xyzw": rotation_quat_xyzw,
-                    "combine": s.combine.to_possible_value().map(|v| v.get_name().to_string()),
+                    "combine": s.combine.name(),
                     "tags_used": r.used.iter().map(key_json).collect::<Vec<_>>(),
                     "spread_m": r.spread_m,
                     "ambiguous": r.ambiguous,

@@ -188,12 +188,34 @@ pub fn carts_from_json(text: &str) -> Result<BTreeMap<TagKey, Cart>, String> {
 }
 
 /// How the robot pose is made from several mapped tags.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Combine {
     /// The tag whose pose is best determined alone.
     Best,
     /// All mapped tags, weighted by how well each determines the pose.
     Weighted,
+}
+
+impl Combine {
+    /// The name on the command line and in the output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Combine::Best => "best",
+            Combine::Weighted => "weighted",
+        }
+    }
+}
+
+impl std::str::FromStr for Combine {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "best" => Ok(Combine::Best),
+            "weighted" => Ok(Combine::Weighted),
+            other => Err(format!("`{other}` is not a way to combine tags (best, weighted)")),
+        }
+    }
 }
 
 /// One mapped tag's view of the robot.
