@@ -171,7 +171,7 @@ fn setup(a: &Args, rig: Rig, rig_path: &Path) -> Result<Setup> {
         threads,
     };
     // Fails early on bad detector settings rather than once per frame.
-    Detector::new(&params)?;
+    params.validate()?;
     let pose = PoseParams {
         ambiguity: Ambiguity { max_ratio: a.max_ambiguity_ratio, min_alternative_px: a.min_alternative_error_px },
         refine_corners: !a.no_refine_corners,
@@ -282,6 +282,32 @@ pub fn run(a: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Detectors shared by a batch's frames: building one makes the family
+/// decode tables (165 ms for tagStandard41h12 and tag36h11, more than a
+/// frame's detection), so each is made once per worker and reused.
+struct DetectorPool<'a> {
+    params: &'a DetectorParams,
+    free: std::sync::Mutex<Vec<Detector>>,
+}
+
+impl<'a> DetectorPool<'a> {
+    fn new(params: &'a DetectorParams) -> Self {
+        DetectorPool { params, free: std::sync::Mutex::new(Vec::new()) }
+    }
+
+    /// Runs `f` with a free detector (a new one when all are busy), then frees it.
+    fn with<R>(&self, f: impl FnOnce(&mut Detector) -> Result<R>) -> Result<R> {
+        let taken = self.free.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        let mut det = match taken {
+            Some(d) => d,
+            None => Detector::new(self.params)?,
+        };
+        let r = f(&mut det);
+        self.free.lock().unwrap_or_else(|e| e.into_inner()).push(det);
+        r
+    }
+}
+
 /// Every frame of a folder, one JSON line each in time order, frames in
 /// parallel (one detector per thread); a bad frame is an error record.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
@@ -291,19 +317,16 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
+    let pool = DetectorPool::new(&s.params);
     let mut batch = super::Batch::new("tag-pose", Some(frames.len() as u64));
     // Chunks keep the output streaming and in order while frames run in parallel.
     for chunk in frames.chunks(4 * rayon::current_num_threads().max(1)) {
         let results: Vec<Result<Value>> = chunk
             .par_iter()
-            .map_init(
-                || Detector::new(&s.params),
-                |det, f| {
-                    let det = det.as_mut().map_err(|e| Error::Invalid(e.to_string()))?;
-                    let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-                    process(&s, det, &f.path, viz.as_deref())
-                },
-            )
+            .map(|f| {
+                let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
+                pool.with(|det| process(&s, det, &f.path, viz.as_deref()))
+            })
             .collect();
         for (f, r) in chunk.iter().zip(results) {
             batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r)?;
@@ -324,21 +347,18 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
+    let pool = DetectorPool::new(&s.params);
     let mut out = super::Batch::new("tag-pose", None);
     let topic = a.rgb_topic.as_deref();
     stream_colour(mcap, topic, 4 * rayon::current_num_threads().max(1), |kind, batch| {
         let results: Vec<Result<Value>> = batch
             .par_iter()
-            .map_init(
-                || Detector::new(&s.params),
-                |det, (t, bytes)| {
-                    let det = det.as_mut().map_err(|e| Error::Invalid(e.to_string()))?;
-                    let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-                    let rgb = decode_colour(kind, bytes).map_err(|m| Error::format(&label, m))?;
-                    let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-                    process_image(&s, det, &rgb, &label, viz.as_deref())
-                },
-            )
+            .map(|(t, bytes)| {
+                let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+                let rgb = decode_colour(kind, bytes).map_err(|m| Error::format(&label, m))?;
+                let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
+                pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))
+            })
             .collect();
         for ((t, _), r) in batch.iter().zip(results) {
             out.emit(&t.to_string(), Some(*t), ("mcap", mcap), r)?;

@@ -54,62 +54,65 @@ pub fn evaluate_tags(
 ) -> TagEval {
     let per_scene: Vec<(Vec<TagRow>, usize)> = (first..first + count)
         .into_par_iter()
-        .map(|seed| {
-            let scene = TagScene::sample(seed, opts);
-            let gray = gray_bt601(&scene.render(noise));
-            let mut det = Detector::new(params).expect("valid parameters");
-            let sizes = TagSizes {
-                default_m: None,
-                by_tag: scene
-                    .tags
-                    .iter()
-                    .map(|t| (crate::tags::TagKey { family: t.family, id: t.id }, t.size_m))
-                    .collect(),
-            };
-            let obs = observe(&mut det, &gray, &scene.camera, &sizes, params_pose);
-            let mut used = vec![false; obs.len()];
-            let mut rows = Vec::new();
-            for t in &scene.tags {
-                let truth = scene.corners_px(t);
-                // The same tag where it is: every corner within 5 px (the
-                // diagonals' crossing is no test, perspective moves it off
-                // the corners' mean by 10 px on a near, tilted tag).
-                let hit = obs.iter().enumerate().find(|(_, o)| {
-                    o.detection.family == t.family
-                        && o.detection.id == t.id
-                        && o.detection.corners_px.iter().zip(&truth).all(|(a, b)| (a - b).norm() < 5.0)
-                });
-                let mut row = TagRow {
-                    seed,
-                    placement: t.placement,
-                    hard: scene.hard,
-                    distance_m: t.tag_to_camera.translation.vector.norm(),
-                    found: hit.is_some(),
-                    corner_err_px: f64::NAN,
-                    position_err_fraction: f64::NAN,
-                    rotation_err_deg: f64::NAN,
-                    ambiguity_ratio: f64::NAN,
-                    ambiguous: false,
+        // One detector per worker: its decode tables take longer to build than a frame.
+        .map_init(
+            || Detector::new(params).expect("valid parameters"),
+            |det, seed| {
+                let scene = TagScene::sample(seed, opts);
+                let gray = gray_bt601(&scene.render(noise));
+                let sizes = TagSizes {
+                    default_m: None,
+                    by_tag: scene
+                        .tags
+                        .iter()
+                        .map(|t| (crate::tags::TagKey { family: t.family, id: t.id }, t.size_m))
+                        .collect(),
                 };
-                if let Some((i, o)) = hit {
-                    used[i] = true;
-                    // Corners compared order-free: the detector reads the tag's
-                    // own orientation, the truth is in the same reference order.
-                    row.corner_err_px =
-                        o.detection.corners_px.iter().zip(&truth).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
-                    if let Some(p) = &o.pose {
-                        let dt = p.tag_to_camera.translation.vector - t.tag_to_camera.translation.vector;
-                        row.position_err_fraction = dt.norm() / row.distance_m;
-                        row.rotation_err_deg =
-                            p.tag_to_camera.rotation.angle_to(&t.tag_to_camera.rotation).to_degrees();
-                        row.ambiguity_ratio = p.ambiguity_ratio;
-                        row.ambiguous = o.ambiguous;
+                let obs = observe(det, &gray, &scene.camera, &sizes, params_pose);
+                let mut used = vec![false; obs.len()];
+                let mut rows = Vec::new();
+                for t in &scene.tags {
+                    let truth = scene.corners_px(t);
+                    // The same tag where it is: every corner within 5 px (the
+                    // diagonals' crossing is no test, perspective moves it off
+                    // the corners' mean by 10 px on a near, tilted tag).
+                    let hit = obs.iter().enumerate().find(|(_, o)| {
+                        o.detection.family == t.family
+                            && o.detection.id == t.id
+                            && o.detection.corners_px.iter().zip(&truth).all(|(a, b)| (a - b).norm() < 5.0)
+                    });
+                    let mut row = TagRow {
+                        seed,
+                        placement: t.placement,
+                        hard: scene.hard,
+                        distance_m: t.tag_to_camera.translation.vector.norm(),
+                        found: hit.is_some(),
+                        corner_err_px: f64::NAN,
+                        position_err_fraction: f64::NAN,
+                        rotation_err_deg: f64::NAN,
+                        ambiguity_ratio: f64::NAN,
+                        ambiguous: false,
+                    };
+                    if let Some((i, o)) = hit {
+                        used[i] = true;
+                        // Corners compared order-free: the detector reads the tag's
+                        // own orientation, the truth is in the same reference order.
+                        row.corner_err_px =
+                            o.detection.corners_px.iter().zip(&truth).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+                        if let Some(p) = &o.pose {
+                            let dt = p.tag_to_camera.translation.vector - t.tag_to_camera.translation.vector;
+                            row.position_err_fraction = dt.norm() / row.distance_m;
+                            row.rotation_err_deg =
+                                p.tag_to_camera.rotation.angle_to(&t.tag_to_camera.rotation).to_degrees();
+                            row.ambiguity_ratio = p.ambiguity_ratio;
+                            row.ambiguous = o.ambiguous;
+                        }
                     }
+                    rows.push(row);
                 }
-                rows.push(row);
-            }
-            (rows, used.iter().filter(|u| !**u).count())
-        })
+                (rows, used.iter().filter(|u| !**u).count())
+            },
+        )
         .collect();
     let mut eval = TagEval { scenes: count as usize, ..Default::default() };
     for (rows, fp) in per_scene {

@@ -217,6 +217,29 @@ pub struct DetectorParams {
     pub threads: u8,
 }
 
+impl DetectorParams {
+    /// Refuses settings out of range, without building the (costly) decode tables.
+    pub fn validate(&self) -> Result<()> {
+        let params = self;
+        if params.families.is_empty() {
+            return Err(Error::Invalid("no tag family to detect".into()));
+        }
+        if params.max_hamming > 2 {
+            return Err(Error::Invalid(format!(
+                "--max-hamming {} is over 2 (the reference library's tables stop there)",
+                params.max_hamming
+            )));
+        }
+        if params.decimate.is_nan() || params.decimate < 1.0 || params.decimate.is_infinite() {
+            return Err(Error::Invalid(format!("--decimate {} must be at least 1", params.decimate)));
+        }
+        if params.sigma.is_nan() || params.sigma < 0.0 || params.sigma.is_infinite() {
+            return Err(Error::Invalid(format!("--sigma {} must be 0 or more", params.sigma)));
+        }
+        Ok(())
+    }
+}
+
 impl Default for DetectorParams {
     fn default() -> Self {
         DetectorParams {
@@ -266,21 +289,7 @@ unsafe impl Send for Detector {}
 impl Detector {
     /// A detector for `params`, or an error for parameters out of range.
     pub fn new(params: &DetectorParams) -> Result<Detector> {
-        if params.families.is_empty() {
-            return Err(Error::Invalid("no tag family to detect".into()));
-        }
-        if params.max_hamming > 2 {
-            return Err(Error::Invalid(format!(
-                "--max-hamming {} is over 2 (the reference library's tables stop there)",
-                params.max_hamming
-            )));
-        }
-        if params.decimate.is_nan() || params.decimate < 1.0 || params.decimate.is_infinite() {
-            return Err(Error::Invalid(format!("--decimate {} must be at least 1", params.decimate)));
-        }
-        if params.sigma.is_nan() || params.sigma < 0.0 || params.sigma.is_infinite() {
-            return Err(Error::Invalid(format!("--sigma {} must be 0 or more", params.sigma)));
-        }
+        params.validate()?;
         // SAFETY: creation has no preconditions; a null return is checked.
         let td = unsafe { sys::apriltag_detector_create() };
         if td.is_null() {
