@@ -14,6 +14,7 @@ pub mod height;
 pub mod hough;
 pub mod io;
 pub mod mounting;
+pub mod odometry;
 pub mod platform;
 pub mod pose;
 pub mod rig;

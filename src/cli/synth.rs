@@ -26,7 +26,12 @@ use std::process::ExitCode;
 /// in front of an AGV's forward colour camera, a quarter of the scenes with a
 /// hard case (glare, a cable, blur); writes NAME.rgb.png, NAME.rig.json (with
 /// camera_to_robot), NAME.tagmap.json (the tags' world poses) and
-/// NAME.truth.json (tag poses, corners, the robot's world pose). Prints one
+/// NAME.truth.json (tag poses, corners, the robot's world pose).
+/// `floor-straight`, `floor-spin-arc`, `floor-omni`: runs of an AGV's
+/// downward odometry camera (808×608 mono, 0.15 m above a low-texture floor,
+/// 30 fps) as a frame folder: `<timestamp_ns>.png`, rig.json (camera_to_robot),
+/// dark.png, flat.png, truth.tum (the robot's poses, TUM) and truth.json;
+/// `--height-error-mm` makes the true height differ from the rig's. Prints one
 /// JSON line per scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -57,6 +62,10 @@ pub struct Args {
     /// Render without sensor noise.
     #[arg(long)]
     no_noise: bool,
+    /// Floor runs: the true camera height minus the rig's, millimetres (the
+    /// downward odometer's scale error).
+    #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
+    height_error_mm: f64,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -69,6 +78,12 @@ enum SceneKind {
     TrailerRun,
     /// AprilTags seen by an AGV's forward camera 0.24 m above the floor.
     Tags,
+    /// A floor-camera run: 1 m/s straight, standstill, 0.5 m/s sideways.
+    FloorStraight,
+    /// A floor-camera run: 370° on-spot spin at 90°/s, standstill, arc.
+    FloorSpinArc,
+    /// A floor-camera run: omni drives while turning over near-uniform patches.
+    FloorOmni,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -98,6 +113,22 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 let name = format!("tags_{seed:04}");
                 let opts = TagSceneOptions { width: a.width, height: a.height, ..Default::default() };
                 let truth = TagScene::sample(seed, &opts).write(&a.out, &name, &noise)?;
+                (name, truth)
+            }
+            SceneKind::FloorStraight | SceneKind::FloorSpinArc | SceneKind::FloorOmni => {
+                use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind};
+                let kind = match a.scene {
+                    SceneKind::FloorStraight => RunKind::Straight,
+                    SceneKind::FloorSpinArc => RunKind::SpinArc,
+                    _ => RunKind::Omni,
+                };
+                let opts = FloorRunOptions {
+                    height_error_m: a.height_error_mm / 1000.0,
+                    noiseless: a.no_noise,
+                    ..Default::default()
+                };
+                let name = format!("floor_{}_{seed:04}", kind.name());
+                let truth = FloorRun::new(kind, seed, opts).write(&a.out.join(&name))?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

@@ -1,8 +1,8 @@
-//! RGB and 16-bit depth images.
+//! RGB, grey and 16-bit depth images.
 
 use crate::depth::DepthImage;
 use crate::error::{Error, Result};
-use image::{DynamicImage, ImageReader, RgbImage};
+use image::{DynamicImage, GrayImage, ImageReader, RgbImage};
 use std::path::Path;
 
 fn open(path: &Path) -> Result<DynamicImage> {
@@ -27,6 +27,22 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage> {
             Err(Error::format(path, format!("colour image must be 8-bit RGB or gray, this one is {:?}", other.color())))
         }
     }
+}
+
+/// Loads an 8-bit grey image, as a monochrome camera writes it (colour is
+/// turned into luma; 16-bit is refused).
+pub fn load_gray(path: &Path) -> Result<GrayImage> {
+    let img = open(path)?;
+    match img {
+        DynamicImage::ImageLuma8(g) => Ok(g),
+        DynamicImage::ImageLumaA8(_) | DynamicImage::ImageRgb8(_) | DynamicImage::ImageRgba8(_) => Ok(img.to_luma8()),
+        other => Err(Error::format(path, format!("a camera frame must be 8-bit grey or RGB, this one is {:?}", other.color()))),
+    }
+}
+
+/// Writes a grey image (PNG or JPEG by the file's extension).
+pub fn save_gray(path: &Path, img: &GrayImage) -> Result<()> {
+    img.save(path).map_err(|e| Error::format(path, format!("cannot write image: {e}")))
 }
 
 /// Loads a 16-bit single-channel depth PNG with `scale` metres per unit.

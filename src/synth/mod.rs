@@ -7,6 +7,7 @@ pub mod eval;
 pub mod floor;
 pub mod height_eval;
 pub mod noise;
+pub mod odometry;
 pub mod plan_cases;
 pub mod render;
 pub mod tag_eval;

@@ -1,0 +1,385 @@
+//! Dense direct alignment of two rectified floor images: the SE(2) motion
+//! that makes them agree pixel by pixel, found coarse to fine on an image
+//! pyramid by inverse-compositional Gauss–Newton with Huber weights, after a
+//! brute-force translation search at the coarsest level. It uses every
+//! textured pixel, so it keeps working where a faint floor starves keypoint
+//! detectors of corners.
+
+use super::FloatImage;
+use super::rectify::FloorGrid;
+use nalgebra::{Isometry2, Matrix3, Vector2, Vector3};
+
+/// Levels of the pyramid: 0.4 mm cells down to 3.2 mm.
+pub const LEVELS: usize = 4;
+
+/// One level of a rectified floor image: values, the cells that see the
+/// floor, and the level's metric grid.
+#[derive(Debug, Clone)]
+pub struct Level {
+    /// Corrected grey levels.
+    pub image: FloatImage,
+    /// Cells whose bilinear neighbourhood (this cell and the three after it) all see the floor.
+    pub valid4: Vec<bool>,
+    /// Which cells see the floor.
+    pub valid: Vec<bool>,
+    /// The level's grid.
+    pub grid: FloorGrid,
+}
+
+impl Level {
+    fn new(image: FloatImage, valid: Vec<bool>, grid: FloorGrid) -> Level {
+        let w = image.width;
+        let n = valid.len();
+        let valid4 = (0..n)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                x + 1 < w && y + 1 < image.height && valid[i] && valid[i + 1] && valid[i + w] && valid[i + w + 1]
+            })
+            .collect();
+        Level { image, valid4, valid, grid }
+    }
+
+    /// Bilinear value at cell coordinates `(x, y)`, `None` off the floor.
+    #[inline]
+    pub fn sample(&self, x: f32, y: f32) -> Option<f32> {
+        if !(x >= 0.0 && y >= 0.0) {
+            return None;
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        let w = self.image.width;
+        if x0 + 1 >= w || y0 + 1 >= self.image.height {
+            return None;
+        }
+        let i = y0 * w + x0;
+        if !self.valid4[i] {
+            return None;
+        }
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let d = &self.image.data;
+        let top = d[i] + fx * (d[i + 1] - d[i]);
+        let bottom = d[i + w] + fx * (d[i + w + 1] - d[i + w]);
+        Some(top + fy * (bottom - top))
+    }
+}
+
+/// A rectified floor image at every pyramid level, finest first.
+#[derive(Debug, Clone)]
+pub struct Pyramid {
+    /// Levels, finest first.
+    pub levels: Vec<Level>,
+}
+
+impl Pyramid {
+    /// The pyramid of a rectified image with its validity and grid.
+    pub fn new(image: FloatImage, valid: &[bool], grid: FloorGrid) -> Pyramid {
+        let mut levels = vec![Level::new(image, valid.to_vec(), grid)];
+        for _ in 1..LEVELS {
+            let prev = levels.last().expect("one level");
+            let (w, h) = (prev.image.width / 2, prev.image.height / 2);
+            let pw = prev.image.width;
+            let mut img = FloatImage::default();
+            img.resize(w, h);
+            let mut v = vec![false; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    let i = 2 * y * pw + 2 * x;
+                    let ok = prev.valid[i] && prev.valid[i + 1] && prev.valid[i + pw] && prev.valid[i + pw + 1];
+                    v[y * w + x] = ok;
+                    let d = &prev.image.data;
+                    img.data[y * w + x] = if ok { 0.25 * (d[i] + d[i + 1] + d[i + pw] + d[i + pw + 1]) } else { 0.0 };
+                }
+            }
+            let g = prev.grid;
+            let grid = FloorGrid {
+                width: w,
+                height: h,
+                cell_m: 2.0 * g.cell_m,
+                origin_m: [g.origin_m[0] + g.cell_m / 2.0, g.origin_m[1] + g.cell_m / 2.0],
+            };
+            levels.push(Level::new(img, v, grid));
+        }
+        Pyramid { levels }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct TemplatePoint {
+    /// Robot-frame position, metres (keyframe).
+    q: [f32; 2],
+    value: f32,
+    /// dT/d(δx, δy, δθ): grey per metre, per metre, per radian.
+    jac: [f32; 3],
+}
+
+/// A keyframe's template: its textured pixels with their Jacobians, per level.
+#[derive(Debug, Clone)]
+pub struct Template {
+    points: Vec<Vec<TemplatePoint>>,
+}
+
+/// Fraction of the most textured pixels used per level, finest first: the
+/// finest level's flattest pixels cost time and add only noise.
+const USE_FRACTION: [f32; LEVELS] = [0.35, 0.7, 1.0, 1.0];
+
+impl Template {
+    /// The template of `pyramid` (a keyframe).
+    pub fn new(pyramid: &Pyramid) -> Template {
+        let points = pyramid
+            .levels
+            .iter()
+            .enumerate()
+            .map(|(l, level)| {
+                let (w, h) = (level.image.width, level.image.height);
+                let d = &level.image.data;
+                let g = level.grid;
+                let mut pts = Vec::new();
+                let mut mags = Vec::new();
+                for y in 1..h.saturating_sub(1) {
+                    for x in 1..w.saturating_sub(1) {
+                        let i = y * w + x;
+                        if !(level.valid[i - 1] && level.valid[i + 1] && level.valid[i - w] && level.valid[i + w]) {
+                            continue;
+                        }
+                        let gx = 0.5 * (d[i + 1] - d[i - 1]);
+                        let gy = 0.5 * (d[i + w] - d[i - w]);
+                        let qx = g.origin_m[0] + x as f64 * g.cell_m;
+                        let qy = g.origin_m[1] + y as f64 * g.cell_m;
+                        let (mx, my) = (gx as f64 / g.cell_m, gy as f64 / g.cell_m);
+                        pts.push(TemplatePoint {
+                            q: [qx as f32, qy as f32],
+                            value: d[i],
+                            jac: [mx as f32, my as f32, (-qy * mx + qx * my) as f32],
+                        });
+                        mags.push(gx * gx + gy * gy);
+                    }
+                }
+                let keep = ((pts.len() as f32) * USE_FRACTION[l]) as usize;
+                if keep < pts.len() && keep > 0 {
+                    let mut sorted = mags.clone();
+                    let k = pts.len() - keep;
+                    let (_, thr, _) = sorted.select_nth_unstable_by(k, f32::total_cmp);
+                    let thr = *thr;
+                    pts = pts.into_iter().zip(mags).filter(|(_, m)| *m >= thr).map(|(p, _)| p).collect();
+                }
+                pts
+            })
+            .collect();
+        Template { points }
+    }
+
+    /// Template points at the finest level.
+    pub fn len(&self) -> usize {
+        self.points.first().map_or(0, Vec::len)
+    }
+
+    /// Whether the keyframe has no texture at all.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// The outcome of aligning a frame to a keyframe.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alignment {
+    /// The motion from the keyframe to the frame, keyframe robot frame:
+    /// `p_key = motion · p_frame`.
+    pub motion: Isometry2<f64>,
+    /// Template pixels at the finest level that land on the frame's floor.
+    pub overlap: f64,
+    /// Of those, the pixels within the Huber threshold.
+    pub inliers: usize,
+    /// RMS of the grey-level residual over the overlap.
+    pub residual: f64,
+    /// Normalised cross-correlation of template and warped frame over the overlap.
+    pub zncc: f64,
+}
+
+/// Cell coordinates on `level` of the frame point `b · q` for keyframe point `q`.
+#[inline]
+fn warp_to_cells(b: &[f32; 6], q: [f32; 2]) -> (f32, f32) {
+    (b[0] * q[0] + b[1] * q[1] + b[2], b[3] * q[0] + b[4] * q[1] + b[5])
+}
+
+/// `b` (keyframe metres → frame metres) composed with the level's metres → cells.
+fn cell_affine(b: &Isometry2<f64>, grid: &FloorGrid) -> [f32; 6] {
+    let r = b.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let t = b.translation.vector;
+    let s = 1.0 / grid.cell_m;
+    [
+        (m[(0, 0)] * s) as f32,
+        (m[(0, 1)] * s) as f32,
+        ((t.x - grid.origin_m[0]) * s) as f32,
+        (m[(1, 0)] * s) as f32,
+        (m[(1, 1)] * s) as f32,
+        ((t.y - grid.origin_m[1]) * s) as f32,
+    ]
+}
+
+/// Mean absolute difference of a level's template under `b`, and the
+/// fraction of its points that land on the frame.
+fn mad(points: &[TemplatePoint], level: &Level, b: &Isometry2<f64>) -> (f32, f32) {
+    let a = cell_affine(b, &level.grid);
+    let (mut sum, mut n) = (0.0f32, 0usize);
+    for p in points {
+        let (x, y) = warp_to_cells(&a, p.q);
+        if let Some(v) = level.sample(x, y) {
+            sum += (v - p.value).abs();
+            n += 1;
+        }
+    }
+    (if n > 0 { sum / n as f32 } else { f32::INFINITY }, n as f32 / points.len().max(1) as f32)
+}
+
+/// Aligns `frame` to the keyframe `template`, starting from `guess`
+/// (keyframe → frame motion, as [`Alignment::motion`]); `search_cells` is
+/// the reach of the coarse translation search, in coarsest-level cells.
+pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, search_cells: i32) -> Option<Alignment> {
+    // b maps keyframe points to frame points: the inverse of the motion.
+    let b = guess.inverse();
+    let top = LEVELS - 1;
+    let coarse = &frame.levels[top];
+    let pts = &template.points[top];
+    if pts.is_empty() || template.is_empty() {
+        return None;
+    }
+    let step = coarse.grid.cell_m;
+    let mut best = (f32::INFINITY, b);
+    for dy in -search_cells..=search_cells {
+        for dx in -search_cells..=search_cells {
+            let mut cand = b;
+            cand.translation.vector += Vector2::new(dx as f64 * step, dy as f64 * step);
+            let (cost, frac) = mad(pts, coarse, &cand);
+            if frac > 0.4 && cost < best.0 {
+                best = (cost, cand);
+            }
+        }
+    }
+    if !best.0.is_finite() {
+        return None;
+    }
+    // The coarse levels see only the floor's large-scale texture; where
+    // that is faint (a near-uniform patch) they can pull away from a good
+    // prediction, so the fine levels also start from the prediction and the
+    // better-correlating result is kept.
+    let from_coarse = refine(template, frame, best.1, LEVELS - 1);
+    let moved = |x: &Isometry2<f64>| {
+        let d = *guess * *x;
+        d.translation.vector.norm() > 0.5 * frame.levels[1].grid.cell_m || d.rotation.angle().abs() > 0.002
+    };
+    let from_guess = match &from_coarse {
+        Some(r) if !moved(&r.0) => None,
+        _ => refine(template, frame, b, 1),
+    };
+    let score = |r: &Option<(Isometry2<f64>, usize, usize, f64)>| {
+        r.as_ref().map_or(f64::NEG_INFINITY, |r| zncc(&template.points[0], &frame.levels[0], &r.0))
+    };
+    let (sc, sg) = (score(&from_coarse), score(&from_guess));
+    let (best, zncc) = if sg > sc { (from_guess?, sg) } else { (from_coarse?, sc) };
+    let (b, n, inliers, residual) = best;
+    Some(Alignment {
+        motion: b.inverse(),
+        overlap: n as f64 / template.points[0].len().max(1) as f64,
+        inliers,
+        residual,
+        zncc,
+    })
+}
+
+/// Gauss–Newton from level `top` down to the finest: the refined `b` with
+/// the finest level's overlap count, inlier count and RMS residual.
+fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usize) -> Option<(Isometry2<f64>, usize, usize, f64)> {
+    let mut last = None;
+    for l in (0..=top).rev() {
+        let level = &frame.levels[l];
+        let pts = &template.points[l];
+        let max_iter = [6, 8, 10, 12][l];
+        let mut scale = None;
+        for _ in 0..max_iter {
+            let a = cell_affine(&b, &level.grid);
+            let mut residuals: Vec<(usize, f32)> = Vec::with_capacity(pts.len());
+            for (k, p) in pts.iter().enumerate() {
+                let (x, y) = warp_to_cells(&a, p.q);
+                if let Some(v) = level.sample(x, y) {
+                    residuals.push((k, p.value - v));
+                }
+            }
+            if residuals.len() < 16 {
+                return None;
+            }
+            let sigma = *scale.get_or_insert_with(|| robust_sigma(&residuals));
+            let huber = 1.345 * sigma;
+            let mut h = Matrix3::<f64>::zeros();
+            let mut g = Vector3::<f64>::zeros();
+            let (mut ss, mut inl) = (0.0f64, 0usize);
+            for &(k, r) in &residuals {
+                let j = pts[k].jac;
+                let w = if r.abs() <= huber {
+                    inl += 1;
+                    1.0
+                } else {
+                    huber / r.abs()
+                };
+                let (j0, j1, j2) = ((j[0] * w) as f64, (j[1] * w) as f64, (j[2] * w) as f64);
+                let jd = [j[0] as f64, j[1] as f64, j[2] as f64];
+                h[(0, 0)] += j0 * jd[0];
+                h[(0, 1)] += j0 * jd[1];
+                h[(0, 2)] += j0 * jd[2];
+                h[(1, 1)] += j1 * jd[1];
+                h[(1, 2)] += j1 * jd[2];
+                h[(2, 2)] += j2 * jd[2];
+                let rw = r as f64;
+                g += Vector3::new(j0 * rw, j1 * rw, j2 * rw);
+                ss += (r as f64) * (r as f64);
+            }
+            h[(1, 0)] = h[(0, 1)];
+            h[(2, 0)] = h[(0, 2)];
+            h[(2, 1)] = h[(1, 2)];
+            // r = T(q) − I(b q); T(W(q; δ)) ≈ T(q) + J δ, so δ = −H⁻¹ Σ Jᵀ r.
+            let delta = -h.cholesky()?.solve(&g);
+            let dw = Isometry2::new(Vector2::new(delta.x, delta.y), delta.z);
+            b *= dw.inverse();
+            b.rotation.renormalize();
+            last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt()));
+            let cell = level.grid.cell_m;
+            if delta.x.hypot(delta.y) < 0.005 * cell && delta.z.abs() < 0.005 * cell / 0.3 {
+                break;
+            }
+        }
+    }
+    let (n, inliers, residual) = last?;
+    Some((b, n, inliers, residual))
+}
+
+/// 1.4826 × the median absolute residual (the noise level of a Gaussian), from a subsample.
+fn robust_sigma(residuals: &[(usize, f32)]) -> f32 {
+    let stride = (residuals.len() / 2000).max(1);
+    let mut a: Vec<f32> = residuals.iter().step_by(stride).map(|r| r.1.abs()).collect();
+    let mid = a.len() / 2;
+    let (_, m, _) = a.select_nth_unstable_by(mid, f32::total_cmp);
+    (1.4826 * *m).max(0.5)
+}
+
+fn zncc(points: &[TemplatePoint], level: &Level, b: &Isometry2<f64>) -> f64 {
+    let a = cell_affine(b, &level.grid);
+    let (mut n, mut st, mut si, mut stt, mut sii, mut sti) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for p in points {
+        let (x, y) = warp_to_cells(&a, p.q);
+        if let Some(v) = level.sample(x, y) {
+            let (t, i) = (p.value as f64, v as f64);
+            n += 1.0;
+            st += t;
+            si += i;
+            stt += t * t;
+            sii += i * i;
+            sti += t * i;
+        }
+    }
+    if n < 2.0 {
+        return 0.0;
+    }
+    let cov = sti - st * si / n;
+    let vt = stt - st * st / n;
+    let vi = sii - si * si / n;
+    if vt <= 0.0 || vi <= 0.0 { 0.0 } else { cov / (vt * vi).sqrt() }
+}
