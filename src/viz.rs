@@ -355,3 +355,81 @@ pub fn tag_overlay(rgb: &RgbImage, camera: &crate::camera::CameraModel, tags: &[
     }
     img
 }
+
+/// A trajectory plot for odometry: the path seen from above (`+x` right,
+/// `+y` up, equal scale, a 10 cm grid) in white where tracked and red where
+/// lost, tag resets as yellow dots, an optional true path in green; below it
+/// the inlier count per frame (red bars where lost).
+pub fn trajectory_plot(
+    poses: &[(f64, f64)],
+    lost: &[bool],
+    resets: &[bool],
+    inliers: &[usize],
+    truth: Option<&[(f64, f64)]>,
+    width_px: u32,
+) -> RgbImage {
+    let strip = width_px / 4;
+    let (plot_w, plot_h) = (width_px, width_px * 3 / 4);
+    let mut img = RgbImage::from_pixel(plot_w, plot_h + strip, Rgb([24, 24, 28]));
+    let all = poses.iter().chain(truth.unwrap_or(&[]));
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for (x, y) in all {
+        x0 = x0.min(*x);
+        y0 = y0.min(*y);
+        x1 = x1.max(*x);
+        y1 = y1.max(*y);
+    }
+    if !x0.is_finite() {
+        return img;
+    }
+    let margin = 20.0;
+    let span = ((x1 - x0) / (plot_w as f64 - 2.0 * margin)).max((y1 - y0) / (plot_h as f64 - 2.0 * margin)).max(1e-4);
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let to_px = |x: f64, y: f64| {
+        ((plot_w as f64 / 2.0 + (x - cx) / span) as f32, (plot_h as f64 / 2.0 - (y - cy) / span) as f32)
+    };
+    let grid = 0.1;
+    let mut g = (x0 / grid).floor() * grid;
+    while g <= x1 + grid && (x1 - x0) / grid < 200.0 {
+        draw_line_segment_mut(&mut img, to_px(g, y0 - grid), to_px(g, y1 + grid), Rgb([48, 48, 56]));
+        g += grid;
+    }
+    let mut g = (y0 / grid).floor() * grid;
+    while g <= y1 + grid && (y1 - y0) / grid < 200.0 {
+        draw_line_segment_mut(&mut img, to_px(x0 - grid, g), to_px(x1 + grid, g), Rgb([48, 48, 56]));
+        g += grid;
+    }
+    if let Some(t) = truth {
+        for w in t.windows(2) {
+            draw_line_segment_mut(&mut img, to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), Rgb([0, 158, 115]));
+        }
+    }
+    for (k, w) in poses.windows(2).enumerate() {
+        let c = if lost[k + 1] { [220, 40, 30] } else { [240, 240, 240] };
+        draw_line_segment_mut(&mut img, to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), Rgb(c));
+    }
+    for (k, p) in poses.iter().enumerate() {
+        if resets.get(k) == Some(&true) {
+            let (u, v) = to_px(p.0, p.1);
+            draw_filled_circle_mut(&mut img, (u as i32, v as i32), 4, Rgb([240, 228, 66]));
+        }
+    }
+    if let Some(p) = poses.first() {
+        let (u, v) = to_px(p.0, p.1);
+        draw_filled_circle_mut(&mut img, (u as i32, v as i32), 4, Rgb([86, 180, 233]));
+    }
+    let max = inliers.iter().copied().max().unwrap_or(0).max(1) as f64;
+    let n = inliers.len().max(1) as f64;
+    for (k, &c) in inliers.iter().enumerate() {
+        let u0 = (k as f64 / n * plot_w as f64) as u32;
+        let u1 = (((k + 1) as f64 / n * plot_w as f64) as u32).max(u0 + 1).min(plot_w);
+        let h = if lost[k] { strip - 4 } else { ((c as f64 / max) * (strip - 8) as f64) as u32 };
+        let colour = if lost[k] { Rgb([220, 40, 30]) } else { Rgb([86, 180, 233]) };
+        for u in u0..u1 {
+            for v in (plot_h + strip - h)..(plot_h + strip) {
+                img.put_pixel(u, v, colour);
+            }
+        }
+    }
+    img
+}

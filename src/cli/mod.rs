@@ -11,6 +11,7 @@ mod send;
 mod synth;
 mod tag_pose;
 mod topics;
+mod vo_odometry;
 
 use clap::{Parser, Subcommand};
 use freightsense::Error;
@@ -46,6 +47,7 @@ enum Command {
     TagPose(tag_pose::Args),
     Rig(rig::Args),
     Topics(topics::Args),
+    VoOdometry(vo_odometry::Args),
     Synth(synth::Args),
 }
 
@@ -119,6 +121,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::TagPose(a) => tag_pose::run(a).map_err(|e| CliError::new("tag-pose", e)),
         Command::Rig(a) => rig::run(a).map_err(|e| CliError::new("rig", e)),
         Command::Topics(a) => topics::run(a).map_err(|e| CliError::new("topics", e)),
+        Command::VoOdometry(a) => vo_odometry::run(a).map_err(|e| CliError::new("vo-odometry", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }
@@ -189,20 +192,50 @@ impl Batch {
                 obj["timestamp_ns"] = json!(timestamp_ns);
                 obj
             }
-            Err(e) => {
-                self.failed += 1;
-                self.bar.suspend(|| eprintln!("freightsense {}: frame {frame}: {e}", self.subcommand));
-                let mut v = json!({
-                    "schema": freightsense::io::json::schema(self.subcommand),
-                    "frame": frame,
-                    "timestamp_ns": timestamp_ns,
-                    "error": {"kind": error_kind(&e), "message": e.to_string()},
-                });
-                v[input.0] = json!(input.1);
-                v
-            }
+            Err(e) => self.error_record(frame, timestamp_ns, input, &e, Value::Null),
         };
         emit_or_fail(&obj)
+    }
+
+    /// Writes a failed frame's error record with the fields of `extra` (an
+    /// object) added, as a sequence subcommand reports what it did instead.
+    pub fn emit_failure(
+        &mut self,
+        frame: &str,
+        timestamp_ns: Option<u64>,
+        input: (&str, &std::path::Path),
+        err: &Error,
+        extra: Value,
+    ) -> freightsense::Result<()> {
+        self.bar.inc(1);
+        self.total += 1;
+        let obj = self.error_record(frame, timestamp_ns, input, err, extra);
+        emit_or_fail(&obj)
+    }
+
+    fn error_record(
+        &mut self,
+        frame: &str,
+        timestamp_ns: Option<u64>,
+        input: (&str, &std::path::Path),
+        e: &Error,
+        extra: Value,
+    ) -> Value {
+        self.failed += 1;
+        self.bar.suspend(|| eprintln!("freightsense {}: frame {frame}: {e}", self.subcommand));
+        let mut v = json!({
+            "schema": freightsense::io::json::schema(self.subcommand),
+            "frame": frame,
+            "timestamp_ns": timestamp_ns,
+            "error": {"kind": error_kind(e), "message": e.to_string()},
+        });
+        v[input.0] = json!(input.1);
+        if let Value::Object(fields) = extra {
+            for (k, x) in fields {
+                v[k] = x;
+            }
+        }
+        v
     }
 
     /// Clears the bar; exit 1 (with a count on stderr) if any frame failed.
