@@ -66,6 +66,12 @@ pub struct Args {
     /// downward odometer's scale error).
     #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
     height_error_mm: f64,
+    /// Floor runs: the first frame to write.
+    #[arg(long, default_value_t = 0, value_name = "K")]
+    first_frame: usize,
+    /// Floor runs: the most frames to write (default: the whole run).
+    #[arg(long, value_name = "N")]
+    max_frames: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -128,7 +134,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     ..Default::default()
                 };
                 let name = format!("floor_{}_{seed:04}", kind.name());
-                let truth = FloorRun::new(kind, seed, opts).write(&a.out.join(&name))?;
+                let range = a.first_frame..a.max_frames.map_or(usize::MAX, |n| a.first_frame.saturating_add(n));
+                let truth = FloorRun::new(kind, seed, opts).write_range(&a.out.join(&name), range)?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

@@ -28,14 +28,15 @@ pub struct Level {
 
 impl Level {
     fn new(image: FloatImage, valid: Vec<bool>, grid: FloorGrid) -> Level {
-        let w = image.width;
-        let n = valid.len();
-        let valid4 = (0..n)
-            .map(|i| {
-                let (x, y) = (i % w, i / w);
-                x + 1 < w && y + 1 < image.height && valid[i] && valid[i + 1] && valid[i + w] && valid[i + w + 1]
-            })
-            .collect();
+        let (w, h) = (image.width, image.height);
+        let mut valid4 = vec![false; valid.len()];
+        for y in 0..h.saturating_sub(1) {
+            let (r0, r1) = (&valid[y * w..(y + 1) * w], &valid[(y + 1) * w..(y + 2) * w]);
+            let out = &mut valid4[y * w..(y + 1) * w];
+            for x in 0..w - 1 {
+                out[x] = r0[x] & r0[x + 1] & r1[x] & r1[x + 1];
+            }
+        }
         Level { image, valid4, valid, grid }
     }
 
@@ -119,7 +120,7 @@ pub struct Template {
 
 /// Fraction of the most textured pixels used per level, finest first: the
 /// finest level's flattest pixels cost time and add only noise.
-const USE_FRACTION: [f32; LEVELS] = [0.35, 0.7, 1.0, 1.0];
+const USE_FRACTION: [f32; LEVELS] = [0.2, 0.6, 1.0, 1.0];
 
 impl Template {
     /// The template of `pyramid` (a keyframe).
@@ -132,34 +133,43 @@ impl Template {
                 let (w, h) = (level.image.width, level.image.height);
                 let d = &level.image.data;
                 let g = level.grid;
-                let mut pts = Vec::new();
-                let mut mags = Vec::new();
+                // Squared gradient per usable pixel (0 where a neighbour is off the floor).
+                let mut mags = vec![0f32; w * h];
                 for y in 1..h.saturating_sub(1) {
                     for x in 1..w.saturating_sub(1) {
                         let i = y * w + x;
-                        if !(level.valid[i - 1] && level.valid[i + 1] && level.valid[i - w] && level.valid[i + w]) {
-                            continue;
+                        if level.valid[i - 1] && level.valid[i + 1] && level.valid[i - w] && level.valid[i + w] {
+                            let gx = 0.5 * (d[i + 1] - d[i - 1]);
+                            let gy = 0.5 * (d[i + w] - d[i - w]);
+                            mags[i] = gx * gx + gy * gy + f32::MIN_POSITIVE;
                         }
-                        let gx = 0.5 * (d[i + 1] - d[i - 1]);
-                        let gy = 0.5 * (d[i + w] - d[i - w]);
-                        let qx = g.origin_m[0] + x as f64 * g.cell_m;
-                        let qy = g.origin_m[1] + y as f64 * g.cell_m;
-                        let (mx, my) = (gx as f64 / g.cell_m, gy as f64 / g.cell_m);
-                        pts.push(TemplatePoint {
-                            q: [qx as f32, qy as f32],
-                            value: d[i],
-                            jac: [mx as f32, my as f32, (-qy * mx + qx * my) as f32],
-                        });
-                        mags.push(gx * gx + gy * gy);
                     }
                 }
-                let keep = ((pts.len() as f32) * USE_FRACTION[l]) as usize;
-                if keep < pts.len() && keep > 0 {
-                    let mut sorted = mags.clone();
-                    let k = pts.len() - keep;
-                    let (_, thr, _) = sorted.select_nth_unstable_by(k, f32::total_cmp);
-                    let thr = *thr;
-                    pts = pts.into_iter().zip(mags).filter(|(_, m)| *m >= thr).map(|(p, _)| p).collect();
+                // The threshold keeping the most textured fraction, from a subsample.
+                let mut sample: Vec<f32> = mags.iter().step_by(7).copied().filter(|&m| m > 0.0).collect();
+                let thr = if USE_FRACTION[l] < 1.0 && !sample.is_empty() {
+                    let n = sample.len();
+                    let k = (((1.0 - USE_FRACTION[l]) * n as f32) as usize).min(n - 1);
+                    *sample.select_nth_unstable_by(k, f32::total_cmp).1
+                } else {
+                    f32::MIN_POSITIVE
+                };
+                let mut pts = Vec::new();
+                for (i, &m) in mags.iter().enumerate() {
+                    if m < thr || m <= 0.0 {
+                        continue;
+                    }
+                    let (x, y) = (i % w, i / w);
+                    let gx = 0.5 * (d[i + 1] - d[i - 1]);
+                    let gy = 0.5 * (d[i + w] - d[i - w]);
+                    let qx = g.origin_m[0] + x as f64 * g.cell_m;
+                    let qy = g.origin_m[1] + y as f64 * g.cell_m;
+                    let (mx, my) = (gx as f64 / g.cell_m, gy as f64 / g.cell_m);
+                    pts.push(TemplatePoint {
+                        q: [qx as f32, qy as f32],
+                        value: d[i],
+                        jac: [mx as f32, my as f32, (-qy * mx + qx * my) as f32],
+                    });
                 }
                 pts
             })
@@ -293,7 +303,7 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
     for l in (0..=top).rev() {
         let level = &frame.levels[l];
         let pts = &template.points[l];
-        let max_iter = [6, 8, 10, 12][l];
+        let max_iter = [4, 6, 10, 12][l];
         let mut scale = None;
         for _ in 0..max_iter {
             let a = cell_affine(&b, &level.grid);
@@ -342,7 +352,7 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
             b.rotation.renormalize();
             last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt()));
             let cell = level.grid.cell_m;
-            if delta.x.hypot(delta.y) < 0.005 * cell && delta.z.abs() < 0.005 * cell / 0.3 {
+            if delta.x.hypot(delta.y) < 0.01 * cell && delta.z.abs() < 0.01 * cell / 0.3 {
                 break;
             }
         }

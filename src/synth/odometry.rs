@@ -497,14 +497,20 @@ impl FloorRun {
     /// Writes the run as a frame folder: `<timestamp_ns>.png` per frame,
     /// `rig.json`, `dark.png`, `flat.png`, `truth.tum` (TUM) and `truth.json`.
     pub fn write(&self, dir: &Path) -> Result<serde_json::Value> {
+        self.write_range(dir, 0..self.frame_count())
+    }
+
+    /// [`FloorRun::write`] for the frames in `frames` only (the truth too).
+    pub fn write_range(&self, dir: &Path, frames: std::ops::Range<usize>) -> Result<serde_json::Value> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let cache = self.cache();
-        for k in 0..self.frame_count() {
+        let frames = frames.start.min(self.frame_count())..frames.end.min(self.frame_count());
+        for k in frames.clone() {
             crate::io::image::save_gray(&dir.join(format!("{}.png", self.timestamp_ns(k))), &self.render(k, &cache))?;
         }
         crate::io::image::save_gray(&dir.join("dark.png"), &self.dark_frame())?;
         crate::io::image::save_gray(&dir.join("flat.png"), &self.flat_frame())?;
-        let truth = self.truth();
+        let truth = self.truth()[frames].to_vec();
         let summary = serde_json::json!({
             "run": self.kind.name(),
             "seed": self.seed,

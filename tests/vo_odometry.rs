@@ -1,0 +1,240 @@
+//! `vo-odometry`: accuracy of the downward odometer on generated floor runs
+//! against their truth (the issue's figures), and the subcommand's output,
+//! TUM file, resets and bad input.
+
+mod common;
+
+use common::{arg, assert_fails, data, run};
+use freightsense::odometry::trajectory::{evaluate, read_tum, yaw};
+use freightsense::odometry::{DownwardParams, Tracking};
+use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
+use serde_json::Value;
+use std::path::Path;
+
+fn lines(stdout: &str) -> Vec<Value> {
+    stdout.lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect()
+}
+
+fn check_run(kind: RunKind) {
+    let run = FloorRun::new(kind, 1, FloorRunOptions::default());
+    let r = run_odometer(&run, DownwardParams::default()).unwrap();
+    let e = r.evaluation;
+    assert_eq!(r.lost_frames, 0, "{}: lost frames", r.name);
+    assert!(e.drift_pct <= 0.5, "{}: drift {:.3}% of {:.2} m", r.name, e.drift_pct, e.path_length_m);
+    assert!(e.heading_rmse_deg <= 0.5, "{}: heading RMSE {:.3}°", r.name, e.heading_rmse_deg);
+    // A standing robot stays put: over every standstill the pose moves less than 0.2 mm.
+    let truth = run.truth();
+    for w in r.estimates.windows(2).zip(truth.windows(2)) {
+        let (est, tru) = w;
+        let still = (tru[1].pose.translation.vector - tru[0].pose.translation.vector).norm() < 1e-9
+            && tru[0].pose.rotation.angle_to(&tru[1].pose.rotation) < 1e-9;
+        if still {
+            let moved = (est[1].pose.translation.vector - est[0].pose.translation.vector).norm();
+            assert!(moved < 2e-4, "{}: moved {:.3} mm while standing", r.name, moved * 1e3);
+        }
+    }
+}
+
+#[test]
+fn straight_run_with_sideways_move_and_standstill() {
+    check_run(RunKind::Straight);
+}
+
+#[test]
+fn a_370_degree_spin_on_the_spot_then_an_arc() {
+    check_run(RunKind::SpinArc);
+}
+
+#[test]
+fn omni_drive_over_near_uniform_patches() {
+    check_run(RunKind::Omni);
+}
+
+#[test]
+fn a_camera_5_mm_higher_than_the_rig_says_shrinks_the_path_by_its_height_ratio() {
+    for dh in [0.005, -0.005] {
+        let run = FloorRun::new(RunKind::Straight, 1, FloorRunOptions { height_error_m: dh, ..Default::default() });
+        let r = run_odometer(&run, DownwardParams::default()).unwrap();
+        let truth = run.truth();
+        let length = |p: &mut dyn Iterator<Item = nalgebra::Vector3<f64>>| {
+            let v: Vec<_> = p.collect();
+            v.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>()
+        };
+        let est = length(&mut r.estimates.iter().map(|e| nalgebra::Vector3::new(e.pose.translation.x, e.pose.translation.y, 0.0)));
+        let tru = length(&mut truth.iter().map(|s| s.pose.translation.vector));
+        let want = 0.15 / (0.15 + dh);
+        assert!((est / tru - want).abs() < 0.002, "height {dh}: scale {:.4}, want {want:.4}", est / tru);
+        assert!(r.evaluation.drift_pct > 2.0, "a 5 mm height error is a >2% drift: {:?}", r.evaluation);
+    }
+}
+
+#[test]
+fn the_paper_s_histogram_filter_and_ransac_run_on_tracked_matches() {
+    use freightsense::odometry::Method;
+    use freightsense::odometry::matches::Filter;
+    let run = FloorRun::new(RunKind::Straight, 2, FloorRunOptions::default());
+    for filter in [Filter::Ransac, Filter::Histogram] {
+        let params = DownwardParams { method: Method::Matches, filter, ..Default::default() };
+        let r = run_odometer(&run, params).unwrap();
+        assert_eq!(r.lost_frames, 0);
+        assert!(r.evaluation.drift_pct < 1.0, "{filter:?}: {:?}", r.evaluation);
+        assert!(r.estimates.iter().skip(1).all(|e| e.matches.is_some_and(|m| m >= e.inliers)));
+    }
+}
+
+#[test]
+fn the_shipped_run_gives_json_lines_and_a_tum_file_evo_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let tum = dir.path().join("est.tum");
+    let viz = dir.path().join("traj.png");
+    let r = run(
+        &["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--tum", tum.to_str().unwrap(), "--viz", viz.to_str().unwrap()],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 8);
+    for (k, l) in out.iter().enumerate() {
+        assert_eq!(l["schema"], "freightsense.vo-odometry.v1");
+        assert_eq!(l["index"], k);
+        assert_eq!(l["tracking"], "ok");
+        assert_eq!(l["method"], "dense");
+        assert_eq!(l["frame"], l["timestamp_ns"].as_u64().unwrap().to_string());
+        for key in ["x_m", "y_m", "yaw_deg"] {
+            assert!(l["pose"][key].is_f64(), "{l}");
+        }
+    }
+    let truth_path = data("synth/floor_straight_0001/truth.tum");
+    let truth = read_tum(&std::fs::read_to_string(&truth_path).unwrap(), &truth_path).unwrap();
+    let est = read_tum(&std::fs::read_to_string(&tum).unwrap(), &tum).unwrap();
+    assert_eq!(est.len(), 8);
+    let e = evaluate(&truth, &est).unwrap();
+    assert!(e.path_length_m > 0.09 && e.final_error_m < 2e-4, "{e:?}");
+    // The JSON and the TUM file tell the same poses.
+    let last = out.last().unwrap();
+    assert!((est[7].pose.translation.x - last["pose"]["x_m"].as_f64().unwrap()).abs() < 1e-8);
+    assert!((yaw(&est[7].pose).to_degrees() - last["pose"]["yaw_deg"].as_f64().unwrap()).abs() < 1e-6);
+    assert!(image::open(&viz).unwrap().width() == 1024);
+}
+
+/// The shipped run copied into a temporary folder to be damaged.
+fn copy_run() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(data("synth/floor_straight_0001")).unwrap() {
+        let p = entry.unwrap().path();
+        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
+    }
+    dir
+}
+
+fn frame_names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".png") && n.chars().next().unwrap().is_ascii_digit())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn an_unreadable_frame_is_lost_with_its_index_and_odometry_carries_on() {
+    let dir = copy_run();
+    let names = frame_names(dir.path());
+    std::fs::write(dir.path().join(&names[3]), b"not a png").unwrap();
+    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains(&names[3]) && r.stderr.contains("1 of 8 frames failed"), "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 8);
+    assert_eq!(out[3]["tracking"], "lost");
+    assert_eq!(out[3]["index"], 3);
+    assert!(out[3]["error"]["message"].as_str().unwrap().contains("cannot decode image"), "{}", out[3]);
+    // The pose is held over the gap, and the next frame aligns across it.
+    assert_eq!(out[3]["pose"], out[2]["pose"]);
+    assert_eq!(out[4]["tracking"], "ok");
+    let clean = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001")], None);
+    let clean = lines(&clean.stdout);
+    for k in [4, 7] {
+        let dx = out[k]["pose"]["x_m"].as_f64().unwrap() - clean[k]["pose"]["x_m"].as_f64().unwrap();
+        assert!(dx.abs() < 2e-4, "frame {k}: {dx}");
+    }
+}
+
+#[test]
+fn a_frame_of_another_size_is_lost_and_named() {
+    let dir = copy_run();
+    let names = frame_names(dir.path());
+    image::GrayImage::new(640, 480).save(dir.path().join(&names[5])).unwrap();
+    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    assert_eq!(r.code, 1);
+    let out = lines(&r.stdout);
+    assert_eq!(out[5]["tracking"], "lost");
+    let msg = out[5]["error"]["message"].as_str().unwrap();
+    assert!(msg.contains(&names[5]) && msg.contains("640×480") && msg.contains("808×608"), "{msg}");
+    assert_eq!(out[6]["tracking"], "ok");
+}
+
+#[test]
+fn dark_and_flat_frames_of_the_wrong_size_or_equal_are_refused() {
+    let dir = copy_run();
+    let d = dir.path();
+    image::GrayImage::new(404, 304).save(d.join("small.png")).unwrap();
+    let r = run(&["vo-odometry", "--frames", d.to_str().unwrap(), "--dark", d.join("small.png").to_str().unwrap(), "--flat", d.join("flat.png").to_str().unwrap()], None);
+    assert_fails(&r, 2, &["small.png", "404×304", "808×608"]);
+    let dark = d.join("dark.png");
+    let r = run(&["vo-odometry", "--frames", d.to_str().unwrap(), "--dark", dark.to_str().unwrap(), "--flat", dark.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["dark.png", "no brighter than the dark frame"]);
+}
+
+#[test]
+fn an_empty_folder_and_a_rig_without_mounting_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(data("synth/floor_straight_0001/rig.json"), dir.path().join("rig.json")).unwrap();
+    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("no frames"), "{}", r.stderr);
+    let rig = dir.path().join("bare.json");
+    std::fs::write(&rig, r#"{"camera": {"width": 808, "height": 608, "fx": 750, "fy": 750, "cx": 404, "cy": 304}}"#).unwrap();
+    let r = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--rig", rig.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["bare.json", "no camera_to_robot"]);
+}
+
+#[test]
+fn a_reset_moves_the_trajectory_onto_the_tag_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let resets = dir.path().join("resets.jsonl");
+    let clean = lines(&run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001")], None).stdout);
+    let t4 = clean[4]["timestamp_ns"].as_u64().unwrap();
+    std::fs::write(
+        &resets,
+        format!("{{\"timestamp_ns\": {t4}, \"robot_pose\": {{\"x_m\": 5.0, \"y_m\": 2.0, \"yaw_deg\": 90.0}}}}\n{{\"timestamp_ns\": 1, \"robot_pose\": null}}\n"),
+    )
+    .unwrap();
+    let out = lines(&run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()], None).stdout);
+    assert_eq!(out[4]["reset"], true);
+    assert_eq!(out[4]["pose"]["x_m"], 5.0);
+    // After it, the robot's forward motion runs along the world's +y.
+    let fwd = clean[7]["pose"]["x_m"].as_f64().unwrap() - clean[4]["pose"]["x_m"].as_f64().unwrap();
+    let dy = out[7]["pose"]["y_m"].as_f64().unwrap() - 2.0;
+    assert!((dy - fwd).abs() < 1e-4 && (out[7]["pose"]["x_m"].as_f64().unwrap() - 5.0).abs() < 1e-3, "{dy} vs {fwd}");
+    std::fs::write(&resets, "{\"timestamp_ns\": 5, \"robot_pose\": {\"x_m\": 1.0}}\n").unwrap();
+    let r = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["resets.jsonl", "entry 1", "y_m"]);
+}
+
+#[test]
+fn the_first_frame_is_the_origin_and_tracking_is_reported() {
+    let run_ = FloorRun::new(RunKind::Omni, 5, FloorRunOptions::default());
+    let flat = freightsense::odometry::flatfield::FlatField::new(&run_.dark_frame(), &run_.flat_frame()).unwrap();
+    let mut odo = freightsense::odometry::DownwardOdometer::new(&run_.rig(), flat, DownwardParams::default()).unwrap();
+    let cache = run_.cache();
+    let first = odo.process(run_.timestamp_ns(0), &run_.render(0, &cache)).unwrap();
+    assert_eq!(first.pose, nalgebra::Isometry2::identity());
+    assert_eq!(first.tracking, Tracking::Ok);
+    // A frame of pure noise does not align: lost, pose held.
+    let noise = image::GrayImage::from_fn(808, 608, |x, y| image::Luma([((x * 7919 + y * 104729) % 251) as u8]));
+    let lost = odo.process(run_.timestamp_ns(1), &noise).unwrap();
+    assert_eq!(lost.tracking, Tracking::Lost);
+    assert_eq!(lost.pose, first.pose);
+}
