@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{arg, assert_fails, data, run};
+use common::{RosCompressed, RosImage, arg, assert_fails, cdr_bytes, data, header, run};
 use freightsense::synth::D455Noise;
 use freightsense::synth::tag_eval::evaluate_tags;
 use freightsense::synth::tags::{Placement, TagSceneOptions};
@@ -395,49 +395,6 @@ fn a_frame_folder_gives_one_line_per_frame_in_order_and_a_bad_frame_an_error_rec
     }
     assert!(viz.join("1000000000.png").is_file() && viz.join("2000000000.png").is_file());
     assert!(r.stderr.contains("1 of 3 frames failed"), "{}", r.stderr);
-}
-
-#[derive(serde::Serialize)]
-struct Stamp {
-    sec: i32,
-    nanosec: u32,
-}
-
-#[derive(serde::Serialize)]
-struct Header {
-    stamp: Stamp,
-    frame_id: String,
-}
-
-/// `sensor_msgs/msg/Image` for CDR.
-#[derive(serde::Serialize)]
-struct RosImage {
-    header: Header,
-    height: u32,
-    width: u32,
-    encoding: String,
-    is_bigendian: u8,
-    step: u32,
-    data: Vec<u8>,
-}
-
-/// `sensor_msgs/msg/CompressedImage` for CDR.
-#[derive(serde::Serialize)]
-struct RosCompressed {
-    header: Header,
-    format: String,
-    data: Vec<u8>,
-}
-
-fn cdr_bytes<T: serde::Serialize>(v: &T) -> Vec<u8> {
-    cdr::serialize::<_, _, cdr::CdrLe>(v, cdr::Infinite).unwrap()
-}
-
-fn header(t: u64) -> Header {
-    Header {
-        stamp: Stamp { sec: (t / 1_000_000_000) as i32, nanosec: (t % 1_000_000_000) as u32 },
-        frame_id: "color".into(),
-    }
 }
 
 #[test]

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{arg, assert_fails, data, run};
+use common::{RosImage, arg, assert_fails, cdr_bytes, data, header, run};
 use freightsense::odometry::trajectory::{evaluate, read_tum, yaw};
 use freightsense::odometry::{DownwardParams, Tracking};
 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
@@ -60,7 +60,9 @@ fn a_camera_5_mm_higher_than_the_rig_says_shrinks_the_path_by_its_height_ratio()
             let v: Vec<_> = p.collect();
             v.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>()
         };
-        let est = length(&mut r.estimates.iter().map(|e| nalgebra::Vector3::new(e.pose.translation.x, e.pose.translation.y, 0.0)));
+        let est = length(
+            &mut r.estimates.iter().map(|e| nalgebra::Vector3::new(e.pose.translation.x, e.pose.translation.y, 0.0)),
+        );
         let tru = length(&mut truth.iter().map(|s| s.pose.translation.vector));
         let want = 0.15 / (0.15 + dh);
         assert!((est / tru - want).abs() < 0.002, "height {dh}: scale {:.4}, want {want:.4}", est / tru);
@@ -88,7 +90,15 @@ fn the_shipped_run_gives_json_lines_and_a_tum_file_evo_reads() {
     let tum = dir.path().join("est.tum");
     let viz = dir.path().join("traj.png");
     let r = run(
-        &["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--tum", tum.to_str().unwrap(), "--viz", viz.to_str().unwrap()],
+        &[
+            "vo-odometry",
+            "--frames",
+            &arg("synth/floor_straight_0001"),
+            "--tum",
+            tum.to_str().unwrap(),
+            "--viz",
+            viz.to_str().unwrap(),
+        ],
         None,
     );
     assert_eq!(r.code, 0, "{}", r.stderr);
@@ -180,10 +190,32 @@ fn dark_and_flat_frames_of_the_wrong_size_or_equal_are_refused() {
     let dir = copy_run();
     let d = dir.path();
     image::GrayImage::new(404, 304).save(d.join("small.png")).unwrap();
-    let r = run(&["vo-odometry", "--frames", d.to_str().unwrap(), "--dark", d.join("small.png").to_str().unwrap(), "--flat", d.join("flat.png").to_str().unwrap()], None);
+    let r = run(
+        &[
+            "vo-odometry",
+            "--frames",
+            d.to_str().unwrap(),
+            "--dark",
+            d.join("small.png").to_str().unwrap(),
+            "--flat",
+            d.join("flat.png").to_str().unwrap(),
+        ],
+        None,
+    );
     assert_fails(&r, 2, &["small.png", "404×304", "808×608"]);
     let dark = d.join("dark.png");
-    let r = run(&["vo-odometry", "--frames", d.to_str().unwrap(), "--dark", dark.to_str().unwrap(), "--flat", dark.to_str().unwrap()], None);
+    let r = run(
+        &[
+            "vo-odometry",
+            "--frames",
+            d.to_str().unwrap(),
+            "--dark",
+            dark.to_str().unwrap(),
+            "--flat",
+            dark.to_str().unwrap(),
+        ],
+        None,
+    );
     assert_fails(&r, 2, &["dark.png", "no brighter than the dark frame"]);
 }
 
@@ -195,7 +227,8 @@ fn an_empty_folder_and_a_rig_without_mounting_are_refused() {
     assert_eq!(r.code, 2);
     assert!(r.stderr.contains("no frames"), "{}", r.stderr);
     let rig = dir.path().join("bare.json");
-    std::fs::write(&rig, r#"{"camera": {"width": 808, "height": 608, "fx": 750, "fy": 750, "cx": 404, "cy": 304}}"#).unwrap();
+    std::fs::write(&rig, r#"{"camera": {"width": 808, "height": 608, "fx": 750, "fy": 750, "cx": 404, "cy": 304}}"#)
+        .unwrap();
     let r = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--rig", rig.to_str().unwrap()], None);
     assert_fails(&r, 2, &["bare.json", "no camera_to_robot"]);
 }
@@ -211,7 +244,13 @@ fn a_reset_moves_the_trajectory_onto_the_tag_map() {
         format!("{{\"timestamp_ns\": {t4}, \"robot_pose\": {{\"x_m\": 5.0, \"y_m\": 2.0, \"yaw_deg\": 90.0}}}}\n{{\"timestamp_ns\": 1, \"robot_pose\": null}}\n"),
     )
     .unwrap();
-    let out = lines(&run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()], None).stdout);
+    let out = lines(
+        &run(
+            &["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()],
+            None,
+        )
+        .stdout,
+    );
     assert_eq!(out[4]["reset"], true);
     assert_eq!(out[4]["pose"]["x_m"], 5.0);
     // After it, the robot's forward motion runs along the world's +y.
@@ -219,7 +258,10 @@ fn a_reset_moves_the_trajectory_onto_the_tag_map() {
     let dy = out[7]["pose"]["y_m"].as_f64().unwrap() - 2.0;
     assert!((dy - fwd).abs() < 1e-4 && (out[7]["pose"]["x_m"].as_f64().unwrap() - 5.0).abs() < 1e-3, "{dy} vs {fwd}");
     std::fs::write(&resets, "{\"timestamp_ns\": 5, \"robot_pose\": {\"x_m\": 1.0}}\n").unwrap();
-    let r = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()], None);
+    let r = run(
+        &["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()],
+        None,
+    );
     assert_fails(&r, 2, &["resets.jsonl", "entry 1", "y_m"]);
 }
 
@@ -237,4 +279,76 @@ fn the_first_frame_is_the_origin_and_tracking_is_reported() {
     let lost = odo.process(run_.timestamp_ns(1), &noise).unwrap();
     assert_eq!(lost.tracking, Tracking::Lost);
     assert_eq!(lost.pose, first.pose);
+}
+
+#[test]
+fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("floor.mcap");
+    let folder = data("synth/floor_straight_0001");
+    let names = frame_names(&folder);
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&p).unwrap());
+        let opts = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
+        let mut w = opts.create(file).unwrap();
+        let schema = w.add_schema("sensor_msgs/msg/Image", "ros2msg", b"").unwrap();
+        let ch = w.add_channel(schema, "/floor/image_raw", "cdr", &Default::default()).unwrap();
+        for (k, n) in names.iter().enumerate() {
+            let t: u64 = n.trim_end_matches(".png").parse().unwrap();
+            let g = image::open(folder.join(n)).unwrap().to_luma8();
+            let msg = RosImage {
+                header: header(t),
+                height: g.height(),
+                width: g.width(),
+                encoding: "mono8".into(),
+                is_bigendian: 0,
+                step: g.width(),
+                data: g.into_raw(),
+            };
+            let h = mcap::records::MessageHeader { channel_id: ch, sequence: k as u32, log_time: t, publish_time: t };
+            w.write_to_known_channel(&h, &cdr_bytes(&msg)).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let rig = folder.join("rig.json");
+    let (dark, flat) = (folder.join("dark.png"), folder.join("flat.png"));
+    let r = run(
+        &[
+            "vo-odometry",
+            "--mcap",
+            p.to_str().unwrap(),
+            "--topic",
+            "/floor/image_raw",
+            "--rig",
+            rig.to_str().unwrap(),
+            "--dark",
+            dark.to_str().unwrap(),
+            "--flat",
+            flat.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let from_mcap = lines(&r.stdout);
+    let from_folder = lines(&run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001")], None).stdout);
+    assert_eq!(from_mcap.len(), from_folder.len());
+    for (a, b) in from_mcap.iter().zip(&from_folder) {
+        assert_eq!(a["timestamp_ns"], b["timestamp_ns"]);
+        assert_eq!(a["pose"], b["pose"]);
+    }
+    let u = run(
+        &[
+            "vo-odometry",
+            "--mcap",
+            p.to_str().unwrap(),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--dark",
+            dark.to_str().unwrap(),
+            "--flat",
+            flat.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_fails(&u, 2, &["/camera/camera/color/image_raw", "/floor/image_raw"]);
 }

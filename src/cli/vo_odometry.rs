@@ -157,7 +157,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         min_zncc: a.min_correlation,
         ..Default::default()
     };
-    let mut odo = DownwardOdometer::new(&rig, flat, params).map_err(|e| Error::format(shown(&rig_path), e.to_string()))?;
+    let mut odo =
+        DownwardOdometer::new(&rig, flat, params).map_err(|e| Error::format(shown(&rig_path), e.to_string()))?;
     let resets = match &a.resets {
         Some(p) => read_resets(p)?,
         None => Vec::new(),
@@ -169,7 +170,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let mut batch = Batch::new("vo-odometry", Some(frames.len() as u64));
         for f in &frames {
             if f.timestamp_ns.is_none() {
-                return Err(Error::format(&f.path, "a frame needs a time: name it by its timestamp in ns or list it in frames.txt"));
+                return Err(Error::format(
+                    &f.path,
+                    "a frame needs a time: name it by its timestamp in ns or list it in frames.txt",
+                ));
             }
         }
         // Decoding runs in parallel; the odometry is sequential by nature.
@@ -214,7 +218,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         std::fs::write(p, text).map_err(|e| Error::io(p, e))?;
     }
     if let Some(p) = &a.viz {
-        let xy: Vec<(f64, f64)> = track.estimates.iter().map(|e| (e.pose.translation.x, e.pose.translation.y)).collect();
+        let xy: Vec<(f64, f64)> =
+            track.estimates.iter().map(|e| (e.pose.translation.x, e.pose.translation.y)).collect();
         let lost: Vec<bool> = track.estimates.iter().map(|e| e.tracking == Tracking::Lost).collect();
         let inliers: Vec<usize> = track.estimates.iter().map(|e| e.inliers).collect();
         let img = freightsense::viz::trajectory_plot(&xy, &lost, &track.resets, &inliers, None, 1024);
@@ -343,7 +348,9 @@ fn read_resets(path: &Path) -> Result<Vec<(u64, Isometry2<f64>)>> {
         }
         let bad = |what: &str| Error::format(shown(path), format!("entry {}: {what}", n + 1));
         let t = v["timestamp_ns"].as_u64().ok_or_else(|| bad("no `timestamp_ns`"))?;
-        let f = |k: &str| p[k].as_f64().filter(|x| x.is_finite()).ok_or_else(|| bad(&format!("robot_pose has no number `{k}`")));
+        let f = |k: &str| {
+            p[k].as_f64().filter(|x| x.is_finite()).ok_or_else(|| bad(&format!("robot_pose has no number `{k}`")))
+        };
         out.push((t, Isometry2::new(Vector2::new(f("x_m")?, f("y_m")?), f("yaw_deg")?.to_radians())));
     }
     Ok(out)

@@ -36,7 +36,10 @@ pub fn load_gray(path: &Path) -> Result<GrayImage> {
     match img {
         DynamicImage::ImageLuma8(g) => Ok(g),
         DynamicImage::ImageLumaA8(_) | DynamicImage::ImageRgb8(_) | DynamicImage::ImageRgba8(_) => Ok(img.to_luma8()),
-        other => Err(Error::format(path, format!("a camera frame must be 8-bit grey or RGB, this one is {:?}", other.color()))),
+        other => Err(Error::format(
+            path,
+            format!("a camera frame must be 8-bit grey or RGB, this one is {:?}", other.color()),
+        )),
     }
 }
 

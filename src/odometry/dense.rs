@@ -298,7 +298,12 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
 
 /// Gauss–Newton from level `top` down to the finest: the refined `b` with
 /// the finest level's overlap count, inlier count and RMS residual.
-fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usize) -> Option<(Isometry2<f64>, usize, usize, f64)> {
+fn refine(
+    template: &Template,
+    frame: &Pyramid,
+    mut b: Isometry2<f64>,
+    top: usize,
+) -> Option<(Isometry2<f64>, usize, usize, f64)> {
     let mut last = None;
     for l in (0..=top).rev() {
         let level = &frame.levels[l];

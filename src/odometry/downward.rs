@@ -4,11 +4,11 @@
 //! when the overlap runs low, so a standing robot adds no drift. A frame that
 //! does not align is flagged lost and the pose is held, never jumped.
 
+use super::FloatImage;
 use super::dense::{self, Pyramid, Template};
 use super::flatfield::FlatField;
 use super::matches::{self, Filter};
 use super::rectify::Rectifier;
-use super::FloatImage;
 use crate::error::{Error, Result};
 use crate::rig::Rig;
 use image::GrayImage;
@@ -273,7 +273,8 @@ impl DownwardOdometer {
             return None;
         }
         let motion = matches::motion_of(&kept)?;
-        let rms = (kept.iter().map(|m| matches::transfer_error(&motion, m).powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
+        let rms =
+            (kept.iter().map(|m| matches::transfer_error(&motion, m).powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
         // Matches cover the overlap as far as the corners spread over it.
         let overlap = all.len() as f64 / key.corners.len().max(1) as f64;
         Some(Step { motion, inliers: kept.len(), matches: Some(all.len()), residual: rms * 1000.0, overlap, zncc: 1.0 })
@@ -332,4 +333,3 @@ struct Step {
     overlap: f64,
     zncc: f64,
 }
-

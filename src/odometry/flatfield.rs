@@ -105,8 +105,12 @@ mod tests {
         let (w, h) = (8u32, 6u32);
         let vig = |x: u32, y: u32| 1.0 - 0.04 * ((x as f32 - 4.0).powi(2) + (y as f32 - 3.0).powi(2)) / 4.0;
         let dark = GrayImage::from_fn(w, h, |x, _| image::Luma([5 + (x % 2) as u8]));
-        let flat = GrayImage::from_fn(w, h, |x, y| image::Luma([(dark.get_pixel(x, y).0[0] as f32 + 200.0 * vig(x, y)).round() as u8]));
-        let frame = GrayImage::from_fn(w, h, |x, y| image::Luma([(dark.get_pixel(x, y).0[0] as f32 + 100.0 * vig(x, y)).round() as u8]));
+        let flat = GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([(dark.get_pixel(x, y).0[0] as f32 + 200.0 * vig(x, y)).round() as u8])
+        });
+        let frame = GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([(dark.get_pixel(x, y).0[0] as f32 + 100.0 * vig(x, y)).round() as u8])
+        });
         let ff = FlatField::new(&dark, &flat).unwrap();
         let mut out = FloatImage::default();
         ff.correct_binned(&frame, &mut out).unwrap();

@@ -4,12 +4,12 @@
 //! patch matches with the paper's statistical filter or RANSAC), and the
 //! trajectory with its evaluation.
 
-pub mod trajectory;
 pub mod dense;
 pub mod downward;
 pub mod flatfield;
 pub mod matches;
 pub mod rectify;
+pub mod trajectory;
 
 pub use downward::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
 

@@ -65,7 +65,9 @@ impl Rectifier {
         let steps = 64;
         for k in 0..=steps {
             let f = k as f64 / steps as f64;
-            for (u, v) in [(f * (w - 1.0), 0.0), (f * (w - 1.0), h - 1.0), (0.0, f * (h - 1.0)), (w - 1.0, f * (h - 1.0))] {
+            for (u, v) in
+                [(f * (w - 1.0), 0.0), (f * (w - 1.0), h - 1.0), (0.0, f * (h - 1.0)), (w - 1.0, f * (h - 1.0))]
+            {
                 let p = floor_of(u, v);
                 for i in 0..2 {
                     lo[i] = lo[i].min(p[i]);
@@ -131,7 +133,10 @@ impl Rectifier {
             *o = match tap {
                 Some(t) => {
                     let i = t.index as usize;
-                    t.weights[0] * s[i] + t.weights[1] * s[i + 1] + t.weights[2] * s[i + w] + t.weights[3] * s[i + w + 1]
+                    t.weights[0] * s[i]
+                        + t.weights[1] * s[i + 1]
+                        + t.weights[2] * s[i + w]
+                        + t.weights[3] * s[i + w + 1]
                 }
                 None => 0.0,
             };

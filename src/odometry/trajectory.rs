@@ -118,7 +118,8 @@ pub fn umeyama(from: &[Vector3<f64>], to: &[Vector3<f64>], with_scale: bool) -> 
         s[(2, 2)] = -1.0;
     }
     let r = u * s * vt;
-    let scale = if with_scale && var > 0.0 { (svd.singular_values.component_mul(&s.diagonal())).sum() / var } else { 1.0 };
+    let scale =
+        if with_scale && var > 0.0 { (svd.singular_values.component_mul(&s.diagonal())).sum() / var } else { 1.0 };
     let t = mt - scale * r * mf;
     let rot = UnitQuaternion::from_matrix(&r);
     (Isometry3::from_parts(Translation3::from(t), rot), scale)
@@ -176,7 +177,12 @@ pub fn evaluate(truth: &[Stamped], estimate: &[Stamped]) -> Result<Evaluation> {
     let to: Vec<_> = pairs.iter().map(|p| p.0.translation.vector).collect();
     let (align, _) = umeyama(&from, &to, false);
     let n = pairs.len() as f64;
-    let ate = (pairs.iter().map(|(t, e)| ((align * Point3::from(e.translation.vector)).coords - t.translation.vector).norm_squared()).sum::<f64>() / n).sqrt();
+    let ate = (pairs
+        .iter()
+        .map(|(t, e)| ((align * Point3::from(e.translation.vector)).coords - t.translation.vector).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt();
     let origin = pairs[0].0 * pairs[0].1.inverse();
     let anchored: Vec<_> = pairs.iter().map(|(t, e)| (*t, origin * e)).collect();
     let last = anchored.last().expect("two or more");
@@ -236,10 +242,8 @@ mod tests {
     #[test]
     fn a_rigidly_moved_copy_has_no_ate_and_a_perturbed_one_its_known_error() {
         let gt = real_groundtruth();
-        let moved = Isometry3::from_parts(
-            Translation3::new(1.0, -2.0, 0.5),
-            UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7),
-        );
+        let moved =
+            Isometry3::from_parts(Translation3::new(1.0, -2.0, 0.5), UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7));
         let est: Vec<_> = gt.iter().map(|s| Stamped { pose: moved * s.pose, ..*s }).collect();
         let e = evaluate(&gt, &est).unwrap();
         assert!(e.ate_rmse_m < 1e-9 && e.final_error_m < 1e-9 && e.rpe_trans_rmse_m < 1e-9, "{e:?}");
@@ -267,8 +271,10 @@ mod tests {
 
     #[test]
     fn umeyama_recovers_scale() {
-        let pts: Vec<Vector3<f64>> = (0..10).map(|k| Vector3::new(k as f64, (k * k) as f64 * 0.1, (k % 3) as f64)).collect();
-        let t = Isometry3::from_parts(Translation3::new(0.3, 0.2, 0.1), UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0));
+        let pts: Vec<Vector3<f64>> =
+            (0..10).map(|k| Vector3::new(k as f64, (k * k) as f64 * 0.1, (k % 3) as f64)).collect();
+        let t =
+            Isometry3::from_parts(Translation3::new(0.3, 0.2, 0.1), UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0));
         let moved: Vec<_> = pts.iter().map(|p| 2.0 * (t * Point3::from(*p)).coords).collect();
         let (_, s) = umeyama(&pts, &moved, true);
         assert!((s - 2.0).abs() < 1e-9);

@@ -306,13 +306,31 @@ impl FloorRun {
         let seg = |d, vx, vy, w| Segment { duration_s: d, vx_mps: vx, vy_mps: vy, omega_dps: w };
         let segments = match kind {
             RunKind::Straight => {
-                vec![seg(0.3, 0.0, 0.0, 0.0), seg(2.2, 1.0, 0.0, 0.0), seg(1.0, 0.0, 0.0, 0.0), seg(1.6, 0.0, 0.5, 0.0), seg(0.4, 0.0, 0.0, 0.0)]
+                vec![
+                    seg(0.3, 0.0, 0.0, 0.0),
+                    seg(2.2, 1.0, 0.0, 0.0),
+                    seg(1.0, 0.0, 0.0, 0.0),
+                    seg(1.6, 0.0, 0.5, 0.0),
+                    seg(0.4, 0.0, 0.0, 0.0),
+                ]
             }
             RunKind::SpinArc => {
-                vec![seg(0.2, 0.0, 0.0, 0.0), seg(4.1, 0.0, 0.0, 90.0), seg(0.7, 0.0, 0.0, 0.0), seg(2.0, 0.6, 0.0, 30.0), seg(0.4, 0.0, 0.0, 0.0)]
+                vec![
+                    seg(0.2, 0.0, 0.0, 0.0),
+                    seg(4.1, 0.0, 0.0, 90.0),
+                    seg(0.7, 0.0, 0.0, 0.0),
+                    seg(2.0, 0.6, 0.0, 30.0),
+                    seg(0.4, 0.0, 0.0, 0.0),
+                ]
             }
             RunKind::Omni => {
-                vec![seg(0.2, 0.0, 0.0, 0.0), seg(2.0, 0.5, 0.3, 15.0), seg(0.8, 0.0, 0.0, 0.0), seg(2.0, -0.3, 0.5, -20.0), seg(0.5, 0.0, 0.0, 0.0)]
+                vec![
+                    seg(0.2, 0.0, 0.0, 0.0),
+                    seg(2.0, 0.5, 0.3, 15.0),
+                    seg(0.8, 0.0, 0.0, 0.0),
+                    seg(2.0, -0.3, 0.5, -20.0),
+                    seg(0.5, 0.0, 0.0, 0.0),
+                ]
             }
         };
         let path = Path2::integrate(start, &segments, 1.5, 300.0);
@@ -547,7 +565,12 @@ mod tests {
 
     #[test]
     fn the_path_obeys_its_commands() {
-        let p = Path2::integrate([0.0, 0.0, 0.0], &[Segment { duration_s: 3.0, vx_mps: 1.0, vy_mps: 0.0, omega_dps: 0.0 }], 1.5, 300.0);
+        let p = Path2::integrate(
+            [0.0, 0.0, 0.0],
+            &[Segment { duration_s: 3.0, vx_mps: 1.0, vy_mps: 0.0, omega_dps: 0.0 }],
+            1.5,
+            300.0,
+        );
         // Ramp 2/3 s at 1.5 m/s² (1/3 m), then 1 m/s.
         let end = p.at(3.0);
         assert!((end[0] - (1.0 / 3.0 + (3.0 - 2.0 / 3.0))).abs() < 1e-3, "{end:?}");

@@ -63,3 +63,47 @@ pub fn assert_fails(r: &Run, code: i32, needles: &[&str]) {
         assert!(lines[0].contains(n), "stderr `{}` lacks `{n}`", lines[0]);
     }
 }
+
+/// ROS 2 messages as CDR, for the recordings tests write themselves.
+#[derive(serde::Serialize)]
+pub struct Stamp {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+#[derive(serde::Serialize)]
+pub struct Header {
+    pub stamp: Stamp,
+    pub frame_id: String,
+}
+
+/// `sensor_msgs/msg/Image` for CDR.
+#[derive(serde::Serialize)]
+pub struct RosImage {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    pub data: Vec<u8>,
+}
+
+/// `sensor_msgs/msg/CompressedImage` for CDR.
+#[derive(serde::Serialize)]
+pub struct RosCompressed {
+    pub header: Header,
+    pub format: String,
+    pub data: Vec<u8>,
+}
+
+pub fn cdr_bytes<T: serde::Serialize>(v: &T) -> Vec<u8> {
+    cdr::serialize::<_, _, cdr::CdrLe>(v, cdr::Infinite).unwrap()
+}
+
+pub fn header(t: u64) -> Header {
+    Header {
+        stamp: Stamp { sec: (t / 1_000_000_000) as i32, nanosec: (t % 1_000_000_000) as u32 },
+        frame_id: "color".into(),
+    }
+}
