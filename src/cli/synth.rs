@@ -31,8 +31,11 @@ use std::process::ExitCode;
 /// downward odometry camera (808×608 mono, 0.15 m above a low-texture floor,
 /// 30 fps) as a frame folder: `<timestamp_ns>.png`, rig.json (camera_to_robot),
 /// dark.png, flat.png, truth.tum (the robot's poses, TUM) and truth.json;
-/// `--height-error-mm` makes the true height differ from the rig's. Prints one
-/// JSON line per scene.
+/// `--height-error-mm` makes the true height differ from the rig's.
+/// `room-run`: an AGV's forward D455 (640×480, 0.24 m up) driving through a
+/// textured room with crates, as a frame folder: colour `<timestamp_ns>.png`,
+/// `depth/<timestamp_ns>.png` with `depth/depth.txt`, rig.json and truth.tum.
+/// `--first-frame` and `--max-frames` cut a run. Prints one JSON line per scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The kind of scene.
@@ -66,10 +69,10 @@ pub struct Args {
     /// downward odometer's scale error).
     #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
     height_error_mm: f64,
-    /// Floor runs: the first frame to write.
+    /// Floor and room runs: the first frame to write.
     #[arg(long, default_value_t = 0, value_name = "K")]
     first_frame: usize,
-    /// Floor runs: the most frames to write (default: the whole run).
+    /// Floor and room runs: the most frames to write (default: the whole run).
     #[arg(long, value_name = "N")]
     max_frames: Option<usize>,
 }
@@ -90,6 +93,8 @@ enum SceneKind {
     FloorSpinArc,
     /// A floor-camera run: omni drives while turning over near-uniform patches.
     FloorOmni,
+    /// A forward RGB-D camera's drive through a textured room.
+    RoomRun,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -136,6 +141,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 let name = format!("floor_{}_{seed:04}", kind.name());
                 let range = a.first_frame..a.max_frames.map_or(usize::MAX, |n| a.first_frame.saturating_add(n));
                 let truth = FloorRun::new(kind, seed, opts).write_range(&a.out.join(&name), range)?;
+                (name, truth)
+            }
+            SceneKind::RoomRun => {
+                let mut run = freightsense::synth::room::RoomRun::new(seed);
+                run.noise = noise;
+                let name = format!("room_run_{seed:04}");
+                let range = a.first_frame..a.max_frames.map_or(usize::MAX, |n| a.first_frame.saturating_add(n));
+                let truth = run.write(&a.out.join(&name), range)?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

@@ -1,14 +1,17 @@
 //! `vo-odometry`: the robot's trajectory from its downward-looking floor
-//! camera, one JSON line per frame, optionally a TUM file and a plot.
+//! camera or its forward RGB-D camera, one JSON line per frame, optionally a
+//! TUM file and a plot.
 
 use super::Batch;
 use clap::ValueEnum;
-use freightsense::io::frames::list_frames;
-use freightsense::io::image::load_gray;
+use freightsense::depth::DepthImage;
+use freightsense::io::frames::{FrameFile, list_frames};
+use freightsense::io::image::{load_depth, load_gray};
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::odometry::flatfield::FlatField;
 use freightsense::odometry::matches::Filter;
 use freightsense::odometry::trajectory::{Stamped, planar, write_tum};
+use freightsense::odometry::forward::{ForwardEstimate, ForwardOdometer, ForwardParams};
 use freightsense::odometry::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
 use freightsense::rig::Rig;
 use freightsense::{Error, Result};
@@ -19,7 +22,8 @@ use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Visual odometry of an omnidirectional AGV from its downward-looking floor camera.
+/// Visual odometry of an omnidirectional AGV from its downward-looking floor
+/// camera (--mode downward) or its forward RGB-D camera (--mode forward).
 ///
 /// Each frame is flat-field corrected, C = (I − D)·m / (F − D) with the dark
 /// frame D and flat frame F, binned 2×2, and rectified onto the floor in the
@@ -34,13 +38,20 @@ use std::process::ExitCode;
 /// the tag map's world frame. One JSON line per frame: `frame`,
 /// `timestamp_ns`, `pose` {x_m, y_m, yaw_deg}, `tracking`, `inliers`,
 /// `residual`, `overlap_fraction`, `correlation_ratio`, `keyframe`.
+///
+/// Forward mode: FAST-9 corners with BRIEF descriptors on the colour frame,
+/// lifted to 3D by the registered depth where its 3×3 neighbourhood agrees,
+/// matched to the keyframe, RANSAC on three-point rigid 3D fits, refined by
+/// Levenberg–Marquardt on the reprojection error; `pose` adds `z_m`,
+/// `position_m` and `rotation_quat_xyzw` (robot → odometry frame), and
+/// `matches`, `reprojection_error_px`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Frame folder: mono (or colour, turned to grey) images named by their
     /// timestamps in ns or listed in frames.txt; may hold rig.json, dark.png, flat.png.
     #[arg(long, value_name = "DIR", required_unless_present = "mcap", conflicts_with = "mcap")]
     frames: Option<PathBuf>,
-    /// An MCAP recording of the floor camera (sensor_msgs Image or CompressedImage; needs --rig).
+    /// Downward mode: an MCAP recording of the floor camera (sensor_msgs Image or CompressedImage; needs --rig).
     #[arg(long, value_name = "F.mcap", requires = "rig")]
     mcap: Option<PathBuf>,
     /// With --mcap: the image topic (default: /camera/camera/color/image_raw).
@@ -49,9 +60,17 @@ pub struct Args {
     /// Camera rig with intrinsics, distortion and camera_to_robot (default: the folder's rig.json).
     #[arg(long, value_name = "F")]
     rig: Option<PathBuf>,
-    /// Which camera: `downward`, a camera looking straight down at the floor.
+    /// Which camera: `downward`, a mono camera looking down at the floor;
+    /// `forward`, an RGB-D camera looking ahead (colour frames in --frames,
+    /// registered depth in DIR/depth/ with depth.txt, or --depth-frames).
     #[arg(long, value_enum, default_value_t = Mode::Downward)]
     mode: Mode,
+    /// Forward mode: the depth frames' folder (16-bit PNGs at the rig's depth_scale; default DIR/depth).
+    #[arg(long, value_name = "DIR", requires = "frames")]
+    depth_frames: Option<PathBuf>,
+    /// Forward mode: the most a depth frame's time may differ from its colour frame's, milliseconds.
+    #[arg(long, default_value_t = 20.0, value_name = "MS")]
+    sync_tolerance_ms: f64,
     /// Dark frame D (lens capped), same size as the frames (default: the folder's dark.png).
     #[arg(long, value_name = "F", requires = "flat")]
     dark: Option<PathBuf>,
@@ -86,10 +105,12 @@ pub struct Args {
     viz: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mode {
     /// A downward-looking floor camera.
     Downward,
+    /// A forward-looking RGB-D camera (colour frames with registered depth).
+    Forward,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -110,25 +131,43 @@ enum FilterArg {
     None,
 }
 
+/// What one frame holds: a mono image (downward), or grey and depth (forward).
+enum Frame {
+    Mono(GrayImage),
+    Rgbd(GrayImage, DepthImage),
+}
+
 /// One frame to process: its name, time, where it came from, and the image or why there is none.
 struct Input {
     name: String,
     timestamp_ns: u64,
     source: PathBuf,
-    image: Result<GrayImage>,
+    image: Result<Frame>,
+}
+
+/// Either odometer, as the mode picks.
+enum Odometer {
+    Downward(Box<DownwardOdometer>, Method),
+    Forward(Box<ForwardOdometer>),
 }
 
 /// The trajectory so far, for --tum and --viz.
 #[derive(Default)]
 struct Track {
-    estimates: Vec<FrameEstimate>,
+    poses: Vec<Stamped>,
+    lost: Vec<bool>,
+    inliers: Vec<usize>,
     resets: Vec<bool>,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let Mode::Downward = a.mode;
     if !(a.k.is_finite() && a.k > 0.0) {
         return Err(Error::Invalid(format!("--k must be positive, got {}", a.k)));
+    }
+    if a.mode == Mode::Forward && a.mcap.is_some() {
+        return Err(Error::Invalid(
+            "--mode forward reads a frame folder (--frames DIR with depth/); --mcap is for --mode downward".into(),
+        ));
     }
     let rig_path = match (&a.rig, &a.frames) {
         (Some(p), _) => p.clone(),
@@ -139,35 +178,40 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if rig.camera_to_robot.is_none() {
         return Err(Error::format(
             shown(&rig_path),
-            "no camera_to_robot: the downward odometer needs the camera's mounting on the robot (its z is the height above the floor)",
+            "no camera_to_robot: odometry needs the camera's mounting on the robot (for a downward camera its z is the height above the floor)",
         ));
     }
-    let flat = flat_field(&a, &rig)?;
-    let params = DownwardParams {
-        method: match a.method {
-            MethodArg::Dense => Method::Dense,
-            MethodArg::Matches => Method::Matches,
-        },
-        filter: match a.filter {
-            FilterArg::Histogram => Filter::Histogram,
-            FilterArg::Ransac => Filter::Ransac,
-            FilterArg::None => Filter::None,
-        },
-        k: a.k,
-        min_zncc: a.min_correlation,
-        ..Default::default()
+    let odo = match a.mode {
+        Mode::Downward => {
+            let flat = flat_field(&a, &rig)?;
+            let params = DownwardParams {
+                method: match a.method {
+                    MethodArg::Dense => Method::Dense,
+                    MethodArg::Matches => Method::Matches,
+                },
+                filter: match a.filter {
+                    FilterArg::Histogram => Filter::Histogram,
+                    FilterArg::Ransac => Filter::Ransac,
+                    FilterArg::None => Filter::None,
+                },
+                k: a.k,
+                min_zncc: a.min_correlation,
+                ..Default::default()
+            };
+            let odo = DownwardOdometer::new(&rig, flat, params)
+                .map_err(|e| Error::format(shown(&rig_path), e.to_string()))?;
+            Odometer::Downward(Box::new(odo), params.method)
+        }
+        Mode::Forward => Odometer::Forward(Box::new(ForwardOdometer::new(&rig, ForwardParams::default())?)),
     };
-    let mut odo =
-        DownwardOdometer::new(&rig, flat, params).map_err(|e| Error::format(shown(&rig_path), e.to_string()))?;
     let resets = match &a.resets {
         Some(p) => read_resets(p)?,
         None => Vec::new(),
     };
     let mut track = Track::default();
-    let mut state = Sequence { odo: &mut odo, resets: &resets, track: &mut track, method: params.method, index: 0 };
+    let mut state = Sequence { odo, resets: &resets, track: &mut track, index: 0 };
     let code = if let Some(dir) = &a.frames {
         let frames = list_frames(dir, "frames.txt")?;
-        let mut batch = Batch::new("vo-odometry", Some(frames.len() as u64));
         for f in &frames {
             if f.timestamp_ns.is_none() {
                 return Err(Error::format(
@@ -176,15 +220,31 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 ));
             }
         }
+        let depths = match a.mode {
+            Mode::Downward => Vec::new(),
+            Mode::Forward => {
+                let depth_dir = a.depth_frames.clone().unwrap_or_else(|| dir.join("depth"));
+                list_frames(&depth_dir, "depth.txt")?
+            }
+        };
+        let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
+        let mut batch = Batch::new("vo-odometry", Some(frames.len() as u64));
         // Decoding runs in parallel; the odometry is sequential by nature.
         for chunk in frames.chunks(8 * rayon::current_num_threads().max(1)) {
             let inputs: Vec<Input> = chunk
                 .par_iter()
-                .map(|f| Input {
-                    name: f.name.clone(),
-                    timestamp_ns: f.timestamp_ns.expect("checked above"),
-                    source: f.path.clone(),
-                    image: load_gray(&f.path),
+                .map(|f| {
+                    let t = f.timestamp_ns.expect("checked above");
+                    let image = match a.mode {
+                        Mode::Downward => load_gray(&f.path).map(Frame::Mono),
+                        Mode::Forward => load_gray(&f.path).and_then(|g| {
+                            let d = nearest(&depths, t, tolerance_ns).ok_or_else(|| {
+                                Error::format(&f.path, format!("no depth frame within {} ms", a.sync_tolerance_ms))
+                            })?;
+                            Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?))
+                        }),
+                    };
+                    Input { name: f.name.clone(), timestamp_ns: t, source: f.path.clone(), image }
                 })
                 .collect();
             for input in inputs {
@@ -201,7 +261,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 .map(|(t, bytes)| {
                     let label = PathBuf::from(format!("{}@{t}", mcap.display()));
                     let image = freightsense::io::mcap::decode_colour(kind, bytes)
-                        .map(|rgb| image::DynamicImage::ImageRgb8(rgb).to_luma8())
+                        .map(|rgb| Frame::Mono(image::DynamicImage::ImageRgb8(rgb).to_luma8()))
                         .map_err(|m| Error::format(&label, m));
                     Input { name: t.to_string(), timestamp_ns: *t, source: mcap.clone(), image }
                 })
@@ -214,26 +274,32 @@ pub fn run(a: Args) -> Result<ExitCode> {
         batch.finish()
     };
     if let Some(p) = &a.tum {
-        let text = write_tum(&stamped(&track.estimates));
-        std::fs::write(p, text).map_err(|e| Error::io(p, e))?;
+        std::fs::write(p, write_tum(&track.poses)).map_err(|e| Error::io(p, e))?;
     }
     if let Some(p) = &a.viz {
         let xy: Vec<(f64, f64)> =
-            track.estimates.iter().map(|e| (e.pose.translation.x, e.pose.translation.y)).collect();
-        let lost: Vec<bool> = track.estimates.iter().map(|e| e.tracking == Tracking::Lost).collect();
-        let inliers: Vec<usize> = track.estimates.iter().map(|e| e.inliers).collect();
-        let img = freightsense::viz::trajectory_plot(&xy, &lost, &track.resets, &inliers, None, 1024);
+            track.poses.iter().map(|s| (s.pose.translation.vector.x, s.pose.translation.vector.y)).collect();
+        let img = freightsense::viz::trajectory_plot(&xy, &track.lost, &track.resets, &track.inliers, None, 1024);
         freightsense::io::image::save_rgb(p, &img)?;
     }
     Ok(code)
 }
 
+/// The depth frame nearest `t` within `tolerance_ns`.
+fn nearest(depths: &[FrameFile], t: u64, tolerance_ns: u64) -> Option<&FrameFile> {
+    depths
+        .iter()
+        .filter_map(|d| d.timestamp_ns.map(|dt| (dt.abs_diff(t), d)))
+        .filter(|(dt, _)| *dt <= tolerance_ns)
+        .min_by_key(|(dt, _)| *dt)
+        .map(|(_, d)| d)
+}
+
 /// The odometer running over a sequence, writing each frame's line.
 struct Sequence<'a> {
-    odo: &'a mut DownwardOdometer,
+    odo: Odometer,
     resets: &'a [(u64, Isometry2<f64>)],
     track: &'a mut Track,
-    method: Method,
     index: usize,
 }
 
@@ -241,34 +307,81 @@ impl Sequence<'_> {
     fn step(&mut self, batch: &mut Batch, input: Input, key: &str) -> Result<()> {
         let index = self.index;
         self.index += 1;
-        let processed = input.image.and_then(|img| {
-            self.odo.process(input.timestamp_ns, &img).map_err(|e| match e {
-                Error::Invalid(m) => Error::format(&input.source, m),
-                other => other,
-            })
-        });
-        let (estimate, failure) = match processed {
-            Ok(e) => (e, None),
-            Err(e) => (self.odo.skip(input.timestamp_ns), Some(e)),
+        let t = input.timestamp_ns;
+        let source = input.source.clone();
+        let as_input = |e: Error| match e {
+            Error::Invalid(m) => Error::format(&source, m),
+            other => other,
         };
-        let reset = self.resets.iter().find(|(t, _)| t.abs_diff(input.timestamp_ns) <= 20_000_000).map(|r| r.1);
-        let estimate = match reset {
-            Some(pose) => {
-                self.odo.reset(pose);
-                FrameEstimate { pose, ..estimate }
+        let reset = self.resets.iter().find(|(rt, _)| rt.abs_diff(t) <= 20_000_000).map(|r| r.1);
+        let (mut line, pose, lost, inliers, failure) = match &mut self.odo {
+            Odometer::Downward(odo, method) => {
+                let processed = input.image.and_then(|f| match f {
+                    Frame::Mono(g) => odo.process(t, &g).map_err(as_input),
+                    Frame::Rgbd(..) => unreachable!("downward frames are mono"),
+                });
+                let (mut e, failure) = match processed {
+                    Ok(e) => (e, None),
+                    Err(err) => (odo.skip(t), Some(err)),
+                };
+                if let Some(p) = reset {
+                    odo.reset(p);
+                    e.pose = p;
+                }
+                let pose = planar(e.pose.translation.x, e.pose.translation.y, e.pose.rotation.angle());
+                (frame_json(&e, *method), pose, e.tracking == Tracking::Lost, e.inliers, failure)
             }
-            None => estimate,
+            Odometer::Forward(odo) => {
+                let processed = input.image.and_then(|f| match f {
+                    Frame::Rgbd(g, d) => odo.process(t, &g, &d).map_err(as_input),
+                    Frame::Mono(_) => unreachable!("forward frames carry depth"),
+                });
+                let (mut e, failure) = match processed {
+                    Ok(e) => (e, None),
+                    Err(err) => (odo.skip(t), Some(err)),
+                };
+                if let Some(p) = reset {
+                    let robot = planar(p.translation.x, p.translation.y, p.rotation.angle());
+                    odo.reset(robot);
+                    e.pose = robot;
+                }
+                (forward_json(&e), e.pose, e.tracking == Tracking::Lost, e.inliers, failure)
+            }
         };
-        self.track.estimates.push(estimate);
+        self.track.poses.push(Stamped { timestamp_ns: t, pose });
+        self.track.lost.push(lost);
+        self.track.inliers.push(inliers);
         self.track.resets.push(reset.is_some());
-        let mut line = frame_json(&estimate, self.method);
         line["index"] = json!(index);
         line["reset"] = json!(reset.is_some());
         match failure {
-            None => batch.emit(&input.name, Some(input.timestamp_ns), (key, &input.source), Ok(line)),
-            Some(e) => batch.emit_failure(&input.name, Some(input.timestamp_ns), (key, &input.source), &e, line),
+            None => batch.emit(&input.name, Some(t), (key, &input.source), Ok(line)),
+            Some(e) => batch.emit_failure(&input.name, Some(t), (key, &input.source), &e, line),
         }
     }
+}
+
+fn forward_json(e: &ForwardEstimate) -> Value {
+    let p = e.pose.translation.vector;
+    let q = e.pose.rotation.coords;
+    json!({
+        "schema": schema("vo-odometry"),
+        "pose": {
+            "x_m": p.x,
+            "y_m": p.y,
+            "z_m": p.z,
+            "yaw_deg": freightsense::odometry::trajectory::yaw(&e.pose).to_degrees(),
+            "position_m": [p.x, p.y, p.z],
+            "rotation_quat_xyzw": [q.x, q.y, q.z, q.w],
+        },
+        "tracking": e.tracking.name(),
+        "method": "features",
+        "inliers": e.inliers,
+        "matches": e.matches,
+        "residual": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },
+        "reprojection_error_px": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },
+        "keyframe": e.keyframe,
+    })
 }
 
 fn frame_json(e: &FrameEstimate, method: Method) -> Value {
@@ -293,16 +406,6 @@ fn frame_json(e: &FrameEstimate, method: Method) -> Value {
         v["match_rms_mm"] = finite(e.residual);
     }
     v
-}
-
-fn stamped(estimates: &[FrameEstimate]) -> Vec<Stamped> {
-    estimates
-        .iter()
-        .map(|e| Stamped {
-            timestamp_ns: e.timestamp_ns,
-            pose: planar(e.pose.translation.x, e.pose.translation.y, e.pose.rotation.angle()),
-        })
-        .collect()
 }
 
 /// The flat-field correction: --dark/--flat, else the folder's dark.png and

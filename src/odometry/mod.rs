@@ -7,6 +7,7 @@
 pub mod dense;
 pub mod downward;
 pub mod flatfield;
+pub mod forward;
 pub mod matches;
 pub mod rectify;
 pub mod trajectory;

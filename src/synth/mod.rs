@@ -9,6 +9,7 @@ pub mod height_eval;
 pub mod noise;
 pub mod odometry;
 pub mod plan_cases;
+pub mod room;
 pub mod render;
 pub mod tag_eval;
 pub mod tags;

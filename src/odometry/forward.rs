@@ -1,0 +1,497 @@
+//! The forward RGB-D odometer: FAST-9 corners with BRIEF descriptors on the
+//! colour image, lifted to 3D by the registered depth where it is valid,
+//! matched to the keyframe (mutual best Hamming with a ratio test), a
+//! RANSAC rigid 3D estimate (Kabsch on three matches, scored by reprojection
+//! in the frame), refined by Levenberg–Marquardt on the reprojection error.
+//! The keyframe changes only when too few of its points are seen again, so a
+//! standing robot adds no drift.
+
+use super::Tracking;
+use super::trajectory::umeyama;
+use crate::camera::CameraModel;
+use crate::depth::DepthImage;
+use crate::error::{Error, Result};
+use crate::rig::Rig;
+use image::GrayImage;
+use imageproc::binary_descriptors::BinaryDescriptor;
+use imageproc::binary_descriptors::brief::{BriefDescriptor, TestPair, brief};
+use imageproc::point::Point;
+use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use rand::{RngExt, SeedableRng};
+
+/// Settings of the forward odometer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForwardParams {
+    /// FAST-9 threshold, grey levels.
+    pub fast_threshold: u8,
+    /// Corners kept per frame (the strongest, one per 16 px cell).
+    pub max_features: usize,
+    /// Largest Hamming distance of a match (of 256 bits).
+    pub max_hamming: u32,
+    /// RANSAC hypotheses.
+    pub ransac_iterations: usize,
+    /// Reprojection error of an inlier, pixels.
+    pub inlier_px: f64,
+    /// Fewest inliers for a motion; fewer and the frame is lost.
+    pub min_inliers: usize,
+    /// Depth range trusted, metres.
+    pub depth_range_m: (f64, f64),
+    /// A frame seeing fewer than this fraction of the keyframe's points becomes the keyframe.
+    pub keyframe_fraction: f64,
+}
+
+impl Default for ForwardParams {
+    fn default() -> Self {
+        ForwardParams {
+            fast_threshold: 20,
+            max_features: 700,
+            max_hamming: 60,
+            ransac_iterations: 200,
+            inlier_px: 2.0,
+            min_inliers: 15,
+            depth_range_m: (0.3, 6.0),
+            keyframe_fraction: 0.45,
+        }
+    }
+}
+
+/// One frame's forward odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForwardEstimate {
+    /// The frame's time, ns.
+    pub timestamp_ns: u64,
+    /// The robot's pose in the odometry frame (the first frame's robot frame is the origin).
+    pub pose: Isometry3<f64>,
+    /// Whether the pose was measured.
+    pub tracking: Tracking,
+    /// Matches consistent with the motion.
+    pub inliers: usize,
+    /// Matches to the keyframe.
+    pub matches: usize,
+    /// RMS reprojection error of the inliers, pixels.
+    pub residual_px: f64,
+    /// Whether this frame became the keyframe.
+    pub keyframe: bool,
+}
+
+struct Feature {
+    /// Pixel position (integer, the corner's).
+    pixel: [u32; 2],
+    descriptor: BriefDescriptor,
+    /// Camera-frame point where the depth is valid.
+    point: Option<Point3<f64>>,
+}
+
+struct Keyframe {
+    /// Camera pose in the odometry frame.
+    camera_pose: Isometry3<f64>,
+    grey: GrayImage,
+    features: Vec<Feature>,
+    with_depth: usize,
+}
+
+/// The forward odometer's state over a sequence.
+pub struct ForwardOdometer {
+    params: ForwardParams,
+    camera: CameraModel,
+    camera_to_robot: Isometry3<f64>,
+    pairs: Option<Vec<TestPair>>,
+    key: Option<Keyframe>,
+    /// Last camera pose and the motion of the last step (cur ← prev, camera frames).
+    last: Option<Isometry3<f64>>,
+    step: Isometry3<f64>,
+}
+
+impl ForwardOdometer {
+    /// An odometer for the colour camera of `rig` (depth registered to it, `camera_to_robot` known).
+    pub fn new(rig: &Rig, params: ForwardParams) -> Result<ForwardOdometer> {
+        let camera_to_robot = rig.camera_to_robot.ok_or_else(|| {
+            Error::Invalid("the rig has no camera_to_robot; the robot's pose needs the camera's mounting".into())
+        })?;
+        Ok(ForwardOdometer {
+            params,
+            camera: rig.camera,
+            camera_to_robot,
+            pairs: None,
+            key: None,
+            last: None,
+            step: Isometry3::identity(),
+        })
+    }
+
+    fn robot_pose(&self, camera_pose: &Isometry3<f64>) -> Isometry3<f64> {
+        // The odometry frame is the first frame's robot frame: camera pose
+        // C at the start, so robot = camera_pose · C⁻¹ expressed from there.
+        self.camera_to_robot * camera_pose * self.camera_to_robot.inverse()
+    }
+
+    fn features(&mut self, grey: &GrayImage, depth: &DepthImage) -> Result<Vec<Feature>> {
+        let (w, h) = grey.dimensions();
+        let cell = 16u32;
+        let corners = imageproc::corners::corners_fast9(grey, self.params.fast_threshold);
+        // One corner per cell (the strongest), away from the BRIEF patch border.
+        let (cw, ch) = (w.div_ceil(cell), h.div_ceil(cell));
+        let mut best: Vec<Option<imageproc::corners::Corner>> = vec![None; (cw * ch) as usize];
+        for c in corners {
+            if c.x < 18 || c.y < 18 || c.x + 18 >= w || c.y + 18 >= h {
+                continue;
+            }
+            let i = ((c.y / cell) * cw + c.x / cell) as usize;
+            if best[i].is_none_or(|b| c.score > b.score) {
+                best[i] = Some(c);
+            }
+        }
+        let mut kept: Vec<_> = best.into_iter().flatten().collect();
+        kept.sort_by(|a, b| b.score.total_cmp(&a.score));
+        kept.truncate(self.params.max_features);
+        let points: Vec<Point<u32>> = kept.iter().map(|c| Point::new(c.x, c.y)).collect();
+        if points.is_empty() {
+            return Ok(Vec::new());
+        }
+        let (descriptors, pairs) =
+            brief(grey, &points, 256, self.pairs.as_ref()).map_err(|e| Error::Invalid(format!("BRIEF: {e}")))?;
+        self.pairs.get_or_insert(pairs);
+        let (lo, hi) = self.params.depth_range_m;
+        Ok(descriptors
+            .into_iter()
+            .map(|d| {
+                let p = d.position();
+                let (x, y) = self.camera.pixel_to_normalized(p.x as f64, p.y as f64);
+                let point = valid_depth(depth, p.x, p.y, lo, hi).map(|z| Point3::new(x * z, y * z, z));
+                Feature { pixel: [p.x, p.y], descriptor: d, point }
+            })
+            .collect())
+    }
+
+    /// Processes the next frame: its grey image and registered depth.
+    pub fn process(&mut self, timestamp_ns: u64, grey: &GrayImage, depth: &DepthImage) -> Result<ForwardEstimate> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        if grey.dimensions() != (w, h) || (depth.width, depth.height) != (w, h) {
+            return Err(Error::Invalid(format!(
+                "the colour frame is {}×{} and the depth {}×{}, the rig's camera {w}×{h}",
+                grey.width(),
+                grey.height(),
+                depth.width,
+                depth.height
+            )));
+        }
+        let features = self.features(grey, depth)?;
+        let Some(key) = &self.key else {
+            let pose = self.last.unwrap_or_else(Isometry3::identity);
+            self.last = Some(pose);
+            self.key = Some(make_key(pose, grey, features));
+            return Ok(ForwardEstimate {
+                timestamp_ns,
+                pose: self.robot_pose(&pose),
+                tracking: Tracking::Ok,
+                inliers: 0,
+                matches: 0,
+                residual_px: 0.0,
+                keyframe: true,
+            });
+        };
+        let last = self.last.expect("a keyframe implies a last pose");
+        // Predicted key → frame motion (p_frame = t · p_key), constant velocity.
+        let predicted = self.step * last.inverse() * key.camera_pose;
+        let pairs = match_features(&key.features, &features, self.params.max_hamming);
+        // Corners sit on whole pixels; each match's position in the frame is
+        // refined to a fraction of one by aligning the keyframe's patch.
+        let (mut obs, mut both) = (Vec::new(), Vec::new());
+        for &(k, c) in &pairs {
+            let Some(kp) = key.features[k].point else { continue };
+            let Some(p) = subpixel(&key.grey, key.features[k].pixel, grey, features[c].pixel) else { continue };
+            let (x, y) = self.camera.pixel_to_normalized(p[0], p[1]);
+            obs.push((kp, [x, y]));
+            if let Some(fp) = features[c].point {
+                both.push((kp, fp));
+            }
+        }
+        let fit = self.fit(&obs, &both, &predicted);
+        let Some((motion, inliers, residual_px)) = fit.filter(|f| f.1 >= self.params.min_inliers) else {
+            let pose = last;
+            self.step = Isometry3::identity();
+            self.key = Some(make_key(pose, grey, features));
+            return Ok(ForwardEstimate {
+                timestamp_ns,
+                pose: self.robot_pose(&pose),
+                tracking: Tracking::Lost,
+                inliers: fit.map_or(0, |f| f.1),
+                matches: pairs.len(),
+                residual_px: fit.map_or(f64::NAN, |f| f.2),
+                keyframe: true,
+            });
+        };
+        let mut camera_pose = key.camera_pose * motion.inverse();
+        camera_pose.rotation.renormalize();
+        // The last step, as the prediction above composes it: p_this = step · p_last.
+        self.step = camera_pose.inverse() * last;
+        self.last = Some(camera_pose);
+        let new_key = (inliers as f64) < self.params.keyframe_fraction * key.with_depth as f64;
+        if new_key {
+            self.key = Some(make_key(camera_pose, grey, features));
+        }
+        Ok(ForwardEstimate {
+            timestamp_ns,
+            pose: self.robot_pose(&camera_pose),
+            tracking: Tracking::Ok,
+            inliers,
+            matches: pairs.len(),
+            residual_px,
+            keyframe: new_key,
+        })
+    }
+
+    /// RANSAC over three-point Kabsch hypotheses, then LM on the inliers:
+    /// the motion `p_frame = t · p_key`, its inlier count and RMS error (px).
+    /// The current robot pose.
+    pub fn pose(&self) -> Isometry3<f64> {
+        self.robot_pose(&self.last.unwrap_or_else(Isometry3::identity))
+    }
+
+    /// A frame that could not be read: lost, the pose held; the next frame
+    /// is matched to the keyframe from before the gap.
+    pub fn skip(&mut self, timestamp_ns: u64) -> ForwardEstimate {
+        ForwardEstimate {
+            timestamp_ns,
+            pose: self.pose(),
+            tracking: Tracking::Lost,
+            inliers: 0,
+            matches: 0,
+            residual_px: f64::NAN,
+            keyframe: false,
+        }
+    }
+
+    /// Sets the robot's pose (a tag's absolute fix), keeping the keyframe's
+    /// place relative to the camera.
+    pub fn reset(&mut self, robot_pose: Isometry3<f64>) {
+        let c = self.camera_to_robot;
+        let camera = c.inverse() * robot_pose * c;
+        let last = self.last.unwrap_or_else(Isometry3::identity);
+        if let Some(k) = self.key.as_mut() {
+            k.camera_pose = camera * last.inverse() * k.camera_pose;
+        }
+        self.last = Some(camera);
+    }
+
+    /// RANSAC over three-point Kabsch hypotheses (from `both`, keyframe and
+    /// frame points), scored and then refined by LM on the reprojection of
+    /// the keyframe points `obs` into the frame: the motion `p_frame = t ·
+    /// p_key`, its inlier count and RMS error (px).
+    fn fit(
+        &self,
+        obs: &[(Point3<f64>, [f64; 2])],
+        both: &[(Point3<f64>, Point3<f64>)],
+        predicted: &Isometry3<f64>,
+    ) -> Option<(Isometry3<f64>, usize, f64)> {
+        let f = self.camera.fx.max(self.camera.fy);
+        let thr = self.params.inlier_px / f;
+        if obs.len() < 3 {
+            return None;
+        }
+        let inliers_of = |t: &Isometry3<f64>| -> Vec<usize> {
+            (0..obs.len()).filter(|&i| reprojection(t, &obs[i]).is_some_and(|e| e < thr)).collect()
+        };
+        let mut best = inliers_of(predicted);
+        let mut best_t = *predicted;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x0F0D);
+        if both.len() >= 3 {
+            for _ in 0..self.params.ransac_iterations {
+                let idx: Vec<usize> = (0..3).map(|_| rng.random_range(0..both.len())).collect();
+                if idx[0] == idx[1] || idx[1] == idx[2] || idx[0] == idx[2] {
+                    continue;
+                }
+                let from: Vec<Vector3<f64>> = idx.iter().map(|&i| both[i].0.coords).collect();
+                let to: Vec<Vector3<f64>> = idx.iter().map(|&i| both[i].1.coords).collect();
+                let (t, _) = umeyama(&from, &to, false);
+                let inl = inliers_of(&t);
+                if inl.len() > best.len() {
+                    best = inl;
+                    best_t = t;
+                }
+            }
+        }
+        if best.len() < 3 {
+            return None;
+        }
+        let chosen: Vec<_> = best.iter().map(|&i| obs[i]).collect();
+        let refined = levenberg_marquardt(best_t, &chosen);
+        let final_inliers = inliers_of(&refined);
+        let rms = (final_inliers.iter().map(|&i| reprojection(&refined, &obs[i]).unwrap_or(0.0).powi(2)).sum::<f64>()
+            / final_inliers.len().max(1) as f64)
+            .sqrt()
+            * f;
+        Some((refined, final_inliers.len(), rms))
+    }
+}
+
+fn make_key(camera_pose: Isometry3<f64>, grey: &GrayImage, features: Vec<Feature>) -> Keyframe {
+    let with_depth = features.iter().filter(|f| f.point.is_some()).count();
+    Keyframe { camera_pose, grey: grey.clone(), features, with_depth }
+}
+
+/// Bilinear grey value at `(x, y)`, `None` off the image.
+fn bilinear(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
+    let (w, h) = img.dimensions();
+    if x < 0.0 || y < 0.0 || x >= (w - 1) as f64 || y >= (h - 1) as f64 {
+        return None;
+    }
+    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    let p = |u, v| img.get_pixel(u, v).0[0] as f64;
+    let top = p(x0, y0) + fx * (p(x0 + 1, y0) - p(x0, y0));
+    let bottom = p(x0, y0 + 1) + fx * (p(x0 + 1, y0 + 1) - p(x0, y0 + 1));
+    Some(top + fy * (bottom - top))
+}
+
+/// Where the keyframe's 9×9 patch at `key_px` lies in `frame`, to a fraction
+/// of a pixel, starting at the matched corner `start` (Lucas–Kanade on the
+/// translation); `None` when it drifts more than 1.5 px or leaves the image.
+fn subpixel(key: &GrayImage, key_px: [u32; 2], frame: &GrayImage, start: [u32; 2]) -> Option<[f64; 2]> {
+    const R: i32 = 4;
+    let mut p = [start[0] as f64, start[1] as f64];
+    for _ in 0..6 {
+        let (mut h, mut g) = (nalgebra::Matrix2::<f64>::zeros(), nalgebra::Vector2::<f64>::zeros());
+        for dy in -R..=R {
+            for dx in -R..=R {
+                let t = key.get_pixel((key_px[0] as i32 + dx) as u32, (key_px[1] as i32 + dy) as u32).0[0] as f64;
+                let (x, y) = (p[0] + dx as f64, p[1] + dy as f64);
+                let i = bilinear(frame, x, y)?;
+                let gx = (bilinear(frame, x + 1.0, y)? - bilinear(frame, x - 1.0, y)?) / 2.0;
+                let gy = (bilinear(frame, x, y + 1.0)? - bilinear(frame, x, y - 1.0)?) / 2.0;
+                let j = nalgebra::Vector2::new(gx, gy);
+                h += j * j.transpose();
+                g += j * (i - t);
+            }
+        }
+        let step = -(h.try_inverse()? * g);
+        p = [p[0] + step.x, p[1] + step.y];
+        if (p[0] - start[0] as f64).hypot(p[1] - start[1] as f64) > 1.5 {
+            return None;
+        }
+        if step.norm() < 0.01 {
+            break;
+        }
+    }
+    Some(p)
+}
+
+/// The depth at a corner: the median of its 3×3 neighbourhood, when all nine
+/// are measured and within 8 % of each other (a corner on a depth edge, or a
+/// flying pixel, has none; stereo noise at a few metres stays well inside).
+fn valid_depth(depth: &DepthImage, u: u32, v: u32, lo: f64, hi: f64) -> Option<f64> {
+    let mut z = [0.0f64; 9];
+    for (k, zk) in z.iter_mut().enumerate() {
+        let (du, dv) = (k as i32 % 3 - 1, k as i32 / 3 - 1);
+        *zk = depth.metres((u as i32 + du) as u32, (v as i32 + dv) as u32)?;
+    }
+    z.sort_by(f64::total_cmp);
+    let m = z[4];
+    // Stereo depth noise grows with the square of the distance.
+    ((lo..=hi).contains(&m) && z[8] - z[0] <= 0.05 * m + 0.02 * m * m).then_some(m)
+}
+
+/// Mutual best matches under `max_hamming` that pass Lowe's ratio test (0.8).
+fn match_features(key: &[Feature], frame: &[Feature], max_hamming: u32) -> Vec<(usize, usize)> {
+    let best_of = |a: &[Feature], b: &[Feature]| -> Vec<Option<(usize, u32, u32)>> {
+        a.iter()
+            .map(|fa| {
+                let (mut best, mut second) = ((usize::MAX, u32::MAX), u32::MAX);
+                for (j, fb) in b.iter().enumerate() {
+                    let d = fa.descriptor.hamming_distance(&fb.descriptor);
+                    if d < best.1 {
+                        second = best.1;
+                        best = (j, d);
+                    } else if d < second {
+                        second = d;
+                    }
+                }
+                (best.0 != usize::MAX).then_some((best.0, best.1, second))
+            })
+            .collect()
+    };
+    let forward = best_of(key, frame);
+    let backward = best_of(frame, key);
+    forward
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| {
+            let (j, d, second) = (*m)?;
+            let mutual = backward[j].is_some_and(|b| b.0 == i);
+            (mutual && d <= max_hamming && (d as f64) < 0.8 * second as f64).then_some((i, j))
+        })
+        .collect()
+}
+
+/// Reprojection error (normalised units) of a keyframe point seen at `ray`.
+fn reprojection(t: &Isometry3<f64>, (p, ray): &(Point3<f64>, [f64; 2])) -> Option<f64> {
+    let q = t * p;
+    (q.z > 1e-6).then(|| (q.x / q.z - ray[0]).hypot(q.y / q.z - ray[1]))
+}
+
+/// Levenberg–Marquardt on the normalised reprojection error over 6-DoF
+/// (left-multiplied increments: rotation vector, translation).
+fn levenberg_marquardt(mut t: Isometry3<f64>, obs: &[(Point3<f64>, [f64; 2])]) -> Isometry3<f64> {
+    let cost = |t: &Isometry3<f64>| -> f64 {
+        obs.iter().map(|o| reprojection(t, o).map_or(1.0, |e| e * e)).sum()
+    };
+    let mut lambda = 1e-3;
+    let mut c = cost(&t);
+    for _ in 0..15 {
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        for (p, ray) in obs {
+            let q = t * p;
+            if q.z <= 1e-6 {
+                continue;
+            }
+            let iz = 1.0 / q.z;
+            let (u, v) = (q.x * iz, q.y * iz);
+            let r = [u - ray[0], v - ray[1]];
+            // d(u, v)/dq, then dq/d(ω, τ) = [−[q]×, I].
+            let du = Vector3::new(iz, 0.0, -q.x * iz * iz);
+            let dv = Vector3::new(0.0, iz, -q.y * iz * iz);
+            let qv = q.coords;
+            let ju = Vector6::new(
+                (qv.cross(&du)).x,
+                (qv.cross(&du)).y,
+                (qv.cross(&du)).z,
+                du.x,
+                du.y,
+                du.z,
+            );
+            let jv = Vector6::new(
+                (qv.cross(&dv)).x,
+                (qv.cross(&dv)).y,
+                (qv.cross(&dv)).z,
+                dv.x,
+                dv.y,
+                dv.z,
+            );
+            h += ju * ju.transpose() + jv * jv.transpose();
+            g += ju * r[0] + jv * r[1];
+        }
+        let mut damped = h;
+        for i in 0..6 {
+            damped[(i, i)] *= 1.0 + lambda;
+        }
+        let Some(delta) = damped.cholesky().map(|c| -c.solve(&g)) else { break };
+        let inc = Isometry3::from_parts(
+            Translation3::new(delta[3], delta[4], delta[5]),
+            UnitQuaternion::from_scaled_axis(Vector3::new(delta[0], delta[1], delta[2])),
+        );
+        let cand = inc * t;
+        let cc = cost(&cand);
+        if cc < c {
+            t = cand;
+            c = cc;
+            lambda = (lambda * 0.3).max(1e-9);
+            if delta.norm() < 1e-10 {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+        }
+    }
+    t
+}
