@@ -352,3 +352,77 @@ fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
     );
     assert_fails(&u, 2, &["/camera/camera/color/image_raw", "/floor/image_raw"]);
 }
+
+#[test]
+fn forward_rgbd_odometry_drifts_less_than_1_percent_and_stands_still() {
+    use freightsense::odometry::forward::ForwardParams;
+    use freightsense::synth::room::{RoomRun, run_forward};
+    let run = RoomRun::new(2);
+    let r = run_forward(&run, ForwardParams::default()).unwrap();
+    let e = r.evaluation;
+    assert_eq!(r.lost_frames, 0);
+    assert!(e.drift_pct <= 1.0, "drift {:.3}% of {:.2} m", e.drift_pct, e.path_length_m);
+    assert!(e.heading_rmse_deg <= 1.0, "heading RMSE {:.3}°", e.heading_rmse_deg);
+    // Over each standstill (the first 0.3 s, the pause after the straight
+    // run) the pose does not creep: from its first frame to its last it moves
+    // less than 3 mm, the odometer's frame-to-frame noise.
+    let truth = run.truth();
+    let still: Vec<bool> = (0..truth.len())
+        .map(|k| {
+            k > 0
+                && (truth[k].pose.translation.vector - truth[k - 1].pose.translation.vector).norm() < 1e-9
+                && truth[k].pose.rotation.angle_to(&truth[k - 1].pose.rotation) < 1e-9
+        })
+        .collect();
+    let mut k = 0;
+    let mut spans = 0;
+    while k < still.len() {
+        if !still[k] {
+            k += 1;
+            continue;
+        }
+        let start = k - 1;
+        while k < still.len() && still[k] {
+            k += 1;
+        }
+        let moved = (r.estimates[k - 1].pose.translation.vector - r.estimates[start].pose.translation.vector).norm();
+        assert!(moved < 3e-3, "frames {start}–{}: moved {:.2} mm standing", k - 1, moved * 1e3);
+        spans += 1;
+    }
+    assert!(spans >= 2);
+}
+
+#[test]
+fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    freightsense::synth::room::RoomRun::new(3).write(dir.path(), 10..20).unwrap();
+    let d = dir.path().to_str().unwrap();
+    let tum = dir.path().join("est.tum");
+    let r = run(&["vo-odometry", "--mode", "forward", "--frames", d, "--tum", tum.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 10);
+    for l in &out {
+        assert_eq!(l["tracking"], "ok", "{l}");
+        assert_eq!(l["pose"]["position_m"].as_array().unwrap().len(), 3);
+        assert_eq!(l["pose"]["rotation_quat_xyzw"].as_array().unwrap().len(), 4);
+    }
+    let truth = read_tum(&std::fs::read_to_string(dir.path().join("truth.tum")).unwrap(), Path::new("truth")).unwrap();
+    let est = read_tum(&std::fs::read_to_string(&tum).unwrap(), &tum).unwrap();
+    let e = evaluate(&truth, &est).unwrap();
+    assert!(e.path_length_m > 0.05 && e.final_error_m < 0.01, "{e:?}");
+    // A depth frame missing: that frame is lost and named, the rest go on.
+    let names = frame_names(&dir.path().join("depth"));
+    std::fs::remove_file(dir.path().join("depth").join(&names[4])).unwrap();
+    let index = std::fs::read_to_string(dir.path().join("depth/depth.txt")).unwrap();
+    let kept: String = index.lines().filter(|l| !l.contains(&names[4])).map(|l| format!("{l}\n")).collect();
+    std::fs::write(dir.path().join("depth/depth.txt"), kept).unwrap();
+    let r = run(&["vo-odometry", "--mode", "forward", "--frames", d, "--sync-tolerance-ms", "5"], None);
+    assert_eq!(r.code, 1);
+    let out = lines(&r.stdout);
+    assert_eq!(out[4]["tracking"], "lost");
+    assert!(out[4]["error"]["message"].as_str().unwrap().contains("no depth frame within 5 ms"), "{}", out[4]);
+    assert_eq!(out[5]["tracking"], "ok");
+    let r = run(&["vo-odometry", "--mode", "forward", "--frames", d, "--depth-frames", "/nonexistent"], None);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+}

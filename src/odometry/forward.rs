@@ -95,7 +95,7 @@ pub struct ForwardOdometer {
     params: ForwardParams,
     camera: CameraModel,
     camera_to_robot: Isometry3<f64>,
-    pairs: Option<Vec<TestPair>>,
+    pairs: Vec<TestPair>,
     key: Option<Keyframe>,
     /// Last camera pose and the motion of the last step (cur ← prev, camera frames).
     last: Option<Isometry3<f64>>,
@@ -112,7 +112,7 @@ impl ForwardOdometer {
             params,
             camera: rig.camera,
             camera_to_robot,
-            pairs: None,
+            pairs: test_pairs(0xB41E),
             key: None,
             last: None,
             step: Isometry3::identity(),
@@ -148,9 +148,8 @@ impl ForwardOdometer {
         if points.is_empty() {
             return Ok(Vec::new());
         }
-        let (descriptors, pairs) =
-            brief(grey, &points, 256, self.pairs.as_ref()).map_err(|e| Error::Invalid(format!("BRIEF: {e}")))?;
-        self.pairs.get_or_insert(pairs);
+        let (descriptors, _) =
+            brief(grey, &points, 256, Some(&self.pairs)).map_err(|e| Error::Invalid(format!("BRIEF: {e}")))?;
         let (lo, hi) = self.params.depth_range_m;
         Ok(descriptors
             .into_iter()
@@ -325,6 +324,23 @@ impl ForwardOdometer {
     }
 }
 
+/// BRIEF's 256 test pairs in the 31×31 patch, Gaussian about its centre
+/// (σ 6.6 px, as `imageproc` draws them) but from a fixed seed: the library
+/// draws them from the thread's generator, and a run must repeat exactly.
+fn test_pairs(seed: u64) -> Vec<TestPair> {
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(16.0f32, 6.6).expect("a valid σ");
+    let mut pairs = Vec::with_capacity(256);
+    while pairs.len() < 256 {
+        let c: [f32; 4] = std::array::from_fn(|_| normal.sample(&mut rng));
+        if c.iter().all(|&v| (0.0..31.0).contains(&v)) {
+            pairs.push(TestPair { p0: Point::new(c[0] as u32, c[1] as u32), p1: Point::new(c[2] as u32, c[3] as u32) });
+        }
+    }
+    pairs
+}
+
 fn make_key(camera_pose: Isometry3<f64>, grey: &GrayImage, features: Vec<Feature>) -> Keyframe {
     let with_depth = features.iter().filter(|f| f.point.is_some()).count();
     Keyframe { camera_pose, grey: grey.clone(), features, with_depth }
@@ -432,9 +448,7 @@ fn reprojection(t: &Isometry3<f64>, (p, ray): &(Point3<f64>, [f64; 2])) -> Optio
 /// Levenberg–Marquardt on the normalised reprojection error over 6-DoF
 /// (left-multiplied increments: rotation vector, translation).
 fn levenberg_marquardt(mut t: Isometry3<f64>, obs: &[(Point3<f64>, [f64; 2])]) -> Isometry3<f64> {
-    let cost = |t: &Isometry3<f64>| -> f64 {
-        obs.iter().map(|o| reprojection(t, o).map_or(1.0, |e| e * e)).sum()
-    };
+    let cost = |t: &Isometry3<f64>| -> f64 { obs.iter().map(|o| reprojection(t, o).map_or(1.0, |e| e * e)).sum() };
     let mut lambda = 1e-3;
     let mut c = cost(&t);
     for _ in 0..15 {
@@ -452,22 +466,8 @@ fn levenberg_marquardt(mut t: Isometry3<f64>, obs: &[(Point3<f64>, [f64; 2])]) -
             let du = Vector3::new(iz, 0.0, -q.x * iz * iz);
             let dv = Vector3::new(0.0, iz, -q.y * iz * iz);
             let qv = q.coords;
-            let ju = Vector6::new(
-                (qv.cross(&du)).x,
-                (qv.cross(&du)).y,
-                (qv.cross(&du)).z,
-                du.x,
-                du.y,
-                du.z,
-            );
-            let jv = Vector6::new(
-                (qv.cross(&dv)).x,
-                (qv.cross(&dv)).y,
-                (qv.cross(&dv)).z,
-                dv.x,
-                dv.y,
-                dv.z,
-            );
+            let ju = Vector6::new((qv.cross(&du)).x, (qv.cross(&du)).y, (qv.cross(&du)).z, du.x, du.y, du.z);
+            let jv = Vector6::new((qv.cross(&dv)).x, (qv.cross(&dv)).y, (qv.cross(&dv)).z, dv.x, dv.y, dv.z);
             h += ju * ju.transpose() + jv * jv.transpose();
             g += ju * r[0] + jv * r[1];
         }

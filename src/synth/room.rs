@@ -7,9 +7,9 @@ use super::noise::D455Noise;
 use super::odometry::{Path2, Segment};
 use crate::camera::CameraModel;
 use crate::depth::DepthImage;
+use crate::error::{Error, Result};
 use crate::odometry::trajectory::{Stamped, planar, write_tum};
 use crate::rig::Rig;
-use crate::error::{Error, Result};
 use image::{Rgb, RgbImage};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
@@ -61,7 +61,9 @@ fn vnoise(x: f64, y: f64, s: u64) -> f64 {
 /// Brightness in [0, 1] of a surface point given in its own 2D coordinates
 /// (metres), on surface `id`: noise, and rectangles (posters, labels) in 0.5 m cells.
 fn surface_texture(u: f64, v: f64, id: i64, s: u64) -> f64 {
-    let mut r = 0.45 + 0.25 * (vnoise(u / 0.4, v / 0.4, s ^ id as u64) - 0.5) + 0.15 * (vnoise(u / 0.05, v / 0.05, s ^ 7 ^ id as u64) - 0.5);
+    let mut r = 0.45
+        + 0.25 * (vnoise(u / 0.4, v / 0.4, s ^ id as u64) - 0.5)
+        + 0.15 * (vnoise(u / 0.05, v / 0.05, s ^ 7 ^ id as u64) - 0.5);
     let c = 0.5;
     let (cx, cy) = ((u / c).floor() as i64, (v / c).floor() as i64);
     if hash(cx, cy, id, s ^ 99) < 0.55 {
@@ -166,8 +168,14 @@ impl RoomRun {
     /// the spot, an arc, a standstill; 640×480 D455 colour camera 0.24 m up.
     pub fn new(seed: u64) -> RoomRun {
         let seg = |d, vx, w| Segment { duration_s: d, vx_mps: vx, vy_mps: 0.0, omega_dps: w };
-        let segments =
-            [seg(0.3, 0.0, 0.0), seg(3.0, 0.6, 0.0), seg(0.8, 0.0, 0.0), seg(2.0, 0.0, 45.0), seg(1.2, 0.5, 20.0), seg(0.3, 0.0, 0.0)];
+        let segments = [
+            seg(0.3, 0.0, 0.0),
+            seg(3.0, 0.6, 0.0),
+            seg(0.8, 0.0, 0.0),
+            seg(2.0, 0.0, 45.0),
+            seg(1.2, 0.5, 20.0),
+            seg(0.3, 0.0, 0.0),
+        ];
         let path = Path2::integrate([1.5, 2.0, 0.15], &segments, 1.0, 120.0);
         let room = Room {
             size_m: [8.0, 6.0, 3.0],
@@ -185,7 +193,15 @@ impl RoomRun {
         ]));
         let camera_to_robot =
             Isometry3::from_parts(Translation3::new(0.3, 0.0, 0.24), UnitQuaternion::from_rotation_matrix(&rot));
-        RoomRun { seed, room, camera: super::d455_camera(640, 480), camera_to_robot, path, fps: 30.0, noise: D455Noise::default() }
+        RoomRun {
+            seed,
+            room,
+            camera: super::d455_camera(640, 480),
+            camera_to_robot,
+            path,
+            fps: 30.0,
+            noise: D455Noise::default(),
+        }
     }
 
     /// The rig: intrinsics, depth scale 1 mm, the mounting.
@@ -311,8 +327,7 @@ pub fn run_forward(run: &RoomRun, params: crate::odometry::forward::ForwardParam
         estimates.push(odo.process(run.timestamp_ns(k), &grey, &depth)?);
         busy += t0.elapsed().as_secs_f64();
     }
-    let est: Vec<Stamped> =
-        estimates.iter().map(|e| Stamped { timestamp_ns: e.timestamp_ns, pose: e.pose }).collect();
+    let est: Vec<Stamped> = estimates.iter().map(|e| Stamped { timestamp_ns: e.timestamp_ns, pose: e.pose }).collect();
     Ok(RoomReport {
         evaluation: crate::odometry::trajectory::evaluate(&run.truth(), &est)?,
         lost_frames: estimates.iter().filter(|e| e.tracking == crate::odometry::Tracking::Lost).count(),
