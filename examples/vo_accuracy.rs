@@ -3,6 +3,7 @@
 //! `cargo run --release --example vo_accuracy [-- dense|matches [histogram|ransac|none]]`.
 
 use freightsense::odometry::matches::Filter;
+use freightsense::odometry::trajectory::Evaluation;
 use freightsense::odometry::{DownwardParams, Method};
 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 
@@ -17,8 +18,7 @@ fn main() {
         Some("none") => Filter::None,
         _ => Filter::Ransac,
     };
-    println!("| run | frames | path m | drift % | heading RMSE ° | ATE m | RPE mm | lost | ms/frame |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("{}", Evaluation::markdown_header("run"));
     let runs = [
         (RunKind::Straight, 0.0),
         (RunKind::SpinArc, 0.0),
@@ -29,18 +29,6 @@ fn main() {
     for (kind, dh) in runs {
         let run = FloorRun::new(kind, 1, FloorRunOptions { height_error_m: dh, ..Default::default() });
         let r = run_odometer(&run, params).expect("a generated run is valid input");
-        let e = r.evaluation;
-        println!(
-            "| {} | {} | {:.2} | {:.3} | {:.3} | {:.4} | {:.3} | {} | {:.2} |",
-            r.name,
-            e.poses,
-            e.path_length_m,
-            e.drift_pct,
-            e.heading_rmse_deg,
-            e.ate_rmse_m,
-            e.rpe_trans_rmse_m * 1000.0,
-            r.lost_frames,
-            r.seconds_per_frame * 1000.0
-        );
+        println!("{}", r.evaluation.markdown_row(&r.name, r.lost_frames, r.seconds_per_frame));
     }
 }

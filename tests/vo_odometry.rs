@@ -11,6 +11,16 @@ use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odom
 use serde_json::Value;
 use std::path::Path;
 
+/// `freightsense vo-odometry ARGS`.
+fn vo(args: &[&str]) -> common::Run {
+    run(&[&["vo-odometry"], args].concat(), None)
+}
+
+/// A path as an argument.
+fn s(p: &Path) -> &str {
+    p.to_str().expect("a UTF-8 path")
+}
+
 fn lines(stdout: &str) -> Vec<Value> {
     stdout.lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect()
 }
@@ -89,18 +99,7 @@ fn the_shipped_run_gives_json_lines_and_a_tum_file_evo_reads() {
     let dir = tempfile::tempdir().unwrap();
     let tum = dir.path().join("est.tum");
     let viz = dir.path().join("traj.png");
-    let r = run(
-        &[
-            "vo-odometry",
-            "--frames",
-            &arg("synth/floor_straight_0001"),
-            "--tum",
-            tum.to_str().unwrap(),
-            "--viz",
-            viz.to_str().unwrap(),
-        ],
-        None,
-    );
+    let r = vo(&["--frames", &arg("synth/floor_straight_0001"), "--tum", s(&tum), "--viz", s(&viz)]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let out = lines(&r.stdout);
     assert_eq!(out.len(), 8);
@@ -152,7 +151,7 @@ fn an_unreadable_frame_is_lost_with_its_index_and_odometry_carries_on() {
     let dir = copy_run();
     let names = frame_names(dir.path());
     std::fs::write(dir.path().join(&names[3]), b"not a png").unwrap();
-    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    let r = vo(&["--frames", s(dir.path())]);
     assert_eq!(r.code, 1, "{}", r.stderr);
     assert!(r.stderr.contains(&names[3]) && r.stderr.contains("1 of 8 frames failed"), "{}", r.stderr);
     let out = lines(&r.stdout);
@@ -163,7 +162,7 @@ fn an_unreadable_frame_is_lost_with_its_index_and_odometry_carries_on() {
     // The pose is held over the gap, and the next frame aligns across it.
     assert_eq!(out[3]["pose"], out[2]["pose"]);
     assert_eq!(out[4]["tracking"], "ok");
-    let clean = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001")], None);
+    let clean = vo(&["--frames", &arg("synth/floor_straight_0001")]);
     let clean = lines(&clean.stdout);
     for k in [4, 7] {
         let dx = out[k]["pose"]["x_m"].as_f64().unwrap() - clean[k]["pose"]["x_m"].as_f64().unwrap();
@@ -176,7 +175,7 @@ fn a_frame_of_another_size_is_lost_and_named() {
     let dir = copy_run();
     let names = frame_names(dir.path());
     image::GrayImage::new(640, 480).save(dir.path().join(&names[5])).unwrap();
-    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    let r = vo(&["--frames", s(dir.path())]);
     assert_eq!(r.code, 1);
     let out = lines(&r.stdout);
     assert_eq!(out[5]["tracking"], "lost");
@@ -190,32 +189,10 @@ fn dark_and_flat_frames_of_the_wrong_size_or_equal_are_refused() {
     let dir = copy_run();
     let d = dir.path();
     image::GrayImage::new(404, 304).save(d.join("small.png")).unwrap();
-    let r = run(
-        &[
-            "vo-odometry",
-            "--frames",
-            d.to_str().unwrap(),
-            "--dark",
-            d.join("small.png").to_str().unwrap(),
-            "--flat",
-            d.join("flat.png").to_str().unwrap(),
-        ],
-        None,
-    );
+    let r = vo(&["--frames", s(d), "--dark", s(&d.join("small.png")), "--flat", s(&d.join("flat.png"))]);
     assert_fails(&r, 2, &["small.png", "404×304", "808×608"]);
     let dark = d.join("dark.png");
-    let r = run(
-        &[
-            "vo-odometry",
-            "--frames",
-            d.to_str().unwrap(),
-            "--dark",
-            dark.to_str().unwrap(),
-            "--flat",
-            dark.to_str().unwrap(),
-        ],
-        None,
-    );
+    let r = vo(&["--frames", s(d), "--dark", s(&dark), "--flat", s(&dark)]);
     assert_fails(&r, 2, &["dark.png", "no brighter than the dark frame"]);
 }
 
@@ -223,13 +200,13 @@ fn dark_and_flat_frames_of_the_wrong_size_or_equal_are_refused() {
 fn an_empty_folder_and_a_rig_without_mounting_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::copy(data("synth/floor_straight_0001/rig.json"), dir.path().join("rig.json")).unwrap();
-    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    let r = vo(&["--frames", s(dir.path())]);
     assert_eq!(r.code, 2);
     assert!(r.stderr.contains("no frames"), "{}", r.stderr);
     let rig = dir.path().join("bare.json");
     std::fs::write(&rig, r#"{"camera": {"width": 808, "height": 608, "fx": 750, "fy": 750, "cx": 404, "cy": 304}}"#)
         .unwrap();
-    let r = run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--rig", rig.to_str().unwrap()], None);
+    let r = vo(&["--frames", &arg("synth/floor_straight_0001"), "--rig", s(&rig)]);
     assert_fails(&r, 2, &["bare.json", "no camera_to_robot"]);
 }
 
@@ -237,20 +214,14 @@ fn an_empty_folder_and_a_rig_without_mounting_are_refused() {
 fn a_reset_moves_the_trajectory_onto_the_tag_map() {
     let dir = tempfile::tempdir().unwrap();
     let resets = dir.path().join("resets.jsonl");
-    let clean = lines(&run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001")], None).stdout);
+    let clean = lines(&vo(&["--frames", &arg("synth/floor_straight_0001")]).stdout);
     let t4 = clean[4]["timestamp_ns"].as_u64().unwrap();
     std::fs::write(
         &resets,
         format!("{{\"timestamp_ns\": {t4}, \"robot_pose\": {{\"x_m\": 5.0, \"y_m\": 2.0, \"yaw_deg\": 90.0}}}}\n{{\"timestamp_ns\": 1, \"robot_pose\": null}}\n"),
     )
     .unwrap();
-    let out = lines(
-        &run(
-            &["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()],
-            None,
-        )
-        .stdout,
-    );
+    let out = lines(&vo(&["--frames", &arg("synth/floor_straight_0001"), "--resets", s(&resets)]).stdout);
     assert_eq!(out[4]["reset"], true);
     assert_eq!(out[4]["pose"]["x_m"], 5.0);
     // After it, the robot's forward motion runs along the world's +y.
@@ -258,10 +229,7 @@ fn a_reset_moves_the_trajectory_onto_the_tag_map() {
     let dy = out[7]["pose"]["y_m"].as_f64().unwrap() - 2.0;
     assert!((dy - fwd).abs() < 1e-4 && (out[7]["pose"]["x_m"].as_f64().unwrap() - 5.0).abs() < 1e-3, "{dy} vs {fwd}");
     std::fs::write(&resets, "{\"timestamp_ns\": 5, \"robot_pose\": {\"x_m\": 1.0}}\n").unwrap();
-    let r = run(
-        &["vo-odometry", "--frames", &arg("synth/floor_straight_0001"), "--resets", resets.to_str().unwrap()],
-        None,
-    );
+    let r = vo(&["--frames", &arg("synth/floor_straight_0001"), "--resets", s(&resets)]);
     assert_fails(&r, 2, &["resets.jsonl", "entry 1", "y_m"]);
 }
 
@@ -312,44 +280,17 @@ fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
     }
     let rig = folder.join("rig.json");
     let (dark, flat) = (folder.join("dark.png"), folder.join("flat.png"));
-    let r = run(
-        &[
-            "vo-odometry",
-            "--mcap",
-            p.to_str().unwrap(),
-            "--topic",
-            "/floor/image_raw",
-            "--rig",
-            rig.to_str().unwrap(),
-            "--dark",
-            dark.to_str().unwrap(),
-            "--flat",
-            flat.to_str().unwrap(),
-        ],
-        None,
-    );
+    let r =
+        vo(&["--mcap", s(&p), "--topic", "/floor/image_raw", "--rig", s(&rig), "--dark", s(&dark), "--flat", s(&flat)]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let from_mcap = lines(&r.stdout);
-    let from_folder = lines(&run(&["vo-odometry", "--frames", &arg("synth/floor_straight_0001")], None).stdout);
+    let from_folder = lines(&vo(&["--frames", &arg("synth/floor_straight_0001")]).stdout);
     assert_eq!(from_mcap.len(), from_folder.len());
     for (a, b) in from_mcap.iter().zip(&from_folder) {
         assert_eq!(a["timestamp_ns"], b["timestamp_ns"]);
         assert_eq!(a["pose"], b["pose"]);
     }
-    let u = run(
-        &[
-            "vo-odometry",
-            "--mcap",
-            p.to_str().unwrap(),
-            "--rig",
-            rig.to_str().unwrap(),
-            "--dark",
-            dark.to_str().unwrap(),
-            "--flat",
-            flat.to_str().unwrap(),
-        ],
-        None,
-    );
+    let u = vo(&["--mcap", s(&p), "--rig", s(&rig), "--dark", s(&dark), "--flat", s(&flat)]);
     assert_fails(&u, 2, &["/camera/camera/color/image_raw", "/floor/image_raw"]);
 }
 
@@ -398,7 +339,7 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     freightsense::synth::room::RoomRun::new(3).write(dir.path(), 10..20).unwrap();
     let d = dir.path().to_str().unwrap();
     let tum = dir.path().join("est.tum");
-    let r = run(&["vo-odometry", "--mode", "forward", "--frames", d, "--tum", tum.to_str().unwrap()], None);
+    let r = vo(&["--mode", "forward", "--frames", d, "--tum", s(&tum)]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let out = lines(&r.stdout);
     assert_eq!(out.len(), 10);
@@ -417,12 +358,12 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     let index = std::fs::read_to_string(dir.path().join("depth/depth.txt")).unwrap();
     let kept: String = index.lines().filter(|l| !l.contains(&names[4])).map(|l| format!("{l}\n")).collect();
     std::fs::write(dir.path().join("depth/depth.txt"), kept).unwrap();
-    let r = run(&["vo-odometry", "--mode", "forward", "--frames", d, "--sync-tolerance-ms", "5"], None);
+    let r = vo(&["--mode", "forward", "--frames", d, "--sync-tolerance-ms", "5"]);
     assert_eq!(r.code, 1);
     let out = lines(&r.stdout);
     assert_eq!(out[4]["tracking"], "lost");
     assert!(out[4]["error"]["message"].as_str().unwrap().contains("no depth frame within 5 ms"), "{}", out[4]);
     assert_eq!(out[5]["tracking"], "ok");
-    let r = run(&["vo-odometry", "--mode", "forward", "--frames", d, "--depth-frames", "/nonexistent"], None);
+    let r = vo(&["--mode", "forward", "--frames", d, "--depth-frames", "/nonexistent"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
 }

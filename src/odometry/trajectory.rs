@@ -148,6 +148,29 @@ pub struct Evaluation {
     pub rpe_rot_rmse_deg: f64,
 }
 
+impl Evaluation {
+    /// The columns of [`Evaluation::markdown_row`], with a first column named `first`.
+    pub fn markdown_header(first: &str) -> String {
+        format!(
+            "| {first} | frames | path m | drift % | heading RMSE ° | ATE m | RPE mm | lost | ms/frame |\n|---|---|---|---|---|---|---|---|---|"
+        )
+    }
+
+    /// One row of the benchmark tables in docs/BENCHMARKS.md.
+    pub fn markdown_row(&self, name: &str, lost_frames: usize, seconds_per_frame: f64) -> String {
+        format!(
+            "| {name} | {} | {:.2} | {:.3} | {:.3} | {:.4} | {:.3} | {lost_frames} | {:.2} |",
+            self.poses,
+            self.path_length_m,
+            self.drift_pct,
+            self.heading_rmse_deg,
+            self.ate_rmse_m,
+            self.rpe_trans_rmse_m * 1000.0,
+            seconds_per_frame * 1000.0
+        )
+    }
+}
+
 /// Compares `estimate` with `truth`, pose by pose at equal timestamps (within
 /// 1 ms); poses without a partner are left out, fewer than two is an error.
 pub fn evaluate(truth: &[Stamped], estimate: &[Stamped]) -> Result<Evaluation> {
