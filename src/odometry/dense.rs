@@ -278,32 +278,22 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
         d.translation.vector.norm() > 0.5 * frame.levels[1].grid.cell_m || d.rotation.angle().abs() > 0.002
     };
     let from_guess = match &from_coarse {
-        Some(r) if !moved(&r.0) => None,
+        Some(r) if !moved(&r.b) => None,
         _ => refine(template, frame, b, 1),
     };
-    let score = |r: &Option<(Isometry2<f64>, usize, usize, f64)>| {
-        r.as_ref().map_or(f64::NEG_INFINITY, |r| zncc(&template.points[0], &frame.levels[0], &r.0))
-    };
-    let (sc, sg) = (score(&from_coarse), score(&from_guess));
-    let (best, zncc) = if sg > sc { (from_guess?, sg) } else { (from_coarse?, sc) };
-    let (b, n, inliers, residual) = best;
+    let score = |r: &Option<Refined>| r.as_ref().map_or(f64::NEG_INFINITY, |r| r.zncc);
+    let best = if score(&from_guess) > score(&from_coarse) { from_guess? } else { from_coarse? };
     Some(Alignment {
-        motion: b.inverse(),
-        overlap: n as f64 / template.points[0].len().max(1) as f64,
-        inliers,
-        residual,
-        zncc,
+        motion: best.b.inverse(),
+        overlap: best.n as f64 / template.points[0].len().max(1) as f64,
+        inliers: best.inliers,
+        residual: best.residual,
+        zncc: best.zncc,
     })
 }
 
-/// Gauss–Newton from level `top` down to the finest: the refined `b` with
-/// the finest level's overlap count, inlier count and RMS residual.
-fn refine(
-    template: &Template,
-    frame: &Pyramid,
-    mut b: Isometry2<f64>,
-    top: usize,
-) -> Option<(Isometry2<f64>, usize, usize, f64)> {
+/// Gauss–Newton from level `top` down to the finest.
+fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usize) -> Option<Refined> {
     let mut last = None;
     for l in (0..=top).rev() {
         let level = &frame.levels[l];
@@ -355,15 +345,47 @@ fn refine(
             let dw = Isometry2::new(Vector2::new(delta.x, delta.y), delta.z);
             b *= dw.inverse();
             b.rotation.renormalize();
-            last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt()));
+            let corr = if l == 0 { zncc_of(pts, &residuals) } else { 0.0 };
+            last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt(), corr));
             let cell = level.grid.cell_m;
             if delta.x.hypot(delta.y) < 0.01 * cell && delta.z.abs() < 0.01 * cell / 0.3 {
                 break;
             }
         }
     }
-    let (n, inliers, residual) = last?;
-    Some((b, n, inliers, residual))
+    let (n, inliers, residual, corr) = last?;
+    Some(Refined { b, n, inliers, residual, zncc: corr })
+}
+
+/// The outcome of [`refine`]: the warp, and at the finest level the overlap
+/// count, inliers, RMS residual and correlation (of its last iteration).
+struct Refined {
+    b: Isometry2<f64>,
+    n: usize,
+    inliers: usize,
+    residual: f64,
+    zncc: f64,
+}
+
+/// ZNCC of template values and the frame's values (`value − residual`).
+fn zncc_of(points: &[TemplatePoint], residuals: &[(usize, f32)]) -> f64 {
+    let (mut n, mut st, mut si, mut stt, mut sii, mut sti) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(k, r) in residuals {
+        let t = points[k].value as f64;
+        let i = t - r as f64;
+        n += 1.0;
+        st += t;
+        si += i;
+        stt += t * t;
+        sii += i * i;
+        sti += t * i;
+    }
+    if n < 2.0 {
+        return 0.0;
+    }
+    let cov = sti - st * si / n;
+    let (vt, vi) = (stt - st * st / n, sii - si * si / n);
+    if vt <= 0.0 || vi <= 0.0 { 0.0 } else { cov / (vt * vi).sqrt() }
 }
 
 /// 1.4826 × the median absolute residual (the noise level of a Gaussian), from a subsample.
@@ -373,28 +395,4 @@ fn robust_sigma(residuals: &[(usize, f32)]) -> f32 {
     let mid = a.len() / 2;
     let (_, m, _) = a.select_nth_unstable_by(mid, f32::total_cmp);
     (1.4826 * *m).max(0.5)
-}
-
-fn zncc(points: &[TemplatePoint], level: &Level, b: &Isometry2<f64>) -> f64 {
-    let a = cell_affine(b, &level.grid);
-    let (mut n, mut st, mut si, mut stt, mut sii, mut sti) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for p in points {
-        let (x, y) = warp_to_cells(&a, p.q);
-        if let Some(v) = level.sample(x, y) {
-            let (t, i) = (p.value as f64, v as f64);
-            n += 1.0;
-            st += t;
-            si += i;
-            stt += t * t;
-            sii += i * i;
-            sti += t * i;
-        }
-    }
-    if n < 2.0 {
-        return 0.0;
-    }
-    let cov = sti - st * si / n;
-    let vt = stt - st * st / n;
-    let vi = sii - si * si / n;
-    if vt <= 0.0 || vi <= 0.0 { 0.0 } else { cov / (vt * vi).sqrt() }
 }

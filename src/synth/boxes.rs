@@ -7,6 +7,7 @@
 
 use super::noise::D455Noise;
 use super::render::{Hit, Scene, ray_box, ray_plane_z, rect_outline, render};
+use super::texture::{hash, unit};
 use crate::camera::CameraModel;
 use crate::cloud::PointCloud;
 use crate::depth::DepthImage;
@@ -132,18 +133,6 @@ const MODULE_PITCH: f64 = 0.3;
 const PLATFORM_HALF: [f64; 2] = [1.5, 1.2];
 const WHEEL_OFFSET: f64 = 0.09;
 const WHEEL_HALF: [f64; 2] = [0.029, 0.012];
-
-fn hash(a: u64, b: i64, c: i64) -> u64 {
-    let mut x = a ^ (b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (c as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    x ^= x >> 33;
-    x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-    x ^= x >> 29;
-    x
-}
-
-fn unit(h: u64) -> f64 {
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
 
 impl BoxScene {
     /// Samples a scene from `seed`: the same seed gives the same scene.

@@ -13,6 +13,7 @@ pub mod render;
 pub mod room;
 pub mod tag_eval;
 pub mod tags;
+pub mod texture;
 pub mod trailer;
 
 pub use noise::D455Noise;

@@ -5,6 +5,7 @@
 //! level, shot and read noise and motion blur. Truth is the robot's pose at
 //! every frame.
 
+use super::texture::{hash, lane, value_noise};
 use crate::camera::{CameraModel, Distortion};
 use crate::error::{Error, Result};
 use crate::odometry::trajectory::{Stamped, planar, write_tum};
@@ -17,32 +18,9 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use std::path::Path;
 
-#[inline]
-fn hash2(ix: i64, iy: i64, s: u64) -> u64 {
-    let mut h = (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ s;
-    h ^= h >> 29;
-    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    h ^= h >> 32;
-    h = h.wrapping_mul(0x94D0_49BB_1331_11EB);
-    h ^ (h >> 31)
-}
-
-#[inline]
-fn unit(h: u64, k: u32) -> f32 {
-    ((h >> (8 * k)) & 0xFF_FFFF) as f32 / 16_777_216.0
-}
-
 /// Smooth value noise in [−0.5, 0.5] with unit lattice spacing.
-#[inline]
 fn vnoise(x: f64, y: f64, s: u64) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
-    let (ix, iy) = (fx as i64, fy as i64);
-    let (tx, ty) = ((x - fx) as f32, (y - fy) as f32);
-    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
-    let v = |a, b| unit(hash2(a, b, s), 0);
-    let top = v(ix, iy) + sx * (v(ix + 1, iy) - v(ix, iy));
-    let bottom = v(ix, iy + 1) + sx * (v(ix + 1, iy + 1) - v(ix, iy + 1));
-    top + sy * (bottom - top) - 0.5
+    (value_noise(x, y, s) - 0.5) as f32
 }
 
 #[inline]
@@ -115,33 +93,33 @@ impl FloorTexture {
 fn speck(x: f64, y: f64, s: u64) -> f32 {
     let c = 0.004;
     let (ix, iy) = ((x / c).floor() as i64, (y / c).floor() as i64);
-    let h = hash2(ix, iy, s ^ 21);
-    if unit(h, 0) >= 0.05 {
+    let h = hash(s ^ 21, ix, iy);
+    if lane(h, 0) >= 0.05 {
         return 0.0;
     }
-    let cx = (ix as f64 + 0.2 + 0.6 * unit(h, 1) as f64) * c;
-    let cy = (iy as f64 + 0.2 + 0.6 * unit(h, 2) as f64) * c;
-    let r = 0.00015 + 0.0003 * unit(h, 3) as f64;
+    let cx = (ix as f64 + 0.2 + 0.6 * lane(h, 1) as f64) * c;
+    let cy = (iy as f64 + 0.2 + 0.6 * lane(h, 2) as f64) * c;
+    let r = 0.00015 + 0.0003 * lane(h, 3) as f64;
     let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
-    -(0.1 + 0.15 * unit(h, 4)) * (1.0 - smoothstep(r as f32 * 0.6, r as f32, d as f32))
+    -(0.1 + 0.15 * lane(h, 4)) * (1.0 - smoothstep(r as f32 * 0.6, r as f32, d as f32))
 }
 
 /// Scuffs: thin straight marks, 20–70 mm long, in about a third of the 80 mm cells.
 fn scuff(x: f64, y: f64, s: u64) -> f32 {
     let c = 0.08;
     let (ix, iy) = ((x / c).floor() as i64, (y / c).floor() as i64);
-    let h = hash2(ix, iy, s ^ 31);
-    if unit(h, 0) >= 0.3 {
+    let h = hash(s ^ 31, ix, iy);
+    if lane(h, 0) >= 0.3 {
         return 0.0;
     }
     let cx = (ix as f64 + 0.5) * c;
     let cy = (iy as f64 + 0.5) * c;
-    let a = unit(h, 1) as f64 * std::f64::consts::PI;
-    let half = 0.01 + 0.025 * unit(h, 2) as f64;
+    let a = lane(h, 1) as f64 * std::f64::consts::PI;
+    let half = 0.01 + 0.025 * lane(h, 2) as f64;
     let (dx, dy) = (x - cx, y - cy);
     let along = (dx * a.cos() + dy * a.sin()).clamp(-half, half);
     let d = ((dx - along * a.cos()).powi(2) + (dy - along * a.sin()).powi(2)).sqrt();
-    let amp = if unit(h, 3) < 0.5 { -0.06 } else { 0.05 };
+    let amp = if lane(h, 3) < 0.5 { -0.06 } else { 0.05 };
     amp * (1.0 - smoothstep(0.0002, 0.0006, d as f32))
 }
 
@@ -430,7 +408,7 @@ impl FloorRun {
     fn dark_level(&self) -> Vec<f32> {
         let w = self.camera.width as i64;
         (0..(self.camera.width * self.camera.height) as i64)
-            .map(|i| 6.0 + 3.0 * (unit(hash2(i % w, i / w, self.seed ^ 77), 0) - 0.5))
+            .map(|i| 6.0 + 3.0 * (lane(hash(self.seed ^ 77, i % w, i / w), 0) - 0.5))
             .collect()
     }
 
@@ -487,7 +465,7 @@ impl FloorRun {
         let w = self.camera.width as usize;
         let mut dn = vec![0f32; cache.floor.len()];
         dn.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
-            let mut rng = ChaCha8Rng::seed_from_u64(hash2(k as i64, v as i64, self.seed ^ 0xF100));
+            let mut rng = ChaCha8Rng::seed_from_u64(hash(self.seed ^ 0xF100, k as i64, v as i64));
             for (u, out) in row.iter_mut().enumerate() {
                 let i = v * w + u;
                 let [x, y] = cache.floor[i];

@@ -5,6 +5,7 @@
 
 use super::noise::D455Noise;
 use super::odometry::{Path2, Segment};
+use super::texture::{hash, unit, value_noise as vnoise};
 use crate::camera::CameraModel;
 use crate::depth::DepthImage;
 use crate::error::{Error, Result};
@@ -35,27 +36,9 @@ pub struct Room {
     pub seed: u64,
 }
 
-fn hash(a: i64, b: i64, c: i64, s: u64) -> f64 {
-    let mut h = (a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ (c as u64).wrapping_mul(0x1656_67B1_9E37_79F9)
-        ^ s;
-    h ^= h >> 31;
-    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    h ^= h >> 29;
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Smooth 2D value noise in [0, 1].
-fn vnoise(x: f64, y: f64, s: u64) -> f64 {
-    let (fx, fy) = (x.floor(), y.floor());
-    let (tx, ty) = (x - fx, y - fy);
-    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
-    let (ix, iy) = (fx as i64, fy as i64);
-    let v = |a, b| hash(a, b, 0, s);
-    let top = v(ix, iy) + sx * (v(ix + 1, iy) - v(ix, iy));
-    let bottom = v(ix, iy + 1) + sx * (v(ix + 1, iy + 1) - v(ix, iy + 1));
-    top + sy * (bottom - top)
+/// A number in [0, 1) for lattice cell `(a, b)` of surface `id`, stream `s`.
+fn cell(a: i64, b: i64, id: i64, s: u64) -> f64 {
+    unit(hash(s ^ (id as u64).wrapping_mul(0x1656_67B1_9E37_79F9), a, b))
 }
 
 /// Brightness in [0, 1] of a surface point given in its own 2D coordinates
@@ -66,14 +49,14 @@ fn surface_texture(u: f64, v: f64, id: i64, s: u64) -> f64 {
         + 0.15 * (vnoise(u / 0.05, v / 0.05, s ^ 7 ^ id as u64) - 0.5);
     let c = 0.5;
     let (cx, cy) = ((u / c).floor() as i64, (v / c).floor() as i64);
-    if hash(cx, cy, id, s ^ 99) < 0.55 {
+    if cell(cx, cy, id, s ^ 99) < 0.55 {
         let (fu, fv) = (u / c - cx as f64, v / c - cy as f64);
-        let x0 = 0.1 + 0.3 * hash(cx, cy, id, s ^ 1);
-        let y0 = 0.1 + 0.3 * hash(cx, cy, id, s ^ 2);
-        let x1 = x0 + 0.2 + 0.35 * hash(cx, cy, id, s ^ 3);
-        let y1 = y0 + 0.2 + 0.35 * hash(cx, cy, id, s ^ 4);
+        let x0 = 0.1 + 0.3 * cell(cx, cy, id, s ^ 1);
+        let y0 = 0.1 + 0.3 * cell(cx, cy, id, s ^ 2);
+        let x1 = x0 + 0.2 + 0.35 * cell(cx, cy, id, s ^ 3);
+        let y1 = y0 + 0.2 + 0.35 * cell(cx, cy, id, s ^ 4);
         if fu > x0 && fu < x1 && fv > y0 && fv < y1 {
-            let tone = hash(cx, cy, id, s ^ 5);
+            let tone = cell(cx, cy, id, s ^ 5);
             r = 0.1 + 0.8 * tone + 0.08 * (vnoise(u / 0.02, v / 0.02, s ^ 11) - 0.5);
         }
     }
