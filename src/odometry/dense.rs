@@ -369,23 +369,10 @@ struct Refined {
 
 /// ZNCC of template values and the frame's values (`value − residual`).
 fn zncc_of(points: &[TemplatePoint], residuals: &[(usize, f32)]) -> f64 {
-    let (mut n, mut st, mut si, mut stt, mut sii, mut sti) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for &(k, r) in residuals {
+    super::zncc(residuals.iter().map(|&(k, r)| {
         let t = points[k].value as f64;
-        let i = t - r as f64;
-        n += 1.0;
-        st += t;
-        si += i;
-        stt += t * t;
-        sii += i * i;
-        sti += t * i;
-    }
-    if n < 2.0 {
-        return 0.0;
-    }
-    let cov = sti - st * si / n;
-    let (vt, vi) = (stt - st * st / n, sii - si * si / n);
-    if vt <= 0.0 || vi <= 0.0 { 0.0 } else { cov / (vt * vi).sqrt() }
+        (t, t - r as f64)
+    }))
 }
 
 /// 1.4826 × the median absolute residual (the noise level of a Gaussian), from a subsample.

@@ -171,7 +171,8 @@ impl DownwardOdometer {
     fn pyramid(&mut self, frame: &GrayImage) -> Result<Pyramid> {
         self.flat.correct_binned(frame, &mut self.binned)?;
         self.rectifier.apply(&self.binned, &mut self.rectified)?;
-        Ok(Pyramid::new(self.rectified.clone(), self.rectifier.valid(), *self.rectifier.grid()))
+        // The pyramid keeps the rectified image; the next frame's is written anew.
+        Ok(Pyramid::new(std::mem::take(&mut self.rectified), self.rectifier.valid(), *self.rectifier.grid()))
     }
 
     fn make_key(&self, pose: Isometry2<f64>, pyramid: Pyramid) -> Keyframe {

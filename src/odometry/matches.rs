@@ -154,15 +154,7 @@ fn patch_zncc(key: &Pyramid, frame: &Pyramid, q: [f64; 2], p: Vector2<f64>, rot:
             }
         }
     }
-    let n = a.len() as f64;
-    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
-    let (mut cov, mut va, mut vb) = (0.0, 0.0, 0.0);
-    for (x, y) in a.iter().zip(&b) {
-        cov += (x - ma) * (y - mb);
-        va += (x - ma).powi(2);
-        vb += (y - mb).powi(2);
-    }
-    if va <= 0.0 || vb <= 0.0 { 0.0 } else { cov / (va * vb).sqrt() }
+    super::zncc(a.into_iter().zip(b))
 }
 
 /// The least-squares rigid motion taking `from` onto `to` (2D Kabsch).

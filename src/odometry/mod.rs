@@ -33,3 +33,22 @@ impl FloatImage {
         self.data.resize(width * height, 0.0);
     }
 }
+
+/// Zero-mean normalised cross-correlation of value pairs (0 when either side is flat).
+pub fn zncc(pairs: impl IntoIterator<Item = (f64, f64)>) -> f64 {
+    let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (a, b) in pairs {
+        n += 1.0;
+        sa += a;
+        sb += b;
+        saa += a * a;
+        sbb += b * b;
+        sab += a * b;
+    }
+    if n < 2.0 {
+        return 0.0;
+    }
+    let cov = sab - sa * sb / n;
+    let (va, vb) = (saa - sa * sa / n, sbb - sb * sb / n);
+    if va <= 0.0 || vb <= 0.0 { 0.0 } else { cov / (va * vb).sqrt() }
+}
