@@ -8,36 +8,91 @@
 use super::FloatImage;
 use super::rectify::FloorGrid;
 use nalgebra::{Isometry2, Matrix3, Vector2, Vector3};
+use std::sync::Arc;
 
 /// Levels of the pyramid: 0.4 mm cells down to 3.2 mm.
 pub const LEVELS: usize = 4;
 
-/// One level of a rectified floor image: values, the cells that see the
-/// floor, and the level's metric grid.
+/// Which cells of one pyramid level see the floor, and the level's grid:
+/// fixed by the rectifier, so computed once per camera and shared by every
+/// frame's pyramid.
 #[derive(Debug, Clone)]
-pub struct Level {
-    /// Corrected grey levels.
-    pub image: FloatImage,
-    /// Cells whose bilinear neighbourhood (this cell and the three after it) all see the floor.
-    pub valid4: Vec<bool>,
+pub struct LevelMask {
     /// Which cells see the floor.
     pub valid: Vec<bool>,
+    /// Cells whose bilinear neighbourhood (this cell and the three after it) all see the floor.
+    pub valid4: Vec<bool>,
+    /// Cells whose four neighbours see the floor, so a central-difference gradient exists.
+    pub valid_cross: Vec<bool>,
     /// The level's grid.
     pub grid: FloorGrid,
 }
 
-impl Level {
-    fn new(image: FloatImage, valid: Vec<bool>, grid: FloorGrid) -> Level {
-        let (w, h) = (image.width, image.height);
+impl LevelMask {
+    fn new(valid: Vec<bool>, grid: FloorGrid) -> LevelMask {
+        let (w, h) = (grid.width, grid.height);
         let mut valid4 = vec![false; valid.len()];
+        let mut valid_cross = vec![false; valid.len()];
         for y in 0..h.saturating_sub(1) {
-            let (r0, r1) = (&valid[y * w..(y + 1) * w], &valid[(y + 1) * w..(y + 2) * w]);
-            let out = &mut valid4[y * w..(y + 1) * w];
             for x in 0..w - 1 {
-                out[x] = r0[x] & r0[x + 1] & r1[x] & r1[x + 1];
+                let i = y * w + x;
+                valid4[i] = valid[i] & valid[i + 1] & valid[i + w] & valid[i + w + 1];
+                if x > 0 && y > 0 {
+                    valid_cross[i] = valid[i - 1] & valid[i + 1] & valid[i - w] & valid[i + w];
+                }
             }
         }
-        Level { image, valid4, valid, grid }
+        LevelMask { valid, valid4, valid_cross, grid }
+    }
+}
+
+/// The masks of every pyramid level, finest first (see [`LevelMask`]).
+#[derive(Debug, Clone)]
+pub struct PyramidShape {
+    levels: Vec<Arc<LevelMask>>,
+}
+
+impl PyramidShape {
+    /// The shape of the pyramids of images rectified onto `grid` with validity `valid`.
+    pub fn new(valid: &[bool], grid: FloorGrid) -> PyramidShape {
+        let mut levels = vec![Arc::new(LevelMask::new(valid.to_vec(), grid))];
+        for _ in 1..LEVELS {
+            let prev = levels.last().expect("one level");
+            let (pw, g) = (prev.grid.width, prev.grid.cell_m);
+            let grid = FloorGrid {
+                width: prev.grid.width / 2,
+                height: prev.grid.height / 2,
+                cell_m: 2.0 * g,
+                origin_m: [prev.grid.origin_m[0] + g / 2.0, prev.grid.origin_m[1] + g / 2.0],
+            };
+            let pv = &prev.valid;
+            let mut v = vec![false; grid.width * grid.height];
+            for y in 0..grid.height {
+                for x in 0..grid.width {
+                    let i = 2 * y * pw + 2 * x;
+                    v[y * grid.width + x] = pv[i] && pv[i + 1] && pv[i + pw] && pv[i + pw + 1];
+                }
+            }
+            levels.push(Arc::new(LevelMask::new(v, grid)));
+        }
+        PyramidShape { levels }
+    }
+}
+
+/// One level of a rectified floor image: its values and its mask.
+#[derive(Debug, Clone)]
+pub struct Level {
+    /// Corrected grey levels.
+    pub image: FloatImage,
+    /// Which cells see the floor, and the grid.
+    pub mask: Arc<LevelMask>,
+}
+
+impl Level {
+    /// The level's metric grid.
+    #[inline]
+    pub fn grid(&self) -> &FloorGrid {
+        &self.mask.grid
     }
 
     /// Bilinear value at cell coordinates `(x, y)`, `None` off the floor.
@@ -52,7 +107,7 @@ impl Level {
             return None;
         }
         let i = y0 * w + x0;
-        if !self.valid4[i] {
+        if !self.mask.valid4[i] {
             return None;
         }
         let (fx, fy) = (x - x0 as f32, y - y0 as f32);
@@ -71,33 +126,23 @@ pub struct Pyramid {
 }
 
 impl Pyramid {
-    /// The pyramid of a rectified image with its validity and grid.
-    pub fn new(image: FloatImage, valid: &[bool], grid: FloorGrid) -> Pyramid {
-        let mut levels = vec![Level::new(image, valid.to_vec(), grid)];
-        for _ in 1..LEVELS {
-            let prev = levels.last().expect("one level");
-            let (w, h) = (prev.image.width / 2, prev.image.height / 2);
-            let pw = prev.image.width;
+    /// The pyramid of a rectified image of the given shape (its cells off
+    /// the floor are ignored).
+    pub fn new(image: FloatImage, shape: &PyramidShape) -> Pyramid {
+        let mut levels = vec![Level { image, mask: shape.levels[0].clone() }];
+        for mask in &shape.levels[1..] {
+            let prev = &levels.last().expect("one level").image;
+            let (w, h, pw) = (mask.grid.width, mask.grid.height, prev.width);
             let mut img = FloatImage::default();
             img.resize(w, h);
-            let mut v = vec![false; w * h];
             for y in 0..h {
-                for x in 0..w {
-                    let i = 2 * y * pw + 2 * x;
-                    let ok = prev.valid[i] && prev.valid[i + 1] && prev.valid[i + pw] && prev.valid[i + pw + 1];
-                    v[y * w + x] = ok;
-                    let d = &prev.image.data;
-                    img.data[y * w + x] = if ok { 0.25 * (d[i] + d[i + 1] + d[i + pw] + d[i + pw + 1]) } else { 0.0 };
+                let (r0, r1) = (&prev.data[2 * y * pw..][..2 * w], &prev.data[(2 * y + 1) * pw..][..2 * w]);
+                let out = img.data[y * w..(y + 1) * w].iter_mut().zip(&mask.valid[y * w..(y + 1) * w]);
+                for ((o, &ok), (a, b)) in out.zip(r0.chunks_exact(2).zip(r1.chunks_exact(2))) {
+                    *o = if ok { 0.25 * (a[0] + a[1] + b[0] + b[1]) } else { 0.0 };
                 }
             }
-            let g = prev.grid;
-            let grid = FloorGrid {
-                width: w,
-                height: h,
-                cell_m: 2.0 * g.cell_m,
-                origin_m: [g.origin_m[0] + g.cell_m / 2.0, g.origin_m[1] + g.cell_m / 2.0],
-            };
-            levels.push(Level::new(img, v, grid));
+            levels.push(Level { image: img, mask: mask.clone() });
         }
         Pyramid { levels }
     }
@@ -132,17 +177,15 @@ impl Template {
             .map(|(l, level)| {
                 let (w, h) = (level.image.width, level.image.height);
                 let d = &level.image.data;
-                let g = level.grid;
+                let g = *level.grid();
                 // Squared gradient per usable pixel (0 where a neighbour is off the floor).
                 let mut mags = vec![0f32; w * h];
-                for y in 1..h.saturating_sub(1) {
-                    for x in 1..w.saturating_sub(1) {
-                        let i = y * w + x;
-                        if level.valid[i - 1] && level.valid[i + 1] && level.valid[i - w] && level.valid[i + w] {
-                            let gx = 0.5 * (d[i + 1] - d[i - 1]);
-                            let gy = 0.5 * (d[i + w] - d[i - w]);
-                            mags[i] = gx * gx + gy * gy + f32::MIN_POSITIVE;
-                        }
+                let cross = &level.mask.valid_cross;
+                for i in w + 1..(w * h).saturating_sub(w + 1) {
+                    if cross[i] {
+                        let gx = 0.5 * (d[i + 1] - d[i - 1]);
+                        let gy = 0.5 * (d[i + w] - d[i - w]);
+                        mags[i] = gx * gx + gy * gy + f32::MIN_POSITIVE;
                     }
                 }
                 // The threshold keeping the most textured fraction, from a subsample.
@@ -229,7 +272,7 @@ fn cell_affine(b: &Isometry2<f64>, grid: &FloorGrid) -> [f32; 6] {
 /// Mean absolute difference of a level's template under `b`, and the
 /// fraction of its points that land on the frame.
 fn mad(points: &[TemplatePoint], level: &Level, b: &Isometry2<f64>) -> (f32, f32) {
-    let a = cell_affine(b, &level.grid);
+    let a = cell_affine(b, level.grid());
     let (mut sum, mut n) = (0.0f32, 0usize);
     for p in points {
         let (x, y) = warp_to_cells(&a, p.q);
@@ -253,7 +296,7 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
     if pts.is_empty() || template.is_empty() {
         return None;
     }
-    let step = coarse.grid.cell_m;
+    let step = coarse.grid().cell_m;
     let mut best = (f32::INFINITY, b);
     for dy in -search_cells..=search_cells {
         for dx in -search_cells..=search_cells {
@@ -275,7 +318,7 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
     let from_coarse = refine(template, frame, best.1, LEVELS - 1);
     let moved = |x: &Isometry2<f64>| {
         let d = *guess * *x;
-        d.translation.vector.norm() > 0.5 * frame.levels[1].grid.cell_m || d.rotation.angle().abs() > 0.002
+        d.translation.vector.norm() > 0.5 * frame.levels[1].grid().cell_m || d.rotation.angle().abs() > 0.002
     };
     let from_guess = match &from_coarse {
         Some(r) if !moved(&r.b) => None,
@@ -295,14 +338,15 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
 /// Gauss–Newton from level `top` down to the finest.
 fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usize) -> Option<Refined> {
     let mut last = None;
+    let mut residuals: Vec<(usize, f32)> = Vec::with_capacity(template.points[0].len());
     for l in (0..=top).rev() {
         let level = &frame.levels[l];
         let pts = &template.points[l];
         let max_iter = [4, 6, 10, 12][l];
         let mut scale = None;
         for _ in 0..max_iter {
-            let a = cell_affine(&b, &level.grid);
-            let mut residuals: Vec<(usize, f32)> = Vec::with_capacity(pts.len());
+            let a = cell_affine(&b, level.grid());
+            residuals.clear();
             for (k, p) in pts.iter().enumerate() {
                 let (x, y) = warp_to_cells(&a, p.q);
                 if let Some(v) = level.sample(x, y) {
@@ -345,16 +389,17 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
             let dw = Isometry2::new(Vector2::new(delta.x, delta.y), delta.z);
             b *= dw.inverse();
             b.rotation.renormalize();
-            let corr = if l == 0 { zncc_of(pts, &residuals) } else { 0.0 };
-            last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt(), corr));
-            let cell = level.grid.cell_m;
+            last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt()));
+            let cell = level.grid().cell_m;
             if delta.x.hypot(delta.y) < 0.01 * cell && delta.z.abs() < 0.01 * cell / 0.3 {
                 break;
             }
         }
     }
-    let (n, inliers, residual, corr) = last?;
-    Some(Refined { b, n, inliers, residual, zncc: corr })
+    let (n, inliers, residual) = last?;
+    // The residuals are the finest level's last iteration's.
+    let zncc = zncc_of(&template.points[0], &residuals);
+    Some(Refined { b, n, inliers, residual, zncc })
 }
 
 /// The outcome of [`refine`]: the warp, and at the finest level the overlap

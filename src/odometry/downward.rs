@@ -5,7 +5,7 @@
 //! does not align is flagged lost and the pose is held, never jumped.
 
 use super::FloatImage;
-use super::dense::{self, Pyramid, Template};
+use super::dense::{self, Pyramid, PyramidShape, Template};
 use super::flatfield::FlatField;
 use super::matches::{self, Filter};
 use super::rectify::Rectifier;
@@ -126,6 +126,7 @@ pub struct DownwardOdometer {
     params: DownwardParams,
     flat: FlatField,
     rectifier: Rectifier,
+    shape: PyramidShape,
     key: Option<Keyframe>,
     /// Last measured pose and its time.
     last: Option<(u64, Isometry2<f64>)>,
@@ -151,10 +152,12 @@ impl DownwardOdometer {
             )));
         }
         let rectifier = Rectifier::new(&rig.camera, &mount, 2)?;
+        let shape = PyramidShape::new(rectifier.valid(), *rectifier.grid());
         Ok(DownwardOdometer {
             params,
             flat,
             rectifier,
+            shape,
             key: None,
             last: None,
             twist: None,
@@ -172,7 +175,7 @@ impl DownwardOdometer {
         self.flat.correct_binned(frame, &mut self.binned)?;
         self.rectifier.apply(&self.binned, &mut self.rectified)?;
         // The pyramid keeps the rectified image; the next frame's is written anew.
-        Ok(Pyramid::new(std::mem::take(&mut self.rectified), self.rectifier.valid(), *self.rectifier.grid()))
+        Ok(Pyramid::new(std::mem::take(&mut self.rectified), &self.shape))
     }
 
     fn make_key(&self, pose: Isometry2<f64>, pyramid: Pyramid) -> Keyframe {

@@ -13,13 +13,15 @@ use image::GrayImage;
 const DEAD_FRACTION: f32 = 0.05;
 const MAX_DEAD: f64 = 0.01;
 
-/// Per-pixel offset and gain of one camera.
+/// Per-pixel gain of one camera and the offset it leaves per binned pixel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FlatField {
     width: u32,
     height: u32,
-    dark: Vec<f32>,
+    /// m / (F − D) per pixel, with binning's ¼ folded in.
     gain: Vec<f32>,
+    /// Σ gain · D over each 2×2 bin, so a bin is Σ gain · I − offset.
+    offset: Vec<f32>,
 }
 
 impl FlatField {
@@ -53,15 +55,28 @@ impl FlatField {
             )));
         }
         // A dead pixel keeps a neutral gain rather than an unbounded one.
-        let gain = diff.iter().map(|&d| if d < DEAD_FRACTION * m { 1.0 } else { m / d }).collect();
-        let dark = dark.as_raw().iter().map(|&d| d as f32).collect();
-        Ok(FlatField { width: flat.width(), height: flat.height(), dark, gain })
+        let gain: Vec<f32> = diff.iter().map(|&d| if d < DEAD_FRACTION * m { 1.0 } else { m / d }).collect();
+        let dark: Vec<f32> = dark.as_raw().iter().map(|&d| d as f32).collect();
+        Ok(FlatField::from_parts(flat.width(), flat.height(), &dark, &gain))
+    }
+
+    fn from_parts(width: u32, height: u32, dark: &[f32], gain: &[f32]) -> FlatField {
+        let gain: Vec<f32> = gain.iter().map(|g| 0.25 * g).collect();
+        let (w, bw, bh) = (width as usize, width as usize / 2, height as usize / 2);
+        let mut offset = vec![0f32; bw * bh];
+        for by in 0..bh {
+            for bx in 0..bw {
+                let i = 2 * by * w + 2 * bx;
+                offset[by * bw + bx] = [i, i + 1, i + w, i + w + 1].iter().map(|&k| gain[k] * dark[k]).sum();
+            }
+        }
+        FlatField { width, height, gain, offset }
     }
 
     /// No correction (no dark or flat frame): offset 0, gain 1.
     pub fn identity(width: u32, height: u32) -> FlatField {
         let n = width as usize * height as usize;
-        FlatField { width, height, dark: vec![0.0; n], gain: vec![1.0; n] }
+        FlatField::from_parts(width, height, &vec![0.0; n], &vec![1.0; n])
     }
 
     /// The frame size it applies to.
@@ -84,12 +99,13 @@ impl FlatField {
         out.resize(bw, bh);
         let px = frame.as_raw();
         for by in 0..bh {
-            let (r0, r1) = (2 * by * w, (2 * by + 1) * w);
-            let row = &mut out.data[by * bw..(by + 1) * bw];
-            for (bx, o) in row.iter_mut().enumerate() {
-                let (a, b) = (r0 + 2 * bx, r1 + 2 * bx);
-                let c = |i: usize| (px[i] as f32 - self.dark[i]) * self.gain[i];
-                *o = 0.25 * (c(a) + c(a + 1) + c(b) + c(b + 1));
+            let rows = |r: usize| (&px[r * w..][..2 * bw], &self.gain[r * w..][..2 * bw]);
+            let ((p0, g0), (p1, g1)) = (rows(2 * by), rows(2 * by + 1));
+            let out_row = out.data[by * bw..(by + 1) * bw].iter_mut().zip(&self.offset[by * bw..(by + 1) * bw]);
+            let top = p0.chunks_exact(2).zip(g0.chunks_exact(2));
+            let bottom = p1.chunks_exact(2).zip(g1.chunks_exact(2));
+            for ((o, off), ((pa, ga), (pb, gb))) in out_row.zip(top.zip(bottom)) {
+                *o = pa[0] as f32 * ga[0] + pa[1] as f32 * ga[1] + pb[0] as f32 * gb[0] + pb[1] as f32 * gb[1] - off;
             }
         }
         Ok(())

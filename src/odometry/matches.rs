@@ -42,7 +42,7 @@ pub fn corners(key: &Pyramid) -> Vec<[f64; 2]> {
     let r = 3usize;
     for y in r + 1..h.saturating_sub(r + 1) {
         for x in r + 1..w.saturating_sub(r + 1) {
-            if !level.valid4[(y - r - 1) * w + x - r - 1] || !level.valid4[(y + r) * w + x + r] {
+            if !level.mask.valid4[(y - r - 1) * w + x - r - 1] || !level.mask.valid4[(y + r) * w + x + r] {
                 continue;
             }
             let (mut sxx, mut syy, mut sxy) = (0f32, 0f32, 0f32);
@@ -61,7 +61,7 @@ pub fn corners(key: &Pyramid) -> Vec<[f64; 2]> {
         }
     }
     let (bw, bh) = (w.div_ceil(16), h.div_ceil(12));
-    let g = level.grid;
+    let g = *level.grid();
     let mut out = Vec::new();
     for by in 0..12 {
         for bx in 0..16 {
@@ -92,7 +92,7 @@ pub fn track(key: &Pyramid, frame: &Pyramid, corners: &[[f64; 2]], guess: &Isome
         let mut p = b * nalgebra::Point2::new(q[0], q[1]);
         for l in (FEATURE_LEVEL..key.levels.len()).rev() {
             let (kl, fl) = (&key.levels[l], &frame.levels[l]);
-            let c = kl.grid.cell_m;
+            let c = kl.grid().cell_m;
             for _ in 0..6 {
                 let (mut h, mut g) = (nalgebra::Matrix2::<f64>::zeros(), Vector2::<f64>::zeros());
                 for oy in -PATCH..=PATCH {
@@ -101,7 +101,7 @@ pub fn track(key: &Pyramid, frame: &Pyramid, corners: &[[f64; 2]], guess: &Isome
                         let kp = Vector2::new(q[0], q[1]) + o;
                         let fp = p.coords + rot * o;
                         let cells = |v: Vector2<f64>, lv: &super::dense::Level| {
-                            (((v.x - lv.grid.origin_m[0]) / c) as f32, ((v.y - lv.grid.origin_m[1]) / c) as f32)
+                            (((v.x - lv.grid().origin_m[0]) / c) as f32, ((v.y - lv.grid().origin_m[1]) / c) as f32)
                         };
                         let (kx, ky) = cells(kp, kl);
                         let (fx, fy) = cells(fp, fl);
@@ -136,15 +136,15 @@ pub fn track(key: &Pyramid, frame: &Pyramid, corners: &[[f64; 2]], guess: &Isome
 
 fn patch_zncc(key: &Pyramid, frame: &Pyramid, q: [f64; 2], p: Vector2<f64>, rot: &nalgebra::UnitComplex<f64>) -> f64 {
     let (kl, fl) = (&key.levels[FEATURE_LEVEL], &frame.levels[FEATURE_LEVEL]);
-    let c = kl.grid.cell_m;
+    let c = kl.grid().cell_m;
     let (mut a, mut b) = (Vec::new(), Vec::new());
     for oy in -PATCH..=PATCH {
         for ox in -PATCH..=PATCH {
             let o = Vector2::new(ox as f64 * c, oy as f64 * c);
             let kp = Vector2::new(q[0], q[1]) + o;
             let fp = p + rot * o;
-            let t = kl.sample(((kp.x - kl.grid.origin_m[0]) / c) as f32, ((kp.y - kl.grid.origin_m[1]) / c) as f32);
-            let i = fl.sample(((fp.x - fl.grid.origin_m[0]) / c) as f32, ((fp.y - fl.grid.origin_m[1]) / c) as f32);
+            let t = kl.sample(((kp.x - kl.grid().origin_m[0]) / c) as f32, ((kp.y - kl.grid().origin_m[1]) / c) as f32);
+            let i = fl.sample(((fp.x - fl.grid().origin_m[0]) / c) as f32, ((fp.y - fl.grid().origin_m[1]) / c) as f32);
             match (t, i) {
                 (Some(t), Some(i)) => {
                     a.push(t as f64);
