@@ -91,6 +91,8 @@ pub struct Args {
     /// Heights above this are red in --viz, metres.
     #[arg(long, default_value_t = 0.8, value_name = "M")]
     viz_max_m: f64,
+    #[command(flatten)]
+    window: super::WindowArgs,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -372,7 +374,7 @@ impl RunDetections {
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     let depth_dir = if dir.join("depth").is_dir() { dir.join("depth") } else { dir.to_path_buf() };
     let index = if depth_dir == dir { "frames.txt" } else { "depth.txt" };
-    let frames = list_frames(&depth_dir, index)?;
+    let frames = a.window.window()?.frames(list_frames(&depth_dir, index)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, &rig_path)?;
     let dets = RunDetections::open(&a.detections)?;

@@ -159,6 +159,40 @@ pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
+/// Which frames of a folder or recording a batch takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WindowArgs {
+    /// With --frames or --mcap: skip frames before this time, seconds after the first frame (a recording's first message on any topic).
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub start: Option<f64>,
+    /// With --frames or --mcap: skip frames after this time, seconds after the first frame.
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub end: Option<f64>,
+    /// With --frames or --mcap: take every N-th frame inside the time window.
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub every: u64,
+}
+
+impl WindowArgs {
+    /// The window, or why `--start`/`--end` make none.
+    pub fn window(&self) -> freightsense::Result<freightsense::io::mcap::Window> {
+        if let (Some(s), Some(e)) = (self.start, self.end)
+            && e < s
+        {
+            return Err(Error::Invalid(format!("--end ({e} s) is before --start ({s} s)")));
+        }
+        Ok(freightsense::io::mcap::Window { start_s: self.start, end_s: self.end, every: self.every as usize })
+    }
+}
+
+/// A time in seconds, finite and not negative (clap value parser).
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("expected a time in seconds (0 or more), got `{s}`")),
+    }
+}
+
 /// A batch's output: one JSON line per frame in order (with `frame` and
 /// `timestamp_ns`), an error record for a bad frame while the batch goes on,
 /// a progress bar on a terminal, and exit 1 at the end if any frame failed.

@@ -131,10 +131,22 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
     }
     let frames: Vec<(Option<u64>, freightsense::depth::DepthImage, &Path)> = match (&f.depth, &f.mcap) {
         (Some(p), _) => vec![(None, freightsense::io::image::load_depth(p, rig.depth_scale)?, p.as_path())],
-        (None, Some(m)) => freightsense::io::mcap::depth_frames(m, f.depth_topic.as_deref(), rig.depth_scale)?
-            .into_iter()
-            .map(|(t, d)| (Some(t), d, m.as_path()))
-            .collect(),
+        (None, Some(m)) => {
+            use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Recording, Window, decode_depth};
+            let rec = Recording::open(m)?;
+            let (channel, kind) = rec.image_channel(f.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
+            let mut frames = Vec::new();
+            rec.stream(channel, &Window::default(), 16, |msgs| {
+                for msg in msgs {
+                    let d = decode_depth(kind, &msg.data, rig.depth_scale).map_err(|e| {
+                        Error::format(m, format!("{} at {} ns: {e}", channel.topic, msg.log_time_ns))
+                    })?;
+                    frames.push((Some(msg.log_time_ns), d, m.as_path()));
+                }
+                Ok(())
+            })?;
+            frames
+        }
         (None, None) => unreachable!("clap requires --depth or --mcap"),
     };
     let defaults = SurfaceParams::default();
@@ -287,7 +299,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
         (Some(p), _) => Rig::load(p)?,
         (None, Some(p)) => {
             let camera = if freightsense::io::mcap::is_mcap(p) {
-                freightsense::io::mcap::camera_info(p, a.camera_info_topic.as_deref())?
+                freightsense::io::mcap::Recording::open(p)?.camera_info(a.camera_info_topic.as_deref())?
             } else {
                 if a.camera_info_topic.is_some() {
                     return Err(Error::Invalid("--camera-info-topic belongs to an MCAP --camera-info".into()));

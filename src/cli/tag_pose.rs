@@ -105,6 +105,8 @@ pub struct Args {
     /// (with --frames or --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
+    #[command(flatten)]
+    window: super::WindowArgs,
 }
 
 fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
@@ -311,7 +313,7 @@ impl<'a> DetectorPool<'a> {
 /// Every frame of a folder, one JSON line each in time order, frames in
 /// parallel (one detector per thread); a bad frame is an error record.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = list_frames(dir, "frames.txt")?;
+    let frames = a.window.window()?.frames(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, Rig::load(&rig_path)?, &rig_path)?;
     if let Some(v) = &a.viz {
@@ -338,10 +340,11 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
 /// Every colour frame of a recording, one JSON line each in time order, with
 /// `frame` (its log time in ns, as a frame folder names it) and `timestamp_ns`.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{camera_info, decode_colour, stream_colour};
+    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, Recording, decode_colour};
+    let rec = Recording::open(mcap)?;
     let (rig, rig_path) = match &a.rig {
         Some(p) => (Rig::load(p)?, p.clone()),
-        None => (Rig::from_camera(camera_info(mcap, a.camera_info_topic.as_deref())?), mcap.to_path_buf()),
+        None => (Rig::from_camera(rec.camera_info(a.camera_info_topic.as_deref())?), mcap.to_path_buf()),
     };
     let s = setup(a, rig, &rig_path)?;
     if let Some(v) = &a.viz {
@@ -349,19 +352,20 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     }
     let pool = DetectorPool::new(&s.params);
     let mut out = super::Batch::new("tag-pose", None);
-    let topic = a.rgb_topic.as_deref();
-    stream_colour(mcap, topic, 4 * rayon::current_num_threads().max(1), |kind, batch| {
+    let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
+    rec.stream(channel, &a.window.window()?, 4 * rayon::current_num_threads().max(1), |batch| {
         let results: Vec<Result<Value>> = batch
             .par_iter()
-            .map(|(t, bytes)| {
+            .map(|m| {
+                let t = m.log_time_ns;
                 let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-                let rgb = decode_colour(kind, bytes).map_err(|m| Error::format(&label, m))?;
+                let rgb = decode_colour(kind, &m.data).map_err(|m| Error::format(&label, m))?;
                 let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
                 pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))
             })
             .collect();
-        for ((t, _), r) in batch.iter().zip(results) {
-            out.emit(&t.to_string(), Some(*t), ("mcap", mcap), r)?;
+        for (m, r) in batch.iter().zip(results) {
+            out.emit(&m.log_time_ns.to_string(), Some(m.log_time_ns), ("mcap", mcap), r)?;
         }
         Ok(())
     })?;

@@ -103,6 +103,8 @@ pub struct Args {
     /// Write a PNG plot of the trajectory (white tracked, red lost, yellow resets) over the inlier count.
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
+    #[command(flatten)]
+    window: super::WindowArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -208,10 +210,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(p) => read_resets(p)?,
         None => Vec::new(),
     };
+    let window = a.window.window()?;
     let mut track = Track::default();
     let mut state = Sequence { odo, resets: &resets, track: &mut track, index: 0 };
     let code = if let Some(dir) = &a.frames {
-        let frames = list_frames(dir, "frames.txt")?;
+        let frames = window.frames(list_frames(dir, "frames.txt")?);
         for f in &frames {
             if f.timestamp_ns.is_none() {
                 return Err(Error::format(
@@ -255,12 +258,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     } else {
         let mcap = a.mcap.as_ref().expect("clap requires --frames or --mcap");
         let mut batch = Batch::new("vo-odometry", None);
-        freightsense::io::mcap::stream_colour(mcap, a.topic.as_deref(), 32, |kind, msgs| {
+        let rec = freightsense::io::mcap::Recording::open(mcap)?;
+        let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
+        rec.stream(channel, &window, 32, |msgs| {
             let inputs: Vec<Input> = msgs
                 .par_iter()
-                .map(|(t, bytes)| {
+                .map(|m| {
+                    let t = &m.log_time_ns;
                     let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-                    let image = freightsense::io::mcap::decode_colour(kind, bytes)
+                    let image = freightsense::io::mcap::decode_colour(kind, &m.data)
                         .map(|rgb| Frame::Mono(image::DynamicImage::ImageRgb8(rgb).to_luma8()))
                         .map_err(|m| Error::format(&label, m));
                     Input { name: t.to_string(), timestamp_ns: *t, source: mcap.clone(), image }

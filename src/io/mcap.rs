@@ -2,6 +2,7 @@
 
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::Path;
 
 /// One channel of a recording and its messages.
@@ -115,8 +116,9 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
 }
 
 /// The channels of a recording: from its summary section when it has one
-/// (no chunk is decompressed), else by reading it through.
-fn channel_list(path: &Path, map: &[u8]) -> Result<Vec<ChannelInfo>> {
+/// (no chunk is decompressed), else by reading it through; and the log time
+/// of its first message, when known.
+fn channel_list(path: &Path, map: &[u8]) -> Result<(Vec<ChannelInfo>, Option<u64>)> {
     if let Ok(Some(summary)) = mcap::Summary::read(map)
         && let Some(stats) = &summary.stats
     {
@@ -134,56 +136,296 @@ fn channel_list(path: &Path, map: &[u8]) -> Result<Vec<ChannelInfo>> {
             })
             .collect();
         list.sort_by_key(|c| c.id);
-        return Ok(list);
+        let start = (stats.message_count > 0).then_some(stats.message_start_time);
+        return Ok((list, start));
     }
-    Ok(recording_info(path)?.channels)
+    let channels = recording_info(path)?.channels;
+    let start = channels.iter().filter_map(|c| c.time_range_ns.map(|r| r.0)).min();
+    Ok((channels, start))
 }
 
-/// The CDR channel of `schema` with messages on `topic`, or without a topic
-/// on `default` (or, with `any_without_topic`, the first such channel). An
-/// unknown topic is an error listing the topics that carry `schema`.
-fn find_channel<'c>(
-    path: &Path,
-    channels: &'c [ChannelInfo],
-    schema: &str,
-    topic: Option<&str>,
-    default: &str,
-    any_without_topic: bool,
-) -> Result<&'c ChannelInfo> {
-    let candidates: Vec<&ChannelInfo> = channels.iter().filter(|c| c.schema == schema && c.message_count > 0).collect();
-    let want = topic.unwrap_or(default);
-    let channel = candidates.iter().find(|c| c.topic == want).or(if topic.is_none() && any_without_topic {
-        candidates.first()
-    } else {
-        None
-    });
-    let Some(channel) = channel else {
-        let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
-        return Err(Error::format(
-            path,
-            format!("no {schema} on `{want}`; the recording has it on: [{}]", names.join(", ")),
-        ));
-    };
-    if channel.message_encoding != "cdr" {
-        return Err(Error::format(
-            path,
-            format!("{}: message encoding `{}`, not cdr", channel.topic, channel.message_encoding),
-        ));
+/// Which messages of a channel a batch takes: a time window in seconds from
+/// the recording's (or folder's) first message, and every N-th message in it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Window {
+    /// Skip messages before this many seconds after the first one.
+    pub start_s: Option<f64>,
+    /// Skip messages after this many seconds after the first one.
+    pub end_s: Option<f64>,
+    /// Keep every N-th message inside the window (1 = all).
+    pub every: usize,
+}
+
+impl Default for Window {
+    fn default() -> Self {
+        Window { start_s: None, end_s: None, every: 1 }
     }
-    Ok(channel)
+}
+
+impl Window {
+    /// Whether a message at `t_ns` is inside the window, for a recording that starts at `origin_ns`.
+    pub fn contains(&self, t_ns: u64, origin_ns: u64) -> bool {
+        let dt = t_ns.saturating_sub(origin_ns) as f64 * 1e-9;
+        self.start_s.is_none_or(|s| dt >= s) && self.end_s.is_none_or(|e| dt <= e)
+    }
+
+    /// The frames of a folder inside the window (times from the first frame's), every N-th.
+    pub fn frames(&self, frames: Vec<super::frames::FrameFile>) -> Vec<super::frames::FrameFile> {
+        let origin = frames.iter().filter_map(|f| f.timestamp_ns).min().unwrap_or(0);
+        frames
+            .into_iter()
+            .filter(|f| f.timestamp_ns.is_none_or(|t| self.contains(t, origin)))
+            .enumerate()
+            .filter(|(k, _)| k % self.every.max(1) == 0)
+            .map(|(_, f)| f)
+            .collect()
+    }
+}
+
+/// One message of the channel being read: its log time and its encoded bytes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Message {
+    /// Log time, ns.
+    pub log_time_ns: u64,
+    /// The message as recorded (CDR for the ROS 2 profile).
+    pub data: Vec<u8>,
+}
+
+/// A recording opened for reading: the file, its channels and its start.
+pub struct Recording {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+    map: memmap2::Mmap,
+    channels: Vec<ChannelInfo>,
+    start_ns: Option<u64>,
+}
+
+impl Recording {
+    /// Opens `path`, refusing a file that is not MCAP.
+    pub fn open(path: &Path) -> Result<Recording> {
+        let map = open_map(path)?;
+        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        let (channels, start_ns) = channel_list(path, &map)?;
+        Ok(Recording { path: path.to_path_buf(), file, map, channels, start_ns })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Its channels, by id.
+    pub fn channels(&self) -> &[ChannelInfo] {
+        &self.channels
+    }
+
+    /// Whether `topic` carries messages of `schema`.
+    pub fn has(&self, schema: &str, topic: &str) -> bool {
+        self.channels.iter().any(|c| c.topic == topic && c.schema == schema && c.message_count > 0)
+    }
+
+    /// The CDR channel of one of `schemas` on `topic`, or without a topic on
+    /// `default` (or, with `any_without_topic`, the first such channel). An
+    /// unknown topic is an error listing the topics that carry those schemas.
+    pub fn channel(
+        &self,
+        schemas: &[&str],
+        topic: Option<&str>,
+        default: &str,
+        any_without_topic: bool,
+    ) -> Result<&ChannelInfo> {
+        let path = &self.path;
+        let candidates: Vec<&ChannelInfo> = self
+            .channels
+            .iter()
+            .filter(|c| schemas.contains(&c.schema.as_str()) && c.message_count > 0)
+            .collect();
+        let want = topic.unwrap_or(default);
+        let channel = candidates.iter().find(|c| c.topic == want).or(if topic.is_none() && any_without_topic {
+            candidates.first()
+        } else {
+            None
+        });
+        let Some(channel) = channel else {
+            let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
+            return Err(Error::format(
+                path,
+                format!("no {} on `{want}`; the recording has it on: [{}]", schemas.join(" or "), names.join(", ")),
+            ));
+        };
+        if channel.message_encoding != "cdr" {
+            return Err(Error::format(
+                path,
+                format!("{}: message encoding `{}`, not cdr", channel.topic, channel.message_encoding),
+            ));
+        }
+        Ok(channel)
+    }
+
+    /// The `Image` or `CompressedImage` channel on `topic` (default `default`), and which it is.
+    pub fn image_channel(&self, topic: Option<&str>, default: &str) -> Result<(&ChannelInfo, ImageKind)> {
+        let c = self.channel(&[IMAGE, COMPRESSED_IMAGE], topic, default, false)?;
+        Ok((c, ImageKind::of(c).expect("an image schema")))
+    }
+
+    /// The intrinsics in the first `sensor_msgs/msg/CameraInfo` on `topic`
+    /// (default: the RealSense wrapper's colour camera_info, else the only one).
+    pub fn camera_info(&self, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
+        let path = &self.path;
+        let channel = self.channel(&[CAMERA_INFO], topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
+        let mut found = None;
+        self.read_messages(channel, |_, data| {
+            found = Some(data.to_vec());
+            Ok(ControlFlow::Break(()))
+        })?;
+        let bytes = found.ok_or_else(|| Error::format(path, format!("{}: no message", channel.topic)))?;
+        let msg: RosCameraInfo = cdr::deserialize(&bytes)
+            .map_err(|e| Error::format(path, format!("{}: not a CDR CameraInfo: {e}", channel.topic)))?;
+        crate::rig::camera_from_info(msg.width, msg.height, &msg.k, &msg.d, &msg.distortion_model)
+            .map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
+    }
+
+    /// Streams the messages of `channel` inside `window` to `f`, in groups
+    /// of at most `chunk`, in log-time order (file order in an unindexed
+    /// file). Chunks are read one at a time from the file, so a recording of
+    /// any length is read in bounded memory. A damaged file delivers every
+    /// message before the damage, then fails naming it. Returns the number of
+    /// messages delivered.
+    pub fn stream(
+        &self,
+        channel: &ChannelInfo,
+        window: &Window,
+        chunk: usize,
+        mut f: impl FnMut(&[Message]) -> Result<()>,
+    ) -> Result<usize> {
+        let origin = self.start_ns.unwrap_or(0);
+        let (mut batch, mut seen, mut total) = (Vec::with_capacity(chunk.max(1)), 0usize, 0usize);
+        let read = self.read_messages(channel, |t, data| {
+            if !window.contains(t, origin) {
+                return Ok(ControlFlow::Continue(()));
+            }
+            seen += 1;
+            if (seen - 1) % window.every.max(1) == 0 {
+                total += 1;
+                batch.push(Message { log_time_ns: t, data: data.to_vec() });
+                if batch.len() >= chunk.max(1) {
+                    f(&batch)?;
+                    batch.clear();
+                }
+            }
+            Ok(ControlFlow::Continue(()))
+        });
+        // What was read before any damage is delivered before the error.
+        let flushed = if batch.is_empty() { Ok(()) } else { f(&batch) };
+        read?;
+        flushed?;
+        if total == 0 {
+            let what = if *window == Window::default() { "no message" } else { "no message inside --start/--end" };
+            return Err(Error::format(&self.path, format!("{}: {what}", channel.topic)));
+        }
+        Ok(total)
+    }
+
+    /// Every message of `channel`, through the chunk indexes when the file
+    /// has them (log-time order, one chunk read at a time), else as it lies.
+    fn read_messages(
+        &self,
+        channel: &ChannelInfo,
+        mut each: impl FnMut(u64, &[u8]) -> Result<ControlFlow<()>>,
+    ) -> Result<()> {
+        use std::os::unix::fs::FileExt;
+        let path = &self.path;
+        let mut n = 0usize;
+        let damaged = |e: mcap::McapError, n: usize| Error::format(path, format!("damaged after {n} messages on {}: {e}", channel.topic));
+        let summary = mcap::Summary::read(&self.map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
+        if let Some(summary) = summary {
+            use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
+            let opts = IndexedReaderOptions::new().include_topics([channel.topic.clone()]);
+            let mut reader = IndexedReader::new_with_options(&summary, opts)
+                .map_err(|e| Error::format(path, format!("its chunk index is not readable: {e}")))?;
+            let mut buf = Vec::new();
+            loop {
+                match reader.next_event() {
+                    None => return Ok(()),
+                    Some(Err(e)) => return Err(damaged(e, n)),
+                    Some(Ok(IndexedReadEvent::Message { header, data })) => {
+                        n += 1;
+                        if each(header.log_time, data)?.is_break() {
+                            return Ok(());
+                        }
+                    }
+                    Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
+                        if offset.saturating_add(length as u64) > self.map.len() as u64 {
+                            return Err(Error::format(
+                                path,
+                                format!("damaged after {n} messages on {}: a chunk at byte {offset} runs past the end of the file", channel.topic),
+                            ));
+                        }
+                        buf.resize(length, 0);
+                        self.file.read_exact_at(&mut buf, offset).map_err(|e| Error::io(path, e))?;
+                        reader.insert_chunk_record_data(offset, &buf).map_err(|e| damaged(e, n))?;
+                    }
+                }
+            }
+        }
+        use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+        let mut reader = LinearReader::new();
+        let (mut offset, mut ids) = (0u64, std::collections::HashSet::new());
+        loop {
+            match reader.next_event() {
+                None => return Ok(()),
+                Some(Err(e)) => return Err(damaged(e, n)),
+                Some(Ok(LinearReadEvent::ReadRequest(want))) => {
+                    let dst = reader.insert(want.max(1 << 16));
+                    let got = self.file.read_at(dst, offset).map_err(|e| Error::io(path, e))?;
+                    offset += got as u64;
+                    reader.notify_read(got);
+                }
+                Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                    match mcap::parse_record(opcode, data).map_err(|e| damaged(e, n))? {
+                        mcap::records::Record::Channel(c) if c.topic == channel.topic => {
+                            ids.insert(c.id);
+                        }
+                        mcap::records::Record::Message { header, data } if ids.contains(&header.channel_id) => {
+                            n += 1;
+                            if each(header.log_time, &data)?.is_break() {
+                                return Ok(());
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The RealSense ROS 2 wrapper's colour camera_info topic, the default.
 pub const DEFAULT_CAMERA_INFO_TOPIC: &str = "/camera/camera/color/camera_info";
+/// The RealSense ROS 2 wrapper's aligned depth topic, the default.
+pub const DEFAULT_DEPTH_TOPIC: &str = "/camera/camera/aligned_depth_to_color/image_raw";
+/// The RealSense ROS 2 wrapper's colour topic, the default.
+pub const DEFAULT_COLOUR_TOPIC: &str = "/camera/camera/color/image_raw";
+/// The RealSense ROS 2 wrapper's point cloud topic (its pointcloud filter), the default.
+pub const DEFAULT_POINTS_TOPIC: &str = "/camera/camera/depth/color/points";
 
-#[derive(serde::Deserialize)]
+/// Schema names of the ROS 2 messages read here.
+pub const IMAGE: &str = "sensor_msgs/msg/Image";
+/// `sensor_msgs/msg/CompressedImage`.
+pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
+/// `sensor_msgs/msg/CameraInfo`.
+pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+/// `sensor_msgs/msg/PointCloud2`.
+pub const POINT_CLOUD2: &str = "sensor_msgs/msg/PointCloud2";
+
+#[derive(serde::Deserialize, serde::Serialize)]
 #[allow(dead_code)] // every field is read to keep the CDR alignment; not all are used
 struct RosTime {
     sec: i32,
     nanosec: u32,
 }
 
-#[derive(serde::Deserialize)]
+#[derive(serde::Deserialize, serde::Serialize)]
 #[allow(dead_code)]
 struct RosHeader {
     stamp: RosTime,
@@ -217,31 +459,6 @@ struct RosCameraInfo {
     roi: RosRoi,
 }
 
-/// The intrinsics in the first `sensor_msgs/msg/CameraInfo` (CDR) on `topic`
-/// (default: the RealSense wrapper's colour camera_info). An unknown topic is
-/// an error that lists the CameraInfo topics the recording has.
-pub fn camera_info(path: &Path, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
-    let map = open_map(path)?;
-    let channels = channel_list(path, &map)?;
-    let channel = find_channel(path, &channels, "sensor_msgs/msg/CameraInfo", topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
-    let stream =
-        mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
-    for m in stream {
-        let m = m.map_err(|e| Error::format(path, format!("damaged before a CameraInfo on {}: {e}", channel.topic)))?;
-        if m.channel.id != channel.id {
-            continue;
-        }
-        let msg: RosCameraInfo = cdr::deserialize(&m.data)
-            .map_err(|e| Error::format(path, format!("{}: not a CDR CameraInfo: {e}", channel.topic)))?;
-        return crate::rig::camera_from_info(msg.width, msg.height, &msg.k, &msg.d, &msg.distortion_model)
-            .map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)));
-    }
-    Err(Error::format(path, format!("{}: no message", channel.topic)))
-}
-
-/// The RealSense ROS 2 wrapper's aligned depth topic, the default.
-pub const DEFAULT_DEPTH_TOPIC: &str = "/camera/camera/aligned_depth_to_color/image_raw";
-
 /// `sensor_msgs/msg/Image` as CDR lays it out.
 #[derive(serde::Deserialize)]
 #[allow(dead_code)]
@@ -255,64 +472,6 @@ struct RosImage {
     data: Vec<u8>,
 }
 
-/// Every depth frame (`sensor_msgs/msg/Image`, `16UC1` or `mono16`, CDR) on
-/// `topic` (default: the RealSense wrapper's aligned depth), with its log
-/// time in ns, at `scale` metres per unit.
-pub fn depth_frames(path: &Path, topic: Option<&str>, scale: f64) -> Result<Vec<(u64, crate::depth::DepthImage)>> {
-    let map = open_map(path)?;
-    let channels = channel_list(path, &map)?;
-    let channel = find_channel(path, &channels, "sensor_msgs/msg/Image", topic, DEFAULT_DEPTH_TOPIC, false)?;
-    let want = channel.topic.as_str();
-    let stream =
-        mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
-    let mut out = Vec::new();
-    for m in stream {
-        let m = m.map_err(|e| Error::format(path, format!("damaged after {} depth frames: {e}", out.len())))?;
-        if m.channel.id != channel.id {
-            continue;
-        }
-        let img: RosImage =
-            cdr::deserialize(&m.data).map_err(|e| Error::format(path, format!("{want}: not a CDR Image: {e}")))?;
-        let at = format!("{want} at {} ns", m.log_time);
-        if img.encoding != "16UC1" && img.encoding != "mono16" {
-            return Err(Error::format(path, format!("{at}: depth encoding `{}`, want 16UC1 or mono16", img.encoding)));
-        }
-        let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
-        if step < 2 * w || img.data.len() < step * h {
-            return Err(Error::format(path, format!("{at}: {} bytes for {w}×{h} at step {step}", img.data.len())));
-        }
-        let data = (0..h)
-            .flat_map(|v| {
-                let row = &img.data[v * step..v * step + 2 * w];
-                row.chunks_exact(2).map(|b| {
-                    if img.is_bigendian != 0 {
-                        u16::from_be_bytes([b[0], b[1]])
-                    } else {
-                        u16::from_le_bytes([b[0], b[1]])
-                    }
-                })
-            })
-            .collect();
-        out.push((m.log_time, crate::depth::DepthImage { width: img.width, height: img.height, data, scale }));
-    }
-    if out.is_empty() {
-        return Err(Error::format(path, format!("{want}: no message")));
-    }
-    Ok(out)
-}
-
-/// The RealSense ROS 2 wrapper's colour topic, the default.
-pub const DEFAULT_COLOUR_TOPIC: &str = "/camera/camera/color/image_raw";
-
-/// How a colour topic's messages carry their image.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ColourKind {
-    /// `sensor_msgs/msg/Image` (rgb8, bgr8, rgba8, bgra8, mono8).
-    Raw,
-    /// `sensor_msgs/msg/CompressedImage` (JPEG or PNG).
-    Compressed,
-}
-
 /// `sensor_msgs/msg/CompressedImage` as CDR lays it out.
 #[derive(serde::Deserialize)]
 #[allow(dead_code)]
@@ -322,17 +481,62 @@ struct RosCompressedImage {
     data: Vec<u8>,
 }
 
+/// `sensor_msgs/msg/PointField`.
+#[derive(serde::Deserialize)]
+struct RosPointField {
+    name: String,
+    offset: u32,
+    datatype: u8,
+    #[allow(dead_code)]
+    count: u32,
+}
+
+/// `sensor_msgs/msg/PointCloud2` as CDR lays it out.
+#[derive(serde::Deserialize)]
+#[allow(dead_code)]
+struct RosPointCloud2 {
+    header: RosHeader,
+    height: u32,
+    width: u32,
+    fields: Vec<RosPointField>,
+    is_bigendian: bool,
+    point_step: u32,
+    row_step: u32,
+    data: Vec<u8>,
+    is_dense: bool,
+}
+
+/// How an image topic's messages carry their image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageKind {
+    /// `sensor_msgs/msg/Image`.
+    Raw,
+    /// `sensor_msgs/msg/CompressedImage` (JPEG or PNG; for depth, image_transport's `compressedDepth`).
+    Compressed,
+}
+
+impl ImageKind {
+    /// The kind of a channel's schema (`None` for a schema that is not an image).
+    pub fn of(channel: &ChannelInfo) -> Option<ImageKind> {
+        match channel.schema.as_str() {
+            IMAGE => Some(ImageKind::Raw),
+            COMPRESSED_IMAGE => Some(ImageKind::Compressed),
+            _ => None,
+        }
+    }
+}
+
 /// One colour message's image, or why it has none (the frame's error, not the recording's).
-pub fn decode_colour(kind: ColourKind, bytes: &[u8]) -> std::result::Result<image::RgbImage, String> {
+pub fn decode_colour(kind: ImageKind, bytes: &[u8]) -> std::result::Result<image::RgbImage, String> {
     match kind {
-        ColourKind::Compressed => {
+        ImageKind::Compressed => {
             let msg: RosCompressedImage =
                 cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
             let img = image::load_from_memory(&msg.data)
                 .map_err(|e| format!("CompressedImage ({}) does not decode: {e}", msg.format))?;
             Ok(img.to_rgb8())
         }
-        ColourKind::Raw => {
+        ImageKind::Raw => {
             let img: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
             let channels = match img.encoding.as_str() {
                 "rgb8" | "bgr8" => 3,
@@ -360,85 +564,129 @@ pub fn decode_colour(kind: ColourKind, bytes: &[u8]) -> std::result::Result<imag
     }
 }
 
-/// Streams the colour messages on `topic` (default: the RealSense wrapper's
-/// colour topic; an Image or a CompressedImage topic) in chunks of at most
-/// `chunk` messages, each `(log_time_ns, raw CDR bytes)`, in log-time order
-/// (file order in an unindexed file), so a recording of any length is read in
-/// bounded memory. Returns the number of messages.
-pub fn stream_colour(
-    path: &Path,
-    topic: Option<&str>,
-    chunk: usize,
-    mut f: impl FnMut(ColourKind, &[(u64, Vec<u8>)]) -> Result<()>,
-) -> Result<usize> {
-    let map = open_map(path)?;
-    let channels = channel_list(path, &map)?;
-    let compressed =
-        topic.is_some_and(|t| channels.iter().any(|c| c.topic == t && c.schema == "sensor_msgs/msg/CompressedImage"));
-    let (schema, kind) = if compressed {
-        ("sensor_msgs/msg/CompressedImage", ColourKind::Compressed)
-    } else {
-        ("sensor_msgs/msg/Image", ColourKind::Raw)
-    };
-    let channel = find_channel(path, &channels, schema, topic, DEFAULT_COLOUR_TOPIC, false)?;
-    let (mut batch, mut total) = (Vec::with_capacity(chunk), 0usize);
-    let mut push = |t: u64, data: Vec<u8>, batch: &mut Vec<(u64, Vec<u8>)>| -> Result<()> {
-        batch.push((t, data));
-        if batch.len() >= chunk.max(1) {
-            f(kind, batch)?;
-            batch.clear();
+/// Depth in metres above which 32FC1 depth no longer fits 16 bits at 0.1 mm.
+const FINE_DEPTH_MAX_M: f32 = 6.5;
+
+/// One depth message's image: `16UC1`/`mono16` (millimetres, the ROS
+/// convention, unless `scale_16` says otherwise), `32FC1` (metres; stored
+/// at 0.1 mm, or 1 mm when it reaches past 6.5 m), or image_transport's
+/// `compressedDepth` PNG. Or why it has none.
+pub fn decode_depth(kind: ImageKind, bytes: &[u8], scale_16: f64) -> std::result::Result<crate::depth::DepthImage, String> {
+    use crate::depth::DepthImage;
+    if kind == ImageKind::Compressed {
+        let msg: RosCompressedImage =
+            cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
+        if !msg.format.contains("compressedDepth") {
+            return Err(format!("CompressedImage format `{}` is not image_transport's compressedDepth", msg.format));
         }
-        Ok(())
-    };
-    // Frame order is log-time order: an indexed file is read through its
-    // chunk indexes in that order (recorders may write out of order); an
-    // unindexed one can only be read as it lies.
-    let summary = mcap::Summary::read(&map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
-    if let Some(summary) = summary {
-        use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
-        let opts = IndexedReaderOptions::new().include_topics([channel.topic.clone()]);
-        let mut reader = IndexedReader::new_with_options(&summary, opts)
-            .map_err(|e| Error::format(path, format!("its chunk index is not readable: {e}")))?;
-        let damaged =
-            |e: mcap::McapError, n: usize| Error::format(path, format!("damaged after {n} colour frames: {e}"));
-        loop {
-            let request = match reader.next_event() {
-                None => break,
-                Some(Err(e)) => return Err(damaged(e, total)),
-                Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => (offset, length),
-                Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                    total += 1;
-                    let owned = data.to_vec();
-                    push(header.log_time, owned, &mut batch)?;
-                    continue;
-                }
-            };
-            let (offset, length) = request;
-            let start = offset as usize;
-            let bytes = map.get(start..start.saturating_add(length)).ok_or_else(|| {
-                Error::format(path, format!("a chunk at byte {offset} runs past the end of the file"))
-            })?;
-            reader.insert_chunk_record_data(offset, bytes).map_err(|e| damaged(e, total))?;
+        if !msg.format.starts_with("16UC1") && !msg.format.starts_with("mono16") {
+            return Err(format!("compressedDepth `{}`: only 16UC1 (PNG) depth is read", msg.format));
         }
+        // A 12-byte ConfigHeader (format, two quantisation floats) precedes the PNG.
+        let png = msg.data.get(12..).ok_or("compressedDepth shorter than its 12-byte header")?;
+        let img = image::load_from_memory_with_format(png, image::ImageFormat::Png)
+            .map_err(|e| format!("compressedDepth PNG does not decode: {e}"))?;
+        let image::DynamicImage::ImageLuma16(g) = img else {
+            return Err("compressedDepth PNG is not 16-bit grey".into());
+        };
+        let (w, h) = g.dimensions();
+        return Ok(DepthImage { width: w, height: h, data: g.into_raw(), scale: scale_16 });
+    }
+    let img: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    let bytes_per = match img.encoding.as_str() {
+        "16UC1" | "mono16" => 2,
+        "32FC1" => 4,
+        other => return Err(format!("depth encoding `{other}`, want 16UC1, mono16 or 32FC1")),
+    };
+    if w == 0 || h == 0 || step < bytes_per * w || img.data.len() < step * h {
+        return Err(format!("{} bytes for {w}×{h} {} at step {step}", img.data.len(), img.encoding));
+    }
+    let be = img.is_bigendian != 0;
+    let rows = (0..h).map(|v| &img.data[v * step..v * step + bytes_per * w]);
+    let (data, scale) = if bytes_per == 2 {
+        let d = rows
+            .flat_map(|r| r.chunks_exact(2).map(|b| if be { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) }))
+            .collect();
+        (d, scale_16)
     } else {
-        let stream =
-            mcap::MessageStream::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
-        for m in stream {
-            let m = m.map_err(|e| Error::format(path, format!("damaged after {total} colour frames: {e}")))?;
-            if m.channel.id != channel.id {
-                continue;
+        let m: Vec<f32> = rows
+            .flat_map(|r| {
+                r.chunks_exact(4).map(|b| {
+                    let b = [b[0], b[1], b[2], b[3]];
+                    if be { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+                })
+            })
+            .collect();
+        let far = m.iter().any(|&z| z.is_finite() && z > FINE_DEPTH_MAX_M);
+        let scale = if far { 0.001 } else { 0.0001 };
+        let to_units = |z: f32| if z.is_finite() && z > 0.0 { (z as f64 / scale).round().min(65535.0) as u16 } else { 0 };
+        (m.into_iter().map(to_units).collect(), scale)
+    };
+    Ok(DepthImage { width: img.width, height: img.height, data, scale })
+}
+
+/// The points of one `PointCloud2` message, camera frame as recorded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CloudMessage {
+    /// Finite points, metres.
+    pub points: Vec<[f32; 3]>,
+    /// Points in the message (`width × height`).
+    pub input_count: usize,
+    /// Points dropped for a NaN or infinite coordinate (no return).
+    pub nonfinite_count: usize,
+    /// The header's frame id.
+    pub frame_id: String,
+}
+
+/// The x, y, z of one `PointCloud2` message (float32 or float64 fields at
+/// any offsets and point step, either endianness, organised or not), or why
+/// it has none.
+pub fn decode_points(bytes: &[u8]) -> std::result::Result<CloudMessage, String> {
+    let msg: RosPointCloud2 = cdr::deserialize(bytes).map_err(|e| format!("not a CDR PointCloud2: {e}"))?;
+    let field = |name: &str| -> std::result::Result<(usize, u8), String> {
+        let f = msg.fields.iter().find(|f| f.name == name).ok_or_else(|| {
+            let names: Vec<&str> = msg.fields.iter().map(|f| f.name.as_str()).collect();
+            format!("PointCloud2 has no `{name}` field (fields: [{}])", names.join(", "))
+        })?;
+        match f.datatype {
+            7 | 8 => Ok((f.offset as usize, f.datatype)),
+            t => Err(format!("PointCloud2 field `{name}` has datatype {t}, want FLOAT32 (7) or FLOAT64 (8)")),
+        }
+    };
+    let xyz = [field("x")?, field("y")?, field("z")?];
+    let (step, row_step) = (msg.point_step as usize, msg.row_step as usize);
+    let (w, h) = (msg.width as usize, msg.height as usize);
+    let need = xyz.iter().map(|&(o, t)| o + if t == 7 { 4 } else { 8 }).max().unwrap_or(0);
+    if step < need || (h > 0 && row_step < w * step) || msg.data.len() < row_step * h.saturating_sub(1) + w * step {
+        return Err(format!(
+            "PointCloud2 of {w}×{h} points at point_step {step}, row_step {row_step} does not fit its {} bytes",
+            msg.data.len()
+        ));
+    }
+    let be = msg.is_bigendian;
+    let read = |p: &[u8], (o, t): (usize, u8)| -> f32 {
+        if t == 7 {
+            let b = [p[o], p[o + 1], p[o + 2], p[o + 3]];
+            if be { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+        } else {
+            let b: [u8; 8] = p[o..o + 8].try_into().expect("8 bytes");
+            (if be { f64::from_be_bytes(b) } else { f64::from_le_bytes(b) }) as f32
+        }
+    };
+    let mut points = Vec::with_capacity(w * h);
+    let mut nonfinite = 0;
+    for v in 0..h {
+        for p in msg.data[v * row_step..v * row_step + w * step].chunks_exact(step) {
+            let q = [read(p, xyz[0]), read(p, xyz[1]), read(p, xyz[2])];
+            if q.iter().all(|c| c.is_finite()) {
+                points.push(q);
+            } else {
+                nonfinite += 1;
             }
-            total += 1;
-            push(m.log_time, m.data.into_owned(), &mut batch)?;
         }
     }
-    if !batch.is_empty() {
-        f(kind, &batch)?;
-    }
-    if total == 0 {
-        return Err(Error::format(path, format!("{}: no message", channel.topic)));
-    }
-    Ok(total)
+    Ok(CloudMessage { points, input_count: w * h, nonfinite_count: nonfinite, frame_id: msg.header.frame_id })
 }
 
 #[cfg(test)]
