@@ -25,7 +25,7 @@ fn the_readme_command_reports_the_contract_fields() {
     assert_eq!(r.code, 0, "{}", r.stderr);
     let j = r.json();
     assert_eq!(j["schema"], "freightsense.cloud-obb.v1");
-    assert_eq!(j["frame"], "fitted_plane", "the rig has no camera_to_platform, so the floor is fitted");
+    assert_eq!(j["pose_frame"], "fitted_plane", "the rig has no camera_to_platform, so the floor is fitted");
     assert!(f(&j["plane"], "residual_m") < 0.01 && f(&j["plane"], "inlier_fraction") > 0.5);
     for k in ["center_m", "size_m", "aabb_min_m", "aabb_max_m"] {
         assert_eq!(arr(&j, k).len(), 3, "{k}");
@@ -102,7 +102,7 @@ fn shipped_generated_scenes_match_their_truth() {
         );
         assert_eq!(r.code, 0, "{}", r.stderr);
         let j = r.json();
-        assert_eq!(j["frame"], "platform");
+        assert_eq!(j["pose_frame"], "platform");
         let truth: Value =
             serde_json::from_str(&std::fs::read_to_string(data(&format!("synth/{name}.truth.json"))).unwrap()).unwrap();
         let tb = truth["boxes"].as_array().unwrap();

@@ -227,7 +227,7 @@ fn bad_platforms_and_poses_are_named() {
     let r = run(&["plan-wheels", "--platform", &arg("platform/paper.json"), "--pose", &pose], None);
     assert_fails(&r, 2, &["--target-yaw-deg"]);
     let fitted = dir.path().join("fitted.json");
-    std::fs::write(&fitted, r#"{"schema":"freightsense.cloud-obb.v1","frame":"fitted_plane","center_m":[0,0,0.2],"yaw_deg":3,"size_m":[0.3,0.2,0.2]}"#).unwrap();
+    std::fs::write(&fitted, r#"{"schema":"freightsense.cloud-obb.v1","pose_frame":"fitted_plane","center_m":[0,0,0.2],"yaw_deg":3,"size_m":[0.3,0.2,0.2]}"#).unwrap();
     let r = run(
         &[
             "plan-wheels",

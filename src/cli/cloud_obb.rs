@@ -5,14 +5,19 @@ use freightsense::cloud::boxfit::{BoxFit, BoxParams};
 use freightsense::cloud::filter::Crop;
 use freightsense::cloud::filter::platform_crop;
 use freightsense::cloud::plane::PlaneParams;
+use freightsense::cloud::{Frame, PointCloud};
+use freightsense::depth::DepthImage;
+use freightsense::io::frames::list_depth_frames;
 use freightsense::io::json::schema;
 use freightsense::io::ply;
+use freightsense::pose::BoxPose;
 use freightsense::pose::{PlatformSource, box_pose, box_pose_above};
 use freightsense::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
+use rayon::prelude::*;
 use serde_json::{Value, json};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Pose of rectangular boxes on a platform from a point cloud.
@@ -26,11 +31,28 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Point cloud, PLY (ASCII or binary), x y z in metres in the camera frame; `-` reads stdin.
-    #[arg(long, value_name = "F", conflicts_with = "depth", required_unless_present = "depth")]
+    #[arg(long, value_name = "F", conflicts_with_all = ["depth", "frames", "mcap"], required_unless_present_any = ["depth", "frames", "mcap"])]
     ply: Option<PathBuf>,
     /// Depth image, 16-bit PNG registered to the rig's camera (needs --rig).
-    #[arg(long, value_name = "F", requires = "rig")]
+    #[arg(long, value_name = "F", requires = "rig", conflicts_with_all = ["frames", "mcap"])]
     depth: Option<PathBuf>,
+    /// A folder of depth frames (16-bit PNGs named by their timestamps in ns or listed in frames.txt,
+    /// or in a depth/ subfolder with depth.txt): one JSON line per frame with `frame` and
+    /// `timestamp_ns`, frames in parallel; the rig defaults to DIR/rig.json.
+    #[arg(long, value_name = "DIR", conflicts_with = "mcap")]
+    frames: Option<PathBuf>,
+    /// An MCAP recording: every depth image (16UC1, mono16, 32FC1, compressedDepth) or PointCloud2
+    /// on --topic, one JSON line per message with `frame` (its log time in ns) and `timestamp_ns`.
+    #[arg(long, value_name = "F.mcap")]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the depth or PointCloud2 topic (default: the RealSense wrapper's
+    /// /camera/camera/aligned_depth_to_color/image_raw, else /camera/camera/depth/color/points).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    topic: Option<String>,
+    /// With --mcap, a depth topic and no --rig: the CameraInfo topic for the intrinsics (default: the
+    /// depth topic's sibling camera_info, else /camera/camera/color/camera_info).
+    #[arg(long, value_name = "TOPIC", requires = "mcap", conflicts_with = "rig")]
+    camera_info_topic: Option<String>,
     /// Camera rig (rig.json, or a ROS CameraInfo YAML for intrinsics only).
     #[arg(long, value_name = "F")]
     rig: Option<PathBuf>,
@@ -67,16 +89,25 @@ pub struct Args {
     /// Support-plane RANSAC inlier band when the rig has no camera_to_platform, metres.
     #[arg(long, default_value_t = 0.02, value_name = "M")]
     plane_threshold_m: f64,
-    /// Write a top view of points, clusters, edges and fitted rectangles to this PNG.
+    /// Write a top view of points, clusters, edges and fitted rectangles to this PNG (with --frames or
+    /// --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
+    #[command(flatten)]
+    window: super::WindowArgs,
 }
 
 fn positive(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 { Ok(()) } else { Err(Error::Invalid(format!("--{name} must be positive, got {v}"))) }
 }
 
-pub fn run(a: Args) -> Result<ExitCode> {
+/// What every frame of a run shares: the fit's parameters.
+struct Setup {
+    params: BoxParams,
+    plane: PlaneParams,
+}
+
+fn setup(a: &Args) -> Result<Setup> {
     positive("min-top-width-m", a.min_top_width_m)?;
     positive("plane-threshold-m", a.plane_threshold_m)?;
     if let Some(r) = a.radius_m {
@@ -88,7 +119,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
             a.max_height_m, a.min_height_m
         )));
     }
-    let rig = a.rig.as_deref().map(Rig::load).transpose()?;
     let params = BoxParams {
         crop: Crop { min_z_m: a.min_height_m, max_z_m: a.max_height_m, x_m: a.x_range_m, y_m: a.y_range_m },
         radius_m: a.radius_m,
@@ -99,6 +129,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
         ..BoxParams::default()
     };
     let plane = PlaneParams { threshold_m: a.plane_threshold_m, ..PlaneParams::default() };
+    Ok(Setup { params, plane })
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let s = setup(&a)?;
+    if let Some(dir) = &a.frames {
+        return run_frames(&a, &s, dir);
+    }
+    if let Some(mcap) = &a.mcap {
+        return run_mcap(&a, &s, mcap);
+    }
+    let rig = a.rig.as_deref().map(Rig::load).transpose()?;
+    let (params, plane) = (&s.params, &s.plane);
     let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
     let stdin_name = std::path::Path::new("<stdin>");
     let (pose, input) = match (&a.ply, &a.depth) {
@@ -115,7 +158,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     } else {
                         ply::read_ply_filtered(ply, &keep)?
                     };
-                    box_pose_above(f.points, f.input_count, f.nonfinite_count, PlatformSource::Rig, &t, &params)?
+                    box_pose_above(f.points, f.input_count, f.nonfinite_count, PlatformSource::Rig, &t, params)?
                 }
                 None => {
                     let cloud = if from_stdin {
@@ -123,7 +166,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     } else {
                         ply::read_ply(ply)?
                     };
-                    box_pose(cloud, None, &params, &plane)?
+                    box_pose(cloud, None, params, plane)?
                 }
             };
             (pose, input)
@@ -131,19 +174,29 @@ pub fn run(a: Args) -> Result<ExitCode> {
         (None, Some(depth_path)) => {
             let rig = rig.as_ref().expect("clap requires --rig with --depth");
             let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
-            rig.check_size(depth.width, depth.height, depth_path)?;
-            let cloud = depth.to_cloud_with(&rig.camera, a.stride);
-            (box_pose(cloud, platform.as_ref(), &params, &plane)?, json!({"depth": depth_path, "rig": a.rig}))
+            (depth_pose(&s, rig, &depth, a.stride, depth_path)?, json!({"depth": depth_path, "rig": a.rig}))
         }
-        (None, None) => unreachable!("clap requires --ply or --depth"),
+        (None, None) => unreachable!("clap requires --ply, --depth, --frames or --mcap"),
     };
+    emit_or_fail(&pose_json(&pose, input, a.viz.as_deref())?)?;
+    Ok(ExitCode::SUCCESS)
+}
 
+/// The box pose from a depth frame of the rig's camera.
+fn depth_pose(s: &Setup, rig: &Rig, depth: &DepthImage, stride: u32, source: &Path) -> Result<BoxPose> {
+    rig.check_size(depth.width, depth.height, source)?;
+    let cloud = depth.to_cloud_with(&rig.camera, stride);
+    box_pose(cloud, rig.camera_to_platform.as_ref(), &s.params, &s.plane)
+}
+
+/// The result object of one frame (and its top view, when asked for).
+fn pose_json(pose: &BoxPose, input: Value, viz: Option<&Path>) -> Result<Value> {
     let t = &pose.camera_to_platform;
     let optical = t.rotation * Vector3::z();
     let mut out = json!({
         "schema": schema("cloud-obb"),
         "input": input,
-        "frame": match pose.source { PlatformSource::Rig => "platform", PlatformSource::FittedPlane(_) => "fitted_plane" },
+        "pose_frame": match pose.source { PlatformSource::Rig => "platform", PlatformSource::FittedPlane(_) => "fitted_plane" },
         "camera_to_platform": isometry_to_rows(t),
         "camera_height_m": t.translation.vector.z,
         "camera_tilt_deg": (-optical.z).clamp(-1.0, 1.0).acos().to_degrees(),
@@ -166,12 +219,119 @@ pub fn run(a: Args) -> Result<ExitCode> {
     out["boxes"] = Value::Array(boxes);
     out["rejected"] = serde_json::to_value(&pose.result.rejected).expect("rejected serialise");
     out["filter"] = filter;
-    if let Some(path) = &a.viz {
+    if let Some(path) = viz {
         let img = freightsense::viz::top_view(&pose.result, 900);
         freightsense::io::image::save_rgb(path, &img)?;
     }
-    emit_or_fail(&out)?;
-    Ok(ExitCode::SUCCESS)
+    Ok(out)
+}
+
+/// Frames per parallel group: enough to keep every thread busy, few enough to stream.
+fn group() -> usize {
+    4 * rayon::current_num_threads().max(1)
+}
+
+fn viz_dir(a: &Args) -> Result<()> {
+    if let Some(v) = &a.viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+    }
+    Ok(())
+}
+
+/// Every depth frame of a folder, one JSON line each in time order, frames in parallel.
+fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
+    let frames = a.window.window()?.frames(list_depth_frames(dir)?);
+    let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
+    let rig = Rig::load(&rig_path)?;
+    viz_dir(a)?;
+    let mut batch = super::Batch::new("cloud-obb", Some(frames.len() as u64));
+    for chunk in frames.chunks(group()) {
+        let results: Vec<Result<Value>> = chunk
+            .par_iter()
+            .map(|f| {
+                let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
+                let pose = depth_pose(s, &rig, &depth, a.stride, &f.path)?;
+                let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
+                pose_json(&pose, json!({"depth": f.path, "rig": rig_path}), viz.as_deref())
+            })
+            .collect();
+        for (f, r) in chunk.iter().zip(results) {
+            batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r)?;
+        }
+    }
+    Ok(batch.finish())
+}
+
+/// Every depth image or point cloud of a recording, one JSON line each in
+/// log-time order, messages decoded and fitted in parallel.
+fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
+    use freightsense::io::mcap::{
+        DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, IMAGE, POINT_CLOUD2, Recording, decode_depth, decode_points,
+    };
+    let rec = Recording::open(mcap)?;
+    let topic = match a.topic.as_deref() {
+        Some(t) => t,
+        None if !rec.has(IMAGE, DEFAULT_DEPTH_TOPIC) && rec.has(POINT_CLOUD2, DEFAULT_POINTS_TOPIC) => {
+            DEFAULT_POINTS_TOPIC
+        }
+        None => DEFAULT_DEPTH_TOPIC,
+    };
+    let points = rec.channels().iter().any(|c| c.topic == topic && c.schema == POINT_CLOUD2);
+    let channel = if points {
+        rec.channel(&[POINT_CLOUD2], Some(topic), topic, false)?
+    } else {
+        rec.image_channel(Some(topic), topic)?.0
+    };
+    let kind = freightsense::io::mcap::ImageKind::of(channel);
+    let rig = match &a.rig {
+        Some(p) => Some(Rig::load(p)?),
+        None if points => None,
+        None => {
+            let sibling = topic.rsplit_once('/').map(|(base, _)| format!("{base}/camera_info"));
+            let info =
+                a.camera_info_topic.clone().or(sibling.filter(|t| rec.has(freightsense::io::mcap::CAMERA_INFO, t)));
+            Some(Rig::from_camera(rec.camera_info(info.as_deref())?))
+        }
+    };
+    viz_dir(a)?;
+    let mut batch = super::Batch::new("cloud-obb", None);
+    rec.stream(channel, &a.window.window()?, group(), |msgs| {
+        let results: Vec<Result<Value>> = msgs
+            .par_iter()
+            .map(|m| {
+                let t = m.log_time_ns;
+                let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+                let input = json!({"mcap": mcap, "topic": topic, "rig": a.rig});
+                let pose = match (&rig, kind) {
+                    (Some(rig), Some(kind)) => {
+                        let depth =
+                            decode_depth(kind, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
+                        depth_pose(s, rig, &depth, a.stride, &label)?
+                    }
+                    _ => {
+                        let c = decode_points(&m.data).map_err(|e| Error::format(&label, e))?;
+                        let nonfinite = c.nonfinite_count;
+                        let cloud = PointCloud { frame: Frame::Camera, points: c.points, colors: None };
+                        let mut pose = box_pose(
+                            cloud,
+                            rig.as_ref().and_then(|r| r.camera_to_platform.as_ref()),
+                            &s.params,
+                            &s.plane,
+                        )?;
+                        pose.nonfinite_count += nonfinite;
+                        pose
+                    }
+                };
+                let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
+                pose_json(&pose, input, viz.as_deref())
+            })
+            .collect();
+        for (m, r) in msgs.iter().zip(results) {
+            batch.emit(&m.log_time_ns.to_string(), Some(m.log_time_ns), ("mcap", mcap), r)?;
+        }
+        Ok(())
+    })?;
+    Ok(batch.finish())
 }
 
 fn box_json(b: &BoxFit) -> Value {

@@ -7,7 +7,7 @@ use freightsense::height::{
     TopParams, measure_frame, platform_plane,
 };
 use freightsense::io::detections::parse_detections;
-use freightsense::io::frames::list_frames;
+use freightsense::io::frames::list_depth_frames;
 use freightsense::io::json::{read_text, read_values, schema, shown};
 use freightsense::rig::Rig;
 use freightsense::{Error, Result};
@@ -372,9 +372,7 @@ impl RunDetections {
 }
 
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let depth_dir = if dir.join("depth").is_dir() { dir.join("depth") } else { dir.to_path_buf() };
-    let index = if depth_dir == dir { "frames.txt" } else { "depth.txt" };
-    let frames = a.window.window()?.frames(list_frames(&depth_dir, index)?);
+    let frames = a.window.window()?.frames(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, &rig_path)?;
     let dets = RunDetections::open(&a.detections)?;

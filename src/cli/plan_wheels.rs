@@ -70,7 +70,7 @@ fn pose_of(v: &Value, path: &Path) -> Result<BoxPose> {
     if v.get("error").is_some() {
         return Err(bad("the upstream stage found no box (an error object)".into()));
     }
-    if let Some(f) = v.get("frame").and_then(Value::as_str)
+    if let Some(f) = v.get("pose_frame").and_then(Value::as_str)
         && f != "platform"
     {
         return Err(bad(format!(

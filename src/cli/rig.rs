@@ -138,9 +138,8 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
             let mut frames = Vec::new();
             rec.stream(channel, &Window::default(), 16, |msgs| {
                 for msg in msgs {
-                    let d = decode_depth(kind, &msg.data, rig.depth_scale).map_err(|e| {
-                        Error::format(m, format!("{} at {} ns: {e}", channel.topic, msg.log_time_ns))
-                    })?;
+                    let d = decode_depth(kind, &msg.data, rig.depth_scale)
+                        .map_err(|e| Error::format(m, format!("{} at {} ns: {e}", channel.topic, msg.log_time_ns)))?;
                     frames.push((Some(msg.log_time_ns), d, m.as_path()));
                 }
                 Ok(())

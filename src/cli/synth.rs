@@ -35,6 +35,11 @@ use std::process::ExitCode;
 /// `room-run`: an AGV's forward D455 (640×480, 0.24 m up) driving through a
 /// textured room with crates, as a frame folder: colour `<timestamp_ns>.png`,
 /// `depth/<timestamp_ns>.png` with `depth/depth.txt`, rig.json and truth.tum.
+/// `conveyor-run`: boxes passing under one fixed conveyor camera, 10 frames
+/// a second, as the RealSense ROS 2 wrapper records them (`recording.mcap`:
+/// colour, aligned depth, their CameraInfo, with `--points-stride` the
+/// PointCloud2) and as a frame folder (colour `<timestamp_ns>.png`,
+/// `depth/<timestamp_ns>.png`, rig.json, truth.jsonl).
 /// `--first-frame` and `--max-frames` cut a run. Prints one JSON line per scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -72,9 +77,13 @@ pub struct Args {
     /// Floor and room runs: the first frame to write.
     #[arg(long, default_value_t = 0, value_name = "K")]
     first_frame: usize,
-    /// Floor and room runs: the most frames to write (default: the whole run).
+    /// Floor and room runs: the most frames to write (default: the whole run); conveyor runs: the
+    /// number of frames (default 10).
     #[arg(long, value_name = "N")]
     max_frames: Option<usize>,
+    /// Conveyor runs: also record the cloud as PointCloud2, every N-th depth pixel in u and v (0 = no cloud).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    points_stride: u32,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -95,6 +104,8 @@ enum SceneKind {
     FloorOmni,
     /// A forward RGB-D camera's drive through a textured room.
     RoomRun,
+    /// Boxes passing under one fixed conveyor camera, as an MCAP recording and a frame folder.
+    ConveyorRun,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -149,6 +160,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 let name = format!("room_run_{seed:04}");
                 let range = a.first_frame..a.max_frames.map_or(usize::MAX, |n| a.first_frame.saturating_add(n));
                 let truth = run.write(&a.out.join(&name), range)?;
+                (name, truth)
+            }
+            SceneKind::ConveyorRun => {
+                let opts = BoxSceneOptions {
+                    width: a.width,
+                    height: a.height,
+                    box_count: (1, a.max_boxes.max(1)),
+                    ..Default::default()
+                };
+                let name = format!("conveyor_run_{seed:04}");
+                let frames = BoxScene::conveyor_run(seed, a.max_frames.unwrap_or(10), &opts);
+                let points = (a.points_stride > 0).then_some(a.points_stride);
+                let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, points)?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

@@ -62,6 +62,14 @@ pub fn list_frames(dir: &Path, index: &str) -> Result<Vec<FrameFile>> {
     Ok(frames)
 }
 
+/// The depth frames of a folder: those of its `depth/` subfolder (listed
+/// in `depth.txt` or named by timestamp) when it has one, else its own
+/// (`frames.txt` or names).
+pub fn list_depth_frames(dir: &Path) -> Result<Vec<FrameFile>> {
+    let sub = dir.join("depth");
+    if sub.is_dir() { list_frames(&sub, "depth.txt") } else { list_frames(dir, "frames.txt") }
+}
+
 fn stem(p: &Path) -> String {
     p.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string()
 }

@@ -235,11 +235,8 @@ impl Recording {
         any_without_topic: bool,
     ) -> Result<&ChannelInfo> {
         let path = &self.path;
-        let candidates: Vec<&ChannelInfo> = self
-            .channels
-            .iter()
-            .filter(|c| schemas.contains(&c.schema.as_str()) && c.message_count > 0)
-            .collect();
+        let candidates: Vec<&ChannelInfo> =
+            self.channels.iter().filter(|c| schemas.contains(&c.schema.as_str()) && c.message_count > 0).collect();
         let want = topic.unwrap_or(default);
         let channel = candidates.iter().find(|c| c.topic == want).or(if topic.is_none() && any_without_topic {
             candidates.first()
@@ -336,7 +333,9 @@ impl Recording {
         use std::os::unix::fs::FileExt;
         let path = &self.path;
         let mut n = 0usize;
-        let damaged = |e: mcap::McapError, n: usize| Error::format(path, format!("damaged after {n} messages on {}: {e}", channel.topic));
+        let damaged = |e: mcap::McapError, n: usize| {
+            Error::format(path, format!("damaged after {n} messages on {}: {e}", channel.topic))
+        };
         let summary = mcap::Summary::read(&self.map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
         if let Some(summary) = summary {
             use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
@@ -358,7 +357,10 @@ impl Recording {
                         if offset.saturating_add(length as u64) > self.map.len() as u64 {
                             return Err(Error::format(
                                 path,
-                                format!("damaged after {n} messages on {}: a chunk at byte {offset} runs past the end of the file", channel.topic),
+                                format!(
+                                    "damaged after {n} messages on {}: a chunk at byte {offset} runs past the end of the file",
+                                    channel.topic
+                                ),
                             ));
                         }
                         buf.resize(length, 0);
@@ -571,11 +573,14 @@ const FINE_DEPTH_MAX_M: f32 = 6.5;
 /// convention, unless `scale_16` says otherwise), `32FC1` (metres; stored
 /// at 0.1 mm, or 1 mm when it reaches past 6.5 m), or image_transport's
 /// `compressedDepth` PNG. Or why it has none.
-pub fn decode_depth(kind: ImageKind, bytes: &[u8], scale_16: f64) -> std::result::Result<crate::depth::DepthImage, String> {
+pub fn decode_depth(
+    kind: ImageKind,
+    bytes: &[u8],
+    scale_16: f64,
+) -> std::result::Result<crate::depth::DepthImage, String> {
     use crate::depth::DepthImage;
     if kind == ImageKind::Compressed {
-        let msg: RosCompressedImage =
-            cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
+        let msg: RosCompressedImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
         if !msg.format.contains("compressedDepth") {
             return Err(format!("CompressedImage format `{}` is not image_transport's compressedDepth", msg.format));
         }
@@ -606,7 +611,10 @@ pub fn decode_depth(kind: ImageKind, bytes: &[u8], scale_16: f64) -> std::result
     let rows = (0..h).map(|v| &img.data[v * step..v * step + bytes_per * w]);
     let (data, scale) = if bytes_per == 2 {
         let d = rows
-            .flat_map(|r| r.chunks_exact(2).map(|b| if be { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) }))
+            .flat_map(|r| {
+                r.chunks_exact(2)
+                    .map(|b| if be { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) })
+            })
             .collect();
         (d, scale_16)
     } else {
@@ -620,7 +628,8 @@ pub fn decode_depth(kind: ImageKind, bytes: &[u8], scale_16: f64) -> std::result
             .collect();
         let far = m.iter().any(|&z| z.is_finite() && z > FINE_DEPTH_MAX_M);
         let scale = if far { 0.001 } else { 0.0001 };
-        let to_units = |z: f32| if z.is_finite() && z > 0.0 { (z as f64 / scale).round().min(65535.0) as u16 } else { 0 };
+        let to_units =
+            |z: f32| if z.is_finite() && z > 0.0 { (z as f64 / scale).round().min(65535.0) as u16 } else { 0 };
         (m.into_iter().map(to_units).collect(), scale)
     };
     Ok(DepthImage { width: img.width, height: img.height, data, scale })

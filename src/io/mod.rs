@@ -6,4 +6,5 @@ pub mod frames;
 pub mod image;
 pub mod json;
 pub mod mcap;
+pub mod mcap_write;
 pub mod ply;

@@ -127,6 +127,11 @@ pub struct BoxScene {
     pub boxes: Vec<BoxSpec>,
 }
 
+/// The first frame's time in a conveyor run, ns.
+pub const CONVEYOR_START_NS: u64 = 1_000_000_000;
+/// Time between a conveyor run's frames, ns.
+pub const CONVEYOR_PERIOD_NS: u64 = 100_000_000;
+
 const DECK_Z: f64 = -0.03;
 const FLOOR_Z: f64 = -0.45;
 const MODULE_PITCH: f64 = 0.3;
@@ -160,6 +165,33 @@ impl BoxScene {
         let camera_to_platform =
             Isometry3::from_parts(Translation3::from(pos.coords), UnitQuaternion::from_rotation_matrix(&rot));
         let mut scene = BoxScene { seed, camera, camera_to_platform, tilt_deg, boxes: Vec::new() };
+        scene.place_boxes(&mut rng, opts, look);
+        scene
+    }
+
+    /// A conveyor run as one fixed camera sees it: `frames` scenes with the
+    /// mounting of `sample(seed)` and boxes placed anew for each (frame `k`
+    /// from seed `seed + k`), as boxes pass under a commissioned camera.
+    pub fn conveyor_run(seed: u64, frames: usize, opts: &BoxSceneOptions) -> Vec<BoxScene> {
+        let first = BoxScene::sample(seed, opts);
+        let t = first.camera_to_platform;
+        let axis = t.rotation * Vector3::z();
+        let look = Point3::from(t.translation.vector) - axis * (t.translation.vector.z / axis.z);
+        (0..frames as u64)
+            .map(|k| {
+                if k == 0 {
+                    return first.clone();
+                }
+                let mut rng = ChaCha8Rng::seed_from_u64(seed + k);
+                let mut scene = BoxScene { seed: seed + k, boxes: Vec::new(), ..first.clone() };
+                scene.place_boxes(&mut rng, opts, Point3::new(look.x, look.y, 0.0));
+                scene
+            })
+            .collect()
+    }
+
+    /// Places up to the options' box count of boxes around `look`, each in plain view.
+    fn place_boxes(&mut self, rng: &mut ChaCha8Rng, opts: &BoxSceneOptions, look: Point3<f64>) {
         let count = rng.random_range(opts.box_count.0..=opts.box_count.1);
         for k in 0..count {
             for attempt in 0..200 {
@@ -182,13 +214,12 @@ impl BoxScene {
                     size_m: [long.max(short), short.min(long), rng.random_range(0.05..0.4) * shrink.max(0.5)],
                     texture_seed: rng.random(),
                 };
-                if scene.fits(&b) {
-                    scene.boxes.push(b);
+                if self.fits(&b) {
+                    self.boxes.push(b);
                     break;
                 }
             }
         }
-        scene
     }
 
     fn fits(&self, b: &BoxSpec) -> bool {
@@ -263,6 +294,56 @@ impl BoxScene {
         };
         write_json(format!("{name}.rig.json"), self.rig().to_json())?;
         write_json(format!("{name}.truth.json"), self.truth_json())
+    }
+
+    /// Writes a conveyor run (see [`BoxScene::conveyor_run`]) as the
+    /// RealSense wrapper would record it and as a frame folder: into `dir`,
+    /// `recording.mcap` (colour, aligned depth and their CameraInfo on the
+    /// wrapper's topics; with `points`, the cloud as PointCloud2 every
+    /// `points`-th pixel), colour `<timestamp_ns>.png` and
+    /// `depth/<timestamp_ns>.png`, `rig.json` and `truth.jsonl` (one line
+    /// per frame, with `frame` and `timestamp_ns`). Frames are 0.1 s apart.
+    pub fn write_conveyor_run(
+        dir: &Path,
+        scenes: &[BoxScene],
+        noise: &D455Noise,
+        points: Option<u32>,
+    ) -> Result<serde_json::Value> {
+        use crate::error::Error;
+        use crate::io::mcap as topics;
+        let depth_dir = dir.join("depth");
+        std::fs::create_dir_all(&depth_dir).map_err(|e| Error::io(&depth_dir, e))?;
+        let first = scenes.first().ok_or_else(|| Error::Invalid("a conveyor run needs a frame".into()))?;
+        let mut w = crate::io::mcap_write::McapWriter::create(&dir.join("recording.mcap"))?;
+        let mut truth = String::new();
+        let frame_id = "camera_color_optical_frame";
+        let info_depth = "/camera/camera/aligned_depth_to_color/camera_info";
+        for (k, scene) in scenes.iter().enumerate() {
+            let t = CONVEYOR_START_NS + k as u64 * CONVEYOR_PERIOD_NS;
+            let (rgb, depth) = scene.render(noise);
+            w.camera_info(topics::DEFAULT_CAMERA_INFO_TOPIC, t, frame_id, &scene.camera)?;
+            w.camera_info(info_depth, t, frame_id, &scene.camera)?;
+            w.colour(topics::DEFAULT_COLOUR_TOPIC, t, frame_id, &rgb)?;
+            w.depth(topics::DEFAULT_DEPTH_TOPIC, t, frame_id, &depth)?;
+            if let Some(stride) = points {
+                let cloud = depth.to_cloud_with(&scene.camera, stride);
+                w.points(topics::DEFAULT_POINTS_TOPIC, t, frame_id, &cloud.points)?;
+            }
+            crate::io::image::save_rgb(&dir.join(format!("{t}.png")), &rgb)?;
+            crate::io::image::save_depth(&depth_dir.join(format!("{t}.png")), &depth)?;
+            let mut line = scene.truth_json();
+            line["frame"] = json!(t.to_string());
+            line["timestamp_ns"] = json!(t);
+            truth += &(line.to_string() + "\n");
+        }
+        w.finish()?;
+        let write = |name: &str, text: String| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).map_err(|e| Error::io(&p, e))
+        };
+        write("rig.json", serde_json::to_string_pretty(&first.rig().to_json()).expect("json") + "\n")?;
+        write("truth.jsonl", truth)?;
+        Ok(json!({"frames": scenes.len(), "camera_height_m": first.camera_to_platform.translation.vector.z}))
     }
 
     fn platform_color(&self, x: f64, y: f64) -> [f64; 3] {

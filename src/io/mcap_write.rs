@@ -1,0 +1,293 @@
+//! Writing MCAP recordings in the ROS 2 profile (CDR `sensor_msgs` messages,
+//! zstd chunks): the generator's recordings, which tests and benchmarks read
+//! as they would read one from the RealSense wrapper.
+
+use crate::camera::{CameraModel, Distortion};
+use crate::depth::DepthImage;
+use crate::error::{Error, Result};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+const HEADER_DEF: &str = "================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+
+const IMAGE_DEF: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n";
+
+const CAMERA_INFO_DEF: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\n\
+float64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n\
+================================================================================\n\
+MSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n";
+
+const POINT_CLOUD2_DEF: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nsensor_msgs/PointField[] fields\n\
+bool is_bigendian\nuint32 point_step\nuint32 row_step\nuint8[] data\nbool is_dense\n\
+================================================================================\n\
+MSG: sensor_msgs/PointField\nstring name\nuint32 offset\nuint8 datatype\nuint32 count\n";
+
+#[derive(Serialize)]
+struct Time {
+    sec: i32,
+    nanosec: u32,
+}
+
+#[derive(Serialize)]
+struct Header<'a> {
+    stamp: Time,
+    frame_id: &'a str,
+}
+
+fn header(t_ns: u64, frame_id: &str) -> Header<'_> {
+    Header { stamp: Time { sec: (t_ns / 1_000_000_000) as i32, nanosec: (t_ns % 1_000_000_000) as u32 }, frame_id }
+}
+
+#[derive(Serialize)]
+struct Image<'a> {
+    header: Header<'a>,
+    height: u32,
+    width: u32,
+    encoding: &'a str,
+    is_bigendian: u8,
+    step: u32,
+    data: &'a [u8],
+}
+
+#[derive(Serialize)]
+struct Roi {
+    x_offset: u32,
+    y_offset: u32,
+    height: u32,
+    width: u32,
+    do_rectify: bool,
+}
+
+#[derive(Serialize)]
+struct CameraInfo<'a> {
+    header: Header<'a>,
+    height: u32,
+    width: u32,
+    distortion_model: &'a str,
+    d: Vec<f64>,
+    k: [f64; 9],
+    r: [f64; 9],
+    p: [f64; 12],
+    binning_x: u32,
+    binning_y: u32,
+    roi: Roi,
+}
+
+#[derive(Serialize)]
+struct PointField<'a> {
+    name: &'a str,
+    offset: u32,
+    datatype: u8,
+    count: u32,
+}
+
+#[derive(Serialize)]
+struct PointCloud2<'a> {
+    header: Header<'a>,
+    height: u32,
+    width: u32,
+    fields: Vec<PointField<'a>>,
+    is_bigendian: bool,
+    point_step: u32,
+    row_step: u32,
+    data: &'a [u8],
+    is_dense: bool,
+}
+
+/// A recording being written: ROS 2 profile, CDR messages, zstd chunks, indexed.
+pub struct McapWriter {
+    path: PathBuf,
+    writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    schemas: BTreeMap<&'static str, u16>,
+    channels: BTreeMap<String, u16>,
+    sequence: u32,
+}
+
+impl McapWriter {
+    /// Creates (or replaces) the file at `path`.
+    pub fn create(path: &Path) -> Result<McapWriter> {
+        let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+        let writer = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("freightsense/", env!("CARGO_PKG_VERSION")))
+            .create(std::io::BufWriter::new(file))
+            .map_err(|e| Error::format(path, format!("cannot start an MCAP: {e}")))?;
+        Ok(McapWriter {
+            path: path.to_path_buf(),
+            writer,
+            schemas: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            sequence: 0,
+        })
+    }
+
+    fn failed(&self, e: mcap::McapError) -> Error {
+        Error::format(&self.path, format!("cannot write the MCAP: {e}"))
+    }
+
+    fn channel(&mut self, topic: &str, schema: &'static str, def: &str) -> Result<u16> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let schema_id = match self.schemas.get(schema) {
+            Some(&id) => id,
+            None => {
+                let full =
+                    if def.contains("std_msgs/Header header") { format!("{def}{HEADER_DEF}") } else { def.to_string() };
+                let id = self.writer.add_schema(schema, "ros2msg", full.as_bytes()).map_err(|e| self.failed(e))?;
+                self.schemas.insert(schema, id);
+                id
+            }
+        };
+        let id = self.writer.add_channel(schema_id, topic, "cdr", &BTreeMap::new()).map_err(|e| self.failed(e))?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    fn write<T: Serialize>(&mut self, channel: u16, t_ns: u64, msg: &T) -> Result<()> {
+        let bytes = cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite)
+            .map_err(|e| Error::format(&self.path, format!("cannot encode a message: {e}")))?;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &bytes).map_err(|e| self.failed(e))
+    }
+
+    /// A depth frame as `16UC1` in millimetres (the ROS convention; other scales are converted).
+    pub fn depth(&mut self, topic: &str, t_ns: u64, frame_id: &str, depth: &DepthImage) -> Result<()> {
+        let id = self.channel(topic, super::mcap::IMAGE, IMAGE_DEF)?;
+        let mm: Vec<u16> = if (depth.scale - 0.001).abs() < 1e-12 {
+            depth.data.clone()
+        } else {
+            depth.data.iter().map(|&d| (d as f64 * depth.scale * 1000.0).round().min(65535.0) as u16).collect()
+        };
+        let data: Vec<u8> = mm.iter().flat_map(|d| d.to_le_bytes()).collect();
+        let msg = Image {
+            header: header(t_ns, frame_id),
+            height: depth.height,
+            width: depth.width,
+            encoding: "16UC1",
+            is_bigendian: 0,
+            step: 2 * depth.width,
+            data: &data,
+        };
+        self.write(id, t_ns, &msg)
+    }
+
+    /// A colour frame as `rgb8`.
+    pub fn colour(&mut self, topic: &str, t_ns: u64, frame_id: &str, rgb: &image::RgbImage) -> Result<()> {
+        let id = self.channel(topic, super::mcap::IMAGE, IMAGE_DEF)?;
+        let msg = Image {
+            header: header(t_ns, frame_id),
+            height: rgb.height(),
+            width: rgb.width(),
+            encoding: "rgb8",
+            is_bigendian: 0,
+            step: 3 * rgb.width(),
+            data: rgb.as_raw(),
+        };
+        self.write(id, t_ns, &msg)
+    }
+
+    /// The camera's intrinsics as a `CameraInfo` (`plumb_bob`).
+    pub fn camera_info(&mut self, topic: &str, t_ns: u64, frame_id: &str, cam: &CameraModel) -> Result<()> {
+        let id = self.channel(topic, super::mcap::CAMERA_INFO, CAMERA_INFO_DEF)?;
+        let d = match cam.distortion {
+            Distortion::None => vec![0.0; 5],
+            Distortion::BrownConrady { coeffs } => coeffs.to_vec(),
+        };
+        let (fx, fy, cx, cy) = (cam.fx, cam.fy, cam.cx, cam.cy);
+        let msg = CameraInfo {
+            header: header(t_ns, frame_id),
+            height: cam.height,
+            width: cam.width,
+            distortion_model: "plumb_bob",
+            d,
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x: 0,
+            binning_y: 0,
+            roi: Roi { x_offset: 0, y_offset: 0, height: 0, width: 0, do_rectify: false },
+        };
+        self.write(id, t_ns, &msg)
+    }
+
+    /// An unorganised cloud as a `PointCloud2` of float32 x, y, z (12-byte points).
+    pub fn points(&mut self, topic: &str, t_ns: u64, frame_id: &str, points: &[[f32; 3]]) -> Result<()> {
+        let id = self.channel(topic, super::mcap::POINT_CLOUD2, POINT_CLOUD2_DEF)?;
+        let data: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|c| c.to_le_bytes())).collect();
+        let field = |name, offset| PointField { name, offset, datatype: 7, count: 1 };
+        let msg = PointCloud2 {
+            header: header(t_ns, frame_id),
+            height: 1,
+            width: points.len() as u32,
+            fields: vec![field("x", 0), field("y", 4), field("z", 8)],
+            is_bigendian: false,
+            point_step: 12,
+            row_step: 12 * points.len() as u32,
+            data: &data,
+            is_dense: true,
+        };
+        self.write(id, t_ns, &msg)
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(mut self) -> Result<()> {
+        self.writer.finish().map_err(|e| Error::format(&self.path, format!("cannot finish the MCAP: {e}")))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::mcap::{ImageKind, Recording, Window, decode_depth, decode_points};
+
+    #[test]
+    fn what_is_written_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.mcap");
+        let depth = DepthImage { width: 3, height: 2, data: vec![0, 1000, 2000, 3000, 65535, 7], scale: 0.001 };
+        let cam = CameraModel::pinhole(3, 2, 500.0, 501.0, 1.5, 1.0);
+        let mut w = McapWriter::create(&p).unwrap();
+        for k in 0..3u64 {
+            w.camera_info("/c/info", 10 + k, "cam", &cam).unwrap();
+            w.depth("/c/depth", 10 + k, "cam", &depth).unwrap();
+            w.points("/c/points", 10 + k, "cam", &[[0.5, -0.25, 1.0], [f32::NAN, 0.0, 1.0]]).unwrap();
+        }
+        w.finish().unwrap();
+        let rec = Recording::open(&p).unwrap();
+        assert_eq!(rec.camera_info(Some("/c/info")).unwrap(), cam);
+        let (ch, kind) = rec.image_channel(Some("/c/depth"), "").unwrap();
+        assert_eq!(kind, ImageKind::Raw);
+        let mut times = Vec::new();
+        let n = rec
+            .stream(ch, &Window { every: 2, ..Window::default() }, 8, |msgs| {
+                for m in msgs {
+                    assert_eq!(decode_depth(kind, &m.data, 0.001).unwrap(), depth);
+                    times.push(m.log_time_ns);
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!((n, times), (2, vec![10, 12]));
+        let ch = rec.channel(&[crate::io::mcap::POINT_CLOUD2], Some("/c/points"), "", false).unwrap();
+        rec.stream(ch, &Window::default(), 1, |msgs| {
+            let c = decode_points(&msgs[0].data).unwrap();
+            assert_eq!((c.points, c.input_count, c.nonfinite_count), (vec![[0.5, -0.25, 1.0]], 2, 1));
+            Ok(())
+        })
+        .unwrap();
+        let e = rec.image_channel(Some("/nope"), "").unwrap_err().to_string();
+        assert!(e.contains("[/c/depth]"), "{e}");
+    }
+}

@@ -1,0 +1,254 @@
+//! Batches over recordings and frame folders: `cloud-obb --mcap/--frames` on
+//! the real RGB-D MCAP and on generated conveyor runs against their truth,
+//! the time window, a bad message, a damaged file and a CameraInfo of
+//! another size.
+
+mod common;
+
+use common::{arg, assert_fails, run};
+use freightsense::io::mcap as topics;
+use freightsense::io::mcap_write::McapWriter;
+use freightsense::synth::D455Noise;
+use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+const REAL: &str = "mcap/pcl_box_floor_rgbd.mcap";
+const REAL_FRAMES: [&str; 3] =
+    ["frame_20121214T142255.814212", "frame_20121214T142256.068683", "frame_20121214T142256.332395"];
+
+fn lines(stdout: &str) -> Vec<Value> {
+    stdout.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect()
+}
+
+/// The box fields a user reads, to compare two runs exactly.
+fn pose(v: &Value) -> Value {
+    serde_json::json!([v["yaw_deg"], v["center_m"], v["size_m"], v["points_used"]])
+}
+
+#[test]
+fn the_real_recording_gives_what_its_files_give() {
+    let r = run(&["cloud-obb", "--mcap", &arg(REAL), "--rig", &arg("real/box_floor/rig.json")], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 3, "three aligned depth frames");
+    let stamps = [1_355_494_975_814_212_000u64, 1_355_494_976_068_683_000, 1_355_494_976_332_395_000];
+    for ((j, name), t) in out.iter().zip(REAL_FRAMES).zip(stamps) {
+        assert_eq!(j["schema"], "freightsense.cloud-obb.v1");
+        assert_eq!((j["frame"].as_str().unwrap(), j["timestamp_ns"].as_u64().unwrap()), (t.to_string().as_str(), t));
+        let png = arg(&format!("real/box_floor/{name}_depth.png"));
+        let single = run(&["cloud-obb", "--depth", &png, "--rig", &arg("real/box_floor/rig.json")], None);
+        assert_eq!(pose(j), pose(&single.json()), "{name}: the recording's depth is the PNG's");
+    }
+    // The PointCloud2 (first frame only) is the PLY the PCL frames ship.
+    let topic = topics::DEFAULT_POINTS_TOPIC;
+    let r = run(&["cloud-obb", "--mcap", &arg(REAL), "--topic", topic], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 1);
+    let ply = run(&["cloud-obb", "--ply", &arg(&format!("real/box_floor/{}.ply", REAL_FRAMES[0]))], None);
+    assert_eq!(pose(&out[0]), pose(&ply.json()));
+    assert_eq!(out[0]["input"]["topic"], topic);
+}
+
+#[test]
+fn an_unknown_topic_lists_the_ones_there_are() {
+    let r = run(&["cloud-obb", "--mcap", &arg(REAL), "--topic", "/camera/depth"], None);
+    assert_fails(
+        &r,
+        2,
+        &["pcl_box_floor_rgbd.mcap", "/camera/depth", "/camera/camera/aligned_depth_to_color/image_raw"],
+    );
+}
+
+/// A generated conveyor run through the synth command: folder and recording.
+fn conveyor(dir: &Path, frames: usize) -> PathBuf {
+    let r = run(
+        &[
+            "synth",
+            "conveyor-run",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seed",
+            "3",
+            "--width",
+            "424",
+            "--height",
+            "240",
+            "--max-frames",
+            &frames.to_string(),
+            "--points-stride",
+            "1",
+        ],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    dir.join("conveyor_run_0003")
+}
+
+fn truth(run_dir: &Path) -> Vec<Value> {
+    lines(&std::fs::read_to_string(run_dir.join("truth.jsonl")).unwrap())
+}
+
+/// Yaw difference on the box's symmetry (180°, or 90° for a square one), degrees.
+fn yaw_error(a: f64, b: f64, period: f64) -> f64 {
+    let d = (a - b).rem_euclid(period);
+    d.min(period - d)
+}
+
+#[test]
+fn a_conveyor_run_is_measured_frame_by_frame_against_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = conveyor(dir.path(), 5);
+    let mcap = run_dir.join("recording.mcap");
+    let rig = run_dir.join("rig.json");
+    let by_mcap = run(&["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    let by_folder = run(&["cloud-obb", "--frames", run_dir.to_str().unwrap()], None);
+    let by_points = run(
+        &[
+            "cloud-obb",
+            "--mcap",
+            mcap.to_str().unwrap(),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--topic",
+            topics::DEFAULT_POINTS_TOPIC,
+        ],
+        None,
+    );
+    for r in [&by_mcap, &by_folder, &by_points] {
+        assert_eq!(r.code, 0, "{}", r.stderr);
+    }
+    let (m, f, p) = (lines(&by_mcap.stdout), lines(&by_folder.stdout), lines(&by_points.stdout));
+    let truth = truth(&run_dir);
+    assert_eq!((m.len(), f.len(), p.len()), (5, 5, 5));
+    for (((m, f), p), t) in m.iter().zip(&f).zip(&p).zip(&truth) {
+        assert_eq!((&m["frame"], &m["timestamp_ns"]), (&t["frame"], &t["timestamp_ns"]));
+        assert_eq!((&f["frame"], &f["timestamp_ns"]), (&t["frame"], &t["timestamp_ns"]));
+        assert_eq!(pose(m), pose(f), "frame {}: the recording and the folder hold the same frame", t["frame"]);
+        assert_eq!(m["pose_frame"], "platform");
+        // Every true box is found, at the accuracy the single-frame tests hold.
+        for b in t["boxes"].as_array().unwrap() {
+            let c: Vec<f64> = b["center_m"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            for out in [m, p] {
+                let found = out["boxes"].as_array().unwrap().iter().find(|o| {
+                    let oc = o["center_m"].as_array().unwrap();
+                    (oc[0].as_f64().unwrap() - c[0]).hypot(oc[1].as_f64().unwrap() - c[1]) < 0.02
+                });
+                let o = found.unwrap_or_else(|| panic!("frame {}: no box found at {c:?}", t["frame"]));
+                let period = if o["square"] == true { 90.0 } else { 180.0 };
+                let e = yaw_error(o["yaw_deg"].as_f64().unwrap(), b["yaw_deg"].as_f64().unwrap(), period);
+                assert!(e < 1.0, "frame {}: yaw off by {e}°", t["frame"]);
+                let (os, ts) = (o["size_m"].as_array().unwrap(), b["size_m"].as_array().unwrap());
+                for k in 0..3 {
+                    let d = (os[k].as_f64().unwrap() - ts[k].as_f64().unwrap()).abs();
+                    assert!(d < 0.01, "frame {}: size {k} off by {d} m", t["frame"]);
+                }
+            }
+        }
+    }
+
+    // The time window and the stride: frames at 0.1 s steps from 1.0 s.
+    let window = |extra: &[&str]| {
+        let mut args = vec!["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let r = run(&args, None);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        lines(&r.stdout).iter().map(|j| j["timestamp_ns"].as_u64().unwrap()).collect::<Vec<_>>()
+    };
+    assert_eq!(window(&["--every", "2"]), [1_000_000_000, 1_200_000_000, 1_400_000_000]);
+    assert_eq!(window(&["--start", "0.15", "--end", "0.35"]), [1_200_000_000, 1_300_000_000]);
+    let r = run(&["cloud-obb", "--frames", run_dir.to_str().unwrap(), "--start", "0.3", "--every", "2"], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let t: Vec<u64> = lines(&r.stdout).iter().map(|j| j["timestamp_ns"].as_u64().unwrap()).collect();
+    assert_eq!(t, [1_300_000_000]);
+    let r = run(&["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--start", "0.4", "--end", "0.1"], None);
+    assert_fails(&r, 2, &["--end", "before --start"]);
+    let r = run(&["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--start", "9"], None);
+    assert_fails(&r, 2, &["recording.mcap", "no message inside --start/--end"]);
+}
+
+/// A recording with a bad message in the middle, written here.
+fn recording_with_a_bad_frame(path: &Path, camera_size: Option<(u32, u32)>) -> Vec<BoxScene> {
+    let opts = BoxSceneOptions { width: 424, height: 240, box_count: (1, 1), ..Default::default() };
+    let scenes = BoxScene::conveyor_run(5, 3, &opts);
+    let mut w = McapWriter::create(path).unwrap();
+    let mut cam = scenes[0].camera;
+    if let Some((width, height)) = camera_size {
+        (cam.width, cam.height) = (width, height);
+    }
+    for (k, s) in scenes.iter().enumerate() {
+        let t = 1_000 + k as u64;
+        let (rgb, depth) = s.render(&D455Noise::default());
+        w.camera_info("/camera/camera/aligned_depth_to_color/camera_info", t, "cam", &cam).unwrap();
+        if k == 1 {
+            // A colour image where the depth should be.
+            w.colour(topics::DEFAULT_DEPTH_TOPIC, t, "cam", &rgb).unwrap();
+        } else {
+            w.depth(topics::DEFAULT_DEPTH_TOPIC, t, "cam", &depth).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    scenes
+}
+
+#[test]
+fn a_bad_message_is_an_error_record_and_the_rest_is_measured() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.mcap");
+    let scenes = recording_with_a_bad_frame(&p, None);
+    // The intrinsics come from the depth topic's CameraInfo.
+    let r = run(&["cloud-obb", "--mcap", p.to_str().unwrap()], None);
+    assert_eq!(r.code, 1, "a failed frame makes the batch exit 1: {}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 3, "no frame is lost");
+    assert_eq!(out[1]["frame"], "1001");
+    assert_eq!(out[1]["error"]["kind"], "bad_input");
+    let msg = out[1]["error"]["message"].as_str().unwrap();
+    assert!(msg.contains("bad.mcap@1001") && msg.contains("depth encoding `rgb8`"), "{msg}");
+    for k in [0, 2] {
+        assert!(out[k]["error"].is_null(), "{}", out[k]);
+        let yaw = out[k]["size_m"][0].as_f64().unwrap();
+        assert!((yaw - scenes[k].boxes[0].size_m[0]).abs() < 0.01, "frame {k}: long side {yaw}");
+    }
+    assert!(r.stderr.contains("frame 1001") && r.stderr.contains("1 of 3 frames failed"), "{}", r.stderr);
+}
+
+#[test]
+fn a_camera_info_of_another_size_fails_each_frame_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("info.mcap");
+    recording_with_a_bad_frame(&p, Some((640, 480)));
+    let r = run(&["cloud-obb", "--mcap", p.to_str().unwrap()], None);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 3);
+    let msg = out[0]["error"]["message"].as_str().unwrap();
+    assert!(msg.contains("info.mcap@1000") && msg.contains("424×240") && msg.contains("640×480"), "{msg}");
+}
+
+#[test]
+fn a_truncated_recording_reports_the_frames_before_the_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = conveyor(dir.path(), 4);
+    let bytes = std::fs::read(run_dir.join("recording.mcap")).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    // Cut inside a chunk: the summary and the frames after the cut are gone.
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let rig = run_dir.join("rig.json");
+    let r = run(&["cloud-obb", "--mcap", cut.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert!(!out.is_empty() && out.len() < 4, "the frames before the damage: {}", out.len());
+    let truth = truth(&run_dir);
+    for (o, t) in out.iter().zip(&truth) {
+        assert_eq!(o["frame"], t["frame"]);
+        assert!(o["error"].is_null(), "{o}");
+    }
+    let last = r.stderr.lines().last().unwrap();
+    assert!(last.contains("cut.mcap") && last.contains("damaged after"), "{}", r.stderr);
+    let wrong = dir.path().join("wrong.mcap");
+    std::fs::write(&wrong, b"not an mcap file at all").unwrap();
+    let r = run(&["cloud-obb", "--mcap", wrong.to_str().unwrap()], None);
+    assert_fails(&r, 2, &["wrong.mcap", "no MCAP magic"]);
+}
