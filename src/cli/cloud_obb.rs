@@ -7,7 +7,7 @@ use freightsense::cloud::filter::platform_crop;
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::cloud::{Frame, PointCloud};
 use freightsense::depth::DepthImage;
-use freightsense::io::frames::list_depth_frames;
+use freightsense::io::frames::{FrameFile, list_depth_frames};
 use freightsense::io::json::schema;
 use freightsense::io::ply;
 use freightsense::pose::BoxPose;
@@ -15,7 +15,6 @@ use freightsense::pose::{PlatformSource, box_pose, box_pose_above};
 use freightsense::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
-use rayon::prelude::*;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -174,7 +173,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
         (None, Some(depth_path)) => {
             let rig = rig.as_ref().expect("clap requires --rig with --depth");
             let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
-            (depth_pose(&s, rig, &depth, a.stride, depth_path)?, json!({"depth": depth_path, "rig": a.rig}))
+            (
+                depth_pose(&s, rig, &rig.camera.normalized_grid(), &depth, a.stride, depth_path)?,
+                json!({"depth": depth_path, "rig": a.rig}),
+            )
         }
         (None, None) => unreachable!("clap requires --ply, --depth, --frames or --mcap"),
     };
@@ -182,10 +184,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The box pose from a depth frame of the rig's camera.
-fn depth_pose(s: &Setup, rig: &Rig, depth: &DepthImage, stride: u32, source: &Path) -> Result<BoxPose> {
+/// The box pose from a depth frame of the rig's camera, `rays` its
+/// normalised ray per pixel (made once per batch).
+fn depth_pose(
+    s: &Setup,
+    rig: &Rig,
+    rays: &[[f32; 2]],
+    depth: &DepthImage,
+    stride: u32,
+    source: &Path,
+) -> Result<BoxPose> {
     rig.check_size(depth.width, depth.height, source)?;
-    let cloud = depth.to_cloud_with(&rig.camera, stride);
+    let cloud = depth.to_cloud(rays, stride);
     box_pose(cloud, rig.camera_to_platform.as_ref(), &s.params, &s.plane)
 }
 
@@ -226,11 +236,6 @@ fn pose_json(pose: &BoxPose, input: Value, viz: Option<&Path>) -> Result<Value> 
     Ok(out)
 }
 
-/// Frames per parallel group: enough to keep every thread busy, few enough to stream.
-fn group() -> usize {
-    4 * rayon::current_num_threads().max(1)
-}
-
 fn viz_dir(a: &Args) -> Result<()> {
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
@@ -243,22 +248,23 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
     let frames = a.window.window()?.frames(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
+    let rays = rig.camera.normalized_grid();
     viz_dir(a)?;
     let mut batch = super::Batch::new("cloud-obb", Some(frames.len() as u64));
-    for chunk in frames.chunks(group()) {
-        let results: Vec<Result<Value>> = chunk
-            .par_iter()
-            .map(|f| {
-                let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
-                let pose = depth_pose(s, &rig, &depth, a.stride, &f.path)?;
-                let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-                pose_json(&pose, json!({"depth": f.path, "rig": rig_path}), viz.as_deref())
-            })
-            .collect();
-        for (f, r) in chunk.iter().zip(results) {
-            batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r)?;
-        }
-    }
+    let measure = |f: &FrameFile| -> Result<Value> {
+        let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
+        let pose = depth_pose(s, &rig, &rays, &depth, a.stride, &f.path)?;
+        let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
+        pose_json(&pose, json!({"depth": f.path, "rig": rig_path}), viz.as_deref())
+    };
+    super::ordered_parallel(
+        frames.into_iter().map(Ok),
+        |f| {
+            let r = measure(&f);
+            (f, r)
+        },
+        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r),
+    )?;
     Ok(batch.finish())
 }
 
@@ -266,7 +272,7 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
 /// log-time order, messages decoded and fitted in parallel.
 fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
     use freightsense::io::mcap::{
-        DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, IMAGE, POINT_CLOUD2, Recording, decode_depth, decode_points,
+        DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, IMAGE, Message, POINT_CLOUD2, Recording, decode_depth, decode_points,
     };
     let rec = Recording::open(mcap)?;
     let topic = match a.topic.as_deref() {
@@ -293,44 +299,35 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
             Some(Rig::from_camera(rec.camera_info(info.as_deref())?))
         }
     };
+    let rays = rig.as_ref().map(|r| r.camera.normalized_grid()).unwrap_or_default();
     viz_dir(a)?;
     let mut batch = super::Batch::new("cloud-obb", None);
-    rec.stream(channel, &a.window.window()?, group(), |msgs| {
-        let results: Vec<Result<Value>> = msgs
-            .par_iter()
-            .map(|m| {
-                let t = m.log_time_ns;
-                let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-                let input = json!({"mcap": mcap, "topic": topic, "rig": a.rig});
-                let pose = match (&rig, kind) {
-                    (Some(rig), Some(kind)) => {
-                        let depth =
-                            decode_depth(kind, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
-                        depth_pose(s, rig, &depth, a.stride, &label)?
-                    }
-                    _ => {
-                        let c = decode_points(&m.data).map_err(|e| Error::format(&label, e))?;
-                        let nonfinite = c.nonfinite_count;
-                        let cloud = PointCloud { frame: Frame::Camera, points: c.points, colors: None };
-                        let mut pose = box_pose(
-                            cloud,
-                            rig.as_ref().and_then(|r| r.camera_to_platform.as_ref()),
-                            &s.params,
-                            &s.plane,
-                        )?;
-                        pose.nonfinite_count += nonfinite;
-                        pose
-                    }
-                };
-                let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-                pose_json(&pose, input, viz.as_deref())
-            })
-            .collect();
-        for (m, r) in msgs.iter().zip(results) {
-            batch.emit(&m.log_time_ns.to_string(), Some(m.log_time_ns), ("mcap", mcap), r)?;
-        }
-        Ok(())
-    })?;
+    let measure = |m: &Message| -> Result<Value> {
+        let t = m.log_time_ns;
+        let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+        let input = json!({"mcap": mcap, "topic": topic, "rig": a.rig});
+        let pose = match (&rig, kind) {
+            (Some(rig), Some(kind)) => {
+                let depth = decode_depth(kind, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
+                depth_pose(s, rig, &rays, &depth, a.stride, &label)?
+            }
+            _ => {
+                let c = decode_points(&m.data).map_err(|e| Error::format(&label, e))?;
+                let cloud = PointCloud { frame: Frame::Camera, points: c.points, colors: None };
+                let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
+                let mut pose = box_pose(cloud, platform.as_ref(), &s.params, &s.plane)?;
+                pose.nonfinite_count += c.nonfinite_count;
+                pose
+            }
+        };
+        let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
+        pose_json(&pose, input, viz.as_deref())
+    };
+    super::ordered_parallel(
+        rec.messages(channel, &a.window.window()?)?,
+        |m| (m.log_time_ns, measure(&m)),
+        |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
+    )?;
     Ok(batch.finish())
 }
 

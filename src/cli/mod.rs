@@ -193,6 +193,74 @@ fn parse_seconds(s: &str) -> Result<f64, String> {
     }
 }
 
+/// Runs `work` on every item on the thread pool, a few items ahead of the
+/// output, and hands each result to `emit` in the items' order as soon as
+/// it and those before it are done: output streams, memory stays bounded
+/// and no thread waits for the slowest frame of a group. An `Err` item
+/// (a recording's damage) stops the intake; what came before it is emitted,
+/// then the error is returned. With one thread everything runs inline.
+pub fn ordered_parallel<T: Send, R: Send>(
+    items: impl Iterator<Item = freightsense::Result<T>>,
+    work: impl Fn(T) -> R + Sync,
+    mut emit: impl FnMut(R) -> freightsense::Result<()>,
+) -> freightsense::Result<()> {
+    let threads = rayon::current_num_threads();
+    if threads <= 1 {
+        for item in items {
+            emit(work(item?))?;
+        }
+        return Ok(());
+    }
+    let ahead = 4 * threads;
+    let (tx, rx) = std::sync::mpsc::channel::<(usize, R)>();
+    let work = &work;
+    rayon::in_place_scope(|scope| {
+        let mut items = items;
+        let mut ready = std::collections::BTreeMap::new();
+        let (mut launched, mut emitted, mut stop, mut exhausted) = (0usize, 0usize, None, false);
+        loop {
+            while stop.is_none() && !exhausted && launched - emitted < ahead {
+                match items.next() {
+                    Some(Ok(item)) => {
+                        let (tx, k) = (tx.clone(), launched);
+                        scope.spawn(move |_| {
+                            // The receiver outlives the scope, so the send cannot fail.
+                            let _ = tx.send((k, work(item)));
+                        });
+                        launched += 1;
+                    }
+                    Some(Err(e)) => stop = Some(e),
+                    None => exhausted = true,
+                }
+            }
+            if emitted == launched {
+                return stop.map_or(Ok(()), Err);
+            }
+            // This thread is one of the pool's (`--threads` counts it): while
+            // the next result is not there it works on the queued frames
+            // rather than blocking a worker.
+            while !ready.contains_key(&emitted) {
+                match rx.try_recv() {
+                    Ok((k, r)) => {
+                        ready.insert(k, r);
+                    }
+                    Err(_) => {
+                        if rayon::yield_now() != Some(rayon::Yield::Executed)
+                            && let Ok((k, r)) = rx.recv_timeout(std::time::Duration::from_millis(1))
+                        {
+                            ready.insert(k, r);
+                        }
+                    }
+                }
+            }
+            while let Some(r) = ready.remove(&emitted) {
+                emitted += 1;
+                emit(r)?;
+            }
+        }
+    })
+}
+
 /// A batch's output: one JSON line per frame in order (with `frame` and
 /// `timestamp_ns`), an error record for a bad frame while the batch goes on,
 /// a progress bar on a terminal, and exit 1 at the end if any frame failed.

@@ -136,14 +136,12 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
             let rec = Recording::open(m)?;
             let (channel, kind) = rec.image_channel(f.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
             let mut frames = Vec::new();
-            rec.stream(channel, &Window::default(), 16, |msgs| {
-                for msg in msgs {
-                    let d = decode_depth(kind, &msg.data, rig.depth_scale)
-                        .map_err(|e| Error::format(m, format!("{} at {} ns: {e}", channel.topic, msg.log_time_ns)))?;
-                    frames.push((Some(msg.log_time_ns), d, m.as_path()));
-                }
-                Ok(())
-            })?;
+            for msg in rec.messages(channel, &Window::default())? {
+                let msg = msg?;
+                let d = decode_depth(kind, &msg.data, rig.depth_scale)
+                    .map_err(|e| Error::format(m, format!("{} at {} ns: {e}", channel.topic, msg.log_time_ns)))?;
+                frames.push((Some(msg.log_time_ns), d, m.as_path()));
+            }
             frames
         }
         (None, None) => unreachable!("clap requires --depth or --mcap"),

@@ -11,7 +11,6 @@ use freightsense::tags::{
 };
 use freightsense::{Error, Result};
 use nalgebra::{Isometry3, UnitQuaternion};
-use rayon::prelude::*;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -321,19 +320,15 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     }
     let pool = DetectorPool::new(&s.params);
     let mut batch = super::Batch::new("tag-pose", Some(frames.len() as u64));
-    // Chunks keep the output streaming and in order while frames run in parallel.
-    for chunk in frames.chunks(4 * rayon::current_num_threads().max(1)) {
-        let results: Vec<Result<Value>> = chunk
-            .par_iter()
-            .map(|f| {
-                let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-                pool.with(|det| process(&s, det, &f.path, viz.as_deref()))
-            })
-            .collect();
-        for (f, r) in chunk.iter().zip(results) {
-            batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r)?;
-        }
-    }
+    super::ordered_parallel(
+        frames.into_iter().map(Ok),
+        |f| {
+            let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
+            let r = pool.with(|det| process(&s, det, &f.path, viz.as_deref()));
+            (f, r)
+        },
+        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
+    )?;
     Ok(batch.finish())
 }
 
@@ -353,22 +348,18 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let pool = DetectorPool::new(&s.params);
     let mut out = super::Batch::new("tag-pose", None);
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
-    rec.stream(channel, &a.window.window()?, 4 * rayon::current_num_threads().max(1), |batch| {
-        let results: Vec<Result<Value>> = batch
-            .par_iter()
-            .map(|m| {
-                let t = m.log_time_ns;
-                let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-                let rgb = decode_colour(kind, &m.data).map_err(|m| Error::format(&label, m))?;
-                let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-                pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))
-            })
-            .collect();
-        for (m, r) in batch.iter().zip(results) {
-            out.emit(&m.log_time_ns.to_string(), Some(m.log_time_ns), ("mcap", mcap), r)?;
-        }
-        Ok(())
-    })?;
+    let measure = |m: &freightsense::io::mcap::Message| {
+        let t = m.log_time_ns;
+        let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+        let rgb = decode_colour(kind, &m.data).map_err(|m| Error::format(&label, m))?;
+        let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
+        pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))
+    };
+    super::ordered_parallel(
+        rec.messages(channel, &a.window.window()?)?,
+        |m| (m.log_time_ns, measure(&m)),
+        |(t, r)| out.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
+    )?;
     Ok(out.finish())
 }
 

@@ -17,7 +17,6 @@ use freightsense::rig::Rig;
 use freightsense::{Error, Result};
 use image::GrayImage;
 use nalgebra::{Isometry2, Vector2};
-use rayon::prelude::*;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -233,49 +232,36 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
         let mut batch = Batch::new("vo-odometry", Some(frames.len() as u64));
         // Decoding runs in parallel; the odometry is sequential by nature.
-        for chunk in frames.chunks(8 * rayon::current_num_threads().max(1)) {
-            let inputs: Vec<Input> = chunk
-                .par_iter()
-                .map(|f| {
-                    let t = f.timestamp_ns.expect("checked above");
-                    let image = match a.mode {
-                        Mode::Downward => load_gray(&f.path).map(Frame::Mono),
-                        Mode::Forward => load_gray(&f.path).and_then(|g| {
-                            let d = nearest(&depths, t, tolerance_ns).ok_or_else(|| {
-                                Error::format(&f.path, format!("no depth frame within {} ms", a.sync_tolerance_ms))
-                            })?;
-                            Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?))
-                        }),
-                    };
-                    Input { name: f.name.clone(), timestamp_ns: t, source: f.path.clone(), image }
-                })
-                .collect();
-            for input in inputs {
-                state.step(&mut batch, input, "frames")?;
-            }
-        }
+        let load = |f: FrameFile| {
+            let t = f.timestamp_ns.expect("checked above");
+            let image = match a.mode {
+                Mode::Downward => load_gray(&f.path).map(Frame::Mono),
+                Mode::Forward => load_gray(&f.path).and_then(|g| {
+                    let d = nearest(&depths, t, tolerance_ns).ok_or_else(|| {
+                        Error::format(&f.path, format!("no depth frame within {} ms", a.sync_tolerance_ms))
+                    })?;
+                    Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?))
+                }),
+            };
+            Input { name: f.name, timestamp_ns: t, source: f.path, image }
+        };
+        super::ordered_parallel(frames.into_iter().map(Ok), load, |input| state.step(&mut batch, input, "frames"))?;
         batch.finish()
     } else {
         let mcap = a.mcap.as_ref().expect("clap requires --frames or --mcap");
         let mut batch = Batch::new("vo-odometry", None);
         let rec = freightsense::io::mcap::Recording::open(mcap)?;
         let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
-        rec.stream(channel, &window, 32, |msgs| {
-            let inputs: Vec<Input> = msgs
-                .par_iter()
-                .map(|m| {
-                    let t = &m.log_time_ns;
-                    let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-                    let image = freightsense::io::mcap::decode_colour(kind, &m.data)
-                        .map(|rgb| Frame::Mono(image::DynamicImage::ImageRgb8(rgb).to_luma8()))
-                        .map_err(|m| Error::format(&label, m));
-                    Input { name: t.to_string(), timestamp_ns: *t, source: mcap.clone(), image }
-                })
-                .collect();
-            for input in inputs {
-                state.step(&mut batch, input, "mcap")?;
-            }
-            Ok(())
+        let decode = |m: freightsense::io::mcap::Message| {
+            let t = m.log_time_ns;
+            let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+            let image = freightsense::io::mcap::decode_colour(kind, &m.data)
+                .map(|rgb| Frame::Mono(image::DynamicImage::ImageRgb8(rgb).to_luma8()))
+                .map_err(|m| Error::format(&label, m));
+            Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }
+        };
+        super::ordered_parallel(rec.messages(channel, &window)?, decode, |input| {
+            state.step(&mut batch, input, "mcap")
         })?;
         batch.finish()
     };

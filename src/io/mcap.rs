@@ -2,7 +2,6 @@
 
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
-use std::ops::ControlFlow;
 use std::path::Path;
 
 /// One channel of a recording and its messages.
@@ -270,131 +269,159 @@ impl Recording {
     pub fn camera_info(&self, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
         let path = &self.path;
         let channel = self.channel(&[CAMERA_INFO], topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
-        let mut found = None;
-        self.read_messages(channel, |_, data| {
-            found = Some(data.to_vec());
-            Ok(ControlFlow::Break(()))
-        })?;
-        let bytes = found.ok_or_else(|| Error::format(path, format!("{}: no message", channel.topic)))?;
+        let first = self.messages(channel, &Window::default())?.next().transpose()?;
+        let bytes = first.ok_or_else(|| Error::format(path, format!("{}: no message", channel.topic)))?.data;
         let msg: RosCameraInfo = cdr::deserialize(&bytes)
             .map_err(|e| Error::format(path, format!("{}: not a CDR CameraInfo: {e}", channel.topic)))?;
         crate::rig::camera_from_info(msg.width, msg.height, &msg.k, &msg.d, &msg.distortion_model)
             .map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
     }
 
-    /// Streams the messages of `channel` inside `window` to `f`, in groups
-    /// of at most `chunk`, in log-time order (file order in an unindexed
-    /// file). Chunks are read one at a time from the file, so a recording of
-    /// any length is read in bounded memory. A damaged file delivers every
-    /// message before the damage, then fails naming it. Returns the number of
-    /// messages delivered.
-    pub fn stream(
-        &self,
-        channel: &ChannelInfo,
-        window: &Window,
-        chunk: usize,
-        mut f: impl FnMut(&[Message]) -> Result<()>,
-    ) -> Result<usize> {
-        let origin = self.start_ns.unwrap_or(0);
-        let (mut batch, mut seen, mut total) = (Vec::with_capacity(chunk.max(1)), 0usize, 0usize);
-        let read = self.read_messages(channel, |t, data| {
-            if !window.contains(t, origin) {
-                return Ok(ControlFlow::Continue(()));
+    /// The messages of `channel` inside `window`, in log-time order (file
+    /// order in an unindexed file), read as they are pulled: through the
+    /// chunk indexes one chunk at a time, or through the file as it lies, so
+    /// a recording of any length is read in bounded memory. A damaged file
+    /// yields every message before the damage, then one error naming it; a
+    /// window with no message yields an error too.
+    pub fn messages<'r>(&'r self, channel: &ChannelInfo, window: &Window) -> Result<Messages<'r>> {
+        let summary = mcap::Summary::read(&self.map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
+        let source = match summary {
+            Some(summary) => {
+                use mcap::sans_io::indexed_reader::{IndexedReader, IndexedReaderOptions};
+                let opts = IndexedReaderOptions::new().include_topics([channel.topic.clone()]);
+                let reader = IndexedReader::new_with_options(&summary, opts)
+                    .map_err(|e| Error::format(&self.path, format!("its chunk index is not readable: {e}")))?;
+                Source::Indexed { reader, buf: Vec::new() }
             }
-            seen += 1;
-            if (seen - 1) % window.every.max(1) == 0 {
-                total += 1;
-                batch.push(Message { log_time_ns: t, data: data.to_vec() });
-                if batch.len() >= chunk.max(1) {
-                    f(&batch)?;
-                    batch.clear();
-                }
-            }
-            Ok(ControlFlow::Continue(()))
-        });
-        // What was read before any damage is delivered before the error.
-        let flushed = if batch.is_empty() { Ok(()) } else { f(&batch) };
-        read?;
-        flushed?;
-        if total == 0 {
-            let what = if *window == Window::default() { "no message" } else { "no message inside --start/--end" };
-            return Err(Error::format(&self.path, format!("{}: {what}", channel.topic)));
-        }
-        Ok(total)
+            None => Source::Linear {
+                reader: mcap::sans_io::linear_reader::LinearReader::new(),
+                offset: 0,
+                ids: std::collections::HashSet::new(),
+            },
+        };
+        Ok(Messages {
+            recording: self,
+            topic: channel.topic.clone(),
+            window: *window,
+            origin: self.start_ns.unwrap_or(0),
+            source,
+            read: 0,
+            seen: 0,
+            delivered: 0,
+            done: false,
+        })
+    }
+}
+
+enum Source {
+    Indexed { reader: mcap::sans_io::indexed_reader::IndexedReader, buf: Vec<u8> },
+    Linear { reader: mcap::sans_io::linear_reader::LinearReader, offset: u64, ids: std::collections::HashSet<u16> },
+}
+
+/// The messages of one channel of a [`Recording`], pulled one at a time (see [`Recording::messages`]).
+pub struct Messages<'r> {
+    recording: &'r Recording,
+    topic: String,
+    window: Window,
+    origin: u64,
+    source: Source,
+    /// Messages of the channel read so far.
+    read: usize,
+    /// Of those, inside the window.
+    seen: usize,
+    /// Of those, yielded.
+    delivered: usize,
+    done: bool,
+}
+
+impl Messages<'_> {
+    fn damaged(&self, what: impl std::fmt::Display) -> Error {
+        Error::format(&self.recording.path, format!("damaged after {} messages on {}: {what}", self.read, self.topic))
     }
 
-    /// Every message of `channel`, through the chunk indexes when the file
-    /// has them (log-time order, one chunk read at a time), else as it lies.
-    fn read_messages(
-        &self,
-        channel: &ChannelInfo,
-        mut each: impl FnMut(u64, &[u8]) -> Result<ControlFlow<()>>,
-    ) -> Result<()> {
+    /// The next message of the channel in the file, before the window is applied.
+    fn next_raw(&mut self) -> Result<Option<(u64, Vec<u8>)>> {
+        use mcap::sans_io::indexed_reader::IndexedReadEvent;
+        use mcap::sans_io::linear_reader::LinearReadEvent;
         use std::os::unix::fs::FileExt;
-        let path = &self.path;
-        let mut n = 0usize;
-        let damaged = |e: mcap::McapError, n: usize| {
-            Error::format(path, format!("damaged after {n} messages on {}: {e}", channel.topic))
-        };
-        let summary = mcap::Summary::read(&self.map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
-        if let Some(summary) = summary {
-            use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions};
-            let opts = IndexedReaderOptions::new().include_topics([channel.topic.clone()]);
-            let mut reader = IndexedReader::new_with_options(&summary, opts)
-                .map_err(|e| Error::format(path, format!("its chunk index is not readable: {e}")))?;
-            let mut buf = Vec::new();
-            loop {
-                match reader.next_event() {
-                    None => return Ok(()),
-                    Some(Err(e)) => return Err(damaged(e, n)),
+        let (file, path, len) = (&self.recording.file, &self.recording.path, self.recording.map.len() as u64);
+        loop {
+            match &mut self.source {
+                Source::Indexed { reader, buf } => match reader.next_event() {
+                    None => return Ok(None),
+                    Some(Err(e)) => return Err(self.damaged(e)),
                     Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                        n += 1;
-                        if each(header.log_time, data)?.is_break() {
-                            return Ok(());
-                        }
+                        return Ok(Some((header.log_time, data.to_vec())));
                     }
                     Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
-                        if offset.saturating_add(length as u64) > self.map.len() as u64 {
-                            return Err(Error::format(
-                                path,
-                                format!(
-                                    "damaged after {n} messages on {}: a chunk at byte {offset} runs past the end of the file",
-                                    channel.topic
-                                ),
-                            ));
+                        if offset.saturating_add(length as u64) > len {
+                            return Err(
+                                self.damaged(format_args!("a chunk at byte {offset} runs past the end of the file"))
+                            );
                         }
                         buf.resize(length, 0);
-                        self.file.read_exact_at(&mut buf, offset).map_err(|e| Error::io(path, e))?;
-                        reader.insert_chunk_record_data(offset, &buf).map_err(|e| damaged(e, n))?;
+                        file.read_exact_at(buf, offset).map_err(|e| Error::io(path, e))?;
+                        if let Err(e) = reader.insert_chunk_record_data(offset, buf) {
+                            return Err(self.damaged(e));
+                        }
                     }
-                }
-            }
-        }
-        use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
-        let mut reader = LinearReader::new();
-        let (mut offset, mut ids) = (0u64, std::collections::HashSet::new());
-        loop {
-            match reader.next_event() {
-                None => return Ok(()),
-                Some(Err(e)) => return Err(damaged(e, n)),
-                Some(Ok(LinearReadEvent::ReadRequest(want))) => {
-                    let dst = reader.insert(want.max(1 << 16));
-                    let got = self.file.read_at(dst, offset).map_err(|e| Error::io(path, e))?;
-                    offset += got as u64;
-                    reader.notify_read(got);
-                }
-                Some(Ok(LinearReadEvent::Record { data, opcode })) => {
-                    match mcap::parse_record(opcode, data).map_err(|e| damaged(e, n))? {
-                        mcap::records::Record::Channel(c) if c.topic == channel.topic => {
+                },
+                Source::Linear { reader, offset, ids } => match reader.next_event() {
+                    None => return Ok(None),
+                    Some(Err(e)) => return Err(self.damaged(e)),
+                    Some(Ok(LinearReadEvent::ReadRequest(want))) => {
+                        let dst = reader.insert(want.max(1 << 16));
+                        let got = file.read_at(dst, *offset).map_err(|e| Error::io(path, e))?;
+                        *offset += got as u64;
+                        reader.notify_read(got);
+                    }
+                    Some(Ok(LinearReadEvent::Record { data, opcode })) => match mcap::parse_record(opcode, data) {
+                        Err(e) => return Err(self.damaged(e)),
+                        Ok(mcap::records::Record::Channel(c)) if c.topic == self.topic => {
                             ids.insert(c.id);
                         }
-                        mcap::records::Record::Message { header, data } if ids.contains(&header.channel_id) => {
-                            n += 1;
-                            if each(header.log_time, &data)?.is_break() {
-                                return Ok(());
-                            }
+                        Ok(mcap::records::Record::Message { header, data }) if ids.contains(&header.channel_id) => {
+                            return Ok(Some((header.log_time, data.into_owned())));
                         }
-                        _ => {}
+                        Ok(_) => {}
+                    },
+                },
+            }
+        }
+    }
+}
+
+impl Iterator for Messages<'_> {
+    type Item = Result<Message>;
+
+    fn next(&mut self) -> Option<Result<Message>> {
+        if self.done {
+            return None;
+        }
+        loop {
+            match self.next_raw() {
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(e));
+                }
+                Ok(None) => {
+                    self.done = true;
+                    if self.delivered > 0 {
+                        return None;
+                    }
+                    let what =
+                        if self.window == Window::default() { "no message" } else { "no message inside --start/--end" };
+                    return Some(Err(Error::format(&self.recording.path, format!("{}: {what}", self.topic))));
+                }
+                Ok(Some((t, data))) => {
+                    self.read += 1;
+                    if !self.window.contains(t, self.origin) {
+                        continue;
+                    }
+                    self.seen += 1;
+                    if (self.seen - 1) % self.window.every.max(1) == 0 {
+                        self.delivered += 1;
+                        return Some(Ok(Message { log_time_ns: t, data }));
                     }
                 }
             }
@@ -471,6 +498,7 @@ struct RosImage {
     encoding: String,
     is_bigendian: u8,
     step: u32,
+    #[serde(with = "serde_bytes")]
     data: Vec<u8>,
 }
 
@@ -480,6 +508,7 @@ struct RosImage {
 struct RosCompressedImage {
     header: RosHeader,
     format: String,
+    #[serde(with = "serde_bytes")]
     data: Vec<u8>,
 }
 
@@ -504,6 +533,7 @@ struct RosPointCloud2 {
     is_bigendian: bool,
     point_step: u32,
     row_step: u32,
+    #[serde(with = "serde_bytes")]
     data: Vec<u8>,
     is_dense: bool,
 }
@@ -610,22 +640,26 @@ pub fn decode_depth(
     let be = img.is_bigendian != 0;
     let rows = (0..h).map(|v| &img.data[v * step..v * step + bytes_per * w]);
     let (data, scale) = if bytes_per == 2 {
-        let d = rows
-            .flat_map(|r| {
-                r.chunks_exact(2)
-                    .map(|b| if be { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) })
-            })
-            .collect();
+        let mut d = Vec::with_capacity(w * h);
+        for r in rows {
+            let pairs = r.chunks_exact(2).map(|b| [b[0], b[1]]);
+            if be {
+                d.extend(pairs.map(u16::from_be_bytes));
+            } else {
+                d.extend(pairs.map(u16::from_le_bytes));
+            }
+        }
         (d, scale_16)
     } else {
-        let m: Vec<f32> = rows
-            .flat_map(|r| {
-                r.chunks_exact(4).map(|b| {
-                    let b = [b[0], b[1], b[2], b[3]];
-                    if be { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
-                })
-            })
-            .collect();
+        let mut m = Vec::with_capacity(w * h);
+        for r in rows {
+            let quads = r.chunks_exact(4).map(|b| [b[0], b[1], b[2], b[3]]);
+            if be {
+                m.extend(quads.map(f32::from_be_bytes));
+            } else {
+                m.extend(quads.map(f32::from_le_bytes));
+            }
+        }
         let far = m.iter().any(|&z| z.is_finite() && z > FINE_DEPTH_MAX_M);
         let scale = if far { 0.001 } else { 0.0001 };
         let to_units =

@@ -50,6 +50,7 @@ struct Image<'a> {
     encoding: &'a str,
     is_bigendian: u8,
     step: u32,
+    #[serde(with = "serde_bytes")]
     data: &'a [u8],
 }
 
@@ -94,6 +95,7 @@ struct PointCloud2<'a> {
     is_bigendian: bool,
     point_step: u32,
     row_step: u32,
+    #[serde(with = "serde_bytes")]
     data: &'a [u8],
     is_dense: bool,
 }
@@ -270,23 +272,16 @@ mod tests {
         let (ch, kind) = rec.image_channel(Some("/c/depth"), "").unwrap();
         assert_eq!(kind, ImageKind::Raw);
         let mut times = Vec::new();
-        let n = rec
-            .stream(ch, &Window { every: 2, ..Window::default() }, 8, |msgs| {
-                for m in msgs {
-                    assert_eq!(decode_depth(kind, &m.data, 0.001).unwrap(), depth);
-                    times.push(m.log_time_ns);
-                }
-                Ok(())
-            })
-            .unwrap();
-        assert_eq!((n, times), (2, vec![10, 12]));
+        for m in rec.messages(ch, &Window { every: 2, ..Window::default() }).unwrap() {
+            let m = m.unwrap();
+            assert_eq!(decode_depth(kind, &m.data, 0.001).unwrap(), depth);
+            times.push(m.log_time_ns);
+        }
+        assert_eq!(times, [10, 12]);
         let ch = rec.channel(&[crate::io::mcap::POINT_CLOUD2], Some("/c/points"), "", false).unwrap();
-        rec.stream(ch, &Window::default(), 1, |msgs| {
-            let c = decode_points(&msgs[0].data).unwrap();
-            assert_eq!((c.points, c.input_count, c.nonfinite_count), (vec![[0.5, -0.25, 1.0]], 2, 1));
-            Ok(())
-        })
-        .unwrap();
+        let first = rec.messages(ch, &Window::default()).unwrap().next().unwrap().unwrap();
+        let c = decode_points(&first.data).unwrap();
+        assert_eq!((c.points, c.input_count, c.nonfinite_count), (vec![[0.5, -0.25, 1.0]], 2, 1));
         let e = rec.image_channel(Some("/nope"), "").unwrap_err().to_string();
         assert!(e.contains("[/c/depth]"), "{e}");
     }
