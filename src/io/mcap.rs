@@ -175,7 +175,7 @@ impl Window {
             .into_iter()
             .filter(|f| f.timestamp_ns.is_none_or(|t| self.contains(t, origin)))
             .enumerate()
-            .filter(|(k, _)| k % self.every.max(1) == 0)
+            .filter(|(k, _)| k.is_multiple_of(self.every.max(1)))
             .map(|(_, f)| f)
             .collect()
     }
@@ -419,7 +419,7 @@ impl Iterator for Messages<'_> {
                         continue;
                     }
                     self.seen += 1;
-                    if (self.seen - 1) % self.window.every.max(1) == 0 {
+                    if (self.seen - 1).is_multiple_of(self.window.every.max(1)) {
                         self.delivered += 1;
                         return Some(Ok(Message { log_time_ns: t, data }));
                     }
