@@ -5,6 +5,7 @@ use super::emit_or_fail;
 use clap::ValueEnum;
 use freightsense::Result;
 use freightsense::io::json::schema;
+use freightsense::io::mcap_write::ChunkCompression;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
 use freightsense::synth::tags::{TagScene, TagSceneOptions};
@@ -84,6 +85,19 @@ pub struct Args {
     /// Conveyor runs: also record the cloud as PointCloud2, every N-th depth pixel in u and v (0 = no cloud).
     #[arg(long, default_value_t = 0, value_name = "N")]
     points_stride: u32,
+    /// Conveyor runs: how the recording's chunks are compressed.
+    #[arg(long, value_enum, default_value = "zstd")]
+    compression: Compression,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Compression {
+    /// zstd, the MCAP writers' default.
+    Zstd,
+    /// LZ4: larger, faster to read.
+    Lz4,
+    /// Uncompressed chunks.
+    None,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -172,7 +186,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 let name = format!("conveyor_run_{seed:04}");
                 let frames = BoxScene::conveyor_run(seed, a.max_frames.unwrap_or(10), &opts);
                 let points = (a.points_stride > 0).then_some(a.points_stride);
-                let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, points)?;
+                let compression = match a.compression {
+                    Compression::Zstd => ChunkCompression::Zstd,
+                    Compression::Lz4 => ChunkCompression::Lz4,
+                    Compression::None => ChunkCompression::None,
+                };
+                let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, points, compression)?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

@@ -100,7 +100,19 @@ struct PointCloud2<'a> {
     is_dense: bool,
 }
 
-/// A recording being written: ROS 2 profile, CDR messages, zstd chunks, indexed.
+/// How a recording's chunks are compressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChunkCompression {
+    /// zstd, the MCAP writers' default.
+    #[default]
+    Zstd,
+    /// LZ4: larger files, faster to read.
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+/// A recording being written: ROS 2 profile, CDR messages, compressed chunks, indexed.
 pub struct McapWriter {
     path: PathBuf,
     writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
@@ -110,10 +122,21 @@ pub struct McapWriter {
 }
 
 impl McapWriter {
-    /// Creates (or replaces) the file at `path`.
+    /// Creates (or replaces) the file at `path`, with zstd chunks.
     pub fn create(path: &Path) -> Result<McapWriter> {
+        McapWriter::create_with(path, ChunkCompression::Zstd)
+    }
+
+    /// Creates (or replaces) the file at `path`, its chunks compressed as `compression` says.
+    pub fn create_with(path: &Path, compression: ChunkCompression) -> Result<McapWriter> {
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+        let compression = match compression {
+            ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
+            ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
+            ChunkCompression::None => None,
+        };
         let writer = mcap::WriteOptions::new()
+            .compression(compression)
             .profile("ros2")
             .library(concat!("freightsense/", env!("CARGO_PKG_VERSION")))
             .create(std::io::BufWriter::new(file))

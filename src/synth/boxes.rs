@@ -308,13 +308,14 @@ impl BoxScene {
         scenes: &[BoxScene],
         noise: &D455Noise,
         points: Option<u32>,
+        compression: crate::io::mcap_write::ChunkCompression,
     ) -> Result<serde_json::Value> {
         use crate::error::Error;
         use crate::io::mcap as topics;
         let depth_dir = dir.join("depth");
         std::fs::create_dir_all(&depth_dir).map_err(|e| Error::io(&depth_dir, e))?;
         let first = scenes.first().ok_or_else(|| Error::Invalid("a conveyor run needs a frame".into()))?;
-        let mut w = crate::io::mcap_write::McapWriter::create(&dir.join("recording.mcap"))?;
+        let mut w = crate::io::mcap_write::McapWriter::create_with(&dir.join("recording.mcap"), compression)?;
         let mut truth = String::new();
         let frame_id = "camera_color_optical_frame";
         let info_depth = "/camera/camera/aligned_depth_to_color/camera_info";
