@@ -252,3 +252,94 @@ fn a_truncated_recording_reports_the_frames_before_the_damage() {
     let r = run(&["cloud-obb", "--mcap", wrong.to_str().unwrap()], None);
     assert_fails(&r, 2, &["wrong.mcap", "no MCAP magic"]);
 }
+
+#[test]
+fn fuse_pairs_colour_with_depth_in_the_real_recording_and_a_conveyor_run() {
+    let rig = arg("real/box_floor/rig.json");
+    let r = run(&["fuse", "--mcap", &arg(REAL), "--rig", &rig], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 3);
+    for (j, name) in out.iter().zip(REAL_FRAMES) {
+        let rgb = arg(&format!("real/box_floor/{name}_rgb.png"));
+        let depth = arg(&format!("real/box_floor/{name}_depth.png"));
+        let single = run(&["fuse", "--rgb", &rgb, "--depth", &depth, "--rig", &rig], None);
+        assert_eq!(single.code, 0, "{}", single.stderr);
+        let s = single.json();
+        assert_eq!((&j["yaw_deg"], &j["source"]), (&s["yaw_deg"], &s["source"]), "{name}");
+        assert_eq!(j["input"]["depth_timestamp_ns"], j["timestamp_ns"]);
+    }
+
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = conveyor(dir.path(), 4);
+    let mcap = run_dir.join("recording.mcap");
+    let rig = run_dir.join("rig.json");
+    let by_mcap = run(&["fuse", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    let by_folder = run(&["fuse", "--frames", run_dir.to_str().unwrap()], None);
+    assert_eq!((by_mcap.code, by_folder.code), (0, 0), "{}{}", by_mcap.stderr, by_folder.stderr);
+    let (m, f) = (lines(&by_mcap.stdout), lines(&by_folder.stdout));
+    assert_eq!((m.len(), f.len()), (4, 4));
+    for ((m, f), t) in m.iter().zip(&f).zip(truth(&run_dir)) {
+        assert_eq!((&m["frame"], &f["frame"]), (&t["frame"], &t["frame"]));
+        assert_eq!(pose(m)[0], pose(f)[0], "the recording and the folder fuse alike");
+        let b = &t["boxes"][0];
+        let found = m["boxes"].as_array().unwrap().iter().find(|o| {
+            let (oc, tc) = (o["center_m"].as_array().unwrap(), b["center_m"].as_array().unwrap());
+            (oc[0].as_f64().unwrap() - tc[0].as_f64().unwrap()).hypot(oc[1].as_f64().unwrap() - tc[1].as_f64().unwrap())
+                < 0.02
+        });
+        let o = found.unwrap_or_else(|| panic!("frame {}: the true box is not found", t["frame"]));
+        let period = if o["square"] == true { 90.0 } else { 180.0 };
+        let e = yaw_error(o["yaw_deg"].as_f64().unwrap(), b["yaw_deg"].as_f64().unwrap(), period);
+        assert!(e < 0.5, "frame {}: fused yaw off by {e}°", t["frame"]);
+    }
+}
+
+#[test]
+fn fuse_reports_a_colour_frame_without_depth_and_keeps_the_tolerance() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("sync.mcap");
+    let opts = BoxSceneOptions { width: 424, height: 240, box_count: (1, 1), ..Default::default() };
+    let scenes = BoxScene::conveyor_run(9, 3, &opts);
+    {
+        let mut w = McapWriter::create(&p).unwrap();
+        for (k, s) in scenes.iter().enumerate() {
+            let t = 1_000_000_000 + k as u64 * 100_000_000;
+            let (rgb, depth) = s.render(&D455Noise::default());
+            w.colour(topics::DEFAULT_COLOUR_TOPIC, t, "cam", &rgb).unwrap();
+            match k {
+                0 => w.depth(topics::DEFAULT_DEPTH_TOPIC, t, "cam", &depth).unwrap(),
+                // 15 ms late: within the default 20 ms.
+                1 => w.depth(topics::DEFAULT_DEPTH_TOPIC, t + 15_000_000, "cam", &depth).unwrap(),
+                _ => {} // no depth at all
+            }
+        }
+        w.finish().unwrap();
+    }
+    let rig = dir.path().join("rig.json");
+    std::fs::write(&rig, scenes[0].rig().to_json().to_string()).unwrap();
+    let fuse = |extra: &[&str]| {
+        let mut args = vec!["fuse", "--mcap", p.to_str().unwrap(), "--rig", rig.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        run(&args, None)
+    };
+    let r = fuse(&[]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 3, "every colour frame has its line");
+    assert!(out[0]["error"].is_null() && out[1]["error"].is_null(), "{}", r.stdout);
+    assert_eq!(out[1]["input"]["depth_timestamp_ns"], 1_115_000_000u64);
+    assert_eq!(out[2]["error"]["kind"], "unpaired");
+    assert!(out[2]["error"]["message"].as_str().unwrap().contains("no depth frame within 20 ms"));
+    for k in [0, 1] {
+        let e = yaw_error(out[k]["yaw_deg"].as_f64().unwrap(), scenes[k].boxes[0].yaw_deg, 180.0);
+        assert!(e < 0.5 || out[k]["square"] == true, "frame {k}: yaw off by {e}°");
+    }
+    let r = fuse(&["--sync-tolerance-ms", "10"]);
+    let out = lines(&r.stdout);
+    assert_eq!(
+        (out[1]["error"]["kind"].as_str(), out[2]["error"]["kind"].as_str()),
+        (Some("unpaired"), Some("unpaired"))
+    );
+    assert!(r.stderr.contains("2 of 3 frames failed"), "{}", r.stderr);
+}

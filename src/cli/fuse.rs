@@ -4,7 +4,9 @@ use super::emit_or_fail;
 use super::hough_angle::{ImageArgs, Upstream, load_rgb_for, read_cloud_obb};
 use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
+use freightsense::depth::DepthImage;
 use freightsense::fusion::{CloudBox, FuseParams, FusedBox, SideEdge, View, fuse, fuse_frame};
+use freightsense::io::frames::{FrameFile, list_frames, nearest_frame};
 use freightsense::io::json::{expect_schema, read_values, schema, shown};
 use freightsense::pose::box_pose;
 use freightsense::rig::{Rig, isometry_to_rows};
@@ -25,8 +27,26 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Colour image (with --depth and --rig).
-    #[arg(long, value_name = "F", requires_all = ["depth", "rig"], conflicts_with_all = ["obb", "hough"], required_unless_present = "obb")]
+    #[arg(long, value_name = "F", requires_all = ["depth", "rig"], conflicts_with_all = ["obb", "hough", "frames", "mcap"], required_unless_present_any = ["obb", "frames", "mcap"])]
     rgb: Option<PathBuf>,
+    /// A frame folder: colour frames named by their timestamps in ns (or in frames.txt), registered
+    /// 16-bit depth in DIR/depth/ (depth.txt or names in ns); the rig defaults to DIR/rig.json. One JSON
+    /// line per colour frame, with `frame` and `timestamp_ns`, frames in parallel.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["mcap", "obb", "hough"])]
+    frames: Option<PathBuf>,
+    /// An MCAP recording: every colour message paired with the depth message nearest in time (needs --rig).
+    #[arg(long, value_name = "F.mcap", requires = "rig", conflicts_with_all = ["obb", "hough"])]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the colour topic (Image or CompressedImage; default /camera/camera/color/image_raw).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    rgb_topic: Option<String>,
+    /// With --mcap: the registered depth topic (default /camera/camera/aligned_depth_to_color/image_raw).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    depth_topic: Option<String>,
+    /// With --frames or --mcap: a colour frame takes the depth frame nearest in time within this, milliseconds;
+    /// a colour frame without one is an error record (`unpaired`).
+    #[arg(long, default_value_t = 20.0, value_name = "MS")]
+    sync_tolerance_ms: f64,
     /// Depth image, 16-bit PNG registered to the colour image.
     #[arg(long, value_name = "F", requires = "rgb")]
     depth: Option<PathBuf>,
@@ -54,9 +74,12 @@ pub struct Args {
     margin_px: f64,
     #[command(flatten)]
     image: ImageArgs,
-    /// Write the frame with each fused outline and the cloud (orange), image (cyan) and fused (white) yaw.
-    #[arg(long, value_name = "F.png", requires = "rgb")]
+    /// Write the frame with each fused outline and the cloud (orange), image (cyan) and fused (white) yaw
+    /// (with --frames or --mcap: a folder, one NAME.png per frame).
+    #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
+    #[command(flatten)]
+    window: super::WindowArgs,
 }
 
 /// The sides of each `hough-angle` box, matched to the cloud boxes by where
@@ -91,39 +114,84 @@ fn read_hough_sides(path: &Path, boxes: &[CloudBox]) -> Result<Vec<Vec<SideEdge>
     Ok(out)
 }
 
+/// One frame fused: the cloud stage on the depth, the image stage on the colour.
+fn fuse_images(
+    a: &Args,
+    rig: &Rig,
+    rays: &[[f32; 2]],
+    rgb: &image::RgbImage,
+    depth: &DepthImage,
+    sources: (&Path, &Path),
+    viz: Option<&Path>,
+) -> Result<(Vec<FusedBox>, nalgebra::Isometry3<f64>)> {
+    let (image, rules) = (a.image.params()?, rules(a));
+    rig.check_size(rgb.width(), rgb.height(), sources.0)?;
+    rig.check_size(depth.width, depth.height, sources.1)?;
+    let cloud = depth.to_cloud(rays, 1);
+    let pose = box_pose(cloud, rig.camera_to_platform.as_ref(), &BoxParams::default(), &PlaneParams::default())?;
+    let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
+    let view = View { camera: &rig.camera, camera_to_platform: &pose.camera_to_platform };
+    let results = fuse_frame(rgb, &view, &boxes, a.margin_px, &image, &rules);
+    let fused: Vec<FusedBox> = results.into_iter().map(|r| r.fused).collect();
+    if let Some(path) = viz {
+        freightsense::io::image::save_rgb(path, &freightsense::viz::fuse_overlay(rgb, &view, &fused))?;
+    }
+    Ok((fused, pose.camera_to_platform))
+}
+
+fn rules(a: &Args) -> FuseParams {
+    FuseParams { agree_deg: a.agree_deg, max_offset_m: a.max_offset_m, image_weight: a.image_weight }
+}
+
+/// The result object of one frame.
+fn fused_json(fused: &[FusedBox], camera_to_platform: &nalgebra::Isometry3<f64>, input: Value) -> Value {
+    let boxes: Vec<Value> = fused.iter().map(|f: &FusedBox| serde_json::to_value(f).expect("serialises")).collect();
+    let mut out = json!({
+        "schema": schema("fuse"),
+        "input": input,
+        "camera_to_platform": isometry_to_rows(camera_to_platform),
+    });
+    if let (Value::Object(top), Some(Value::Object(first))) = (&mut out, boxes.first()) {
+        for (k, v) in first {
+            top.insert(k.clone(), v.clone());
+        }
+    }
+    out["boxes"] = Value::Array(boxes);
+    out
+}
+
 pub fn run(a: Args) -> Result<ExitCode> {
-    let image = a.image.params()?;
+    a.image.params()?;
     for (name, v) in [("agree-deg", a.agree_deg), ("max-offset-m", a.max_offset_m), ("image-weight", a.image_weight)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(Error::Invalid(format!("--{name} must be a non-negative number, got {v}")));
         }
     }
-    let rules = FuseParams { agree_deg: a.agree_deg, max_offset_m: a.max_offset_m, image_weight: a.image_weight };
+    if !(a.sync_tolerance_ms.is_finite() && a.sync_tolerance_ms >= 0.0) {
+        return Err(Error::Invalid(format!("--sync-tolerance-ms must be 0 or more, got {}", a.sync_tolerance_ms)));
+    }
+    if let Some(dir) = &a.frames {
+        return run_frames(&a, dir);
+    }
+    if let Some(mcap) = &a.mcap {
+        return run_mcap(&a, mcap);
+    }
+    if a.viz.is_some() && a.rgb.is_none() {
+        return Err(Error::Invalid("--viz draws on the colour frame: it needs --rgb, --frames or --mcap".into()));
+    }
+    let rules = rules(&a);
     let (fused, camera_to_platform, input) = match (&a.rgb, &a.depth, &a.obb, &a.hough) {
         (Some(rgb_path), Some(depth_path), _, _) => {
             let rig_path = a.rig.as_ref().expect("clap requires --rig with --rgb");
             let rig = Rig::load(rig_path)?;
-            // The colour image decodes while the cloud stage runs.
-            let (rgb, cloud) = rayon::join(
+            // The colour image decodes while the depth does.
+            let (rgb, depth) = rayon::join(
                 || load_rgb_for(rgb_path, Some(&rig)),
-                || -> Result<_> {
-                    let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
-                    rig.check_size(depth.width, depth.height, depth_path)?;
-                    let cloud = depth.to_cloud_with(&rig.camera, 1);
-                    box_pose(cloud, rig.camera_to_platform.as_ref(), &BoxParams::default(), &PlaneParams::default())
-                },
+                || freightsense::io::image::load_depth(depth_path, rig.depth_scale),
             );
-            let rgb = rgb?;
-            let pose = cloud?;
-            let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
-            let view = View { camera: &rig.camera, camera_to_platform: &pose.camera_to_platform };
-            let results = fuse_frame(&rgb, &view, &boxes, a.margin_px, &image, &rules);
-            if let Some(path) = &a.viz {
-                let f: Vec<FusedBox> = results.iter().map(|r| r.fused.clone()).collect();
-                freightsense::io::image::save_rgb(path, &freightsense::viz::fuse_overlay(&rgb, &view, &f))?;
-            }
-            let fused: Vec<FusedBox> = results.into_iter().map(|r| r.fused).collect();
-            (fused, pose.camera_to_platform, json!({"rgb": rgb_path, "depth": depth_path, "rig": rig_path}))
+            let rays = rig.camera.normalized_grid();
+            let (fused, t) = fuse_images(&a, &rig, &rays, &rgb?, &depth?, (rgb_path, depth_path), a.viz.as_deref())?;
+            (fused, t, json!({"rgb": rgb_path, "depth": depth_path, "rig": rig_path}))
         }
         (_, _, Some(obb), Some(hough)) => {
             if obb == Path::new("-") && hough == Path::new("-") {
@@ -136,18 +204,87 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         _ => unreachable!("clap requires --rgb --depth --rig or --obb --hough"),
     };
-    let boxes: Vec<Value> = fused.iter().map(|f: &FusedBox| serde_json::to_value(f).expect("serialises")).collect();
-    let mut out = json!({
-        "schema": schema("fuse"),
-        "input": input,
-        "camera_to_platform": isometry_to_rows(&camera_to_platform),
-    });
-    if let (Value::Object(top), Some(Value::Object(first))) = (&mut out, boxes.first()) {
-        for (k, v) in first {
-            top.insert(k.clone(), v.clone());
-        }
-    }
-    out["boxes"] = Value::Array(boxes);
-    emit_or_fail(&out)?;
+    emit_or_fail(&fused_json(&fused, &camera_to_platform, input))?;
     Ok(ExitCode::SUCCESS)
+}
+
+fn viz_path(a: &Args, name: &str) -> Result<Option<PathBuf>> {
+    match &a.viz {
+        Some(v) => {
+            std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+            Ok(Some(v.join(format!("{name}.png"))))
+        }
+        None => Ok(None),
+    }
+}
+
+fn unpaired(source: &Path, tolerance_ms: f64) -> Error {
+    Error::not_found("unpaired", format!("{}: no depth frame within {tolerance_ms} ms", source.display()))
+}
+
+/// Every colour frame of a folder with its nearest depth frame, one JSON line each in time order.
+fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
+    let frames = a.window.window()?.frames(list_frames(dir, "frames.txt")?);
+    let depths = list_frames(&dir.join("depth"), "depth.txt")?;
+    let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
+    let rig = Rig::load(&rig_path)?;
+    let rays = rig.camera.normalized_grid();
+    let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
+    let measure = |f: &FrameFile| -> Result<Value> {
+        let t = f.timestamp_ns.ok_or_else(|| {
+            Error::format(&f.path, "a frame needs a time: name it by its timestamp in ns or list it in frames.txt")
+        })?;
+        let d = nearest_frame(&depths, t, tolerance_ns).ok_or_else(|| unpaired(&f.path, a.sync_tolerance_ms))?;
+        let rgb = freightsense::io::image::load_rgb(&f.path)?;
+        let depth = freightsense::io::image::load_depth(&d.path, rig.depth_scale)?;
+        let viz = viz_path(a, &f.name)?;
+        let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&f.path, &d.path), viz.as_deref())?;
+        Ok(fused_json(&fused, &cam, json!({"rgb": f.path, "depth": d.path, "rig": rig_path})))
+    };
+    let mut batch = super::Batch::new("fuse", Some(frames.len() as u64));
+    super::ordered_parallel(
+        frames.into_iter().map(Ok),
+        |f| {
+            let r = measure(&f);
+            (f, r)
+        },
+        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
+    )?;
+    Ok(batch.finish())
+}
+
+/// Every colour message of a recording with the depth message nearest in time, one JSON line each.
+fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
+    use freightsense::io::mcap::{
+        DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Recording, Window, decode_colour, decode_depth,
+    };
+    let rec = Recording::open(mcap)?;
+    let rig_path = a.rig.as_ref().expect("clap requires --rig with --mcap");
+    let rig = Rig::load(rig_path)?;
+    let rays = rig.camera.normalized_grid();
+    let (colour, colour_kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
+    let (depth_channel, depth_kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
+    let window = a.window.window()?;
+    let messages = rec.messages_of(&[colour, depth_channel], &Window { every: 1, ..window })?;
+    let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
+    let measure = |p: &Pair| -> Result<Value> {
+        let t = p.colour.log_time_ns;
+        let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+        let d = p.depth.as_ref().ok_or_else(|| unpaired(&label, a.sync_tolerance_ms))?;
+        let depth_label = PathBuf::from(format!("{}@{}", mcap.display(), d.log_time_ns));
+        let rgb = decode_colour(colour_kind, &p.colour.data).map_err(|e| Error::format(&label, e))?;
+        let depth = decode_depth(depth_kind, &d.data, rig.depth_scale).map_err(|e| Error::format(&depth_label, e))?;
+        let viz = viz_path(a, &t.to_string())?;
+        let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&label, &depth_label), viz.as_deref())?;
+        let input = json!({"mcap": mcap, "rgb_topic": colour.topic, "depth_topic": depth_channel.topic,
+                           "depth_timestamp_ns": d.log_time_ns, "rig": rig_path});
+        Ok(fused_json(&fused, &cam, input))
+    };
+    let mut batch = super::Batch::new("fuse", None);
+    super::ordered_parallel(
+        Pairs::new(messages, tolerance_ns, window.every),
+        |p| (p.colour.log_time_ns, measure(&p)),
+        |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
+    )?;
+    Ok(batch.finish())
 }

@@ -5,7 +5,7 @@
 use super::Batch;
 use clap::ValueEnum;
 use freightsense::depth::DepthImage;
-use freightsense::io::frames::{FrameFile, list_frames};
+use freightsense::io::frames::{FrameFile, list_frames, nearest_frame};
 use freightsense::io::image::{load_depth, load_gray};
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::odometry::flatfield::FlatField;
@@ -237,7 +237,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let image = match a.mode {
                 Mode::Downward => load_gray(&f.path).map(Frame::Mono),
                 Mode::Forward => load_gray(&f.path).and_then(|g| {
-                    let d = nearest(&depths, t, tolerance_ns).ok_or_else(|| {
+                    let d = nearest_frame(&depths, t, tolerance_ns).ok_or_else(|| {
                         Error::format(&f.path, format!("no depth frame within {} ms", a.sync_tolerance_ms))
                     })?;
                     Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?))
@@ -275,16 +275,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
         freightsense::io::image::save_rgb(p, &img)?;
     }
     Ok(code)
-}
-
-/// The depth frame nearest `t` within `tolerance_ns`.
-fn nearest(depths: &[FrameFile], t: u64, tolerance_ns: u64) -> Option<&FrameFile> {
-    depths
-        .iter()
-        .filter_map(|d| d.timestamp_ns.map(|dt| (dt.abs_diff(t), d)))
-        .filter(|(dt, _)| *dt <= tolerance_ns)
-        .min_by_key(|(dt, _)| *dt)
-        .map(|(_, d)| d)
 }
 
 /// The odometer running over a sequence, writing each frame's line.

@@ -70,6 +70,16 @@ pub fn list_depth_frames(dir: &Path) -> Result<Vec<FrameFile>> {
     if sub.is_dir() { list_frames(&sub, "depth.txt") } else { list_frames(dir, "frames.txt") }
 }
 
+/// The frame nearest `t_ns` within `tolerance_ns` (for pairing colour with depth).
+pub fn nearest_frame(frames: &[FrameFile], t_ns: u64, tolerance_ns: u64) -> Option<&FrameFile> {
+    frames
+        .iter()
+        .filter_map(|f| f.timestamp_ns.map(|ft| (ft.abs_diff(t_ns), f)))
+        .filter(|(dt, _)| *dt <= tolerance_ns)
+        .min_by_key(|(dt, _)| *dt)
+        .map(|(_, f)| f)
+}
+
 fn stem(p: &Path) -> String {
     p.file_stem().and_then(|s| s.to_str()).unwrap_or("").to_string()
 }

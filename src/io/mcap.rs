@@ -181,9 +181,11 @@ impl Window {
     }
 }
 
-/// One message of the channel being read: its log time and its encoded bytes.
+/// One message of the channels being read: which, its log time and its encoded bytes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Message {
+    /// Its channel's place in the channels asked for (0 for a single channel).
+    pub stream: usize,
     /// Log time, ns.
     pub log_time_ns: u64,
     /// The message as recorded (CDR for the ROS 2 profile).
@@ -284,11 +286,19 @@ impl Recording {
     /// yields every message before the damage, then one error naming it; a
     /// window with no message yields an error too.
     pub fn messages<'r>(&'r self, channel: &ChannelInfo, window: &Window) -> Result<Messages<'r>> {
+        self.messages_of(&[channel], window)
+    }
+
+    /// The messages of several channels together in log-time order, each
+    /// with `stream` set to its channel's place in `channels` (see
+    /// [`Recording::messages`]; `every` counts the messages of all of them).
+    pub fn messages_of<'r>(&'r self, channels: &[&ChannelInfo], window: &Window) -> Result<Messages<'r>> {
+        let topics: Vec<String> = channels.iter().map(|c| c.topic.clone()).collect();
         let summary = mcap::Summary::read(&self.map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
         let source = match summary {
             Some(summary) => {
                 use mcap::sans_io::indexed_reader::{IndexedReader, IndexedReaderOptions};
-                let opts = IndexedReaderOptions::new().include_topics([channel.topic.clone()]);
+                let opts = IndexedReaderOptions::new().include_topics(topics.clone());
                 let reader = IndexedReader::new_with_options(&summary, opts)
                     .map_err(|e| Error::format(&self.path, format!("its chunk index is not readable: {e}")))?;
                 Source::Indexed { reader, buf: Vec::new() }
@@ -296,12 +306,14 @@ impl Recording {
             None => Source::Linear {
                 reader: mcap::sans_io::linear_reader::LinearReader::new(),
                 offset: 0,
-                ids: std::collections::HashSet::new(),
+                ids: std::collections::HashMap::new(),
             },
         };
+        let ids = channels.iter().enumerate().map(|(k, c)| (c.id, k)).collect();
         Ok(Messages {
             recording: self,
-            topic: channel.topic.clone(),
+            topics,
+            ids,
             window: *window,
             origin: self.start_ns.unwrap_or(0),
             source,
@@ -314,14 +326,24 @@ impl Recording {
 }
 
 enum Source {
-    Indexed { reader: mcap::sans_io::indexed_reader::IndexedReader, buf: Vec<u8> },
-    Linear { reader: mcap::sans_io::linear_reader::LinearReader, offset: u64, ids: std::collections::HashSet<u16> },
+    Indexed {
+        reader: mcap::sans_io::indexed_reader::IndexedReader,
+        buf: Vec<u8>,
+    },
+    /// `ids`: the file's channel ids of the wanted topics, as their records are met.
+    Linear {
+        reader: mcap::sans_io::linear_reader::LinearReader,
+        offset: u64,
+        ids: std::collections::HashMap<u16, usize>,
+    },
 }
 
 /// The messages of one channel of a [`Recording`], pulled one at a time (see [`Recording::messages`]).
 pub struct Messages<'r> {
     recording: &'r Recording,
-    topic: String,
+    topics: Vec<String>,
+    /// The summary's channel ids of the wanted topics.
+    ids: std::collections::HashMap<u16, usize>,
     window: Window,
     origin: u64,
     source: Source,
@@ -336,11 +358,13 @@ pub struct Messages<'r> {
 
 impl Messages<'_> {
     fn damaged(&self, what: impl std::fmt::Display) -> Error {
-        Error::format(&self.recording.path, format!("damaged after {} messages on {}: {what}", self.read, self.topic))
+        let on = self.topics.join(" and ");
+        Error::format(&self.recording.path, format!("damaged after {} messages on {on}: {what}", self.read))
     }
 
-    /// The next message of the channel in the file, before the window is applied.
-    fn next_raw(&mut self) -> Result<Option<(u64, Vec<u8>)>> {
+    /// The next message of the channels in the file (its stream, time and
+    /// bytes), before the window is applied.
+    fn next_raw(&mut self) -> Result<Option<(usize, u64, Vec<u8>)>> {
         use mcap::sans_io::indexed_reader::IndexedReadEvent;
         use mcap::sans_io::linear_reader::LinearReadEvent;
         use std::os::unix::fs::FileExt;
@@ -351,7 +375,8 @@ impl Messages<'_> {
                     None => return Ok(None),
                     Some(Err(e)) => return Err(self.damaged(e)),
                     Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                        return Ok(Some((header.log_time, data.to_vec())));
+                        let k = self.ids.get(&header.channel_id).copied().unwrap_or(0);
+                        return Ok(Some((k, header.log_time, data.to_vec())));
                     }
                     Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
                         if offset.saturating_add(length as u64) > len {
@@ -377,11 +402,15 @@ impl Messages<'_> {
                     }
                     Some(Ok(LinearReadEvent::Record { data, opcode })) => match mcap::parse_record(opcode, data) {
                         Err(e) => return Err(self.damaged(e)),
-                        Ok(mcap::records::Record::Channel(c)) if c.topic == self.topic => {
-                            ids.insert(c.id);
+                        Ok(mcap::records::Record::Channel(c)) => {
+                            if let Some(k) = self.topics.iter().position(|t| *t == c.topic) {
+                                ids.insert(c.id, k);
+                            }
                         }
-                        Ok(mcap::records::Record::Message { header, data }) if ids.contains(&header.channel_id) => {
-                            return Ok(Some((header.log_time, data.into_owned())));
+                        Ok(mcap::records::Record::Message { header, data }) => {
+                            if let Some(&k) = ids.get(&header.channel_id) {
+                                return Ok(Some((k, header.log_time, data.into_owned())));
+                            }
                         }
                         Ok(_) => {}
                     },
@@ -411,9 +440,10 @@ impl Iterator for Messages<'_> {
                     }
                     let what =
                         if self.window == Window::default() { "no message" } else { "no message inside --start/--end" };
-                    return Some(Err(Error::format(&self.recording.path, format!("{}: {what}", self.topic))));
+                    let on = self.topics.join(" and ");
+                    return Some(Err(Error::format(&self.recording.path, format!("{on}: {what}"))));
                 }
-                Ok(Some((t, data))) => {
+                Ok(Some((stream, t, data))) => {
                     self.read += 1;
                     if !self.window.contains(t, self.origin) {
                         continue;
@@ -421,9 +451,109 @@ impl Iterator for Messages<'_> {
                     self.seen += 1;
                     if (self.seen - 1).is_multiple_of(self.window.every.max(1)) {
                         self.delivered += 1;
-                        return Some(Ok(Message { log_time_ns: t, data }));
+                        return Some(Ok(Message { stream, log_time_ns: t, data }));
                     }
                 }
+            }
+        }
+    }
+}
+
+/// A colour message and the depth message nearest it in time, if one lies within the tolerance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pair {
+    /// The colour message (stream 0).
+    pub colour: Message,
+    /// The nearest depth message (stream 1), `None` when none is close enough.
+    pub depth: Option<Message>,
+}
+
+/// Pairs the colour (stream 0) and depth (stream 1) messages of
+/// [`Recording::messages_of`] by time, as they stream: each colour message
+/// with the nearest depth message within `tolerance_ns`, every `every`-th
+/// colour message kept. Memory holds only the messages inside one
+/// tolerance of the oldest unpaired colour frame. An error of the stream
+/// comes after every pair it allowed.
+pub struct Pairs<I> {
+    inner: I,
+    tolerance_ns: u64,
+    every: usize,
+    colours: usize,
+    latest_ns: u64,
+    pending: std::collections::VecDeque<Message>,
+    depths: std::collections::VecDeque<Message>,
+    done: bool,
+    error: Option<Error>,
+}
+
+impl<I: Iterator<Item = Result<Message>>> Pairs<I> {
+    /// Pairs `messages` (colour on stream 0, depth on stream 1).
+    pub fn new(messages: I, tolerance_ns: u64, every: usize) -> Self {
+        Pairs {
+            inner: messages,
+            tolerance_ns,
+            every: every.max(1),
+            colours: 0,
+            latest_ns: 0,
+            pending: Default::default(),
+            depths: Default::default(),
+            done: false,
+            error: None,
+        }
+    }
+}
+
+impl<I: Iterator<Item = Result<Message>>> Iterator for Pairs<I> {
+    type Item = Result<Pair>;
+
+    fn next(&mut self) -> Option<Result<Pair>> {
+        loop {
+            if let Some(c) = self.pending.front() {
+                let t = c.log_time_ns;
+                // No later depth can be nearer once the stream is past t + tolerance.
+                if self.done || self.latest_ns > t.saturating_add(self.tolerance_ns) {
+                    let colour = self.pending.pop_front().expect("a pending frame");
+                    while self.depths.front().is_some_and(|d| d.log_time_ns.saturating_add(self.tolerance_ns) < t) {
+                        self.depths.pop_front();
+                    }
+                    let depth = self
+                        .depths
+                        .iter()
+                        .filter(|d| d.log_time_ns.abs_diff(t) <= self.tolerance_ns)
+                        .min_by_key(|d| d.log_time_ns.abs_diff(t))
+                        .cloned();
+                    return Some(Ok(Pair { colour, depth }));
+                }
+            }
+            if self.done {
+                return self.error.take().map(Err);
+            }
+            match self.inner.next() {
+                Some(Ok(m)) => {
+                    self.latest_ns = self.latest_ns.max(m.log_time_ns);
+                    if m.stream == 0 {
+                        self.colours += 1;
+                        if (self.colours - 1).is_multiple_of(self.every) {
+                            self.pending.push_back(m);
+                        }
+                    } else {
+                        self.depths.push_back(m);
+                        // Later colour frames are no earlier than the oldest pending one or than now.
+                        let horizon = self.pending.front().map_or(self.latest_ns, |c| c.log_time_ns);
+                        while self
+                            .depths
+                            .front()
+                            .is_some_and(|d| d.log_time_ns.saturating_add(self.tolerance_ns) < horizon)
+                        {
+                            self.depths.pop_front();
+                        }
+                    }
+                }
+                Some(Err(e)) => {
+                    self.done = true;
+                    self.error = Some(e);
+                }
+                None => self.done = true,
             }
         }
     }
