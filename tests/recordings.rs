@@ -343,3 +343,55 @@ fn fuse_reports_a_colour_frame_without_depth_and_keeps_the_tolerance() {
     );
     assert!(r.stderr.contains("2 of 3 frames failed"), "{}", r.stderr);
 }
+
+#[test]
+fn a_recorded_loading_run_gives_what_its_frame_folder_gives() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let r = run(&["synth", "trailer-run", "--out", out, "--seed", "6000", "--width", "424", "--height", "240"], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let run_dir = dir.path().join("trailer_run_6000");
+    let frames = freightsense::io::frames::list_frames(&run_dir, "frames.txt").unwrap();
+    // The run recorded as a camera would: depth messages at the frames' times.
+    let mcap = dir.path().join("run.mcap");
+    let mut w = McapWriter::create(&mcap).unwrap();
+    for f in &frames {
+        let depth = freightsense::io::image::load_depth(&f.path, 0.001).unwrap();
+        w.depth(topics::DEFAULT_DEPTH_TOPIC, f.timestamp_ns.unwrap(), "cam", &depth).unwrap();
+    }
+    w.finish().unwrap();
+    let (rig, dets) = (run_dir.join("rig.json"), run_dir.join("detections.jsonl"));
+    let by_folder =
+        run(&["height-layers", "--frames", run_dir.to_str().unwrap(), "--detections", dets.to_str().unwrap()], None);
+    let by_mcap = run(
+        &[
+            "height-layers",
+            "--mcap",
+            mcap.to_str().unwrap(),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--detections",
+            dets.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!((by_folder.code, by_mcap.code), (0, 0), "{}{}", by_folder.stderr, by_mcap.stderr);
+    let (f, m) = (lines(&by_folder.stdout), lines(&by_mcap.stdout));
+    assert_eq!(f.len(), frames.len());
+    assert_eq!(m.len(), frames.len());
+    for (f, m) in f.iter().zip(&m) {
+        assert_eq!((&f["frame"], &f["timestamp_ns"]), (&m["frame"], &m["timestamp_ns"]));
+        for k in ["load_volume_m3", "layers_full", "seen_baskets_per_layer"] {
+            assert_eq!(f[k], m[k], "frame {}: {k}", f["frame"]);
+        }
+        let heights =
+            |v: &Value| v["detections"].as_array().unwrap().iter().map(|d| d["height_m"].clone()).collect::<Vec<_>>();
+        assert_eq!(heights(f), heights(m), "frame {}", f["frame"]);
+    }
+    // The load at the end is the run's truth.
+    let truth = lines(&std::fs::read_to_string(run_dir.join("truth.jsonl")).unwrap());
+    let last = truth.last().unwrap();
+    let v = m.last().unwrap()["load_volume_m3"].as_f64().unwrap();
+    let want = last["load_volume_m3"].as_f64().unwrap();
+    assert!((v - want).abs() < 1e-9, "load {v} m³, truth {want} m³");
+}

@@ -30,12 +30,19 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Depth image, 16-bit PNG registered to the rig's camera.
-    #[arg(long, value_name = "F", required_unless_present = "frames", conflicts_with = "frames")]
+    #[arg(long, value_name = "F", required_unless_present_any = ["frames", "mcap"], conflicts_with_all = ["frames", "mcap"])]
     depth: Option<PathBuf>,
     /// A loading run: a folder of depth PNGs named by timestamp (ns) or listed in frames.txt
     /// (a depth/ subfolder with depth.txt is used when present); rig.json there is the default rig.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "mcap")]
     frames: Option<PathBuf>,
+    /// A loading run recorded as MCAP (needs --rig): every depth message (16UC1, mono16, 32FC1,
+    /// compressedDepth) on --depth-topic; its frame name is its log time in ns, as --detections names it.
+    #[arg(long, value_name = "F.mcap", requires = "rig")]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the depth topic (default /camera/camera/aligned_depth_to_color/image_raw).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    depth_topic: Option<String>,
     /// Camera rig (rig.json).
     #[arg(long, value_name = "F")]
     rig: Option<PathBuf>,
@@ -192,6 +199,9 @@ fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
+    if let Some(mcap) = a.mcap.clone() {
+        return run_mcap(&a, &mcap);
+    }
     match a.frames.clone() {
         Some(dir) => run_frames(&a, &dir),
         None => {
@@ -223,7 +233,19 @@ fn measure(
     classes: &[String],
 ) -> Result<(FrameResult, freightsense::depth::DepthImage)> {
     let depth = freightsense::io::image::load_depth(depth_path, s.rig.depth_scale)?;
-    s.rig.check_size(depth.width, depth.height, depth_path)?;
+    measure_depth(s, depth, depth_path, det_text, det_path, classes)
+}
+
+/// [`measure`] on a depth image already decoded (`source` names it in errors).
+fn measure_depth(
+    s: &Setup,
+    depth: freightsense::depth::DepthImage,
+    source: &Path,
+    det_text: &str,
+    det_path: &Path,
+    classes: &[String],
+) -> Result<(FrameResult, freightsense::depth::DepthImage)> {
+    s.rig.check_size(depth.width, depth.height, source)?;
     let dets = parse_detections(det_text, shown(det_path), depth.width, depth.height, classes)?;
     Ok((measure_frame(&depth, &s.rays, &dets, &s.plane, &s.params)?, depth))
 }
@@ -397,5 +419,46 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         };
         batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), result)?;
     }
+    Ok(batch.finish())
+}
+
+/// Every depth message of a recorded loading run, one JSON line each in log-time order, the load carried through.
+fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
+    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Recording, decode_depth};
+    let rig_path = a.rig.clone().expect("clap requires --rig with --mcap");
+    let s = setup(a, &rig_path)?;
+    let rec = Recording::open(mcap)?;
+    let (channel, kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
+    let dets = RunDetections::open(&a.detections)?;
+    if let Some(v) = &a.viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+    }
+    let measure = |m: &freightsense::io::mcap::Message| {
+        let name = m.log_time_ns.to_string();
+        let label = PathBuf::from(format!("{}@{name}", mcap.display()));
+        let depth = decode_depth(kind, &m.data, s.rig.depth_scale).map_err(|e| Error::format(&label, e))?;
+        let (text, path) = dets.get(&name)?;
+        let r = measure_depth(&s, depth, &label, &text, &path, &a.classes)?;
+        Ok((r, label))
+    };
+    let mut batch = super::Batch::new("height-layers", None);
+    let mut counts = LayerCounts::default();
+    super::ordered_parallel(
+        rec.messages(channel, &a.window.window()?)?,
+        |m| (m.log_time_ns, measure(&m)),
+        |(t, r): (u64, Result<(_, PathBuf)>)| {
+            let name = t.to_string();
+            let result = r.and_then(|((frame, depth), label): ((FrameResult, _), PathBuf)| {
+                counts.keep_max(&frame.counts);
+                if let Some(v) = &a.viz {
+                    save_viz(&v.join(format!("{name}.png")), &depth, &s, &frame, a.viz_max_m)?;
+                }
+                let mut obj = frame_json(&s, &label, &frame, &counts, Some((&name, Some(t))));
+                obj["seen_baskets_per_layer"] = json!(frame.counts.per_layer().0);
+                Ok(obj)
+            });
+            batch.emit(&name, Some(t), ("mcap", mcap), result)
+        },
+    )?;
     Ok(batch.finish())
 }
