@@ -63,6 +63,11 @@ fn an_unknown_topic_lists_the_ones_there_are() {
 
 /// A generated conveyor run through the synth command: folder and recording.
 fn conveyor(dir: &Path, frames: usize) -> PathBuf {
+    conveyor_at(dir, frames, (424, 240))
+}
+
+/// [`conveyor`] at another image size.
+fn conveyor_at(dir: &Path, frames: usize, (width, height): (u32, u32)) -> PathBuf {
     let r = run(
         &[
             "synth",
@@ -72,9 +77,9 @@ fn conveyor(dir: &Path, frames: usize) -> PathBuf {
             "--seed",
             "3",
             "--width",
-            "424",
+            &width.to_string(),
             "--height",
-            "240",
+            &height.to_string(),
             "--max-frames",
             &frames.to_string(),
             "--points-stride",
@@ -394,4 +399,48 @@ fn a_recorded_loading_run_gives_what_its_frame_folder_gives() {
     let v = m.last().unwrap()["load_volume_m3"].as_f64().unwrap();
     let want = last["load_volume_m3"].as_f64().unwrap();
     assert!((v - want).abs() < 1e-9, "load {v} m³, truth {want} m³");
+}
+
+#[test]
+fn hough_angle_takes_a_cloud_obb_batch_frame_by_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    // The image path wants the D455's 848×480 at least; at 424×240 some tops show no edge.
+    let run_dir = conveyor_at(dir.path(), 3, (848, 480));
+    let (d, rig) = (run_dir.to_str().unwrap(), run_dir.join("rig.json"));
+    let obb = run(&["cloud-obb", "--frames", d], None);
+    assert_eq!(obb.code, 0, "{}", obb.stderr);
+    let by_folder = run(&["hough-angle", "--frames", d, "--roi-from", "-"], Some(obb.stdout.as_bytes()));
+    let mcap = run_dir.join("recording.mcap");
+    let by_mcap = run(
+        &["hough-angle", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--roi-from", "-"],
+        Some(obb.stdout.as_bytes()),
+    );
+    assert_eq!((by_folder.code, by_mcap.code), (0, 0), "{}{}", by_folder.stderr, by_mcap.stderr);
+    let (f, m) = (lines(&by_folder.stdout), lines(&by_mcap.stdout));
+    assert_eq!((f.len(), m.len()), (3, 3));
+    for ((f, m), (o, t)) in f.iter().zip(&m).zip(lines(&obb.stdout).iter().zip(truth(&run_dir))) {
+        assert_eq!((&f["frame"], &m["frame"]), (&t["frame"], &t["frame"]));
+        assert_eq!(f["yaw_deg"], m["yaw_deg"], "the folder's and the recording's frame agree");
+        // The same frame alone, with its own cloud-obb result as a file.
+        let one = dir.path().join("obb.json");
+        std::fs::write(&one, o.to_string()).unwrap();
+        let png = run_dir.join(format!("{}.png", t["frame"].as_str().unwrap()));
+        let single = run(
+            &[
+                "hough-angle",
+                "--rgb",
+                png.to_str().unwrap(),
+                "--rig",
+                rig.to_str().unwrap(),
+                "--roi-from",
+                one.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert_eq!(single.code, 0, "{}", single.stderr);
+        assert_eq!(f["yaw_deg"], single.json()["yaw_deg"]);
+    }
+    let r =
+        run(&["hough-angle", "--frames", d, "--roi-from", "-"], Some(b"{\"schema\":\"freightsense.cloud-obb.v1\"}"));
+    assert_fails(&r, 2, &["<stdin>", "needs its `frame`"]);
 }

@@ -4,6 +4,7 @@ use super::emit_or_fail;
 use freightsense::edges::{CannyParams, Roi};
 use freightsense::fusion::{CloudBox, ImageParams, ImageResult, View, box_in_image, image_path};
 use freightsense::hough::HoughParams;
+use freightsense::io::frames::list_frames;
 use freightsense::io::json::{expect_schema, read_values, schema};
 use freightsense::rig::{Rig, isometry_from_rows};
 use freightsense::{Error, Result};
@@ -25,13 +26,26 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Colour image (PNG or JPEG, 8-bit RGB).
-    #[arg(long, value_name = "F")]
-    rgb: PathBuf,
+    #[arg(long, value_name = "F", required_unless_present_any = ["frames", "mcap"], conflicts_with_all = ["frames", "mcap"])]
+    rgb: Option<PathBuf>,
+    /// A frame folder: colour frames named by their timestamps in ns or listed in frames.txt (rig.json
+    /// there is the default rig); one JSON line per frame with `frame` and `timestamp_ns`, frames in
+    /// parallel. With --roi-from, a cloud-obb batch's JSON Lines, matched by `frame`.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["mcap", "depth"])]
+    frames: Option<PathBuf>,
+    /// An MCAP recording: every colour message (Image or CompressedImage) on --rgb-topic, its frame
+    /// name its log time in ns.
+    #[arg(long, value_name = "F.mcap", conflicts_with = "depth")]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the colour topic (default /camera/camera/color/image_raw).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    rgb_topic: Option<String>,
     /// Region to search, `u,v,w,h` in pixels (left, top, width, height).
     #[arg(long, value_name = "U,V,W,H", value_parser = parse_roi, conflicts_with = "roi_from")]
     roi: Option<Roi>,
-    /// Upstream `cloud-obb` JSON (a file or `-` for stdin): one region per box, its top outline projected through --rig.
-    #[arg(long, value_name = "F", requires = "rig")]
+    /// Upstream `cloud-obb` JSON (a file or `-` for stdin): one region per box, its top outline projected through
+    /// the rig (--rig, or with --frames the folder's rig.json).
+    #[arg(long, value_name = "F")]
     roi_from: Option<PathBuf>,
     /// Camera rig (intrinsics; and camera_to_platform for a yaw with --roi).
     #[arg(long, value_name = "F")]
@@ -47,9 +61,12 @@ pub struct Args {
     margin_px: f64,
     #[command(flatten)]
     image: ImageArgs,
-    /// Write the frame with the region, edges, Hough lines and chosen edges to this PNG.
+    /// Write the frame with the region, edges, Hough lines and chosen edges to this PNG (with --frames
+    /// or --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
+    #[command(flatten)]
+    window: super::WindowArgs,
 }
 
 /// Canny and Hough settings, shared with `fuse`.
@@ -131,8 +148,12 @@ pub struct Upstream {
 /// Reads a `cloud-obb` result; an upstream failure ("no box") is a failure here.
 pub fn read_cloud_obb(path: &Path) -> Result<Upstream> {
     let shown = freightsense::io::json::shown(path);
-    let v = read_values(path)?.swap_remove(0);
-    expect_schema(&v, &schema("cloud-obb"), shown)?;
+    upstream_of(&read_values(path)?.swap_remove(0), shown)
+}
+
+/// The boxes of one `cloud-obb` result object (`shown` names its file).
+fn upstream_of(v: &Value, shown: &Path) -> Result<Upstream> {
+    expect_schema(v, &schema("cloud-obb"), shown)?;
     if let Some(e) = v.get("error") {
         let msg = e.get("message").and_then(Value::as_str).unwrap_or("no box");
         return Err(Error::not_found(
@@ -165,31 +186,37 @@ pub fn image_json(r: &ImageResult) -> Value {
     serde_json::to_value(r).expect("an image result serialises")
 }
 
-pub fn run(a: Args) -> Result<ExitCode> {
-    let params = a.image.params()?;
-    let rig = a.rig.as_deref().map(Rig::load).transpose()?;
-    let rgb = load_rgb_for(&a.rgb, rig.as_ref())?;
+/// The regions of one frame measured: one per upstream box, or the `--roi`
+/// (whole image by default) with the top plane at `height` when given.
+fn measure_image(
+    a: &Args,
+    params: &ImageParams,
+    rig: Option<&Rig>,
+    rgb: &RgbImage,
+    source: &Path,
+    up: Option<(&Upstream, &Path)>,
+    height: Option<f64>,
+) -> Result<Vec<ImageResult>> {
     let (w, h) = rgb.dimensions();
     let mut results: Vec<ImageResult> = Vec::new();
-    let input = json!({"rgb": a.rgb, "rig": a.rig, "roi_from": a.roi_from, "depth": a.depth});
-    match (&a.roi_from, a.roi) {
-        (Some(path), _) => {
-            let rig = rig.as_ref().expect("clap requires --rig with --roi-from");
-            let up = read_cloud_obb(path)?;
+    match up {
+        Some((up, path)) => {
+            let rig =
+                rig.ok_or_else(|| Error::Invalid("--roi-from needs the rig (--rig) to project the boxes".into()))?;
             let view = View { camera: &rig.camera, camera_to_platform: &up.camera_to_platform };
             for (k, b) in up.boxes.iter().enumerate() {
                 let Some((outline, roi)) = box_in_image(&view, b, a.margin_px) else {
                     return Err(Error::Invalid(format!(
                         "box {k} of {} does not project into the {w}×{h} image {} through the rig",
                         path.display(),
-                        a.rgb.display()
+                        source.display()
                     )));
                 };
-                results.push(image_path(&rgb, roi, Some(&outline), Some((&view, b.center_m[2])), b.square, &params));
+                results.push(image_path(rgb, roi, Some(&outline), Some((&view, b.center_m[2])), b.square, params));
             }
         }
-        (None, roi) => {
-            let asked = roi.unwrap_or(Roi::full(w, h));
+        None => {
+            let asked = a.roi.unwrap_or(Roi::full(w, h));
             let roi = asked.clip(w, h).ok_or_else(|| {
                 Error::Invalid(format!(
                     "--roi {},{},{},{} lies outside the {w}×{h} image {}",
@@ -197,57 +224,29 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     asked.v,
                     asked.w,
                     asked.h,
-                    a.rgb.display()
+                    source.display()
                 ))
             })?;
-            let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
-            let height = match (&a.depth, a.top_height_m) {
-                (_, Some(h)) => Some(h),
-                (Some(d), None) => {
-                    let rig = rig.as_ref().expect("clap requires --rig with --depth");
-                    let t = platform.ok_or_else(|| {
-                        Error::Invalid(format!(
-                            "--depth needs a camera_to_platform in the rig {}",
-                            a.rig.as_ref().map(|p| p.display().to_string()).unwrap_or_default()
-                        ))
-                    })?;
-                    let depth = freightsense::io::image::load_depth(d, rig.depth_scale)?;
-                    rig.check_size(depth.width, depth.height, d)?;
-                    if (depth.width, depth.height) != (w, h) {
-                        return Err(Error::Invalid(format!(
-                            "the depth image {} is {}×{} but the colour image {} is {w}×{h}",
-                            d.display(),
-                            depth.width,
-                            depth.height,
-                            a.rgb.display()
-                        )));
-                    }
-                    Some(freightsense::fusion::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
-                        Error::not_found(
-                            "no_plane",
-                            format!("no depth above the platform inside the region in {}", d.display()),
-                        )
-                    })?)
-                }
-                (None, None) => None,
-            };
-            let plane = match (rig.as_ref(), platform.as_ref(), height) {
+            let platform = rig.and_then(|r| r.camera_to_platform);
+            let plane = match (rig, platform.as_ref(), height) {
                 (Some(r), Some(t), Some(h)) => Some((View { camera: &r.camera, camera_to_platform: t }, h)),
                 _ => None,
             };
-            results.push(image_path(&rgb, roi, None, plane.as_ref().map(|(v, h)| (v, *h)), false, &params));
+            results.push(image_path(rgb, roi, None, plane.as_ref().map(|(v, h)| (v, *h)), false, params));
         }
     }
     if results.iter().all(|r| r.image_angle_deg.is_none()) {
         let edges: usize = results.iter().map(|r| r.edge_count).sum();
         return Err(Error::not_found(
             "no_line",
-            format!("no box edge found in {}: {edges} edge pixels, no line along a box side", a.rgb.display()),
+            format!("no box edge found in {}: {edges} edge pixels, no line along a box side", source.display()),
         ));
     }
-    if let Some(path) = &a.viz {
-        freightsense::io::image::save_rgb(path, &freightsense::viz::hough_overlay(&rgb, &results))?;
-    }
+    Ok(results)
+}
+
+/// The result object of one frame.
+fn hough_json(input: Value, results: &[ImageResult]) -> Value {
     let boxes: Vec<Value> = results.iter().map(image_json).collect();
     let mut out = json!({"schema": schema("hough-angle"), "input": input});
     if let (Value::Object(top), Value::Object(first)) = (&mut out, &boxes[0]) {
@@ -256,6 +255,162 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     out["boxes"] = Value::Array(boxes);
-    emit_or_fail(&out)?;
+    out
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let params = a.image.params()?;
+    if let Some(dir) = &a.frames {
+        return run_frames(&a, &params, dir);
+    }
+    if let Some(mcap) = &a.mcap {
+        return run_mcap(&a, &params, mcap);
+    }
+    let rgb_path = a.rgb.clone().expect("clap requires --rgb without --frames or --mcap");
+    let rig = a.rig.as_deref().map(Rig::load).transpose()?;
+    let rgb = load_rgb_for(&rgb_path, rig.as_ref())?;
+    let (w, h) = rgb.dimensions();
+    let input = json!({"rgb": rgb_path, "rig": a.rig, "roi_from": a.roi_from, "depth": a.depth});
+    let up = a.roi_from.as_deref().map(read_cloud_obb).transpose()?;
+    let height = match (&a.depth, a.top_height_m) {
+        (_, Some(h)) => Some(h),
+        (Some(d), None) => {
+            let rig = rig.as_ref().expect("clap requires --rig with --depth");
+            let t = rig.camera_to_platform.ok_or_else(|| {
+                Error::Invalid(format!(
+                    "--depth needs a camera_to_platform in the rig {}",
+                    a.rig.as_ref().map(|p| p.display().to_string()).unwrap_or_default()
+                ))
+            })?;
+            let depth = freightsense::io::image::load_depth(d, rig.depth_scale)?;
+            rig.check_size(depth.width, depth.height, d)?;
+            if (depth.width, depth.height) != (w, h) {
+                return Err(Error::Invalid(format!(
+                    "the depth image {} is {}×{} but the colour image {} is {w}×{h}",
+                    d.display(),
+                    depth.width,
+                    depth.height,
+                    rgb_path.display()
+                )));
+            }
+            let asked = a.roi.unwrap_or(Roi::full(w, h));
+            let roi = asked.clip(w, h).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "--roi {},{},{},{} lies outside the {w}×{h} image {}",
+                    asked.u,
+                    asked.v,
+                    asked.w,
+                    asked.h,
+                    rgb_path.display()
+                ))
+            })?;
+            Some(freightsense::fusion::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
+                Error::not_found(
+                    "no_plane",
+                    format!("no depth above the platform inside the region in {}", d.display()),
+                )
+            })?)
+        }
+        (None, None) => None,
+    };
+    let from = a.roi_from.as_deref();
+    let results = measure_image(&a, &params, rig.as_ref(), &rgb, &rgb_path, up.as_ref().zip(from), height)?;
+    if let Some(path) = &a.viz {
+        freightsense::io::image::save_rgb(path, &freightsense::viz::hough_overlay(&rgb, &results))?;
+    }
+    emit_or_fail(&hough_json(input, &results))?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// Upstream `cloud-obb` results of a batch, by frame name (JSON Lines with `frame`).
+fn read_upstream_run(path: &Path) -> Result<std::collections::HashMap<String, Result<Upstream>>> {
+    let shown = freightsense::io::json::shown(path);
+    let mut map = std::collections::HashMap::new();
+    for (k, v) in read_values(path)?.into_iter().enumerate() {
+        let name = match v.get("frame") {
+            Some(Value::String(s)) => s.clone(),
+            _ => return Err(Error::format(shown, format!("object {k}: a batch's cloud-obb result needs its `frame`"))),
+        };
+        map.insert(name, upstream_of(&v, shown));
+    }
+    Ok(map)
+}
+
+/// What a batch's frames share: the flags, the rig and the upstream results by frame.
+struct BatchSetup<'a> {
+    a: &'a Args,
+    params: &'a ImageParams,
+    rig: Option<Rig>,
+    upstream: Option<std::collections::HashMap<String, Result<Upstream>>>,
+}
+
+/// One frame's regions and output in a batch: `--roi-from` looked up by frame name.
+fn batch_frame(b: &BatchSetup, name: &str, rgb: Result<RgbImage>, source: &Path, input: Value) -> Result<Value> {
+    let (a, params, rig, upstream) = (b.a, b.params, b.rig.as_ref(), b.upstream.as_ref());
+    let rgb = rgb?;
+    if let Some(r) = rig {
+        r.check_size(rgb.width(), rgb.height(), source)?;
+    }
+    let from = a.roi_from.as_deref().unwrap_or(Path::new("-"));
+    let up = match upstream {
+        Some(map) => match map.get(name) {
+            Some(Ok(u)) => Some(u),
+            Some(Err(e)) => return Err(Error::not_found("no_box", format!("frame {name}: {e}"))),
+            None => return Err(Error::format(from, format!("no cloud-obb result for frame {name}"))),
+        },
+        None => None,
+    };
+    let results = measure_image(a, params, rig, &rgb, source, up.zip(Some(from)), a.top_height_m)?;
+    if let Some(v) = &a.viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+        freightsense::io::image::save_rgb(
+            &v.join(format!("{name}.png")),
+            &freightsense::viz::hough_overlay(&rgb, &results),
+        )?;
+    }
+    Ok(hough_json(input, &results))
+}
+
+/// Every colour frame of a folder, one JSON line each in time order, frames in parallel.
+fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
+    let frames = a.window.window()?.frames(list_frames(dir, "frames.txt")?);
+    let rig_path = a.rig.clone().or_else(|| Some(dir.join("rig.json")).filter(|p| p.is_file()));
+    let rig = rig_path.as_deref().map(Rig::load).transpose()?;
+    let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
+    let setup = BatchSetup { a, params, rig, upstream };
+    let mut batch = super::Batch::new("hough-angle", Some(frames.len() as u64));
+    super::ordered_parallel(
+        frames.into_iter().map(Ok),
+        |f| {
+            let input = json!({"rgb": f.path, "rig": rig_path, "roi_from": a.roi_from});
+            let rgb = freightsense::io::image::load_rgb(&f.path);
+            let r = batch_frame(&setup, &f.name, rgb, &f.path, input);
+            (f, r)
+        },
+        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
+    )?;
+    Ok(batch.finish())
+}
+
+/// Every colour message of a recording, one JSON line each in log-time order.
+fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
+    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, Recording, decode_colour};
+    let rec = Recording::open(mcap)?;
+    let rig = a.rig.as_deref().map(Rig::load).transpose()?;
+    let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
+    let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
+    let setup = BatchSetup { a, params, rig, upstream };
+    let mut batch = super::Batch::new("hough-angle", None);
+    super::ordered_parallel(
+        rec.messages(channel, &a.window.window()?)?,
+        |m| {
+            let (t, name) = (m.log_time_ns, m.log_time_ns.to_string());
+            let label = PathBuf::from(format!("{}@{t}", mcap.display()));
+            let rgb = decode_colour(kind, &m.data).map_err(|e| Error::format(&label, e));
+            let input = json!({"mcap": mcap, "topic": channel.topic, "rig": a.rig, "roi_from": a.roi_from});
+            (t, batch_frame(&setup, &name, rgb, &label, input))
+        },
+        |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
+    )?;
+    Ok(batch.finish())
 }
