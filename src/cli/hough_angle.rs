@@ -216,17 +216,7 @@ fn measure_image(
             }
         }
         None => {
-            let asked = a.roi.unwrap_or(Roi::full(w, h));
-            let roi = asked.clip(w, h).ok_or_else(|| {
-                Error::Invalid(format!(
-                    "--roi {},{},{},{} lies outside the {w}×{h} image {}",
-                    asked.u,
-                    asked.v,
-                    asked.w,
-                    asked.h,
-                    source.display()
-                ))
-            })?;
+            let roi = clip_roi(a.roi, w, h, source)?;
             let platform = rig.and_then(|r| r.camera_to_platform);
             let plane = match (rig, platform.as_ref(), height) {
                 (Some(r), Some(t), Some(h)) => Some((View { camera: &r.camera, camera_to_platform: t }, h)),
@@ -243,6 +233,15 @@ fn measure_image(
         ));
     }
     Ok(results)
+}
+
+/// `--roi` (the whole image by default) clipped to a `w`×`h` image, or why it misses it.
+fn clip_roi(roi: Option<Roi>, w: u32, h: u32, source: &Path) -> Result<Roi> {
+    let asked = roi.unwrap_or(Roi::full(w, h));
+    asked.clip(w, h).ok_or_else(|| {
+        let Roi { u, v, w: rw, h: rh } = asked;
+        Error::Invalid(format!("--roi {u},{v},{rw},{rh} lies outside the {w}×{h} image {}", source.display()))
+    })
 }
 
 /// The result object of one frame.
@@ -293,17 +292,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     rgb_path.display()
                 )));
             }
-            let asked = a.roi.unwrap_or(Roi::full(w, h));
-            let roi = asked.clip(w, h).ok_or_else(|| {
-                Error::Invalid(format!(
-                    "--roi {},{},{},{} lies outside the {w}×{h} image {}",
-                    asked.u,
-                    asked.v,
-                    asked.w,
-                    asked.h,
-                    rgb_path.display()
-                ))
-            })?;
+            let roi = clip_roi(a.roi, w, h, &rgb_path)?;
             Some(freightsense::fusion::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
                 Error::not_found(
                     "no_plane",
