@@ -444,3 +444,29 @@ fn hough_angle_takes_a_cloud_obb_batch_frame_by_frame() {
         run(&["hough-angle", "--frames", d, "--roi-from", "-"], Some(b"{\"schema\":\"freightsense.cloud-obb.v1\"}"));
     assert_fails(&r, 2, &["<stdin>", "needs its `frame`"]);
 }
+
+#[test]
+fn out_mcap_holds_every_result_at_its_frame_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results.mcap");
+    let rig = arg("real/box_floor/rig.json");
+    let r = run(&["cloud-obb", "--mcap", &arg(REAL), "--rig", &rig, "--out-mcap", out.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let printed = lines(&r.stdout);
+    let bytes = std::fs::read(&out).unwrap();
+    let mut got = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.topic, "/freightsense/cloud-obb");
+        assert_eq!(m.channel.message_encoding, "json");
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("freightsense.cloud-obb.v1", "jsonschema"));
+        let v: Value = serde_json::from_slice(&m.data).unwrap();
+        assert_eq!(v["timestamp_ns"].as_u64(), Some(m.log_time));
+        got.push(v);
+    }
+    assert_eq!(got, printed, "the recording holds what stdout shows");
+    let r = run(&["topics", out.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.json()["channels"][0]["message_count"], 3);
+}

@@ -93,7 +93,7 @@ pub struct Args {
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
     #[command(flatten)]
-    window: super::WindowArgs,
+    batch_args: super::BatchArgs,
 }
 
 fn positive(name: &str, v: f64) -> Result<()> {
@@ -245,12 +245,13 @@ fn viz_dir(a: &Args) -> Result<()> {
 
 /// Every depth frame of a folder, one JSON line each in time order, frames in parallel.
 fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
-    let frames = a.window.window()?.frames(list_depth_frames(dir)?);
+    let frames = a.batch_args.window()?.frames(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
     let rays = rig.camera.normalized_grid();
     viz_dir(a)?;
-    let mut batch = super::Batch::new("cloud-obb", Some(frames.len() as u64));
+    let mut batch =
+        super::Batch::new("cloud-obb", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     let measure = |f: &FrameFile| -> Result<Value> {
         let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
         let pose = depth_pose(s, &rig, &rays, &depth, a.stride, &f.path)?;
@@ -265,7 +266,7 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
         },
         |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }
 
 /// Every depth image or point cloud of a recording, one JSON line each in
@@ -301,7 +302,7 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
     };
     let rays = rig.as_ref().map(|r| r.camera.normalized_grid()).unwrap_or_default();
     viz_dir(a)?;
-    let mut batch = super::Batch::new("cloud-obb", None);
+    let mut batch = super::Batch::new("cloud-obb", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     let measure = |m: &Message| -> Result<Value> {
         let t = m.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
@@ -324,11 +325,11 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
         pose_json(&pose, input, viz.as_deref())
     };
     super::ordered_parallel(
-        rec.messages(channel, &a.window.window()?)?,
+        rec.messages(channel, &a.batch_args.window()?)?,
         |m| (m.log_time_ns, measure(&m)),
         |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }
 
 fn box_json(b: &BoxFit) -> Value {

@@ -79,7 +79,7 @@ pub struct Args {
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
     #[command(flatten)]
-    window: super::WindowArgs,
+    batch_args: super::BatchArgs,
 }
 
 /// The sides of each `hough-angle` box, matched to the cloud boxes by where
@@ -224,7 +224,7 @@ fn unpaired(source: &Path, tolerance_ms: f64) -> Error {
 
 /// Every colour frame of a folder with its nearest depth frame, one JSON line each in time order.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = a.window.window()?.frames(list_frames(dir, "frames.txt")?);
+    let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
     let depths = list_frames(&dir.join("depth"), "depth.txt")?;
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
@@ -241,7 +241,8 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&f.path, &d.path), viz.as_deref())?;
         Ok(fused_json(&fused, &cam, json!({"rgb": f.path, "depth": d.path, "rig": rig_path})))
     };
-    let mut batch = super::Batch::new("fuse", Some(frames.len() as u64));
+    let mut batch =
+        super::Batch::new("fuse", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {
@@ -250,7 +251,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         },
         |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }
 
 /// Every colour message of a recording with the depth message nearest in time, one JSON line each.
@@ -264,7 +265,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let rays = rig.camera.normalized_grid();
     let (colour, colour_kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let (depth_channel, depth_kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
-    let window = a.window.window()?;
+    let window = a.batch_args.window()?;
     let messages = rec.messages_of(&[colour, depth_channel], &Window { every: 1, ..window })?;
     let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
     let measure = |p: &Pair| -> Result<Value> {
@@ -280,11 +281,11 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
                            "depth_timestamp_ns": d.log_time_ns, "rig": rig_path});
         Ok(fused_json(&fused, &cam, input))
     };
-    let mut batch = super::Batch::new("fuse", None);
+    let mut batch = super::Batch::new("fuse", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
         Pairs::new(messages, tolerance_ns, window.every),
         |p| (p.colour.log_time_ns, measure(&p)),
         |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }

@@ -99,7 +99,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.8, value_name = "M")]
     viz_max_m: f64,
     #[command(flatten)]
-    window: super::WindowArgs,
+    batch_args: super::BatchArgs,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -394,14 +394,15 @@ impl RunDetections {
 }
 
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = a.window.window()?.frames(list_depth_frames(dir)?);
+    let frames = a.batch_args.window()?.frames(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, &rig_path)?;
     let dets = RunDetections::open(&a.detections)?;
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
-    let mut batch = super::Batch::new("height-layers", Some(frames.len() as u64));
+    let mut batch =
+        super::Batch::new("height-layers", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     let mut counts = LayerCounts::default();
     for f in &frames {
         let result = dets.get(&f.name).and_then(|(text, path)| measure(&s, &f.path, &text, &path, &a.classes));
@@ -419,7 +420,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         };
         batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), result)?;
     }
-    Ok(batch.finish())
+    batch.finish()
 }
 
 /// Every depth message of a recorded loading run, one JSON line each in log-time order, the load carried through.
@@ -441,10 +442,10 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let r = measure_depth(&s, depth, &label, &text, &path, &a.classes)?;
         Ok((r, label))
     };
-    let mut batch = super::Batch::new("height-layers", None);
+    let mut batch = super::Batch::new("height-layers", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     let mut counts = LayerCounts::default();
     super::ordered_parallel(
-        rec.messages(channel, &a.window.window()?)?,
+        rec.messages(channel, &a.batch_args.window()?)?,
         |m| (m.log_time_ns, measure(&m)),
         |(t, r): (u64, Result<(_, PathBuf)>)| {
             let name = t.to_string();
@@ -460,5 +461,5 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
             batch.emit(&name, Some(t), ("mcap", mcap), result)
         },
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }

@@ -66,7 +66,7 @@ pub struct Args {
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
     #[command(flatten)]
-    window: super::WindowArgs,
+    batch_args: super::BatchArgs,
 }
 
 /// Canny and Hough settings, shared with `fuse`.
@@ -362,12 +362,13 @@ fn batch_frame(b: &BatchSetup, name: &str, rgb: Result<RgbImage>, source: &Path,
 
 /// Every colour frame of a folder, one JSON line each in time order, frames in parallel.
 fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
-    let frames = a.window.window()?.frames(list_frames(dir, "frames.txt")?);
+    let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().or_else(|| Some(dir.join("rig.json")).filter(|p| p.is_file()));
     let rig = rig_path.as_deref().map(Rig::load).transpose()?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
     let setup = BatchSetup { a, params, rig, upstream };
-    let mut batch = super::Batch::new("hough-angle", Some(frames.len() as u64));
+    let mut batch =
+        super::Batch::new("hough-angle", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {
@@ -378,7 +379,7 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
         },
         |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }
 
 /// Every colour message of a recording, one JSON line each in log-time order.
@@ -389,9 +390,9 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
     let setup = BatchSetup { a, params, rig, upstream };
-    let mut batch = super::Batch::new("hough-angle", None);
+    let mut batch = super::Batch::new("hough-angle", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
-        rec.messages(channel, &a.window.window()?)?,
+        rec.messages(channel, &a.batch_args.window()?)?,
         |m| {
             let (t, name) = (m.log_time_ns, m.log_time_ns.to_string());
             let label = PathBuf::from(format!("{}@{t}", mcap.display()));
@@ -401,5 +402,5 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
         },
         |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }

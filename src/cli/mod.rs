@@ -159,9 +159,9 @@ pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
-/// Which frames of a folder or recording a batch takes.
+/// Which frames of a folder or recording a batch takes, and where else its results go.
 #[derive(Debug, Clone, clap::Args)]
-pub struct WindowArgs {
+pub struct BatchArgs {
     /// With --frames or --mcap: skip frames before this time, seconds after the first frame (a recording's first message on any topic).
     #[arg(long, value_name = "S", value_parser = parse_seconds)]
     pub start: Option<f64>,
@@ -171,9 +171,13 @@ pub struct WindowArgs {
     /// With --frames or --mcap: take every N-th frame inside the time window.
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub every: u64,
+    /// With --frames or --mcap: also write every frame's result into this MCAP, as JSON messages on
+    /// /freightsense/<subcommand> at the frame's time, to play beside the recording in Foxglove.
+    #[arg(long, value_name = "F.mcap")]
+    pub out_mcap: Option<std::path::PathBuf>,
 }
 
-impl WindowArgs {
+impl BatchArgs {
     /// The window, or why `--start`/`--end` make none.
     pub fn window(&self) -> freightsense::Result<freightsense::io::mcap::Window> {
         if let (Some(s), Some(e)) = (self.start, self.end)
@@ -269,13 +273,36 @@ pub struct Batch {
     bar: indicatif::ProgressBar,
     failed: usize,
     total: usize,
+    recording: Option<freightsense::io::mcap_write::McapWriter>,
 }
 
 impl Batch {
     /// A batch of `len` frames (unknown for a recording read as it streams).
     pub fn new(subcommand: &'static str, len: Option<u64>) -> Batch {
         let bar = len.map(indicatif::ProgressBar::new).unwrap_or_else(indicatif::ProgressBar::no_length);
-        Batch { subcommand, bar, failed: 0, total: 0 }
+        Batch { subcommand, bar, failed: 0, total: 0, recording: None }
+    }
+
+    /// Also writes every result into the MCAP `path` (`--out-mcap`), when given.
+    pub fn recording_to(mut self, path: Option<&std::path::Path>) -> freightsense::Result<Batch> {
+        if let Some(p) = path {
+            self.recording = Some(freightsense::io::mcap_write::McapWriter::create(p)?);
+        }
+        Ok(self)
+    }
+
+    /// Writes one line to stdout and, with `--out-mcap`, the same object into the recording.
+    fn write(&mut self, obj: &Value, timestamp_ns: Option<u64>) -> freightsense::Result<()> {
+        if let Some(w) = &mut self.recording {
+            let topic = format!("/freightsense/{}", self.subcommand);
+            w.json(
+                &topic,
+                timestamp_ns.unwrap_or(self.total as u64),
+                &freightsense::io::json::schema(self.subcommand),
+                obj,
+            )?;
+        }
+        emit_or_fail(obj)
     }
 
     /// Writes one frame's result, or its error record (`input` names the file it came from).
@@ -296,7 +323,7 @@ impl Batch {
             }
             Err(e) => self.error_record(frame, timestamp_ns, input, &e, Value::Null),
         };
-        emit_or_fail(&obj)
+        self.write(&obj, timestamp_ns)
     }
 
     /// Writes a failed frame's error record with the fields of `extra` (an
@@ -312,7 +339,7 @@ impl Batch {
         self.bar.inc(1);
         self.total += 1;
         let obj = self.error_record(frame, timestamp_ns, input, err, extra);
-        emit_or_fail(&obj)
+        self.write(&obj, timestamp_ns)
     }
 
     fn error_record(
@@ -340,14 +367,18 @@ impl Batch {
         v
     }
 
-    /// Clears the bar; exit 1 (with a count on stderr) if any frame failed.
-    pub fn finish(self) -> ExitCode {
+    /// Clears the bar and closes the `--out-mcap` recording; exit 1 (with a
+    /// count on stderr) if any frame failed.
+    pub fn finish(self) -> freightsense::Result<ExitCode> {
         self.bar.finish_and_clear();
+        if let Some(w) = self.recording {
+            w.finish()?;
+        }
         if self.failed > 0 {
             eprintln!("freightsense {}: {} of {} frames failed", self.subcommand, self.failed, self.total);
-            return ExitCode::from(1);
+            return Ok(ExitCode::from(1));
         }
-        ExitCode::SUCCESS
+        Ok(ExitCode::SUCCESS)
     }
 }
 

@@ -105,7 +105,7 @@ pub struct Args {
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
     #[command(flatten)]
-    window: super::WindowArgs,
+    batch_args: super::BatchArgs,
 }
 
 fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
@@ -312,14 +312,15 @@ impl<'a> DetectorPool<'a> {
 /// Every frame of a folder, one JSON line each in time order, frames in
 /// parallel (one detector per thread); a bad frame is an error record.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = a.window.window()?.frames(list_frames(dir, "frames.txt")?);
+    let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, Rig::load(&rig_path)?, &rig_path)?;
     if let Some(v) = &a.viz {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
     let pool = DetectorPool::new(&s.params);
-    let mut batch = super::Batch::new("tag-pose", Some(frames.len() as u64));
+    let mut batch =
+        super::Batch::new("tag-pose", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {
@@ -329,7 +330,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         },
         |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
     )?;
-    Ok(batch.finish())
+    batch.finish()
 }
 
 /// Every colour frame of a recording, one JSON line each in time order, with
@@ -346,7 +347,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
     }
     let pool = DetectorPool::new(&s.params);
-    let mut out = super::Batch::new("tag-pose", None);
+    let mut out = super::Batch::new("tag-pose", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let measure = |m: &freightsense::io::mcap::Message| {
         let t = m.log_time_ns;
@@ -356,11 +357,11 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))
     };
     super::ordered_parallel(
-        rec.messages(channel, &a.window.window()?)?,
+        rec.messages(channel, &a.batch_args.window()?)?,
         |m| (m.log_time_ns, measure(&m)),
         |(t, r)| out.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;
-    Ok(out.finish())
+    out.finish()
 }
 
 fn key_json(k: &TagKey) -> Value {

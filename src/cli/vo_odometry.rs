@@ -103,7 +103,7 @@ pub struct Args {
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
     #[command(flatten)]
-    window: super::WindowArgs,
+    batch_args: super::BatchArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -209,7 +209,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(p) => read_resets(p)?,
         None => Vec::new(),
     };
-    let window = a.window.window()?;
+    let window = a.batch_args.window()?;
     let mut track = Track::default();
     let mut state = Sequence { odo, resets: &resets, track: &mut track, index: 0 };
     let code = if let Some(dir) = &a.frames {
@@ -230,7 +230,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
         };
         let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
-        let mut batch = Batch::new("vo-odometry", Some(frames.len() as u64));
+        let mut batch =
+            Batch::new("vo-odometry", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
         // Decoding runs in parallel; the odometry is sequential by nature.
         let load = |f: FrameFile| {
             let t = f.timestamp_ns.expect("checked above");
@@ -246,10 +247,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
             Input { name: f.name, timestamp_ns: t, source: f.path, image }
         };
         super::ordered_parallel(frames.into_iter().map(Ok), load, |input| state.step(&mut batch, input, "frames"))?;
-        batch.finish()
+        batch.finish()?
     } else {
         let mcap = a.mcap.as_ref().expect("clap requires --frames or --mcap");
-        let mut batch = Batch::new("vo-odometry", None);
+        let mut batch = Batch::new("vo-odometry", None).recording_to(a.batch_args.out_mcap.as_deref())?;
         let rec = freightsense::io::mcap::Recording::open(mcap)?;
         let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
         let decode = |m: freightsense::io::mcap::Message| {
@@ -263,7 +264,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         super::ordered_parallel(rec.messages(channel, &window)?, decode, |input| {
             state.step(&mut batch, input, "mcap")
         })?;
-        batch.finish()
+        batch.finish()?
     };
     if let Some(p) = &a.tum {
         std::fs::write(p, write_tum(&track.poses)).map_err(|e| Error::io(p, e))?;

@@ -265,6 +265,29 @@ impl McapWriter {
         self.write(id, t_ns, &msg)
     }
 
+    /// A JSON message (`json` encoding, a `jsonschema` schema named `schema`) on `topic`.
+    pub fn json(&mut self, topic: &str, t_ns: u64, schema: &str, value: &serde_json::Value) -> Result<()> {
+        let id = match self.channels.get(topic) {
+            Some(&id) => id,
+            None => {
+                let doc = serde_json::json!({"title": schema, "type": "object"}).to_string();
+                let sid = self.writer.add_schema(schema, "jsonschema", doc.as_bytes()).map_err(|e| self.failed(e))?;
+                let id = self.writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| self.failed(e))?;
+                self.channels.insert(topic.to_string(), id);
+                id
+            }
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let bytes = value.to_string();
+        self.writer.write_to_known_channel(&header, bytes.as_bytes()).map_err(|e| self.failed(e))
+    }
+
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<()> {
         self.writer.finish().map_err(|e| Error::format(&self.path, format!("cannot finish the MCAP: {e}")))?;
