@@ -867,6 +867,35 @@ mod tests {
     use super::*;
 
     #[test]
+    fn colour_frames_pair_with_the_nearest_depth_within_the_tolerance() {
+        let m = |stream, t: u64| Ok(Message { stream, log_time_ns: t, data: Vec::new() });
+        // Colour at 0, 100, 200, 300 ms; depth 4 ms late, none for 200, two near 300.
+        let ms = 1_000_000u64;
+        let stream = vec![
+            m(0, 0),
+            m(1, 4 * ms),
+            m(0, 100 * ms),
+            m(1, 104 * ms),
+            m(0, 200 * ms),
+            m(1, 290 * ms),
+            m(0, 300 * ms),
+            m(1, 302 * ms),
+        ];
+        let pairs: Vec<Pair> = Pairs::new(stream.into_iter(), 20 * ms, 1).map(|p| p.unwrap()).collect();
+        let got: Vec<(u64, Option<u64>)> =
+            pairs.iter().map(|p| (p.colour.log_time_ns / ms, p.depth.as_ref().map(|d| d.log_time_ns / ms))).collect();
+        assert_eq!(got, [(0, Some(4)), (100, Some(104)), (200, None), (300, Some(302))]);
+        let every: Vec<u64> = Pairs::new(vec![m(0, 0), m(0, 10), m(0, 20)].into_iter(), 0, 2)
+            .map(|p| p.unwrap().colour.log_time_ns)
+            .collect();
+        assert_eq!(every, [0, 20]);
+        // A stream error comes after the pairs before it.
+        let broken = vec![m(0, 0), m(1, 0), Err(Error::Invalid("cut".into()))];
+        let out: Vec<_> = Pairs::new(broken.into_iter(), 0, 1).collect();
+        assert!(out[0].is_ok() && out[1].is_err() && out.len() == 2);
+    }
+
+    #[test]
     fn a_recording_written_here_lists_its_channels() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.mcap");
