@@ -577,45 +577,44 @@ pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
 /// `sensor_msgs/msg/PointCloud2`.
 pub const POINT_CLOUD2: &str = "sensor_msgs/msg/PointCloud2";
 
+/// `builtin_interfaces/msg/Time`.
 #[derive(serde::Deserialize, serde::Serialize)]
-#[allow(dead_code)] // every field is read to keep the CDR alignment; not all are used
-struct RosTime {
-    sec: i32,
-    nanosec: u32,
+pub(crate) struct RosTime {
+    pub(crate) sec: i32,
+    pub(crate) nanosec: u32,
 }
 
+/// `std_msgs/msg/Header`.
 #[derive(serde::Deserialize, serde::Serialize)]
-#[allow(dead_code)]
-struct RosHeader {
-    stamp: RosTime,
-    frame_id: String,
+pub(crate) struct RosHeader {
+    pub(crate) stamp: RosTime,
+    pub(crate) frame_id: String,
 }
 
-#[derive(serde::Deserialize)]
-#[allow(dead_code)]
-struct RosRoi {
-    x_offset: u32,
-    y_offset: u32,
-    height: u32,
-    width: u32,
-    do_rectify: bool,
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(serde::Deserialize, serde::Serialize, Default)]
+pub(crate) struct RosRoi {
+    pub(crate) x_offset: u32,
+    pub(crate) y_offset: u32,
+    pub(crate) height: u32,
+    pub(crate) width: u32,
+    pub(crate) do_rectify: bool,
 }
 
-/// `sensor_msgs/msg/CameraInfo` as CDR lays it out.
-#[derive(serde::Deserialize)]
-#[allow(dead_code)]
-struct RosCameraInfo {
-    header: RosHeader,
-    height: u32,
-    width: u32,
-    distortion_model: String,
-    d: Vec<f64>,
-    k: [f64; 9],
-    r: [f64; 9],
-    p: [f64; 12],
-    binning_x: u32,
-    binning_y: u32,
-    roi: RosRoi,
+/// `sensor_msgs/msg/CameraInfo` as CDR lays it out (read here, written by `mcap_write`).
+#[derive(serde::Deserialize, serde::Serialize)]
+pub(crate) struct RosCameraInfo {
+    pub(crate) header: RosHeader,
+    pub(crate) height: u32,
+    pub(crate) width: u32,
+    pub(crate) distortion_model: String,
+    pub(crate) d: Vec<f64>,
+    pub(crate) k: [f64; 9],
+    pub(crate) r: [f64; 9],
+    pub(crate) p: [f64; 12],
+    pub(crate) binning_x: u32,
+    pub(crate) binning_y: u32,
+    pub(crate) roi: RosRoi,
 }
 
 /// `sensor_msgs/msg/Image` as CDR lays it out.

@@ -2,6 +2,7 @@
 //! zstd chunks): the generator's recordings, which tests and benchmarks read
 //! as they would read one from the RealSense wrapper.
 
+use super::mcap::{RosCameraInfo, RosHeader, RosRoi, RosTime};
 use crate::camera::{CameraModel, Distortion};
 use crate::depth::DepthImage;
 use crate::error::{Error, Result};
@@ -52,30 +53,6 @@ struct Image<'a> {
     step: u32,
     #[serde(with = "serde_bytes")]
     data: &'a [u8],
-}
-
-#[derive(Serialize)]
-struct Roi {
-    x_offset: u32,
-    y_offset: u32,
-    height: u32,
-    width: u32,
-    do_rectify: bool,
-}
-
-#[derive(Serialize)]
-struct CameraInfo<'a> {
-    header: Header<'a>,
-    height: u32,
-    width: u32,
-    distortion_model: &'a str,
-    d: Vec<f64>,
-    k: [f64; 9],
-    r: [f64; 9],
-    p: [f64; 12],
-    binning_x: u32,
-    binning_y: u32,
-    roi: Roi,
 }
 
 #[derive(Serialize)]
@@ -230,18 +207,19 @@ impl McapWriter {
             Distortion::BrownConrady { coeffs } => coeffs.to_vec(),
         };
         let (fx, fy, cx, cy) = (cam.fx, cam.fy, cam.cx, cam.cy);
-        let msg = CameraInfo {
-            header: header(t_ns, frame_id),
+        let stamp = RosTime { sec: (t_ns / 1_000_000_000) as i32, nanosec: (t_ns % 1_000_000_000) as u32 };
+        let msg = RosCameraInfo {
+            header: RosHeader { stamp, frame_id: frame_id.to_string() },
             height: cam.height,
             width: cam.width,
-            distortion_model: "plumb_bob",
+            distortion_model: "plumb_bob".into(),
             d,
             k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
             r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
             binning_x: 0,
             binning_y: 0,
-            roi: Roi { x_offset: 0, y_offset: 0, height: 0, width: 0, do_rectify: false },
+            roi: RosRoi::default(),
         };
         self.write(id, t_ns, &msg)
     }
