@@ -49,15 +49,15 @@ pub fn is_mcap(path: &Path) -> bool {
     std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)).is_ok() && head == MAGIC
 }
 
-/// The file mapped into memory, refused when it does not start with the MCAP magic.
-fn open_map(path: &Path) -> Result<memmap2::Mmap> {
+/// The file and its map into memory, refused when it does not start with the MCAP magic.
+fn open_map(path: &Path) -> Result<(std::fs::File, memmap2::Mmap)> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     // SAFETY: the map is read only; a file changed under it gives wrong bytes, not unsafety in this reader.
     let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
     if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
         return Err(Error::format(path, "not an MCAP file (no MCAP magic at its start)"));
     }
-    Ok(map)
+    Ok((file, map))
 }
 
 /// Lists the channels of an MCAP file by reading it through (chunks
@@ -65,7 +65,7 @@ fn open_map(path: &Path) -> Result<memmap2::Mmap> {
 /// that is not MCAP is an error; a damaged one gives what was read before the
 /// damage, with `damage` saying what went wrong.
 pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
-    let map = open_map(path)?;
+    let (_, map) = open_map(path)?;
     let records =
         mcap::read::ChunkFlattener::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
     let mut info = RecordingInfo::default();
@@ -117,8 +117,8 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
 /// The channels of a recording: from its summary section when it has one
 /// (no chunk is decompressed), else by reading it through; and the log time
 /// of its first message, when known.
-fn channel_list(path: &Path, map: &[u8]) -> Result<(Vec<ChannelInfo>, Option<u64>)> {
-    if let Ok(Some(summary)) = mcap::Summary::read(map)
+fn channel_list(path: &Path, summary: Option<&mcap::Summary>) -> Result<(Vec<ChannelInfo>, Option<u64>)> {
+    if let Some(summary) = summary
         && let Some(stats) = &summary.stats
     {
         let mut list: Vec<ChannelInfo> = summary
@@ -196,7 +196,10 @@ pub struct Message {
 pub struct Recording {
     path: std::path::PathBuf,
     file: std::fs::File,
-    map: memmap2::Mmap,
+    /// File length, bytes.
+    len: u64,
+    /// The summary section, when the file has one.
+    summary: Option<mcap::Summary>,
     channels: Vec<ChannelInfo>,
     start_ns: Option<u64>,
 }
@@ -204,10 +207,11 @@ pub struct Recording {
 impl Recording {
     /// Opens `path`, refusing a file that is not MCAP.
     pub fn open(path: &Path) -> Result<Recording> {
-        let map = open_map(path)?;
-        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        let (channels, start_ns) = channel_list(path, &map)?;
-        Ok(Recording { path: path.to_path_buf(), file, map, channels, start_ns })
+        let (file, map) = open_map(path)?;
+        // Only the summary is read through the map; messages are read from the file as pulled.
+        let summary = mcap::Summary::read(&map).ok().flatten();
+        let (channels, start_ns) = channel_list(path, summary.as_ref())?;
+        Ok(Recording { path: path.to_path_buf(), file, len: map.len() as u64, summary, channels, start_ns })
     }
 
     /// The file.
@@ -294,12 +298,11 @@ impl Recording {
     /// [`Recording::messages`]; `every` counts the messages of all of them).
     pub fn messages_of<'r>(&'r self, channels: &[&ChannelInfo], window: &Window) -> Result<Messages<'r>> {
         let topics: Vec<String> = channels.iter().map(|c| c.topic.clone()).collect();
-        let summary = mcap::Summary::read(&self.map).ok().flatten().filter(|s| !s.chunk_indexes.is_empty());
-        let source = match summary {
+        let source = match self.summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
             Some(summary) => {
                 use mcap::sans_io::indexed_reader::{IndexedReader, IndexedReaderOptions};
                 let opts = IndexedReaderOptions::new().include_topics(topics.clone());
-                let reader = IndexedReader::new_with_options(&summary, opts)
+                let reader = IndexedReader::new_with_options(summary, opts)
                     .map_err(|e| Error::format(&self.path, format!("its chunk index is not readable: {e}")))?;
                 Source::Indexed { reader, buf: Vec::new() }
             }
@@ -368,7 +371,7 @@ impl Messages<'_> {
         use mcap::sans_io::indexed_reader::IndexedReadEvent;
         use mcap::sans_io::linear_reader::LinearReadEvent;
         use std::os::unix::fs::FileExt;
-        let (file, path, len) = (&self.recording.file, &self.recording.path, self.recording.map.len() as u64);
+        let (file, path, len) = (&self.recording.file, &self.recording.path, self.recording.len);
         loop {
             match &mut self.source {
                 Source::Indexed { reader, buf } => match reader.next_event() {
