@@ -236,20 +236,13 @@ fn pose_json(pose: &BoxPose, input: Value, viz: Option<&Path>) -> Result<Value> 
     Ok(out)
 }
 
-fn viz_dir(a: &Args) -> Result<()> {
-    if let Some(v) = &a.viz {
-        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
-    }
-    Ok(())
-}
-
 /// Every depth frame of a folder, one JSON line each in time order, frames in parallel.
 fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
     let frames = a.batch_args.window()?.frames(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
     let rays = rig.camera.normalized_grid();
-    viz_dir(a)?;
+    super::viz_folder(a.viz.as_deref())?;
     let mut batch =
         super::Batch::new("cloud-obb", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     let measure = |f: &FrameFile| -> Result<Value> {
@@ -301,7 +294,7 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
         }
     };
     let rays = rig.as_ref().map(|r| r.camera.normalized_grid()).unwrap_or_default();
-    viz_dir(a)?;
+    super::viz_folder(a.viz.as_deref())?;
     let mut batch = super::Batch::new("cloud-obb", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     let measure = |m: &Message| -> Result<Value> {
         let t = m.log_time_ns;

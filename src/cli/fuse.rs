@@ -208,14 +208,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn viz_path(a: &Args, name: &str) -> Result<Option<PathBuf>> {
-    match &a.viz {
-        Some(v) => {
-            std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
-            Ok(Some(v.join(format!("{name}.png"))))
-        }
-        None => Ok(None),
-    }
+fn viz_path(a: &Args, name: &str) -> Option<PathBuf> {
+    a.viz.as_ref().map(|v| v.join(format!("{name}.png")))
 }
 
 fn unpaired(source: &Path, tolerance_ms: f64) -> Error {
@@ -230,6 +224,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     let rig = Rig::load(&rig_path)?;
     let rays = rig.camera.normalized_grid();
     let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
+    super::viz_folder(a.viz.as_deref())?;
     let measure = |f: &FrameFile| -> Result<Value> {
         let t = f.timestamp_ns.ok_or_else(|| {
             Error::format(&f.path, "a frame needs a time: name it by its timestamp in ns or list it in frames.txt")
@@ -237,7 +232,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         let d = nearest_frame(&depths, t, tolerance_ns).ok_or_else(|| unpaired(&f.path, a.sync_tolerance_ms))?;
         let rgb = freightsense::io::image::load_rgb(&f.path)?;
         let depth = freightsense::io::image::load_depth(&d.path, rig.depth_scale)?;
-        let viz = viz_path(a, &f.name)?;
+        let viz = viz_path(a, &f.name);
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&f.path, &d.path), viz.as_deref())?;
         Ok(fused_json(&fused, &cam, json!({"rgb": f.path, "depth": d.path, "rig": rig_path})))
     };
@@ -268,6 +263,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let window = a.batch_args.window()?;
     let messages = rec.messages_of(&[colour, depth_channel], &Window { every: 1, ..window })?;
     let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
+    super::viz_folder(a.viz.as_deref())?;
     let measure = |p: &Pair| -> Result<Value> {
         let t = p.colour.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
@@ -275,7 +271,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let depth_label = PathBuf::from(format!("{}@{}", mcap.display(), d.log_time_ns));
         let rgb = decode_colour(colour_kind, &p.colour.data).map_err(|e| Error::format(&label, e))?;
         let depth = decode_depth(depth_kind, &d.data, rig.depth_scale).map_err(|e| Error::format(&depth_label, e))?;
-        let viz = viz_path(a, &t.to_string())?;
+        let viz = viz_path(a, &t.to_string());
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&label, &depth_label), viz.as_deref())?;
         let input = json!({"mcap": mcap, "rgb_topic": colour.topic, "depth_topic": depth_channel.topic,
                            "depth_timestamp_ns": d.log_time_ns, "rig": rig_path});

@@ -398,9 +398,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, &rig_path)?;
     let dets = RunDetections::open(&a.detections)?;
-    if let Some(v) = &a.viz {
-        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
-    }
+    super::viz_folder(a.viz.as_deref())?;
     let mut batch =
         super::Batch::new("height-layers", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     let mut counts = LayerCounts::default();
@@ -431,9 +429,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let rec = Recording::open(mcap)?;
     let (channel, kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
     let dets = RunDetections::open(&a.detections)?;
-    if let Some(v) = &a.viz {
-        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
-    }
+    super::viz_folder(a.viz.as_deref())?;
     let measure = |m: &freightsense::io::mcap::Message| {
         let name = m.log_time_ns.to_string();
         let label = PathBuf::from(format!("{}@{name}", mcap.display()));

@@ -351,7 +351,6 @@ fn batch_frame(b: &BatchSetup, name: &str, rgb: Result<RgbImage>, source: &Path,
     };
     let results = measure_image(a, params, rig, &rgb, source, up.zip(Some(from)), a.top_height_m)?;
     if let Some(v) = &a.viz {
-        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
         freightsense::io::image::save_rgb(
             &v.join(format!("{name}.png")),
             &freightsense::viz::hough_overlay(&rgb, &results),
@@ -367,6 +366,7 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
     let rig = rig_path.as_deref().map(Rig::load).transpose()?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
     let setup = BatchSetup { a, params, rig, upstream };
+    super::viz_folder(a.viz.as_deref())?;
     let mut batch =
         super::Batch::new("hough-angle", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
@@ -390,6 +390,7 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
     let setup = BatchSetup { a, params, rig, upstream };
+    super::viz_folder(a.viz.as_deref())?;
     let mut batch = super::Batch::new("hough-angle", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
         rec.messages(channel, &a.batch_args.window()?)?,

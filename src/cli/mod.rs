@@ -159,6 +159,14 @@ pub fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
+/// Creates a batch's `--viz` folder, once before its frames (one NAME.png each).
+pub fn viz_folder(viz: Option<&std::path::Path>) -> freightsense::Result<()> {
+    if let Some(v) = viz {
+        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
+    }
+    Ok(())
+}
+
 /// Which frames of a folder or recording a batch takes, and where else its results go.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BatchArgs {

@@ -315,9 +315,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, Rig::load(&rig_path)?, &rig_path)?;
-    if let Some(v) = &a.viz {
-        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
-    }
+    super::viz_folder(a.viz.as_deref())?;
     let pool = DetectorPool::new(&s.params);
     let mut batch =
         super::Batch::new("tag-pose", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
@@ -343,9 +341,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         None => (Rig::from_camera(rec.camera_info(a.camera_info_topic.as_deref())?), mcap.to_path_buf()),
     };
     let s = setup(a, rig, &rig_path)?;
-    if let Some(v) = &a.viz {
-        std::fs::create_dir_all(v).map_err(|e| Error::io(v, e))?;
-    }
+    super::viz_folder(a.viz.as_deref())?;
     let pool = DetectorPool::new(&s.params);
     let mut out = super::Batch::new("tag-pose", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;

@@ -27,20 +27,19 @@ bool is_bigendian\nuint32 point_step\nuint32 row_step\nuint8[] data\nbool is_den
 ================================================================================\n\
 MSG: sensor_msgs/PointField\nstring name\nuint32 offset\nuint8 datatype\nuint32 count\n";
 
-#[derive(Serialize)]
-struct Time {
-    sec: i32,
-    nanosec: u32,
-}
-
+/// `std_msgs/msg/Header` with a borrowed frame id.
 #[derive(Serialize)]
 struct Header<'a> {
-    stamp: Time,
+    stamp: RosTime,
     frame_id: &'a str,
 }
 
+fn stamp(t_ns: u64) -> RosTime {
+    RosTime { sec: (t_ns / 1_000_000_000) as i32, nanosec: (t_ns % 1_000_000_000) as u32 }
+}
+
 fn header(t_ns: u64, frame_id: &str) -> Header<'_> {
-    Header { stamp: Time { sec: (t_ns / 1_000_000_000) as i32, nanosec: (t_ns % 1_000_000_000) as u32 }, frame_id }
+    Header { stamp: stamp(t_ns), frame_id }
 }
 
 #[derive(Serialize)]
@@ -207,9 +206,8 @@ impl McapWriter {
             Distortion::BrownConrady { coeffs } => coeffs.to_vec(),
         };
         let (fx, fy, cx, cy) = (cam.fx, cam.fy, cam.cx, cam.cy);
-        let stamp = RosTime { sec: (t_ns / 1_000_000_000) as i32, nanosec: (t_ns % 1_000_000_000) as u32 };
         let msg = RosCameraInfo {
-            header: RosHeader { stamp, frame_id: frame_id.to_string() },
+            header: RosHeader { stamp: stamp(t_ns), frame_id: frame_id.to_string() },
             height: cam.height,
             width: cam.width,
             distortion_model: "plumb_bob".into(),
