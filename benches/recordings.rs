@@ -11,11 +11,12 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
-use freightsense::io::mcap::{self as topics, ImageKind, Recording, Window, decode_depth};
+use freightsense::io::mcap::{self as topics, Recording, Window};
 use freightsense::io::mcap_write::ChunkCompression;
+use freightsense::io::messages::{Content, decode_depth};
 use freightsense::pose::box_pose;
 use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS};
+use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS, RunRecording};
 use std::hint::black_box;
 
 const FRAMES: usize = 16;
@@ -35,7 +36,8 @@ fn bench(c: &mut Criterion) {
         .into_iter()
         .map(|compression| {
             let dir = tempfile::tempdir().unwrap();
-            BoxScene::write_conveyor_run(dir.path(), &scenes, &D455Noise::default(), None, compression).unwrap();
+            let options = RunRecording { compression, ..Default::default() };
+            BoxScene::write_conveyor_run(dir.path(), &scenes, &D455Noise::default(), &options).unwrap();
             (compression, dir)
         })
         .collect();
@@ -43,7 +45,7 @@ fn bench(c: &mut Criterion) {
     for (compression, dir) in &dirs {
         let rec = Recording::open(&dir.path().join("recording.mcap")).unwrap();
         let (channel, kind) = rec.image_channel(None, topics::DEFAULT_DEPTH_TOPIC).unwrap();
-        assert_eq!(kind, ImageKind::Raw);
+        assert_eq!(kind.content, Content::Image);
         let name = format!("{compression:?}").to_lowercase();
         g.bench_function(format!("mcap_read_{name}"), |b| {
             b.iter(|| {

@@ -67,26 +67,31 @@ fn conveyor(dir: &Path, frames: usize) -> PathBuf {
 }
 
 /// [`conveyor`] at another image size.
-fn conveyor_at(dir: &Path, frames: usize, (width, height): (u32, u32)) -> PathBuf {
-    let r = run(
-        &[
-            "synth",
-            "conveyor-run",
-            "--out",
-            dir.to_str().unwrap(),
-            "--seed",
-            "3",
-            "--width",
-            &width.to_string(),
-            "--height",
-            &height.to_string(),
-            "--max-frames",
-            &frames.to_string(),
-            "--points-stride",
-            "1",
-        ],
-        None,
-    );
+fn conveyor_at(dir: &Path, frames: usize, size: (u32, u32)) -> PathBuf {
+    conveyor_with(dir, frames, size, &[])
+}
+
+/// [`conveyor_at`] with more `synth` flags.
+fn conveyor_with(dir: &Path, frames: usize, (width, height): (u32, u32), extra: &[&str]) -> PathBuf {
+    let (w, h, n) = (width.to_string(), height.to_string(), frames.to_string());
+    let mut args = vec![
+        "synth",
+        "conveyor-run",
+        "--out",
+        dir.to_str().unwrap(),
+        "--seed",
+        "3",
+        "--width",
+        &w,
+        "--height",
+        &h,
+        "--max-frames",
+        &n,
+        "--points-stride",
+        "1",
+    ];
+    args.extend(extra);
+    let r = run(&args, None);
     assert_eq!(r.code, 0, "{}", r.stderr);
     dir.join("conveyor_run_0003")
 }
@@ -469,4 +474,58 @@ fn out_mcap_holds_every_result_at_its_frame_time() {
     let r = run(&["topics", out.to_str().unwrap()], None);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert_eq!(r.json()["channels"][0]["message_count"], 3);
+}
+
+#[test]
+fn a_foxglove_json_recording_gives_what_the_ros_one_gives() {
+    let (ros, fox) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    // 848×480: the image path needs it (see the hough-angle batch test).
+    let ros = conveyor_with(ros.path(), 2, (848, 480), &[]);
+    let fox = conveyor_with(fox.path(), 2, (848, 480), &["--dialect", "foxglove-json"]);
+    let (ros_mcap, fox_mcap) = (ros.join("recording.mcap"), fox.join("recording.mcap"));
+    let topics = run(&["topics", fox_mcap.to_str().unwrap()], None).json();
+    let schemas: Vec<(&str, &str)> = topics["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c["schema"].as_str().unwrap(), c["message_encoding"].as_str().unwrap()))
+        .collect();
+    assert!(schemas.contains(&("foxglove.RawImage", "json")), "{schemas:?}");
+    assert!(
+        schemas.contains(&("foxglove.CameraCalibration", "json")) && schemas.contains(&("foxglove.PointCloud", "json"))
+    );
+    // Depth with its intrinsics from the recording, the cloud, and the colour image.
+    for extra in [vec![], vec!["--topic", topics::DEFAULT_POINTS_TOPIC]] {
+        let of = |mcap: &Path| {
+            let mut args = vec!["cloud-obb", "--mcap", mcap.to_str().unwrap()];
+            args.extend(&extra);
+            let r = run(&args, None);
+            assert_eq!(r.code, 0, "{}", r.stderr);
+            lines(&r.stdout).iter().map(|v| (v["timestamp_ns"].clone(), pose(v))).collect::<Vec<_>>()
+        };
+        let want = of(&ros_mcap);
+        assert_eq!(want.len(), 2);
+        assert_eq!(of(&fox_mcap), want, "{extra:?}");
+    }
+    let obb = run(&["cloud-obb", "--mcap", ros_mcap.to_str().unwrap()], None).stdout;
+    let angles = |mcap: &Path| {
+        let rig = arg_of(&ros.join("rig.json"));
+        let r = run(
+            &["hough-angle", "--mcap", mcap.to_str().unwrap(), "--rig", &rig, "--roi-from", "-"],
+            Some(obb.as_bytes()),
+        );
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        lines(&r.stdout).iter().map(|v| [v["image_angle_deg"].clone(), v["yaw_deg"].clone()]).collect::<Vec<_>>()
+    };
+    let want = angles(&ros_mcap);
+    assert!(want.len() == 2 && want.iter().all(|a| a[0].is_f64() && a[1].is_f64()), "{want:?}");
+    assert_eq!(angles(&fox_mcap), want);
+    // The ROS default topic name on a Foxglove recording of another schema is named as such.
+    let r =
+        run(&["cloud-obb", "--mcap", fox_mcap.to_str().unwrap(), "--topic", "/camera/camera/color/camera_info"], None);
+    assert_fails(&r, 2, &["recording.mcap", "`/camera/camera/color/camera_info` is not read as", "CameraInfo"]);
+}
+
+fn arg_of(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
 }

@@ -265,57 +265,64 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
 /// Every depth image or point cloud of a recording, one JSON line each in
 /// log-time order, messages decoded and fitted in parallel.
 fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{
-        DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, IMAGE, Message, POINT_CLOUD2, Recording, decode_depth, decode_points,
-    };
+    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, Message, Recording};
+    use freightsense::io::messages::{Content, ImageHeader, decode_depth, decode_points};
     let rec = Recording::open(mcap)?;
+    let images = [Content::Image, Content::CompressedImage];
     let topic = match a.topic.as_deref() {
         Some(t) => t,
-        None if !rec.has(IMAGE, DEFAULT_DEPTH_TOPIC) && rec.has(POINT_CLOUD2, DEFAULT_POINTS_TOPIC) => {
+        None if !rec.has(&images, DEFAULT_DEPTH_TOPIC) && rec.has(&[Content::PointCloud], DEFAULT_POINTS_TOPIC) => {
             DEFAULT_POINTS_TOPIC
         }
         None => DEFAULT_DEPTH_TOPIC,
     };
-    let points = rec.channels().iter().any(|c| c.topic == topic && c.schema == POINT_CLOUD2);
-    let channel = if points {
-        rec.channel(&[POINT_CLOUD2], Some(topic), topic, false)?
-    } else {
-        rec.image_channel(Some(topic), topic)?.0
-    };
-    let kind = freightsense::io::mcap::ImageKind::of(channel);
+    let (channel, format) =
+        rec.channel(&[Content::Image, Content::CompressedImage, Content::PointCloud], Some(topic), topic, false)?;
+    let points = format.content == Content::PointCloud;
     let rig = match &a.rig {
         Some(p) => Some(Rig::load(p)?),
         None if points => None,
         None => {
             let sibling = topic.rsplit_once('/').map(|(base, _)| format!("{base}/camera_info"));
-            let info =
-                a.camera_info_topic.clone().or(sibling.filter(|t| rec.has(freightsense::io::mcap::CAMERA_INFO, t)));
+            let info = a.camera_info_topic.clone().or(sibling.filter(|t| rec.has(&[Content::CameraInfo], t)));
             Some(Rig::from_camera(rec.camera_info(info.as_deref())?))
         }
     };
     let rays = rig.as_ref().map(|r| r.camera.normalized_grid()).unwrap_or_default();
     super::viz_folder(a.viz.as_deref())?;
     let mut batch = super::Batch::new("cloud-obb", None).recording_to(a.batch_args.out_mcap.as_deref())?;
-    let measure = |m: &Message| -> Result<Value> {
+    let draw = batch.records();
+    let measure = |m: &Message| -> Result<super::Measured> {
         let t = m.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
         let input = json!({"mcap": mcap, "topic": topic, "rig": a.rig});
-        let pose = match (&rig, kind) {
-            (Some(rig), Some(kind)) => {
-                let depth = decode_depth(kind, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
-                depth_pose(s, rig, &rays, &depth, a.stride, &label)?
+        let (pose, header, camera) = match &rig {
+            Some(rig) if !points => {
+                let depth = decode_depth(format, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
+                let header = freightsense::io::messages::image_header(format, &m.data);
+                (depth_pose(s, rig, &rays, &depth, a.stride, &label)?, header, Some(&rig.camera))
             }
             _ => {
-                let c = decode_points(&m.data).map_err(|e| Error::format(&label, e))?;
+                let c = decode_points(format, &m.data).map_err(|e| Error::format(&label, e))?;
                 let cloud = PointCloud { frame: Frame::Camera, points: c.points, colors: None };
                 let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
                 let mut pose = box_pose(cloud, platform.as_ref(), &s.params, &s.plane)?;
                 pose.nonfinite_count += c.nonfinite_count;
-                pose
+                (pose, ImageHeader { stamp_ns: 0, frame_id: c.frame_id }, None)
             }
         };
         let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-        pose_json(&pose, input, viz.as_deref())
+        let mut out = super::Measured::from(pose_json(&pose, input, viz.as_deref())?);
+        if draw {
+            use freightsense::io::foxglove::{box_outlines, box_scene};
+            let boxes: Vec<_> = pose.result.boxes.iter().map(|b| (b.center_m, b.size_m, b.yaw_deg)).collect();
+            if let Some(camera) = camera {
+                out.image = box_outlines(camera, &pose.camera_to_platform, &boxes);
+            }
+            out.scene = Some(box_scene(&pose.camera_to_platform, &header.frame_id, &boxes));
+            out.stamp_ns = Some(header.stamp_ns);
+        }
+        Ok(out)
     };
     super::ordered_parallel(
         rec.messages(channel, &a.batch_args.window()?)?,

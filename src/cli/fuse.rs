@@ -251,9 +251,8 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
 
 /// Every colour message of a recording with the depth message nearest in time, one JSON line each.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{
-        DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Recording, Window, decode_colour, decode_depth,
-    };
+    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Recording, Window};
+    use freightsense::io::messages::{decode_colour, decode_depth};
     let rec = Recording::open(mcap)?;
     let rig_path = a.rig.as_ref().expect("clap requires --rig with --mcap");
     let rig = Rig::load(rig_path)?;
@@ -264,7 +263,9 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let messages = rec.messages_of(&[colour, depth_channel], &Window { every: 1, ..window })?;
     let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
     super::viz_folder(a.viz.as_deref())?;
-    let measure = |p: &Pair| -> Result<Value> {
+    let mut batch = super::Batch::new("fuse", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let draw = batch.records();
+    let measure = |p: &Pair| -> Result<super::Measured> {
         let t = p.colour.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
         let d = p.depth.as_ref().ok_or_else(|| unpaired(&label, a.sync_tolerance_ms))?;
@@ -275,9 +276,17 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&label, &depth_label), viz.as_deref())?;
         let input = json!({"mcap": mcap, "rgb_topic": colour.topic, "depth_topic": depth_channel.topic,
                            "depth_timestamp_ns": d.log_time_ns, "rig": rig_path});
-        Ok(fused_json(&fused, &cam, input))
+        let mut out = super::Measured::from(fused_json(&fused, &cam, input));
+        if draw {
+            use freightsense::io::foxglove::{box_outlines, box_scene};
+            let header = freightsense::io::messages::image_header(colour_kind, &p.colour.data);
+            let boxes: Vec<_> = fused.iter().map(|b| (b.center_m, b.size_m, b.yaw_deg)).collect();
+            out.image = box_outlines(&rig.camera, &cam, &boxes);
+            out.scene = Some(box_scene(&cam, &header.frame_id, &boxes));
+            out.stamp_ns = Some(header.stamp_ns);
+        }
+        Ok(out)
     };
-    let mut batch = super::Batch::new("fuse", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     super::ordered_parallel(
         Pairs::new(messages, tolerance_ns, window.every),
         |p| (p.colour.log_time_ns, measure(&p)),

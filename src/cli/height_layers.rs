@@ -421,9 +421,29 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     batch.finish()
 }
 
+/// Each detection's box with its class, height and layer (or why it has no height).
+fn annotations(frame: &FrameResult) -> freightsense::io::foxglove::ImageAnnotations {
+    use freightsense::io::foxglove::{ImageAnnotations, Rgba};
+    use nalgebra::Point2;
+    let mut out = ImageAnnotations::default();
+    for o in &frame.objects {
+        let [x1, y1, x2, y2] = o.detection.bbox_px;
+        let (text, color) = match (o.stats, o.layer) {
+            (Some(st), Some(l)) => (format!("{} {:.2} m L{l}", o.detection.class, st.height_m), Rgba::BOX),
+            _ => (format!("{} {}", o.detection.class, o.reason.unwrap_or("no height")), Rgba::X),
+        };
+        out.rectangle(Point2::new(x1, y1), Point2::new(x2, y2), color);
+        out.label(Point2::new(x1, y1 - 4.0), text, color);
+    }
+    out
+}
+
 /// Every depth message of a recorded loading run, one JSON line each in log-time order, the load carried through.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Recording, decode_depth};
+    use freightsense::io::{
+        mcap::{DEFAULT_DEPTH_TOPIC, Recording},
+        messages::decode_depth,
+    };
     let rig_path = a.rig.clone().expect("clap requires --rig with --mcap");
     let s = setup(a, &rig_path)?;
     let rec = Recording::open(mcap)?;
@@ -452,7 +472,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
                 }
                 let mut obj = frame_json(&s, &label, &frame, &counts, Some((&name, Some(t))));
                 obj["seen_baskets_per_layer"] = json!(frame.counts.per_layer().0);
-                Ok(obj)
+                Ok(super::Measured { image: annotations(&frame), ..obj.into() })
             });
             batch.emit(&name, Some(t), ("mcap", mcap), result)
         },

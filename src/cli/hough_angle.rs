@@ -331,10 +331,18 @@ struct BatchSetup<'a> {
     params: &'a ImageParams,
     rig: Option<Rig>,
     upstream: Option<std::collections::HashMap<String, Result<Upstream>>>,
+    /// Whether results are recorded (`--out-mcap`), so annotations are made.
+    draw: bool,
 }
 
 /// One frame's regions and output in a batch: `--roi-from` looked up by frame name.
-fn batch_frame(b: &BatchSetup, name: &str, rgb: Result<RgbImage>, source: &Path, input: Value) -> Result<Value> {
+fn batch_frame(
+    b: &BatchSetup,
+    name: &str,
+    rgb: Result<RgbImage>,
+    source: &Path,
+    input: Value,
+) -> Result<super::Measured> {
     let (a, params, rig, upstream) = (b.a, b.params, b.rig.as_ref(), b.upstream.as_ref());
     let rgb = rgb?;
     if let Some(r) = rig {
@@ -356,7 +364,34 @@ fn batch_frame(b: &BatchSetup, name: &str, rgb: Result<RgbImage>, source: &Path,
             &freightsense::viz::hough_overlay(&rgb, &results),
         )?;
     }
-    Ok(hough_json(input, &results))
+    let mut out = super::Measured::from(hough_json(input, &results));
+    if b.draw {
+        out.image = annotations(&results);
+    }
+    Ok(out)
+}
+
+/// Each region searched, its lines' segments (the long edge in the box colour) and the yaw.
+fn annotations(results: &[ImageResult]) -> freightsense::io::foxglove::ImageAnnotations {
+    use freightsense::io::foxglove::{ImageAnnotations, Rgba};
+    use nalgebra::Point2;
+    let mut out = ImageAnnotations::default();
+    for r in results {
+        let (u, v, w, h) = (r.roi_px.u as f64, r.roi_px.v as f64, r.roi_px.w as f64, r.roi_px.h as f64);
+        out.rectangle(Point2::new(u - 0.5, v - 0.5), Point2::new(u + w - 0.5, v + h - 0.5), Rgba::REGION);
+        for (k, line) in r.lines.iter().enumerate() {
+            let segments: Vec<_> =
+                line.segments.iter().map(|s| (Point2::from(s.start_px), Point2::from(s.end_px))).collect();
+            out.segments(&segments, if r.long_edge == Some(k) { Rgba::BOX } else { Rgba::EDGE });
+        }
+        let text = match (r.yaw_deg, r.image_angle_deg) {
+            (Some(y), _) => format!("yaw {y:.1}°"),
+            (None, Some(i)) => format!("image {i:.1}°"),
+            (None, None) => "no edge".into(),
+        };
+        out.label(Point2::new(u, v - 4.0), text, Rgba::REGION);
+    }
+    out
 }
 
 /// Every colour frame of a folder, one JSON line each in time order, frames in parallel.
@@ -365,10 +400,10 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
     let rig_path = a.rig.clone().or_else(|| Some(dir.join("rig.json")).filter(|p| p.is_file()));
     let rig = rig_path.as_deref().map(Rig::load).transpose()?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
-    let setup = BatchSetup { a, params, rig, upstream };
     super::viz_folder(a.viz.as_deref())?;
     let mut batch =
         super::Batch::new("hough-angle", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let setup = BatchSetup { a, params, rig, upstream, draw: batch.records() };
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {
@@ -384,14 +419,17 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
 
 /// Every colour message of a recording, one JSON line each in log-time order.
 fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, Recording, decode_colour};
+    use freightsense::io::{
+        mcap::{DEFAULT_COLOUR_TOPIC, Recording},
+        messages::decode_colour,
+    };
     let rec = Recording::open(mcap)?;
     let rig = a.rig.as_deref().map(Rig::load).transpose()?;
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
-    let setup = BatchSetup { a, params, rig, upstream };
     super::viz_folder(a.viz.as_deref())?;
     let mut batch = super::Batch::new("hough-angle", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let setup = BatchSetup { a, params, rig, upstream, draw: batch.records() };
     super::ordered_parallel(
         rec.messages(channel, &a.batch_args.window()?)?,
         |m| {
@@ -399,7 +437,12 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
             let label = PathBuf::from(format!("{}@{t}", mcap.display()));
             let rgb = decode_colour(kind, &m.data).map_err(|e| Error::format(&label, e));
             let input = json!({"mcap": mcap, "topic": channel.topic, "rig": a.rig, "roi_from": a.roi_from});
-            (t, batch_frame(&setup, &name, rgb, &label, input))
+            let stamp = freightsense::io::messages::image_header(kind, &m.data).stamp_ns;
+            let r = batch_frame(&setup, &name, rgb, &label, input).map(|mut o| {
+                o.stamp_ns = Some(stamp);
+                o
+            });
+            (t, r)
         },
         |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;

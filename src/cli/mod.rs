@@ -273,6 +273,24 @@ pub fn ordered_parallel<T: Send, R: Send>(
     })
 }
 
+/// One frame's result and what of it `--out-mcap` draws next to the data.
+pub struct Measured {
+    /// The JSON line.
+    pub json: Value,
+    /// Outlines and labels on the image the result came from.
+    pub image: freightsense::io::foxglove::ImageAnnotations,
+    /// Boxes in 3-D.
+    pub scene: Option<freightsense::io::foxglove::Scene>,
+    /// The image's own stamp, which Foxglove matches annotations by (else the log time).
+    pub stamp_ns: Option<u64>,
+}
+
+impl From<Value> for Measured {
+    fn from(json: Value) -> Measured {
+        Measured { json, image: Default::default(), scene: None, stamp_ns: None }
+    }
+}
+
 /// A batch's output: one JSON line per frame in order (with `frame` and
 /// `timestamp_ns`), an error record for a bad frame while the batch goes on,
 /// a progress bar on a terminal, and exit 1 at the end if any frame failed.
@@ -299,16 +317,28 @@ impl Batch {
         Ok(self)
     }
 
-    /// Writes one line to stdout and, with `--out-mcap`, the same object into the recording.
-    fn write(&mut self, obj: &Value, timestamp_ns: Option<u64>) -> freightsense::Result<()> {
+    /// Whether results go into a recording too (`--out-mcap`), so annotations are worth making.
+    pub fn records(&self) -> bool {
+        self.recording.is_some()
+    }
+
+    /// Writes one line to stdout and, with `--out-mcap`, the same object
+    /// into the recording, with the frame's annotations when it has any.
+    fn write(&mut self, obj: &Value, timestamp_ns: Option<u64>, drawn: Option<&Measured>) -> freightsense::Result<()> {
+        use freightsense::io::foxglove::{IMAGE_ANNOTATIONS, SCENE_UPDATE};
         if let Some(w) = &mut self.recording {
-            let topic = format!("/freightsense/{}", self.subcommand);
-            w.json(
-                &topic,
-                timestamp_ns.unwrap_or(self.total as u64),
-                &freightsense::io::json::schema(self.subcommand),
-                obj,
-            )?;
+            let sub = self.subcommand;
+            let t = timestamp_ns.unwrap_or(self.total as u64);
+            w.json(&format!("/freightsense/{sub}"), t, &freightsense::io::json::schema(sub), obj)?;
+            if let Some(m) = drawn {
+                let stamp = m.stamp_ns.filter(|&s| s > 0).unwrap_or(t);
+                if !m.image.is_empty() {
+                    w.json(&format!("/freightsense/{sub}/annotations"), t, IMAGE_ANNOTATIONS, &m.image.to_json(stamp))?;
+                }
+                if let Some(scene) = &m.scene {
+                    w.json(&format!("/freightsense/{sub}/scene"), t, SCENE_UPDATE, &scene.to_json(stamp, sub))?;
+                }
+            }
         }
         emit_or_fail(obj)
     }
@@ -319,19 +349,22 @@ impl Batch {
         frame: &str,
         timestamp_ns: Option<u64>,
         input: (&str, &std::path::Path),
-        result: freightsense::Result<Value>,
+        result: freightsense::Result<impl Into<Measured>>,
     ) -> freightsense::Result<()> {
         self.bar.inc(1);
         self.total += 1;
-        let obj = match result {
-            Ok(mut obj) => {
+        match result.map(Into::into) {
+            Ok(mut m) => {
+                let mut obj = std::mem::take(&mut m.json);
                 obj["frame"] = json!(frame);
                 obj["timestamp_ns"] = json!(timestamp_ns);
-                obj
+                self.write(&obj, timestamp_ns, Some(&m))
             }
-            Err(e) => self.error_record(frame, timestamp_ns, input, &e, Value::Null),
-        };
-        self.write(&obj, timestamp_ns)
+            Err(e) => {
+                let obj = self.error_record(frame, timestamp_ns, input, &e, Value::Null);
+                self.write(&obj, timestamp_ns, None)
+            }
+        }
     }
 
     /// Writes a failed frame's error record with the fields of `extra` (an
@@ -347,7 +380,7 @@ impl Batch {
         self.bar.inc(1);
         self.total += 1;
         let obj = self.error_record(frame, timestamp_ns, input, err, extra);
-        self.write(&obj, timestamp_ns)
+        self.write(&obj, timestamp_ns, None)
     }
 
     fn error_record(

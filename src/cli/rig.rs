@@ -132,7 +132,10 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
     let frames: Vec<(Option<u64>, freightsense::depth::DepthImage, &Path)> = match (&f.depth, &f.mcap) {
         (Some(p), _) => vec![(None, freightsense::io::image::load_depth(p, rig.depth_scale)?, p.as_path())],
         (None, Some(m)) => {
-            use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Recording, Window, decode_depth};
+            use freightsense::io::{
+                mcap::{DEFAULT_DEPTH_TOPIC, Recording, Window},
+                messages::decode_depth,
+            };
             let rec = Recording::open(m)?;
             let (channel, kind) = rec.image_channel(f.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
             let mut frames = Vec::new();

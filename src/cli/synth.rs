@@ -5,9 +5,9 @@ use super::emit_or_fail;
 use clap::ValueEnum;
 use freightsense::Result;
 use freightsense::io::json::schema;
-use freightsense::io::mcap_write::ChunkCompression;
+use freightsense::io::mcap_write::{ChunkCompression, Dialect};
 use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
+use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
 use freightsense::synth::tags::{TagScene, TagSceneOptions};
 use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
 use serde_json::json;
@@ -88,6 +88,19 @@ pub struct Args {
     /// Conveyor runs: how the recording's chunks are compressed.
     #[arg(long, value_enum, default_value = "zstd")]
     compression: Compression,
+    /// Conveyor runs: the recording's messages: ROS 2 CDR on the RealSense wrapper's topics, or
+    /// the Foxglove schemas (`foxglove.RawImage`, `foxglove.CameraCalibration`,
+    /// `foxglove.PointCloud`) in JSON on the same topics.
+    #[arg(long, value_enum, default_value = "ros2")]
+    dialect: RecordingDialect,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum RecordingDialect {
+    /// ROS 2 `sensor_msgs` in CDR.
+    Ros2,
+    /// Foxglove schemas in JSON.
+    FoxgloveJson,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -191,7 +204,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     Compression::Lz4 => ChunkCompression::Lz4,
                     Compression::None => ChunkCompression::None,
                 };
-                let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, points, compression)?;
+                let dialect = match a.dialect {
+                    RecordingDialect::Ros2 => Dialect::Ros2,
+                    RecordingDialect::FoxgloveJson => Dialect::FoxgloveJson,
+                };
+                let options = RunRecording { points_stride: points, compression, dialect };
+                let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, &options)?;
                 (name, truth)
             }
             SceneKind::TrailerRun => {

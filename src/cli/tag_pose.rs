@@ -181,7 +181,7 @@ fn setup(a: &Args, rig: Rig, rig_path: &Path) -> Result<Setup> {
 }
 
 /// The tags of one colour image as the output object, and the overlay when asked.
-fn process(s: &Setup, detector: &mut Detector, rgb_path: &Path, viz: Option<&Path>) -> Result<Value> {
+fn process(s: &Setup, detector: &mut Detector, rgb_path: &Path, viz: Option<&Path>) -> Result<super::Measured> {
     let rgb = freightsense::io::image::load_rgb(rgb_path)?;
     process_image(s, detector, &rgb, rgb_path, viz)
 }
@@ -193,7 +193,7 @@ fn process_image(
     rgb: &image::RgbImage,
     rgb_path: &Path,
     viz: Option<&Path>,
-) -> Result<Value> {
+) -> Result<super::Measured> {
     let (w, h) = rgb.dimensions();
     if w < s.smallest_px || h < s.smallest_px {
         return Err(Error::format(
@@ -260,7 +260,25 @@ fn process_image(
         let img = freightsense::viz::tag_overlay(rgb, &s.rig.camera, &obs);
         freightsense::io::image::save_rgb(p, &img)?;
     }
-    Ok(out)
+    Ok(super::Measured { image: annotations(&s.rig.camera, &obs), ..out.into() })
+}
+
+/// Each tag's outline and id, and its axes (half its side long) where it has a pose.
+fn annotations(
+    camera: &freightsense::camera::CameraModel,
+    obs: &[Observation],
+) -> freightsense::io::foxglove::ImageAnnotations {
+    use freightsense::io::foxglove::{ImageAnnotations, Rgba};
+    let mut out = ImageAnnotations::default();
+    for o in obs {
+        let d = &o.detection;
+        out.outline(&d.corners_px, Rgba::EDGE);
+        out.label(d.center_px, format!("{} {}", d.family.name(), d.id), Rgba::EDGE);
+        if let (Some(p), Some(size)) = (&o.pose, o.size_m) {
+            out.axes(camera, &p.tag_to_camera, size / 2.0);
+        }
+    }
+    out
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -275,7 +293,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let s = setup(&a, Rig::load(rig)?, rig)?;
     let mut detector = Detector::new(&s.params)?;
-    let out = process(&s, &mut detector, rgb, a.viz.as_deref())?;
+    let out = process(&s, &mut detector, rgb, a.viz.as_deref())?.json;
     if s.map.is_some() && out["robot_pose"].is_null() {
         eprintln!("freightsense tag-pose: no tag of the map is in view with a pose; robot_pose is null");
     }
@@ -334,7 +352,10 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
 /// Every colour frame of a recording, one JSON line each in time order, with
 /// `frame` (its log time in ns, as a frame folder names it) and `timestamp_ns`.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, Recording, decode_colour};
+    use freightsense::io::{
+        mcap::{DEFAULT_COLOUR_TOPIC, Recording},
+        messages::decode_colour,
+    };
     let rec = Recording::open(mcap)?;
     let (rig, rig_path) = match &a.rig {
         Some(p) => (Rig::load(p)?, p.clone()),
@@ -350,7 +371,10 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
         let rgb = decode_colour(kind, &m.data).map_err(|m| Error::format(&label, m))?;
         let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-        pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))
+        let stamp = freightsense::io::messages::image_header(kind, &m.data).stamp_ns;
+        let mut out = pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))?;
+        out.stamp_ns = Some(stamp);
+        Ok(out)
     };
     super::ordered_parallel(
         rec.messages(channel, &a.batch_args.window()?)?,

@@ -256,7 +256,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let decode = |m: freightsense::io::mcap::Message| {
             let t = m.log_time_ns;
             let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-            let image = freightsense::io::mcap::decode_colour(kind, &m.data)
+            let image = freightsense::io::messages::decode_colour(kind, &m.data)
                 .map(|rgb| Frame::Mono(image::DynamicImage::ImageRgb8(rgb).to_luma8()))
                 .map_err(|m| Error::format(&label, m));
             Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }

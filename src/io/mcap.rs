@@ -1,5 +1,6 @@
 //! MCAP recordings through the `mcap` crate: what a recording holds.
 
+use super::messages::{Content, Format, decode_camera_info};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,6 +22,13 @@ pub struct ChannelInfo {
     pub message_count: u64,
     /// Log time of its first and last message, ns.
     pub time_range_ns: Option<(u64, u64)>,
+}
+
+impl ChannelInfo {
+    /// Its content and serialisation, or why they are not ones read here.
+    pub fn format(&self) -> std::result::Result<Format, String> {
+        Format::of(&self.schema, &self.message_encoding)
+    }
 }
 
 /// What a recording holds, as far as it could be read.
@@ -224,63 +232,66 @@ impl Recording {
         &self.channels
     }
 
-    /// Whether `topic` carries messages of `schema`.
-    pub fn has(&self, schema: &str, topic: &str) -> bool {
-        self.channels.iter().any(|c| c.topic == topic && c.schema == schema && c.message_count > 0)
+    /// Whether `topic` carries messages of one of `contents` (in a format read here).
+    pub fn has(&self, contents: &[Content], topic: &str) -> bool {
+        self.channels
+            .iter()
+            .any(|c| c.topic == topic && c.message_count > 0 && c.format().is_ok_and(|f| contents.contains(&f.content)))
     }
 
-    /// The CDR channel of one of `schemas` on `topic`, or without a topic on
-    /// `default` (or, with `any_without_topic`, the first such channel). An
-    /// unknown topic is an error listing the topics that carry those schemas.
+    /// The channel of one of `contents` on `topic`, or without a topic on
+    /// `default` (or, with `any_without_topic`, the first such channel), and
+    /// its format. An unknown topic is an error listing the topics that
+    /// carry such content; a topic in a schema or encoding not read here is
+    /// an error naming them.
     pub fn channel(
         &self,
-        schemas: &[&str],
+        contents: &[Content],
         topic: Option<&str>,
         default: &str,
         any_without_topic: bool,
-    ) -> Result<&ChannelInfo> {
+    ) -> Result<(&ChannelInfo, Format)> {
         let path = &self.path;
-        let candidates: Vec<&ChannelInfo> =
-            self.channels.iter().filter(|c| schemas.contains(&c.schema.as_str()) && c.message_count > 0).collect();
         let want = topic.unwrap_or(default);
+        let wanted = |c: &&ChannelInfo| c.format().is_ok_and(|f| contents.contains(&f.content));
+        let candidates: Vec<&ChannelInfo> =
+            self.channels.iter().filter(|c| c.message_count > 0).filter(wanted).collect();
         let channel = candidates.iter().find(|c| c.topic == want).or(if topic.is_none() && any_without_topic {
             candidates.first()
         } else {
             None
         });
-        let Some(channel) = channel else {
-            let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
-            return Err(Error::format(
-                path,
-                format!("no {} on `{want}`; the recording has it on: [{}]", schemas.join(" or "), names.join(", ")),
-            ));
-        };
-        if channel.message_encoding != "cdr" {
-            return Err(Error::format(
-                path,
-                format!("{}: message encoding `{}`, not cdr", channel.topic, channel.message_encoding),
-            ));
+        if let Some(channel) = channel {
+            return Ok((channel, channel.format().expect("a candidate's format")));
         }
-        Ok(channel)
+        let what: Vec<&str> = contents.iter().flat_map(|c| c.schemas()).collect();
+        if let Some(other) = self.channels.iter().find(|c| c.topic == want) {
+            let why = match other.format() {
+                Err(e) => e,
+                Ok(f) => format!("it carries {:?}", f.content),
+            };
+            return Err(Error::format(path, format!("`{want}` is not read as {}: {why}", what.join(" or "))));
+        }
+        let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
+        Err(Error::format(
+            path,
+            format!("no {} on `{want}`; the recording has it on: [{}]", what.join(" or "), names.join(", ")),
+        ))
     }
 
-    /// The `Image` or `CompressedImage` channel on `topic` (default `default`), and which it is.
-    pub fn image_channel(&self, topic: Option<&str>, default: &str) -> Result<(&ChannelInfo, ImageKind)> {
-        let c = self.channel(&[IMAGE, COMPRESSED_IMAGE], topic, default, false)?;
-        Ok((c, ImageKind::of(c).expect("an image schema")))
+    /// The image channel (raw or compressed) on `topic` (default `default`), and its format.
+    pub fn image_channel(&self, topic: Option<&str>, default: &str) -> Result<(&ChannelInfo, Format)> {
+        self.channel(&[Content::Image, Content::CompressedImage], topic, default, false)
     }
 
-    /// The intrinsics in the first `sensor_msgs/msg/CameraInfo` on `topic`
+    /// The intrinsics in the first `CameraInfo` or `foxglove.CameraCalibration` on `topic`
     /// (default: the RealSense wrapper's colour camera_info, else the only one).
     pub fn camera_info(&self, topic: Option<&str>) -> Result<crate::camera::CameraModel> {
         let path = &self.path;
-        let channel = self.channel(&[CAMERA_INFO], topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
+        let (channel, format) = self.channel(&[Content::CameraInfo], topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
         let first = self.messages(channel, &Window::default())?.next().transpose()?;
         let bytes = first.ok_or_else(|| Error::format(path, format!("{}: no message", channel.topic)))?.data;
-        let msg: RosCameraInfo = cdr::deserialize(&bytes)
-            .map_err(|e| Error::format(path, format!("{}: not a CDR CameraInfo: {e}", channel.topic)))?;
-        crate::rig::camera_from_info(msg.width, msg.height, &msg.k, &msg.d, &msg.distortion_model)
-            .map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
+        decode_camera_info(format, &bytes).map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
     }
 
     /// The messages of `channel` inside `window`, in log-time order (file
@@ -570,299 +581,6 @@ pub const DEFAULT_DEPTH_TOPIC: &str = "/camera/camera/aligned_depth_to_color/ima
 pub const DEFAULT_COLOUR_TOPIC: &str = "/camera/camera/color/image_raw";
 /// The RealSense ROS 2 wrapper's point cloud topic (its pointcloud filter), the default.
 pub const DEFAULT_POINTS_TOPIC: &str = "/camera/camera/depth/color/points";
-
-/// Schema names of the ROS 2 messages read here.
-pub const IMAGE: &str = "sensor_msgs/msg/Image";
-/// `sensor_msgs/msg/CompressedImage`.
-pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
-/// `sensor_msgs/msg/CameraInfo`.
-pub const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
-/// `sensor_msgs/msg/PointCloud2`.
-pub const POINT_CLOUD2: &str = "sensor_msgs/msg/PointCloud2";
-
-/// `builtin_interfaces/msg/Time`.
-#[derive(serde::Deserialize, serde::Serialize)]
-pub(crate) struct RosTime {
-    pub(crate) sec: i32,
-    pub(crate) nanosec: u32,
-}
-
-/// `std_msgs/msg/Header`.
-#[derive(serde::Deserialize, serde::Serialize)]
-pub(crate) struct RosHeader {
-    pub(crate) stamp: RosTime,
-    pub(crate) frame_id: String,
-}
-
-/// `sensor_msgs/msg/RegionOfInterest`.
-#[derive(serde::Deserialize, serde::Serialize, Default)]
-pub(crate) struct RosRoi {
-    pub(crate) x_offset: u32,
-    pub(crate) y_offset: u32,
-    pub(crate) height: u32,
-    pub(crate) width: u32,
-    pub(crate) do_rectify: bool,
-}
-
-/// `sensor_msgs/msg/CameraInfo` as CDR lays it out (read here, written by `mcap_write`).
-#[derive(serde::Deserialize, serde::Serialize)]
-pub(crate) struct RosCameraInfo {
-    pub(crate) header: RosHeader,
-    pub(crate) height: u32,
-    pub(crate) width: u32,
-    pub(crate) distortion_model: String,
-    pub(crate) d: Vec<f64>,
-    pub(crate) k: [f64; 9],
-    pub(crate) r: [f64; 9],
-    pub(crate) p: [f64; 12],
-    pub(crate) binning_x: u32,
-    pub(crate) binning_y: u32,
-    pub(crate) roi: RosRoi,
-}
-
-/// `sensor_msgs/msg/Image` as CDR lays it out.
-#[derive(serde::Deserialize)]
-#[allow(dead_code)]
-struct RosImage {
-    header: RosHeader,
-    height: u32,
-    width: u32,
-    encoding: String,
-    is_bigendian: u8,
-    step: u32,
-    #[serde(with = "serde_bytes")]
-    data: Vec<u8>,
-}
-
-/// `sensor_msgs/msg/CompressedImage` as CDR lays it out.
-#[derive(serde::Deserialize)]
-#[allow(dead_code)]
-struct RosCompressedImage {
-    header: RosHeader,
-    format: String,
-    #[serde(with = "serde_bytes")]
-    data: Vec<u8>,
-}
-
-/// `sensor_msgs/msg/PointField`.
-#[derive(serde::Deserialize)]
-struct RosPointField {
-    name: String,
-    offset: u32,
-    datatype: u8,
-    #[allow(dead_code)]
-    count: u32,
-}
-
-/// `sensor_msgs/msg/PointCloud2` as CDR lays it out.
-#[derive(serde::Deserialize)]
-#[allow(dead_code)]
-struct RosPointCloud2 {
-    header: RosHeader,
-    height: u32,
-    width: u32,
-    fields: Vec<RosPointField>,
-    is_bigendian: bool,
-    point_step: u32,
-    row_step: u32,
-    #[serde(with = "serde_bytes")]
-    data: Vec<u8>,
-    is_dense: bool,
-}
-
-/// How an image topic's messages carry their image.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ImageKind {
-    /// `sensor_msgs/msg/Image`.
-    Raw,
-    /// `sensor_msgs/msg/CompressedImage` (JPEG or PNG; for depth, image_transport's `compressedDepth`).
-    Compressed,
-}
-
-impl ImageKind {
-    /// The kind of a channel's schema (`None` for a schema that is not an image).
-    pub fn of(channel: &ChannelInfo) -> Option<ImageKind> {
-        match channel.schema.as_str() {
-            IMAGE => Some(ImageKind::Raw),
-            COMPRESSED_IMAGE => Some(ImageKind::Compressed),
-            _ => None,
-        }
-    }
-}
-
-/// One colour message's image, or why it has none (the frame's error, not the recording's).
-pub fn decode_colour(kind: ImageKind, bytes: &[u8]) -> std::result::Result<image::RgbImage, String> {
-    match kind {
-        ImageKind::Compressed => {
-            let msg: RosCompressedImage =
-                cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
-            let img = image::load_from_memory(&msg.data)
-                .map_err(|e| format!("CompressedImage ({}) does not decode: {e}", msg.format))?;
-            Ok(img.to_rgb8())
-        }
-        ImageKind::Raw => {
-            let img: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
-            let channels = match img.encoding.as_str() {
-                "rgb8" | "bgr8" => 3,
-                "rgba8" | "bgra8" => 4,
-                "mono8" | "8UC1" => 1,
-                other => return Err(format!("colour encoding `{other}`, want rgb8, bgr8, rgba8, bgra8 or mono8")),
-            };
-            let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
-            if w == 0 || h == 0 || step < channels * w || img.data.len() < step * h {
-                return Err(format!("{} bytes for {w}×{h} {} at step {step}", img.data.len(), img.encoding));
-            }
-            let swap = img.encoding.starts_with("bgr");
-            let mut rgb = Vec::with_capacity(w * h * 3);
-            for v in 0..h {
-                for px in img.data[v * step..v * step + channels * w].chunks_exact(channels) {
-                    match (channels, swap) {
-                        (1, _) => rgb.extend_from_slice(&[px[0]; 3]),
-                        (_, true) => rgb.extend_from_slice(&[px[2], px[1], px[0]]),
-                        _ => rgb.extend_from_slice(&px[..3]),
-                    }
-                }
-            }
-            Ok(image::RgbImage::from_raw(w as u32, h as u32, rgb).expect("sized"))
-        }
-    }
-}
-
-/// Depth in metres above which 32FC1 depth no longer fits 16 bits at 0.1 mm.
-const FINE_DEPTH_MAX_M: f32 = 6.5;
-
-/// One depth message's image: `16UC1`/`mono16` (millimetres, the ROS
-/// convention, unless `scale_16` says otherwise), `32FC1` (metres; stored
-/// at 0.1 mm, or 1 mm when it reaches past 6.5 m), or image_transport's
-/// `compressedDepth` PNG. Or why it has none.
-pub fn decode_depth(
-    kind: ImageKind,
-    bytes: &[u8],
-    scale_16: f64,
-) -> std::result::Result<crate::depth::DepthImage, String> {
-    use crate::depth::DepthImage;
-    if kind == ImageKind::Compressed {
-        let msg: RosCompressedImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
-        if !msg.format.contains("compressedDepth") {
-            return Err(format!("CompressedImage format `{}` is not image_transport's compressedDepth", msg.format));
-        }
-        if !msg.format.starts_with("16UC1") && !msg.format.starts_with("mono16") {
-            return Err(format!("compressedDepth `{}`: only 16UC1 (PNG) depth is read", msg.format));
-        }
-        // A 12-byte ConfigHeader (format, two quantisation floats) precedes the PNG.
-        let png = msg.data.get(12..).ok_or("compressedDepth shorter than its 12-byte header")?;
-        let img = image::load_from_memory_with_format(png, image::ImageFormat::Png)
-            .map_err(|e| format!("compressedDepth PNG does not decode: {e}"))?;
-        let image::DynamicImage::ImageLuma16(g) = img else {
-            return Err("compressedDepth PNG is not 16-bit grey".into());
-        };
-        let (w, h) = g.dimensions();
-        return Ok(DepthImage { width: w, height: h, data: g.into_raw(), scale: scale_16 });
-    }
-    let img: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
-    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
-    let bytes_per = match img.encoding.as_str() {
-        "16UC1" | "mono16" => 2,
-        "32FC1" => 4,
-        other => return Err(format!("depth encoding `{other}`, want 16UC1, mono16 or 32FC1")),
-    };
-    if w == 0 || h == 0 || step < bytes_per * w || img.data.len() < step * h {
-        return Err(format!("{} bytes for {w}×{h} {} at step {step}", img.data.len(), img.encoding));
-    }
-    let be = img.is_bigendian != 0;
-    let rows = (0..h).map(|v| &img.data[v * step..v * step + bytes_per * w]);
-    let (data, scale) = if bytes_per == 2 {
-        let mut d = Vec::with_capacity(w * h);
-        for r in rows {
-            let pairs = r.chunks_exact(2).map(|b| [b[0], b[1]]);
-            if be {
-                d.extend(pairs.map(u16::from_be_bytes));
-            } else {
-                d.extend(pairs.map(u16::from_le_bytes));
-            }
-        }
-        (d, scale_16)
-    } else {
-        let mut m = Vec::with_capacity(w * h);
-        for r in rows {
-            let quads = r.chunks_exact(4).map(|b| [b[0], b[1], b[2], b[3]]);
-            if be {
-                m.extend(quads.map(f32::from_be_bytes));
-            } else {
-                m.extend(quads.map(f32::from_le_bytes));
-            }
-        }
-        let far = m.iter().any(|&z| z.is_finite() && z > FINE_DEPTH_MAX_M);
-        let scale = if far { 0.001 } else { 0.0001 };
-        let to_units =
-            |z: f32| if z.is_finite() && z > 0.0 { (z as f64 / scale).round().min(65535.0) as u16 } else { 0 };
-        (m.into_iter().map(to_units).collect(), scale)
-    };
-    Ok(DepthImage { width: img.width, height: img.height, data, scale })
-}
-
-/// The points of one `PointCloud2` message, camera frame as recorded.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CloudMessage {
-    /// Finite points, metres.
-    pub points: Vec<[f32; 3]>,
-    /// Points in the message (`width × height`).
-    pub input_count: usize,
-    /// Points dropped for a NaN or infinite coordinate (no return).
-    pub nonfinite_count: usize,
-    /// The header's frame id.
-    pub frame_id: String,
-}
-
-/// The x, y, z of one `PointCloud2` message (float32 or float64 fields at
-/// any offsets and point step, either endianness, organised or not), or why
-/// it has none.
-pub fn decode_points(bytes: &[u8]) -> std::result::Result<CloudMessage, String> {
-    let msg: RosPointCloud2 = cdr::deserialize(bytes).map_err(|e| format!("not a CDR PointCloud2: {e}"))?;
-    let field = |name: &str| -> std::result::Result<(usize, u8), String> {
-        let f = msg.fields.iter().find(|f| f.name == name).ok_or_else(|| {
-            let names: Vec<&str> = msg.fields.iter().map(|f| f.name.as_str()).collect();
-            format!("PointCloud2 has no `{name}` field (fields: [{}])", names.join(", "))
-        })?;
-        match f.datatype {
-            7 | 8 => Ok((f.offset as usize, f.datatype)),
-            t => Err(format!("PointCloud2 field `{name}` has datatype {t}, want FLOAT32 (7) or FLOAT64 (8)")),
-        }
-    };
-    let xyz = [field("x")?, field("y")?, field("z")?];
-    let (step, row_step) = (msg.point_step as usize, msg.row_step as usize);
-    let (w, h) = (msg.width as usize, msg.height as usize);
-    let need = xyz.iter().map(|&(o, t)| o + if t == 7 { 4 } else { 8 }).max().unwrap_or(0);
-    if step < need || (h > 0 && row_step < w * step) || msg.data.len() < row_step * h.saturating_sub(1) + w * step {
-        return Err(format!(
-            "PointCloud2 of {w}×{h} points at point_step {step}, row_step {row_step} does not fit its {} bytes",
-            msg.data.len()
-        ));
-    }
-    let be = msg.is_bigendian;
-    let read = |p: &[u8], (o, t): (usize, u8)| -> f32 {
-        if t == 7 {
-            let b = [p[o], p[o + 1], p[o + 2], p[o + 3]];
-            if be { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
-        } else {
-            let b: [u8; 8] = p[o..o + 8].try_into().expect("8 bytes");
-            (if be { f64::from_be_bytes(b) } else { f64::from_le_bytes(b) }) as f32
-        }
-    };
-    let mut points = Vec::with_capacity(w * h);
-    let mut nonfinite = 0;
-    for v in 0..h {
-        for p in msg.data[v * row_step..v * row_step + w * step].chunks_exact(step) {
-            let q = [read(p, xyz[0]), read(p, xyz[1]), read(p, xyz[2])];
-            if q.iter().all(|c| c.is_finite()) {
-                points.push(q);
-            } else {
-                nonfinite += 1;
-            }
-        }
-    }
-    Ok(CloudMessage { points, input_count: w * h, nonfinite_count: nonfinite, frame_id: msg.header.frame_id })
-}
 
 #[cfg(test)]
 mod tests {

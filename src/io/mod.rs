@@ -2,9 +2,11 @@
 //! file in its errors.
 
 pub mod detections;
+pub mod foxglove;
 pub mod frames;
 pub mod image;
 pub mod json;
 pub mod mcap;
 pub mod mcap_write;
+pub mod messages;
 pub mod ply;

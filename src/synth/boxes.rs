@@ -139,6 +139,17 @@ const PLATFORM_HALF: [f64; 2] = [1.5, 1.2];
 const WHEEL_OFFSET: f64 = 0.09;
 const WHEEL_HALF: [f64; 2] = [0.029, 0.012];
 
+/// How a conveyor run's recording is written.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RunRecording {
+    /// With `Some(n)`, also the cloud of every `n`-th depth pixel on the points topic.
+    pub points_stride: Option<u32>,
+    /// Chunk compression.
+    pub compression: crate::io::mcap_write::ChunkCompression,
+    /// ROS 2 CDR or Foxglove JSON messages.
+    pub dialect: crate::io::mcap_write::Dialect,
+}
+
 impl BoxScene {
     /// Samples a scene from `seed`: the same seed gives the same scene.
     pub fn sample(seed: u64, opts: &BoxSceneOptions) -> BoxScene {
@@ -300,22 +311,25 @@ impl BoxScene {
     /// RealSense wrapper would record it and as a frame folder: into `dir`,
     /// `recording.mcap` (colour, aligned depth and their CameraInfo on the
     /// wrapper's topics; with `points`, the cloud as PointCloud2 every
-    /// `points`-th pixel), colour `<timestamp_ns>.png` and
+    /// `points`-th pixel; in `options.dialect`), colour `<timestamp_ns>.png` and
     /// `depth/<timestamp_ns>.png`, `rig.json` and `truth.jsonl` (one line
     /// per frame, with `frame` and `timestamp_ns`). Frames are 0.1 s apart.
     pub fn write_conveyor_run(
         dir: &Path,
         scenes: &[BoxScene],
         noise: &D455Noise,
-        points: Option<u32>,
-        compression: crate::io::mcap_write::ChunkCompression,
+        options: &RunRecording,
     ) -> Result<serde_json::Value> {
         use crate::error::Error;
         use crate::io::mcap as topics;
         let depth_dir = dir.join("depth");
         std::fs::create_dir_all(&depth_dir).map_err(|e| Error::io(&depth_dir, e))?;
         let first = scenes.first().ok_or_else(|| Error::Invalid("a conveyor run needs a frame".into()))?;
-        let mut w = crate::io::mcap_write::McapWriter::create_with(&dir.join("recording.mcap"), compression)?;
+        let mut w = crate::io::mcap_write::McapWriter::create_with(
+            &dir.join("recording.mcap"),
+            options.compression,
+            options.dialect,
+        )?;
         let mut truth = String::new();
         let frame_id = "camera_color_optical_frame";
         let info_depth = "/camera/camera/aligned_depth_to_color/camera_info";
@@ -326,7 +340,7 @@ impl BoxScene {
             w.camera_info(info_depth, t, frame_id, &scene.camera)?;
             w.colour(topics::DEFAULT_COLOUR_TOPIC, t, frame_id, &rgb)?;
             w.depth(topics::DEFAULT_DEPTH_TOPIC, t, frame_id, &depth)?;
-            if let Some(stride) = points {
+            if let Some(stride) = options.points_stride {
                 let cloud = depth.to_cloud_with(&scene.camera, stride);
                 w.points(topics::DEFAULT_POINTS_TOPIC, t, frame_id, &cloud.points)?;
             }
