@@ -284,7 +284,19 @@ fn fuse_pairs_colour_with_depth_in_the_real_recording_and_a_conveyor_run() {
     let run_dir = conveyor(dir.path(), 4);
     let mcap = run_dir.join("recording.mcap");
     let rig = run_dir.join("rig.json");
-    let by_mcap = run(&["fuse", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    let drawn = dir.path().join("drawn.mcap");
+    let by_mcap = run(
+        &[
+            "fuse",
+            "--mcap",
+            mcap.to_str().unwrap(),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--out-mcap",
+            drawn.to_str().unwrap(),
+        ],
+        None,
+    );
     let by_folder = run(&["fuse", "--frames", run_dir.to_str().unwrap()], None);
     assert_eq!((by_mcap.code, by_folder.code), (0, 0), "{}{}", by_mcap.stderr, by_folder.stderr);
     let (m, f) = (lines(&by_mcap.stdout), lines(&by_folder.stdout));
@@ -303,6 +315,32 @@ fn fuse_pairs_colour_with_depth_in_the_real_recording_and_a_conveyor_run() {
         let e = yaw_error(o["yaw_deg"].as_f64().unwrap(), b["yaw_deg"].as_f64().unwrap(), period);
         assert!(e < 0.5, "frame {}: fused yaw off by {e}°", t["frame"]);
     }
+    // Each fused box is outlined on the colour image (twelve edges) and labelled with its yaw.
+    let a = annotations(&drawn, "fuse");
+    assert_eq!(a.len(), 4);
+    for ((t, a), m) in a.iter().zip(&m) {
+        assert_eq!(Some(*t), m["timestamp_ns"].as_u64());
+        let boxes = m["boxes"].as_array().unwrap();
+        let texts: Vec<&str> = a["texts"].as_array().unwrap().iter().map(|x| x["text"].as_str().unwrap()).collect();
+        let want: Vec<String> = boxes.iter().map(|b| format!("{:.1}°", b["yaw_deg"].as_f64().unwrap())).collect();
+        assert_eq!(texts, want);
+        assert_eq!(a["points"].as_array().unwrap().len(), boxes.len());
+    }
+}
+
+/// The `foxglove.ImageAnnotations` of a results recording, with their log times.
+fn annotations(path: &Path, subcommand: &str) -> Vec<(u64, Value)> {
+    let bytes = std::fs::read(path).unwrap();
+    let topic = format!("/freightsense/{subcommand}/annotations");
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| {
+            assert_eq!(m.channel.schema.as_ref().unwrap().name, "foxglove.ImageAnnotations");
+            (m.log_time, serde_json::from_slice(&m.data).unwrap())
+        })
+        .collect()
 }
 
 #[test]
@@ -382,6 +420,8 @@ fn a_recorded_loading_run_gives_what_its_frame_folder_gives() {
             rig.to_str().unwrap(),
             "--detections",
             dets.to_str().unwrap(),
+            "--out-mcap",
+            dir.path().join("drawn.mcap").to_str().unwrap(),
         ],
         None,
     );
@@ -397,6 +437,22 @@ fn a_recorded_loading_run_gives_what_its_frame_folder_gives() {
         let heights =
             |v: &Value| v["detections"].as_array().unwrap().iter().map(|d| d["height_m"].clone()).collect::<Vec<_>>();
         assert_eq!(heights(f), heights(m), "frame {}", f["frame"]);
+    }
+    // Each detection's box is drawn where the detector put it, labelled with its height and layer.
+    let drawn = annotations(&dir.path().join("drawn.mcap"), "height-layers");
+    assert_eq!(drawn.len(), frames.len());
+    for ((_, a), m) in drawn.iter().zip(&m) {
+        let dets = m["detections"].as_array().unwrap();
+        let (rects, texts) = (a["points"].as_array().unwrap(), a["texts"].as_array().unwrap());
+        assert_eq!((rects.len(), texts.len()), (dets.len(), dets.len()));
+        for ((r, t), d) in rects.iter().zip(texts).zip(dets) {
+            let b: Vec<f64> = d["bbox_px"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            assert_eq!(r["points"][0], serde_json::json!({"x": b[0] + 0.5, "y": b[1] + 0.5}));
+            assert_eq!(r["points"][2], serde_json::json!({"x": b[2] + 0.5, "y": b[3] + 0.5}));
+            if let (Some(h), Some(l)) = (d["height_m"].as_f64(), d["layer"].as_u64()) {
+                assert!(t["text"].as_str().unwrap().ends_with(&format!("{h:.2} m L{l}")), "{t}");
+            }
+        }
     }
     // The load at the end is the run's truth.
     let truth = lines(&std::fs::read_to_string(run_dir.join("truth.jsonl")).unwrap());
@@ -416,13 +472,39 @@ fn hough_angle_takes_a_cloud_obb_batch_frame_by_frame() {
     assert_eq!(obb.code, 0, "{}", obb.stderr);
     let by_folder = run(&["hough-angle", "--frames", d, "--roi-from", "-"], Some(obb.stdout.as_bytes()));
     let mcap = run_dir.join("recording.mcap");
+    let drawn = dir.path().join("drawn.mcap");
     let by_mcap = run(
-        &["hough-angle", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap(), "--roi-from", "-"],
+        &[
+            "hough-angle",
+            "--mcap",
+            mcap.to_str().unwrap(),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--roi-from",
+            "-",
+            "--out-mcap",
+            drawn.to_str().unwrap(),
+        ],
         Some(obb.stdout.as_bytes()),
     );
     assert_eq!((by_folder.code, by_mcap.code), (0, 0), "{}{}", by_folder.stderr, by_mcap.stderr);
     let (f, m) = (lines(&by_folder.stdout), lines(&by_mcap.stdout));
     assert_eq!((f.len(), m.len()), (3, 3));
+    // Each region (the first is the top level's) is outlined, its lines' segments drawn, and the yaw written above it.
+    let drawn = annotations(&drawn, "hough-angle");
+    assert_eq!(drawn.len(), 3);
+    for ((_, a), m) in drawn.iter().zip(&m) {
+        let roi: Vec<f64> = m["roi_px"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!(a["points"][0]["points"][0], serde_json::json!({"x": roi[0], "y": roi[1]}));
+        assert_eq!(a["points"][0]["points"][2], serde_json::json!({"x": roi[0] + roi[2], "y": roi[1] + roi[3]}));
+        assert_eq!(a["texts"][0]["text"], format!("yaw {:.1}°", m["yaw_deg"].as_f64().unwrap()));
+        let regions = m["boxes"].as_array().unwrap();
+        let drawn_lines: usize = regions.iter().map(|b| 1 + b["lines"].as_array().unwrap().len()).sum();
+        assert_eq!(
+            (a["points"].as_array().unwrap().len(), a["texts"].as_array().unwrap().len()),
+            (drawn_lines, regions.len())
+        );
+    }
     for ((f, m), (o, t)) in f.iter().zip(&m).zip(lines(&obb.stdout).iter().zip(truth(&run_dir))) {
         assert_eq!((&f["frame"], &m["frame"]), (&t["frame"], &t["frame"]));
         assert_eq!(f["yaw_deg"], m["yaw_deg"], "the folder's and the recording's frame agree");
@@ -462,8 +544,10 @@ fn out_mcap_holds_every_result_at_its_frame_time() {
     let mut got = Vec::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        assert_eq!(m.channel.topic, "/freightsense/cloud-obb");
         assert_eq!(m.channel.message_encoding, "json");
+        if m.channel.topic != "/freightsense/cloud-obb" {
+            continue; // The annotations, checked against the truth in the test below.
+        }
         let schema = m.channel.schema.as_ref().unwrap();
         assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("freightsense.cloud-obb.v1", "jsonschema"));
         let v: Value = serde_json::from_slice(&m.data).unwrap();
@@ -473,7 +557,14 @@ fn out_mcap_holds_every_result_at_its_frame_time() {
     assert_eq!(got, printed, "the recording holds what stdout shows");
     let r = run(&["topics", out.to_str().unwrap()], None);
     assert_eq!(r.code, 0, "{}", r.stderr);
-    assert_eq!(r.json()["channels"][0]["message_count"], 3);
+    let channels: Vec<(String, u64)> = r.json()["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c["topic"].as_str().unwrap().to_string(), c["message_count"].as_u64().unwrap()))
+        .collect();
+    let want = ["/freightsense/cloud-obb", "/freightsense/cloud-obb/annotations", "/freightsense/cloud-obb/scene"];
+    assert_eq!(channels, want.map(|t| (t.to_string(), 3)));
 }
 
 #[test]
@@ -528,4 +619,65 @@ fn a_foxglove_json_recording_gives_what_the_ros_one_gives() {
 
 fn arg_of(p: &Path) -> String {
     p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn out_mcap_draws_each_box_where_its_truth_projects() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = conveyor(dir.path(), 3);
+    let out = dir.path().join("out.mcap");
+    let mcap = run_dir.join("recording.mcap");
+    let r = run(&["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--out-mcap", out.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let results = lines(&r.stdout);
+    let rig = freightsense::rig::Rig::load(&run_dir.join("rig.json")).unwrap();
+    let platform_to_camera = rig.camera_to_platform.unwrap().inverse();
+    let bytes = std::fs::read(&out).unwrap();
+    let (mut drawn, mut scenes) = (Vec::new(), Vec::new());
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: Value = serde_json::from_slice(&m.data).unwrap();
+        match (m.channel.topic.as_str(), m.channel.schema.as_ref().unwrap().name.as_str()) {
+            ("/freightsense/cloud-obb", "freightsense.cloud-obb.v1") => {}
+            ("/freightsense/cloud-obb/annotations", "foxglove.ImageAnnotations") => drawn.push(v),
+            ("/freightsense/cloud-obb/scene", "foxglove.SceneUpdate") => scenes.push(v),
+            other => panic!("unexpected channel {other:?}"),
+        }
+    }
+    assert_eq!((drawn.len(), scenes.len()), (3, 3));
+    let mut checked = 0;
+    for (((a, scene), result), truth) in drawn.iter().zip(&scenes).zip(&results).zip(truth(&run_dir)) {
+        let stamp = &a["points"][0]["timestamp"];
+        let t = result["timestamp_ns"].as_u64().unwrap();
+        assert_eq!(
+            (stamp["sec"].as_u64().unwrap(), stamp["nsec"].as_u64().unwrap()),
+            (t / 1_000_000_000, t % 1_000_000_000)
+        );
+        let boxes = result["boxes"].as_array().unwrap();
+        let entity = &scene["entities"][0];
+        assert_eq!(entity["frame_id"], "camera_color_optical_frame");
+        assert_eq!(entity["cubes"].as_array().unwrap().len(), boxes.len());
+        let texts = a["texts"].as_array().unwrap();
+        assert_eq!(texts.len(), boxes.len());
+        // Each label sits on its box's top centre: within 3 px of where the true box's top projects.
+        for text in texts {
+            let (u, v) = (text["position"]["x"].as_f64().unwrap() - 0.5, text["position"]["y"].as_f64().unwrap() - 0.5);
+            let nearest = truth["boxes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter_map(|b| {
+                    let c: Vec<f64> = b["center_m"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+                    let p = platform_to_camera * nalgebra::Point3::new(c[0], c[1], c[2]);
+                    rig.camera.project(&p).map(|q| ((q.x - u).powi(2) + (q.y - v).powi(2)).sqrt())
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(nearest < 3.0, "label {text} is {nearest:.1} px from the nearest true box top");
+            checked += 1;
+        }
+        // Twelve edges per box, all in front of the camera.
+        let segments = a["points"].as_array().unwrap();
+        assert!(segments.iter().all(|s| s["points"].as_array().unwrap().len() == 24));
+    }
+    assert!(checked >= 3, "{checked} boxes checked");
 }

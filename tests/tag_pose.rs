@@ -488,6 +488,8 @@ fn a_recording_gives_one_line_per_colour_frame_raw_or_compressed() {
             families,
             "--rgb-topic",
             "/camera/camera/color/image_raw/compressed",
+            "--out-mcap",
+            dir.path().join("out.mcap").to_str().unwrap(),
         ],
         None,
     );
@@ -496,6 +498,31 @@ fn a_recording_gives_one_line_per_colour_frame_raw_or_compressed() {
     assert_eq!(clines.len(), 2);
     assert_eq!(clines[0]["tags"], lines[0]["tags"]);
     assert_eq!(clines[1]["tags"], lines[2]["tags"]);
+    // --out-mcap draws each tag's outline at its corners (Foxglove's pixel origin is 0.5 px off ours) and its axes.
+    let out = std::fs::read(dir.path().join("out.mcap")).unwrap();
+    let mut drawn = Vec::new();
+    for m in mcap::MessageStream::new(&out).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/freightsense/tag-pose/annotations" {
+            assert_eq!(m.channel.schema.as_ref().unwrap().name, "foxglove.ImageAnnotations");
+            drawn.push((m.log_time, serde_json::from_slice::<Value>(&m.data).unwrap()));
+        }
+    }
+    assert_eq!(drawn.len(), 2);
+    for ((t, a), result) in drawn.iter().zip(&clines) {
+        assert_eq!(*t, result["timestamp_ns"].as_u64().unwrap());
+        let tags = result["tags"].as_array().unwrap();
+        let outlines: Vec<&Value> = a["points"].as_array().unwrap().iter().filter(|p| p["type"] == 2).collect();
+        assert_eq!((outlines.len(), a["texts"].as_array().unwrap().len()), (tags.len(), tags.len()));
+        for (o, tag) in outlines.iter().zip(tags) {
+            for (p, c) in o["points"].as_array().unwrap().iter().zip(tag["corners_px"].as_array().unwrap()) {
+                let d = |k: &str, i| p[k].as_f64().unwrap() - 0.5 - c[i].as_f64().unwrap();
+                assert!(d("x", 0).abs() < 1e-9 && d("y", 1).abs() < 1e-9, "{p} vs {c}");
+            }
+        }
+        let axes = a["points"].as_array().unwrap().iter().filter(|p| p["type"] == 4).count();
+        assert_eq!(axes, 3 * tags.iter().filter(|t| t["position_m"].is_array()).count());
+    }
     // An unknown topic lists the ones there.
     let u = run(&["tag-pose", "--mcap", mcap_arg, "--rig", &rig, "--tag-size", "0.1", "--rgb-topic", "/x"], None);
     assert_fails(&u, 2, &["/x", "/camera/camera/color/image_raw"]);
