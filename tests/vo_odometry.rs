@@ -352,6 +352,39 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     let est = read_tum(&std::fs::read_to_string(&tum).unwrap(), &tum).unwrap();
     let e = evaluate(&truth, &est).unwrap();
     assert!(e.path_length_m > 0.05 && e.final_error_m < 0.01, "{e:?}");
+    // The same run recorded (colour and depth on their own topics, one depth
+    // frame left out) gives the folder's poses, and names the unpaired frame.
+    let rig = freightsense::rig::Rig::load(&dir.path().join("rig.json")).unwrap();
+    let list = |d: &Path, index| freightsense::io::frames::list_frames(d, index).unwrap();
+    let (colours, depths) = (list(dir.path(), "frames.txt"), list(&dir.path().join("depth"), "depth.txt"));
+    let mcap = dir.path().join("run.mcap");
+    let mut w = freightsense::io::mcap_write::McapWriter::create(&mcap).unwrap();
+    for (k, (c, d)) in colours.iter().zip(&depths).enumerate() {
+        let rgb = freightsense::io::image::load_rgb(&c.path).unwrap();
+        w.colour("/cam/color", c.timestamp_ns.unwrap(), "cam", &rgb).unwrap();
+        if k != 7 {
+            let depth = freightsense::io::image::load_depth(&d.path, rig.depth_scale).unwrap();
+            w.depth("/cam/depth", d.timestamp_ns.unwrap(), "cam", &depth).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let rig_path = dir.path().join("rig.json");
+    let args = ["--mode", "forward", "--mcap", s(&mcap), "--rig", s(&rig_path), "--topic", "/cam/color"];
+    let r = vo(&[&args[..], &["--depth-topic", "/cam/depth"]].concat());
+    assert_eq!(r.code, 1, "the unpaired frame fails the run at the end: {}", r.stderr);
+    let recorded = lines(&r.stdout);
+    assert_eq!(recorded.len(), 10);
+    for (k, (m, f)) in recorded.iter().zip(&out).enumerate() {
+        assert_eq!((&m["frame"], &m["timestamp_ns"]), (&f["frame"], &f["timestamp_ns"]));
+        if k < 7 {
+            assert_eq!(m["pose"], f["pose"], "frame {k}: the recording's frame is the folder's");
+        }
+    }
+    assert_eq!(recorded[7]["tracking"], "lost");
+    assert!(recorded[7]["error"]["message"].as_str().unwrap().contains("no depth frame within 20 ms"));
+    assert_eq!(recorded[8]["tracking"], "ok");
+    let r = vo(&[&args[..], &["--depth-topic", "/cam/nope"]].concat());
+    assert_fails(&r, 2, &["run.mcap", "/cam/nope", "[/cam/color, /cam/depth]"]);
     // A depth frame missing: that frame is lost and named, the rest go on.
     let names = frame_names(&dir.path().join("depth"));
     std::fs::remove_file(dir.path().join("depth").join(&names[4])).unwrap();

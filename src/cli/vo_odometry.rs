@@ -50,12 +50,18 @@ pub struct Args {
     /// timestamps in ns or listed in frames.txt; may hold rig.json, dark.png, flat.png.
     #[arg(long, value_name = "DIR", required_unless_present = "mcap", conflicts_with = "mcap")]
     frames: Option<PathBuf>,
-    /// Downward mode: an MCAP recording of the floor camera (sensor_msgs Image or CompressedImage; needs --rig).
+    /// An MCAP recording (needs --rig): downward, the floor camera's images;
+    /// forward, colour and registered depth paired by time (ROS 2 Image or
+    /// CompressedImage, or the Foxglove image schemas).
     #[arg(long, value_name = "F.mcap", requires = "rig")]
     mcap: Option<PathBuf>,
-    /// With --mcap: the image topic (default: /camera/camera/color/image_raw).
+    /// With --mcap: the (colour) image topic (default: /camera/camera/color/image_raw).
     #[arg(long, value_name = "TOPIC", requires = "mcap")]
     topic: Option<String>,
+    /// With --mcap, forward mode: the registered depth topic
+    /// (default: /camera/camera/aligned_depth_to_color/image_raw).
+    #[arg(long, value_name = "TOPIC", requires = "mcap")]
+    depth_topic: Option<String>,
     /// Camera rig with intrinsics, distortion and camera_to_robot (default: the folder's rig.json).
     #[arg(long, value_name = "F")]
     rig: Option<PathBuf>,
@@ -67,7 +73,8 @@ pub struct Args {
     /// Forward mode: the depth frames' folder (16-bit PNGs at the rig's depth_scale; default DIR/depth).
     #[arg(long, value_name = "DIR", requires = "frames")]
     depth_frames: Option<PathBuf>,
-    /// Forward mode: the most a depth frame's time may differ from its colour frame's, milliseconds.
+    /// Forward mode: the most a depth frame's time may differ from its colour frame's, milliseconds
+    /// (a colour frame without one is reported and skipped).
     #[arg(long, default_value_t = 20.0, value_name = "MS")]
     sync_tolerance_ms: f64,
     /// Dark frame D (lens capped), same size as the frames (default: the folder's dark.png).
@@ -165,10 +172,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if !(a.k.is_finite() && a.k > 0.0) {
         return Err(Error::Invalid(format!("--k must be positive, got {}", a.k)));
     }
-    if a.mode == Mode::Forward && a.mcap.is_some() {
-        return Err(Error::Invalid(
-            "--mode forward reads a frame folder (--frames DIR with depth/); --mcap is for --mode downward".into(),
-        ));
+    if a.mode == Mode::Downward && a.depth_topic.is_some() {
+        return Err(Error::Invalid("--depth-topic is for --mode forward; a downward camera has no depth".into()));
     }
     let rig_path = match (&a.rig, &a.frames) {
         (Some(p), _) => p.clone(),
@@ -253,17 +258,43 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let mut batch = Batch::new("vo-odometry", None).recording_to(a.batch_args.out_mcap.as_deref())?;
         let rec = freightsense::io::mcap::Recording::open(mcap)?;
         let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
-        let decode = |m: freightsense::io::mcap::Message| {
-            let t = m.log_time_ns;
-            let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-            let image = freightsense::io::messages::decode_colour(kind, &m.data)
-                .map(|rgb| Frame::Mono(image::DynamicImage::ImageRgb8(rgb).to_luma8()))
-                .map_err(|m| Error::format(&label, m));
-            Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }
+        let label = |t: u64| PathBuf::from(format!("{}@{t}", mcap.display()));
+        let grey = |m: &freightsense::io::mcap::Message| {
+            freightsense::io::messages::decode_colour(kind, &m.data)
+                .map(|rgb| image::DynamicImage::ImageRgb8(rgb).to_luma8())
+                .map_err(|e| Error::format(&label(m.log_time_ns), e))
         };
-        super::ordered_parallel(rec.messages(channel, &window)?, decode, |input| {
-            state.step(&mut batch, input, "mcap")
-        })?;
+        if a.mode == Mode::Downward {
+            let decode = |m: freightsense::io::mcap::Message| {
+                let t = m.log_time_ns;
+                Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image: grey(&m).map(Frame::Mono) }
+            };
+            super::ordered_parallel(rec.messages(channel, &window)?, decode, |input| {
+                state.step(&mut batch, input, "mcap")
+            })?;
+        } else {
+            use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Pairs, Window};
+            let (depth_channel, depth_kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
+            let messages = rec.messages_of(&[channel, depth_channel], &Window { every: 1, ..window })?;
+            let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
+            let decode = |p: freightsense::io::mcap::Pair| {
+                let t = p.colour.log_time_ns;
+                let image = p
+                    .depth
+                    .ok_or_else(|| {
+                        Error::format(&label(t), format!("no depth frame within {} ms", a.sync_tolerance_ms))
+                    })
+                    .and_then(|d| {
+                        let depth = freightsense::io::messages::decode_depth(depth_kind, &d.data, rig.depth_scale)
+                            .map_err(|e| Error::format(&label(d.log_time_ns), e))?;
+                        Ok(Frame::Rgbd(grey(&p.colour)?, depth))
+                    });
+                Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }
+            };
+            super::ordered_parallel(Pairs::new(messages, tolerance_ns, window.every), decode, |input| {
+                state.step(&mut batch, input, "mcap")
+            })?;
+        }
         batch.finish()?
     };
     if let Some(p) = &a.tum {
