@@ -12,7 +12,7 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::io::mcap::{self as topics, Recording, Window};
-use freightsense::io::mcap_write::ChunkCompression;
+use freightsense::io::mcap_write::{ChunkCompression, WriterOptions};
 use freightsense::io::messages::{Content, decode_depth};
 use freightsense::pose::box_pose;
 use freightsense::synth::D455Noise;
@@ -36,7 +36,8 @@ fn bench(c: &mut Criterion) {
         .into_iter()
         .map(|compression| {
             let dir = tempfile::tempdir().unwrap();
-            let options = RunRecording { compression, ..Default::default() };
+            let writer = WriterOptions { compression, ..Default::default() };
+            let options = RunRecording { writer, ..Default::default() };
             BoxScene::write_conveyor_run(dir.path(), &scenes, &D455Noise::default(), &options).unwrap();
             (compression, dir)
         })

@@ -5,7 +5,7 @@ use super::emit_or_fail;
 use clap::ValueEnum;
 use freightsense::Result;
 use freightsense::io::json::schema;
-use freightsense::io::mcap_write::{ChunkCompression, Dialect};
+use freightsense::io::mcap_write::{ChunkCompression, Dialect, WriterOptions};
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
 use freightsense::synth::tags::{TagScene, TagSceneOptions};
@@ -208,7 +208,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     RecordingDialect::Ros2 => Dialect::Ros2,
                     RecordingDialect::FoxgloveJson => Dialect::FoxgloveJson,
                 };
-                let options = RunRecording { points_stride: points, compression, dialect };
+                let writer = WriterOptions { compression, dialect, ..Default::default() };
+                let options = RunRecording { points_stride: points, writer };
                 let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, &options)?;
                 (name, truth)
             }

@@ -79,6 +79,29 @@ struct PointCloud2<'a> {
     is_dense: bool,
 }
 
+/// The chunk size asked of the `mcap` writer by default, bytes: below one
+/// image, so each image closes its chunk (the `mcap` writer's own default,
+/// 1 MiB, puts one frame's depth and the next frame's colour in one chunk,
+/// and a reader of either topic then inflates both).
+pub const CHUNK_BYTES: u64 = 256 * 1024;
+
+/// How a recording is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WriterOptions {
+    /// Chunk compression.
+    pub compression: ChunkCompression,
+    /// ROS 2 CDR or Foxglove JSON messages.
+    pub dialect: Dialect,
+    /// A chunk is closed once it holds this many bytes.
+    pub chunk_bytes: u64,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        WriterOptions { compression: ChunkCompression::Zstd, dialect: Dialect::Ros2, chunk_bytes: CHUNK_BYTES }
+    }
+}
+
 /// How a recording's chunks are compressed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ChunkCompression {
@@ -115,14 +138,14 @@ pub struct McapWriter {
 impl McapWriter {
     /// Creates (or replaces) the file at `path`: ROS 2 messages, zstd chunks.
     pub fn create(path: &Path) -> Result<McapWriter> {
-        McapWriter::create_with(path, ChunkCompression::Zstd, Dialect::Ros2)
+        McapWriter::create_with(path, &WriterOptions::default())
     }
 
-    /// Creates (or replaces) the file at `path`, its chunks compressed as
-    /// `compression` says, its frames in `dialect`.
-    pub fn create_with(path: &Path, compression: ChunkCompression, dialect: Dialect) -> Result<McapWriter> {
+    /// Creates (or replaces) the file at `path`, written as `options` say.
+    pub fn create_with(path: &Path, options: &WriterOptions) -> Result<McapWriter> {
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-        let compression = match compression {
+        let dialect = options.dialect;
+        let compression = match options.compression {
             ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
             ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
             ChunkCompression::None => None,
@@ -130,6 +153,7 @@ impl McapWriter {
         let profile = if dialect == Dialect::Ros2 { "ros2" } else { "" };
         let writer = mcap::WriteOptions::new()
             .compression(compression)
+            .chunk_size(Some(options.chunk_bytes))
             .profile(profile)
             .library(concat!("freightsense/", env!("CARGO_PKG_VERSION")))
             .create(std::io::BufWriter::new(file))
@@ -362,7 +386,8 @@ mod tests {
             let depth = DepthImage { width: 3, height: 2, data: vec![0, 1000, 2000, 3000, 65535, 7], scale: 0.001 };
             let cam = CameraModel::pinhole(3, 2, 500.0, 501.0, 1.5, 1.0);
             let rgb = image::RgbImage::from_fn(3, 2, |u, v| image::Rgb([u as u8, v as u8, 7]));
-            let mut w = McapWriter::create_with(&p, ChunkCompression::Lz4, dialect).unwrap();
+            let options = WriterOptions { compression: ChunkCompression::Lz4, dialect, ..Default::default() };
+            let mut w = McapWriter::create_with(&p, &options).unwrap();
             for k in 0..3u64 {
                 w.camera_info("/c/info", 10 + k, "cam", &cam).unwrap();
                 w.depth("/c/depth", 10 + k, "cam", &depth).unwrap();

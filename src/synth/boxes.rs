@@ -144,10 +144,8 @@ const WHEEL_HALF: [f64; 2] = [0.029, 0.012];
 pub struct RunRecording {
     /// With `Some(n)`, also the cloud of every `n`-th depth pixel on the points topic.
     pub points_stride: Option<u32>,
-    /// Chunk compression.
-    pub compression: crate::io::mcap_write::ChunkCompression,
-    /// ROS 2 CDR or Foxglove JSON messages.
-    pub dialect: crate::io::mcap_write::Dialect,
+    /// Compression, dialect and chunk size.
+    pub writer: crate::io::mcap_write::WriterOptions,
 }
 
 impl BoxScene {
@@ -311,7 +309,7 @@ impl BoxScene {
     /// RealSense wrapper would record it and as a frame folder: into `dir`,
     /// `recording.mcap` (colour, aligned depth and their CameraInfo on the
     /// wrapper's topics; with `points`, the cloud as PointCloud2 every
-    /// `points`-th pixel; in `options.dialect`), colour `<timestamp_ns>.png` and
+    /// `points`-th pixel; written as `options.writer` says), colour `<timestamp_ns>.png` and
     /// `depth/<timestamp_ns>.png`, `rig.json` and `truth.jsonl` (one line
     /// per frame, with `frame` and `timestamp_ns`). Frames are 0.1 s apart.
     pub fn write_conveyor_run(
@@ -325,11 +323,7 @@ impl BoxScene {
         let depth_dir = dir.join("depth");
         std::fs::create_dir_all(&depth_dir).map_err(|e| Error::io(&depth_dir, e))?;
         let first = scenes.first().ok_or_else(|| Error::Invalid("a conveyor run needs a frame".into()))?;
-        let mut w = crate::io::mcap_write::McapWriter::create_with(
-            &dir.join("recording.mcap"),
-            options.compression,
-            options.dialect,
-        )?;
+        let mut w = crate::io::mcap_write::McapWriter::create_with(&dir.join("recording.mcap"), &options.writer)?;
         let mut truth = String::new();
         let frame_id = "camera_color_optical_frame";
         let info_depth = "/camera/camera/aligned_depth_to_color/camera_info";
