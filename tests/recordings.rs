@@ -614,7 +614,15 @@ fn a_foxglove_json_recording_gives_what_the_ros_one_gives() {
     // The ROS default topic name on a Foxglove recording of another schema is named as such.
     let r =
         run(&["cloud-obb", "--mcap", fox_mcap.to_str().unwrap(), "--topic", "/camera/camera/color/camera_info"], None);
-    assert_fails(&r, 2, &["recording.mcap", "`/camera/camera/color/camera_info` is not read as", "CameraInfo"]);
+    assert_fails(
+        &r,
+        2,
+        &[
+            "recording.mcap",
+            "`/camera/camera/color/camera_info` is not read as",
+            "it carries `foxglove.CameraCalibration`",
+        ],
+    );
 }
 
 fn arg_of(p: &Path) -> String {

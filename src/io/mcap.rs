@@ -267,10 +267,11 @@ impl Recording {
         let what: Vec<&str> = contents.iter().flat_map(|c| c.schemas()).collect();
         if let Some(other) = self.channels.iter().find(|c| c.topic == want) {
             let why = match other.format() {
-                Err(e) => e,
-                Ok(f) => format!("it carries {:?}", f.content),
+                Err(e) => format!("is not read as {}: {e}", what.join(" or ")),
+                Ok(f) if contents.contains(&f.content) => "has no message".to_string(),
+                Ok(_) => format!("is not read as {}: it carries `{}`", what.join(" or "), other.schema),
             };
-            return Err(Error::format(path, format!("`{want}` is not read as {}: {why}", what.join(" or "))));
+            return Err(Error::format(path, format!("`{want}` {why}")));
         }
         let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
         Err(Error::format(

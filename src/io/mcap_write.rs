@@ -418,7 +418,7 @@ mod tests {
             let e = rec.image_channel(Some("/nope"), "").unwrap_err().to_string();
             assert!(e.contains("[/c/depth, /c/rgb]"), "{e}");
             let e = rec.image_channel(Some("/c/points"), "").unwrap_err().to_string();
-            assert!(e.contains("`/c/points` is not read as") && e.contains("PointCloud"), "{e}");
+            assert!(e.contains("`/c/points` is not read as") && e.contains("it carries `"), "{e}");
         }
     }
 }
