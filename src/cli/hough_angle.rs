@@ -331,7 +331,7 @@ struct BatchSetup<'a> {
     params: &'a ImageParams,
     rig: Option<Rig>,
     upstream: Option<std::collections::HashMap<String, Result<Upstream>>>,
-    /// Whether results are recorded (`--out-mcap`), so annotations are made.
+    /// Whether annotations are made (results recorded from a recording's images).
     draw: bool,
 }
 
@@ -403,7 +403,8 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
     super::viz_folder(a.viz.as_deref())?;
     let mut batch =
         super::Batch::new("hough-angle", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
-    let setup = BatchSetup { a, params, rig, upstream, draw: batch.records() };
+    // Annotations go with a recording's images; a folder's lines are results only.
+    let setup = BatchSetup { a, params, rig, upstream, draw: false };
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {

@@ -341,7 +341,8 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         frames.into_iter().map(Ok),
         |f| {
             let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-            let r = pool.with(|det| process(&s, det, &f.path, viz.as_deref()));
+            // Annotations go with a recording's images; a folder's lines are results only.
+            let r = pool.with(|det| process(&s, det, &f.path, viz.as_deref())).map(|m| m.json);
             (f, r)
         },
         |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
