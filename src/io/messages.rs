@@ -145,6 +145,8 @@ pub(crate) struct RosCameraInfo {
 /// `sensor_msgs/msg/Image` as CDR lays it out.
 #[derive(Deserialize)]
 struct RosImage {
+    // Read for the layout; `image_header` reads it alone.
+    #[allow(dead_code)]
     header: RosHeader,
     height: u32,
     width: u32,
@@ -158,6 +160,8 @@ struct RosImage {
 /// `sensor_msgs/msg/CompressedImage` as CDR lays it out.
 #[derive(Deserialize)]
 struct RosCompressedImage {
+    // Read for the layout; `image_header` reads it alone.
+    #[allow(dead_code)]
     header: RosHeader,
     format: String,
     #[serde(with = "serde_bytes")]
@@ -361,7 +365,6 @@ fn foxglove<T: prost::Message + Default + for<'de> Deserialize<'de>>(
 
 /// Raw pixels as any of the image schemas carries them.
 struct RawPixels {
-    header: ImageHeader,
     width: u32,
     height: u32,
     encoding: String,
@@ -372,7 +375,6 @@ struct RawPixels {
 
 /// An encoded image and its format string.
 struct Encoded {
-    header: ImageHeader,
     format: String,
     data: Vec<u8>,
 }
@@ -388,7 +390,6 @@ fn image(format: Format, bytes: &[u8]) -> std::result::Result<AnyImage, String> 
         (Content::Image, Codec::Cdr) => {
             let m: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
             AnyImage::Raw(RawPixels {
-                header: ImageHeader { stamp_ns: ros_stamp_ns(&m.header.stamp), frame_id: m.header.frame_id },
                 width: m.width,
                 height: m.height,
                 encoding: m.encoding,
@@ -401,7 +402,6 @@ fn image(format: Format, bytes: &[u8]) -> std::result::Result<AnyImage, String> 
             let m: FoxgloveRawImage = foxglove(codec, bytes, FOXGLOVE_RAW_IMAGE)?;
             // Foxglove's 16- and 32-bit encodings are little endian by definition.
             AnyImage::Raw(RawPixels {
-                header: ImageHeader { stamp_ns: m.timestamp.map_or(0, |t| t.ns()), frame_id: m.frame_id },
                 width: m.width,
                 height: m.height,
                 encoding: m.encoding,
@@ -413,13 +413,11 @@ fn image(format: Format, bytes: &[u8]) -> std::result::Result<AnyImage, String> 
         (Content::CompressedImage, Codec::Cdr) => {
             let m: RosCompressedImage =
                 cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
-            let header = ImageHeader { stamp_ns: ros_stamp_ns(&m.header.stamp), frame_id: m.header.frame_id };
-            AnyImage::Encoded(Encoded { header, format: m.format, data: m.data })
+            AnyImage::Encoded(Encoded { format: m.format, data: m.data })
         }
         (Content::CompressedImage, codec) => {
             let m: FoxgloveCompressedImage = foxglove(codec, bytes, FOXGLOVE_COMPRESSED_IMAGE)?;
-            let header = ImageHeader { stamp_ns: m.timestamp.map_or(0, |t| t.ns()), frame_id: m.frame_id };
-            AnyImage::Encoded(Encoded { header, format: m.format, data: m.data })
+            AnyImage::Encoded(Encoded { format: m.format, data: m.data })
         }
         (other, _) => return Err(format!("{other:?} is not an image")),
     })
@@ -434,20 +432,46 @@ pub struct ImageHeader {
     pub frame_id: String,
 }
 
+/// The stamp and frame of a Foxglove image message, its pixels skipped
+/// (`frame_id` is field 7 of `RawImage`, 4 of `CompressedImage`).
+#[derive(Clone, PartialEq, prost::Message, Deserialize)]
+#[serde(default)]
+struct FoxgloveRawImageHeader {
+    #[prost(message, optional, tag = "1")]
+    timestamp: Option<FoxgloveTime>,
+    #[prost(string, tag = "7")]
+    frame_id: String,
+}
+
+/// See [`FoxgloveRawImageHeader`].
+#[derive(Clone, PartialEq, prost::Message, Deserialize)]
+#[serde(default)]
+struct FoxgloveCompressedImageHeader {
+    #[prost(message, optional, tag = "1")]
+    timestamp: Option<FoxgloveTime>,
+    #[prost(string, tag = "4")]
+    frame_id: String,
+}
+
 /// The header of an image message, or an empty one when the message does
-/// not decode. Annotations are matched to images by it.
+/// not decode; the pixels are not decoded. Annotations are matched to
+/// images by it.
 pub fn image_header(format: Format, bytes: &[u8]) -> ImageHeader {
-    if format.codec == Codec::Cdr {
-        // Every ROS image message starts with its header; read only that.
-        return cdr::deserialize::<RosHeader>(bytes)
+    let of = |t: Option<FoxgloveTime>, frame_id| ImageHeader { stamp_ns: t.map_or(0, |t| t.ns()), frame_id };
+    let header = match (format.codec, format.content) {
+        // Every ROS image message starts with its header.
+        (Codec::Cdr, _) => cdr::deserialize::<RosHeader>(bytes)
             .map(|h| ImageHeader { stamp_ns: ros_stamp_ns(&h.stamp), frame_id: h.frame_id })
-            .unwrap_or_default();
-    }
-    match image(format, bytes) {
-        Ok(AnyImage::Raw(r)) => r.header,
-        Ok(AnyImage::Encoded(e)) => e.header,
-        Err(_) => ImageHeader::default(),
-    }
+            .map_err(|e| e.to_string()),
+        (codec, Content::CompressedImage) => {
+            foxglove::<FoxgloveCompressedImageHeader>(codec, bytes, FOXGLOVE_COMPRESSED_IMAGE)
+                .map(|h| of(h.timestamp, h.frame_id))
+        }
+        (codec, _) => {
+            foxglove::<FoxgloveRawImageHeader>(codec, bytes, FOXGLOVE_RAW_IMAGE).map(|h| of(h.timestamp, h.frame_id))
+        }
+    };
+    header.unwrap_or_default()
 }
 
 /// One colour message's image, or why it has none (the frame's error, not the recording's).
@@ -705,6 +729,7 @@ mod tests {
                 .concat();
         let d = decode_depth(PB(Content::Image), &raw, 0.001).unwrap();
         assert_eq!((d.width, d.height, d.data), (2, 1, vec![1000, 2500]));
+        assert_eq!(image_header(PB(Content::Image), &raw), ImageHeader { stamp_ns: 0, frame_id: "cam".into() });
 
         // foxglove.PointCloud: a float32 x, y, z field each (type 7 = FLOAT32), 16-byte stride.
         let field = |name: &[u8], offset| [bytes(1, name), fixed32(2, offset), vec![3 << 3, 7]].concat();
@@ -768,7 +793,10 @@ mod tests {
         let g = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 1, vec![1200u16, 0]).unwrap();
         let mut png = Vec::new();
         g.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
-        let msg = format!(r#"{{"format": "png", "data": "{}"}}"#, b64(&png));
+        let msg =
+            format!(r#"{{"format": "png", "frame_id": "d", "timestamp": {{"sec": 1}}, "data": "{}"}}"#, b64(&png));
+        let header = image_header(JSON(Content::CompressedImage), msg.as_bytes());
+        assert_eq!(header, ImageHeader { stamp_ns: 1_000_000_000, frame_id: "d".into() });
         let d = decode_depth(JSON(Content::CompressedImage), msg.as_bytes(), 0.001).unwrap();
         assert_eq!(d.data, vec![1200, 0]);
         let e = decode_depth(JSON(Content::CompressedImage), br#"{"format": "png", "data": "@@"}"#, 0.001);
