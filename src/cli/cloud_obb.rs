@@ -266,7 +266,7 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
 /// log-time order, messages decoded and fitted in parallel.
 fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
     use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, Message, Recording};
-    use freightsense::io::messages::{Content, ImageHeader, decode_depth, decode_points};
+    use freightsense::io::messages::{Content, ImageHeader, decode_depth, decode_points, image_header};
     let rec = Recording::open(mcap)?;
     let images = [Content::Image, Content::CompressedImage];
     let topic = match a.topic.as_deref() {
@@ -299,7 +299,7 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
         let (pose, header, camera) = match &rig {
             Some(rig) if !points => {
                 let depth = decode_depth(format, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
-                let header = freightsense::io::messages::image_header(format, &m.data);
+                let header = if draw { image_header(format, &m.data) } else { ImageHeader::default() };
                 (depth_pose(s, rig, &rays, &depth, a.stride, &label)?, header, Some(&rig.camera))
             }
             _ => {

@@ -438,9 +438,10 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
             let label = PathBuf::from(format!("{}@{t}", mcap.display()));
             let rgb = decode_colour(kind, &m.data).map_err(|e| Error::format(&label, e));
             let input = json!({"mcap": mcap, "topic": channel.topic, "rig": a.rig, "roi_from": a.roi_from});
-            let stamp = freightsense::io::messages::image_header(kind, &m.data).stamp_ns;
             let r = batch_frame(&setup, &name, rgb, &label, input).map(|mut o| {
-                o.stamp_ns = Some(stamp);
+                if setup.draw {
+                    o.stamp_ns = Some(freightsense::io::messages::image_header(kind, &m.data).stamp_ns);
+                }
                 o
             });
             (t, r)

@@ -367,14 +367,16 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let pool = DetectorPool::new(&s.params);
     let mut out = super::Batch::new("tag-pose", None).recording_to(a.batch_args.out_mcap.as_deref())?;
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
+    let draw = out.records();
     let measure = |m: &freightsense::io::mcap::Message| {
         let t = m.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
         let rgb = decode_colour(kind, &m.data).map_err(|m| Error::format(&label, m))?;
         let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-        let stamp = freightsense::io::messages::image_header(kind, &m.data).stamp_ns;
         let mut out = pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))?;
-        out.stamp_ns = Some(stamp);
+        if draw {
+            out.stamp_ns = Some(freightsense::io::messages::image_header(kind, &m.data).stamp_ns);
+        }
         Ok(out)
     };
     super::ordered_parallel(
