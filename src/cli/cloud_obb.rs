@@ -40,11 +40,13 @@ pub struct Args {
     /// `timestamp_ns`, frames in parallel; the rig defaults to DIR/rig.json.
     #[arg(long, value_name = "DIR", conflicts_with = "mcap")]
     frames: Option<PathBuf>,
-    /// An MCAP recording: every depth image (16UC1, mono16, 32FC1, compressedDepth) or PointCloud2
-    /// on --topic, one JSON line per message with `frame` (its log time in ns) and `timestamp_ns`.
+    /// An MCAP recording: every depth image (16UC1, mono16, 32FC1, compressedDepth or 16-bit PNG) or
+    /// point cloud on --topic, ROS 2 (Image, CompressedImage, PointCloud2; CDR) or Foxglove
+    /// (RawImage, CompressedImage, PointCloud; JSON or protobuf), one JSON line per message with
+    /// `frame` (its log time in ns) and `timestamp_ns`.
     #[arg(long, value_name = "F.mcap")]
     mcap: Option<PathBuf>,
-    /// With --mcap: the depth or PointCloud2 topic (default: the RealSense wrapper's
+    /// With --mcap: the depth or point cloud topic (default: the RealSense wrapper's
     /// /camera/camera/aligned_depth_to_color/image_raw, else /camera/camera/depth/color/points).
     #[arg(long, value_name = "TOPIC", requires = "mcap")]
     topic: Option<String>,

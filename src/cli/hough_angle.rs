@@ -33,8 +33,8 @@ pub struct Args {
     /// parallel. With --roi-from, a cloud-obb batch's JSON Lines, matched by `frame`.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["mcap", "depth"])]
     frames: Option<PathBuf>,
-    /// An MCAP recording: every colour message (Image or CompressedImage) on --rgb-topic, its frame
-    /// name its log time in ns.
+    /// An MCAP recording: every colour message (ROS 2 Image or CompressedImage, or Foxglove RawImage
+    /// or CompressedImage) on --rgb-topic, its frame name its log time in ns.
     #[arg(long, value_name = "F.mcap", conflicts_with = "depth")]
     mcap: Option<PathBuf>,
     /// With --mcap: the colour topic (default /camera/camera/color/image_raw).

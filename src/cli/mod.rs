@@ -180,7 +180,9 @@ pub struct BatchArgs {
     #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub every: u64,
     /// With --frames or --mcap: also write every frame's result into this MCAP, as JSON messages on
-    /// /freightsense/<subcommand> at the frame's time, to play beside the recording in Foxglove.
+    /// /freightsense/<subcommand> at the frame's time, to play beside the recording in Foxglove; from
+    /// a recording also what to draw: foxglove.ImageAnnotations on .../annotations (box edges,
+    /// regions, tag outlines and axes, basket boxes) and foxglove.SceneUpdate boxes on .../scene.
     #[arg(long, value_name = "F.mcap")]
     pub out_mcap: Option<std::path::PathBuf>,
 }

@@ -35,7 +35,7 @@ struct Frame {
     /// An MCAP recording of the empty platform: every depth frame is fitted and the spread reported.
     #[arg(long, value_name = "F.mcap")]
     mcap: Option<PathBuf>,
-    /// With --mcap: the depth topic (sensor_msgs/msg/Image, 16UC1; default: the RealSense wrapper's aligned depth).
+    /// With --mcap: the depth topic (ROS 2 or Foxglove image, 16-bit mm or 32-bit m; default: the RealSense wrapper's aligned depth).
     #[arg(long, value_name = "TOPIC", requires = "mcap")]
     depth_topic: Option<String>,
     /// Colour image of the same frame, registered to the depth: the tag of --tag-id, the background of --viz.
@@ -66,7 +66,7 @@ struct FitArgs {
     #[arg(long, value_name = "F", required_unless_present = "camera_info", conflicts_with = "camera_info")]
     rig: Option<PathBuf>,
     /// Intrinsics from a ROS CameraInfo: a YAML (calibration file or message dump) or an MCAP recording's
-    /// sensor_msgs/msg/CameraInfo (CDR).
+    /// sensor_msgs/msg/CameraInfo (CDR) or foxglove.CameraCalibration (JSON, protobuf).
     #[arg(long, value_name = "F")]
     camera_info: Option<PathBuf>,
     /// With --camera-info F.mcap: the CameraInfo topic (default: the RealSense wrapper's /camera/camera/color/camera_info).

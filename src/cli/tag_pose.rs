@@ -36,8 +36,8 @@ pub struct Args {
     /// line per frame with `frame` and `timestamp_ns`, frames in parallel; a bad frame is an error record.
     #[arg(long, value_name = "DIR", conflicts_with = "mcap")]
     frames: Option<PathBuf>,
-    /// An MCAP recording: every colour frame (sensor_msgs/msg/Image rgb8/bgr8/rgba8/bgra8/mono8, or a
-    /// CompressedImage topic, CDR), one JSON line per frame with `frame` and `timestamp_ns` (log time).
+    /// An MCAP recording: every colour frame (Image rgb8/bgr8/rgba8/bgra8/mono8 or CompressedImage, ROS 2
+    /// CDR or Foxglove JSON/protobuf), one JSON line per frame with `frame` and `timestamp_ns` (log time).
     #[arg(long, value_name = "F.mcap")]
     mcap: Option<PathBuf>,
     /// With --mcap: the colour topic (default: the RealSense wrapper's /camera/camera/color/image_raw).
