@@ -646,4 +646,26 @@ mod tests {
         assert_eq!((c.message_count, c.time_range_ns), (5, Some((100, 104))));
         assert!(info.damage.is_none());
     }
+
+    #[test]
+    fn a_topic_without_messages_or_of_another_schema_is_named_as_such() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.mcap");
+        {
+            let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&p).unwrap())).unwrap();
+            let image = w.add_schema(crate::io::messages::IMAGE, "ros2msg", b"").unwrap();
+            w.add_channel(image, "/empty", "cdr", &BTreeMap::new()).unwrap();
+            let text = w.add_schema("std_msgs/msg/String", "ros2msg", b"string data").unwrap();
+            let ch = w.add_channel(text, "/chatter", "cdr", &BTreeMap::new()).unwrap();
+            let header = mcap::records::MessageHeader { channel_id: ch, sequence: 0, log_time: 1, publish_time: 1 };
+            w.write_to_known_channel(&header, &[0, 1, 0, 0, 2, 0, 0, 0, b'h', 0]).unwrap();
+            w.finish().unwrap();
+        }
+        let rec = Recording::open(&p).unwrap();
+        let e = rec.image_channel(Some("/empty"), "").unwrap_err().to_string();
+        assert!(e.ends_with("`/empty` has no message"), "{e}");
+        let e = rec.image_channel(Some("/chatter"), "").unwrap_err().to_string();
+        assert!(e.contains("`/chatter` is not read as sensor_msgs/msg/Image or foxglove.RawImage"), "{e}");
+        assert!(e.contains("schema `std_msgs/msg/String`: not an image"), "{e}");
+    }
 }
