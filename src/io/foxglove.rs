@@ -84,7 +84,7 @@ fn foxglove_px(p: &Point2<f64>) -> Value {
 }
 
 fn time(stamp_ns: u64) -> Value {
-    json!({"sec": stamp_ns / 1_000_000_000, "nsec": stamp_ns % 1_000_000_000})
+    serde_json::to_value(super::messages::FoxgloveTime::from_ns(stamp_ns)).expect("a time serialises")
 }
 
 impl ImageAnnotations {
