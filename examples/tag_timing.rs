@@ -2,10 +2,13 @@
 //! on a folder of `freightsense synth tags` scenes, with each image's tags,
 //! as JSON lines for `benches/peers/tags_pupil.py`.
 //!
-//! `cargo run --release --example tag_timing -- DIR [REPEAT] [FAMILY,FAMILY]`
+//! `cargo run --release --example tag_timing -- DIR [REPEAT] [FAMILY,FAMILY] [auto|GREY]`
+//! (the last the contrast floor, `--min-contrast`)
 
 use freightsense::rig::Rig;
-use freightsense::tags::{Detector, DetectorParams, Family, PoseParams, TagKey, TagSizes, gray_bt601, observe};
+use freightsense::tags::{
+    Detector, DetectorParams, Family, MinContrast, PoseParams, TagKey, TagSizes, gray_bt601, observe,
+};
 use serde_json::{Value, json};
 use std::time::Instant;
 
@@ -18,8 +21,13 @@ fn main() {
         .filter(|p| p.to_string_lossy().ends_with(".truth.json"))
         .collect();
     truths.sort();
-    let params =
-        DetectorParams { families: vec![Family::TagStandard41h12, Family::Tag36h11], threads: 1, ..Default::default() };
+    let families: Vec<Family> = match std::env::args().nth(3) {
+        Some(list) => list.split(',').map(|f| f.parse().expect("a tag family")).collect(),
+        None => vec![Family::TagStandard41h12, Family::Tag36h11],
+    };
+    let min_contrast: MinContrast =
+        std::env::args().nth(4).map(|s| s.parse().expect("auto or a grey level")).unwrap_or(MinContrast::Auto);
+    let params = DetectorParams { families, threads: 1, min_contrast, ..Default::default() };
     let mut det = Detector::new(&params).expect("valid parameters");
     for t in truths {
         let prefix = t.to_string_lossy().replace(".truth.json", "");

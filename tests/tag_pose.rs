@@ -527,3 +527,28 @@ fn a_recording_gives_one_line_per_colour_frame_raw_or_compressed() {
     let u = run(&["tag-pose", "--mcap", mcap_arg, "--rig", &rig, "--tag-size", "0.1", "--rgb-topic", "/x"], None);
     assert_fails(&u, 2, &["/x", "/camera/camera/color/image_raw"]);
 }
+
+#[test]
+fn the_contrast_floor_keeps_every_tag_of_the_reference_floor_and_a_floor_above_the_tags_finds_none() {
+    let base = ["tag-pose", "--rgb", &arg("synth/tags_9005.rgb.png"), "--rig", &arg("synth/tags_9005.rig.json")];
+    let with = |floor: &str| {
+        let mut a = base.to_vec();
+        a.extend(["--tag-size", "0.1", "--family", "tagStandard41h12,tag36h11", "--min-contrast", floor]);
+        tag_pose(&a)["tags"].clone()
+    };
+    let auto = with("auto");
+    assert!(auto.as_array().unwrap().len() >= 2, "{auto}");
+    // The automatic floor (8σ of this image's noise) finds exactly what the
+    // reference library's 5 grey levels do, corners and all.
+    assert_eq!(auto, with("5"));
+    assert_eq!(with("255"), serde_json::json!([]));
+    let mut a = base.to_vec();
+    a.extend(["--tag-size", "0.1", "--min-contrast", "high"]);
+    let r = run(&a, None);
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr.contains("'high' for '--min-contrast") && r.stderr.contains("neither `auto` nor a grey level"),
+        "{}",
+        r.stderr
+    );
+}

@@ -9,7 +9,9 @@ and rotation errors against the truth, and time per 1280x720 image on one thread
 
 pupil-apriltags detects one family per detector, so it runs once per family
 (tagStandard41h12, then tag36h11) and its times are summed; tag-pose detects
-both in one pass. Poses: pupil with the rig's fx, fy, cx, cy as users pass them
+both in one pass. tag-pose runs twice: as shipped (its contrast floor scaled to
+the image's noise, `--min-contrast auto`) and at the reference library's fixed
+floor of 5 grey levels, pupil's own setting, which it cannot change. Poses: pupil with the rig's fx, fy, cx, cy as users pass them
 (it knows no distortion, and its corners are 0.5 px off the contract's pixel
 convention, which the comparison corrects for its corners but not its poses,
 as a user of it gets them); tag sizes per tag from the truth. Its stderr line
@@ -78,10 +80,14 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         subprocess.run([BIN, "synth", "tags", "--out", d, "--seed", str(a.seed), "--count", str(a.scenes)],
                        check=True, stdout=subprocess.DEVNULL)
-        ours = {}
-        for line in subprocess.run([EXAMPLE, d, "3"], check=True, capture_output=True, text=True).stdout.splitlines():
-            o = json.loads(line)
-            ours[os.path.basename(o["name"])] = o
+        def run_ours(*args):
+            out = subprocess.run([EXAMPLE, d, *args], check=True, capture_output=True, text=True).stdout
+            return {os.path.basename(o["name"]): o for o in map(json.loads, out.splitlines())}
+        both = "tagStandard41h12,tag36h11"
+        # tag-pose as shipped (contrast floor from the image's noise), and with
+        # the reference library's fixed floor of 5 grey levels: pupil's settings.
+        ours = run_ours("3", both, "auto")
+        ours5 = run_ours("3", both, "5")
         dets = {f: pupil_apriltags.Detector(families=f, nthreads=1, quad_decimate=1.0, quad_sigma=0.0,
                                             refine_edges=1, decode_sharpening=0.25) for f in ("tagStandard41h12", "tag36h11")}
         sets = {}
@@ -116,7 +122,9 @@ def main():
                 axis = rvec / th if th > 1e-12 else np.zeros(3)
                 f["rotation_quat_xyzw"] = [*(axis * np.sin(th / 2)).tolist(), float(np.cos(th / 2))]
             hard = truth["hard"] or "none"
-            for tool, fl, ms in (("tag-pose", ours[name]["tags"], ours[name]["ms"]), ("pupil-apriltags", found, float(np.median(times)))):
+            for tool, fl, ms in (("tag-pose", ours[name]["tags"], ours[name]["ms"]),
+                                 ("tag-pose, floor 5", ours5[name]["tags"], ours5[name]["ms"]),
+                                 ("pupil-apriltags", found, float(np.median(times)))):
                 rows, fp = score(truth, fl)
                 g = "hard: " + hard if hard != "none" else "no hard case"
                 s = sets.setdefault((g, tool), {"rows": [], "fp": 0, "ms": []})
@@ -137,7 +145,8 @@ def main():
         b_ms = summary(sets[("no hard case", "pupil-apriltags")]["rows"], 0, sets[("no hard case", "pupil-apriltags")]["ms"])[-1]
         print(f"\ntime ratio pupil-apriltags / tag-pose (median per image, no hard case, both families): {b_ms / a_ms:.2f}x")
         # One family each, the like-for-like detector time.
-        ours1 = [json.loads(l)["ms"] for l in subprocess.run([EXAMPLE, d, "3", "tag36h11"], check=True, capture_output=True, text=True).stdout.splitlines()]
+        ours1 = [o["ms"] for o in run_ours("3", "tag36h11", "auto").values()]
+        ours15 = [o["ms"] for o in run_ours("3", "tag36h11", "5").values()]
         det = dets["tag36h11"]
         theirs1 = []
         for name in sorted(ours):
@@ -149,8 +158,9 @@ def main():
                 det.detect(gray, estimate_tag_pose=True, camera_params=(rig["fx"], rig["fy"], rig["cx"], rig["cy"]), tag_size=1.0)
                 ts.append((time.perf_counter() - t0) * 1e3)
             theirs1.append(float(np.median(ts)))
-        m_ours, m_theirs = float(np.median(ours1)), float(np.median(theirs1))
+        m_ours, m_ours5, m_theirs = float(np.median(ours1)), float(np.median(ours15)), float(np.median(theirs1))
         print(f"tag36h11 only, every scene: tag-pose {m_ours:.1f} ms, pupil-apriltags {m_theirs:.1f} ms per image (median): ratio {m_theirs / m_ours:.2f}x")
+        print(f"tag36h11 only, tag-pose at the reference floor of 5: {m_ours5:.1f} ms: ratio {m_theirs / m_ours5:.2f}x")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ use freightsense::io::json::{read_text, schema};
 use freightsense::rig::Rig;
 use freightsense::tags::map::{Combine, TagFix, carts_from_json, combine, dock, robot_from_tag, sizes_from_json};
 use freightsense::tags::{
-    Ambiguity, Detector, DetectorParams, Family, Observation, PoseParams, TagKey, TagMap, TagSizes,
+    Ambiguity, Detector, DetectorParams, Family, MinContrast, Observation, PoseParams, TagKey, TagMap, TagSizes,
 };
 use freightsense::{Error, Result};
 use nalgebra::{Isometry3, UnitQuaternion};
@@ -83,6 +83,11 @@ pub struct Args {
     /// Sharpening of the decoded bit image.
     #[arg(long, default_value_t = 0.25, value_name = "K")]
     decode_sharpening: f64,
+    /// Least grey-level range (0–255) of a 12×12-pixel window for the quad search to binarise it:
+    /// `auto` is 8× the image's own noise σ, at least 5 (the reference library's fixed value);
+    /// lower it for tags of very low contrast, at a cost in time on noisy images.
+    #[arg(long, default_value_t = MinContrast::Auto, value_name = "auto|GREY")]
+    min_contrast: MinContrast,
     /// Flag a pose ambiguous above this ratio of its error to the mirror solution's.
     #[arg(long, default_value_t = Ambiguity::default().max_ratio, value_name = "RATIO")]
     max_ambiguity_ratio: f64,
@@ -170,6 +175,7 @@ fn setup(a: &Args, rig: Rig, rig_path: &Path) -> Result<Setup> {
         refine_edges: !a.no_refine_edges,
         decode_sharpening: a.decode_sharpening,
         threads,
+        min_contrast: a.min_contrast,
     };
     // Fails early on bad detector settings rather than once per frame.
     params.validate()?;

@@ -198,7 +198,102 @@ impl FamilyLayout {
     }
 }
 
-/// The detector's settings (the reference library's, with its defaults).
+/// The contrast floor of the quad search's thresholding: a 12×12-pixel
+/// window whose grey range is below it is left unbinarised, so it makes no
+/// component and no candidate quad.
+///
+/// The reference library's fixed 5 grey levels lies inside the range of plain
+/// sensor noise (about 5σ over a window's 144 pixels; σ ≈ 2 on a D455 colour
+/// frame), so every flat surface breaks into noise blobs whose quad fits take
+/// nine tenths of the detection time. Scaled to the image's own noise, the
+/// floor keeps flat regions out while a tag edge still clears it
+/// (docs/BENCHMARKS.md, "tag-pose: speed").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MinContrast {
+    /// `max(5, ⌈8σ⌉)` grey levels, σ the image's noise (`noise_sigma`).
+    Auto,
+    /// A fixed floor, grey levels (the reference library's is 5).
+    Grey(u8),
+}
+
+impl MinContrast {
+    /// Noise multiple of the automatic floor: above a flat window's range
+    /// (≈ 5σ, rarely 7σ) and well below a tag's black/white step.
+    pub const NOISE_MULTIPLE: f32 = 8.0;
+    /// The reference library's fixed floor, also the automatic one's least.
+    pub const REFERENCE: u8 = 5;
+
+    /// The floor for one image, grey levels.
+    pub fn for_image(self, gray: &GrayImage) -> u8 {
+        match self {
+            MinContrast::Grey(g) => g,
+            MinContrast::Auto => {
+                let floor = (Self::NOISE_MULTIPLE * noise_sigma(gray)).ceil();
+                floor.clamp(Self::REFERENCE as f32, 255.0) as u8
+            }
+        }
+    }
+}
+
+impl fmt::Display for MinContrast {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            MinContrast::Auto => f.write_str("auto"),
+            MinContrast::Grey(g) => write!(f, "{g}"),
+        }
+    }
+}
+
+impl FromStr for MinContrast {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s == "auto" {
+            return Ok(MinContrast::Auto);
+        }
+        s.parse::<u8>().map(MinContrast::Grey).map_err(|_| format!("`{s}` is neither `auto` nor a grey level 0–255"))
+    }
+}
+
+/// The noise σ of a grey image, grey levels: the median absolute response
+/// of Immerkær's 3×3 noise kernel (a second difference that cancels planes
+/// and ramps), scaled to a Gaussian's σ. The median, unlike Immerkær's mean,
+/// ignores the edges and texture that cover less than half the image.
+pub fn noise_sigma(gray: &GrayImage) -> f32 {
+    let (w, h) = (gray.width() as usize, gray.height() as usize);
+    if w < 3 || h < 3 {
+        return 0.0;
+    }
+    let px = gray.as_raw();
+    // |response| ≤ 16·255; every other row and column is plenty for a median.
+    let mut hist = vec![0u32; 16 * 255 + 1];
+    let mut n = 0u32;
+    for y in (1..h - 1).step_by(2) {
+        let (a, b, c) = (&px[(y - 1) * w..y * w], &px[y * w..(y + 1) * w], &px[(y + 1) * w..(y + 2) * w]);
+        for x in (1..w - 1).step_by(2) {
+            let p = |r: &[u8], i: usize| r[i] as i32;
+            let corners = p(a, x - 1) + p(a, x + 1) + p(c, x - 1) + p(c, x + 1);
+            let sides = p(a, x) + p(b, x - 1) + p(b, x + 1) + p(c, x);
+            let r = corners - 2 * sides + 4 * p(b, x);
+            hist[r.unsigned_abs() as usize] += 1;
+            n += 1;
+        }
+    }
+    let mut seen = 0u32;
+    let median = hist
+        .iter()
+        .position(|&k| {
+            seen += k;
+            2 * seen > n
+        })
+        .unwrap_or(0);
+    // The kernel's weights square-sum to 36 (response σ = 6σ); a Gaussian's
+    // median absolute value is 0.6745σ. Integer responses round the median
+    // down by half a level on average.
+    (median as f32 + 0.5) / (0.6745 * 6.0)
+}
+
+/// The detector's settings (the reference library's, with its defaults but
+/// for the contrast floor).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectorParams {
     /// Families to look for.
@@ -215,6 +310,8 @@ pub struct DetectorParams {
     pub decode_sharpening: f64,
     /// Threads the C library may use.
     pub threads: u8,
+    /// Contrast floor of the quad search.
+    pub min_contrast: MinContrast,
 }
 
 impl DetectorParams {
@@ -250,6 +347,7 @@ impl Default for DetectorParams {
             refine_edges: true,
             decode_sharpening: 0.25,
             threads: 1,
+            min_contrast: MinContrast::Auto,
         }
     }
 }
@@ -280,6 +378,7 @@ pub const REFERENCE_PIXEL_OFFSET: f64 = 0.5;
 pub struct Detector {
     td: *mut sys::apriltag_detector_t,
     families: Vec<(Family, *mut sys::apriltag_family_t)>,
+    min_contrast: MinContrast,
 }
 
 // SAFETY: the detector owns its C objects exclusively; the C library keeps no
@@ -295,7 +394,7 @@ impl Detector {
         if td.is_null() {
             return Err(Error::Invalid("the AprilTag detector could not be created".into()));
         }
-        let mut det = Detector { td, families: Vec::new() };
+        let mut det = Detector { td, families: Vec::new(), min_contrast: params.min_contrast };
         let mut seen = params.families.clone();
         seen.sort();
         seen.dedup();
@@ -331,6 +430,9 @@ impl Detector {
             // The library only reads the input image.
             buf: gray.as_raw().as_ptr() as *mut u8,
         };
+        let floor = self.min_contrast.for_image(gray);
+        // SAFETY: `td` is valid and exclusively ours; a plain field write.
+        unsafe { (*self.td).qtp.min_white_black_diff = floor as i32 };
         let mut out = Vec::new();
         // SAFETY: `im` describes `gray`'s buffer exactly (stride = width) and
         // lives across the call; the returned array holds `size` detection
@@ -439,6 +541,71 @@ mod tests {
         for (c, (eu, ev)) in found[0].corners_px.iter().zip(expect) {
             assert!((c.x - eu).abs() < 0.25 && (c.y - ev).abs() < 0.25, "{c} vs ({eu}, {ev})");
         }
+    }
+
+    /// A scene of flat patches, a ramp and hard steps, with Gaussian noise σ.
+    fn noisy_scene(sigma: f64, seed: u64) -> GrayImage {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        GrayImage::from_fn(640, 360, |x, y| {
+            let base = if x < 200 {
+                40.0 + 0.3 * y as f64
+            } else if (x / 40 + y / 40) % 2 == 0 {
+                60.0
+            } else {
+                190.0
+            };
+            let n: f64 = rng.sample(rand_distr::StandardNormal);
+            image::Luma([(base + sigma * n).round().clamp(0.0, 255.0) as u8])
+        })
+    }
+
+    #[test]
+    fn noise_sigma_reads_the_noise_through_edges_and_ramps() {
+        for (sigma, seed) in [(1.0, 1), (2.0, 2), (3.0, 3), (6.0, 4)] {
+            let est = noise_sigma(&noisy_scene(sigma, seed)) as f64;
+            // 40-px checks put an edge in one pixel of ten: the median holds.
+            assert!((est - sigma).abs() < 0.08 * sigma + 0.15, "σ {sigma}: estimated {est}");
+        }
+        let flat = GrayImage::from_pixel(64, 64, image::Luma([128]));
+        assert!(noise_sigma(&flat) < 0.2, "{}", noise_sigma(&flat));
+        assert_eq!(noise_sigma(&GrayImage::new(2, 2)), 0.0);
+    }
+
+    #[test]
+    fn the_automatic_contrast_floor_follows_the_noise_and_never_drops_below_the_reference() {
+        let clean = GrayImage::from_pixel(64, 64, image::Luma([128]));
+        assert_eq!(MinContrast::Auto.for_image(&clean), MinContrast::REFERENCE);
+        let floor = MinContrast::Auto.for_image(&noisy_scene(2.0, 7));
+        assert!((15..=18).contains(&floor), "{floor}");
+        assert_eq!(MinContrast::Grey(9).for_image(&noisy_scene(2.0, 7)), 9);
+        assert_eq!("auto".parse::<MinContrast>().unwrap(), MinContrast::Auto);
+        assert_eq!("12".parse::<MinContrast>().unwrap(), MinContrast::Grey(12));
+        assert_eq!("300".parse::<MinContrast>().unwrap_err(), "`300` is neither `auto` nor a grey level 0–255");
+    }
+
+    #[test]
+    fn a_noisy_tag_is_found_under_the_automatic_floor() {
+        // The drawn tag of the test above at 12 px a cell with σ 3 noise: the
+        // floor (25 levels) sits far below its 205-level step.
+        let l = Family::Tag36h11.layout();
+        let cells = l.cells(3).unwrap();
+        let (n, cell, margin) = (l.total_width as u32, 12u32, 60u32);
+        let clean = GrayImage::from_fn(n * cell + 2 * margin, n * cell + 2 * margin, |x, y| {
+            let (cx, cy) = (x.wrapping_sub(margin) / cell, y.wrapping_sub(margin) / cell);
+            let white = !(x >= margin && y >= margin && cx < n && cy < n) || cells[(cy * n + cx) as usize];
+            image::Luma([if white { 230 } else { 25 }])
+        });
+        let clean = imageproc::filter::gaussian_blur_f32(&clean, 1.0);
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let noisy = GrayImage::from_fn(clean.width(), clean.height(), |x, y| {
+            let n: f64 = rng.sample(rand_distr::StandardNormal);
+            image::Luma([(clean.get_pixel(x, y)[0] as f64 + 3.0 * n).round().clamp(0.0, 255.0) as u8])
+        });
+        assert!(MinContrast::Auto.for_image(&noisy) > 20);
+        let found = Detector::new(&DetectorParams::default()).unwrap().detect(&noisy);
+        assert_eq!(found.iter().map(|d| d.id).collect::<Vec<_>>(), [3], "{found:?}");
     }
 
     #[test]

@@ -6,7 +6,7 @@ pub mod map;
 pub mod pose;
 pub mod refine;
 
-pub use detector::{Detection, Detector, DetectorParams, Family, FamilyLayout};
+pub use detector::{Detection, Detector, DetectorParams, Family, FamilyLayout, MinContrast, noise_sigma};
 pub use map::{Cart, Combine, Dock, MappedTag, RobotPose, TagFix, TagKey, TagMap};
 pub use pose::{TagPose, estimate_tag_pose};
 
