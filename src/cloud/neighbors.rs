@@ -355,18 +355,37 @@ impl CellGrid {
                 }
             }
         }
-        let mut groups: rustc_hash::FxHashMap<u32, Vec<u32>> = rustc_hash::FxHashMap::default();
-        for (n, &(s, e)) in self.cells.iter().enumerate() {
-            if kept_run[n].0 == kept_run[n].1 {
-                continue;
+        // Each root cell's cluster size, then a label per point, then the
+        // members gathered in index order: ascending without a sort, and each
+        // cluster allocated once at its size.
+        const NONE: u32 = u32::MAX;
+        let mut size = vec![0u32; self.cells.len()];
+        for n in 0..self.cells.len() {
+            let kept = kept_run[n].1 - kept_run[n].0;
+            if kept > 0 {
+                let root = find(&mut parent, n as u32);
+                parent[n] = root;
+                size[root as usize] += kept;
             }
-            let root = find(&mut parent, n as u32);
-            let members = groups.entry(root).or_default();
-            members.extend((s..e).map(|k| self.order[k as usize]).filter(|&i| keep[i as usize]));
         }
-        let mut out: Vec<Vec<u32>> = groups.into_values().filter(|c| c.len() >= min_points).collect();
-        for c in &mut out {
-            c.sort_unstable();
+        let mut slot = vec![NONE; self.cells.len()];
+        let mut out: Vec<Vec<u32>> = Vec::new();
+        for (root, &count) in size.iter().enumerate() {
+            if count > 0 && count as usize >= min_points {
+                slot[root] = out.len() as u32;
+                out.push(Vec::with_capacity(count as usize));
+            }
+        }
+        let mut label = vec![NONE; self.order.len()];
+        for (k, &i) in self.order.iter().enumerate() {
+            if keep[i as usize] {
+                label[i as usize] = slot[parent[self.cell_of[k] as usize] as usize];
+            }
+        }
+        for (i, &l) in label.iter().enumerate() {
+            if l != NONE {
+                out[l as usize].push(i as u32);
+            }
         }
         out.sort_by_key(|c| (std::cmp::Reverse(c.len()), c[0]));
         out
