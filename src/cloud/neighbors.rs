@@ -21,8 +21,7 @@ pub fn median_spacing(points: &[[f32; 3]], samples: usize) -> Option<f32> {
     let sample: Vec<usize> = (0..points.len()).step_by(step).collect();
     let mut cell = 1.5 * footprint_spacing(points, &sample);
     for _ in 0..16 {
-        let grid = CellGrid::sorted(points, cell);
-        let mut d = grid.nearest_distances(&sample);
+        let mut d = ColumnSort::new(points, cell).nearest_distances(points, &sample);
         let mid = d.len() / 2;
         d.select_nth_unstable_by(mid, f32::total_cmp);
         if d[mid] <= cell {
@@ -81,6 +80,10 @@ pub struct CellGrid {
 
 type Cell = (i32, i32, i32);
 
+/// A column and its eight neighbours, its own first (so a cell's neighbour
+/// list starts with the cells most likely within the radius).
+const AROUND: [(i32, i32); 9] = [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
+
 /// Where each column's run starts, for items given by their column: a
 /// histogram turned into prefix sums (`columns + 1` entries).
 fn column_starts(columns_of: impl Iterator<Item = usize>, columns: usize) -> Vec<u32> {
@@ -124,39 +127,35 @@ impl Columns {
     }
 }
 
-impl CellGrid {
-    /// Sorts `points` into cells of side `radius_m`: a counting sort by
-    /// (x, y) column, then by z inside each (short) column, so a cell's
-    /// neighbours are found by scanning nine columns.
-    pub fn new(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
-        let mut grid = CellGrid::sorted(points, radius_m);
-        let mut around = Vec::with_capacity(grid.cells.len() * 16);
-        let mut around_start = Vec::with_capacity(grid.cells.len() + 1);
-        around_start.push(0);
-        for n in 0..grid.cells.len() {
-            grid.push_neighbor_cells(n, &mut around);
-            around_start.push(around.len() as u32);
-        }
-        grid.around = around;
-        grid.around_start = around_start;
-        grid
-    }
+/// Points ordered by their (x, y) cell column (a counting sort), cells of a
+/// given side: what the spacing search needs, and the first step of a
+/// [`CellGrid`].
+struct ColumnSort {
+    /// 1 / the cell side.
+    inv: f32,
+    columns: Columns,
+    /// Where each column's run starts in `order` (`columns + 1` entries).
+    start: Vec<u32>,
+    /// Point indices, column by column.
+    order: Vec<u32>,
+    /// Each point's column.
+    point_col: Vec<u32>,
+}
 
-    /// The points sorted into cells, without the neighbour table.
-    fn sorted(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
-        let inv = 1.0 / radius_m;
-        let cell: Vec<Cell> =
-            points.iter().map(|p| (floor(p[0] * inv), floor(p[1] * inv), floor(p[2] * inv))).collect();
-        let lo = cell.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
-        let hi = cell.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
+impl ColumnSort {
+    fn new(points: &[[f32; 3]], side_m: f32) -> ColumnSort {
+        let inv = 1.0 / side_m;
+        let xy: Vec<(i32, i32)> = points.iter().map(|p| (floor(p[0] * inv), floor(p[1] * inv))).collect();
+        let lo = xy.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
+        let hi = xy.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
         let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1);
         let (columns, point_col, count) = if dims.0.saturating_mul(dims.1) <= (2 * points.len() as i64).max(4096) {
             let columns = Columns::Dense { lo, dims };
-            let point_col: Vec<u32> = cell.iter().map(|c| columns.get(c.0, c.1).unwrap_or(0) as u32).collect();
+            let point_col: Vec<u32> = xy.iter().map(|c| columns.get(c.0, c.1).unwrap_or(0) as u32).collect();
             (columns, point_col, (dims.0 * dims.1).max(0) as usize)
         } else {
             let mut map = rustc_hash::FxHashMap::default();
-            let point_col: Vec<u32> = cell
+            let point_col: Vec<u32> = xy
                 .iter()
                 .map(|c| {
                     let next = map.len() as u32;
@@ -173,11 +172,103 @@ impl CellGrid {
             order[fill[k as usize] as usize] = i as u32;
             fill[k as usize] += 1;
         }
+        ColumnSort { inv, columns, start, order, point_col }
+    }
+
+    /// The distance from each given point to its nearest other point in the
+    /// nine columns around its own and the cell layers next to its own (the
+    /// 27 cells); infinite when those hold no other point.
+    fn nearest_distances(&self, points: &[[f32; 3]], query: &[usize]) -> Vec<f32> {
+        query
+            .iter()
+            .map(|&i| {
+                let p = points[i];
+                let (x, y) = (floor(p[0] * self.inv), floor(p[1] * self.inv));
+                let z0 = floor(p[2] * self.inv);
+                let mut best = f32::INFINITY;
+                for (dx, dy) in AROUND {
+                    let Some(k) = self.columns.get(x + dx, y + dy) else { continue };
+                    for &j in &self.order[self.start[k] as usize..self.start[k + 1] as usize] {
+                        let q = points[j as usize];
+                        if (floor(q[2] * self.inv) - z0).abs() > 1 || j as usize == i {
+                            continue;
+                        }
+                        let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                        best = best.min(d);
+                    }
+                }
+                best.sqrt()
+            })
+            .collect()
+    }
+}
+
+impl CellGrid {
+    /// Sorts `points` into cells of side `radius_m`: a counting sort by
+    /// (x, y) column, then by z inside each (short) column, so a cell's
+    /// neighbours are found by scanning nine columns.
+    pub fn new(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
+        let mut grid = CellGrid::sorted(points, radius_m);
+        let (coords, first) = (&grid.coords, &grid.first);
+        let mut around = Vec::with_capacity(grid.cells.len() * 16);
+        let mut around_start = Vec::with_capacity(grid.cells.len() + 1);
+        around_start.push(0);
+        // Cells lie column by column, z ascending inside each: walking a
+        // column's cells upwards, each neighbour column's window of z − 1 ..
+        // z + 1 only moves up, so one cursor per neighbour column replaces a
+        // lookup and a binary search per cell.
+        for k in 0..first.len() - 1 {
+            let (a, b) = (first[k] as usize, first[k + 1] as usize);
+            if a == b {
+                continue;
+            }
+            let (x, y) = (coords[a].0, coords[a].1);
+            let mut windows = [(0usize, 0usize); 9];
+            let mut used = 0;
+            for (dx, dy) in AROUND {
+                if let Some(c) = grid.columns.get(x + dx, y + dy) {
+                    windows[used] = (first[c] as usize, first[c + 1] as usize);
+                    used += 1;
+                }
+            }
+            for n in a..b {
+                let z = coords[n].2;
+                around.push(n as u32);
+                for w in &mut windows[..used] {
+                    while w.0 < w.1 && coords[w.0].2 < z - 1 {
+                        w.0 += 1;
+                    }
+                    for m in w.0..w.1 {
+                        if coords[m].2 > z + 1 {
+                            break;
+                        }
+                        if m != n {
+                            around.push(m as u32);
+                        }
+                    }
+                }
+                around_start.push(around.len() as u32);
+            }
+        }
+        grid.around = around;
+        grid.around_start = around_start;
+        grid
+    }
+
+    /// The points sorted into cells, without the neighbour table.
+    fn sorted(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
+        let ColumnSort { inv, columns, start, mut order, point_col } = ColumnSort::new(points, radius_m);
+        let z_cell = |i: u32| floor(points[i as usize][2] * inv);
+        let cell_at = |i: u32| {
+            let p = points[i as usize];
+            (floor(p[0] * inv), floor(p[1] * inv), floor(p[2] * inv))
+        };
+        let count = start.len() - 1;
         let mut s = 0;
         while s < order.len() {
             let e = start[point_col[order[s] as usize] as usize + 1] as usize;
             if e - s > 1 {
-                order[s..e].sort_unstable_by_key(|&i| cell[i as usize].2);
+                order[s..e].sort_unstable_by_key(|&i| z_cell(i));
             }
             s = e;
         }
@@ -187,7 +278,7 @@ impl CellGrid {
         let mut cell_col = Vec::new();
         let mut cell_of = Vec::with_capacity(order.len());
         for (s, &i) in order.iter().enumerate() {
-            let c = cell[i as usize];
+            let c = cell_at(i);
             if coords.last() != Some(&c) {
                 if let Some(last) = cells.last_mut() {
                     *last = (last.0, s as u32);
@@ -216,26 +307,6 @@ impl CellGrid {
         }
     }
 
-    /// Appends cell `n` and its occupied neighbours to `out`.
-    fn push_neighbor_cells(&self, n: usize, out: &mut Vec<u32>) {
-        let c = self.coords[n];
-        out.push(n as u32);
-        for (dx, dy) in [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
-            let Some(k) = self.columns.get(c.0 + dx, c.1 + dy) else { continue };
-            // A column's cells are in z order (a box's side is a tall column).
-            let (a, b) = (self.first[k] as usize, self.first[k + 1] as usize);
-            let from = a + self.coords[a..b].partition_point(|d| d.2 < c.2 - 1);
-            for (m, d) in self.coords[from..b].iter().enumerate() {
-                if d.2 > c.2 + 1 {
-                    break;
-                }
-                if from + m != n {
-                    out.push((from + m) as u32);
-                }
-            }
-        }
-    }
-
     /// Which cell index was built: `columns` (dense) or `hashed`.
     pub fn index_kind(&self) -> &'static str {
         if matches!(self.columns, Columns::Dense { .. }) { "columns" } else { "hashed" }
@@ -244,37 +315,6 @@ impl CellGrid {
     /// Cell `n` and its occupied neighbours.
     fn neighbor_cells(&self, n: usize) -> &[u32] {
         &self.around[self.around_start[n] as usize..self.around_start[n + 1] as usize]
-    }
-
-    /// The distance from each given point (by its index in the caller's
-    /// order) to its nearest other point among the 27 cells around it;
-    /// infinite when those cells hold no other point.
-    fn nearest_distances(&self, points: &[usize]) -> Vec<f32> {
-        let mut position = vec![0u32; self.order.len()];
-        for (k, &i) in self.order.iter().enumerate() {
-            position[i as usize] = k as u32;
-        }
-        let mut around = Vec::with_capacity(32);
-        points
-            .iter()
-            .map(|&i| {
-                let k = position[i] as usize;
-                let p = self.sorted[k];
-                let mut best = f32::INFINITY;
-                around.clear();
-                self.push_neighbor_cells(self.cell_of[k] as usize, &mut around);
-                for &m in &around {
-                    let (a, b) = self.cells[m as usize];
-                    for (j, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
-                        let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                        if d < best && a as usize + j != k {
-                            best = d;
-                        }
-                    }
-                }
-                best.sqrt()
-            })
-            .collect()
     }
 
     /// For each point (in the caller's order), how many others lie within the
@@ -417,6 +457,46 @@ mod tests {
         let keep = vec![true; pts.len()];
         let c = wide.clusters(&keep, 10);
         assert_eq!((c.len(), c[0].len(), c[1].len()), (2, 400, 100));
+    }
+
+    #[test]
+    fn neighbour_counts_and_spacing_equal_a_brute_force_search() {
+        // A floor patch, a wall (tall columns) and loose points, scattered.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        for _ in 0..1500 {
+            pts.push([rng.random_range(0.0..0.1), rng.random_range(0.0..0.1), rng.random_range(0.0..0.002)]);
+            pts.push([0.05 + rng.random_range(-0.001..0.001), rng.random_range(0.0..0.1), rng.random_range(0.0..0.1)]);
+        }
+        for _ in 0..100 {
+            pts.push([rng.random_range(-0.1..0.2), rng.random_range(-0.1..0.2), rng.random_range(-0.1..0.2)]);
+        }
+        let r = 0.006f32;
+        let d2 = |p: &[f32; 3], q: &[f32; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        let brute: Vec<u32> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| pts.iter().enumerate().filter(|&(j, q)| j != i && d2(p, q) <= r * r).count() as u32)
+            .collect();
+        assert_eq!(CellGrid::new(&pts, r).neighbor_counts(usize::MAX), brute);
+        let mut nearest: Vec<f32> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let m = pts
+                    .iter()
+                    .enumerate()
+                    .filter(|&(j, _)| j != i)
+                    .map(|(_, q)| d2(p, q))
+                    .fold(f32::INFINITY, f32::min);
+                m.sqrt()
+            })
+            .collect();
+        let mid = nearest.len() / 2;
+        let exact = *nearest.select_nth_unstable_by(mid, f32::total_cmp).1;
+        let est = median_spacing(&pts, pts.len()).unwrap();
+        assert!((est - exact).abs() < 1e-7, "{est} vs {exact}");
     }
 
     #[test]
