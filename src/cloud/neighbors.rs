@@ -238,12 +238,12 @@ impl CellGrid {
                     while w.0 < w.1 && coords[w.0].2 < z - 1 {
                         w.0 += 1;
                     }
-                    for m in w.0..w.1 {
-                        if coords[m].2 > z + 1 {
+                    for (m, d) in coords[w.0..w.1].iter().enumerate() {
+                        if d.2 > z + 1 {
                             break;
                         }
-                        if m != n {
-                            around.push(m as u32);
+                        if w.0 + m != n {
+                            around.push((w.0 + m) as u32);
                         }
                     }
                 }
