@@ -238,13 +238,12 @@ impl CellGrid {
                     while w.0 < w.1 && coords[w.0].2 < z - 1 {
                         w.0 += 1;
                     }
-                    for (m, d) in coords[w.0..w.1].iter().enumerate() {
-                        if d.2 > z + 1 {
-                            break;
+                    let mut m = w.0;
+                    while m < w.1 && coords[m].2 <= z + 1 {
+                        if m != n {
+                            around.push(m as u32);
                         }
-                        if w.0 + m != n {
-                            around.push((w.0 + m) as u32);
-                        }
+                        m += 1;
                     }
                 }
                 around_start.push(around.len() as u32);
