@@ -283,19 +283,17 @@ fn fit_one(
     }
     // Each top point moved along its camera ray onto the top plane: the depth
     // error is along the ray, so this leaves only the pixel position.
-    let top: Vec<TopPoint> = top_idx
-        .iter()
-        .filter_map(|&i| {
-            let ray = pts[i] - origin;
-            let flat = top_plane.intersect_ray(origin, &ray)?;
-            Some(TopPoint {
-                flat: P2::new(flat.x, flat.y),
-                residual: top_plane.signed_distance(&pts[i]) / top_plane.normal.z,
-                ray_h: P2::new(ray.x, ray.y),
-                ray_v: -ray.z,
-            })
+    let mut top: Vec<TopPoint> = Vec::with_capacity(top_idx.len());
+    top.extend(top_idx.iter().filter_map(|&i| {
+        let ray = pts[i] - origin;
+        let flat = top_plane.intersect_ray(origin, &ray)?;
+        Some(TopPoint {
+            flat: P2::new(flat.x, flat.y),
+            residual: top_plane.signed_distance(&pts[i]) / top_plane.normal.z,
+            ray_h: P2::new(ray.x, ray.y),
+            ray_v: -ray.z,
         })
-        .collect();
+    }));
     let flat: Vec<P2> = top.iter().map(|t| t.flat).collect();
     let first = min_area_rect(&flat).ok_or("its top layer has no area")?;
     let spacing = (first.area() / flat.len() as f64).sqrt();
@@ -361,7 +359,9 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     let z: Vec<f64> = pts.iter().map(|p| p.z).collect();
     let peak = top_layer_height(&z, 0.004);
     // The noise of this layer sets its thickness (D455 noise grows with range).
-    let mut near: Vec<f64> = z.iter().copied().filter(|v| (v - peak).abs() < 0.03).collect();
+    // Filtered vectors get their bound as capacity: growing one copies it.
+    let mut near: Vec<f64> = Vec::with_capacity(z.len());
+    near.extend(z.iter().copied().filter(|v| (v - peak).abs() < 0.03));
     if near.len() < 10 {
         return Err("no dense top layer".into());
     }
@@ -369,7 +369,8 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     let mut dev: Vec<f64> = near.iter().map(|v| (v - med).abs()).collect();
     let sigma = 1.4826 * median(&mut dev);
     let band = (3.0 * sigma).clamp(0.003, 0.04);
-    let mut idx: Vec<usize> = (0..pts.len()).filter(|&i| (z[i] - med).abs() < band).collect();
+    let mut idx: Vec<usize> = Vec::with_capacity(pts.len());
+    idx.extend((0..pts.len()).filter(|&i| (z[i] - med).abs() < band));
     let up = Point3::new(0.0, 0.0, 1e6);
     // 8000 points fix a plane to a small fraction of a millimetre; more only cost time.
     let fit = |idx: &[usize]| -> Option<Plane> {
@@ -408,28 +409,29 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
     if w.saturating_mul(h) > 16_000_000 {
         return None;
     }
-    let cell_of = |p: &P2| ((p.y - y0) / cell) as usize * w + ((p.x - x0) / cell) as usize;
+    let cell_of: Vec<u32> =
+        points.iter().map(|p| (((p.y - y0) / cell) as usize * w + ((p.x - x0) / cell) as usize) as u32).collect();
     let mut occ = vec![false; w * h];
-    for p in points {
-        occ[cell_of(p)] = true;
+    for &c in &cell_of {
+        occ[c as usize] = true;
     }
     let r = ((min_width / 2.0) / cell).ceil() as i64;
     let dist = chamfer_distance(&occ, w, h);
     // Chamfer 3-4 units: 3 per cell step.
     let eroded: Vec<bool> = dist.iter().map(|&d| d as i64 > 3 * r).collect();
     let core = largest_component(&eroded, w, h)?;
-    let core_pts: Vec<P2> = points.iter().filter(|p| core[cell_of(p)]).copied().collect();
+    let mut core_pts: Vec<P2> = Vec::with_capacity(points.len());
+    core_pts.extend(points.iter().zip(&cell_of).filter(|(_, c)| core[**c as usize]).map(|(p, _)| *p));
     let mut rect = min_area_rect(&core_pts)?;
     let grow = r as f64 * cell + cell;
     rect.half[0] += grow;
     rect.half[1] += grow;
     let (a, b) = rect.axes();
-    let keep: Vec<usize> = (0..points.len())
-        .filter(|&i| {
-            let d = points[i] - rect.center;
-            d.dot(&a).abs() <= rect.half[0] && d.dot(&b).abs() <= rect.half[1]
-        })
-        .collect();
+    let mut keep: Vec<usize> = Vec::with_capacity(points.len());
+    keep.extend((0..points.len()).filter(|&i| {
+        let d = points[i] - rect.center;
+        d.dot(&a).abs() <= rect.half[0] && d.dot(&b).abs() <= rect.half[1]
+    }));
     (keep.len() >= 10).then_some(keep)
 }
 
@@ -657,7 +659,9 @@ fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, s
                 return None;
             }
             let slope = (t.ray_h.dot(&normal).abs() / t.ray_v.max(1e-6)).max(1e-3);
-            Some((off, t.residual, slope))
+            // In units of the noise, so the cost below needs no division:
+            // the residual, and the drop per metre beyond the edge.
+            Some((off, t.residual / sigma, 1.0 / (slope * sigma)))
         })
         .collect();
     if near.len() < 20 {
@@ -670,9 +674,9 @@ fn visible_edge_offset(top: &[TopPoint], rect: &Rect2, s: usize, spacing: f64, s
     let hi = near.iter().map(|x| x.0).fold(f64::NEG_INFINITY, f64::max);
     let cost = |e: f64| -> f64 {
         near.iter()
-            .map(|&(off, r, slope)| {
-                let expected = if off > e { -(off - e) / slope } else { 0.0 };
-                ((r - expected) / sigma).powi(2).min(9.0)
+            .map(|&(off, r, drop)| {
+                let below = if off > e { (off - e) * drop } else { 0.0 };
+                (r + below).powi(2).min(9.0)
             })
             .sum()
     };

@@ -60,11 +60,12 @@ pub struct CellGrid {
     radius: f32,
     /// Original index of each point, in cell order.
     order: Vec<u32>,
-    /// Coordinates in cell order.
-    sorted: Vec<[f32; 3]>,
+    /// Coordinates in cell order, one vector per axis (so a cell's run is
+    /// three contiguous slices, which the distance loops vectorise over).
+    axes: [Vec<f32>; 3],
     /// The cell of each point, in cell order.
     cell_of: Vec<u32>,
-    /// Each occupied cell's run in `sorted`.
+    /// Each occupied cell's run in `axes`.
     cells: Vec<(u32, u32)>,
     /// Each occupied cell's coordinates, in cell order.
     coords: Vec<Cell>,
@@ -131,8 +132,6 @@ impl Columns {
 /// given side: what the spacing search needs, and the first step of a
 /// [`CellGrid`].
 struct ColumnSort {
-    /// 1 / the cell side.
-    inv: f32,
     columns: Columns,
     /// Where each column's run starts in `order` (`columns + 1` entries).
     start: Vec<u32>,
@@ -140,22 +139,26 @@ struct ColumnSort {
     order: Vec<u32>,
     /// Each point's column.
     point_col: Vec<u32>,
+    /// Each point's cell, computed once (a `floor` per coordinate is a good
+    /// part of the grid's cost, and sorting and scanning need the cell again).
+    point_cell: Vec<Cell>,
 }
 
 impl ColumnSort {
     fn new(points: &[[f32; 3]], side_m: f32) -> ColumnSort {
         let inv = 1.0 / side_m;
-        let xy: Vec<(i32, i32)> = points.iter().map(|p| (floor(p[0] * inv), floor(p[1] * inv))).collect();
-        let lo = xy.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
-        let hi = xy.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
+        let cells: Vec<Cell> =
+            points.iter().map(|p| (floor(p[0] * inv), floor(p[1] * inv), floor(p[2] * inv))).collect();
+        let lo = cells.iter().fold((i32::MAX, i32::MAX), |a, c| (a.0.min(c.0), a.1.min(c.1)));
+        let hi = cells.iter().fold((i32::MIN, i32::MIN), |a, c| (a.0.max(c.0), a.1.max(c.1)));
         let dims = (hi.0 as i64 - lo.0 as i64 + 1, hi.1 as i64 - lo.1 as i64 + 1);
         let (columns, point_col, count) = if dims.0.saturating_mul(dims.1) <= (2 * points.len() as i64).max(4096) {
             let columns = Columns::Dense { lo, dims };
-            let point_col: Vec<u32> = xy.iter().map(|c| columns.get(c.0, c.1).unwrap_or(0) as u32).collect();
+            let point_col: Vec<u32> = cells.iter().map(|c| columns.get(c.0, c.1).unwrap_or(0) as u32).collect();
             (columns, point_col, (dims.0 * dims.1).max(0) as usize)
         } else {
             let mut map = rustc_hash::FxHashMap::default();
-            let point_col: Vec<u32> = xy
+            let point_col: Vec<u32> = cells
                 .iter()
                 .map(|c| {
                     let next = map.len() as u32;
@@ -172,7 +175,7 @@ impl ColumnSort {
             order[fill[k as usize] as usize] = i as u32;
             fill[k as usize] += 1;
         }
-        ColumnSort { inv, columns, start, order, point_col }
+        ColumnSort { columns, start, order, point_col, point_cell: cells }
     }
 
     /// The distance from each given point to its nearest other point in the
@@ -183,14 +186,13 @@ impl ColumnSort {
             .iter()
             .map(|&i| {
                 let p = points[i];
-                let (x, y) = (floor(p[0] * self.inv), floor(p[1] * self.inv));
-                let z0 = floor(p[2] * self.inv);
+                let (x, y, z0) = self.point_cell[i];
                 let mut best = f32::INFINITY;
                 for (dx, dy) in AROUND {
                     let Some(k) = self.columns.get(x + dx, y + dy) else { continue };
                     for &j in &self.order[self.start[k] as usize..self.start[k + 1] as usize] {
                         let q = points[j as usize];
-                        if (floor(q[2] * self.inv) - z0).abs() > 1 || j as usize == i {
+                        if (self.point_cell[j as usize].2 - z0).abs() > 1 || j as usize == i {
                             continue;
                         }
                         let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
@@ -201,6 +203,20 @@ impl ColumnSort {
             })
             .collect()
     }
+}
+
+/// How many of the points `range` of the per-axis coordinates `axes` lie
+/// within `sqrt(r2)` of `p`: a branch-free loop over three contiguous slices,
+/// which the compiler vectorises (a cell holds a dozen points, and an early
+/// exit per point cost more in mispredicted branches than it saved).
+fn count_within(p: &[f32; 3], axes: &[Vec<f32>; 3], range: std::ops::Range<usize>, r2: f32) -> usize {
+    let [xs, ys, zs] = axes;
+    let (xs, ys, zs) = (&xs[range.clone()], &ys[range.clone()], &zs[range]);
+    xs.iter()
+        .zip(ys)
+        .zip(zs)
+        .filter(|((x, y), z)| (p[0] - **x).powi(2) + (p[1] - **y).powi(2) + (p[2] - **z).powi(2) <= r2)
+        .count()
 }
 
 impl CellGrid {
@@ -256,12 +272,9 @@ impl CellGrid {
 
     /// The points sorted into cells, without the neighbour table.
     fn sorted(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
-        let ColumnSort { inv, columns, start, mut order, point_col } = ColumnSort::new(points, radius_m);
-        let z_cell = |i: u32| floor(points[i as usize][2] * inv);
-        let cell_at = |i: u32| {
-            let p = points[i as usize];
-            (floor(p[0] * inv), floor(p[1] * inv), floor(p[2] * inv))
-        };
+        let ColumnSort { columns, start, mut order, point_col, point_cell } = ColumnSort::new(points, radius_m);
+        let z_cell = |i: u32| point_cell[i as usize].2;
+        let cell_at = |i: u32| point_cell[i as usize];
         let count = start.len() - 1;
         let mut s = 0;
         while s < order.len() {
@@ -271,7 +284,7 @@ impl CellGrid {
             }
             s = e;
         }
-        let sorted: Vec<[f32; 3]> = order.iter().map(|&i| points[i as usize]).collect();
+        let axes: [Vec<f32>; 3] = std::array::from_fn(|a| order.iter().map(|&i| points[i as usize][a]).collect());
         let mut cells: Vec<(u32, u32)> = Vec::new();
         let mut coords = Vec::new();
         let mut cell_col = Vec::new();
@@ -295,7 +308,7 @@ impl CellGrid {
         CellGrid {
             radius: radius_m,
             order,
-            sorted,
+            axes,
             cell_of,
             cells,
             coords,
@@ -320,29 +333,27 @@ impl CellGrid {
     /// radius, counted up to `cap` (a count of `cap` means "at least").
     pub fn neighbor_counts(&self, cap: usize) -> Vec<u32> {
         let r2 = self.radius * self.radius;
-        let mut in_order = vec![0u32; self.sorted.len()];
+        let [xs, ys, zs] = &self.axes;
+        let mut in_order = vec![0u32; xs.len()];
         const CHUNK: usize = 4096;
         in_order.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
             for (j, slot) in out.iter_mut().enumerate() {
                 let k = c * CHUNK + j;
-                let p = self.sorted[k];
+                let p = [xs[k], ys[k], zs[k]];
+                // A whole cell at a time; the point itself is counted in its
+                // own cell, which comes first, and taken off at the end.
                 let mut count = 0usize;
-                'cells: for &m in self.neighbor_cells(self.cell_of[k] as usize) {
-                    let (a, b) = self.cells[m as usize];
-                    for (i, q) in self.sorted[a as usize..b as usize].iter().enumerate() {
-                        let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                        if d <= r2 && a as usize + i != k {
-                            count += 1;
-                            if count >= cap {
-                                break 'cells;
-                            }
-                        }
+                for &m in self.neighbor_cells(self.cell_of[k] as usize) {
+                    let (a, b) = (self.cells[m as usize].0 as usize, self.cells[m as usize].1 as usize);
+                    count += count_within(&p, &self.axes, a..b, r2);
+                    if count > cap {
+                        break;
                     }
                 }
-                *slot = count as u32;
+                *slot = (count.saturating_sub(1)).min(cap) as u32;
             }
         });
-        let mut counts = vec![0; self.sorted.len()];
+        let mut counts = vec![0; xs.len()];
         for (k, &i) in self.order.iter().enumerate() {
             counts[i as usize] = in_order[k];
         }
@@ -357,11 +368,14 @@ impl CellGrid {
     pub fn clusters(&self, keep: &[bool], min_points: usize) -> Vec<Vec<u32>> {
         let r2 = self.radius * self.radius;
         // Kept points stay in cell order, so each cell's are one slice.
-        let mut kept_pts: Vec<[f32; 3]> = Vec::with_capacity(self.sorted.len());
+        let [xs, ys, zs] = &self.axes;
+        let mut kept_pts: Vec<[f32; 3]> = Vec::with_capacity(xs.len());
         let mut kept_run: Vec<(u32, u32)> = Vec::with_capacity(self.cells.len());
         for &(s, e) in &self.cells {
             let start = kept_pts.len() as u32;
-            kept_pts.extend((s..e).filter(|&k| keep[self.order[k as usize] as usize]).map(|k| self.sorted[k as usize]));
+            kept_pts.extend(
+                (s as usize..e as usize).filter(|&k| keep[self.order[k] as usize]).map(|k| [xs[k], ys[k], zs[k]]),
+            );
             kept_run.push((start, kept_pts.len() as u32));
         }
         let cell_pts = |n: usize| &kept_pts[kept_run[n].0 as usize..kept_run[n].1 as usize];
@@ -386,6 +400,8 @@ impl CellGrid {
                     continue;
                 }
                 let b = cell_pts(m as usize);
+                // Scalar with an early exit: touching cells are found within
+                // a few points (the vectorised `count_within` measured no faster here).
                 let touch = a.iter().any(|p| {
                     b.iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2) <= r2)
                 });

@@ -191,15 +191,24 @@ fn row_extremes(points: &[P2]) -> Vec<P2> {
     let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
     let bands = ((points.len() as f64).sqrt() * 4.0) as usize;
     let scale = (bands as f64 - 1.0) / (hi - lo).max(1e-12);
-    let mut ext: Vec<Option<(P2, P2)>> = vec![None; bands];
-    for p in points {
+    // Each band's extreme x and the index of the point holding it (the first
+    // such point, as a strict comparison keeps); empty bands stay at ±∞.
+    let mut left = vec![(f64::INFINITY, 0u32); bands];
+    let mut right = vec![(f64::NEG_INFINITY, 0u32); bands];
+    for (i, p) in points.iter().enumerate() {
         let b = ((p.y - lo) * scale) as usize;
-        ext[b] = Some(match ext[b] {
-            None => (*p, *p),
-            Some((l, r)) => (if p.x < l.x { *p } else { l }, if p.x > r.x { *p } else { r }),
-        });
+        if p.x < left[b].0 {
+            left[b] = (p.x, i as u32);
+        }
+        if p.x > right[b].0 {
+            right[b] = (p.x, i as u32);
+        }
     }
-    ext.into_iter().flatten().flat_map(|(l, r)| [l, r]).collect()
+    left.iter()
+        .zip(&right)
+        .filter(|(l, _)| l.0.is_finite())
+        .flat_map(|(l, r)| [points[l.1 as usize], points[r.1 as usize]])
+        .collect()
 }
 
 /// The minimum-area rectangle enclosing `points` (rotating calipers over the

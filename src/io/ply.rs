@@ -422,9 +422,11 @@ fn read_fixed_binary<S: VertexSource + ?Sized, M: PointMap>(
     })();
     let n = def.count;
     let want = n.checked_mul(stride).ok_or("vertex count overflows")?;
+    // Filtered or not, room for every vertex: pages never written are never
+    // touched, and a growing vector would copy what it holds at each step.
     let reserve = n.min(MAX_RESERVE);
     let mut out = Vertices {
-        points: Vec::with_capacity(if map.is_some() { reserve / 8 } else { reserve }),
+        points: Vec::with_capacity(reserve),
         colors: color.map(|_| Vec::with_capacity(reserve)),
         nonfinite: 0,
     };
@@ -472,8 +474,7 @@ fn decode_chunk<M: PointMap>(
     };
     match map {
         Some(map) => {
-            for v in bytes.chunks_exact(stride) {
-                let q = xyz_of(v);
+            let mut take = |q: [f32; 3]| {
                 if q.iter().all(|x| x.is_finite()) {
                     if let Some(p) = map(&q) {
                         out.points.push(p);
@@ -481,6 +482,20 @@ fn decode_chunk<M: PointMap>(
                 } else {
                     out.nonfinite += 1;
                 }
+            };
+            // x y z as consecutive little-endian floats (what nearly every
+            // writer emits): one 12-byte slice per vertex, no per-field checks.
+            if f32_le && oy == ox + 4 && oz == ox + 8 && ox + 12 <= stride {
+                for v in bytes.chunks_exact(stride) {
+                    let b: &[u8; 12] = v[ox..ox + 12].try_into().expect("12 bytes");
+                    take([
+                        f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+                        f32::from_le_bytes([b[4], b[5], b[6], b[7]]),
+                        f32::from_le_bytes([b[8], b[9], b[10], b[11]]),
+                    ]);
+                }
+            } else {
+                bytes.chunks_exact(stride).for_each(|v| take(xyz_of(v)));
             }
         }
         None => {
