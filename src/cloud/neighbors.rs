@@ -394,8 +394,10 @@ impl CellGrid {
             if a.is_empty() {
                 continue;
             }
+            // Only this loop's own unions move n's root, so it is found once.
+            let mut ra = find(&mut parent, n as u32);
             for &m in self.neighbor_cells(n).iter().skip(1).filter(|&&m| m as usize > n) {
-                let (ra, rb) = (find(&mut parent, n as u32), find(&mut parent, m));
+                let rb = find(&mut parent, m);
                 if ra == rb {
                     continue;
                 }
@@ -407,6 +409,7 @@ impl CellGrid {
                 });
                 if touch {
                     parent[ra.max(rb) as usize] = ra.min(rb);
+                    ra = ra.min(rb);
                 }
             }
         }
