@@ -261,6 +261,15 @@ pub(crate) fn top_layer_height(z: &[f64], bin_m: f64) -> f64 {
     lo + (peak as f64 + 0.5) * bin_m
 }
 
+/// The items of a filtered iterator, in a vector allocated once at the
+/// filter's bound: growing one instead copies it at each step, and the
+/// capacity never written is never touched.
+fn collect_within<T>(bound: usize, items: impl Iterator<Item = T>) -> Vec<T> {
+    let mut v = Vec::with_capacity(bound);
+    v.extend(items);
+    v
+}
+
 fn median(v: &mut [f64]) -> f64 {
     let mid = v.len() / 2;
     v.select_nth_unstable_by(mid, f64::total_cmp);
@@ -283,17 +292,19 @@ fn fit_one(
     }
     // Each top point moved along its camera ray onto the top plane: the depth
     // error is along the ray, so this leaves only the pixel position.
-    let mut top: Vec<TopPoint> = Vec::with_capacity(top_idx.len());
-    top.extend(top_idx.iter().filter_map(|&i| {
-        let ray = pts[i] - origin;
-        let flat = top_plane.intersect_ray(origin, &ray)?;
-        Some(TopPoint {
-            flat: P2::new(flat.x, flat.y),
-            residual: top_plane.signed_distance(&pts[i]) / top_plane.normal.z,
-            ray_h: P2::new(ray.x, ray.y),
-            ray_v: -ray.z,
-        })
-    }));
+    let top: Vec<TopPoint> = collect_within(
+        top_idx.len(),
+        top_idx.iter().filter_map(|&i| {
+            let ray = pts[i] - origin;
+            let flat = top_plane.intersect_ray(origin, &ray)?;
+            Some(TopPoint {
+                flat: P2::new(flat.x, flat.y),
+                residual: top_plane.signed_distance(&pts[i]) / top_plane.normal.z,
+                ray_h: P2::new(ray.x, ray.y),
+                ray_v: -ray.z,
+            })
+        }),
+    );
     let flat: Vec<P2> = top.iter().map(|t| t.flat).collect();
     let first = min_area_rect(&flat).ok_or("its top layer has no area")?;
     let spacing = (first.area() / flat.len() as f64).sqrt();
@@ -359,9 +370,7 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     let z: Vec<f64> = pts.iter().map(|p| p.z).collect();
     let peak = top_layer_height(&z, 0.004);
     // The noise of this layer sets its thickness (D455 noise grows with range).
-    // Filtered vectors get their bound as capacity: growing one copies it.
-    let mut near: Vec<f64> = Vec::with_capacity(z.len());
-    near.extend(z.iter().copied().filter(|v| (v - peak).abs() < 0.03));
+    let mut near = collect_within(z.len(), z.iter().copied().filter(|v| (v - peak).abs() < 0.03));
     if near.len() < 10 {
         return Err("no dense top layer".into());
     }
@@ -369,8 +378,7 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     let mut dev: Vec<f64> = near.iter().map(|v| (v - med).abs()).collect();
     let sigma = 1.4826 * median(&mut dev);
     let band = (3.0 * sigma).clamp(0.003, 0.04);
-    let mut idx: Vec<usize> = Vec::with_capacity(pts.len());
-    idx.extend((0..pts.len()).filter(|&i| (z[i] - med).abs() < band));
+    let mut idx = collect_within(pts.len(), (0..pts.len()).filter(|&i| (z[i] - med).abs() < band));
     let up = Point3::new(0.0, 0.0, 1e6);
     // 8000 points fix a plane to a small fraction of a millimetre; more only cost time.
     let fit = |idx: &[usize]| -> Option<Plane> {
@@ -420,18 +428,20 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
     // Chamfer 3-4 units: 3 per cell step.
     let eroded: Vec<bool> = dist.iter().map(|&d| d as i64 > 3 * r).collect();
     let core = largest_component(&eroded, w, h)?;
-    let mut core_pts: Vec<P2> = Vec::with_capacity(points.len());
-    core_pts.extend(points.iter().zip(&cell_of).filter(|(_, c)| core[**c as usize]).map(|(p, _)| *p));
+    let core_pts =
+        collect_within(points.len(), points.iter().zip(&cell_of).filter(|(_, c)| core[**c as usize]).map(|(p, _)| *p));
     let mut rect = min_area_rect(&core_pts)?;
     let grow = r as f64 * cell + cell;
     rect.half[0] += grow;
     rect.half[1] += grow;
     let (a, b) = rect.axes();
-    let mut keep: Vec<usize> = Vec::with_capacity(points.len());
-    keep.extend((0..points.len()).filter(|&i| {
-        let d = points[i] - rect.center;
-        d.dot(&a).abs() <= rect.half[0] && d.dot(&b).abs() <= rect.half[1]
-    }));
+    let keep = collect_within(
+        points.len(),
+        (0..points.len()).filter(|&i| {
+            let d = points[i] - rect.center;
+            d.dot(&a).abs() <= rect.half[0] && d.dot(&b).abs() <= rect.half[1]
+        }),
+    );
     (keep.len() >= 10).then_some(keep)
 }
 

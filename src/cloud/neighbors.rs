@@ -273,14 +273,12 @@ impl CellGrid {
     /// The points sorted into cells, without the neighbour table.
     fn sorted(points: &[[f32; 3]], radius_m: f32) -> CellGrid {
         let ColumnSort { columns, start, mut order, point_col, point_cell } = ColumnSort::new(points, radius_m);
-        let z_cell = |i: u32| point_cell[i as usize].2;
-        let cell_at = |i: u32| point_cell[i as usize];
         let count = start.len() - 1;
         let mut s = 0;
         while s < order.len() {
             let e = start[point_col[order[s] as usize] as usize + 1] as usize;
             if e - s > 1 {
-                order[s..e].sort_unstable_by_key(|&i| z_cell(i));
+                order[s..e].sort_unstable_by_key(|&i| point_cell[i as usize].2);
             }
             s = e;
         }
@@ -290,7 +288,7 @@ impl CellGrid {
         let mut cell_col = Vec::new();
         let mut cell_of = Vec::with_capacity(order.len());
         for (s, &i) in order.iter().enumerate() {
-            let c = cell_at(i);
+            let c = point_cell[i as usize];
             if coords.last() != Some(&c) {
                 if let Some(last) = cells.last_mut() {
                     *last = (last.0, s as u32);
@@ -350,7 +348,7 @@ impl CellGrid {
                         break;
                     }
                 }
-                *slot = (count.saturating_sub(1)).min(cap) as u32;
+                *slot = count.saturating_sub(1).min(cap) as u32;
             }
         });
         let mut counts = vec![0; xs.len()];
