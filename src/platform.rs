@@ -379,6 +379,18 @@ pub struct Plan {
     pub paper_rotate_s: Option<f64>,
 }
 
+impl Plan {
+    /// The wheel commands of the first phase (what runs now), none when the plan commands no motion.
+    pub fn wheels_now(&self) -> &[WheelCommand] {
+        self.phases.first().map_or(&[], |p| &p.wheels)
+    }
+
+    /// True when the plan moves the box: some phase of positive duration turns a wheel.
+    pub fn moves(&self) -> bool {
+        self.phases.iter().any(|p| p.duration_s > 0.0 && p.wheels.iter().any(|w| w.speed_rpm != 0.0))
+    }
+}
+
 /// Why no plan can be made.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PlanError {
@@ -442,7 +454,9 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
     let mut phases = Vec::new();
     let mut paper_rotate_s = None;
     let mut after = *pose;
-    if yaw_error_deg.abs() >= params.stop_deg {
+    // A zero error is never a phase, whatever the stop threshold: a phase of
+    // no duration would still carry wheel speeds.
+    if yaw_error_deg != 0.0 && yaw_error_deg.abs() >= params.stop_deg {
         let omega = params.omega_deg_s.to_radians() * yaw_error_deg.signum();
         let motion = Motion { v_mps: [0.0, 0.0], omega_rad_s: omega };
         let phase =
@@ -456,7 +470,7 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
     }
     if let Some(t) = goal.xy_m {
         let delta = Vector2::new(t[0] - c[0], t[1] - c[1]);
-        if delta.norm() >= params.tolerance_m {
+        if delta.norm() > 0.0 && delta.norm() >= params.tolerance_m {
             let motion = Motion { v_mps: (delta / delta.norm() * params.speed_mps).into(), omega_rad_s: 0.0 };
             let phase =
                 make_phase(PhaseKind::Translate, motion, delta.norm() / params.speed_mps, &under(&after), &after)?;
@@ -589,6 +603,84 @@ mod tests {
         let rot = &plan.phases[0];
         assert!((rot.duration_s * rot.motion.omega_rad_s.to_degrees() - 30.0).abs() < 1e-9);
         assert!((plan.paper_rotate_s.unwrap() * 4.0 - plan.rotate_s).abs() < 1e-9);
+    }
+
+    /// The frames `send` makes of a plan's first phase.
+    fn frames(p: &Plan) -> Vec<crate::serial::Command> {
+        let speeds: Vec<_> = p
+            .wheels_now()
+            .iter()
+            .map(|w| crate::serial::WheelSpeed::new(w.module as f64, w.id as f64, w.speed_rpm, w.duration_s).unwrap())
+            .collect();
+        crate::serial::wheel_commands(&speeds)
+    }
+
+    #[test]
+    fn no_plan_that_commands_no_motion_ever_turns_a_wheel() {
+        use rand::{RngExt, SeedableRng};
+        let platform = Platform::paper();
+        let (lo, hi) = platform.extent();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let (mut stopped, mut moving, mut refused) = (0, 0, 0);
+        for _ in 0..20_000 {
+            let pose = BoxPose {
+                center_m: [rng.random_range(lo[0] - 0.1..hi[0] + 0.1), rng.random_range(lo[1] - 0.1..hi[1] + 0.1)],
+                yaw_deg: rng.random_range(-180.0..180.0),
+                size_m: [rng.random_range(0.1..0.6), rng.random_range(0.05..0.4)],
+            };
+            // Goals as the stop rule leaves them: none, the measured yaw itself, a near one, any.
+            let yaw = match rng.random_range(0..4) {
+                0 => None,
+                1 => Some(pose.yaw_deg),
+                2 => Some(pose.yaw_deg + rng.random_range(-1.5..1.5)),
+                _ => Some(rng.random_range(-180.0..180.0)),
+            };
+            let xy = match rng.random_range(0..3) {
+                0 => None,
+                1 => Some(pose.center_m),
+                _ => Some([rng.random_range(lo[0]..hi[0]), rng.random_range(lo[1]..hi[1])]),
+            };
+            let params = PlanParams {
+                stop_deg: [0.0, 1.0, rng.random_range(0.0..3.0)][rng.random_range(0..3)],
+                ..PlanParams::default()
+            };
+            let Ok(p) = plan(&platform, &pose, &Goal { yaw_deg: yaw, xy_m: xy }, &params) else {
+                refused += 1;
+                continue;
+            };
+            for ph in &p.phases {
+                assert!(ph.duration_s > 0.0, "a phase of no duration: {ph:?}");
+            }
+            let f = frames(&p);
+            // A phase under half a millisecond is 0 ms on the wire: a stop too.
+            if p.moves() && p.phases[0].duration_s >= 0.0005 {
+                moving += 1;
+                assert!(f.iter().all(|c| matches!(c, crate::serial::Command::Wheels { .. })), "{f:?}");
+            } else {
+                stopped += 1;
+                assert_eq!(f, [crate::serial::Command::StopAll], "{pose:?} {yaw:?} {xy:?} {params:?}");
+            }
+            // Nothing to do at all is always a stop.
+            if yaw.is_none() && xy.is_none() && p.pose_used {
+                assert!(!p.moves() && f == [crate::serial::Command::StopAll]);
+            }
+        }
+        assert!(stopped > 1000 && moving > 1000 && refused > 100, "{stopped} {moving} {refused}");
+    }
+
+    #[test]
+    fn a_stopped_rotation_has_no_phase_even_at_a_zero_threshold() {
+        // The CLI plans a stopped box with no yaw goal and a threshold of 0:
+        // before, that made a rotation phase of 0 s with the wheels at 15–17 rpm.
+        let p = plan(
+            &Platform::paper(),
+            &BoxPose { center_m: [0.0, 0.0], yaw_deg: 0.962, size_m: [0.3, 0.2] },
+            &Goal::default(),
+            &PlanParams { stop_deg: 0.0, ..PlanParams::default() },
+        )
+        .unwrap();
+        assert!(p.phases.is_empty() && p.wheels_now().is_empty() && !p.moves());
+        assert_eq!(frames(&p), [crate::serial::Command::StopAll]);
     }
 
     #[test]

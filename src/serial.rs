@@ -72,6 +72,67 @@ impl Command {
 /// Most wheels one `Wheels` frame carries (the length byte's limit).
 pub const MAX_WHEELS_PER_FRAME: usize = (255 - 3) / 10;
 
+/// One wheel's command as it goes on the wire.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelSpeed {
+    /// The module (controller) it belongs to.
+    pub module: u16,
+    /// Wheel id.
+    pub id: u16,
+    /// Speed, rpm (signed).
+    pub rpm: f32,
+    /// How long, milliseconds.
+    pub duration_ms: u32,
+}
+
+impl WheelSpeed {
+    /// A wheel command from a plan's numbers (ids, rpm, seconds), or why it cannot go on the wire.
+    pub fn new(module: f64, id: f64, rpm: f64, duration_s: f64) -> Result<WheelSpeed, String> {
+        let id_range = 0.0..=u16::MAX as f64;
+        if !(id_range.contains(&module) && id_range.contains(&id) && module.fract() == 0.0 && id.fract() == 0.0) {
+            return Err(format!("module {module} / wheel {id} is not an id from 0 to {}", u16::MAX));
+        }
+        if !(rpm.is_finite() && duration_s.is_finite() && duration_s >= 0.0 && duration_s * 1000.0 <= u32::MAX as f64) {
+            return Err(format!("speed {rpm} rpm for {duration_s} s is not a finite speed and duration"));
+        }
+        Ok(WheelSpeed {
+            module: module as u16,
+            id: id as u16,
+            rpm: rpm as f32,
+            duration_ms: (duration_s * 1000.0).round() as u32,
+        })
+    }
+
+    /// True when this command turns the wheel: a non-zero speed held for a non-zero time.
+    pub fn moves(&self) -> bool {
+        self.rpm != 0.0 && self.duration_ms > 0
+    }
+}
+
+/// The commands that carry a plan's wheel speeds: one `Wheels` command per
+/// module (split where one frame cannot hold them all), or a single
+/// `StopAll` when no wheel is to move. A wheel commanded for 0 ms goes out at
+/// 0 rpm: a controller may read 0 ms as "until the next command", and a
+/// command that runs for no time must not leave a wheel turning.
+pub fn wheel_commands(wheels: &[WheelSpeed]) -> Vec<Command> {
+    if !wheels.iter().any(WheelSpeed::moves) {
+        return vec![Command::StopAll];
+    }
+    let mut by_module: std::collections::BTreeMap<u16, Vec<(u16, f32, u32)>> = Default::default();
+    for w in wheels {
+        let rpm = if w.moves() { w.rpm } else { 0.0 };
+        by_module.entry(w.module).or_default().push((w.id, rpm, w.duration_ms));
+    }
+    by_module
+        .into_iter()
+        .flat_map(|(module, list)| {
+            list.chunks(MAX_WHEELS_PER_FRAME)
+                .map(|c| Command::Wheels { module, wheels: c.to_vec() })
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 /// CRC-16/CCITT-FALSE: polynomial 0x1021, initial value 0xFFFF, no reflection, no final XOR.
 pub fn crc16_ccitt(data: &[u8]) -> u16 {
     let mut crc = 0xFFFFu16;
@@ -84,8 +145,12 @@ pub fn crc16_ccitt(data: &[u8]) -> u16 {
     crc
 }
 
-/// The v1 frame of `cmd`; `None` when its payload is too long for one frame.
+/// The v1 frame of `cmd`; `None` when its payload is too long for one frame
+/// (a `Wheels` command of more than [`MAX_WHEELS_PER_FRAME`] wheels).
 pub fn encode(cmd: &Command) -> Option<Vec<u8>> {
+    if matches!(cmd, Command::Wheels { wheels, .. } if wheels.len() > MAX_WHEELS_PER_FRAME) {
+        return None;
+    }
     let payload = cmd.payload();
     if payload.len() > 255 {
         return None;
@@ -161,12 +226,14 @@ pub fn send_frame<P: Read + Write>(
         }
         let ok = match check {
             EchoCheck::Exact => report.echo == frame,
-            EchoCheck::AngleWithin(tol) => {
-                let sent = f32::from_le_bytes(frame[..4].try_into().expect("4 bytes")) as f64;
-                let got = f32::from_le_bytes(report.echo[..4].try_into().expect("4 bytes")) as f64;
-                report.echo_angle_deg = Some(got);
-                (got - sent).abs() <= tol
-            }
+            // A legacy frame is exactly one f32; anything else cannot pass the angle check.
+            EchoCheck::AngleWithin(tol) => match (as_f32(frame), as_f32(&report.echo)) {
+                (Some(sent), Some(got)) => {
+                    report.echo_angle_deg = Some(got as f64);
+                    (got as f64 - sent as f64).abs() <= tol
+                }
+                _ => false,
+            },
         };
         report.result = if ok { "ok" } else { "mismatch" };
         if ok {
@@ -174,6 +241,11 @@ pub fn send_frame<P: Read + Write>(
         }
     }
     report
+}
+
+/// The little-endian f32 of a 4-byte slice, `None` for any other length.
+fn as_f32(b: &[u8]) -> Option<f32> {
+    Some(f32::from_le_bytes(b.try_into().ok()?))
 }
 
 /// Reads up to `n` bytes before `timeout`; a read error other than a
@@ -210,6 +282,39 @@ mod tests {
         let w = encode(&Command::Wheels { module: 8, wheels: vec![(80, -39.5, 1167)] }).unwrap();
         assert_eq!(w.len(), 4 + 3 + 10 + 2);
         assert_eq!(&w[4..7], &[8, 0, 1]);
+    }
+
+    #[test]
+    fn wheel_commands_group_by_module_and_stop_when_nothing_moves() {
+        let w = |module, id, rpm, ms| WheelSpeed { module, id, rpm, duration_ms: ms };
+        assert_eq!(wheel_commands(&[]), [Command::StopAll]);
+        // The bug this guards: speeds with a duration of 0 were sent as they were.
+        assert_eq!(wheel_commands(&[w(8, 80, 15.9, 0), w(8, 82, -16.7, 0)]), [Command::StopAll]);
+        assert_eq!(wheel_commands(&[w(8, 80, 0.0, 500)]), [Command::StopAll]);
+        let c = wheel_commands(&[w(9, 90, 20.0, 500), w(8, 80, 10.0, 500), w(8, 81, 12.0, 0)]);
+        assert_eq!(
+            c,
+            [
+                Command::Wheels { module: 8, wheels: vec![(80, 10.0, 500), (81, 0.0, 0)] },
+                Command::Wheels { module: 9, wheels: vec![(90, 20.0, 500)] },
+            ]
+        );
+        let many: Vec<_> = (0..30).map(|k| w(1, k, 5.0, 100)).collect();
+        let c = wheel_commands(&many);
+        assert_eq!(c.len(), 2);
+        assert!(c.iter().all(|c| encode(c).is_some()));
+        assert!(encode(&Command::Wheels { module: 1, wheels: vec![(0, 1.0, 1); MAX_WHEELS_PER_FRAME + 1] }).is_none());
+        assert_eq!(WheelSpeed::new(8.0, 80.0, 15.0, 1.1667), Ok(w(8, 80, 15.0, 1167)));
+        for bad in [
+            (-1.0, 0.0, 1.0, 1.0),
+            (70_000.0, 0.0, 1.0, 1.0),
+            (1.5, 0.0, 1.0, 1.0),
+            (1.0, 1.0, f64::NAN, 1.0),
+            (1.0, 1.0, 1.0, -1.0),
+            (1.0, 1.0, 1.0, 1e12),
+        ] {
+            assert!(WheelSpeed::new(bad.0, bad.1, bad.2, bad.3).is_err(), "{bad:?}");
+        }
     }
 
     /// A port whose controller answers with a function of what it got.
@@ -255,6 +360,10 @@ mod tests {
         let mut port = Loop { reply: zero_first, pending: Vec::new() };
         let r = send_frame(&mut port, &framed, EchoCheck::Exact, Duration::from_millis(50), 2);
         assert_eq!((r.result, r.attempts), ("mismatch", 3));
+        // A frame that is not one f32 cannot pass the angle check, and does not panic it.
+        let mut port = Loop { reply: |b: &[u8]| b.to_vec(), pending: Vec::new() };
+        let r = send_frame(&mut port, &[1, 2], EchoCheck::AngleWithin(0.001), Duration::from_millis(20), 0);
+        assert_eq!(r.result, "mismatch");
         let mut silent = Loop { reply: |_: &[u8]| Vec::new(), pending: Vec::new() };
         let r = send_frame(&mut silent, &framed, EchoCheck::Exact, Duration::from_millis(20), 1);
         assert_eq!((r.result, r.attempts), ("timeout", 2));

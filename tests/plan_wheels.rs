@@ -179,7 +179,22 @@ fn the_papers_stop_rule_stops_at_record_36_for_good() {
         let rotating = o["rotate_s"].as_f64().unwrap() > 0.0;
         assert_eq!(rotating, k < 35, "record {}: {}°", k + 1, angles[k]);
         assert_eq!(o["stopped"], k >= 35);
+        // Stopped is stopped: no wheel speed in the plan, and `send` stops every wheel.
+        let wheels = o["wheels"].as_array().unwrap();
+        if k >= 35 {
+            assert!(wheels.is_empty() && o["phases"].as_array().unwrap().is_empty(), "record {}: {o}", k + 1);
+        } else {
+            assert!(wheels.iter().all(|w| w["duration_s"].as_f64().unwrap() > 0.0), "record {}: {o}", k + 1);
+        }
     }
+    let sent = run(&["send", "--dry-run", "-"], Some(r.stdout.as_bytes()));
+    assert_eq!(sent.code, 0, "{}", sent.stderr);
+    let frames: Vec<Value> = sent.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let stops: Vec<&Value> = frames.iter().filter(|f| f["command"] == "stop_all").collect();
+    assert_eq!(stops.len(), angles.len() - 35, "one stop_all per stopped record");
+    assert!(stops.iter().all(|f| f["frame_hex"].as_str().unwrap().starts_with("a5 01 03 00")));
+    // The frames of the stopped records are the last five, and nothing but stop_all.
+    assert!(frames[frames.len() - 5..].iter().all(|f| f["command"] == "stop_all"));
     // Without hysteresis the overshoot would restart it.
     let r = run(
         &[

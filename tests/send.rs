@@ -199,3 +199,36 @@ fn a_port_that_cannot_be_opened_is_named_with_the_reason() {
     );
     assert_fails(&r, 2, &["<stdin>", "raw-f32 carries only an angle"]);
 }
+
+#[test]
+fn wheels_commanded_for_no_time_are_a_stop_not_a_speed() {
+    let _one = serial();
+    // What an older plan-wheels wrote for a stopped box: speeds with a duration of 0.
+    let stopped = br#"{"schema":"freightsense.plan-wheels.v1","stopped":true,"rotate_s":0,"wheels":[
+        {"id":1,"module":1,"speed_rpm":15.9,"duration_s":0},{"id":2,"module":1,"speed_rpm":-16.7,"duration_s":0}]}"#;
+    let r = run(&["send", "--dry-run", "-"], Some(stopped));
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 1);
+    assert_eq!(
+        (out[0]["command"].as_str(), &out[0]["frame_hex"].as_str().unwrap()[..11]),
+        (Some("stop_all"), "a5 01 03 00")
+    );
+    // A wheel of a moving plan that has no time of its own goes out at 0 rpm: 00 00 00 00 as f32.
+    let mixed = br#"{"schema":"freightsense.plan-wheels.v1","wheels":[
+        {"id":1,"module":1,"speed_rpm":10,"duration_s":1},{"id":2,"module":1,"speed_rpm":12,"duration_s":0}]}"#;
+    let out = lines(&run(&["send", "--dry-run", "-"], Some(mixed)).stdout);
+    assert_eq!(out[0]["command"], "wheels");
+    // a5 01 02 17 | module 01 00 | count 02 | id 01 00, 10.0 rpm, 1000 ms | id 02 00, 0.0 rpm, 0 ms.
+    assert!(
+        out[0]["frame_hex"]
+            .as_str()
+            .unwrap()
+            .starts_with("a5 01 02 17 01 00 02 01 00 00 00 20 41 e8 03 00 00 02 00 00 00 00 00 00 00 00 00"),
+        "{}",
+        out[0]
+    );
+    let bad =
+        br#"{"schema":"freightsense.plan-wheels.v1","wheels":[{"id":1.5,"module":1,"speed_rpm":10,"duration_s":1}]}"#;
+    assert_fails(&run(&["send", "--dry-run", "-"], Some(bad)), 2, &["<stdin>", "wheel command", "is not an id"]);
+}

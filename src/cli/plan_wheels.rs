@@ -125,7 +125,7 @@ fn plan_json(pose: &BoxPose, goal: &Goal, p: &Plan) -> Value {
         "pose_used": p.pose_used,
         "yaw_error_deg": p.yaw_error_deg,
         "modules": p.modules.iter().map(|m| json!({"id": m.id, "active": m.active, "d_m": m.d_m})).collect::<Vec<_>>(),
-        "wheels": p.phases.first().map(|ph| commands_json(&ph.wheels)).unwrap_or_default(),
+        "wheels": commands_json(p.wheels_now()),
         "phases": p.phases.iter().map(phase_json).collect::<Vec<_>>(),
         "rotate_s": p.rotate_s,
         "translate_s": p.translate_s,

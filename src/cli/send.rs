@@ -4,11 +4,10 @@
 use super::emit_or_fail;
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::serial::{
-    Command, EchoCheck, MAX_WHEELS_PER_FRAME, SendReport, encode, encode_raw_f32, hex, send_frame,
+    Command, EchoCheck, SendReport, WheelSpeed, encode, encode_raw_f32, hex, send_frame, wheel_commands,
 };
 use freightsense::{Error, Result};
 use serde_json::{Value, json};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -70,7 +69,10 @@ fn frames_of(v: &Value, path: &Path, protocol: Protocol) -> Result<Vec<(&'static
         }
         Ok(vec![match protocol {
             Protocol::RawF32 => ("raw_f32_angle", encode_raw_f32(a as f32)),
-            Protocol::V1 => ("set_angle", encode(&Command::SetAngle(a as f32)).expect("4-byte payload")),
+            Protocol::V1 => {
+                let c = Command::SetAngle(a as f32);
+                (c.name(), encode(&c).ok_or_else(|| bad("a set_angle frame does not fit".into()))?)
+            }
         }])
     };
     if v.get("error").is_some() {
@@ -86,29 +88,21 @@ fn frames_of(v: &Value, path: &Path, protocol: Protocol) -> Result<Vec<(&'static
         return Err(bad("raw-f32 carries only an angle: send a fuse/cloud-obb result or --angle-deg".into()));
     }
     let wheels = v.get("wheels").and_then(Value::as_array).ok_or_else(|| bad("no `wheels` array".into()))?;
-    if wheels.is_empty() {
-        return Ok(vec![("stop_all", encode(&Command::StopAll).expect("empty payload"))]);
-    }
-    let mut by_module: BTreeMap<u16, Vec<(u16, f32, u32)>> = BTreeMap::new();
+    let mut speeds = Vec::with_capacity(wheels.len());
     for w in wheels {
-        let num = |k: &str| w.get(k).and_then(Value::as_f64).filter(|x| x.is_finite());
+        let num = |k: &str| w.get(k).and_then(Value::as_f64);
         let (Some(id), Some(module), Some(rpm), Some(dur)) =
             (num("id"), num("module"), num("speed_rpm"), num("duration_s"))
         else {
             return Err(bad(format!("a wheel command needs id, module, speed_rpm, duration_s: {w}")));
         };
-        if id > u16::MAX as f64 || module > u16::MAX as f64 || id < 0.0 || module < 0.0 || dur < 0.0 {
-            return Err(bad(format!("wheel command out of range: {w}")));
-        }
-        by_module.entry(module as u16).or_default().push((id as u16, rpm as f32, (dur * 1000.0).round() as u32));
+        speeds.push(WheelSpeed::new(module, id, rpm, dur).map_err(|e| bad(format!("wheel command {w}: {e}")))?);
     }
-    let mut out = Vec::new();
-    for (module, list) in by_module {
-        for chunk in list.chunks(MAX_WHEELS_PER_FRAME) {
-            out.push(("wheels", encode(&Command::Wheels { module, wheels: chunk.to_vec() }).expect("fits one frame")));
-        }
-    }
-    Ok(out)
+    // No wheel that moves (an empty plan, a stopped one, every duration 0) is `stop_all`.
+    wheel_commands(&speeds)
+        .into_iter()
+        .map(|c| encode(&c).map(|f| (c.name(), f)).ok_or_else(|| bad(format!("a {} frame does not fit", c.name()))))
+        .collect()
 }
 
 fn report_json(index: usize, command: &str, frame: &[u8], r: Option<&SendReport>) -> Value {
