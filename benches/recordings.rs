@@ -58,7 +58,7 @@ fn bench(c: &mut Criterion) {
         g.bench_function(format!("mcap_read_decode_{name}"), |b| {
             b.iter(|| {
                 for m in rec.messages(channel, &Window::default()).unwrap() {
-                    black_box(decode_depth(kind, &m.unwrap().data, 0.001).unwrap());
+                    black_box(decode_depth(kind, m.unwrap().data.as_deref().unwrap(), 0.001).unwrap());
                 }
             })
         });
@@ -66,7 +66,7 @@ fn bench(c: &mut Criterion) {
             depths = rec
                 .messages(channel, &Window::default())
                 .unwrap()
-                .map(|m| decode_depth(kind, &m.unwrap().data, 0.001).unwrap())
+                .map(|m| decode_depth(kind, m.unwrap().data.as_deref().unwrap(), 0.001).unwrap())
                 .collect();
         }
     }

@@ -59,7 +59,7 @@ fn main() {
         let (channel, format) = rec.image_channel(None, DEFAULT_DEPTH_TOPIC).unwrap();
         rec.messages(channel, &Window::default())
             .unwrap()
-            .map(|m| decode_depth(format, &m.unwrap().data, rig.depth_scale).unwrap())
+            .map(|m| decode_depth(format, m.unwrap().data.as_deref().unwrap(), rig.depth_scale).unwrap())
             .collect::<Vec<_>>()
     };
     let depths = read_decode(&recordings[0]);

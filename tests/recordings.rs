@@ -689,3 +689,56 @@ fn out_mcap_draws_each_box_where_its_truth_projects() {
     }
     assert!(checked >= 3, "{checked} boxes checked");
 }
+
+/// The top-level chunks of a recording: (offset, total length, first message's log time).
+fn chunks(bytes: &[u8]) -> Vec<(usize, usize, u64)> {
+    let mut out = Vec::new();
+    let mut at = 8;
+    while at + 9 <= bytes.len() - 8 {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 {
+            out.push((at, 9 + len, u64::from_le_bytes(bytes[at + 9..at + 17].try_into().unwrap())));
+        }
+        at += 9 + len;
+    }
+    out
+}
+
+#[test]
+fn a_chunk_that_fails_its_crc_is_an_error_record_for_its_frame_and_the_rest_is_measured() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = conveyor(dir.path(), 4);
+    let mut bytes = std::fs::read(run_dir.join("recording.mcap")).unwrap();
+    let truth = truth(&run_dir);
+    let t2 = truth[2]["timestamp_ns"].as_u64().unwrap();
+    // One byte in the middle of every chunk of frame 2 (its colour, depth and camera_info).
+    let hit: Vec<_> = chunks(&bytes).into_iter().filter(|c| c.2 == t2).collect();
+    assert!(!hit.is_empty());
+    for (at, len, _) in &hit {
+        bytes[at + len / 2] ^= 0x5A;
+    }
+    let bad = dir.path().join("crc.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let rig = run_dir.join("rig.json");
+    let r = run(&["cloud-obb", "--mcap", bad.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 4, "no frame lost: {}", r.stdout);
+    for (k, (o, t)) in out.iter().zip(&truth).enumerate() {
+        assert_eq!(o["timestamp_ns"], t["timestamp_ns"]);
+        if k == 2 {
+            assert_eq!(o["error"]["kind"], "bad_input");
+            let msg = o["error"]["message"].as_str().unwrap();
+            assert!(msg.contains(&format!("crc.mcap@{t2}")) && msg.contains("damaged chunk"), "{msg}");
+        } else {
+            assert!(o["error"].is_null(), "frame {k}: {o}");
+        }
+    }
+    let topics = run(&["topics", bad.to_str().unwrap()], None);
+    assert_eq!(topics.code, 2);
+    let damaged: Vec<u64> =
+        topics.json()["damage"].as_array().unwrap().iter().filter_map(|d| d["offset_bytes"].as_u64()).collect();
+    for (at, _, _) in &hit {
+        assert!(damaged.contains(&(*at as u64)), "chunk at {at} named: {damaged:?}");
+    }
+}

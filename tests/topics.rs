@@ -81,7 +81,7 @@ fn damaged_and_foreign_files_are_named() {
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let r = run(&["topics", cut.to_str().unwrap()], None);
-    assert_fails(&r, 2, &["cut.mcap", "damaged", "before the damage"]);
+    assert_fails(&r, 2, &["cut.mcap", "damaged at byte", "what could be read"]);
     let o = r.json();
     assert_eq!(o["complete"], false);
     let seen = o["message_count"].as_u64().unwrap();

@@ -267,9 +267,9 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
 /// Every depth image or point cloud of a recording, one JSON line each in
 /// log-time order, messages decoded and fitted in parallel.
 fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, Message, Recording};
+    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, DEFAULT_POINTS_TOPIC, Message};
     use freightsense::io::messages::{Content, ImageHeader, decode_depth, decode_points, image_header};
-    let rec = Recording::open(mcap)?;
+    let rec = a.batch_args.open_recording(mcap)?;
     let images = [Content::Image, Content::CompressedImage];
     let topic = match a.topic.as_deref() {
         Some(t) => t,
@@ -300,12 +300,13 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
         let input = json!({"mcap": mcap, "topic": topic, "rig": a.rig});
         let (pose, header, camera) = match &rig {
             Some(rig) if !points => {
-                let depth = decode_depth(format, &m.data, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
-                let header = if draw { image_header(format, &m.data) } else { ImageHeader::default() };
+                let depth =
+                    decode_depth(format, m.payload(&label)?, rig.depth_scale).map_err(|e| Error::format(&label, e))?;
+                let header = if draw { image_header(format, m.payload(&label)?) } else { ImageHeader::default() };
                 (depth_pose(s, rig, &rays, &depth, a.stride, &label)?, header, Some(&rig.camera))
             }
             _ => {
-                let c = decode_points(format, &m.data).map_err(|e| Error::format(&label, e))?;
+                let c = decode_points(format, m.payload(&label)?).map_err(|e| Error::format(&label, e))?;
                 let cloud = PointCloud { frame: Frame::Camera, points: c.points, colors: None };
                 let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
                 let mut pose = box_pose(cloud, platform.as_ref(), &s.params, &s.plane)?;

@@ -251,9 +251,9 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
 
 /// Every colour message of a recording with the depth message nearest in time, one JSON line each.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Recording, Window};
+    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Window};
     use freightsense::io::messages::{decode_colour, decode_depth};
-    let rec = Recording::open(mcap)?;
+    let rec = a.batch_args.open_recording(mcap)?;
     let rig_path = a.rig.as_ref().expect("clap requires --rig with --mcap");
     let rig = Rig::load(rig_path)?;
     let rays = rig.camera.normalized_grid();
@@ -270,8 +270,9 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
         let d = p.depth.as_ref().ok_or_else(|| unpaired(&label, a.sync_tolerance_ms))?;
         let depth_label = PathBuf::from(format!("{}@{}", mcap.display(), d.log_time_ns));
-        let rgb = decode_colour(colour_kind, &p.colour.data).map_err(|e| Error::format(&label, e))?;
-        let depth = decode_depth(depth_kind, &d.data, rig.depth_scale).map_err(|e| Error::format(&depth_label, e))?;
+        let rgb = decode_colour(colour_kind, p.colour.payload(&label)?).map_err(|e| Error::format(&label, e))?;
+        let depth = decode_depth(depth_kind, d.payload(&depth_label)?, rig.depth_scale)
+            .map_err(|e| Error::format(&depth_label, e))?;
         let viz = viz_path(a, &t.to_string());
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&label, &depth_label), viz.as_deref())?;
         let input = json!({"mcap": mcap, "rgb_topic": colour.topic, "depth_topic": depth_channel.topic,
@@ -279,7 +280,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let mut out = super::Measured::from(fused_json(&fused, &cam, input));
         if draw {
             use freightsense::io::foxglove::{box_outlines, box_scene};
-            let header = freightsense::io::messages::image_header(colour_kind, &p.colour.data);
+            let header = freightsense::io::messages::image_header(colour_kind, p.colour.payload(&label)?);
             let boxes: Vec<_> = fused.iter().map(|b| (b.center_m, b.size_m, b.yaw_deg)).collect();
             out.image = box_outlines(&rig.camera, &cam, &boxes);
             out.scene = Some(box_scene(&cam, &header.frame_id, &boxes));

@@ -440,20 +440,17 @@ fn annotations(frame: &FrameResult) -> freightsense::io::foxglove::ImageAnnotati
 
 /// Every depth message of a recorded loading run, one JSON line each in log-time order, the load carried through.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::{
-        mcap::{DEFAULT_DEPTH_TOPIC, Recording},
-        messages::decode_depth,
-    };
+    use freightsense::io::{mcap::DEFAULT_DEPTH_TOPIC, messages::decode_depth};
     let rig_path = a.rig.clone().expect("clap requires --rig with --mcap");
     let s = setup(a, &rig_path)?;
-    let rec = Recording::open(mcap)?;
+    let rec = a.batch_args.open_recording(mcap)?;
     let (channel, kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
     let dets = RunDetections::open(&a.detections)?;
     super::viz_folder(a.viz.as_deref())?;
     let measure = |m: &freightsense::io::mcap::Message| {
         let name = m.log_time_ns.to_string();
         let label = PathBuf::from(format!("{}@{name}", mcap.display()));
-        let depth = decode_depth(kind, &m.data, s.rig.depth_scale).map_err(|e| Error::format(&label, e))?;
+        let depth = decode_depth(kind, m.payload(&label)?, s.rig.depth_scale).map_err(|e| Error::format(&label, e))?;
         let (text, path) = dets.get(&name)?;
         let r = measure_depth(&s, depth, &label, &text, &path, &a.classes)?;
         Ok((r, label))

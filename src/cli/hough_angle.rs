@@ -420,11 +420,8 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
 
 /// Every colour message of a recording, one JSON line each in log-time order.
 fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::{
-        mcap::{DEFAULT_COLOUR_TOPIC, Recording},
-        messages::decode_colour,
-    };
-    let rec = Recording::open(mcap)?;
+    use freightsense::io::{mcap::DEFAULT_COLOUR_TOPIC, messages::decode_colour};
+    let rec = a.batch_args.open_recording(mcap)?;
     let rig = a.rig.as_deref().map(Rig::load).transpose()?;
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
@@ -436,11 +433,13 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
         |m| {
             let (t, name) = (m.log_time_ns, m.log_time_ns.to_string());
             let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-            let rgb = decode_colour(kind, &m.data).map_err(|e| Error::format(&label, e));
+            let rgb = m.payload(&label).and_then(|b| decode_colour(kind, b).map_err(|e| Error::format(&label, e)));
             let input = json!({"mcap": mcap, "topic": channel.topic, "rig": a.rig, "roi_from": a.roi_from});
             let r = batch_frame(&setup, &name, rgb, &label, input).map(|mut o| {
                 if setup.draw {
-                    o.stamp_ns = Some(freightsense::io::messages::image_header(kind, &m.data).stamp_ns);
+                    o.stamp_ns = Some(
+                        freightsense::io::messages::image_header(kind, m.data.as_deref().unwrap_or_default()).stamp_ns,
+                    );
                 }
                 o
             });

@@ -185,9 +185,28 @@ pub struct BatchArgs {
     /// regions, tag outlines and axes, basket boxes) and foxglove.SceneUpdate boxes on .../scene.
     #[arg(long, value_name = "F.mcap")]
     pub out_mcap: Option<std::path::PathBuf>,
+    /// With --mcap: do not check the recording's CRCs (by default every chunk read and the summary
+    /// are checked, and a chunk that fails is an error record for each frame in it).
+    #[arg(long)]
+    pub no_verify: bool,
+}
+
+/// The CRC policy `--no-verify` asks for.
+pub fn crcs(no_verify: bool) -> freightsense::io::mcap::Crcs {
+    if no_verify { freightsense::io::mcap::Crcs::Skip } else { freightsense::io::mcap::Crcs::Verify }
 }
 
 impl BatchArgs {
+    /// Opens a recording with the CRC policy asked for; a summary that fails
+    /// its CRC is said on stderr (the file is then read through, its chunks checked).
+    pub fn open_recording(&self, path: &std::path::Path) -> freightsense::Result<freightsense::io::mcap::Recording> {
+        let rec = freightsense::io::mcap::Recording::open_with(path, crcs(self.no_verify))?;
+        if let Some(d) = rec.summary_damage() {
+            eprintln!("freightsense: {}: {d}; reading the file through instead of its index", path.display());
+        }
+        Ok(rec)
+    }
+
     /// The window, or why `--start`/`--end` make none.
     pub fn window(&self) -> freightsense::Result<freightsense::io::mcap::Window> {
         if let (Some(s), Some(e)) = (self.start, self.end)

@@ -141,7 +141,7 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
             let mut frames = Vec::new();
             for msg in rec.messages(channel, &Window::default())? {
                 let msg = msg?;
-                let d = decode_depth(kind, &msg.data, rig.depth_scale)
+                let d = decode_depth(kind, msg.payload(m)?, rig.depth_scale)
                     .map_err(|e| Error::format(m, format!("{} at {} ns: {e}", channel.topic, msg.log_time_ns)))?;
                 frames.push((Some(msg.log_time_ns), d, m.as_path()));
             }

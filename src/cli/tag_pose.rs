@@ -359,11 +359,8 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
 /// Every colour frame of a recording, one JSON line each in time order, with
 /// `frame` (its log time in ns, as a frame folder names it) and `timestamp_ns`.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::{
-        mcap::{DEFAULT_COLOUR_TOPIC, Recording},
-        messages::decode_colour,
-    };
-    let rec = Recording::open(mcap)?;
+    use freightsense::io::{mcap::DEFAULT_COLOUR_TOPIC, messages::decode_colour};
+    let rec = a.batch_args.open_recording(mcap)?;
     let (rig, rig_path) = match &a.rig {
         Some(p) => (Rig::load(p)?, p.clone()),
         None => (Rig::from_camera(rec.camera_info(a.camera_info_topic.as_deref())?), mcap.to_path_buf()),
@@ -377,11 +374,11 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let measure = |m: &freightsense::io::mcap::Message| {
         let t = m.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-        let rgb = decode_colour(kind, &m.data).map_err(|m| Error::format(&label, m))?;
+        let rgb = decode_colour(kind, m.payload(&label)?).map_err(|m| Error::format(&label, m))?;
         let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
         let mut out = pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))?;
         if draw {
-            out.stamp_ns = Some(freightsense::io::messages::image_header(kind, &m.data).stamp_ns);
+            out.stamp_ns = Some(freightsense::io::messages::image_header(kind, m.payload(&label)?).stamp_ns);
         }
         Ok(out)
     };

@@ -11,17 +11,24 @@ use std::process::ExitCode;
 /// List the channels of an MCAP recording: topic, schema, encodings, message
 /// count and time range (log time, ns), read through the whole file.
 ///
-/// A damaged file lists what was read before the damage and then fails with
-/// the damage named (exit 2).
+/// Every CRC the file carries is checked (each chunk, the data section, the
+/// summary, attachments). A damaged file lists what could be read, with
+/// `complete: false` and each damaged place (`damage`: byte offset and what is
+/// wrong; a chunk that fails its CRC is skipped, its messages not counted),
+/// then fails naming the first (exit 2). A message on a channel that no
+/// record declares ends the reading there.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The recording (F.mcap).
     #[arg(value_name = "F.mcap")]
     file: PathBuf,
+    /// Do not check CRCs (a file whose CRCs are known to be wrong but whose content is wanted).
+    #[arg(long)]
+    no_verify: bool,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let info = recording_info(&a.file)?;
+    let info = recording_info(&a.file, super::crcs(a.no_verify))?;
     let times: Vec<(u64, u64)> = info.channels.iter().filter_map(|c| c.time_range_ns).collect();
     let start = times.iter().map(|t| t.0).min();
     let end = times.iter().map(|t| t.1).max();
@@ -44,13 +51,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "start_time_ns": c.time_range_ns.map(|t| t.0),
             "end_time_ns": c.time_range_ns.map(|t| t.1),
         })).collect::<Vec<_>>(),
-        "complete": info.damage.is_none(),
+        "complete": info.damage.is_empty(),
+        "damage": info.damage.iter().map(|d| json!({"offset_bytes": d.offset, "message": d.message})).collect::<Vec<_>>(),
     });
     emit_or_fail(&obj)?;
-    match info.damage {
+    match info.damage.first() {
         None => Ok(ExitCode::SUCCESS),
         Some(d) => {
-            Err(Error::format(&a.file, format!("damaged: {d}; the channels listed are those before the damage")))
+            let more = match info.damage.len() {
+                1 => String::new(),
+                n => format!(" (and {} more place{})", n - 1, if n > 2 { "s" } else { "" }),
+            };
+            Err(Error::format(&a.file, format!("damaged {d}{more}; the channels listed are what could be read")))
         }
     }
 }

@@ -256,13 +256,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
     } else {
         let mcap = a.mcap.as_ref().expect("clap requires --frames or --mcap");
         let mut batch = Batch::new("vo-odometry", None).recording_to(a.batch_args.out_mcap.as_deref())?;
-        let rec = freightsense::io::mcap::Recording::open(mcap)?;
+        let rec = a.batch_args.open_recording(mcap)?;
         let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
         let label = |t: u64| PathBuf::from(format!("{}@{t}", mcap.display()));
         let grey = |m: &freightsense::io::mcap::Message| {
-            freightsense::io::messages::decode_colour(kind, &m.data)
+            let label = label(m.log_time_ns);
+            freightsense::io::messages::decode_colour(kind, m.payload(&label)?)
                 .map(|rgb| image::DynamicImage::ImageRgb8(rgb).to_luma8())
-                .map_err(|e| Error::format(&label(m.log_time_ns), e))
+                .map_err(|e| Error::format(&label, e))
         };
         if a.mode == Mode::Downward {
             let decode = |m: freightsense::io::mcap::Message| {
@@ -285,8 +286,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
                         Error::format(&label(t), format!("no depth frame within {} ms", a.sync_tolerance_ms))
                     })
                     .and_then(|d| {
-                        let depth = freightsense::io::messages::decode_depth(depth_kind, &d.data, rig.depth_scale)
-                            .map_err(|e| Error::format(&label(d.log_time_ns), e))?;
+                        let depth = freightsense::io::messages::decode_depth(
+                            depth_kind,
+                            d.payload(&label(d.log_time_ns))?,
+                            rig.depth_scale,
+                        )
+                        .map_err(|e| Error::format(&label(d.log_time_ns), e))?;
                         Ok(Frame::Rgbd(grey(&p.colour)?, depth))
                     });
                 Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }

@@ -42,9 +42,10 @@ pub struct RecordingInfo {
     pub channels: Vec<ChannelInfo>,
     /// Messages in all.
     pub message_count: u64,
-    /// The first problem met, with how far the file could be read: the
-    /// channels above are those before it.
-    pub damage: Option<String>,
+    /// Where the file is damaged, in file order: chunks that failed their
+    /// CRC (their messages not counted above), then possibly the place where
+    /// reading had to stop (the channels above are those before it).
+    pub damage: Vec<Damage>,
 }
 
 /// The eight bytes every MCAP file starts with.
@@ -68,23 +69,53 @@ fn open_map(path: &Path) -> Result<(std::fs::File, memmap2::Mmap)> {
     Ok((file, map))
 }
 
+/// Whether a reader checks the CRCs a recording carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Crcs {
+    /// Check every CRC the file carries (chunks, data section, summary, attachments): the default.
+    #[default]
+    Verify,
+    /// Trust the bytes as they are (`--no-verify`).
+    Skip,
+}
+
+/// One place where a recording is damaged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Damage {
+    /// Byte offset of the record (a chunk, or where reading stopped).
+    pub offset: u64,
+    /// What is wrong there.
+    pub message: String,
+    /// For a chunk the reading went on past: the log times of its first and last message, ns.
+    pub chunk_ns: Option<(u64, u64)>,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "at byte {}: {}", self.offset, self.message)
+    }
+}
+
 /// Lists the channels of an MCAP file by reading it through (chunks
-/// decompressed one at a time, so memory stays bounded by a chunk). A file
-/// that is not MCAP is an error; a damaged one gives what was read before the
-/// damage, with `damage` saying what went wrong.
-pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
-    let (_, map) = open_map(path)?;
-    let records =
-        mcap::read::ChunkFlattener::new(&map).map_err(|e| Error::format(path, format!("not readable as MCAP: {e}")))?;
+/// decompressed one at a time, so memory stays bounded by a chunk), checking
+/// every CRC it carries unless `crcs` is [`Crcs::Skip`]. A file that is not
+/// MCAP is an error. A chunk that fails its CRC or does not decompress is
+/// damage and its messages are not counted; reading goes on after it. Any
+/// other damage (a truncated file, a record that does not parse, a message
+/// on a channel no record declares) ends the reading: the channels are those
+/// before it.
+pub fn recording_info(path: &Path, crcs: Crcs) -> Result<RecordingInfo> {
+    let (file, _) = open_map(path)?;
     let mut info = RecordingInfo::default();
     let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
-    for record in records {
-        let record = match record {
+    let mut walk = Walk::new(&file, path, crcs, true);
+    while let Some(item) = walk.next() {
+        let (at, record) = match item {
             Ok(r) => r,
-            Err(e) => {
-                info.damage = Some(format!("{e} (after {} messages)", info.message_count));
-                break;
+            Err(d) => {
+                info.damage.push(d);
+                continue;
             }
         };
         match record {
@@ -96,7 +127,21 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
                 schemas.insert(header.id, (header.name, header.encoding));
             }
             mcap::records::Record::Channel(c) => {
-                let (schema, schema_encoding) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let schema = match c.schema_id {
+                    0 => Some(Default::default()),
+                    id => schemas.get(&id).cloned(),
+                };
+                let Some((schema, schema_encoding)) = schema else {
+                    walk.stop(Damage {
+                        offset: at,
+                        message: format!(
+                            "channel {} (`{}`) names schema {}, which no record declares",
+                            c.id, c.topic, c.schema_id
+                        ),
+                        chunk_ns: None,
+                    });
+                    continue;
+                };
                 channels.entry(c.id).or_insert(ChannelInfo {
                     id: c.id,
                     topic: c.topic,
@@ -108,12 +153,21 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
                 });
             }
             mcap::records::Record::Message { header, .. } => {
+                let Some(c) = channels.get_mut(&header.channel_id) else {
+                    walk.stop(Damage {
+                        offset: at,
+                        message: format!(
+                            "a message on channel id {}, which no channel record declares (after {} messages)",
+                            header.channel_id, info.message_count
+                        ),
+                        chunk_ns: None,
+                    });
+                    continue;
+                };
                 info.message_count += 1;
-                if let Some(c) = channels.get_mut(&header.channel_id) {
-                    c.message_count += 1;
-                    let t = header.log_time;
-                    c.time_range_ns = Some(c.time_range_ns.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
-                }
+                c.message_count += 1;
+                let t = header.log_time;
+                c.time_range_ns = Some(c.time_range_ns.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
             }
             _ => {}
         }
@@ -122,12 +176,191 @@ pub fn recording_info(path: &Path) -> Result<RecordingInfo> {
     Ok(info)
 }
 
+/// The records of a file in file order, chunks opened, each with the byte
+/// offset of the top-level record it came from; read from the file as pulled
+/// (one chunk in memory at a time). A chunk that fails its CRC or does not
+/// decompress is one `Err` and the walk goes on after it; any other damage
+/// is a last `Err`.
+struct Walk<'f> {
+    file: &'f std::fs::File,
+    path: &'f Path,
+    reader: mcap::sans_io::linear_reader::LinearReader,
+    crcs: Crcs,
+    /// Bytes handed to the reader so far.
+    fed: u64,
+    /// Offset of the next top-level record.
+    offset: u64,
+    pending: std::collections::VecDeque<(u64, mcap::records::Record<'static>)>,
+    done: bool,
+    stopped: Option<Damage>,
+}
+
+impl<'f> Walk<'f> {
+    /// A walk over `file`; `summary_crc`: whether the summary section's CRC is checked too.
+    fn new(file: &'f std::fs::File, path: &'f Path, crcs: Crcs, summary_crc: bool) -> Self {
+        use mcap::sans_io::linear_reader::{LinearReader, LinearReaderOptions};
+        let verify = crcs == Crcs::Verify;
+        // No record can be longer than the file: a damaged length is refused, not allocated.
+        let len = file.metadata().map_or(u64::MAX, |m| m.len());
+        let options = LinearReaderOptions::default()
+            .with_record_length_limit(usize::try_from(len).unwrap_or(usize::MAX))
+            .with_emit_chunks(true)
+            .with_validate_data_section_crc(verify)
+            .with_validate_summary_section_crc(verify && summary_crc);
+        Walk {
+            file,
+            path,
+            reader: LinearReader::new_with_options(options),
+            crcs,
+            fed: 0,
+            offset: MAGIC.len() as u64,
+            pending: Default::default(),
+            done: false,
+            stopped: None,
+        }
+    }
+
+    /// Ends the walk with `damage` as its last item (found by the caller: an undeclared channel, say).
+    fn stop(&mut self, damage: Damage) {
+        self.pending.clear();
+        self.done = true;
+        self.stopped = Some(damage);
+    }
+}
+
+impl Iterator for Walk<'_> {
+    type Item = std::result::Result<(u64, mcap::records::Record<'static>), Damage>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::records::op;
+        use mcap::sans_io::linear_reader::LinearReadEvent;
+        use std::os::unix::fs::FileExt;
+        loop {
+            if let Some(r) = self.pending.pop_front() {
+                return Some(Ok(r));
+            }
+            if let Some(d) = self.stopped.take() {
+                return Some(Err(d));
+            }
+            if self.done {
+                return None;
+            }
+            let fatal = |offset, e: &dyn std::fmt::Display| Damage { offset, message: e.to_string(), chunk_ns: None };
+            match self.reader.next_event() {
+                None => self.done = true,
+                Some(Err(e)) => self.stop(fatal(self.offset, &e)),
+                Some(Ok(LinearReadEvent::ReadRequest(want))) => {
+                    // At most 1 MiB at a time: the reader asks again for the rest.
+                    let dst = self.reader.insert(want.clamp(1 << 16, 1 << 20));
+                    match self.file.read_at(dst, self.fed) {
+                        Ok(got) => {
+                            self.fed += got as u64;
+                            self.reader.notify_read(got);
+                        }
+                        Err(e) => self.stop(fatal(self.fed, &format_args!("{}: {e}", self.path.display()))),
+                    }
+                }
+                Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                    let at = self.offset;
+                    self.offset += 9 + data.len() as u64;
+                    match opcode {
+                        op::CHUNK => match chunk_records(data, self.crcs) {
+                            Ok(records) => self.pending.extend(records.into_iter().map(|r| (at, r))),
+                            Err((message, times)) => {
+                                // Unparsable times still mark the chunk as one the walk went past.
+                                let chunk_ns = Some(times.unwrap_or((0, 0)));
+                                return Some(Err(Damage { offset: at, message, chunk_ns }));
+                            }
+                        },
+                        // The crate checks an attachment's CRC as it parses it; nothing here reads attachments.
+                        op::ATTACHMENT if self.crcs == Crcs::Skip => {}
+                        _ => match mcap::parse_record(opcode, data) {
+                            Ok(r) => return Some(Ok((at, r.into_owned()))),
+                            Err(e) => self.stop(fatal(at, &e)),
+                        },
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The largest chunk read, uncompressed, bytes: a damaged size field must not
+/// become an allocation; recorders close chunks at a few MiB.
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// The records inside one chunk record's body, its CRC checked (unless
+/// skipped); `Err` says why the chunk cannot be trusted, with its messages'
+/// log-time range when its header could be read.
+type ChunkFailure = (String, Option<(u64, u64)>);
+fn chunk_records(body: &[u8], crcs: Crcs) -> std::result::Result<Vec<mcap::records::Record<'static>>, ChunkFailure> {
+    let (mut header, data) = match mcap::parse_record(mcap::records::op::CHUNK, body) {
+        Ok(mcap::records::Record::Chunk { header, data }) => (header, data),
+        Ok(_) => return Err(("a chunk that is not one".into(), None)),
+        Err(e) => return Err((format!("a chunk that does not parse: {e}"), None)),
+    };
+    let times = (header.message_start_time, header.message_end_time);
+    if header.uncompressed_size > MAX_CHUNK_BYTES {
+        let n = header.uncompressed_size;
+        return Err((
+            format!("a chunk that declares {n} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read here"),
+            Some(times),
+        ));
+    }
+    if crcs == Crcs::Skip {
+        // A CRC of 0 means "none recorded" to the chunk reader.
+        header.uncompressed_crc = 0;
+    }
+    let failed = |e: mcap::McapError| {
+        (format!("a damaged chunk (messages logged {}..{} ns): {e}", times.0, times.1), Some(times))
+    };
+    let reader = mcap::read::ChunkReader::new(header, &data).map_err(failed)?;
+    reader.map(|r| r.map(|r| r.into_owned())).collect::<std::result::Result<Vec<_>, _>>().map_err(failed)
+}
+
+/// The footer's summary CRC checked against the bytes it covers (the summary
+/// section and the footer up to the CRC); `Ok` when it matches, is 0 (none
+/// recorded) or the file has no footer where one should be (the reader names that).
+fn check_summary_crc(map: &[u8]) -> std::result::Result<(), Damage> {
+    // Footer record: opcode, length, summary_start u64, summary_offset_start u64, summary_crc u32.
+    const FOOTER: usize = 1 + 8 + 20;
+    let Some(footer_at) = map.len().checked_sub(MAGIC.len() + FOOTER).filter(|&f| f >= MAGIC.len()) else {
+        return Ok(());
+    };
+    let f = &map[footer_at..footer_at + FOOTER];
+    let le64 = |b: &[u8]| b.try_into().map(u64::from_le_bytes).unwrap_or(0);
+    if f[0] != mcap::records::op::FOOTER || le64(&f[1..9]) != 20 {
+        return Ok(());
+    }
+    let saved = f[25..29].try_into().map(u32::from_le_bytes).unwrap_or(0);
+    let summary_start = le64(&f[9..17]);
+    if saved == 0 {
+        return Ok(());
+    }
+    let start = if summary_start == 0 { footer_at as u64 } else { summary_start };
+    if start > footer_at as u64 {
+        let message = format!("the footer puts the summary at byte {start}, past the footer");
+        return Err(Damage { offset: footer_at as u64, message, chunk_ns: None });
+    }
+    let calculated = crc32fast::hash(&map[start as usize..footer_at + 25]);
+    if calculated != saved {
+        return Err(Damage {
+            offset: start,
+            message: format!("the summary section fails its CRC (saved {saved:#010x}, calculated {calculated:#010x})"),
+            chunk_ns: None,
+        });
+    }
+    Ok(())
+}
+
 /// The channels of a recording: from its summary section when it has one
 /// (no chunk is decompressed), else by reading it through; and the log time
 /// of its first message, when known.
-fn channel_list(path: &Path, summary: Option<&mcap::Summary>) -> Result<(Vec<ChannelInfo>, Option<u64>)> {
+fn channel_list(path: &Path, summary: Option<&mcap::Summary>, crcs: Crcs) -> Result<(Vec<ChannelInfo>, Option<u64>)> {
+    // A summary without the channel records its statistics count cannot list them.
     if let Some(summary) = summary
         && let Some(stats) = &summary.stats
+        && summary.channels.len() == stats.channel_count as usize
     {
         let mut list: Vec<ChannelInfo> = summary
             .channels
@@ -146,7 +379,7 @@ fn channel_list(path: &Path, summary: Option<&mcap::Summary>) -> Result<(Vec<Cha
         let start = (stats.message_count > 0).then_some(stats.message_start_time);
         return Ok((list, start));
     }
-    let channels = recording_info(path)?.channels;
+    let channels = recording_info(path, crcs)?.channels;
     let start = channels.iter().filter_map(|c| c.time_range_ns.map(|r| r.0)).min();
     Ok((channels, start))
 }
@@ -196,8 +429,16 @@ pub struct Message {
     pub stream: usize,
     /// Log time, ns.
     pub log_time_ns: u64,
-    /// The message as recorded (CDR for the ROS 2 profile).
-    pub data: Vec<u8>,
+    /// The message as recorded (CDR for the ROS 2 profile), or the damage
+    /// that lost it (a chunk that failed its CRC).
+    pub data: std::result::Result<Vec<u8>, String>,
+}
+
+impl Message {
+    /// The message's bytes, or the damage that lost them as a format error of `label`.
+    pub fn payload(&self, label: &Path) -> Result<&[u8]> {
+        self.data.as_deref().map_err(|e| Error::format(label, format!("the recording is damaged here: {e}")))
+    }
 }
 
 /// A recording opened for reading: the file, its channels and its start.
@@ -210,16 +451,43 @@ pub struct Recording {
     summary: Option<mcap::Summary>,
     channels: Vec<ChannelInfo>,
     start_ns: Option<u64>,
+    crcs: Crcs,
+    summary_damage: Option<Damage>,
 }
 
 impl Recording {
-    /// Opens `path`, refusing a file that is not MCAP.
+    /// Opens `path` with every CRC checked, refusing a file that is not MCAP.
     pub fn open(path: &Path) -> Result<Recording> {
+        Recording::open_with(path, Crcs::Verify)
+    }
+
+    /// Opens `path`, checking CRCs as `crcs` says. A summary that fails its
+    /// CRC is not used: the file is then read through as it lies (its chunks
+    /// still checked), and [`Recording::summary_damage`] says why.
+    pub fn open_with(path: &Path, crcs: Crcs) -> Result<Recording> {
         let (file, map) = open_map(path)?;
+        let summary_damage = match crcs {
+            Crcs::Verify => check_summary_crc(&map).err(),
+            Crcs::Skip => None,
+        };
         // Only the summary is read through the map; messages are read from the file as pulled.
-        let summary = mcap::Summary::read(&map).ok().flatten();
-        let (channels, start_ns) = channel_list(path, summary.as_ref())?;
-        Ok(Recording { path: path.to_path_buf(), file, len: map.len() as u64, summary, channels, start_ns })
+        let summary = if summary_damage.is_some() { None } else { mcap::Summary::read(&map).ok().flatten() };
+        let (channels, start_ns) = channel_list(path, summary.as_ref(), crcs)?;
+        let len = map.len() as u64;
+        Ok(Recording { path: path.to_path_buf(), file, len, summary, channels, start_ns, crcs, summary_damage })
+    }
+
+    /// Whether messages are read through the chunk index (in log-time
+    /// order) rather than through the file as it lies (in file order): a
+    /// file without a summary with chunk indexes, or whose summary the
+    /// `mcap` crate cannot read, is read through.
+    pub fn is_indexed(&self) -> bool {
+        self.summary.as_ref().is_some_and(|s| !s.chunk_indexes.is_empty())
+    }
+
+    /// Why the summary section was not used, when it failed its CRC.
+    pub fn summary_damage(&self) -> Option<&Damage> {
+        self.summary_damage.as_ref()
     }
 
     /// The file.
@@ -291,8 +559,9 @@ impl Recording {
         let path = &self.path;
         let (channel, format) = self.channel(&[Content::CameraInfo], topic, DEFAULT_CAMERA_INFO_TOPIC, true)?;
         let first = self.messages(channel, &Window::default())?.next().transpose()?;
-        let bytes = first.ok_or_else(|| Error::format(path, format!("{}: no message", channel.topic)))?.data;
-        decode_camera_info(format, &bytes).map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
+        let first = first.ok_or_else(|| Error::format(path, format!("{}: no message", channel.topic)))?;
+        let bytes = first.payload(path)?;
+        decode_camera_info(format, bytes).map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
     }
 
     /// The messages of `channel` inside `window`, in log-time order (file
@@ -310,21 +579,31 @@ impl Recording {
     /// [`Recording::messages`]; `every` counts the messages of all of them).
     pub fn messages_of<'r>(&'r self, channels: &[&ChannelInfo], window: &Window) -> Result<Messages<'r>> {
         let topics: Vec<String> = channels.iter().map(|c| c.topic.clone()).collect();
+        let ids: std::collections::HashMap<u16, usize> = channels.iter().enumerate().map(|(k, c)| (c.id, k)).collect();
         let source = match self.summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
             Some(summary) => {
-                use mcap::sans_io::indexed_reader::{IndexedReader, IndexedReaderOptions};
-                let opts = IndexedReaderOptions::new().include_topics(topics.clone());
-                let reader = IndexedReader::new_with_options(summary, opts)
-                    .map_err(|e| Error::format(&self.path, format!("its chunk index is not readable: {e}")))?;
-                Source::Indexed { reader, buf: Vec::new() }
+                // The chunks that may hold a wanted channel (all of them
+                // without message indexes), in the order of their first message.
+                let mut chunks: Vec<mcap::records::ChunkIndex> = summary
+                    .chunk_indexes
+                    .iter()
+                    .filter(|c| {
+                        c.message_index_offsets.is_empty()
+                            || c.message_index_offsets.keys().any(|id| ids.contains_key(id))
+                    })
+                    .cloned()
+                    .collect();
+                chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
+                Source::Indexed { chunks, next: 0, queue: Default::default(), seq: 0 }
             }
-            None => Source::Linear {
-                reader: mcap::sans_io::linear_reader::LinearReader::new(),
-                offset: 0,
-                ids: std::collections::HashMap::new(),
-            },
+            None => {
+                // The summary is not read here: its CRC is the opening's business.
+                Source::Linear {
+                    walk: Box::new(Walk::new(&self.file, &self.path, self.crcs, false)),
+                    ids: Default::default(),
+                }
+            }
         };
-        let ids = channels.iter().enumerate().map(|(k, c)| (c.id, k)).collect();
         Ok(Messages {
             recording: self,
             topics,
@@ -340,17 +619,43 @@ impl Recording {
     }
 }
 
-enum Source {
+/// A message waiting in log-time order (file order among equal times).
+struct Queued {
+    log_time_ns: u64,
+    seq: u64,
+    stream: usize,
+    data: std::result::Result<Vec<u8>, String>,
+}
+
+impl PartialEq for Queued {
+    fn eq(&self, other: &Self) -> bool {
+        (self.log_time_ns, self.seq) == (other.log_time_ns, other.seq)
+    }
+}
+impl Eq for Queued {}
+impl PartialOrd for Queued {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Queued {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.log_time_ns, self.seq).cmp(&(other.log_time_ns, other.seq))
+    }
+}
+
+enum Source<'r> {
+    /// Through the chunk index: chunks read one at a time (more only while
+    /// they overlap in time), their messages merged in log-time order.
     Indexed {
-        reader: mcap::sans_io::indexed_reader::IndexedReader,
-        buf: Vec<u8>,
+        chunks: Vec<mcap::records::ChunkIndex>,
+        next: usize,
+        queue: std::collections::BinaryHeap<std::cmp::Reverse<Queued>>,
+        seq: u64,
     },
-    /// `ids`: the file's channel ids of the wanted topics, as their records are met.
-    Linear {
-        reader: mcap::sans_io::linear_reader::LinearReader,
-        offset: u64,
-        ids: std::collections::HashMap<u16, usize>,
-    },
+    /// Through the file as it lies. `ids`: the file's channel ids of the
+    /// wanted topics, as their records are met.
+    Linear { walk: Box<Walk<'r>>, ids: std::collections::HashMap<u16, usize> },
 }
 
 /// The messages of one channel of a [`Recording`], pulled one at a time (see [`Recording::messages`]).
@@ -361,7 +666,7 @@ pub struct Messages<'r> {
     ids: std::collections::HashMap<u16, usize>,
     window: Window,
     origin: u64,
-    source: Source,
+    source: Source<'r>,
     /// Messages of the channel read so far.
     read: usize,
     /// Of those, inside the window.
@@ -378,60 +683,121 @@ impl Messages<'_> {
     }
 
     /// The next message of the channels in the file (its stream, time and
-    /// bytes), before the window is applied.
-    fn next_raw(&mut self) -> Result<Option<(usize, u64, Vec<u8>)>> {
-        use mcap::sans_io::indexed_reader::IndexedReadEvent;
-        use mcap::sans_io::linear_reader::LinearReadEvent;
-        use std::os::unix::fs::FileExt;
-        let (file, path, len) = (&self.recording.file, &self.recording.path, self.recording.len);
+    /// bytes, or the damage that lost them), before the window is applied.
+    #[allow(clippy::type_complexity)]
+    fn next_raw(&mut self) -> Result<Option<(usize, u64, std::result::Result<Vec<u8>, String>)>> {
         loop {
             match &mut self.source {
-                Source::Indexed { reader, buf } => match reader.next_event() {
+                Source::Indexed { chunks, next, queue, seq } => {
+                    let due = queue.peek().map(|q| q.0.log_time_ns);
+                    if *next < chunks.len() && due.is_none_or(|t| chunks[*next].message_start_time <= t) {
+                        let chunk = &chunks[*next];
+                        *next += 1;
+                        for (stream, log_time_ns, data) in self.recording.read_chunk(chunk, &self.ids)? {
+                            *seq += 1;
+                            queue.push(std::cmp::Reverse(Queued { log_time_ns, seq: *seq, stream, data }));
+                        }
+                        continue;
+                    }
+                    return Ok(queue.pop().map(|q| (q.0.stream, q.0.log_time_ns, q.0.data)));
+                }
+                Source::Linear { walk, ids } => match walk.next() {
                     None => return Ok(None),
-                    Some(Err(e)) => return Err(self.damaged(e)),
-                    Some(Ok(IndexedReadEvent::Message { header, data })) => {
-                        let k = self.ids.get(&header.channel_id).copied().unwrap_or(0);
-                        return Ok(Some((k, header.log_time, data.to_vec())));
-                    }
-                    Some(Ok(IndexedReadEvent::ReadChunkRequest { offset, length })) => {
-                        if offset.saturating_add(length as u64) > len {
-                            return Err(
-                                self.damaged(format_args!("a chunk at byte {offset} runs past the end of the file"))
-                            );
-                        }
-                        buf.resize(length, 0);
-                        file.read_exact_at(buf, offset).map_err(|e| Error::io(path, e))?;
-                        if let Err(e) = reader.insert_chunk_record_data(offset, buf) {
-                            return Err(self.damaged(e));
-                        }
-                    }
-                },
-                Source::Linear { reader, offset, ids } => match reader.next_event() {
-                    None => return Ok(None),
-                    Some(Err(e)) => return Err(self.damaged(e)),
-                    Some(Ok(LinearReadEvent::ReadRequest(want))) => {
-                        let dst = reader.insert(want.max(1 << 16));
-                        let got = file.read_at(dst, *offset).map_err(|e| Error::io(path, e))?;
-                        *offset += got as u64;
-                        reader.notify_read(got);
-                    }
-                    Some(Ok(LinearReadEvent::Record { data, opcode })) => match mcap::parse_record(opcode, data) {
-                        Err(e) => return Err(self.damaged(e)),
-                        Ok(mcap::records::Record::Channel(c)) => {
-                            if let Some(k) = self.topics.iter().position(|t| *t == c.topic) {
-                                ids.insert(c.id, k);
-                            }
-                        }
-                        Ok(mcap::records::Record::Message { header, data }) => {
-                            if let Some(&k) = ids.get(&header.channel_id) {
-                                return Ok(Some((k, header.log_time, data.into_owned())));
-                            }
-                        }
-                        Ok(_) => {}
+                    Some(Err(d)) => match d.chunk_ns {
+                        // A chunk the walk went past: which messages it held is
+                        // not known, so it stands for one of the first stream.
+                        Some((start, _)) if !ids.is_empty() => return Ok(Some((0, start, Err(d.to_string())))),
+                        Some(_) => {}
+                        None => return Err(self.damaged(d)),
                     },
+                    Some(Ok((_, mcap::records::Record::Channel(c)))) => {
+                        if let Some(k) = self.topics.iter().position(|t| *t == c.topic) {
+                            ids.insert(c.id, k);
+                        }
+                    }
+                    Some(Ok((_, mcap::records::Record::Message { header, data }))) => {
+                        if let Some(&k) = ids.get(&header.channel_id) {
+                            return Ok(Some((k, header.log_time, Ok(data.into_owned()))));
+                        }
+                    }
+                    Some(Ok(_)) => {}
                 },
             }
         }
+    }
+}
+
+impl Recording {
+    /// The wanted messages (`ids`: channel id → stream) of one indexed
+    /// chunk: read, its CRC checked, or, when it is damaged, one damaged
+    /// message for each one its message indexes list (one for the first
+    /// stream when it has none). Only a read error of the file is an `Err`.
+    #[allow(clippy::type_complexity)]
+    fn read_chunk(
+        &self,
+        chunk: &mcap::records::ChunkIndex,
+        ids: &std::collections::HashMap<u16, usize>,
+    ) -> Result<Vec<(usize, u64, std::result::Result<Vec<u8>, String>)>> {
+        let at = chunk.chunk_start_offset;
+        let records = match self.record_at(at, mcap::records::op::CHUNK, chunk.chunk_length) {
+            Ok(Some(body)) => chunk_records(&body, self.crcs).map_err(|(m, _)| m),
+            Ok(None) => Err("the chunk index points at no chunk".to_string()),
+            Err(e) => return Err(e),
+        };
+        match records {
+            Ok(records) => Ok(records
+                .into_iter()
+                .filter_map(|r| match r {
+                    mcap::records::Record::Message { header, data } => {
+                        ids.get(&header.channel_id).map(|&k| (k, header.log_time, Ok(data.into_owned())))
+                    }
+                    _ => None,
+                })
+                .collect()),
+            Err(why) => {
+                let why = format!("at byte {at}: {why}");
+                let mut lost = Vec::new();
+                for (id, &offset) in &chunk.message_index_offsets {
+                    let Some(&k) = ids.get(id) else { continue };
+                    let index =
+                        self.record_at(offset, mcap::records::op::MESSAGE_INDEX, u64::MAX).ok().flatten().and_then(
+                            |body| match mcap::parse_record(mcap::records::op::MESSAGE_INDEX, &body) {
+                                Ok(mcap::records::Record::MessageIndex(m)) => Some(m),
+                                _ => None,
+                            },
+                        );
+                    match index {
+                        Some(m) => lost.extend(m.records.iter().map(|e| (k, e.log_time, Err(why.clone())))),
+                        None => lost.push((k, chunk.message_start_time, Err(why.clone()))),
+                    }
+                }
+                if lost.is_empty() {
+                    lost.push((0, chunk.message_start_time, Err(why)));
+                }
+                Ok(lost)
+            }
+        }
+    }
+
+    /// The body of the record of `opcode` at byte `offset` (at most `max_len`
+    /// bytes in all), `None` when another record or nothing sensible is there.
+    fn record_at(&self, offset: u64, opcode: u8, max_len: u64) -> Result<Option<Vec<u8>>> {
+        use std::os::unix::fs::FileExt;
+        let mut head = [0u8; 9];
+        if offset.saturating_add(9) > self.len {
+            return Ok(None);
+        }
+        self.file.read_exact_at(&mut head, offset).map_err(|e| Error::io(&self.path, e))?;
+        let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
+        if head[0] != opcode
+            || 9u64.saturating_add(len) > max_len
+            || offset.saturating_add(9).saturating_add(len) > self.len
+        {
+            return Ok(None);
+        }
+        let mut body = vec![0u8; len as usize];
+        self.file.read_exact_at(&mut body, offset + 9).map_err(|e| Error::io(&self.path, e))?;
+        Ok(Some(body))
     }
 }
 
@@ -589,7 +955,7 @@ mod tests {
 
     #[test]
     fn colour_frames_pair_with_the_nearest_depth_within_the_tolerance() {
-        let m = |stream, t: u64| Ok(Message { stream, log_time_ns: t, data: Vec::new() });
+        let m = |stream, t: u64| Ok(Message { stream, log_time_ns: t, data: Ok(Vec::new()) });
         // Colour at 0, 100, 200, 300 ms; depth 4 ms late, none for 200, two near 300.
         let ms = 1_000_000u64;
         let stream = vec![
@@ -635,7 +1001,7 @@ mod tests {
             }
             w.finish().unwrap();
         }
-        let info = recording_info(&p).unwrap();
+        let info = recording_info(&p, Crcs::Verify).unwrap();
         assert_eq!(info.message_count, 5);
         assert_eq!(info.channels.len(), 1);
         let c = &info.channels[0];
@@ -644,7 +1010,7 @@ mod tests {
             ("/chatter", "std_msgs/msg/String", "cdr")
         );
         assert_eq!((c.message_count, c.time_range_ns), (5, Some((100, 104))));
-        assert!(info.damage.is_none());
+        assert!(info.damage.is_empty());
     }
 
     #[test]

@@ -402,18 +402,18 @@ mod tests {
             let mut times = Vec::new();
             for m in rec.messages(ch, &Window { every: 2, ..Window::default() }).unwrap() {
                 let m = m.unwrap();
-                assert_eq!(decode_depth(format, &m.data, 0.001).unwrap(), depth);
-                let header = crate::io::messages::image_header(format, &m.data);
+                assert_eq!(decode_depth(format, m.data.as_deref().unwrap(), 0.001).unwrap(), depth);
+                let header = crate::io::messages::image_header(format, m.data.as_deref().unwrap());
                 assert_eq!((header.stamp_ns, header.frame_id.as_str()), (m.log_time_ns, "cam"));
                 times.push(m.log_time_ns);
             }
             assert_eq!(times, [10, 12]);
             let (ch, format) = rec.image_channel(Some("/c/rgb"), "").unwrap();
             let m = rec.messages(ch, &Window::default()).unwrap().next().unwrap().unwrap();
-            assert_eq!(crate::io::messages::decode_colour(format, &m.data).unwrap(), rgb);
+            assert_eq!(crate::io::messages::decode_colour(format, m.data.as_deref().unwrap()).unwrap(), rgb);
             let (ch, format) = rec.channel(&[Content::PointCloud], Some("/c/points"), "", false).unwrap();
             let first = rec.messages(ch, &Window::default()).unwrap().next().unwrap().unwrap();
-            let c = decode_points(format, &first.data).unwrap();
+            let c = decode_points(format, first.data.as_deref().unwrap()).unwrap();
             assert_eq!((c.points, c.input_count, c.nonfinite_count), (vec![[0.5, -0.25, 1.0]], 2, 1));
             let e = rec.image_channel(Some("/nope"), "").unwrap_err().to_string();
             assert!(e.contains("[/c/depth, /c/rgb]"), "{e}");
