@@ -5,12 +5,35 @@ use crate::error::{Error, Result};
 use image::{DynamicImage, GrayImage, ImageReader, RgbImage};
 use std::path::Path;
 
+/// The decoder's bounds: a header that claims a larger image is refused
+/// before anything is allocated for it (16384 px a side, 256 MiB; a D455 frame
+/// is 1280×720).
+pub fn decode_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(16384);
+    limits.max_image_height = Some(16384);
+    limits.max_alloc = Some(256 << 20);
+    limits
+}
+
+/// Decodes a PNG or JPEG held in memory within [`decode_limits`].
+pub fn decode_bytes(bytes: &[u8], format: Option<image::ImageFormat>) -> image::ImageResult<DynamicImage> {
+    let mut reader = ImageReader::new(std::io::Cursor::new(bytes));
+    match format {
+        Some(f) => reader.set_format(f),
+        None => reader = reader.with_guessed_format()?,
+    }
+    reader.limits(decode_limits());
+    reader.decode()
+}
+
 fn open(path: &Path) -> Result<DynamicImage> {
     let reader = ImageReader::open(path).map_err(|e| Error::io(path, e))?;
-    let reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
+    let mut reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
     if reader.format().is_none() {
         return Err(Error::format(path, "not a PNG or JPEG image"));
     }
+    reader.limits(decode_limits());
     reader.decode().map_err(|e| match e {
         image::ImageError::IoError(io) => Error::io(path, io),
         other => Error::format(path, format!("cannot decode image: {other}")),

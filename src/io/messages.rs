@@ -478,7 +478,7 @@ pub fn image_header(format: Format, bytes: &[u8]) -> ImageHeader {
 pub fn decode_colour(format: Format, bytes: &[u8]) -> std::result::Result<image::RgbImage, String> {
     let img = match image(format, bytes)? {
         AnyImage::Encoded(e) => {
-            let img = image::load_from_memory(&e.data)
+            let img = crate::io::image::decode_bytes(&e.data, None)
                 .map_err(|err| format!("compressed image ({}) does not decode: {err}", e.format))?;
             return Ok(img.to_rgb8());
         }
@@ -573,7 +573,7 @@ fn encoded_depth(e: &Encoded, scale_16: f64) -> std::result::Result<DepthImage, 
     } else {
         &e.data[..]
     };
-    let img = image::load_from_memory_with_format(png, image::ImageFormat::Png)
+    let img = crate::io::image::decode_bytes(png, Some(image::ImageFormat::Png))
         .map_err(|err| format!("compressed depth (`{}`) is not a PNG that decodes: {err}", e.format))?;
     let image::DynamicImage::ImageLuma16(g) = img else {
         return Err(format!("compressed depth (`{}`) is not a 16-bit grey PNG", e.format));
