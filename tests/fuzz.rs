@@ -257,27 +257,53 @@ fn encoded(img: image::DynamicImage, format: image::ImageFormat) -> Vec<u8> {
     out.into_inner()
 }
 
+fn file(dir: &Path, name: &str) -> PathBuf {
+    dir.join(name)
+}
+
 fn targets(dir: &Path) -> Vec<Target> {
     use freightsense::io::mcap_write::Dialect;
-    let file = |dir: &Path, name: &str| dir.join(name);
     let read = |p: &str| std::fs::read(common::data(p)).unwrap();
     let keep_all = |p: &[f32; 3]| Some(*p);
     let ros = recording(dir, Dialect::Ros2);
     let fox = recording(dir, Dialect::FoxgloveJson);
     let ros_messages: Vec<Vec<u8>> = messages_of(&ros, dir).into_iter().map(|m| m.1).collect();
     let fox_messages: Vec<Vec<u8>> = messages_of(&fox, dir).into_iter().map(|m| m.1).collect();
-    let rgb = image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(24, 16, |x, y| image::Rgb([x as u8 * 10, y as u8 * 15, 99])));
-    let depth = image::DynamicImage::ImageLuma16(image::ImageBuffer::from_fn(24, 16, |x, y| image::Luma([1000 + (x * y) as u16])));
+    let rgb = image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(24, 16, |x, y| {
+        image::Rgb([x as u8 * 10, y as u8 * 15, 99])
+    }));
+    let depth = image::DynamicImage::ImageLuma16(image::ImageBuffer::from_fn(24, 16, |x, y| {
+        image::Luma([1000 + (x * y) as u16])
+    }));
     let pixels: Vec<u8> = (0..8u16).flat_map(|v| (900 + v).to_le_bytes()).collect();
     let field = |name: &[u8], offset| [pb_bytes(1, name), pb_fixed32(2, offset), vec![3 << 3, 7]].concat();
-    let cloud_data: Vec<u8> = [[0.5f32, -1.0, 2.0], [0.1, 0.2, 0.3]].iter().flatten().flat_map(|c| c.to_le_bytes()).collect();
-    let k: Vec<u8> = [600.0f64, 0.0, 320.0, 0.0, 601.0, 240.0, 0.0, 0.0, 1.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let cloud_data: Vec<u8> =
+        [[0.5f32, -1.0, 2.0], [0.1, 0.2, 0.3]].iter().flatten().flat_map(|c| c.to_le_bytes()).collect();
+    let k: Vec<u8> =
+        [600.0f64, 0.0, 320.0, 0.0, 601.0, 240.0, 0.0, 0.0, 1.0].iter().flat_map(|v| v.to_le_bytes()).collect();
     let d: Vec<u8> = [0.1f64, 0.0, 0.0, 0.0, 0.0].iter().flat_map(|v| v.to_le_bytes()).collect();
     let protobuf = vec![
-        [pb_fixed32(2, 4), pb_fixed32(3, 2), pb_bytes(4, b"mono16"), pb_fixed32(5, 8), pb_bytes(6, &pixels), pb_bytes(7, b"cam")].concat(),
-        [pb_bytes(2, b"cam"), pb_fixed32(4, 12), pb_bytes(5, &field(b"x", 0)), pb_bytes(5, &field(b"y", 4)), pb_bytes(5, &field(b"z", 8)), pb_bytes(6, &cloud_data)].concat(),
+        [
+            pb_fixed32(2, 4),
+            pb_fixed32(3, 2),
+            pb_bytes(4, b"mono16"),
+            pb_fixed32(5, 8),
+            pb_bytes(6, &pixels),
+            pb_bytes(7, b"cam"),
+        ]
+        .concat(),
+        [
+            pb_bytes(2, b"cam"),
+            pb_fixed32(4, 12),
+            pb_bytes(5, &field(b"x", 0)),
+            pb_bytes(5, &field(b"y", 4)),
+            pb_bytes(5, &field(b"z", 8)),
+            pb_bytes(6, &cloud_data),
+        ]
+        .concat(),
         [pb_fixed32(2, 640), pb_fixed32(3, 480), pb_bytes(4, b"plumb_bob"), pb_bytes(5, &d), pb_bytes(6, &k)].concat(),
-        [pb_bytes(2, b"cam"), pb_bytes(3, b"png"), pb_bytes(4, &encoded(depth.clone(), image::ImageFormat::Png))].concat(),
+        [pb_bytes(2, b"cam"), pb_bytes(3, b"png"), pb_bytes(4, &encoded(depth.clone(), image::ImageFormat::Png))]
+            .concat(),
     ];
     let detections = br#"{"schema":"freightsense.detections.v1","detections":[{"class":"basket","score":0.9,"bbox_px":[10,20,200,180]},{"class":"orange","score":0.5,"bbox_px":[300,40,340,80]}]}"#.to_vec();
     let jsonl = br#"{"schema":"freightsense.cloud-obb.v1","pose_frame":"platform","center_m":[0.1,0.2,0.1],"yaw_deg":12.5,"size_m":[0.3,0.2,0.1],"frame":"0"}
@@ -293,7 +319,9 @@ fn targets(dir: &Path) -> Vec<Target> {
         .join("\n")
         .into_bytes();
     let yaml = b"image_width: 640\nimage_height: 480\ncamera_name: d455\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [500, 0, 319.5, 0, 500, 239.5, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0.1, -0.05, 0, 0, 0]\n".to_vec();
-    let carts = br#"{"carts": [{"id": 3, "family": "tag36h11", "name": "cart A", "dx_m": 0.0, "dy_m": 0.2, "dz_m": 0.5}]}"#.to_vec();
+    let carts =
+        br#"{"carts": [{"id": 3, "family": "tag36h11", "name": "cart A", "dx_m": 0.0, "dy_m": 0.2, "dz_m": 0.5}]}"#
+            .to_vec();
     let classes = vec!["basket".to_string(), "full_basket".to_string(), "orange".to_string()];
     vec![
         Target {
@@ -324,7 +352,12 @@ fn targets(dir: &Path) -> Vec<Target> {
         },
         Target {
             name: "rig.json and CameraInfo YAML",
-            seeds: vec![read("synth/boxes_0007.rig.json"), read("real/box_floor/rig.json"), read("synth/tags_9005.rig.json"), yaml],
+            seeds: vec![
+                read("synth/boxes_0007.rig.json"),
+                read("real/box_floor/rig.json"),
+                read("synth/tags_9005.rig.json"),
+                yaml,
+            ],
             run: Box::new(|b, _| {
                 let _ = freightsense::rig::Rig::from_json(&text(b));
                 let _ = freightsense::rig::camera_info_from_yaml(&text(b));
@@ -452,7 +485,12 @@ fn no_mutant_of_any_input_panics_or_allocates_without_bound() {
                 tally.panics.push(p);
             }
             if long {
-                assert!(took < Duration::from_secs(5), "{}: mutant {k} took {took:?} (left in {})", target.name, current.display());
+                assert!(
+                    took < Duration::from_secs(5),
+                    "{}: mutant {k} took {took:?} (left in {})",
+                    target.name,
+                    current.display()
+                );
             }
         }
         report.push((target.name, tally));

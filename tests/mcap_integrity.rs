@@ -205,7 +205,7 @@ fn topics_names_the_damaged_chunk_and_no_verify_reads_it_anyway() {
     let (bytes, at) = bad_chunk_crc();
     std::fs::write(&p, bytes).unwrap();
     let r = run(&["topics", p.to_str().unwrap()], None);
-    assert_fails(&r, 2, &["crc.mcap", &format!("damaged at byte {at}: a damaged chunk"), "Chunk CRC failed"]);
+    assert_fails(&r, 2, &["crc.mcap", &format!("damaged at byte {at}: a damaged chunk"), "its CRC fails"]);
     let o = r.json();
     assert_eq!(o["complete"], false);
     assert_eq!(o["damage"][0]["offset_bytes"], at);

@@ -274,7 +274,9 @@ impl Iterator for Walk<'_> {
                         },
                         // The crate checks an attachment's CRC as it parses it; nothing here reads attachments.
                         op::ATTACHMENT if self.crcs == Crcs::Skip => {}
-                        _ => match mcap::parse_record(opcode, data) {
+                        _ => match check_record(opcode, data)
+                            .and_then(|()| mcap::parse_record(opcode, data).map_err(|e| e.to_string()))
+                        {
                             Ok(r) => return Some(Ok((at, r.into_owned()))),
                             Err(e) => self.stop(fatal(at, &e)),
                         },
@@ -289,33 +291,174 @@ impl Iterator for Walk<'_> {
 /// become an allocation; recorders close chunks at a few MiB.
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 
-/// The records inside one chunk record's body, its CRC checked (unless
-/// skipped); `Err` says why the chunk cannot be trusted, with its messages'
-/// log-time range when its header could be read.
+/// The records inside one chunk record's body, decompressed here (zstd,
+/// lz4 or none) and their CRC checked (unless skipped); `Err` says why the
+/// chunk cannot be trusted, with its messages' log-time range when its header
+/// could be read.
 type ChunkFailure = (String, Option<(u64, u64)>);
 fn chunk_records(body: &[u8], crcs: Crcs) -> std::result::Result<Vec<mcap::records::Record<'static>>, ChunkFailure> {
-    let (mut header, data) = match mcap::parse_record(mcap::records::op::CHUNK, body) {
-        Ok(mcap::records::Record::Chunk { header, data }) => (header, data),
+    use mcap::records::{Record, op};
+    let parsed =
+        check_record(op::CHUNK, body).and_then(|()| mcap::parse_record(op::CHUNK, body).map_err(|e| e.to_string()));
+    let (header, data) = match parsed {
+        Ok(Record::Chunk { header, data }) => (header, data),
         Ok(_) => return Err(("a chunk that is not one".into(), None)),
         Err(e) => return Err((format!("a chunk that does not parse: {e}"), None)),
     };
     let times = (header.message_start_time, header.message_end_time);
-    if header.uncompressed_size > MAX_CHUNK_BYTES {
-        let n = header.uncompressed_size;
-        return Err((
-            format!("a chunk that declares {n} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read here"),
-            Some(times),
-        ));
+    let failed =
+        |e: String| (format!("a damaged chunk (messages logged {}..{} ns): {e}", times.0, times.1), Some(times));
+    let size = header.uncompressed_size;
+    if size > MAX_CHUNK_BYTES {
+        return Err(failed(format!(
+            "it declares {size} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read here"
+        )));
     }
-    if crcs == Crcs::Skip {
-        // A CRC of 0 means "none recorded" to the chunk reader.
-        header.uncompressed_crc = 0;
-    }
-    let failed = |e: mcap::McapError| {
-        (format!("a damaged chunk (messages logged {}..{} ns): {e}", times.0, times.1), Some(times))
+    let records: std::borrow::Cow<[u8]> = match header.compression.as_str() {
+        "" => data,
+        "zstd" => zstd::bulk::decompress(&data, size as usize).map_err(|e| failed(format!("zstd: {e}")))?.into(),
+        "lz4" => {
+            use std::io::Read;
+            let mut out = Vec::with_capacity(size as usize);
+            let decoder = lz4::Decoder::new(&data[..]).map_err(|e| failed(format!("lz4: {e}")))?;
+            decoder.take(size + 1).read_to_end(&mut out).map_err(|e| failed(format!("lz4: {e}")))?;
+            out.into()
+        }
+        other => return Err(failed(format!("compression `{other}` is not read here (zstd, lz4 or none)"))),
     };
-    let reader = mcap::read::ChunkReader::new(header, &data).map_err(failed)?;
-    reader.map(|r| r.map(|r| r.into_owned())).collect::<std::result::Result<Vec<_>, _>>().map_err(failed)
+    if records.len() as u64 != size {
+        return Err(failed(format!("{} bytes uncompressed where its header says {size}", records.len())));
+    }
+    let saved = header.uncompressed_crc;
+    if crcs == Crcs::Verify && saved != 0 {
+        let calculated = crc32fast::hash(&records);
+        if calculated != saved {
+            return Err(failed(format!("its CRC fails (saved {saved:#010x}, calculated {calculated:#010x})")));
+        }
+    }
+    records_in(&records).map_err(failed)
+}
+
+/// The records laid one after another in `data` (a chunk's content), each checked before it is parsed.
+fn records_in(data: &[u8]) -> std::result::Result<Vec<mcap::records::Record<'static>>, String> {
+    let mut out = Vec::new();
+    let mut at = 0usize;
+    while at < data.len() {
+        let Some(head) = data.get(at..at + 9) else {
+            return Err(format!("a record cut short at byte {at} of the chunk"));
+        };
+        let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
+        let end = usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)).filter(|&e| e <= data.len());
+        let Some(end) = end else {
+            return Err(format!("a record at byte {at} of the chunk claims {len} bytes, more than the chunk holds"));
+        };
+        let body = &data[at + 9..end];
+        check_record(head[0], body)?;
+        out.push(mcap::parse_record(head[0], body).map_err(|e| e.to_string())?.into_owned());
+        at = end;
+    }
+    Ok(out)
+}
+
+/// Checks every length-prefixed string and byte run of a record against its
+/// body before the `mcap` crate parses it (the crate allocates a string at
+/// the length it claims, up to 4 GiB, before finding it is not there).
+fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
+    use mcap::records::op;
+    /// A field of a record, as far as its length goes.
+    #[derive(Clone, Copy)]
+    enum F {
+        /// So many bytes.
+        Fixed(usize),
+        /// A u32 length and that many bytes (a string, a blob, a map of numbers).
+        Str,
+        /// A u32 byte length holding string → string pairs.
+        StrMap,
+        /// A u64 length and that many bytes.
+        Blob64,
+    }
+    use F::*;
+    let layout: &[F] = match opcode {
+        op::HEADER => &[Str, Str],
+        op::SCHEMA => &[Fixed(2), Str, Str, Str],
+        op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
+        op::CHUNK => &[Fixed(28), Str, Blob64],
+        op::CHUNK_INDEX => &[Fixed(32), Str, Fixed(8), Str, Fixed(16)],
+        op::ATTACHMENT => &[Fixed(16), Str, Str, Blob64, Fixed(4)],
+        op::ATTACHMENT_INDEX => &[Fixed(40), Str, Str],
+        op::METADATA => &[Str, StrMap],
+        op::METADATA_INDEX => &[Fixed(16), Str],
+        _ => return Ok(()),
+    };
+    fn u32_at(b: &[u8], at: usize) -> Option<usize> {
+        Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize)
+    }
+    let short = || format!("a record (opcode {opcode:#04x}) whose lengths run past its {} bytes", body.len());
+    let mut at = 0usize;
+    for f in layout {
+        at = match *f {
+            Fixed(n) => at + n,
+            Str => at + 4 + u32_at(body, at).ok_or_else(short)?,
+            Blob64 => {
+                let n =
+                    body.get(at..at + 8).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes).ok_or_else(short)?;
+                at + 8 + usize::try_from(n).map_err(|_| short())?.min(body.len())
+            }
+            StrMap => {
+                let n = u32_at(body, at).ok_or_else(short)?;
+                let (start, end) = (at + 4, at + 4 + n);
+                let mut k = start;
+                while k < end.min(body.len()) {
+                    k += 4 + u32_at(body, k).ok_or_else(short)?;
+                    k += 4 + u32_at(body, k).ok_or_else(short)?;
+                }
+                end
+            }
+        };
+        if at > body.len() {
+            return Err(short());
+        }
+    }
+    Ok(())
+}
+
+/// The summary section, `None` without one or when it does not parse; no
+/// record in it may claim more bytes than the file holds (the crate's own
+/// `Summary::read` allocates what a damaged length says).
+fn read_summary(map: &[u8]) -> Option<mcap::Summary> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    // Every record from the footer's summary start to the footer is checked first.
+    const FOOTER: usize = 1 + 8 + 20;
+    let footer_at = map.len().checked_sub(MAGIC.len() + FOOTER)?;
+    let start = u64::from_le_bytes(map.get(footer_at + 9..footer_at + 17)?.try_into().ok()?);
+    if start == 0 {
+        return None;
+    }
+    records_in(map.get(usize::try_from(start).ok()?..footer_at)?).ok()?;
+    let options = SummaryReaderOptions::default().with_file_size(map.len() as u64).with_record_length_limit(map.len());
+    let mut reader = SummaryReader::new_with_options(options);
+    let mut pos = 0usize;
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let n = n.min(map.len().saturating_sub(pos));
+                let dst = reader.insert(n);
+                dst.copy_from_slice(&map[pos..pos + n]);
+                pos += n;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let to = match to {
+                    std::io::SeekFrom::Start(o) => o,
+                    std::io::SeekFrom::End(o) => (map.len() as u64).checked_add_signed(o)?,
+                    std::io::SeekFrom::Current(o) => (pos as u64).checked_add_signed(o)?,
+                };
+                pos = usize::try_from(to).ok()?.min(map.len());
+                reader.notify_seeked(pos as u64);
+            }
+        }
+    }
+    reader.finish()
 }
 
 /// The footer's summary CRC checked against the bytes it covers (the summary
@@ -471,7 +614,7 @@ impl Recording {
             Crcs::Skip => None,
         };
         // Only the summary is read through the map; messages are read from the file as pulled.
-        let summary = if summary_damage.is_some() { None } else { mcap::Summary::read(&map).ok().flatten() };
+        let summary = if summary_damage.is_some() { None } else { read_summary(&map) };
         let (channels, start_ns) = channel_list(path, summary.as_ref(), crcs)?;
         let len = map.len() as u64;
         Ok(Recording { path: path.to_path_buf(), file, len, summary, channels, start_ns, crcs, summary_damage })

@@ -195,7 +195,113 @@ struct RosPointCloud2 {
 }
 
 fn ros_stamp_ns(t: &RosTime) -> u64 {
-    (t.sec.max(0) as u64) * 1_000_000_000 + t.nanosec as u64
+    (t.sec.max(0) as u64).saturating_mul(1_000_000_000).saturating_add(t.nanosec as u64)
+}
+
+/// The layout of a CDR message as far as its lengths go: the `cdr` crate
+/// allocates a string or byte sequence at the length the message claims
+/// before reading it, so every length is checked against the bytes that are
+/// there first (a damaged length is an error, not a 4 GiB allocation).
+#[derive(Clone, Copy)]
+enum Cdr {
+    /// A byte or bool.
+    U8,
+    /// A 4-byte integer.
+    U32,
+    /// A fixed array of f64.
+    F64s(usize),
+    /// A string or a sequence of bytes.
+    Bytes,
+    /// A sequence of f64.
+    SeqF64,
+    /// A sequence of structs of these fields.
+    Seq(&'static [Cdr]),
+}
+
+/// `std_msgs/msg/Header`: stamp (sec, nanosec), frame_id.
+const CDR_HEADER: [Cdr; 3] = [Cdr::U32, Cdr::U32, Cdr::Bytes];
+const CDR_POINT_FIELD: [Cdr; 4] = [Cdr::Bytes, Cdr::U32, Cdr::U8, Cdr::U32];
+
+/// Walks `layout` over a CDR message, checking each length against what is left.
+fn check_cdr_lengths(bytes: &[u8], layout: &[&[Cdr]]) -> std::result::Result<(), String> {
+    struct Walk<'b> {
+        body: &'b [u8],
+        pos: usize,
+        little: bool,
+    }
+    impl Walk<'_> {
+        fn align(&mut self, n: usize) {
+            self.pos = self.pos.div_ceil(n) * n;
+        }
+        fn take(&mut self, n: usize, what: &str) -> std::result::Result<(), String> {
+            match self.pos.checked_add(n) {
+                Some(end) if end <= self.body.len() => {
+                    self.pos = end;
+                    Ok(())
+                }
+                _ => Err(format!("{what} of {n} bytes runs past the message's {} bytes", self.body.len() + 4)),
+            }
+        }
+        fn u32(&mut self) -> std::result::Result<usize, String> {
+            self.align(4);
+            let at = self.pos;
+            self.take(4, "a length")?;
+            let b: [u8; 4] = self.body[at..at + 4].try_into().map_err(|_| "a short length".to_string())?;
+            Ok(if self.little { u32::from_le_bytes(b) } else { u32::from_be_bytes(b) } as usize)
+        }
+        fn fields(&mut self, fields: &[Cdr]) -> std::result::Result<(), String> {
+            for f in fields {
+                match *f {
+                    Cdr::U8 => self.take(1, "a byte")?,
+                    Cdr::U32 => {
+                        self.u32()?;
+                    }
+                    Cdr::F64s(n) => {
+                        self.align(8);
+                        self.take(8 * n, "a fixed array")?;
+                    }
+                    Cdr::Bytes => {
+                        let n = self.u32()?;
+                        self.take(n, "a string or byte sequence")?;
+                    }
+                    Cdr::SeqF64 => {
+                        let n = self.u32()?;
+                        self.align(8);
+                        self.take(n.saturating_mul(8), "a sequence of numbers")?;
+                    }
+                    Cdr::Seq(inner) => {
+                        let n = self.u32()?;
+                        // Every element holds at least one byte: a count past what is left is damage.
+                        if n > self.body.len() - self.pos {
+                            return Err(format!(
+                                "a sequence of {n} elements in a message of {} bytes",
+                                self.body.len() + 4
+                            ));
+                        }
+                        for _ in 0..n {
+                            self.fields(inner)?;
+                        }
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+    let Some((head, body)) = bytes.split_first_chunk::<4>() else {
+        return Err("shorter than its 4-byte encapsulation header".into());
+    };
+    let mut w = Walk { body, pos: 0, little: head[1] & 1 == 1 };
+    layout.iter().try_for_each(|part| w.fields(part))
+}
+
+/// A CDR message of `layout` decoded as `T`, its lengths checked first; `what` names the type in errors.
+fn from_cdr<T: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+    layout: &[&[Cdr]],
+    what: &str,
+) -> std::result::Result<T, String> {
+    check_cdr_lengths(bytes, layout).map_err(|e| format!("not a CDR {what}: {e}"))?;
+    cdr::deserialize(bytes).map_err(|e| format!("not a CDR {what}: {e}"))
 }
 
 // ---- Foxglove schemas (JSON and protobuf) -----------------------------------
@@ -222,7 +328,7 @@ impl FoxgloveTime {
     }
 
     fn ns(&self) -> u64 {
-        (self.seconds.max(0) as u64) * 1_000_000_000 + self.nanos.max(0) as u64
+        (self.seconds.max(0) as u64).saturating_mul(1_000_000_000).saturating_add(self.nanos.max(0) as u64)
     }
 }
 
@@ -388,7 +494,8 @@ enum AnyImage {
 fn image(format: Format, bytes: &[u8]) -> std::result::Result<AnyImage, String> {
     Ok(match (format.content, format.codec) {
         (Content::Image, Codec::Cdr) => {
-            let m: RosImage = cdr::deserialize(bytes).map_err(|e| format!("not a CDR Image: {e}"))?;
+            let layout = [Cdr::U32, Cdr::U32, Cdr::Bytes, Cdr::U8, Cdr::U32, Cdr::Bytes];
+            let m: RosImage = from_cdr(bytes, &[&CDR_HEADER, &layout], "Image")?;
             AnyImage::Raw(RawPixels {
                 width: m.width,
                 height: m.height,
@@ -411,8 +518,7 @@ fn image(format: Format, bytes: &[u8]) -> std::result::Result<AnyImage, String> 
             })
         }
         (Content::CompressedImage, Codec::Cdr) => {
-            let m: RosCompressedImage =
-                cdr::deserialize(bytes).map_err(|e| format!("not a CDR CompressedImage: {e}"))?;
+            let m: RosCompressedImage = from_cdr(bytes, &[&CDR_HEADER, &[Cdr::Bytes, Cdr::Bytes]], "CompressedImage")?;
             AnyImage::Encoded(Encoded { format: m.format, data: m.data })
         }
         (Content::CompressedImage, codec) => {
@@ -460,9 +566,8 @@ pub fn image_header(format: Format, bytes: &[u8]) -> ImageHeader {
     let of = |t: Option<FoxgloveTime>, frame_id| ImageHeader { stamp_ns: t.map_or(0, |t| t.ns()), frame_id };
     let header = match (format.codec, format.content) {
         // Every ROS image message starts with its header.
-        (Codec::Cdr, _) => cdr::deserialize::<RosHeader>(bytes)
-            .map(|h| ImageHeader { stamp_ns: ros_stamp_ns(&h.stamp), frame_id: h.frame_id })
-            .map_err(|e| e.to_string()),
+        (Codec::Cdr, _) => from_cdr::<RosHeader>(bytes, &[&CDR_HEADER], "Header")
+            .map(|h| ImageHeader { stamp_ns: ros_stamp_ns(&h.stamp), frame_id: h.frame_id }),
         (codec, Content::CompressedImage) => {
             foxglove::<FoxgloveCompressedImageHeader>(codec, bytes, FOXGLOVE_COMPRESSED_IMAGE)
                 .map(|h| of(h.timestamp, h.frame_id))
@@ -586,7 +691,9 @@ fn encoded_depth(e: &Encoded, scale_16: f64) -> std::result::Result<DepthImage, 
 pub fn decode_camera_info(format: Format, bytes: &[u8]) -> std::result::Result<CameraModel, String> {
     let (w, h, k, d, model) = match format.codec {
         Codec::Cdr => {
-            let m: RosCameraInfo = cdr::deserialize(bytes).map_err(|e| format!("not a CDR CameraInfo: {e}"))?;
+            use Cdr::*;
+            let layout = [U32, U32, Bytes, SeqF64, F64s(9), F64s(9), F64s(12), U32, U32, U32, U32, U32, U32, U8];
+            let m: RosCameraInfo = from_cdr(bytes, &[&CDR_HEADER, &layout], "CameraInfo")?;
             (m.width, m.height, m.k.to_vec(), m.d, m.distortion_model)
         }
         codec => {
@@ -626,7 +733,9 @@ pub fn decode_points(format: Format, bytes: &[u8]) -> std::result::Result<CloudM
     }
     let l = match format.codec {
         Codec::Cdr => {
-            let m: RosPointCloud2 = cdr::deserialize(bytes).map_err(|e| format!("not a CDR PointCloud2: {e}"))?;
+            use Cdr::*;
+            let layout = [U32, U32, Seq(&CDR_POINT_FIELD), U8, U32, U32, Bytes, U8];
+            let m: RosPointCloud2 = from_cdr(bytes, &[&CDR_HEADER, &layout], "PointCloud2")?;
             Layout {
                 fields: m.fields.into_iter().map(|f| (f.name, f.offset as usize, f.datatype as i32)).collect(),
                 big_endian: m.is_bigendian,

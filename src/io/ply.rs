@@ -165,9 +165,40 @@ fn parse_source<S: VertexSource + ?Sized, M: PointMap>(
     Ok((read_vertices(src, &def, &header, map)?, def.count))
 }
 
+/// The longest header read, bytes (a header is a few hundred).
+const MAX_HEADER_BYTES: usize = 1 << 16;
+
+/// Reads the header up to `end_header` and checks every number in it fits
+/// 64 bits before `ply-rs` parses it (its grammar panics on one that does not).
 fn read_header<R: BufRead + ?Sized>(reader: &mut R) -> std::result::Result<Header, String> {
+    let mut text = Vec::new();
+    loop {
+        let start = text.len();
+        let n = (&mut *reader)
+            .take((MAX_HEADER_BYTES - start) as u64)
+            .read_until(b'\n', &mut text)
+            .map_err(|e| format!("not a valid PLY header: {e}"))?;
+        let line = &text[start..];
+        if n == 0 || !line.ends_with(b"\n") {
+            let why = if text.len() >= MAX_HEADER_BYTES { "longer than 64 KiB" } else { "no `end_header` line" };
+            return Err(format!("not a valid PLY header: {why}"));
+        }
+        let too_big = line
+            .split(|b| !b.is_ascii_digit())
+            .find(|run| !run.is_empty() && std::str::from_utf8(run).ok().and_then(|r| r.parse::<u64>().ok()).is_none());
+        if let Some(run) = too_big {
+            return Err(format!(
+                "not a valid PLY header: line {} holds the number {}, past 64 bits",
+                text[..start].iter().filter(|&&b| b == b'\n').count() + 1,
+                String::from_utf8_lossy(run)
+            ));
+        }
+        if line.trim_ascii() == b"end_header" {
+            break;
+        }
+    }
     Parser::<GeneralVertex>::new()
-        .read_header(&mut &mut *reader)
+        .read_header(&mut std::io::Cursor::new(text))
         .map_err(|e| format!("not a valid PLY header: {}", first_line(&e.to_string())))
 }
 
@@ -201,7 +232,7 @@ fn scalar_size(t: &ScalarType) -> usize {
 /// Most vertices reserved up front: a header may declare more than the file
 /// holds (a truncated or hostile file), and that must end in an error, not an
 /// allocation failure.
-const MAX_RESERVE: usize = 1 << 24;
+const MAX_RESERVE: usize = 1 << 20;
 
 const COLOR_NAMES: [[&str; 3]; 3] =
     [["red", "r", "diffuse_red"], ["green", "g", "diffuse_green"], ["blue", "b", "diffuse_blue"]];
