@@ -17,7 +17,7 @@ fn scene(
 ) -> (BoxScene, freightsense::cloud::PointCloud, image::RgbImage, freightsense::depth::DepthImage) {
     let scene = BoxScene::sample(3, &BoxSceneOptions { width, height, ..Default::default() });
     let (rgb, depth) = scene.render(&D455Noise::default());
-    let cloud = depth.to_cloud_with(&scene.camera, 1);
+    let cloud = depth.to_cloud_with(&scene.camera, 1).unwrap();
     (scene, cloud, rgb, depth)
 }
 

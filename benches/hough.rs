@@ -19,7 +19,7 @@ fn bench_hough(c: &mut Criterion) {
     let scene = BoxScene::sample(5002, &BoxSceneOptions { box_count: (1, 1), ..Default::default() });
     let (rgb, depth) = scene.render(&D455Noise::default());
     let pose = box_pose(
-        depth.to_cloud_with(&scene.camera, 1),
+        depth.to_cloud_with(&scene.camera, 1).unwrap(),
         Some(&scene.camera_to_platform),
         &BoxParams::default(),
         &PlaneParams::default(),

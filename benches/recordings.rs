@@ -83,7 +83,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             single.install(|| {
                 for d in &depths {
-                    let cloud = d.to_cloud(&rays, 1);
+                    let cloud = d.to_cloud(&rays, 1).unwrap();
                     black_box(box_pose(cloud, Some(&platform), &params, &plane).unwrap());
                 }
             })

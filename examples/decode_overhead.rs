@@ -71,7 +71,7 @@ fn main() {
         let t = Instant::now();
         single.install(|| {
             for d in &depths {
-                black_box(box_pose(d.to_cloud(&rays, 1), Some(&platform), &params, &plane).unwrap());
+                black_box(box_pose(d.to_cloud(&rays, 1).unwrap(), Some(&platform), &params, &plane).unwrap());
             }
         });
         let fit = t.elapsed().as_secs_f64() * 1e3 / n;

@@ -19,8 +19,12 @@ pub struct DepthImage {
 
 impl DepthImage {
     /// The depth in metres at `(u, v)`, `None` where there is no measurement.
+    /// Outside the image is no measurement.
     pub fn metres(&self, u: u32, v: u32) -> Option<f64> {
-        let raw = self.data[(v * self.width + u) as usize];
+        if u >= self.width || v >= self.height {
+            return None;
+        }
+        let raw = *self.data.get(v as usize * self.width as usize + u as usize)?;
         (raw != 0).then_some(raw as f64 * self.scale)
     }
 
@@ -32,9 +36,20 @@ impl DepthImage {
     /// The camera-frame cloud of every `stride`-th pixel with a measurement.
     ///
     /// `grid` is `camera.normalized_grid()`, passed in so that a batch of frames
-    /// undistorts the pixel rays once.
-    pub fn to_cloud(&self, grid: &[[f32; 2]], stride: u32) -> PointCloud {
+    /// undistorts the pixel rays once; an image or a grid of another size than
+    /// `width`×`height` is an error.
+    pub fn to_cloud(&self, grid: &[[f32; 2]], stride: u32) -> crate::Result<PointCloud> {
         let w = self.width as usize;
+        let n = w * self.height as usize;
+        if self.data.len() != n || grid.len() != n {
+            return Err(crate::Error::Invalid(format!(
+                "a {}×{} depth image holds {} values and its ray grid {}, not {n}",
+                self.width,
+                self.height,
+                self.data.len(),
+                grid.len()
+            )));
+        }
         let stride = stride.max(1) as usize;
         let scale = self.scale as f32;
         let rows: Vec<Vec<[f32; 3]>> = (0..self.height as usize)
@@ -53,11 +68,11 @@ impl DepthImage {
                 out
             })
             .collect();
-        PointCloud::new(Frame::Camera, rows.concat())
+        Ok(PointCloud::new(Frame::Camera, rows.concat()))
     }
 
     /// Same as [`DepthImage::to_cloud`], computing the ray grid from `camera`.
-    pub fn to_cloud_with(&self, camera: &CameraModel, stride: u32) -> PointCloud {
+    pub fn to_cloud_with(&self, camera: &CameraModel, stride: u32) -> crate::Result<PointCloud> {
         self.to_cloud(&camera.normalized_grid(), stride)
     }
 }
@@ -70,7 +85,7 @@ mod tests {
     fn depth_is_z_along_the_axis_not_range() {
         let cam = CameraModel::pinhole(4, 2, 2.0, 2.0, 1.5, 0.5);
         let d = DepthImage { width: 4, height: 2, data: vec![1000, 0, 0, 2000, 0, 0, 0, 0], scale: 0.001 };
-        let c = d.to_cloud_with(&cam, 1);
+        let c = d.to_cloud_with(&cam, 1).unwrap();
         assert_eq!(c.len(), 2);
         assert_eq!(c.points[0], [-0.75, -0.25, 1.0]);
         assert_eq!(c.points[1], [1.5 * 2.0 / 2.0, -0.25 * 2.0, 2.0]);

@@ -103,9 +103,12 @@ pub struct Edges {
 // as 8 · 16 = 128.
 const GAIN: f32 = 1.0 / 128.0;
 
-/// Canny edges of `img` inside `roi` (which must lie in the image).
+/// Canny edges of `img` inside `roi`, clipped to the image (none where it misses it).
 pub fn canny(img: &RgbImage, roi: Roi, params: &CannyParams) -> Edges {
     let (iw, ih) = img.dimensions();
+    let Some(roi) = roi.clip(iw, ih) else {
+        return Edges { roi, pixels: Vec::new(), thresholds: (0.0, 0.0) };
+    };
     // The work area: the ROI and two pixels around it for the kernels.
     let x0 = roi.u.saturating_sub(2) as usize;
     let y0 = roi.v.saturating_sub(2) as usize;

@@ -248,9 +248,10 @@ fn match_sides(lines: &[HoughLine], outline: &[P2; 4], p: &ImageParams) -> Vec<(
             .enumerate()
             .filter(|(_, l)| angle_diff_deg(l.angle_deg, side_angle, 180.0) <= p.side_angle_deg)
             .filter(|(_, l)| {
-                let seg = &l.segments[0];
-                let mid = P2::new(0.5 * (seg.start_px[0] + seg.end_px[0]), 0.5 * (seg.start_px[1] + seg.end_px[1]));
-                segment_distance(&mid, &a, &b) <= 2.0 * p.outline_band_px
+                l.segments.first().is_some_and(|seg| {
+                    let mid = P2::new(0.5 * (seg.start_px[0] + seg.end_px[0]), 0.5 * (seg.start_px[1] + seg.end_px[1]));
+                    segment_distance(&mid, &a, &b) <= 2.0 * p.outline_band_px
+                })
             })
             .max_by(|x, y| x.1.length_px.total_cmp(&y.1.length_px));
         if let Some((i, _)) = best {

@@ -114,12 +114,22 @@ impl Rays {
         }
     }
 
-    /// The normalised coordinates of pixel `(u, v)`.
+    /// True when these rays and `depth` are of one image size, with one depth value per pixel.
+    pub fn fit(&self, depth: &crate::depth::DepthImage) -> bool {
+        let n = depth.width as usize * depth.height as usize;
+        depth.data.len() == n
+            && match self {
+                Rays::Pinhole { .. } => true,
+                Rays::Table { grid, width } => *width == depth.width && grid.len() == n,
+            }
+    }
+
+    /// The normalised coordinates of pixel `(u, v)` (of an image these rays [`Rays::fit`]).
     pub fn at(&self, u: u32, v: u32) -> (f64, f64) {
         match self {
             Rays::Pinhole { fx, fy, cx, cy } => ((u as f64 - cx) / fx, (v as f64 - cy) / fy),
             Rays::Table { grid, width } => {
-                let [x, y] = grid[(v * width + u) as usize];
+                let [x, y] = grid.get(v as usize * *width as usize + u as usize).copied().unwrap_or([f32::NAN; 2]);
                 (x as f64, y as f64)
             }
         }
@@ -230,6 +240,9 @@ pub fn fit_platform(
     prior: Option<&Plane>,
     params: &FitParams,
 ) -> Option<PlatformFit> {
+    if !rays.fit(depth) {
+        return None;
+    }
     let exclude: Vec<PixelBox> = exclude
         .iter()
         .map(|b| {
@@ -507,6 +520,11 @@ pub fn roi_histogram(
     seed: u64,
 ) -> HeightHistogram {
     let mut hist = HeightHistogram::new();
+    // A box that leaves the image, or an image the rays do not fit, reads what is inside (or nothing).
+    let roi = &PixelBox { u1: roi.u1.min(depth.width), v1: roi.v1.min(depth.height), ..*roi };
+    if roi.u1 <= roi.u0 || roi.v1 <= roi.v0 || !rays.fit(depth) {
+        return hist;
+    }
     let inner = roi.upper_middle();
     let w = depth.width;
     let scale = depth.scale;
@@ -590,10 +608,15 @@ impl LayerParams {
         if height_m < self.threshold_m {
             1
         } else {
-            2 + ((height_m - self.threshold_m) / self.layer_height_m).floor() as u32
+            // Saturating: a height past any stack is the top layer the counts keep.
+            let above = ((height_m - self.threshold_m) / self.layer_height_m).floor();
+            (2.0 + above).min(MAX_LAYERS as f64) as u32
         }
     }
 }
+
+/// The most layers counted: no stack on a transporter is higher.
+pub const MAX_LAYERS: u32 = 64;
 
 /// What a detection's class means for the load.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -641,7 +664,7 @@ impl LayerCounts {
     pub fn from_seen(seen: impl IntoIterator<Item = (Cargo, u32)>) -> LayerCounts {
         let mut c = LayerCounts::default();
         for (cargo, layer) in seen {
-            if !cargo.is_basket() || layer == 0 {
+            if !cargo.is_basket() || layer == 0 || layer > MAX_LAYERS {
                 continue;
             }
             let l = layer as usize;
@@ -840,6 +863,14 @@ pub fn measure_frame(
     plane: &PlaneChoice,
     params: &FrameParams,
 ) -> crate::Result<FrameResult> {
+    if !rays.fit(depth) {
+        return Err(crate::Error::Invalid(format!(
+            "a {}×{} depth image of {} values does not fit the camera's rays",
+            depth.width,
+            depth.height,
+            depth.data.len()
+        )));
+    }
     let mut warnings = Vec::new();
     let clipped: Vec<(Option<PixelBox>, bool)> =
         detections.iter().map(|d| PixelBox::clip(&d.bbox_px, depth.width, depth.height)).collect();

@@ -165,7 +165,9 @@ pub fn hough_lines(edges: &Edges, p: &HoughParams) -> Vec<HoughLine> {
     }
     let roi = edges.roi;
     let origin = (roi.u as f64 + roi.w as f64 / 2.0, roi.v as f64 + roi.h as f64 / 2.0);
-    let half_diag = 0.5 * ((roi.w as f64).powi(2) + (roi.h as f64).powi(2)).sqrt() + 2.0;
+    // The ρ range covers every pixel, the region's or (for hand-made edges) any other.
+    let reach = edges.pixels.iter().map(|e| (e.u as f64 - origin.0).hypot(e.v as f64 - origin.1)).fold(0.0, f64::max);
+    let half_diag = (0.5 * ((roi.w as f64).powi(2) + (roi.h as f64).powi(2)).sqrt()).max(reach) + 2.0;
     let acc = accumulate(&edges.pixels, origin, half_diag, p);
     let mut lines: Vec<HoughLine> = Vec::new();
     for (t, r, votes) in peaks(&acc, p) {

@@ -122,7 +122,8 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
     };
     let mut zs: Vec<f64> = inliers.iter().map(|p| p.z).collect();
     let mid = zs.len() / 2;
-    let median_depth_m = *zs.select_nth_unstable_by(mid, f64::total_cmp).1;
+    // No inlier (a caller's inlier fraction of 0) has no median depth.
+    let median_depth_m = if zs.is_empty() { f64::NAN } else { *zs.select_nth_unstable_by(mid, f64::total_cmp).1 };
     let depth_noise_m =
         (inliers.iter().map(|p| (p.z - on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64).sqrt();
     let inlier_pixels =

@@ -123,8 +123,8 @@ impl Rig {
     pub fn from_json(text: &str) -> std::result::Result<Rig, String> {
         let raw: RawRig = serde_json::from_str(text).map_err(|e| format!("not a valid rig: {e}"))?;
         let c = &raw.camera;
-        if c.width == 0 || c.height == 0 {
-            return Err(format!("camera size {}×{} must be positive", c.width, c.height));
+        if !(1..=MAX_CAMERA_SIDE).contains(&c.width) || !(1..=MAX_CAMERA_SIDE).contains(&c.height) {
+            return Err(format!("camera size {}×{} must be 1 to {MAX_CAMERA_SIDE} pixels a side", c.width, c.height));
         }
         for (name, f) in [("fx", c.fx), ("fy", c.fy)] {
             if !(f.is_finite() && f > 0.0) {
@@ -239,7 +239,7 @@ pub fn camera_info_from_yaml(text: &str) -> std::result::Result<CameraModel, Str
         let y = if y["data"].is_badvalue() { y } else { &y["data"] };
         y.as_vec()?.iter().map(num).collect()
     };
-    let get_u32 = |keys: &[&str]| keys.iter().find_map(|k| doc[*k].as_i64()).map(|v| v as u32);
+    let get_u32 = |keys: &[&str]| keys.iter().find_map(|k| doc[*k].as_i64()).map(|v| u32::try_from(v).unwrap_or(0));
     let width = get_u32(&["image_width", "width"]).ok_or("CameraInfo has no image_width/width")?;
     let height = get_u32(&["image_height", "height"]).ok_or("CameraInfo has no image_height/height")?;
     let k = ["camera_matrix", "k", "K"]
@@ -250,6 +250,9 @@ pub fn camera_info_from_yaml(text: &str) -> std::result::Result<CameraModel, Str
     let model = doc["distortion_model"].as_str().unwrap_or("plumb_bob");
     camera_from_info(width, height, &k, &d, model)
 }
+
+/// The largest camera side read, pixels (the image decoders' bound too).
+pub const MAX_CAMERA_SIDE: u32 = 16384;
 
 /// The camera of a ROS `CameraInfo`'s fields (from YAML or a recorded message).
 pub fn camera_from_info(
@@ -264,7 +267,8 @@ pub fn camera_from_info(
     }
     let distortion = distortion_from(model, d)?;
     let cam = CameraModel { width, height, fx: k[0], fy: k[4], cx: k[2], cy: k[5], distortion };
-    if !(cam.fx > 0.0 && cam.fy > 0.0) || width == 0 || height == 0 {
+    let side = 1..=MAX_CAMERA_SIDE;
+    if !(cam.fx > 0.0 && cam.fy > 0.0 && side.contains(&width) && side.contains(&height)) {
         return Err(format!("CameraInfo intrinsics are not valid: {width}×{height}, fx {} fy {}", cam.fx, cam.fy));
     }
     Ok(cam)

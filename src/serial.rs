@@ -251,10 +251,11 @@ fn as_f32(b: &[u8]) -> Option<f32> {
 /// Reads up to `n` bytes before `timeout`; a read error other than a
 /// timeout means the port went away.
 fn read_echo<P: Read>(port: &mut P, n: usize, timeout: Duration) -> (Vec<u8>, Option<String>) {
-    let deadline = Instant::now() + timeout;
+    // A timeout past what a clock can count waits without end.
+    let deadline = Instant::now().checked_add(timeout);
     let mut buf = vec![0u8; n];
     let mut got = 0;
-    while got < n && Instant::now() < deadline {
+    while got < n && deadline.is_none_or(|d| Instant::now() < d) {
         match port.read(&mut buf[got..]) {
             Ok(0) => return (buf[..got].to_vec(), Some("the port closed".into())),
             Ok(k) => got += k,

@@ -93,12 +93,12 @@ pub fn hough_overlay(rgb: &RgbImage, results: &[crate::fusion::ImageResult]) -> 
                 seg(&mut img, s.start_px, s.end_px, [0, 114, 178], false);
             }
         }
-        for s in &r.sides {
-            let (a, b) = r.lines[s.line].extent();
+        for line in r.sides.iter().filter_map(|s| r.lines.get(s.line)) {
+            let (a, b) = line.extent();
             seg(&mut img, a, b, [0, 200, 115], true);
         }
-        if let Some(l) = r.long_edge {
-            let (a, b) = r.lines[l].extent();
+        if let Some(line) = r.long_edge.and_then(|l| r.lines.get(l)) {
+            let (a, b) = line.extent();
             seg(&mut img, a, b, [230, 40, 40], true);
         }
     }
@@ -234,7 +234,7 @@ pub fn height_overlay(
         None => [140, 140, 140],
     };
     for o in &frame.objects {
-        let Some(r) = o.roi else { continue };
+        let Some(r) = o.roi.filter(|r| r.u1 > r.u0 && r.v1 > r.v0) else { continue };
         let c = layer_color(o.layer);
         let rect = imageproc::rect::Rect::at(r.u0 as i32, r.v0 as i32).of_size(r.u1 - r.u0, r.v1 - r.v0);
         imageproc::drawing::draw_hollow_rect_mut(&mut img, rect, Rgb(c));
@@ -265,7 +265,8 @@ pub fn platform_view(
     let (lo, hi) = platform.extent();
     let pad = 0.05;
     let scale = width_px as f64 / (hi[0] - lo[0] + 2.0 * pad);
-    let height_px = ((hi[1] - lo[1] + 2.0 * pad) * scale).ceil() as u32;
+    // A platform far longer than wide is drawn cut at 4096 px rather than allocated whole.
+    let height_px = ((hi[1] - lo[1] + 2.0 * pad) * scale).ceil().clamp(16.0, 4096.0) as u32;
     let mut img = RgbImage::from_pixel(width_px, height_px, Rgb([24, 24, 28]));
     let to_px = |x: f64, y: f64| (((x - lo[0] + pad) * scale) as f32, ((hi[1] + pad - y) * scale) as f32);
     let active: std::collections::HashSet<u32> = plan.modules.iter().filter(|m| m.active).map(|m| m.id).collect();
@@ -405,7 +406,7 @@ pub fn trajectory_plot(
         }
     }
     for (k, w) in poses.windows(2).enumerate() {
-        let c = if lost[k + 1] { [220, 40, 30] } else { [240, 240, 240] };
+        let c = if lost.get(k + 1) == Some(&true) { [220, 40, 30] } else { [240, 240, 240] };
         draw_line_segment_mut(&mut img, to_px(w[0].0, w[0].1), to_px(w[1].0, w[1].1), Rgb(c));
     }
     for (k, p) in poses.iter().enumerate() {
@@ -423,8 +424,10 @@ pub fn trajectory_plot(
     for (k, &c) in inliers.iter().enumerate() {
         let u0 = (k as f64 / n * plot_w as f64) as u32;
         let u1 = (((k + 1) as f64 / n * plot_w as f64) as u32).max(u0 + 1).min(plot_w);
-        let h = if lost[k] { strip - 4 } else { ((c as f64 / max) * (strip - 8) as f64) as u32 };
-        let colour = if lost[k] { Rgb([220, 40, 30]) } else { Rgb([86, 180, 233]) };
+        let is_lost = lost.get(k) == Some(&true);
+        let h =
+            if is_lost { strip.saturating_sub(4) } else { ((c as f64 / max) * strip.saturating_sub(8) as f64) as u32 };
+        let colour = if is_lost { Rgb([220, 40, 30]) } else { Rgb([86, 180, 233]) };
         for u in u0..u1 {
             for v in (plot_h + strip - h)..(plot_h + strip) {
                 img.put_pixel(u, v, colour);

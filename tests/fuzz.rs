@@ -55,11 +55,14 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static ALLOC: Counting = Counting;
 
+/// Feeds one mutant to a parser (the bytes, and a scratch folder for parsers that read files).
+type Feed = Box<dyn Fn(&[u8], &Path)>;
+
 /// One parser under test: a name, its seed inputs, and how to feed it bytes.
 struct Target {
     name: &'static str,
     seeds: Vec<Vec<u8>>,
-    run: Box<dyn Fn(&[u8], &Path)>,
+    run: Feed,
 }
 
 /// Numbers a text mutation puts in place of a number.

@@ -173,14 +173,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
             (pose, input)
         }
         (None, Some(depth_path)) => {
-            let rig = rig.as_ref().expect("clap requires --rig with --depth");
+            let rig = rig.as_ref().ok_or_else(|| super::usage("--rig with --depth"))?;
             let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
             (
                 depth_pose(&s, rig, &rig.camera.normalized_grid(), &depth, a.stride, depth_path)?,
                 json!({"depth": depth_path, "rig": a.rig}),
             )
         }
-        (None, None) => unreachable!("clap requires --ply, --depth, --frames or --mcap"),
+        (None, None) => return Err(super::usage("--ply, --depth, --frames or --mcap")),
     };
     emit_or_fail(&pose_json(&pose, input, a.viz.as_deref())?)?;
     Ok(ExitCode::SUCCESS)
@@ -197,7 +197,7 @@ fn depth_pose(
     source: &Path,
 ) -> Result<BoxPose> {
     rig.check_size(depth.width, depth.height, source)?;
-    let cloud = depth.to_cloud(rays, stride);
+    let cloud = depth.to_cloud(rays, stride)?;
     box_pose(cloud, rig.camera_to_platform.as_ref(), &s.params, &s.plane)
 }
 
@@ -221,7 +221,7 @@ fn pose_json(pose: &BoxPose, input: Value, viz: Option<&Path>) -> Result<Value> 
         });
     }
     let boxes: Vec<Value> = pose.result.boxes.iter().map(box_json).collect();
-    if let (Value::Object(top), Value::Object(first)) = (&mut out, &boxes[0]) {
+    if let (Value::Object(top), Some(Value::Object(first))) = (&mut out, boxes.first()) {
         for (k, v) in first {
             top.insert(k.clone(), v.clone());
         }

@@ -7,7 +7,7 @@ use freightsense::cloud::plane::PlaneParams;
 use freightsense::depth::DepthImage;
 use freightsense::fusion::{CloudBox, FuseParams, FusedBox, SideEdge, View, fuse, fuse_frame};
 use freightsense::io::frames::{FrameFile, list_frames, nearest_frame};
-use freightsense::io::json::{expect_schema, read_values, schema, shown};
+use freightsense::io::json::{expect_schema, read_first, schema, shown};
 use freightsense::pose::box_pose;
 use freightsense::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
@@ -85,7 +85,7 @@ pub struct Args {
 /// The sides of each `hough-angle` box, matched to the cloud boxes by where
 /// they lie on the platform (empty for a box the image saw nothing of).
 fn read_hough_sides(path: &Path, boxes: &[CloudBox]) -> Result<Vec<Vec<SideEdge>>> {
-    let v = read_values(path)?.swap_remove(0);
+    let v = read_first(path)?;
     expect_schema(&v, &schema("hough-angle"), shown(path))?;
     let mut out = vec![Vec::new(); boxes.len()];
     if v.get("error").is_some() {
@@ -127,7 +127,7 @@ fn fuse_images(
     let (image, rules) = (a.image.params()?, rules(a));
     rig.check_size(rgb.width(), rgb.height(), sources.0)?;
     rig.check_size(depth.width, depth.height, sources.1)?;
-    let cloud = depth.to_cloud(rays, 1);
+    let cloud = depth.to_cloud(rays, 1)?;
     let pose = box_pose(cloud, rig.camera_to_platform.as_ref(), &BoxParams::default(), &PlaneParams::default())?;
     let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
     let view = View { camera: &rig.camera, camera_to_platform: &pose.camera_to_platform };
@@ -182,7 +182,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let rules = rules(&a);
     let (fused, camera_to_platform, input) = match (&a.rgb, &a.depth, &a.obb, &a.hough) {
         (Some(rgb_path), Some(depth_path), _, _) => {
-            let rig_path = a.rig.as_ref().expect("clap requires --rig with --rgb");
+            let rig_path = a.rig.as_ref().ok_or_else(|| super::usage("--rig with --rgb"))?;
             let rig = Rig::load(rig_path)?;
             // The colour image decodes while the depth does.
             let (rgb, depth) = rayon::join(
@@ -202,7 +202,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let fused: Vec<FusedBox> = boxes.iter().zip(&sides).map(|(b, s)| fuse(b, s, &rules)).collect();
             (fused, camera_to_platform, json!({"obb": obb, "hough": hough}))
         }
-        _ => unreachable!("clap requires --rgb --depth --rig or --obb --hough"),
+        _ => return Err(super::usage("--rgb, --depth and --rig, or --obb and --hough")),
     };
     emit_or_fail(&fused_json(&fused, &camera_to_platform, input))?;
     Ok(ExitCode::SUCCESS)
@@ -254,7 +254,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Window};
     use freightsense::io::messages::{decode_colour, decode_depth};
     let rec = a.batch_args.open_recording(mcap)?;
-    let rig_path = a.rig.as_ref().expect("clap requires --rig with --mcap");
+    let rig_path = a.rig.as_ref().ok_or_else(|| super::usage("--rig with --mcap"))?;
     let rig = Rig::load(rig_path)?;
     let rays = rig.camera.normalized_grid();
     let (colour, colour_kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;

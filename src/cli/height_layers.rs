@@ -74,7 +74,7 @@ pub struct Args {
     /// Use N random pixels of each box, as the paper does (default: every pixel).
     #[arg(long, value_name = "N")]
     samples: Option<usize>,
-    /// Height of one layer (a basket), metres.
+    /// Height of one layer (a basket), metres (at least 0.01).
     #[arg(long, default_value_t = 0.26, value_name = "M")]
     layer_height_m: f64,
     /// From this height an object is on the second layer (each further layer height one more), metres.
@@ -137,6 +137,9 @@ fn positive(name: &str, v: f64) -> Result<()> {
 
 fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
     positive("layer-height-m", a.layer_height_m)?;
+    if a.layer_height_m < 0.01 {
+        return Err(Error::Invalid(format!("--layer-height-m must be at least 0.01 m, got {}", a.layer_height_m)));
+    }
     positive("layer-threshold-m", a.layer_threshold_m)?;
     positive("viz-max-m", a.viz_max_m)?;
     if a.basket_size_m.len() != 3 || a.basket_size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -207,7 +210,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         None => {
             let rig_path = a.rig.clone().ok_or_else(|| Error::Invalid("--depth needs --rig".into()))?;
             let s = setup(&a, &rig_path)?;
-            let depth_path = a.depth.clone().expect("clap requires --depth without --frames");
+            let depth_path = a.depth.clone().ok_or_else(|| super::usage("--depth, --frames or --mcap"))?;
             let text = read_text(&a.detections)?;
             let (frame, depth) = measure(&s, &depth_path, &text, &a.detections, &a.classes)?;
             let mut counts = LayerCounts::default();
@@ -441,7 +444,7 @@ fn annotations(frame: &FrameResult) -> freightsense::io::foxglove::ImageAnnotati
 /// Every depth message of a recorded loading run, one JSON line each in log-time order, the load carried through.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     use freightsense::io::{mcap::DEFAULT_DEPTH_TOPIC, messages::decode_depth};
-    let rig_path = a.rig.clone().expect("clap requires --rig with --mcap");
+    let rig_path = a.rig.clone().ok_or_else(|| super::usage("--rig with --mcap"))?;
     let s = setup(a, &rig_path)?;
     let rec = a.batch_args.open_recording(mcap)?;
     let (channel, kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;

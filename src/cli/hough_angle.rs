@@ -78,13 +78,13 @@ pub struct ImageArgs {
     /// Canny strong threshold, grey levels per pixel (default: from the region's gradient statistics).
     #[arg(long, value_name = "G")]
     canny_high: Option<f32>,
-    /// Hough ρ resolution, pixels.
+    /// Hough ρ resolution, pixels (0.1 to 100).
     #[arg(long, default_value_t = 1.0, value_name = "PX")]
     rho_res_px: f64,
-    /// Hough θ resolution, degrees (the reported angles are refined below it).
+    /// Hough θ resolution, degrees, 0.05 to 45 (the reported angles are refined below it).
     #[arg(long, default_value_t = 1.0, value_name = "DEG")]
     theta_res_deg: f64,
-    /// Most Hough lines per region.
+    /// Most Hough lines per region (up to 1000).
     #[arg(long, default_value_t = 16, value_name = "N")]
     max_lines: usize,
     /// Fewest votes of a Hough peak.
@@ -107,8 +107,12 @@ impl ImageArgs {
                 return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
             }
         }
-        if self.theta_res_deg > 45.0 || self.rho_res_px > 100.0 {
-            return Err(Error::Invalid("--theta-res-deg must be at most 45 and --rho-res-px at most 100".into()));
+        // Finer than this would make the accumulator gigabytes, not the angles better.
+        if !(0.05..=45.0).contains(&self.theta_res_deg) || !(0.1..=100.0).contains(&self.rho_res_px) {
+            return Err(Error::Invalid("--theta-res-deg must be 0.05 to 45 and --rho-res-px 0.1 to 100".into()));
+        }
+        if self.max_lines > 1000 {
+            return Err(Error::Invalid(format!("--max-lines must be at most 1000, got {}", self.max_lines)));
         }
         Ok(ImageParams {
             canny: CannyParams { low: self.canny_low, high: self.canny_high },
@@ -148,7 +152,7 @@ pub struct Upstream {
 /// Reads a `cloud-obb` result; an upstream failure ("no box") is a failure here.
 pub fn read_cloud_obb(path: &Path) -> Result<Upstream> {
     let shown = freightsense::io::json::shown(path);
-    upstream_of(&read_values(path)?.swap_remove(0), shown)
+    upstream_of(&freightsense::io::json::read_first(path)?, shown)
 }
 
 /// The boxes of one `cloud-obb` result object (`shown` names its file).
@@ -265,7 +269,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if let Some(mcap) = &a.mcap {
         return run_mcap(&a, &params, mcap);
     }
-    let rgb_path = a.rgb.clone().expect("clap requires --rgb without --frames or --mcap");
+    let rgb_path = a.rgb.clone().ok_or_else(|| super::usage("--rgb, --frames or --mcap"))?;
     let rig = a.rig.as_deref().map(Rig::load).transpose()?;
     let rgb = load_rgb_for(&rgb_path, rig.as_ref())?;
     let (w, h) = rgb.dimensions();
@@ -274,7 +278,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let height = match (&a.depth, a.top_height_m) {
         (_, Some(h)) => Some(h),
         (Some(d), None) => {
-            let rig = rig.as_ref().expect("clap requires --rig with --depth");
+            let rig = rig.as_ref().ok_or_else(|| super::usage("--rig with --depth"))?;
             let t = rig.camera_to_platform.ok_or_else(|| {
                 Error::Invalid(format!(
                     "--depth needs a camera_to_platform in the rig {}",

@@ -126,6 +126,13 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
     }
 }
 
+/// A usage error for a combination of options clap's rules already refuse:
+/// kept as a checked error (exit 2) so that a rule changed later cannot turn
+/// into a panic.
+pub fn usage(what: &str) -> Error {
+    Error::Invalid(format!("give {what}"))
+}
+
 /// Parses `a,b` into two numbers (clap value parser).
 pub fn parse_pair(s: &str) -> Result<(f32, f32), String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
@@ -376,7 +383,11 @@ impl Batch {
         self.total += 1;
         match result.map(Into::into) {
             Ok(mut m) => {
-                let mut obj = std::mem::take(&mut m.json);
+                // Every subcommand's result is an object; anything else is wrapped, not indexed into.
+                let mut obj = match std::mem::take(&mut m.json) {
+                    v @ Value::Object(_) => v,
+                    other => json!({"result": other}),
+                };
                 obj["frame"] = json!(frame);
                 obj["timestamp_ns"] = json!(timestamp_ns);
                 self.write(&obj, timestamp_ns, Some(&m))

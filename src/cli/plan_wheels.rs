@@ -165,8 +165,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let goal = Goal { yaw_deg: a.target_yaw_deg, xy_m: a.target_xy_m };
     if let Some(path) = &a.pose {
-        let values = read_values(path)?;
-        let pose = pose_of(&values[0], shown(path))?;
+        let pose = pose_of(&freightsense::io::json::read_first(path)?, shown(path))?;
         let p = plan(&platform, &pose, &goal, &params).map_err(plan_error)?;
         if let Some(viz) = &a.viz {
             freightsense::io::image::save_rgb(viz, &freightsense::viz::platform_view(&platform, &pose, &p, 800))?;
@@ -174,7 +173,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         emit_or_fail(&plan_json(&pose, &goal, &p))?;
         return Ok(ExitCode::SUCCESS);
     }
-    let path = a.poses.as_ref().expect("clap requires --pose or --poses");
+    let path = a.poses.as_ref().ok_or_else(|| super::usage("--pose or --poses"))?;
     let mut rule = StopRule::new(a.stop_deg, a.restart_deg);
     let mut failed = 0usize;
     for (k, v) in read_values(path)?.iter().enumerate() {

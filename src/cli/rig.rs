@@ -147,7 +147,7 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
             }
             frames
         }
-        (None, None) => unreachable!("clap requires --depth or --mcap"),
+        (None, None) => return Err(super::usage("--depth or --mcap")),
     };
     let defaults = SurfaceParams::default();
     let params = SurfaceParams {
@@ -155,6 +155,9 @@ fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
         ransac: freightsense::cloud::plane::PlaneParams { threshold_m: f.plane_threshold_m, ..defaults.ransac },
         ..defaults
     };
+    if frames.is_empty() {
+        return Err(Error::Invalid("no depth frame to fit".into()));
+    }
     frames
         .into_iter()
         .map(|(timestamp_ns, depth, path)| {
@@ -266,7 +269,7 @@ fn viz(
 fn tag_origin(a: &FitArgs, id: u32, rig: &Rig) -> Result<Origin> {
     use freightsense::tags::{Detector, DetectorParams, PoseParams, TagKey, TagSizes, gray_bt601, observe};
     let (Some(path), Some(size)) = (&a.frame.rgb, a.tag_size) else {
-        unreachable!("clap requires --rgb and --tag-size with --tag-id")
+        return Err(super::usage("--rgb and --tag-size with --tag-id"));
     };
     let rgb = freightsense::io::image::load_rgb(path)?;
     rig.check_size(rgb.width(), rgb.height(), path)?;
@@ -312,7 +315,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
             }
             Rig { depth_scale: a.depth_scale, ..Rig::from_camera(camera) }
         }
-        (None, None) => unreachable!("clap requires --rig or --camera-info"),
+        (None, None) => return Err(super::usage("--rig or --camera-info")),
     };
     let mut frames = load_frames(&a.frame, &rig)?;
     let (list, spread) = frames_json(&frames);
@@ -374,6 +377,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         entry["ok"] = json!(c.ok);
     }
     // The report is the worst frame's; ok only when every frame is.
+    // `load_frames` never gives none, so there is a worst frame.
     let worst = (0..frames.len())
         .max_by(|&i, &j| {
             (checks[i].ok as u8)
@@ -381,7 +385,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
                 .reverse()
                 .then(checks[i].tilt_deg.total_cmp(&checks[j].tilt_deg))
         })
-        .expect("at least one frame");
+        .ok_or_else(|| Error::Invalid("no depth frame to check".into()))?;
     let Fitted { depth, surface, .. } = &frames[worst];
     let c = checks[worst];
     if let Some(v) = &a.frame.viz {

@@ -42,7 +42,7 @@ pub struct Args {
     /// Frame format: `v1` (framed, CRC) or `raw-f32` (the paper's legacy 4-byte angle).
     #[arg(long, value_enum, default_value = "v1")]
     protocol: Protocol,
-    /// How long to wait for each echo, seconds.
+    /// How long to wait for each echo, seconds (up to 3600).
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     echo_timeout_s: f64,
     /// Resend a frame this many times when its echo is missing or wrong.
@@ -125,8 +125,11 @@ fn report_json(index: usize, command: &str, frame: &[u8], r: Option<&SendReport>
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    if !(a.echo_timeout_s.is_finite() && a.echo_timeout_s > 0.0) {
-        return Err(Error::Invalid(format!("--echo-timeout-s must be positive, got {}", a.echo_timeout_s)));
+    if !(a.echo_timeout_s.is_finite() && a.echo_timeout_s > 0.0 && a.echo_timeout_s <= 3600.0) {
+        return Err(Error::Invalid(format!(
+            "--echo-timeout-s must be positive and at most 3600 s, got {}",
+            a.echo_timeout_s
+        )));
     }
     let mut frames = Vec::new();
     match (&a.input, a.angle_deg) {
@@ -140,7 +143,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 frames.extend(frames_of(&v, shown(path), a.protocol)?);
             }
         }
-        (None, None) => unreachable!("clap requires an input or --angle-deg"),
+        (None, None) => return Err(super::usage("an input or --angle-deg")),
     }
     let Some(port_name) = a.port.as_deref() else {
         for (k, (cmd, f)) in frames.iter().enumerate() {

@@ -56,10 +56,10 @@ pub struct Args {
     /// Number of scenes.
     #[arg(long, default_value_t = 1, value_name = "N")]
     count: u64,
-    /// Image width, pixels (D455 colour: 1280 or 848).
+    /// Image width, pixels, 16 to 8192 (D455 colour: 1280 or 848).
     #[arg(long, default_value_t = 1280, value_name = "PX")]
     width: u32,
-    /// Image height, pixels (720 or 480).
+    /// Image height, pixels, 16 to 8192 (720 or 480).
     #[arg(long, default_value_t = 720, value_name = "PX")]
     height: u32,
     /// Most boxes per scene (at least one).
@@ -136,10 +136,15 @@ enum SceneKind {
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
+    for (name, v) in [("width", a.width), ("height", a.height)] {
+        if !(16..=8192).contains(&v) {
+            return Err(freightsense::Error::Invalid(format!("--{name} must be 16 to 8192 pixels, got {v}")));
+        }
+    }
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
     let topts = TrailerOptions { width: a.width, height: a.height, ..Default::default() };
     for k in 0..a.count {
-        let seed = a.seed + k;
+        let seed = a.seed.wrapping_add(k);
         let (name, truth) = match a.scene {
             SceneKind::Boxes => {
                 let opts = BoxSceneOptions {

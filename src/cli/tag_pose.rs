@@ -295,7 +295,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         return run_mcap(&a, &mcap);
     }
     let (Some(rgb), Some(rig)) = (&a.rgb, &a.rig) else {
-        unreachable!("clap requires --rgb and --rig without --frames or --mcap")
+        return Err(super::usage("--rgb and --rig, --frames or --mcap"));
     };
     let s = setup(&a, Rig::load(rig)?, rig)?;
     let mut detector = Detector::new(&s.params)?;

@@ -178,7 +178,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let rig_path = match (&a.rig, &a.frames) {
         (Some(p), _) => p.clone(),
         (None, Some(dir)) => dir.join("rig.json"),
-        (None, None) => unreachable!("clap requires --rig with --mcap"),
+        (None, None) => return Err(super::usage("--rig with --mcap")),
     };
     let rig = Rig::load(&rig_path)?;
     if rig.camera_to_robot.is_none() {
@@ -254,7 +254,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         super::ordered_parallel(frames.into_iter().map(Ok), load, |input| state.step(&mut batch, input, "frames"))?;
         batch.finish()?
     } else {
-        let mcap = a.mcap.as_ref().expect("clap requires --frames or --mcap");
+        let mcap = a.mcap.as_ref().ok_or_else(|| super::usage("--frames or --mcap"))?;
         let mut batch = Batch::new("vo-odometry", None).recording_to(a.batch_args.out_mcap.as_deref())?;
         let rec = a.batch_args.open_recording(mcap)?;
         let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
@@ -337,7 +337,8 @@ impl Sequence<'_> {
             Odometer::Downward(odo, method) => {
                 let processed = input.image.and_then(|f| match f {
                     Frame::Mono(g) => odo.process(t, &g).map_err(as_input),
-                    Frame::Rgbd(..) => unreachable!("downward frames are mono"),
+                    // The odometer and the frames are chosen by the same --mode.
+                    Frame::Rgbd(..) => Err(Error::Invalid("a colour and depth frame reached downward odometry".into())),
                 });
                 let (mut e, failure) = match processed {
                     Ok(e) => (e, None),
@@ -353,7 +354,7 @@ impl Sequence<'_> {
             Odometer::Forward(odo) => {
                 let processed = input.image.and_then(|f| match f {
                     Frame::Rgbd(g, d) => odo.process(t, &g, &d).map_err(as_input),
-                    Frame::Mono(_) => unreachable!("forward frames carry depth"),
+                    Frame::Mono(_) => Err(Error::Invalid("a frame without depth reached forward odometry".into())),
                 });
                 let (mut e, failure) = match processed {
                     Ok(e) => (e, None),

@@ -249,10 +249,11 @@ pub fn fit_boxes_above(
 pub(crate) fn top_layer_height(z: &[f64], bin_m: f64) -> f64 {
     let lo = z.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let n = (((hi - lo) / bin_m).ceil() as usize).max(1) + 1;
+    // Capped: a cluster kilometres tall (a hostile file) piles into the last bin, not into memory.
+    let n = (((hi - lo) / bin_m).ceil() as usize).clamp(1, 1 << 20) + 1;
     let mut hist = vec![0u32; n];
     for &v in z {
-        hist[((v - lo) / bin_m) as usize] += 1;
+        hist[(((v - lo) / bin_m) as usize).min(n - 1)] += 1;
     }
     let smooth = |i: usize| -> u32 {
         2 * hist[i] + if i > 0 { hist[i - 1] } else { 0 } + if i + 1 < n { hist[i + 1] } else { 0 }
@@ -732,7 +733,7 @@ mod tests {
         let scene = BoxScene::sample(11, &opts);
         let (_, depth) = scene.render(&D455Noise::none());
         let t = scene.camera_to_platform;
-        let cam = depth.to_cloud_with(&scene.camera, 1);
+        let cam = depth.to_cloud_with(&scene.camera, 1).unwrap();
         let points = cam.points.iter().map(|p| (t * p64(p)).coords.cast::<f32>().into()).collect();
         let cloud = PointCloud::new(Frame::Platform, points);
         let origin = Point3::from(t.translation.vector);

@@ -55,18 +55,19 @@ impl PointCloud {
         before - self.points.len()
     }
 
-    /// Keeps the points whose `keep` entry is true (colours follow).
+    /// Keeps the points whose `keep` entry is true (colours follow); a point
+    /// (or colour) past the end of `keep` is dropped.
     pub fn retain_mask(&mut self, keep: &[bool]) {
         let mut i = 0;
         self.points.retain(|_| {
             i += 1;
-            keep[i - 1]
+            keep.get(i - 1).copied().unwrap_or(false)
         });
         if let Some(colors) = &mut self.colors {
             let mut i = 0;
             colors.retain(|_| {
                 i += 1;
-                keep[i - 1]
+                keep.get(i - 1).copied().unwrap_or(false)
             });
         }
     }

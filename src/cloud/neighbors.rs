@@ -100,9 +100,11 @@ fn column_starts(columns_of: impl Iterator<Item = usize>, columns: usize) -> Vec
 
 /// `v.floor() as i32`, without the libm call that baseline x86-64 (no
 /// SSE4.1 `roundss`) makes of `floor`: a third of the grid's build time.
+/// Clamped to ±2^30 cells, so a neighbour cell (±1) never overflows for a
+/// point kilometres away (a damaged file).
 #[inline(always)]
 fn floor(v: f32) -> i32 {
-    let t = v as i32;
+    let t = v.clamp(-1073741824.0, 1073741824.0) as i32;
     t - ((t as f32) > v) as i32
 }
 
@@ -372,7 +374,9 @@ impl CellGrid {
         for &(s, e) in &self.cells {
             let start = kept_pts.len() as u32;
             kept_pts.extend(
-                (s as usize..e as usize).filter(|&k| keep[self.order[k] as usize]).map(|k| [xs[k], ys[k], zs[k]]),
+                (s as usize..e as usize)
+                    .filter(|&k| keep.get(self.order[k] as usize).copied().unwrap_or(false))
+                    .map(|k| [xs[k], ys[k], zs[k]]),
             );
             kept_run.push((start, kept_pts.len() as u32));
         }

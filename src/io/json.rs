@@ -27,8 +27,13 @@ pub fn read_text(path: &Path) -> Result<String> {
     }
 }
 
+/// The first JSON value of a file or of stdin (`-`): a single result.
+pub fn read_first(path: &Path) -> Result<Value> {
+    read_values(path)?.into_iter().next().ok_or_else(|| Error::format(shown(path), "holds no JSON value"))
+}
+
 /// Reads every JSON value in a file or in stdin when `path` is `-`: one
-/// object, or JSON Lines.
+/// object, or JSON Lines (never none: an empty input is an error).
 pub fn read_values(path: &Path) -> Result<Vec<Value>> {
     let text = read_text(path)?;
     let shown = shown(path);

@@ -372,8 +372,11 @@ fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
         Fixed(usize),
         /// A u32 length and that many bytes (a string, a blob, a map of numbers).
         Str,
-        /// A u32 byte length holding string → string pairs.
+        /// A u32 byte length holding string → string pairs (read pair by
+        /// pair until the length is reached, so the last pair may run past it).
         StrMap,
+        /// A u32 byte length holding entries of this many bytes (read whole, as `StrMap`).
+        IntMap(usize),
         /// A u64 length and that many bytes.
         Blob64,
     }
@@ -383,7 +386,7 @@ fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
         op::SCHEMA => &[Fixed(2), Str, Str, Str],
         op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
         op::CHUNK => &[Fixed(28), Str, Blob64],
-        op::CHUNK_INDEX => &[Fixed(32), Str, Fixed(8), Str, Fixed(16)],
+        op::CHUNK_INDEX => &[Fixed(32), IntMap(10), Fixed(8), Str, Fixed(16)],
         op::ATTACHMENT => &[Fixed(16), Str, Str, Blob64, Fixed(4)],
         op::ATTACHMENT_INDEX => &[Fixed(40), Str, Str],
         op::METADATA => &[Str, StrMap],
@@ -405,15 +408,15 @@ fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
                 at + 8 + usize::try_from(n).map_err(|_| short())?.min(body.len())
             }
             StrMap => {
-                let n = u32_at(body, at).ok_or_else(short)?;
-                let (start, end) = (at + 4, at + 4 + n);
-                let mut k = start;
-                while k < end.min(body.len()) {
+                let end = at + 4 + u32_at(body, at).ok_or_else(short)?;
+                let mut k = at + 4;
+                while k < end {
                     k += 4 + u32_at(body, k).ok_or_else(short)?;
                     k += 4 + u32_at(body, k).ok_or_else(short)?;
                 }
-                end
+                k
             }
+            IntMap(entry) => at + 4 + u32_at(body, at).ok_or_else(short)?.div_ceil(entry) * entry,
         };
         if at > body.len() {
             return Err(short());

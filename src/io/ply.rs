@@ -634,6 +634,13 @@ pub fn write_ply(path: &Path, cloud: &PointCloud, comment: &str) -> Result<()> {
         }
     }
     header.elements.add(vertex);
+    if cloud.colors.as_ref().is_some_and(|c| c.len() != cloud.points.len()) {
+        return Err(Error::Invalid(format!(
+            "{}: a cloud of {} points with another number of colours",
+            path.display(),
+            cloud.points.len()
+        )));
+    }
     let write = |out: &mut std::io::BufWriter<std::fs::File>| -> std::io::Result<()> {
         ply_rs::writer::Writer::<GeneralVertex>::new().write_header(out, &header)?;
         for (i, p) in cloud.points.iter().enumerate() {

@@ -34,7 +34,7 @@ impl LevelMask {
         let mut valid4 = vec![false; valid.len()];
         let mut valid_cross = vec![false; valid.len()];
         for y in 0..h.saturating_sub(1) {
-            for x in 0..w - 1 {
+            for x in 0..w.saturating_sub(1) {
                 let i = y * w + x;
                 valid4[i] = valid[i] & valid[i + 1] & valid[i + w] & valid[i + w + 1];
                 if x > 0 && y > 0 {

@@ -78,10 +78,32 @@ impl Rectifier {
         // One cell per binned pixel at the image centre keeps the grid's
         // resolution that of the image.
         let cell_m = c.z / camera.fx.max(camera.fy) * bin as f64;
-        let gw = ((hi[0] - lo[0]) / cell_m).floor() as usize;
-        let gh = ((hi[1] - lo[1]) / cell_m).floor() as usize;
-        let grid = FloorGrid { width: gw, height: gh, cell_m, origin_m: [lo[0] + cell_m / 2.0, lo[1] + cell_m / 2.0] };
         let (sw, sh) = (camera.width as usize / bin, camera.height as usize / bin);
+        let (cells_x, cells_y) = ((hi[0] - lo[0]) / cell_m, (hi[1] - lo[1]) / cell_m);
+        // A corner ray at or above the horizon gives no floor extent; a grid
+        // much larger than the binned image means one (wide lens, steep tilt).
+        let limit = 16.0 * (sw * sh).max(1) as f64;
+        if !(cells_x.is_finite() && cells_y.is_finite() && cells_x * cells_y <= limit) || sw < 2 || sh < 2 {
+            return Err(Error::Invalid(format!(
+                "the {}×{} camera at this mounting does not see a bounded patch of floor ({:.0}×{:.0} cells of {:.2} mm): \
+                 check its intrinsics and camera_to_robot",
+                camera.width,
+                camera.height,
+                cells_x,
+                cells_y,
+                cell_m * 1e3
+            )));
+        }
+        let gw = cells_x.floor() as usize;
+        let gh = cells_y.floor() as usize;
+        // The dense alignment halves the grid three times and needs 2×2 cells at the top.
+        let least = 2 << (crate::odometry::dense::LEVELS - 1);
+        if gw < least || gh < least {
+            return Err(Error::Invalid(format!(
+                "the camera sees {gw}×{gh} floor cells; odometry needs at least {least}×{least}"
+            )));
+        }
+        let grid = FloorGrid { width: gw, height: gh, cell_m, origin_m: [lo[0] + cell_m / 2.0, lo[1] + cell_m / 2.0] };
         let inv = camera_to_robot.inverse();
         let b = bin as f64;
         let mut taps = Vec::with_capacity(gw * gh);

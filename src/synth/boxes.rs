@@ -335,7 +335,7 @@ impl BoxScene {
             w.colour(topics::DEFAULT_COLOUR_TOPIC, t, frame_id, &rgb)?;
             w.depth(topics::DEFAULT_DEPTH_TOPIC, t, frame_id, &depth)?;
             if let Some(stride) = options.points_stride {
-                let cloud = depth.to_cloud_with(&scene.camera, stride);
+                let cloud = depth.to_cloud_with(&scene.camera, stride)?;
                 w.points(topics::DEFAULT_POINTS_TOPIC, t, frame_id, &cloud.points)?;
             }
             crate::io::image::save_rgb(&dir.join(format!("{t}.png")), &rgb)?;

@@ -173,9 +173,11 @@ pub fn evaluate_cloud_obb(
     for seed in seeds {
         let scene = BoxScene::sample(seed, opts);
         let (_, depth) = scene.render(noise);
-        let cloud = depth.to_cloud_with(&scene.camera, 1);
         sum.scenes += 1;
-        match box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()) {
+        let pose = depth
+            .to_cloud_with(&scene.camera, 1)
+            .and_then(|cloud| box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()));
+        match pose {
             Ok(pose) => {
                 let e = compare(seed, &scene.boxes, &pose.result.boxes, params.square_tolerance_m);
                 sum.missed += e.missed;
@@ -255,7 +257,7 @@ fn fuse_scene(
     rules: &crate::fusion::FuseParams,
 ) -> Option<Vec<crate::fusion::BoxFusion>> {
     use crate::fusion::{CloudBox, View, fuse_frame};
-    let cloud = depth.to_cloud_with(&scene.camera, 1);
+    let cloud = depth.to_cloud_with(&scene.camera, 1).ok()?;
     let pose = box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()).ok()?;
     let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
     let view = View { camera: &scene.camera, camera_to_platform: &pose.camera_to_platform };
