@@ -239,6 +239,14 @@ fn a_message_on_an_undeclared_channel_is_refused_by_id() {
     let r = run(&["topics", "--no-verify", p.to_str().unwrap()], None);
     assert_fails(&r, 2, &["stray.mcap", "channel id 7", "which no channel record declares"]);
     assert_eq!(r.json()["message_count"], 1, "the message before it is counted, the stray one is not");
+    // A batch reading the file stops there too, naming the id.
+    let rec = Recording::open_with(&p, Crcs::Skip).unwrap();
+    let channel = rec.channels()[0].clone();
+    let got: Vec<_> = rec.messages(&channel, &Window::default()).unwrap().collect();
+    assert_eq!(got.len(), 2);
+    assert_eq!(got[0].as_ref().unwrap().data.as_deref().unwrap(), &[1, 2, 3]);
+    let e = got[1].as_ref().unwrap_err().to_string();
+    assert!(e.contains("channel id 7, which no channel record declares"), "{e}");
 }
 
 #[test]

@@ -154,14 +154,7 @@ pub fn recording_info(path: &Path, crcs: Crcs) -> Result<RecordingInfo> {
             }
             mcap::records::Record::Message { header, .. } => {
                 let Some(c) = channels.get_mut(&header.channel_id) else {
-                    walk.stop(Damage {
-                        offset: at,
-                        message: format!(
-                            "a message on channel id {}, which no channel record declares (after {} messages)",
-                            header.channel_id, info.message_count
-                        ),
-                        chunk_ns: None,
-                    });
+                    walk.stop(undeclared(at, header.channel_id));
                     continue;
                 };
                 info.message_count += 1;
@@ -174,6 +167,12 @@ pub fn recording_info(path: &Path, crcs: Crcs) -> Result<RecordingInfo> {
     }
     info.channels = channels.into_values().collect();
     Ok(info)
+}
+
+/// The damage of a message on a channel no record declares (the reference reader refuses such a file).
+fn undeclared(offset: u64, channel_id: u16) -> Damage {
+    let message = format!("a message on channel id {channel_id}, which no channel record declares");
+    Damage { offset, message, chunk_ns: None }
 }
 
 /// The records of a file in file order, chunks opened, each with the byte
@@ -747,6 +746,7 @@ impl Recording {
                 Source::Linear {
                     walk: Box::new(Walk::new(&self.file, &self.path, self.crcs, false)),
                     ids: Default::default(),
+                    declared: Default::default(),
                 }
             }
         };
@@ -801,7 +801,8 @@ enum Source<'r> {
     },
     /// Through the file as it lies. `ids`: the file's channel ids of the
     /// wanted topics, as their records are met.
-    Linear { walk: Box<Walk<'r>>, ids: std::collections::HashMap<u16, usize> },
+    /// `declared`: every channel id met so far.
+    Linear { walk: Box<Walk<'r>>, ids: std::collections::HashMap<u16, usize>, declared: std::collections::HashSet<u16> },
 }
 
 /// The messages of one channel of a [`Recording`], pulled one at a time (see [`Recording::messages`]).
@@ -847,7 +848,7 @@ impl Messages<'_> {
                     }
                     return Ok(queue.pop().map(|q| (q.0.stream, q.0.log_time_ns, q.0.data)));
                 }
-                Source::Linear { walk, ids } => match walk.next() {
+                Source::Linear { walk, ids, declared } => match walk.next() {
                     None => return Ok(None),
                     Some(Err(d)) => match d.chunk_ns {
                         // A chunk the walk went past: which messages it held is
@@ -857,13 +858,17 @@ impl Messages<'_> {
                         None => return Err(self.damaged(d)),
                     },
                     Some(Ok((_, mcap::records::Record::Channel(c)))) => {
+                        declared.insert(c.id);
                         if let Some(k) = self.topics.iter().position(|t| *t == c.topic) {
                             ids.insert(c.id, k);
                         }
                     }
-                    Some(Ok((_, mcap::records::Record::Message { header, data }))) => {
+                    Some(Ok((at, mcap::records::Record::Message { header, data }))) => {
                         if let Some(&k) = ids.get(&header.channel_id) {
                             return Ok(Some((k, header.log_time, Ok(data.into_owned()))));
+                        }
+                        if !declared.contains(&header.channel_id) {
+                            return Err(self.damaged(undeclared(at, header.channel_id)));
                         }
                     }
                     Some(Ok(_)) => {}
@@ -891,15 +896,28 @@ impl Recording {
             Err(e) => return Err(e),
         };
         match records {
-            Ok(records) => Ok(records
-                .into_iter()
-                .filter_map(|r| match r {
-                    mcap::records::Record::Message { header, data } => {
-                        ids.get(&header.channel_id).map(|&k| (k, header.log_time, Ok(data.into_owned())))
+            Ok(records) => {
+                let mut declared: std::collections::HashSet<u16> =
+                    self.summary.iter().flat_map(|s| s.channels.keys().copied()).collect();
+                let mut out = Vec::new();
+                for r in records {
+                    match r {
+                        mcap::records::Record::Channel(c) => {
+                            declared.insert(c.id);
+                        }
+                        mcap::records::Record::Message { header, data } => {
+                            if let Some(&k) = ids.get(&header.channel_id) {
+                                out.push((k, header.log_time, Ok(data.into_owned())));
+                            } else if !declared.contains(&header.channel_id) {
+                                let on = format!("in the chunk at byte {at}: {}", undeclared(at, header.channel_id));
+                                return Err(Error::format(&self.path, on));
+                            }
+                        }
+                        _ => {}
                     }
-                    _ => None,
-                })
-                .collect()),
+                }
+                Ok(out)
+            }
             Err(why) => {
                 let why = format!("at byte {at}: {why}");
                 let mut lost = Vec::new();
