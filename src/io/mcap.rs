@@ -313,15 +313,24 @@ fn chunk_records(body: &[u8], crcs: Crcs) -> std::result::Result<Vec<mcap::recor
             "it declares {size} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read here"
         )));
     }
+    // Streamed into a buffer sized for a plausible ratio, not for the size the
+    // header claims: memory follows what the data really holds.
+    let decode = |reader: &mut dyn std::io::Read, name: &str| {
+        let mut out = Vec::with_capacity((size as usize).min(data.len().saturating_mul(64).saturating_add(4096)));
+        std::io::Read::read_to_end(&mut std::io::Read::take(reader, size + 1), &mut out)
+            .map_err(|e| failed(format!("{name}: {e}")))?;
+        Ok(out)
+    };
     let records: std::borrow::Cow<[u8]> = match header.compression.as_str() {
         "" => data,
-        "zstd" => zstd::bulk::decompress(&data, size as usize).map_err(|e| failed(format!("zstd: {e}")))?.into(),
+        "zstd" => {
+            let mut d =
+                zstd::stream::read::Decoder::with_buffer(&data[..]).map_err(|e| failed(format!("zstd: {e}")))?;
+            decode(&mut d, "zstd")?.into()
+        }
         "lz4" => {
-            use std::io::Read;
-            let mut out = Vec::with_capacity(size as usize);
-            let decoder = lz4::Decoder::new(&data[..]).map_err(|e| failed(format!("lz4: {e}")))?;
-            decoder.take(size + 1).read_to_end(&mut out).map_err(|e| failed(format!("lz4: {e}")))?;
-            out.into()
+            let mut d = lz4::Decoder::new(&data[..]).map_err(|e| failed(format!("lz4: {e}")))?;
+            decode(&mut d, "lz4")?.into()
         }
         other => return Err(failed(format!("compression `{other}` is not read here (zstd, lz4 or none)"))),
     };
