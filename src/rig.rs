@@ -183,7 +183,7 @@ impl Rig {
             camera_to_platform: self.camera_to_platform.as_ref().map(isometry_to_rows),
             camera_to_robot: self.camera_to_robot.as_ref().map(isometry_to_rows),
         };
-        serde_json::to_value(raw).expect("a rig always serialises")
+        crate::io::json::value_of(&raw)
     }
 
     /// Refuses an image whose size is not the rig's.

@@ -226,10 +226,10 @@ fn pose_json(pose: &BoxPose, input: Value, viz: Option<&Path>) -> Result<Value> 
             top.insert(k.clone(), v.clone());
         }
     }
-    let mut filter = serde_json::to_value(&pose.result.stats).expect("stats serialise");
+    let mut filter = freightsense::io::json::value_of(&pose.result.stats);
     filter["nonfinite_count"] = json!(pose.nonfinite_count);
     out["boxes"] = Value::Array(boxes);
-    out["rejected"] = serde_json::to_value(&pose.result.rejected).expect("rejected serialise");
+    out["rejected"] = freightsense::io::json::value_of(&pose.result.rejected);
     out["filter"] = filter;
     if let Some(path) = viz {
         let img = freightsense::viz::top_view(&pose.result, 900);
@@ -336,5 +336,5 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
 }
 
 fn box_json(b: &BoxFit) -> Value {
-    serde_json::to_value(b).expect("a box serialises")
+    freightsense::io::json::value_of(b)
 }

@@ -145,7 +145,7 @@ fn rules(a: &Args) -> FuseParams {
 
 /// The result object of one frame.
 fn fused_json(fused: &[FusedBox], camera_to_platform: &nalgebra::Isometry3<f64>, input: Value) -> Value {
-    let boxes: Vec<Value> = fused.iter().map(|f: &FusedBox| serde_json::to_value(f).expect("serialises")).collect();
+    let boxes: Vec<Value> = fused.iter().map(|f: &FusedBox| freightsense::io::json::value_of(f)).collect();
     let mut out = json!({
         "schema": schema("fuse"),
         "input": input,

@@ -187,7 +187,7 @@ pub fn load_rgb_for(path: &Path, rig: Option<&Rig>) -> Result<RgbImage> {
 
 /// One region's result as JSON.
 pub fn image_json(r: &ImageResult) -> Value {
-    serde_json::to_value(r).expect("an image result serialises")
+    freightsense::io::json::value_of(r)
 }
 
 /// The regions of one frame measured: one per upstream box, or the `--roi`

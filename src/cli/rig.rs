@@ -332,8 +332,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
     rig.camera_to_platform = Some(t);
     let rig_json = rig.to_json();
     if let Some(out) = &a.out {
-        std::fs::write(out, serde_json::to_string_pretty(&rig_json).expect("json") + "\n")
-            .map_err(|e| Error::io(out, e))?;
+        std::fs::write(out, freightsense::io::json::pretty(&rig_json)).map_err(|e| Error::io(out, e))?;
     }
     if let Some(v) = &a.frame.viz {
         viz(v, &a.frame, &depth, &rig, &surface, &t)?;

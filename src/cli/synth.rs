@@ -248,15 +248,14 @@ fn write_run(dir: &std::path::Path, seed: u64, opts: &TrailerOptions, noise: &D4
         let (_, depth, clean) = scene.render(noise);
         freightsense::io::image::save_depth(&dir.join(format!("{name}.png")), &depth)?;
         let d = scene.detections(&clean);
-        let list: Vec<_> = d.iter().map(|t| serde_json::to_value(&t.detection).expect("json")).collect();
+        let list: Vec<_> = d.iter().map(|t| freightsense::io::json::value_of(&t.detection)).collect();
         dets += &(json!({"frame": name, "detections": list}).to_string() + "\n");
         let mut t = scene.truth_json(&d);
         t["frame"] = json!(name);
         truths += &(t.to_string() + "\n");
         if k == 0 {
             let p = dir.join("rig.json");
-            std::fs::write(&p, serde_json::to_string_pretty(&scene.rig().to_json()).expect("json") + "\n")
-                .map_err(|e| Error::io(&p, e))?;
+            std::fs::write(&p, freightsense::io::json::pretty(&scene.rig().to_json())).map_err(|e| Error::io(&p, e))?;
         }
     }
     for (file, text) in [("detections.jsonl", dets), ("truth.jsonl", truths)] {

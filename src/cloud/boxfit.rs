@@ -238,9 +238,10 @@ pub fn fit_boxes_above(
         return Err(Error::not_found("no_box", format!("no box found: {why}")));
     }
     boxes.sort_by(|a, b| (b.size_m[0] * b.size_m[1]).total_cmp(&(a.size_m[0] * a.size_m[1])));
+    // `keep` has one flag per point (neighbour counts of these points); a missing one drops it.
     let mut kept = pts;
     let mut flags = keep.iter();
-    kept.retain(|_| *flags.next().expect("one flag per point"));
+    kept.retain(|_| flags.next().copied().unwrap_or(false));
     Ok(BoxesResult { boxes, rejected, stats, kept })
 }
 

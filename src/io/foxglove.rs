@@ -84,7 +84,7 @@ fn foxglove_px(p: &Point2<f64>) -> Value {
 }
 
 fn time(stamp_ns: u64) -> Value {
-    serde_json::to_value(super::messages::FoxgloveTime::from_ns(stamp_ns)).expect("a time serialises")
+    super::json::value_of(&super::messages::FoxgloveTime::from_ns(stamp_ns))
 }
 
 impl ImageAnnotations {

@@ -11,6 +11,19 @@ pub fn schema(subcommand: &str) -> String {
     format!("freightsense.{subcommand}.v1")
 }
 
+/// The JSON value of one of this crate's output types. Their `Serialize` is
+/// derived over numbers, strings, arrays and string-keyed maps, which
+/// `serde_json` always serialises (a non-finite number becomes `null`): the
+/// one place that invariant is relied on.
+pub fn value_of<T: serde::Serialize + ?Sized>(v: &T) -> Value {
+    serde_json::to_value(v).expect("derived Serialize over plain fields")
+}
+
+/// [`value_of`] as pretty text with a final newline, for files people read.
+pub fn pretty<T: serde::Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string_pretty(&value_of(v)).expect("a Value always serialises") + "\n"
+}
+
 /// How a path argument is named in messages: `-` is `<stdin>`.
 pub fn shown(path: &Path) -> &Path {
     if path == Path::new("-") { Path::new("<stdin>") } else { path }

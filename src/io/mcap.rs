@@ -675,16 +675,19 @@ impl Recording {
     ) -> Result<(&ChannelInfo, Format)> {
         let path = &self.path;
         let want = topic.unwrap_or(default);
-        let wanted = |c: &&ChannelInfo| c.format().is_ok_and(|f| contents.contains(&f.content));
-        let candidates: Vec<&ChannelInfo> =
-            self.channels.iter().filter(|c| c.message_count > 0).filter(wanted).collect();
-        let channel = candidates.iter().find(|c| c.topic == want).or(if topic.is_none() && any_without_topic {
+        let candidates: Vec<(&ChannelInfo, Format)> = self
+            .channels
+            .iter()
+            .filter(|c| c.message_count > 0)
+            .filter_map(|c| c.format().ok().filter(|f| contents.contains(&f.content)).map(|f| (c, f)))
+            .collect();
+        let channel = candidates.iter().find(|c| c.0.topic == want).or(if topic.is_none() && any_without_topic {
             candidates.first()
         } else {
             None
         });
-        if let Some(channel) = channel {
-            return Ok((channel, channel.format().expect("a candidate's format")));
+        if let Some(&(channel, format)) = channel {
+            return Ok((channel, format));
         }
         let what: Vec<&str> = contents.iter().flat_map(|c| c.schemas()).collect();
         if let Some(other) = self.channels.iter().find(|c| c.topic == want) {
@@ -695,7 +698,7 @@ impl Recording {
             };
             return Err(Error::format(path, format!("`{want}` {why}")));
         }
-        let names: Vec<&str> = candidates.iter().map(|c| c.topic.as_str()).collect();
+        let names: Vec<&str> = candidates.iter().map(|c| c.0.topic.as_str()).collect();
         Err(Error::format(
             path,
             format!("no {} on `{want}`; the recording has it on: [{}]", what.join(" or "), names.join(", ")),
@@ -1062,11 +1065,11 @@ impl<I: Iterator<Item = Result<Message>>> Iterator for Pairs<I> {
 
     fn next(&mut self) -> Option<Result<Pair>> {
         loop {
-            if let Some(c) = self.pending.front() {
-                let t = c.log_time_ns;
+            if let Some(t) = self.pending.front().map(|c| c.log_time_ns) {
                 // No later depth can be nearer once the stream is past t + tolerance.
-                if self.done || self.latest_ns > t.saturating_add(self.tolerance_ns) {
-                    let colour = self.pending.pop_front().expect("a pending frame");
+                if (self.done || self.latest_ns > t.saturating_add(self.tolerance_ns))
+                    && let Some(colour) = self.pending.pop_front()
+                {
                     while self.depths.front().is_some_and(|d| d.log_time_ns.saturating_add(self.tolerance_ns) < t) {
                         self.depths.pop_front();
                     }

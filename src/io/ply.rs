@@ -402,7 +402,7 @@ fn decode(bytes: &[u8], f: Field, be: bool) -> f64 {
     let b = &bytes[f.offset..];
     macro_rules! num {
         ($t:ty, $n:expr) => {{
-            let a: [u8; $n] = b[..$n].try_into().unwrap();
+            let a: [u8; $n] = b[..$n].try_into().expect("a field within its stride");
             (if be { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
         }};
     }

@@ -299,7 +299,7 @@ impl BoxScene {
         crate::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, &comment)?;
         let write_json = |file: String, v: serde_json::Value| -> Result<()> {
             let p = dir.join(file);
-            std::fs::write(&p, serde_json::to_string_pretty(&v).expect("json") + "\n").map_err(|e| Error::io(&p, e))
+            std::fs::write(&p, crate::io::json::pretty(&v)).map_err(|e| Error::io(&p, e))
         };
         write_json(format!("{name}.rig.json"), self.rig().to_json())?;
         write_json(format!("{name}.truth.json"), self.truth_json())
@@ -350,7 +350,7 @@ impl BoxScene {
             let p = dir.join(name);
             std::fs::write(&p, text).map_err(|e| Error::io(&p, e))
         };
-        write("rig.json", serde_json::to_string_pretty(&first.rig().to_json()).expect("json") + "\n")?;
+        write("rig.json", crate::io::json::pretty(&first.rig().to_json()))?;
         write("truth.jsonl", truth)?;
         Ok(json!({"frames": scenes.len(), "camera_height_m": first.camera_to_platform.translation.vector.z}))
     }

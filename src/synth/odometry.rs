@@ -517,9 +517,9 @@ impl FloorRun {
             "true_camera_height_m": self.true_camera_to_robot.translation.vector.z,
         });
         let files = [
-            ("rig.json", serde_json::to_string_pretty(&self.rig().to_json()).expect("json") + "\n"),
+            ("rig.json", crate::io::json::pretty(&self.rig().to_json())),
             ("truth.tum", write_tum(&truth)),
-            ("truth.json", serde_json::to_string_pretty(&summary).expect("json") + "\n"),
+            ("truth.json", crate::io::json::pretty(&summary)),
         ];
         for (name, text) in files {
             let p = dir.join(name);

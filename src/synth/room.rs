@@ -274,7 +274,7 @@ impl RoomRun {
         let truth = self.truth()[frames].to_vec();
         let files = [
             (depth_dir.join("depth.txt"), index),
-            (dir.join("rig.json"), serde_json::to_string_pretty(&self.rig().to_json()).expect("json") + "\n"),
+            (dir.join("rig.json"), crate::io::json::pretty(&self.rig().to_json())),
             (dir.join("truth.tum"), write_tum(&truth)),
         ];
         for (p, text) in files {

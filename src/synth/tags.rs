@@ -384,8 +384,7 @@ impl TagScene {
             [("rig.json", self.rig().to_json()), ("tagmap.json", self.tag_map_json()), ("truth.json", truth.clone())]
         {
             let p = dir.join(format!("{name}.{suffix}"));
-            std::fs::write(&p, serde_json::to_string_pretty(&value).expect("json") + "\n")
-                .map_err(|e| Error::io(&p, e))?;
+            std::fs::write(&p, crate::io::json::pretty(&value)).map_err(|e| Error::io(&p, e))?;
         }
         Ok(truth)
     }

@@ -548,11 +548,11 @@ impl TrailerScene {
         crate::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
         let write_json = |file: String, v: &Value| -> Result<()> {
             let p = dir.join(file);
-            std::fs::write(&p, serde_json::to_string_pretty(v).expect("json") + "\n").map_err(|e| Error::io(&p, e))
+            std::fs::write(&p, crate::io::json::pretty(v)).map_err(|e| Error::io(&p, e))
         };
         write_json(format!("{name}.rig.json"), &self.rig().to_json())?;
         let det_json = json!({
-            "detections": dets.iter().map(|d| serde_json::to_value(&d.detection).expect("json")).collect::<Vec<_>>()
+            "detections": dets.iter().map(|d| crate::io::json::value_of(&d.detection)).collect::<Vec<_>>()
         });
         write_json(format!("{name}.detections.json"), &det_json)?;
         let truth = self.truth_json(&dets);

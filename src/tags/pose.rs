@@ -98,7 +98,7 @@ fn ippe_rotations(h: &Matrix3<f64>) -> Option<[Rotation3<f64>; 2]> {
 /// The rotation nearest a matrix (Frobenius), never a reflection.
 fn nearest_rotation(m: &Matrix3<f64>) -> Rotation3<f64> {
     let svd = m.svd(true, true);
-    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let (u, vt) = (svd.u.expect("requested"), svd.v_t.expect("requested"));
     let d = (u * vt).determinant().signum();
     let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
     Rotation3::from_matrix_unchecked(u * fix * vt)
