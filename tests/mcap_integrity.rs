@@ -133,6 +133,7 @@ fn every_conformance_file_reads_as_the_suite_says() {
         }
     }
     // The files with chunk indexes in a summary the crate reads (no repeated channel without its schema).
+    println!("{} files read as the suite says, {indexed} of them through their chunk index", suite.len());
     assert!(indexed >= 60, "{indexed} files read through their index");
 }
 
@@ -184,6 +185,7 @@ fn every_byte_flipped_in_a_chunk_and_every_cut_record_reads_as_damaged() {
         // Cut inside the closing magic.
         assert!(damage_of(&tmp, &bytes[..bytes.len() - 3]) > 0, "{}", path.display());
     }
+    println!("{chunked} chunks, {flips} one-byte flips, {cuts} cuts: every one damaged");
     assert!(chunked >= 300 && flips > 50_000 && cuts > 5_000, "{chunked} chunks, {flips} flips, {cuts} cuts");
 }
 

@@ -313,16 +313,21 @@ fn chunk_records(body: &[u8], crcs: Crcs) -> std::result::Result<Vec<mcap::recor
             "it declares {size} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read here"
         )));
     }
-    // Streamed into a buffer sized for a plausible ratio, not for the size the
-    // header claims: memory follows what the data really holds.
+    // A declared size within a plausible ratio of the compressed bytes is
+    // decoded in one call into a buffer of that size; a larger claim is
+    // streamed into a buffer that grows with what the data really holds.
+    let plausible = data.len().saturating_mul(64).saturating_add(4096);
     let decode = |reader: &mut dyn std::io::Read, name: &str| {
-        let mut out = Vec::with_capacity((size as usize).min(data.len().saturating_mul(64).saturating_add(4096)));
+        let mut out = Vec::with_capacity((size as usize).min(plausible));
         std::io::Read::read_to_end(&mut std::io::Read::take(reader, size + 1), &mut out)
             .map_err(|e| failed(format!("{name}: {e}")))?;
         Ok(out)
     };
     let records: std::borrow::Cow<[u8]> = match header.compression.as_str() {
         "" => data,
+        "zstd" if size as usize <= plausible => {
+            zstd::bulk::decompress(&data, size as usize).map_err(|e| failed(format!("zstd: {e}")))?.into()
+        }
         "zstd" => {
             let mut d =
                 zstd::stream::read::Decoder::with_buffer(&data[..]).map_err(|e| failed(format!("zstd: {e}")))?;
