@@ -271,8 +271,8 @@ fn rectangle_lines(lines: &[HoughLine], roi: Roi, p: &ImageParams) -> Vec<(usize
     let at_border = |q: [f64; 2]| {
         q[0] < roi.u as f64 + 3.0
             || q[1] < roi.v as f64 + 3.0
-            || q[0] > (roi.u + roi.w) as f64 - 4.0
-            || q[1] > (roi.v + roi.h) as f64 - 4.0
+            || q[0] > (roi.u as f64 + roi.w as f64) - 4.0
+            || q[1] > (roi.v as f64 + roi.h as f64) - 4.0
     };
     let inside: Vec<bool> = lines
         .iter()
@@ -481,8 +481,8 @@ pub fn top_height_in(
     roi: Roi,
 ) -> Option<f64> {
     let mut z = Vec::new();
-    for v in roi.v..(roi.v + roi.h).min(depth.height) {
-        for u in roi.u..(roi.u + roi.w).min(depth.width) {
+    for v in roi.v..roi.v.saturating_add(roi.h).min(depth.height) {
+        for u in roi.u..roi.u.saturating_add(roi.w).min(depth.width) {
             if let Some(d) = depth.metres(u, v) {
                 let p = camera_to_platform * camera.back_project(u as f64, v as f64, d);
                 if p.z > 0.02 {

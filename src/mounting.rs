@@ -215,6 +215,7 @@ pub fn platform_frame(
             let flat: Vec<P2> = surface
                 .inlier_pixels
                 .iter()
+                .filter(|_| depth.width > 0)
                 .map(|&i| {
                     let (u, v) = (i % depth.width, i / depth.width);
                     let z = depth.metres(u, v).unwrap_or(0.0);

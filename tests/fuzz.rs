@@ -515,3 +515,37 @@ fn no_mutant_of_any_input_panics_or_allocates_without_bound() {
         report.iter().flat_map(|(name, t)| t.panics.iter().map(move |p| format!("{name}: {}", p.display()))).collect();
     assert!(panicked.is_empty(), "mutants that panicked:\n{}", panicked.join("\n"));
 }
+
+/// The JSON Lines consumers that live in the binary (plan poses, `send`'s
+/// frames, `fuse`'s and `hough-angle`'s upstream results), fed mutants
+/// through a pipe: every run ends in exit 0, 1 or 2, never a panic.
+#[test]
+fn the_binarys_json_lines_consumers_take_any_mutant() {
+    let n: usize = std::env::var("FREIGHTSENSE_FUZZ_PIPE_MUTANTS").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let seed = br#"{"schema":"freightsense.cloud-obb.v1","pose_frame":"platform","center_m":[0.1,0.2,0.1],"yaw_deg":12.5,"size_m":[0.3,0.2,0.1],"boxes":[{"center_m":[0.1,0.2,0.1],"yaw_deg":12.5,"size_m":[0.3,0.2,0.1]}],"camera_to_platform":[[1,0,0,0],[0,-1,0,0],[0,0,-1,1],[0,0,0,1]],"frame":"5","timestamp_ns":5}
+{"schema":"freightsense.plan-wheels.v1","wheels":[{"id":80,"module":8,"speed_rpm":12.5,"duration_s":1.2},{"id":81,"module":8,"speed_rpm":-3,"duration_s":0}]}
+{"schema":"freightsense.hough-angle.v1","images":[{"box":0,"yaw_deg":12.4,"sides":[]}]}
+"#;
+    let platform = common::arg("platform/paper.json");
+    let (rgb, rig) = (common::arg("synth/boxes_0007.rgb.png"), common::arg("synth/boxes_0007.rig.json"));
+    let runs: [&[&str]; 4] = [
+        &["send", "--dry-run", "-"],
+        &["plan-wheels", "--platform", &platform, "--poses", "-", "--target-yaw-deg", "0"],
+        &["fuse", "--obb", "-", "--hough", "-"],
+        &["hough-angle", "--rgb", &rgb, "--rig", &rig, "--roi-from", "-"],
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for k in 0..n {
+        let m = mutate(seed, &mut rng);
+        for args in runs {
+            let r = common::run(args, Some(&m));
+            assert!(
+                matches!(r.code, 0..=2) && !r.stderr.contains("panicked"),
+                "{args:?} on mutant {k} ({}): exit {}: {}",
+                String::from_utf8_lossy(&m),
+                r.code,
+                r.stderr
+            );
+        }
+    }
+}

@@ -143,7 +143,7 @@ impl Rectifier {
     /// Resamples the binned image `src` onto the grid, into `out` (cells
     /// outside the image are 0 and marked invalid by [`Rectifier::valid`]).
     pub fn apply(&self, src: &FloatImage, out: &mut FloatImage) -> Result<()> {
-        if (src.width, src.height) != self.source {
+        if (src.width, src.height) != self.source || src.data.len() != src.width * src.height {
             return Err(Error::Invalid(format!(
                 "the binned image is {}×{}, the rectifier was made for {}×{}",
                 src.width, src.height, self.source.0, self.source.1

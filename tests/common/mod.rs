@@ -32,7 +32,8 @@ pub fn run(args: &[&str], stdin: Option<&[u8]>) -> Run {
         .spawn()
         .expect("the binary runs");
     if let Some(data) = stdin {
-        child.stdin.take().unwrap().write_all(data).unwrap();
+        // A child that stops before reading all of its input (a usage error) closes the pipe: not a failure here.
+        let _ = child.stdin.take().unwrap().write_all(data);
     }
     let out = child.wait_with_output().unwrap();
     Run {
