@@ -313,43 +313,63 @@ fn chunk_records(body: &[u8], crcs: Crcs) -> std::result::Result<Vec<mcap::recor
             "it declares {size} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read here"
         )));
     }
-    // A declared size within a plausible ratio of the compressed bytes is
-    // decoded in one call into a buffer of that size; a larger claim is
-    // streamed into a buffer that grows with what the data really holds.
-    let plausible = data.len().saturating_mul(64).saturating_add(4096);
-    let decode = |reader: &mut dyn std::io::Read, name: &str| {
-        let mut out = Vec::with_capacity((size as usize).min(plausible));
-        std::io::Read::read_to_end(&mut std::io::Read::take(reader, size + 1), &mut out)
-            .map_err(|e| failed(format!("{name}: {e}")))?;
-        Ok(out)
-    };
-    let records: std::borrow::Cow<[u8]> = match header.compression.as_str() {
-        "" => data,
-        "zstd" if size as usize <= plausible => {
-            zstd::bulk::decompress(&data, size as usize).map_err(|e| failed(format!("zstd: {e}")))?.into()
+    // The records' bytes once decompressed: checked for size and CRC, then split.
+    let open = |records: &[u8]| {
+        if records.len() as u64 != size {
+            return Err(failed(format!("{} bytes uncompressed where its header says {size}", records.len())));
         }
+        let saved = header.uncompressed_crc;
+        if crcs == Crcs::Verify && saved != 0 {
+            let calculated = crc32fast::hash(records);
+            if calculated != saved {
+                return Err(failed(format!("its CRC fails (saved {saved:#010x}, calculated {calculated:#010x})")));
+            }
+        }
+        records_in(records).map_err(failed)
+    };
+    // A declared size within a plausible ratio of the compressed bytes is
+    // decoded in one call into this thread's reused buffer (no fresh pages
+    // per frame, one decoder context); a larger claim is streamed into a
+    // buffer that grows only with what the data really holds.
+    let plausible = data.len().saturating_mul(64).saturating_add(4096);
+    let streamed = |reader: &mut dyn std::io::Read, name: &str| {
+        ZSTD.with_borrow_mut(|(_, buf)| {
+            buf.clear();
+            buf.reserve((size as usize).min(plausible));
+            std::io::Read::read_to_end(&mut std::io::Read::take(reader, size + 1), buf)
+                .map_err(|e| failed(format!("{name}: {e}")))?;
+            open(buf)
+        })
+    };
+    match header.compression.as_str() {
+        "" => open(&data),
+        "zstd" if size as usize <= plausible => ZSTD.with_borrow_mut(|(decoder, buf)| {
+            let decoder = match decoder {
+                Some(d) => d,
+                None => decoder.insert(zstd::bulk::Decompressor::new().map_err(|e| failed(format!("zstd: {e}")))?),
+            };
+            buf.clear();
+            buf.reserve(size as usize);
+            decoder.decompress_to_buffer(&data[..], buf).map_err(|e| failed(format!("zstd: {e}")))?;
+            open(buf)
+        }),
         "zstd" => {
             let mut d =
                 zstd::stream::read::Decoder::with_buffer(&data[..]).map_err(|e| failed(format!("zstd: {e}")))?;
-            decode(&mut d, "zstd")?.into()
+            streamed(&mut d, "zstd")
         }
         "lz4" => {
             let mut d = lz4::Decoder::new(&data[..]).map_err(|e| failed(format!("lz4: {e}")))?;
-            decode(&mut d, "lz4")?.into()
+            streamed(&mut d, "lz4")
         }
-        other => return Err(failed(format!("compression `{other}` is not read here (zstd, lz4 or none)"))),
-    };
-    if records.len() as u64 != size {
-        return Err(failed(format!("{} bytes uncompressed where its header says {size}", records.len())));
+        other => Err(failed(format!("compression `{other}` is not read here (zstd, lz4 or none)"))),
     }
-    let saved = header.uncompressed_crc;
-    if crcs == Crcs::Verify && saved != 0 {
-        let calculated = crc32fast::hash(&records);
-        if calculated != saved {
-            return Err(failed(format!("its CRC fails (saved {saved:#010x}, calculated {calculated:#010x})")));
-        }
-    }
-    records_in(&records).map_err(failed)
+}
+
+thread_local! {
+    /// Each reading thread's zstd context and its buffer for a chunk's
+    /// records (zstd or lz4), reused chunk after chunk.
+    static ZSTD: std::cell::RefCell<(Option<zstd::bulk::Decompressor<'static>>, Vec<u8>)> = const { std::cell::RefCell::new((None, Vec::new())) };
 }
 
 /// The records laid one after another in `data` (a chunk's content), each checked before it is parsed.
