@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{assert_fails, data, run};
+use common::{assert_fails, data, mcap_records as records, run};
 use freightsense::io::mcap::{Crcs, Recording, Window, recording_info};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -135,18 +135,6 @@ fn every_conformance_file_reads_as_the_suite_says() {
     // The files with chunk indexes in a summary the crate reads (no repeated channel without its schema).
     println!("{} files read as the suite says, {indexed} of them through their chunk index", suite.len());
     assert!(indexed >= 60, "{indexed} files read through their index");
-}
-
-/// The top-level records of a file: (opcode, offset, total length).
-fn records(bytes: &[u8]) -> Vec<(u8, usize, usize)> {
-    let mut out = Vec::new();
-    let mut at = 8;
-    while at + 9 <= bytes.len() - 8 {
-        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
-        out.push((bytes[at], at, 9 + len));
-        at += 9 + len;
-    }
-    out
 }
 
 fn damage_of(path: &Path, bytes: &[u8]) -> usize {

@@ -692,16 +692,11 @@ fn out_mcap_draws_each_box_where_its_truth_projects() {
 
 /// The top-level chunks of a recording: (offset, total length, first message's log time).
 fn chunks(bytes: &[u8]) -> Vec<(usize, usize, u64)> {
-    let mut out = Vec::new();
-    let mut at = 8;
-    while at + 9 <= bytes.len() - 8 {
-        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
-        if bytes[at] == 0x06 {
-            out.push((at, 9 + len, u64::from_le_bytes(bytes[at + 9..at + 17].try_into().unwrap())));
-        }
-        at += 9 + len;
-    }
-    out
+    common::mcap_records(bytes)
+        .into_iter()
+        .filter(|r| r.0 == 0x06)
+        .map(|(_, at, len)| (at, len, u64::from_le_bytes(bytes[at + 9..at + 17].try_into().unwrap())))
+        .collect()
 }
 
 #[test]

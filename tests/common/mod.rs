@@ -43,6 +43,18 @@ pub fn run(args: &[&str], stdin: Option<&[u8]>) -> Run {
     }
 }
 
+/// The top-level records of an MCAP file's bytes: (opcode, offset, total length).
+pub fn mcap_records(bytes: &[u8]) -> Vec<(u8, usize, usize)> {
+    let mut out = Vec::new();
+    let mut at = 8;
+    while at + 9 <= bytes.len().saturating_sub(8) {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        out.push((bytes[at], at, 9 + len));
+        at += 9 + len;
+    }
+    out
+}
+
 /// A file under `testdata/`.
 pub fn data(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata").join(rel)
