@@ -107,3 +107,39 @@ fn hostile_headers_and_empty_inputs_are_format_errors() {
     let r = run(&["send", "--dry-run", &empty], None);
     assert_fails(&r, 2, &["empty.json", "holds no JSON value"]);
 }
+
+#[test]
+fn every_other_subcommand_refuses_bad_files_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = write(dir.path(), "notes.txt", "not what was asked for\n");
+    let rig = arg("synth/boxes_0007.rig.json");
+    assert_fails(&run(&["topics", &text], None), 2, &["notes.txt", "not an MCAP file"]);
+    assert_fails(
+        &run(&["tag-pose", "--rgb", &text, "--rig", &arg("synth/tags_9005.rig.json"), "--tag-size", "0.1"], None),
+        2,
+        &["notes.txt"],
+    );
+    let bare = write(
+        dir.path(),
+        "bare.json",
+        &json!({"camera": {"width": 848, "height": 480, "fx": 424.0, "fy": 424.0, "cx": 423.5, "cy": 239.5}})
+            .to_string(),
+    );
+    let r = run(&["rig", "check", "--depth", &arg("synth/boxes_0007.depth.png"), "--rig", &bare], None);
+    assert_fails(&r, 2, &["bare.json", "camera_to_platform"]);
+    let r = run(&["vo-odometry", "--frames", dir.path().to_str().unwrap()], None);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(!r.stderr.contains("panicked") && r.stderr.lines().count() == 1, "{}", r.stderr);
+    let r = run(&["fuse", "--rgb", &text, "--depth", &arg("synth/boxes_0007.depth.png"), "--rig", &rig], None);
+    assert_fails(&r, 2, &["notes.txt"]);
+    assert_fails(&run(&["cloud-obb", "--ply", &text], None), 2, &["notes.txt"]);
+    assert_fails(&run(&["hough-angle", "--rgb", &text, "--rig", &rig], None), 2, &["notes.txt"]);
+    let r = run(&["height-layers", "--depth", &text, "--rig", &rig, "--detections", &text], None);
+    assert_fails(&r, 2, &["notes.txt"]);
+    assert_fails(
+        &run(&["plan-wheels", "--platform", &text, "--pose", &text, "--target-yaw-deg", "0"], None),
+        2,
+        &["notes.txt"],
+    );
+    assert_fails(&run(&["send", "--dry-run", &text], None), 2, &["notes.txt", "not JSON"]);
+}
