@@ -8,7 +8,8 @@
 //! run takes a count per parser and a seed from the environment:
 //!
 //! ```sh
-//! FREIGHTSENSE_FUZZ_MUTANTS=50000 FREIGHTSENSE_FUZZ_SEED=1 cargo test --release --test fuzz -- --nocapture
+//! FREIGHTSENSE_FUZZ_MUTANTS=100000 FREIGHTSENSE_FUZZ_SEED=2 cargo test --locked --test fuzz no_mutant -- --nocapture
+//! FREIGHTSENSE_FUZZ_PIPE_MUTANTS=3000 cargo test --locked --test fuzz the_binarys
 //! ```
 //!
 //! A mutant that fails is left in `target/fuzz-failures/` (the last one run
