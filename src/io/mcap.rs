@@ -372,25 +372,40 @@ thread_local! {
     static ZSTD: std::cell::RefCell<(Option<zstd::bulk::Decompressor<'static>>, Vec<u8>)> = const { std::cell::RefCell::new((None, Vec::new())) };
 }
 
-/// The records laid one after another in `data` (a chunk's content), each checked before it is parsed.
-fn records_in(data: &[u8]) -> std::result::Result<Vec<mcap::records::Record<'static>>, String> {
-    let mut out = Vec::new();
+/// The records laid one after another in `data` (a chunk's content or the
+/// summary section), as (opcode, body), each body's lengths checked before
+/// anything parses it; the first record that does not fit ends it with `Err`.
+fn record_bodies(data: &[u8]) -> impl Iterator<Item = std::result::Result<(u8, &[u8]), String>> {
     let mut at = 0usize;
-    while at < data.len() {
+    std::iter::from_fn(move || {
+        if at >= data.len() {
+            return None;
+        }
         let Some(head) = data.get(at..at + 9) else {
-            return Err(format!("a record cut short at byte {at} of the chunk"));
+            let err = format!("a record cut short at byte {at} of the chunk");
+            at = data.len();
+            return Some(Err(err));
         };
         let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
         let end = usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)).filter(|&e| e <= data.len());
         let Some(end) = end else {
-            return Err(format!("a record at byte {at} of the chunk claims {len} bytes, more than the chunk holds"));
+            let err = format!("a record at byte {at} of the chunk claims {len} bytes, more than the chunk holds");
+            at = data.len();
+            return Some(Err(err));
         };
-        let body = &data[at + 9..end];
-        check_record(head[0], body)?;
-        out.push(mcap::parse_record(head[0], body).map_err(|e| e.to_string())?.into_owned());
+        let (opcode, body) = (head[0], &data[at + 9..end]);
         at = end;
-    }
-    Ok(out)
+        Some(check_record(opcode, body).map(|()| (opcode, body)))
+    })
+}
+
+/// The records laid one after another in `data`, checked and parsed.
+fn records_in(data: &[u8]) -> std::result::Result<Vec<mcap::records::Record<'static>>, String> {
+    record_bodies(data)
+        .map(|r| {
+            r.and_then(|(op, body)| mcap::parse_record(op, body).map(|r| r.into_owned()).map_err(|e| e.to_string()))
+        })
+        .collect()
 }
 
 /// Checks every length-prefixed string and byte run of a record against its
@@ -458,19 +473,32 @@ fn check_record(opcode: u8, body: &[u8]) -> std::result::Result<(), String> {
     Ok(())
 }
 
+/// The footer record at its fixed place before the closing magic: (its
+/// offset, `summary_start`, `summary_crc`), `None` when none is there.
+fn footer(map: &[u8]) -> Option<(usize, u64, u32)> {
+    // Opcode, length (20), summary_start u64, summary_offset_start u64, summary_crc u32.
+    let at = map.len().checked_sub(MAGIC.len() + 29).filter(|&f| f >= MAGIC.len())?;
+    let f = &map[at..at + 29];
+    let le64 = |b: &[u8]| b.try_into().map(u64::from_le_bytes).unwrap_or(0);
+    if f[0] != mcap::records::op::FOOTER || le64(&f[1..9]) != 20 {
+        return None;
+    }
+    Some((at, le64(&f[9..17]), f[25..29].try_into().map(u32::from_le_bytes).unwrap_or(0)))
+}
+
 /// The summary section, `None` without one or when it does not parse; no
 /// record in it may claim more bytes than the file holds (the crate's own
 /// `Summary::read` allocates what a damaged length says).
 fn read_summary(map: &[u8]) -> Option<mcap::Summary> {
     use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
     // Every record from the footer's summary start to the footer is checked first.
-    const FOOTER: usize = 1 + 8 + 20;
-    let footer_at = map.len().checked_sub(MAGIC.len() + FOOTER)?;
-    let start = u64::from_le_bytes(map.get(footer_at + 9..footer_at + 17)?.try_into().ok()?);
+    let (footer_at, start, _) = footer(map)?;
     if start == 0 {
         return None;
     }
-    records_in(map.get(usize::try_from(start).ok()?..footer_at)?).ok()?;
+    for r in record_bodies(map.get(usize::try_from(start).ok()?..footer_at)?) {
+        r.ok()?;
+    }
     let options = SummaryReaderOptions::default().with_file_size(map.len() as u64).with_record_length_limit(map.len());
     let mut reader = SummaryReader::new_with_options(options);
     let mut pos = 0usize;
@@ -501,18 +529,9 @@ fn read_summary(map: &[u8]) -> Option<mcap::Summary> {
 /// section and the footer up to the CRC); `Ok` when it matches, is 0 (none
 /// recorded) or the file has no footer where one should be (the reader names that).
 fn check_summary_crc(map: &[u8]) -> std::result::Result<(), Damage> {
-    // Footer record: opcode, length, summary_start u64, summary_offset_start u64, summary_crc u32.
-    const FOOTER: usize = 1 + 8 + 20;
-    let Some(footer_at) = map.len().checked_sub(MAGIC.len() + FOOTER).filter(|&f| f >= MAGIC.len()) else {
+    let Some((footer_at, summary_start, saved)) = footer(map) else {
         return Ok(());
     };
-    let f = &map[footer_at..footer_at + FOOTER];
-    let le64 = |b: &[u8]| b.try_into().map(u64::from_le_bytes).unwrap_or(0);
-    if f[0] != mcap::records::op::FOOTER || le64(&f[1..9]) != 20 {
-        return Ok(());
-    }
-    let saved = f[25..29].try_into().map(u32::from_le_bytes).unwrap_or(0);
-    let summary_start = le64(&f[9..17]);
     if saved == 0 {
         return Ok(());
     }
@@ -934,8 +953,9 @@ impl Recording {
         };
         match records {
             Ok(records) => {
-                let mut declared: std::collections::HashSet<u16> =
-                    self.summary.iter().flat_map(|s| s.channels.keys().copied()).collect();
+                // Declared in the summary, or by a channel record in this chunk.
+                let in_summary = |id: &u16| self.summary.as_ref().is_some_and(|s| s.channels.contains_key(id));
+                let mut declared = std::collections::HashSet::new();
                 let mut out = Vec::new();
                 for r in records {
                     match r {
@@ -945,7 +965,7 @@ impl Recording {
                         mcap::records::Record::Message { header, data } => {
                             if let Some(&k) = ids.get(&header.channel_id) {
                                 out.push((k, header.log_time, Ok(data.into_owned())));
-                            } else if !declared.contains(&header.channel_id) {
+                            } else if !(in_summary(&header.channel_id) || declared.contains(&header.channel_id)) {
                                 let on = format!("in the chunk at byte {at}: {}", undeclared(at, header.channel_id));
                                 return Err(Error::format(&self.path, on));
                             }
