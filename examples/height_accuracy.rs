@@ -16,13 +16,15 @@ fn main() {
     let ours = FrameParams::default();
     let paper = FrameParams::paper();
     let methods = [
+        (PlaneFrom::Auto, ours),
         (PlaneFrom::Fit, ours),
         (PlaneFrom::Rig, ours),
         (PlaneFrom::Rig, paper),
         (PlaneFrom::Rig, FrameParams { statistic: Statistic::Top, samples: None, ..paper }),
     ];
     let names = [
-        "plane fit + top surface (ours, --plane fit)",
+        "rig plane checked by the platform in view + top surface (ours, --plane auto, the default)",
+        "plane fit + top surface (--plane fit)",
         "rig plane + top surface (--plane rig)",
         "paper: seed model + mean of 200 samples",
         "the paper's seed formula (P1, h0 from the rig) + top surface",

@@ -76,6 +76,20 @@ impl PixelBox {
         PixelBox { u0: self.u0 + du, v0: self.v0, u1: self.u0 + du + keep_u, v1: self.v0 + keep_v }
     }
 
+    /// The middle half of the columns and of the rows: where a tight box
+    /// around a compact object (a loose orange) holds the object and not
+    /// what is beside it.
+    pub fn centre(&self) -> PixelBox {
+        let (w, h) = (self.u1 - self.u0, self.v1 - self.v0);
+        let (du, dv) = (w / 4, h / 4);
+        PixelBox {
+            u0: self.u0 + du,
+            v0: self.v0 + dv,
+            u1: (self.u1 - du).max(self.u0 + du + 1),
+            v1: (self.v1 - dv).max(self.v0 + dv + 1),
+        }
+    }
+
     /// True when pixel `(u, v)` is inside.
     pub fn contains(&self, u: u32, v: u32) -> bool {
         u >= self.u0 && u < self.u1 && v >= self.v0 && v < self.v1
@@ -291,6 +305,24 @@ pub fn fit_platform(
     Some(PlatformFit { fit, height_sigma_m: height_sigma(&fit.plane, &inliers, rays, probes) })
 }
 
+/// The largest difference, metres, of the heights that `a` and `b` give a
+/// point on `b` along the rays of `probes` (the detections' centres), or at
+/// the camera's foot without probes.
+fn plane_gap_m(a: &Plane, b: &Plane, rays: &Rays, probes: &[(u32, u32)]) -> f64 {
+    let on_b = |r: Vector3<f64>| b.intersect_ray(&Point3::origin(), &r);
+    let foot = on_b(-b.normal.into_inner());
+    probes
+        .iter()
+        .map(|&(u, v)| {
+            let (x, y) = rays.at(u, v);
+            on_b(Vector3::new(x, y, 1.0))
+        })
+        .chain([foot])
+        .flatten()
+        .map(|p| a.signed_distance(&p).abs())
+        .fold(0.0, f64::max)
+}
+
 /// One σ of the height error that the plane fitted to `inliers` on inverse
 /// depth carries at the worst of `probes` (the linear least-squares
 /// covariance, carried from inverse depth to height along each ray).
@@ -321,15 +353,79 @@ pub struct TopParams {
     pub min_pixels: usize,
     /// Half-width of the window a mode's support is counted in, metres.
     pub window_m: f64,
+    /// Rows above a pixel looked at for a depth edge ([`RoiRead::edge_rows`]).
+    pub edge_rows: u32,
+    /// A farther depth by this much in those rows is an edge, metres.
+    pub edge_jump_m: f64,
+    /// Loose fruit is read within this z-depth of its box centre's median, metres.
+    pub loose_depth_band_m: f64,
 }
 
 impl Default for TopParams {
     fn default() -> Self {
-        TopParams { min_fraction: 0.05, min_pixels: 20, window_m: 0.012 }
+        TopParams {
+            min_fraction: 0.05,
+            min_pixels: 20,
+            window_m: 0.012,
+            edge_rows: 3,
+            edge_jump_m: 0.05,
+            loose_depth_band_m: 0.06,
+        }
     }
 }
 
+impl TopParams {
+    /// How the box `roi` of an object of kind `cargo` is read in `depth`.
+    pub fn read_for(&self, depth: &crate::depth::DepthImage, roi: &PixelBox, cargo: Cargo) -> RoiRead {
+        let raw = |m: f64| (m / depth.scale).round().clamp(0.0, u16::MAX as f64) as u16;
+        let edges = RoiRead {
+            edge_rows: self.edge_rows,
+            edge_jump_raw: raw(self.edge_jump_m),
+            ..RoiRead::all(roi.upper_middle())
+        };
+        if cargo != Cargo::Loose {
+            return edges;
+        }
+        let centre = roi.centre();
+        match centre_depth_raw(depth, &centre) {
+            Some(mid) => RoiRead {
+                central: centre,
+                raw_min: mid.saturating_sub(raw(self.loose_depth_band_m)).max(1),
+                raw_max: mid.saturating_add(raw(self.loose_depth_band_m)),
+                ..edges
+            },
+            None => RoiRead { central: centre, ..edges },
+        }
+    }
+}
+
+/// The median raw depth of the valid pixels of `b` (on a grid of at most
+/// about 400), `None` when it has none.
+fn centre_depth_raw(depth: &crate::depth::DepthImage, b: &PixelBox) -> Option<u16> {
+    let (u1, v1) = (b.u1.min(depth.width), b.v1.min(depth.height));
+    if u1 <= b.u0 || v1 <= b.v0 {
+        return None;
+    }
+    let step = (((u1 - b.u0) as f64 * (v1 - b.v0) as f64 / 400.0).sqrt().ceil() as usize).max(1);
+    let mut vals: Vec<u16> = (b.v0..v1)
+        .step_by(step)
+        .flat_map(|v| (b.u0..u1).step_by(step).map(move |u| (u, v)))
+        .map(|(u, v)| depth.data[(v * depth.width + u) as usize])
+        .filter(|&r| r != 0)
+        .collect();
+    if vals.is_empty() {
+        return None;
+    }
+    let k = vals.len() / 2;
+    Some(*vals.select_nth_unstable(k).1)
+}
+
 const BIN_M: f64 = 0.002;
+/// A top mode whose density this many bins (8 mm) below its peak is under
+/// half the peak's is a spike (a thin top face), not a plateau.
+const SPIKE_BINS: usize = 4;
+/// A top mode holding this fraction of a box's pixels is a surface, not a rim.
+const FILL_SUPPORT: f64 = 0.25;
 const HIST_LO_M: f64 = -0.3;
 const HIST_BINS: usize = 1600;
 /// Pixels of a box read in full; larger boxes are read on a coarser grid.
@@ -359,6 +455,45 @@ pub struct RoiStats {
     pub p90_m: f64,
     /// Mean of the box's heights (the paper's Hc), metres.
     pub mean_m: f64,
+    /// One σ of `height_m`, metres: the spread of the top's edge in the
+    /// histogram (for the paper's statistics, of the box's heights), the
+    /// plane's own uncertainty added once measured against a fitted one.
+    pub sigma_m: f64,
+    /// Which evidence decided the height (`None` for the paper's statistics).
+    pub evidence: Option<Evidence>,
+}
+
+/// What the top surface of a box was seen as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Evidence {
+    /// A thin top over little below it: a crate's rim (walls and floor lower).
+    Rim,
+    /// A top covering much of the box: fruit filling a crate, an orange's cap, a lid.
+    FillSurface,
+    /// Heights that go on below the top: a wall seen from close or at a grazing angle.
+    Wall,
+}
+
+impl Evidence {
+    /// Its name in the output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Evidence::Rim => "rim",
+            Evidence::FillSurface => "fill_surface",
+            Evidence::Wall => "wall",
+        }
+    }
+}
+
+/// The top surface of a box: its height, how sharp it is and what it looks like.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TopSurface {
+    /// Its height, metres.
+    pub height_m: f64,
+    /// One σ of the height from the sharpness of its upper edge, metres.
+    pub sigma_m: f64,
+    /// What it was seen as.
+    pub evidence: Evidence,
 }
 
 impl HeightHistogram {
@@ -383,15 +518,29 @@ impl HeightHistogram {
 
     /// Adds every `step`-th of a row of raw depths whose bin positions are
     /// `raw · g + c` with `g` growing by `dg` a pixel (heights linear along
-    /// the row, in bins),
-    /// the pixels in `central` (indices into the row) counted as central too.
-    /// The hot loop of a frame: one multiply-add and two increments a pixel.
-    fn add_row(&mut self, row: &[u16], step: usize, g0: f64, dg: f64, c: f64, central: std::ops::Range<usize>) {
+    /// the row, in bins), the pixels in `central` (indices into the row)
+    /// counted as central too. A pixel outside `read`'s depth range, or one
+    /// below a farther depth (`ceiling`: per column, the farthest raw depth
+    /// of the rows just above it in the image), is left out. The hot loop of
+    /// a frame: a few compares, one multiply-add and two increments a pixel.
+    #[allow(clippy::too_many_arguments)]
+    fn add_row(
+        &mut self,
+        row: &[u16],
+        ceiling: &[u16],
+        read: &RoiRead,
+        step: usize,
+        g0: f64,
+        dg: f64,
+        c: f64,
+        central: std::ops::Range<usize>,
+    ) {
         let (mut g, dg, c1) = (g0 as f32, (dg * step as f64) as f32, c as f32 + 1.0);
         let (mut n, mut sum) = (0u32, 0.0f32);
         let top = HIST_BINS as i32 + 1;
-        for (i, &raw) in row.iter().enumerate().step_by(step) {
-            if raw != 0 {
+        let (lo, hi, jump) = (read.raw_min, read.raw_max, read.edge_jump_raw as u32);
+        for (i, (&raw, &up)) in row.iter().zip(ceiling).enumerate().step_by(step) {
+            if raw >= lo && raw <= hi && up as u32 <= raw as u32 + jump {
                 let b = raw as f32 * g + c1;
                 sum += b;
                 n += 1;
@@ -433,18 +582,19 @@ impl HeightHistogram {
     }
 
     /// The top surface: the highest mode whose support reaches `params`'
-    /// threshold, placed at its upper edge, where the lightly smoothed
-    /// histogram falls to half the mode's peak. A basket's rim above its
-    /// walls and the cap of an orange are both a cliff in the histogram
-    /// (nothing above the top, much just below it); the edge of a cliff is
-    /// at half its height whatever the noise, where a mode's peak or mean
-    /// would sit below it.
+    /// threshold. A broad top (a wall or filling up to it) is a cliff in the
+    /// lightly smoothed histogram, whose edge is where it falls to half its
+    /// height whatever the noise; a thin one (a rim's top face) is a spike,
+    /// whose half-way point is the blur's width above its peak; the top is
+    /// placed between the two by how much the histogram holds just below the
+    /// peak. Its σ is the spread of that edge, its evidence the mode's share
+    /// of the box and what lies below it.
     ///
     /// The mode must also be seen in the box's upper middle
     /// ([`PixelBox::upper_middle`]): a neighbour taken in at the box's sides,
     /// or a taller object in front seen where it hides the lower part of
     /// this one, is not the object. `None` when no mode is supported.
-    pub fn top_surface(&self, params: &TopParams) -> Option<f64> {
+    pub fn top_surface(&self, params: &TopParams) -> Option<TopSurface> {
         let half = (params.window_m / BIN_M).round().max(1.0) as usize;
         let prefix_of = |bins: &[u32]| {
             let mut prefix = vec![0u64; HIST_BINS + 1];
@@ -475,15 +625,42 @@ impl HeightHistogram {
             (lo..=top).max_by(|&a, &b| smooth(a).total_cmp(&smooth(b)).then(a.cmp(&b)))
         };
         let peak = mode_below(HIST_BINS - 1)?;
-        let level = smooth(peak) / 2.0;
-        let mut j = peak;
-        while j + 1 < HIST_BINS && smooth(j + 1) >= level {
-            j += 1;
-        }
-        // Between bin j (at or above half) and j + 1 (below it).
-        let (a, b) = (smooth(j), smooth(j + 1));
-        let frac = if a > b { (a - level) / (a - b) } else { 0.0 };
-        Some(HIST_LO_M + (j as f64 + 0.5 + frac) * BIN_M)
+        // Where the smoothed histogram falls through `level` above bin `from`
+        // (between a bin at or above it and the next, below it), in bins.
+        let crossing = |from: usize, level: f64| {
+            let mut j = from;
+            while j + 1 < HIST_BINS && smooth(j + 1) >= level {
+                j += 1;
+            }
+            let (a, b) = (smooth(j), smooth(j + 1));
+            j as f64 + 0.5 + if a > b { (a - level) / (a - b) } else { 0.0 }
+        };
+        let top = smooth(peak);
+        let edge = crossing(peak, top / 2.0);
+        // A blurred step falls from 84 % to 16 % over two σ.
+        let sigma_m = ((crossing(peak, 0.16 * top) - crossing(peak, 0.84 * top)) / 2.0).max(0.5) * BIN_M;
+        let support = window(&pw, peak) as f64 / pw[HIST_BINS].max(1) as f64;
+        // 2 to 4 cm below the top.
+        let below = (peak.saturating_sub(20)..peak.saturating_sub(10)).map(smooth).fold(0.0, f64::max);
+        let evidence = if support >= FILL_SUPPORT {
+            Evidence::FillSurface
+        } else if below >= top / 2.0 {
+            Evidence::Wall
+        } else {
+            Evidence::Rim
+        };
+        // A thin top (a rim's top face: a spike of heights, little just
+        // below it) is at its peak: half-way down its upper flank is the
+        // blur's width above it. A broad top (a wall or filling up to it, a
+        // plateau) is at the half-way point of its edge. A spike on a
+        // plateau is between, by how far the plateau (the density a little
+        // below the peak) falls short of the peak.
+        let (l, c, r) = (smooth(peak.saturating_sub(1)), top, smooth(peak + 1));
+        let d = l - 2.0 * c + r;
+        let crest = peak as f64 + 0.5 + if d < 0.0 { (0.5 * (l - r) / d).clamp(-0.5, 0.5) } else { 0.0 };
+        let spike = (1.0 - smooth(peak.saturating_sub(SPIKE_BINS)) / top).clamp(0.0, 1.0);
+        let at = edge - (edge - crest).max(0.0) * spike;
+        Some(TopSurface { height_m: HIST_LO_M + at * BIN_M, sigma_m, evidence })
     }
 
     /// The statistics, `None` with too few valid pixels.
@@ -492,11 +669,18 @@ impl HeightHistogram {
             return None;
         }
         let mean_m = self.sum_m / self.valid as f64;
-        let height_m = match statistic {
-            Statistic::Top => self.top_surface(params)?,
-            Statistic::Mean => mean_m,
+        let (p10_m, p90_m) = (self.percentile(0.1), self.percentile(0.9));
+        // The 10–90 % spread of a normal distribution is 2.56 σ.
+        let spread = (p90_m - p10_m) / 2.56;
+        let (height_m, sigma_m, evidence) = match statistic {
+            Statistic::Top => {
+                let t = self.top_surface(params)?;
+                (t.height_m, t.sigma_m, Some(t.evidence))
+            }
+            Statistic::Mean => (mean_m, spread, None),
+            Statistic::P90 => (p90_m, spread, None),
         };
-        Some(RoiStats { height_m, p10_m: self.percentile(0.1), p90_m: self.percentile(0.9), mean_m })
+        Some(RoiStats { height_m, p10_m, p90_m, mean_m, sigma_m, evidence })
     }
 }
 
@@ -507,15 +691,45 @@ pub enum Statistic {
     Top,
     /// The mean (the paper's Hc).
     Mean,
+    /// The 90th percentile (the paper's model with a statistic that ignores the platform in the box).
+    P90,
 }
 
-/// The heights of the pixels in `roi`: every pixel, or `samples` random ones
-/// (the paper's sampling, deterministic from `seed`).
+/// Which pixels of a box are read, and which of them must show its top.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RoiRead {
+    /// Where the top must be seen: [`PixelBox::upper_middle`] for a basket,
+    /// [`PixelBox::centre`] for loose fruit.
+    pub central: PixelBox,
+    /// Raw depths below this are left out (0: none; a raw 0 is never read).
+    pub raw_min: u16,
+    /// Raw depths above this are left out.
+    pub raw_max: u16,
+    /// Rows above a pixel that are looked at for a depth edge (0: none).
+    pub edge_rows: u32,
+    /// A pixel with a depth farther by more than this (raw units) in one
+    /// of the `edge_rows` rows above is left out: a stereo camera spreads a
+    /// near surface's depth a few pixels over the background beyond its
+    /// upper edge (foreground fattening), and those pixels, read on their
+    /// own rays, sit above the real top.
+    pub edge_jump_raw: u16,
+}
+
+impl RoiRead {
+    /// Every valid pixel, the top seen in `central`, no edge test.
+    pub fn all(central: PixelBox) -> RoiRead {
+        RoiRead { central, raw_min: 1, raw_max: u16::MAX, edge_rows: 0, edge_jump_raw: u16::MAX }
+    }
+}
+
+/// The heights of the pixels in `roi` that `read` keeps: every pixel, or
+/// `samples` random ones (the paper's sampling, deterministic from `seed`).
 pub fn roi_histogram(
     depth: &crate::depth::DepthImage,
     rays: &Rays,
     model: &HeightModel,
     roi: &PixelBox,
+    read: &RoiRead,
     samples: Option<usize>,
     seed: u64,
 ) -> HeightHistogram {
@@ -525,12 +739,19 @@ pub fn roi_histogram(
     if roi.u1 <= roi.u0 || roi.v1 <= roi.v0 || !rays.fit(depth) {
         return hist;
     }
-    let inner = roi.upper_middle();
+    let inner = read.central;
     let w = depth.width;
     let scale = depth.scale;
+    let keep = |u: u32, v: u32, raw: u16| {
+        raw != 0
+            && raw >= read.raw_min
+            && raw <= read.raw_max
+            && (1..=read.edge_rows.min(v))
+                .all(|k| depth.data[((v - k) * w + u) as usize] as u32 <= raw as u32 + read.edge_jump_raw as u32)
+    };
     let pixel = |u: u32, v: u32, hist: &mut HeightHistogram| {
         let raw = depth.data[(v * w + u) as usize];
-        if raw != 0 {
+        if keep(u, v, raw) {
             let (x, y) = rays.at(u, v);
             let f = model.k.x * x + model.k.y * y + model.k.z;
             hist.add(raw as f64 * scale * f + model.offset_m, inner.contains(u, v));
@@ -553,15 +774,24 @@ pub fn roi_histogram(
             // histogram is as good, and a loose box around a near basket
             // would otherwise cost as much as the rest of the frame.
             let step = ((roi.area() as f64 / MAX_ROI_PIXELS as f64).sqrt().ceil() as usize).max(1);
+            let cols = roi.u0 as usize..roi.u1 as usize;
+            let mut ceiling = vec![0u16; cols.len()];
             for v in (roi.v0..roi.v1).step_by(step) {
-                let row = &depth.data[(v * w) as usize..][roi.u0 as usize..roi.u1 as usize];
+                let row = &depth.data[(v * w) as usize..][cols.clone()];
+                ceiling.fill(0);
+                for k in 1..=read.edge_rows.min(v) {
+                    let above = &depth.data[((v - k) * w) as usize..][cols.clone()];
+                    for (c, &a) in ceiling.iter_mut().zip(above) {
+                        *c = (*c).max(a);
+                    }
+                }
                 let f = model.k.x * (roi.u0 as f64 - cx) / fx + model.k.y * (v as f64 - cy) / fy + model.k.z;
                 let central = if (inner.v0..inner.v1).contains(&v) {
-                    (inner.u0 - roi.u0) as usize..(inner.u1 - roi.u0) as usize
+                    inner.u0.saturating_sub(roi.u0) as usize..inner.u1.saturating_sub(roi.u0) as usize
                 } else {
                     0..0
                 };
-                hist.add_row(row, step, f * to_bins, model.k.x / fx * to_bins, c, central);
+                hist.add_row(row, &ceiling, read, step, f * to_bins, model.k.x / fx * to_bins, c, central);
             }
             hist.looked =
                 (roi.v1 - roi.v0).div_ceil(step as u32) as usize * (roi.u1 - roi.u0).div_ceil(step as u32) as usize;
@@ -612,6 +842,14 @@ impl LayerParams {
             let above = ((height_m - self.threshold_m) / self.layer_height_m).floor();
             (2.0 + above).min(MAX_LAYERS as f64) as u32
         }
+    }
+}
+
+impl LayerParams {
+    /// True when a height `height_m` ± two `sigma_m` stays on one layer.
+    pub fn is_sure(&self, height_m: f64, sigma_m: f64) -> bool {
+        let (lo, hi) = (height_m - 2.0 * sigma_m, height_m + 2.0 * sigma_m);
+        self.layer_of(lo) == self.layer_of(hi)
     }
 }
 
@@ -718,7 +956,12 @@ impl LayerCounts {
 /// Where the platform plane comes from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PlaneChoice {
-    /// The rig's `camera_to_platform` (also fitted, to warn when they disagree).
+    /// The rig's `camera_to_platform` unless a strong fit of the platform in
+    /// view disagrees with it by more than the fit's own uncertainty; then
+    /// the fitted one, reported with the disagreement (the default: the rig
+    /// is the mount's calibration, the surface under it may have moved).
+    Auto(Plane),
+    /// The rig's `camera_to_platform` always (also fitted, to warn when they disagree).
     Rig(Plane),
     /// Fitted to the depth outside the detections, near `prior` when given.
     Fit {
@@ -761,6 +1004,20 @@ pub struct FrameParams {
     pub warn_tilt_deg: f64,
     /// … or further than this at the camera's foot, metres.
     pub warn_offset_m: f64,
+    /// With [`PlaneChoice::Auto`], the rig's plane is replaced when it is
+    /// further from the fitted one, at a detection, than this many of the
+    /// fit's own σ…
+    pub replace_sigmas: f64,
+    /// … and than this, metres (below it either plane measures as well).
+    pub replace_floor_m: f64,
+    /// With no platform in view, the rig's plane is replaced by the one the
+    /// baskets' rims imply when they differ by more than this at a
+    /// detection, metres (and by `replace_sigmas` of the rims' residual).
+    pub rim_replace_floor_m: f64,
+    /// … and never by a plane further than this from the rig's at the
+    /// camera's foot, metres: a slope turns the platform, a layer of
+    /// undetected baskets' tops or the ground beyond lies a step away.
+    pub replace_max_offset_m: f64,
 }
 
 impl FrameParams {
@@ -787,6 +1044,10 @@ impl Default for FrameParams {
             fit: FitParams::default(),
             warn_tilt_deg: 1.0,
             warn_offset_m: 0.01,
+            replace_sigmas: 3.0,
+            replace_floor_m: 0.002,
+            rim_replace_floor_m: 0.01,
+            replace_max_offset_m: 0.1,
         }
     }
 }
@@ -796,7 +1057,8 @@ impl Default for FrameParams {
 pub struct Platform {
     /// The plane used, camera frame, normal towards the camera.
     pub plane: Plane,
-    /// `rig` or `fit`.
+    /// `rig`, `fit` (the platform in view) or `rims` (the baskets' rims,
+    /// when no platform is in view and they disagree with the rig).
     pub source: &'static str,
     /// The RANSAC fit, when one was made.
     pub fit: Option<PlaneFit>,
@@ -804,6 +1066,13 @@ pub struct Platform {
     pub rig_vs_fit_deg: Option<f64>,
     /// Difference of the camera's height above the two, metres.
     pub rig_vs_fit_m: Option<f64>,
+    /// The largest height difference of the two planes at a detection, metres.
+    pub rig_vs_fit_at_detections_m: Option<f64>,
+    /// The rig's plane was replaced by the fitted one ([`PlaneChoice::Auto`]).
+    pub replaced_rig: bool,
+    /// One σ of the plane's own height error at the detections, metres,
+    /// when it was fitted (`None` for the rig's: a calibration says none).
+    pub height_sigma_m: Option<f64>,
 }
 
 impl Platform {
@@ -854,6 +1123,17 @@ pub struct FrameResult {
     pub warnings: Vec<String>,
 }
 
+impl FrameResult {
+    /// True when the load rests on a guess: a basket without a height, or
+    /// one whose height within two σ could be on another layer.
+    pub fn volume_rests_on_guess(&self, layers: &LayerParams) -> bool {
+        self.objects
+            .iter()
+            .filter(|o| o.cargo.is_basket())
+            .any(|o| o.stats.is_none_or(|s| !layers.is_sure(s.height_m, s.sigma_m)))
+    }
+}
+
 /// Measures one frame: the platform plane, each detection's height and
 /// layer, and the load they imply. Fails only without a platform plane.
 pub fn measure_frame(
@@ -876,17 +1156,31 @@ pub fn measure_frame(
         detections.iter().map(|d| PixelBox::clip(&d.bbox_px, depth.width, depth.height)).collect();
     let exclude: Vec<PixelBox> = clipped.iter().filter_map(|(b, _)| *b).collect();
     let prior = match plane {
-        PlaneChoice::Rig(p) => Some(*p),
+        PlaneChoice::Rig(p) | PlaneChoice::Auto(p) => Some(*p),
         PlaneChoice::Fit { prior } => *prior,
     };
     let probes: Vec<(u32, u32)> = exclude.iter().map(|b| ((b.u0 + b.u1) / 2, (b.v0 + b.v1) / 2)).collect();
     let fit = fit_platform(depth, rays, &exclude, &probes, prior.as_ref(), &params.fit);
-    let strong = fit.filter(|f| f.is_strong(&params.fit)).map(|f| f.fit);
-    let compare = |rig: &Plane, f: &PlaneFit| {
-        (
-            Some(rig.normal.angle(&f.plane.normal).to_degrees()),
-            Some(rig.signed_distance(&Point3::origin()) - f.plane.signed_distance(&Point3::origin())),
-        )
+    let strong = fit.filter(|f| f.is_strong(&params.fit));
+    let compare = |rig: &Plane, f: &PlatformFit| Platform {
+        plane: *rig,
+        source: "rig",
+        fit: Some(f.fit),
+        rig_vs_fit_deg: Some(rig.normal.angle(&f.fit.plane.normal).to_degrees()),
+        rig_vs_fit_m: Some(rig.signed_distance(&Point3::origin()) - f.fit.plane.signed_distance(&Point3::origin())),
+        rig_vs_fit_at_detections_m: Some(plane_gap_m(rig, &f.fit.plane, rays, &probes)),
+        replaced_rig: false,
+        height_sigma_m: None,
+    };
+    let unfitted = |p: &Plane| Platform {
+        plane: *p,
+        source: "rig",
+        fit: None,
+        rig_vs_fit_deg: None,
+        rig_vs_fit_m: None,
+        rig_vs_fit_at_detections_m: None,
+        replaced_rig: false,
+        height_sigma_m: None,
     };
     let weak = |f: &Option<PlatformFit>| match f {
         Some(f) => format!(
@@ -898,29 +1192,79 @@ pub fn measure_frame(
         ),
         None => "no plane among the depth pixels outside the detections".to_string(),
     };
+    let off = |p: &Platform| {
+        format!("{:.1}° and {:.0} mm", p.rig_vs_fit_deg.unwrap_or(0.0), p.rig_vs_fit_m.unwrap_or(0.0) * 1000.0)
+    };
+    // With --plane auto, whether the platform in view checked the rig.
+    let mut fit_decided = false;
     let platform = match (plane, strong) {
-        (PlaneChoice::Rig(p), strong) => {
-            let (deg, m) = strong.as_ref().map_or((None, None), |f| compare(p, f));
-            if deg.is_some_and(|d| d > params.warn_tilt_deg) || m.is_some_and(|m| m.abs() > params.warn_offset_m) {
+        (PlaneChoice::Auto(p), Some(f)) => {
+            let cmp = compare(p, &f);
+            let gap = cmp.rig_vs_fit_at_detections_m.unwrap_or(0.0);
+            let offset = cmp.rig_vs_fit_m.unwrap_or(0.0).abs();
+            if offset > params.replace_max_offset_m {
+                // A plane that far from the rig at the camera's foot is the
+                // tops of baskets nobody detected, or the ground: not it.
                 warnings.push(format!(
-                    "the rig's platform is {:.1}° and {:.0} mm off the platform in view (was the camera knocked, \
-                     or is the trailer twisted?); --plane fit measures against the one in view",
-                    deg.unwrap_or(0.0),
-                    m.unwrap_or(0.0) * 1000.0
+                    "the plane in view is {} off the rig's platform, too far at the camera's foot to be the \
+                     platform (undetected baskets' tops?); measured against the rig's",
+                    off(&cmp)
+                ));
+                cmp
+            } else if gap > params.replace_floor_m && gap > params.replace_sigmas * f.height_sigma_m {
+                fit_decided = true;
+                warnings.push(format!(
+                    "the rig's platform is {} off the platform in view ({:.0} mm at a detection, the fit's σ \
+                     {:.1} mm); measured against the one in view",
+                    off(&cmp),
+                    gap * 1000.0,
+                    f.height_sigma_m * 1000.0
+                ));
+                Platform {
+                    plane: f.fit.plane,
+                    source: "fit",
+                    replaced_rig: true,
+                    height_sigma_m: Some(f.height_sigma_m),
+                    ..cmp
+                }
+            } else {
+                fit_decided = true;
+                cmp
+            }
+        }
+        (PlaneChoice::Auto(p), None) => unfitted(p),
+        (PlaneChoice::Rig(p), Some(f)) => {
+            let cmp = compare(p, &f);
+            if cmp.rig_vs_fit_deg.is_some_and(|d| d > params.warn_tilt_deg)
+                || cmp.rig_vs_fit_m.is_some_and(|m| m.abs() > params.warn_offset_m)
+            {
+                warnings.push(format!(
+                    "the rig's platform is {} off the platform in view (was the camera knocked, or is the \
+                     trailer twisted?); --plane auto or fit measures against the one in view",
+                    off(&cmp)
                 ));
             }
-            Platform { plane: *p, source: "rig", fit: strong, rig_vs_fit_deg: deg, rig_vs_fit_m: m }
+            cmp
         }
-        (PlaneChoice::Fit { .. }, Some(f)) => {
-            let (deg, m) = prior.as_ref().map_or((None, None), |p| compare(p, &f));
-            Platform { plane: f.plane, source: "fit", fit: Some(f), rig_vs_fit_deg: deg, rig_vs_fit_m: m }
-        }
+        (PlaneChoice::Rig(p), None) => unfitted(p),
+        (PlaneChoice::Fit { prior }, Some(f)) => match prior {
+            Some(p) => {
+                Platform { plane: f.fit.plane, source: "fit", height_sigma_m: Some(f.height_sigma_m), ..compare(p, &f) }
+            }
+            None => Platform {
+                plane: f.fit.plane,
+                source: "fit",
+                fit: Some(f.fit),
+                height_sigma_m: Some(f.height_sigma_m),
+                ..unfitted(&f.fit.plane)
+            },
+        },
         (PlaneChoice::Fit { prior: Some(p) }, None) => {
             warnings.push(format!(
                 "too little platform in view to fit it ({}); measured against the rig's plane",
                 weak(&fit)
             ));
-            Platform { plane: *p, source: "rig", fit: None, rig_vs_fit_deg: None, rig_vs_fit_m: None }
+            unfitted(p)
         }
         (PlaneChoice::Fit { prior: None }, None) => {
             return Err(crate::Error::not_found(
@@ -929,21 +1273,11 @@ pub fn measure_frame(
             ));
         }
     };
-    let model = match params.model {
-        ModelChoice::Plane => HeightModel::above(&platform.plane),
-        ModelChoice::Seed { h0_m, p1_ray } => HeightModel::seed(
-            h0_m.unwrap_or_else(|| platform.camera_height_m()),
-            &p1_ray.unwrap_or_else(|| -platform.plane.normal.into_inner()),
-        ),
-    };
-    let foot = Point3::origin() - platform.plane.normal.into_inner() * platform.camera_height_m();
-    let mut objects = Vec::with_capacity(detections.len());
-    for (k, (det, (roi, was_clipped))) in detections.iter().zip(clipped).enumerate() {
-        let cargo = Cargo::of_class(&det.class);
-        if cargo == Cargo::Unknown {
+    for (k, (det, (roi, was_clipped))) in detections.iter().zip(&clipped).enumerate() {
+        if Cargo::of_class(&det.class) == Cargo::Unknown {
             warnings.push(format!("detection {k}: unknown class `{}` (kept, not counted in the load)", det.class));
         }
-        if was_clipped {
+        if *was_clipped {
             warnings.push(format!(
                 "detection {k}: box {:?} reaches outside the {}×{} image{}",
                 det.bbox_px,
@@ -952,6 +1286,83 @@ pub fn measure_frame(
                 if roi.is_some() { "; clipped to it" } else { "; nothing of it is inside" }
             ));
         }
+    }
+    let mut platform = platform;
+    let mut objects = measure_objects(depth, rays, detections, &clipped, &platform, params);
+    // No platform in view to check the rig against: the baskets' rims,
+    // each on a whole number of layers, are the platform's evidence.
+    if let (PlaneChoice::Auto(rig), false) = (plane, fit_decided) {
+        if let Some(rims) = rim_plane(rays, &objects, &platform.plane, &params.layers) {
+            let gap = plane_gap_m(rig, &rims.plane, rays, &probes);
+            let offset = (rig.signed_distance(&Point3::origin()) - rims.plane.signed_distance(&Point3::origin())).abs();
+            if gap > params.rim_replace_floor_m
+                && gap > params.replace_sigmas * rims.residual_m
+                && offset <= params.replace_max_offset_m
+            {
+                let mut rims = rims;
+                let against = |rims: &PlaneFit, objects: &mut Vec<ObjectResult>| {
+                    let platform = Platform {
+                        plane: rims.plane,
+                        source: "rims",
+                        replaced_rig: true,
+                        height_sigma_m: Some(rims.residual_m),
+                        ..compare(rig, &PlatformFit { fit: *rims, height_sigma_m: rims.residual_m })
+                    };
+                    *objects = measure_objects(depth, rays, detections, &clipped, &platform, params);
+                    platform
+                };
+                platform = against(&rims, &mut objects);
+                // Each top was read against the rig's tilted plane; read
+                // against the rims' own, they place it better.
+                for _ in 0..RIM_ROUNDS {
+                    match rim_plane(rays, &objects, &rims.plane, &params.layers) {
+                        Some(next) if plane_gap_m(&rims.plane, &next.plane, rays, &probes) > 0.001 => {
+                            rims = next;
+                            platform = against(&rims, &mut objects);
+                        }
+                        _ => break,
+                    }
+                }
+                warnings.push(format!(
+                    "no platform in view, and the rims of {} baskets put it {} off the rig's ({:.0} mm at a \
+                     detection); measured against the rims' plane",
+                    rims.inlier_count,
+                    off(&platform),
+                    plane_gap_m(rig, &rims.plane, rays, &probes) * 1000.0
+                ));
+            }
+        }
+    }
+    let model = model_of(&platform, params);
+    let counts = LayerCounts::from_seen(objects.iter().filter_map(|o| Some((o.cargo, o.layer?))));
+    Ok(FrameResult { platform, model, objects, counts, warnings })
+}
+
+/// The height model `params` asks for, over `platform`.
+fn model_of(platform: &Platform, params: &FrameParams) -> HeightModel {
+    match params.model {
+        ModelChoice::Plane => HeightModel::above(&platform.plane),
+        ModelChoice::Seed { h0_m, p1_ray } => HeightModel::seed(
+            h0_m.unwrap_or_else(|| platform.camera_height_m()),
+            &p1_ray.unwrap_or_else(|| -platform.plane.normal.into_inner()),
+        ),
+    }
+}
+
+/// Each detection measured against `platform`.
+fn measure_objects(
+    depth: &crate::depth::DepthImage,
+    rays: &Rays,
+    detections: &[Detection],
+    clipped: &[(Option<PixelBox>, bool)],
+    platform: &Platform,
+    params: &FrameParams,
+) -> Vec<ObjectResult> {
+    let model = model_of(platform, params);
+    let foot = Point3::origin() - platform.plane.normal.into_inner() * platform.camera_height_m();
+    let mut objects = Vec::with_capacity(detections.len());
+    for (k, (det, &(roi, was_clipped))) in detections.iter().zip(clipped).enumerate() {
+        let cargo = Cargo::of_class(&det.class);
         let mut obj = ObjectResult {
             detection: det.clone(),
             roi,
@@ -969,10 +1380,20 @@ pub fn measure_frame(
             objects.push(obj);
             continue;
         };
-        let hist = roi_histogram(depth, rays, &model, &r, params.samples, k as u64 + 1);
+        // The paper's methods read every pixel of the box, as the paper does.
+        let read = if params.statistic == Statistic::Top && params.samples.is_none() {
+            params.top.read_for(depth, &r, cargo)
+        } else {
+            RoiRead::all(r.upper_middle())
+        };
+        let hist = roi_histogram(depth, rays, &model, &r, &read, params.samples, k as u64 + 1);
         obj.valid_fraction = hist.valid_fraction();
         obj.valid_pixels = hist.valid;
-        obj.stats = hist.stats(params.statistic, &params.top);
+        obj.stats = hist.stats(params.statistic, &params.top).map(|s| RoiStats {
+            // The plane's own uncertainty adds to the box's.
+            sigma_m: s.sigma_m.hypot(platform.height_sigma_m.unwrap_or(0.0)),
+            ..s
+        });
         match obj.stats {
             Some(s) => {
                 obj.layer = Some(params.layers.layer_of(s.height_m));
@@ -988,9 +1409,92 @@ pub fn measure_frame(
         }
         objects.push(obj);
     }
-    let counts = LayerCounts::from_seen(objects.iter().filter_map(|o| Some((o.cargo, o.layer?))));
-    Ok(FrameResult { platform, model, objects, counts, warnings })
+    objects
 }
+
+/// The platform that the baskets' rims imply: each basket's top is a whole
+/// number of layers above it. Planes through three tops, each lowered by one
+/// of the layers around what `plane` says, are tried; the one that puts the
+/// most tops on a whole layer (within `RIM_TOLERANCE_M`) wins, the nearest to
+/// `plane` among equals (a plane a layer lower fits the tops as well), and is
+/// refitted on those tops. Needs four baskets (one more than a plane, so that
+/// the residual says how well they agree); the residual is its uncertainty.
+fn rim_plane(rays: &Rays, objects: &[ObjectResult], plane: &Plane, layers: &LayerParams) -> Option<PlaneFit> {
+    let up = plane.normal.into_inner();
+    let model = HeightModel::above(plane);
+    let step = layers.layer_height_m;
+    let tops: Vec<(Point3<f64>, u32)> = objects
+        .iter()
+        .filter(|o| o.cargo.is_basket() && !o.clipped)
+        .filter_map(|o| {
+            let (s, r) = (o.stats?, o.roi?);
+            Some((roi_point_at_height(rays, &model, &r, s.height_m)?, o.layer?))
+        })
+        .take(MAX_RIM_TOPS)
+        .collect();
+    if tops.len() < 4 {
+        return None;
+    }
+    // The tops on a whole layer above `cand`, each lowered to the platform.
+    let feet_on = |cand: &Plane| -> Vec<Point3<f64>> {
+        tops.iter()
+            .filter_map(|(t, _)| {
+                let h = cand.signed_distance(t);
+                let l = (h / step).round();
+                (l >= 1.0 && (h - l * step).abs() < RIM_TOLERANCE_M).then(|| t - cand.normal.into_inner() * l * step)
+            })
+            .collect()
+    };
+    let moved = |cand: &Plane| {
+        tops.iter().map(|(t, _)| (cand.signed_distance(t) - plane.signed_distance(t)).abs()).sum::<f64>()
+    };
+    let n = tops.len();
+    let mut best: Option<(usize, f64, Plane)> = None;
+    for i in 0..n {
+        for j in i + 1..n {
+            for k in j + 1..n {
+                for shift in 0..27u32 {
+                    let lowered = |(t, l): &(Point3<f64>, u32), d: u32| {
+                        let l = *l as i64 + d as i64 - 1;
+                        (l >= 1).then(|| t - up * l as f64 * step)
+                    };
+                    let (Some(a), Some(b), Some(c)) =
+                        (lowered(&tops[i], shift % 3), lowered(&tops[j], shift / 3 % 3), lowered(&tops[k], shift / 9))
+                    else {
+                        continue;
+                    };
+                    let Some(cand) = Plane::through(&a, &b, &c).map(|p| p.facing(&Point3::origin())) else { continue };
+                    let score = (feet_on(&cand).len(), moved(&cand));
+                    if best.is_none_or(|(count, m, _)| score.0 > count || (score.0 == count && score.1 < m)) {
+                        best = Some((score.0, score.1, cand));
+                    }
+                }
+            }
+        }
+    }
+    let (_, _, cand) = best?;
+    let feet = feet_on(&cand);
+    if feet.len() < 4 {
+        return None;
+    }
+    let fitted = Plane::fit(feet.iter())?.facing(&Point3::origin());
+    let residual_m =
+        (feet.iter().map(|p| fitted.signed_distance(p).powi(2)).sum::<f64>() / (feet.len() - 3) as f64).sqrt();
+    Some(PlaneFit {
+        plane: fitted,
+        inlier_count: feet.len(),
+        inlier_fraction: feet.len() as f64 / n as f64,
+        residual_m,
+    })
+}
+
+/// Rounds of reading the tops against the rims' plane and refitting it.
+const RIM_ROUNDS: usize = 3;
+/// A basket's top within this of a whole layer above a plane is on it, metres.
+const RIM_TOLERANCE_M: f64 = 0.015;
+/// The rims tried for the platform: enough for a plane, few enough to try
+/// every three of them.
+const MAX_RIM_TOPS: usize = 12;
 
 #[cfg(test)]
 mod tests {
@@ -1066,8 +1570,17 @@ mod tests {
         };
         let model = HeightModel { k: Vector3::new(0.1, -0.7, -0.7).normalize(), offset_m: 1.0 };
         let roi = PixelBox { u0: 5, v0: 3, u1: 33, v1: 27 };
-        let a = roi_histogram(&depth, &Rays::of(&cam), &model, &roi, None, 0);
-        let b = roi_histogram(&depth, &Rays::Table { grid: cam.normalized_grid(), width: 40 }, &model, &roi, None, 0);
+        let read = TopParams::default().read_for(&depth, &roi, Cargo::Empty);
+        let a = roi_histogram(&depth, &Rays::of(&cam), &model, &roi, &read, None, 0);
+        let b = roi_histogram(
+            &depth,
+            &Rays::Table { grid: cam.normalized_grid(), width: 40 },
+            &model,
+            &roi,
+            &read,
+            None,
+            0,
+        );
         assert_eq!(a.valid, roi.area());
         assert!((a.sum_m - b.sum_m).abs() < 1e-3, "{} {}", a.sum_m, b.sum_m);
     }
@@ -1092,5 +1605,220 @@ mod tests {
         let mut run = LayerCounts { baskets: vec![4], full: vec![4] };
         run.keep_max(&c);
         assert_eq!((run.baskets, run.full), (vec![4, 1], vec![4, 0]));
+    }
+
+    /// A camera 1.2 m above a platform, pitched 50° down along its x axis,
+    /// the platform then turned by `tilt_deg` about its y axis (a slope the
+    /// rig does not know): the rig's `camera_to_platform` and the true one.
+    fn mounting(tilt_deg: f64) -> (Isometry3<f64>, Isometry3<f64>) {
+        let p = 50f64.to_radians();
+        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+            Vector3::new(0.0, -1.0, 0.0),
+            Vector3::new(-p.sin(), 0.0, -p.cos()),
+            Vector3::new(p.cos(), 0.0, -p.sin()),
+        ]));
+        let rig = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.0, 0.0, 1.2),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+        );
+        let slope = Isometry3::rotation(Vector3::y() * tilt_deg.to_radians());
+        (rig, slope * rig)
+    }
+
+    /// Six flat basket tops (0.3 × 0.25 m, at the given heights, in rows
+    /// 0.6, 0.95 and 1.3 m ahead) seen by a 320 × 240 camera mounted as `truth`, the platform around them in view
+    /// or not: the depth image (noise-free) and the detections.
+    fn tops_scene(
+        truth: &Isometry3<f64>,
+        heights: [f64; 6],
+        platform: bool,
+    ) -> (DepthImage, CameraModel, Vec<Detection>) {
+        let cam = CameraModel::pinhole(320, 240, 200.0, 200.0, 159.5, 119.5);
+        let rects: Vec<(f64, f64, f64)> =
+            (0..6).map(|k| (0.6 + 0.35 * (k / 2) as f64, -0.2 + 0.4 * (k % 2) as f64, heights[k])).collect();
+        let inside = |(x, y, _): &(f64, f64, f64), p: &Point3<f64>| (p.x - x).abs() < 0.15 && (p.y - y).abs() < 0.125;
+        let (o, mut data) = (truth.translation.vector, Vec::with_capacity(320 * 240));
+        for v in 0..240 {
+            for u in 0..320 {
+                let d = truth.rotation * Vector3::new((u as f64 - 159.5) / 200.0, (v as f64 - 119.5) / 200.0, 1.0);
+                let hit = |h: f64| Some((h - o.z) / d.z).filter(|t| *t > 0.0).map(|t| (t, Point3::from(o + d * t)));
+                let top = rects
+                    .iter()
+                    .filter_map(|r| hit(r.2).filter(|(_, p)| inside(r, p)).map(|(t, _)| t))
+                    .fold(f64::INFINITY, f64::min);
+                let floor =
+                    hit(0.0).filter(|(_, p)| platform && (0.3..2.5).contains(&p.x) && p.y.abs() < 0.8).map(|(t, _)| t);
+                let z = if top.is_finite() { Some(top) } else { floor };
+                data.push(z.map_or(0, |z| (z / 0.001).round() as u16));
+            }
+        }
+        let dets = rects
+            .iter()
+            .map(|&(x, y, h)| {
+                let corners = [(-0.15, -0.125), (0.15, -0.125), (-0.15, 0.125), (0.15, 0.125)]
+                    .map(|(dx, dy)| truth.inverse() * Point3::new(x + dx, y + dy, h))
+                    .map(|c| (200.0 * c.x / c.z + 159.5, 200.0 * c.y / c.z + 119.5));
+                let (us, vs) = (corners.map(|c| c.0), corners.map(|c| c.1));
+                let lo = |a: [f64; 4]| a.iter().cloned().fold(f64::INFINITY, f64::min);
+                let hi = |a: [f64; 4]| a.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                Detection { class: "basket".into(), score: None, bbox_px: [lo(us), lo(vs), hi(us), hi(vs)] }
+            })
+            .collect();
+        (DepthImage { width: 320, height: 240, data, scale: 0.001 }, cam, dets)
+    }
+
+    fn heights(r: &FrameResult) -> Vec<f64> {
+        r.objects.iter().map(|o| o.stats.map_or(f64::NAN, |s| s.height_m)).collect()
+    }
+
+    #[test]
+    fn auto_replaces_a_rig_plane_the_platform_in_view_disagrees_with() {
+        let (rig, truth) = mounting(3.0);
+        let tops = [0.26, 0.26, 0.26, 0.26, 0.52, 0.26];
+        let (depth, cam, dets) = tops_scene(&truth, tops, true);
+        let rays = Rays::of(&cam);
+        let p = FrameParams::default();
+        let auto = measure_frame(&depth, &rays, &dets, &PlaneChoice::Auto(platform_plane(&rig)), &p).unwrap();
+        assert_eq!((auto.platform.source, auto.platform.replaced_rig), ("fit", true), "{:?}", auto.warnings);
+        assert!(auto.platform.rig_vs_fit_at_detections_m.unwrap() > 0.02);
+        for (h, t) in heights(&auto).iter().zip(tops) {
+            assert!((h - t).abs() < 0.003, "{:?}", heights(&auto));
+        }
+        let layers: Vec<Option<u32>> = auto.objects.iter().map(|o| o.layer).collect();
+        assert_eq!(layers, [1, 1, 1, 1, 2, 1].map(Some));
+        // The rig alone measures against the slope it does not know.
+        let rigged = measure_frame(&depth, &rays, &dets, &PlaneChoice::Rig(platform_plane(&rig)), &p).unwrap();
+        assert_eq!((rigged.platform.source, rigged.platform.replaced_rig), ("rig", false));
+        assert!(heights(&rigged).iter().zip(tops).any(|(h, t)| (h - t).abs() > 0.02), "{:?}", heights(&rigged));
+    }
+
+    #[test]
+    fn auto_keeps_a_rig_plane_the_platform_in_view_agrees_with() {
+        let (rig, _) = mounting(0.0);
+        let (depth, cam, dets) = tops_scene(&rig, [0.26; 6], true);
+        let r = measure_frame(
+            &depth,
+            &Rays::of(&cam),
+            &dets,
+            &PlaneChoice::Auto(platform_plane(&rig)),
+            &FrameParams::default(),
+        )
+        .unwrap();
+        assert_eq!((r.platform.source, r.platform.replaced_rig, r.platform.height_sigma_m), ("rig", false, None));
+        assert!(r.platform.rig_vs_fit_at_detections_m.unwrap() < 0.001);
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    }
+
+    #[test]
+    fn with_no_platform_in_view_the_rims_stand_in_for_it() {
+        let (rig, truth) = mounting(3.0);
+        let tops = [0.26, 0.26, 0.26, 0.26, 0.52, 0.52];
+        let (depth, cam, dets) = tops_scene(&truth, tops, false);
+        let r = measure_frame(
+            &depth,
+            &Rays::of(&cam),
+            &dets,
+            &PlaneChoice::Auto(platform_plane(&rig)),
+            &FrameParams::default(),
+        )
+        .unwrap();
+        assert_eq!((r.platform.source, r.platform.replaced_rig), ("rims", true), "{:?}", r.warnings);
+        assert!(r.platform.rig_vs_fit_deg.unwrap() > 2.5, "{:?}", r.platform);
+        for (h, t) in heights(&r).iter().zip(tops) {
+            assert!((h - t).abs() < 0.004, "{:?}", heights(&r));
+        }
+        assert!(r.warnings.iter().any(|w| w.contains("rims of 6 baskets")), "{:?}", r.warnings);
+        // Level, the rims agree with the rig and change nothing.
+        let (depth, cam, dets) = tops_scene(&rig, tops, false);
+        let r = measure_frame(
+            &depth,
+            &Rays::of(&cam),
+            &dets,
+            &PlaneChoice::Auto(platform_plane(&rig)),
+            &FrameParams::default(),
+        )
+        .unwrap();
+        assert_eq!(r.platform.source, "rig");
+    }
+
+    /// Heights drawn about `h` with a triangular spread of ±`half_m`.
+    fn around(h: &mut HeightHistogram, at: f64, half_m: f64, n: usize) {
+        for k in 0..n {
+            let a = (k % 17) as f64 / 16.0 + (k % 13) as f64 / 12.0 - 1.0;
+            h.add(at + a * half_m, true);
+        }
+    }
+
+    #[test]
+    fn a_thin_top_is_at_its_peak_a_broad_one_at_its_edge() {
+        // A rim's top face alone: a spike.
+        let mut rim = HeightHistogram::new();
+        around(&mut rim, 0.26, 0.004, 2000);
+        for k in 0..8000 {
+            rim.add(0.02 * (k % 10) as f64 / 10.0, true); // the crate's floor
+        }
+        let t = rim.top_surface(&TopParams::default()).unwrap();
+        assert!((t.height_m - 0.26).abs() < 0.0015, "{t:?}");
+        assert_eq!(t.evidence, Evidence::Rim);
+        // A wall up to the top, seen side-on: a plateau with an edge.
+        let mut wall = HeightHistogram::new();
+        for k in 0..4000 {
+            around(&mut wall, 0.1 + 0.16 * k as f64 / 4000.0, 0.003, 1);
+        }
+        let t = wall.top_surface(&TopParams::default()).unwrap();
+        assert!((t.height_m - 0.26).abs() < 0.003, "{t:?}");
+        assert_eq!(t.evidence, Evidence::Wall);
+        // Filling over most of the box.
+        let mut full = HeightHistogram::new();
+        around(&mut full, 0.25, 0.008, 3000);
+        around(&mut full, 0.05, 0.01, 1000);
+        let t = full.top_surface(&TopParams::default()).unwrap();
+        assert_eq!(t.evidence, Evidence::FillSurface);
+        // The stated σ grows with the top's blur.
+        let mut blurred = HeightHistogram::new();
+        around(&mut blurred, 0.26, 0.012, 2000);
+        assert!(
+            blurred.top_surface(&TopParams::default()).unwrap().sigma_m
+                > 1.5 * rim.top_surface(&TopParams::default()).unwrap().sigma_m
+        );
+    }
+
+    #[test]
+    fn a_layer_is_sure_only_when_two_sigma_stay_on_it() {
+        let p = LayerParams::default();
+        assert!(p.is_sure(0.26, 0.005));
+        assert!(!p.is_sure(0.29, 0.01), "0.29 + 2 σ reaches the second layer's 0.30");
+        assert!(p.is_sure(0.52, 0.015));
+    }
+
+    #[test]
+    fn the_rows_just_below_a_farther_background_are_left_out() {
+        // Background 2 m at rows 0–9, a surface 1 m from row 10: a stereo
+        // camera smears the surface's depth up into the background's rows.
+        let data = (0..20 * 16).map(|i| if i / 16 < 10 { 2000 } else { 1000 }).collect();
+        let depth = DepthImage { width: 16, height: 20, data, scale: 0.001 };
+        let cam = CameraModel::pinhole(16, 20, 20.0, 20.0, 7.5, 9.5);
+        let model = HeightModel { k: Vector3::new(0.0, -0.7, -0.7).normalize(), offset_m: 1.0 };
+        let roi = PixelBox { u0: 0, v0: 0, u1: 16, v1: 20 };
+        let read = TopParams::default().read_for(&depth, &roi, Cargo::Empty);
+        let h = roi_histogram(&depth, &Rays::of(&cam), &model, &roi, &read, None, 0);
+        assert_eq!(h.valid, 16 * 20 - 16 * 3, "rows 10, 11 and 12 are dropped");
+        let all = roi_histogram(&depth, &Rays::of(&cam), &model, &roi, &RoiRead::all(roi), None, 0);
+        assert_eq!(all.valid, 16 * 20);
+    }
+
+    #[test]
+    fn loose_fruit_is_read_within_its_own_depth() {
+        // An orange at 1 m in the middle of its box, a crate wall 10 cm behind it.
+        let data = (0..40 * 40)
+            .map(|i| if (10..30).contains(&(i % 40)) && (10..30).contains(&(i / 40)) { 1000 } else { 1100 })
+            .collect();
+        let depth = DepthImage { width: 40, height: 40, data, scale: 0.001 };
+        let roi = PixelBox { u0: 0, v0: 0, u1: 40, v1: 40 };
+        let read = TopParams::default().read_for(&depth, &roi, Cargo::Loose);
+        assert_eq!((read.raw_min, read.raw_max), (940, 1060));
+        assert_eq!(read.central, roi.centre());
+        let basket = TopParams::default().read_for(&depth, &roi, Cargo::Full);
+        assert_eq!((basket.raw_min, basket.raw_max), (1, u16::MAX));
     }
 }

@@ -129,9 +129,20 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
     let ours = FrameParams::default();
     let paper = FrameParams::paper();
     let opts = TrailerOptions::default();
-    let evals =
-        evaluate_height(8000, 40, &opts, &D455Noise::default(), &[(PlaneFrom::Fit, ours), (PlaneFrom::Rig, paper)]);
+    let evals = evaluate_height(
+        8000,
+        40,
+        &opts,
+        &D455Noise::default(),
+        &[(PlaneFrom::Fit, ours), (PlaneFrom::Rig, paper), (PlaneFrom::Auto, ours)],
+    );
     let (e, p) = (&evals[0], &evals[1]);
+    // The default (--plane auto) as well as --plane fit, to the README's 5.2 mm.
+    for e in [&evals[0], &evals[2]] {
+        let all = e.errors(0.0, 10.0, None);
+        assert!(percentile(&all, 95.0) <= 0.0052, "p95 {}", percentile(&all, 95.0));
+        assert_eq!((e.layer_errors(), e.volume_errors()), (0, 0));
+    }
     println!("ours:\n{}\npaper:\n{}", e.markdown(), p.markdown());
     assert!(e.rows.len() >= 200, "{} detections", e.rows.len());
     for (lo, hi) in BINS_M {
@@ -153,4 +164,49 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
     assert!(carried.len() >= 10);
     assert_eq!(wrong(&carried), 0);
     assert!(wrong(&alone) >= 1);
+}
+
+/// `height-layers` on every loading-scene slice of the development split
+/// (a platform 2–3° off the rig, one target at 0.2–1.8 m with oranges
+/// beside it, full crates, a 60° camera, open empty crates, and all mixed)
+/// under a stereo camera's fattening and correlated noise, beside the
+/// paper's model with a p90 statistic. The held-out split is reported in
+/// docs/BENCHMARKS.md, not asserted here.
+#[test]
+fn height_layers_holds_on_every_loading_slice() {
+    use freightsense::height::{FrameParams, Statistic};
+    use freightsense::synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
+    let ours = FrameParams::default();
+    let p90 = FrameParams { statistic: Statistic::P90, ..FrameParams::paper() };
+    let (mut all, mut peer) = (HeightEval::default(), HeightEval::default());
+    for slice in Slice::ALL {
+        let n = if slice == Slice::Near { 16 } else { 8 };
+        let split = Split::Dev;
+        let evals = evaluate_height(
+            split.first_seed(slice),
+            n,
+            &slice.options(),
+            &split.noise(),
+            &[(PlaneFrom::Auto, ours), (PlaneFrom::Rig, p90)],
+        );
+        let e = &evals[0];
+        let errs = e.errors(0.0, 10.0, None);
+        let p95 = percentile(&errs, 95.0);
+        println!("{}: {} detections, p95 {:.1} mm", slice.name(), errs.len(), p95 * 1000.0);
+        assert!(errs.len() >= 30, "{}: {} detections", slice.name(), errs.len());
+        assert!(p95 <= 0.008, "{}: p95 {:.1} mm", slice.name(), p95 * 1000.0);
+        assert_eq!(e.layer_errors(), 0, "{}: every detection on its layer", slice.name());
+        assert_eq!(e.volume_errors(), 0, "{}: load volume exact on every frame", slice.name());
+        all.rows.extend(e.rows.iter().cloned());
+        peer.rows.extend(evals[1].rows.iter().cloned());
+    }
+    // An error the height's own σ does not cover is rare, and never large.
+    assert!(all.within_two_sigma() >= 0.95, "within 2σ: {}", all.within_two_sigma());
+    for r in &all.rows {
+        let (e, s) = (r.error_m.unwrap().abs(), r.sigma_m.unwrap());
+        assert!(e <= 0.015 || e <= 3.0 * s, "seed {}: error {:.1} mm with σ {:.1} mm", r.seed, e * 1000.0, s * 1000.0);
+    }
+    let (ours_p95, peer_p95) =
+        (percentile(&all.errors(0.0, 10.0, None), 95.0), percentile(&peer.errors(0.0, 10.0, None), 95.0));
+    assert!(ours_p95 * 3.0 < peer_p95, "ours {ours_p95}, the paper's p90 {peer_p95}");
 }

@@ -43,6 +43,9 @@ fn a_two_layer_load_matches_its_truth_field_by_field() {
     assert_eq!(o["schema"], "freightsense.height-layers.v1");
     assert_eq!((o["model"].as_str(), o["statistic"].as_str()), (Some("plane"), Some("top")));
     assert_eq!(o["plane"]["source"], "rig");
+    assert_eq!((o["plane"]["replaced_rig"].as_bool(), o["plane"]["height_sigma_m"].is_null()), (Some(false), true));
+    assert!(o["plane"]["rig_vs_fit_at_detections_m"].as_f64().unwrap() < 0.005, "{}", o["plane"]);
+    assert_eq!(o["volume_rests_on_guess"], false);
     let dets = o["detections"].as_array().unwrap();
     let tdets = t["detections"].as_array().unwrap();
     assert_eq!(dets.len(), tdets.len());
@@ -54,6 +57,10 @@ fn a_two_layer_load_matches_its_truth_field_by_field() {
         for key in ["height_p10_m", "height_p90_m", "height_mean_m", "valid_fraction", "distance_m", "roi_px"] {
             assert!(!d[key].is_null(), "{key} in {d}");
         }
+        // The height says how sure it is, and which evidence decided it.
+        let sigma = d["height_sigma_m"].as_f64().unwrap();
+        assert!(sigma > 0.0 && sigma < 0.02 && err.abs() <= 3.0 * sigma, "{d}");
+        assert!(["rim", "fill_surface", "wall"].contains(&d["evidence"].as_str().unwrap()), "{d}");
         let counted = match td["class"].as_str().unwrap() {
             "fullbasket" => "full",
             "basket" => "empty",
@@ -74,17 +81,10 @@ fn a_two_layer_load_matches_its_truth_field_by_field() {
 }
 
 #[test]
-fn a_sloped_platform_is_measured_right_only_against_the_fitted_plane() {
+fn a_sloped_platform_replaces_the_rig_plane_by_default() {
     let t = truth("trailer_6003");
     assert!(t["slope_deg"].as_f64().unwrap() > 2.0);
     let det = arg("synth/trailer_6003.detections.json");
-    let rig = run(&strs(&with(scene_args("trailer_6003"), &["--detections", &det])), None);
-    assert_eq!(rig.code, 0);
-    assert!(rig.stderr.contains("warning") && rig.stderr.contains("--plane fit"), "{}", rig.stderr);
-    let fit = run(&strs(&with(scene_args("trailer_6003"), &["--detections", &det, "--plane", "fit"])), None);
-    let (rig, fit) = (rig.json(), fit.json());
-    assert_eq!(fit["plane"]["source"], "fit");
-    assert!((fit["plane"]["rig_vs_fit_deg"].as_f64().unwrap() - t["slope_deg"].as_f64().unwrap()).abs() < 0.3);
     let worst = |o: &Value| {
         o["detections"]
             .as_array()
@@ -94,8 +94,26 @@ fn a_sloped_platform_is_measured_right_only_against_the_fitted_plane() {
             .map(|(d, td)| (d["height_m"].as_f64().unwrap() - td["height_m"].as_f64().unwrap()).abs())
             .fold(0.0, f64::max)
     };
-    assert!(worst(&fit) < 0.01, "fit: {}", worst(&fit));
+    // The default, --plane auto: the platform in view wins, reported.
+    let auto = run(&strs(&with(scene_args("trailer_6003"), &["--detections", &det])), None);
+    assert_eq!(auto.code, 0, "{}", auto.stderr);
+    assert!(auto.stderr.contains("measured against the one in view"), "{}", auto.stderr);
+    let auto = auto.json();
+    assert_eq!((auto["plane"]["source"].as_str(), auto["plane"]["replaced_rig"].as_bool()), (Some("fit"), Some(true)));
+    assert!(auto["plane"]["rig_vs_fit_at_detections_m"].as_f64().unwrap() > 0.03, "{}", auto["plane"]);
+    assert!(auto["plane"]["height_sigma_m"].as_f64().unwrap() < 0.005, "{}", auto["plane"]);
+    assert!(worst(&auto) < 0.01, "auto: {}", worst(&auto));
+    // --plane rig keeps the stated mounting and warns.
+    let rig = run(&strs(&with(scene_args("trailer_6003"), &["--detections", &det, "--plane", "rig"])), None);
+    assert_eq!(rig.code, 0);
+    assert!(rig.stderr.contains("warning") && rig.stderr.contains("--plane auto or fit"), "{}", rig.stderr);
+    let rig = rig.json();
+    assert_eq!((rig["plane"]["source"].as_str(), rig["plane"]["replaced_rig"].as_bool()), (Some("rig"), Some(false)));
     assert!(worst(&rig) > 0.03, "the stated mounting is off: {}", worst(&rig));
+    let fit = run(&strs(&with(scene_args("trailer_6003"), &["--detections", &det, "--plane", "fit"])), None).json();
+    assert_eq!(fit["plane"]["source"], "fit");
+    assert!((fit["plane"]["rig_vs_fit_deg"].as_f64().unwrap() - t["slope_deg"].as_f64().unwrap()).abs() < 0.3);
+    assert!(worst(&fit) < 0.01, "fit: {}", worst(&fit));
 }
 
 #[test]
@@ -233,6 +251,8 @@ fn bad_boxes_are_reported_and_the_frame_still_is() {
     assert!(r.stderr.lines().all(|l| l.contains("warning")), "{}", r.stderr);
     // Only the full basket counts.
     assert!((o["load_volume_m3"].as_f64().unwrap() - 0.49 * 0.35 * 0.26).abs() < 1e-9);
+    // Two baskets without a height: the volume rests on a guess, and says so.
+    assert_eq!(o["volume_rests_on_guess"], true);
 }
 
 #[test]

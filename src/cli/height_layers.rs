@@ -54,8 +54,12 @@ pub struct Args {
     /// Class names of YOLO class indices, in order.
     #[arg(long, value_name = "A,B,..", value_delimiter = ',', default_value = "basket,orange,fullbasket")]
     classes: Vec<String>,
-    /// Platform plane: `rig` (camera_to_platform) or `fit` (RANSAC on the depth outside the
-    /// detections, near the rig's plane if it has one). Default: rig when the rig has camera_to_platform.
+    /// Platform plane: `auto` (the rig's camera_to_platform, replaced by the platform in view when
+    /// the two differ at a detection by more than 3 σ of the fit and 2 mm and by at most 0.1 m at the
+    /// camera's foot; with no platform in view, by the plane the baskets' rims imply when it differs
+    /// by more than 10 mm), `rig` (camera_to_platform always) or `fit` (RANSAC on the depth outside
+    /// the detections, near the rig's plane if it has one). Default: auto when the rig has
+    /// camera_to_platform, else fit.
     #[arg(long, value_enum)]
     plane: Option<PlaneArg>,
     /// Height model: `plane` (point-to-plane distance) or `seed` (the paper's h0 − |OcP2|·cos θ).
@@ -68,7 +72,8 @@ pub struct Args {
     /// For --model seed: the camera's height above the platform, metres (default: from the plane).
     #[arg(long, value_name = "M")]
     camera_height_m: Option<f64>,
-    /// Box statistic: `top` (top surface) or `mean` (the paper's Hc). Default: top, mean for --model seed.
+    /// Box statistic: `top` (top surface), `mean` (the paper's Hc) or `p90` (the 90th percentile of
+    /// the box's heights). Default: top, mean for --model seed.
     #[arg(long, value_enum)]
     statistic: Option<StatisticArg>,
     /// Use N random pixels of each box, as the paper does (default: every pixel).
@@ -104,6 +109,7 @@ pub struct Args {
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum PlaneArg {
+    Auto,
     Rig,
     Fit,
 }
@@ -118,6 +124,7 @@ enum ModelArg {
 enum StatisticArg {
     Top,
     Mean,
+    P90,
 }
 
 /// Everything fixed for a run: the rig, its rays and plane, the parameters.
@@ -157,13 +164,15 @@ fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
     let rig = Rig::load(rig_path)?;
     let rig_plane = rig.camera_to_platform.as_ref().map(platform_plane);
     let plane = match (a.plane, rig_plane) {
-        (Some(PlaneArg::Rig), None) => {
+        (Some(arg @ (PlaneArg::Rig | PlaneArg::Auto)), None) => {
             return Err(Error::Invalid(format!(
-                "{}: --plane rig needs camera_to_platform in the rig (or use --plane fit)",
-                rig_path.display()
+                "{}: --plane {} needs camera_to_platform in the rig (or use --plane fit)",
+                rig_path.display(),
+                if matches!(arg, PlaneArg::Rig) { "rig" } else { "auto" }
             )));
         }
-        (Some(PlaneArg::Rig), Some(p)) | (None, Some(p)) => PlaneChoice::Rig(p),
+        (Some(PlaneArg::Rig), Some(p)) => PlaneChoice::Rig(p),
+        (Some(PlaneArg::Auto), Some(p)) | (None, Some(p)) => PlaneChoice::Auto(p),
         (Some(PlaneArg::Fit), prior) | (None, prior @ None) => PlaneChoice::Fit { prior },
     };
     let p1_ray = a.p1_px.map(|[u, v]| {
@@ -180,6 +189,7 @@ fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
     let statistic = match (a.statistic, a.model) {
         (Some(StatisticArg::Top), _) | (None, ModelArg::Plane) => Statistic::Top,
         (Some(StatisticArg::Mean), _) | (None, ModelArg::Seed) => Statistic::Mean,
+        (Some(StatisticArg::P90), _) => Statistic::P90,
     };
     let params = FrameParams {
         model,
@@ -276,6 +286,7 @@ fn frame_json(
     let p = &f.platform;
     let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
     let total: u32 = counts.baskets.iter().sum();
+    let hidden = total.saturating_sub(seen_baskets);
     let layers_full = counts.layers_full(s.per_layer);
     let (baskets_per_layer, full_per_layer) = counts.per_layer();
     let detections: Vec<Value> = f
@@ -294,6 +305,8 @@ fn frame_json(
                 "height_p10_m": stat(|s| s.p10_m),
                 "height_p90_m": stat(|s| s.p90_m),
                 "height_mean_m": stat(|s| s.mean_m),
+                "height_sigma_m": stat(|s| s.sigma_m),
+                "evidence": o.stats.and_then(|s| s.evidence).map(|e| e.name()),
                 "valid_fraction": o.valid_fraction,
                 "valid_pixels": o.valid_pixels,
                 "layer": o.layer,
@@ -314,7 +327,7 @@ fn frame_json(
         "schema": schema("height-layers"),
         "depth": depth_path,
         "model": match s.params.model { ModelChoice::Plane => "plane", ModelChoice::Seed { .. } => "seed" },
-        "statistic": match s.params.statistic { Statistic::Top => "top", Statistic::Mean => "mean" },
+        "statistic": match s.params.statistic { Statistic::Top => "top", Statistic::Mean => "mean", Statistic::P90 => "p90" },
         "plane": {
             "source": p.source,
             "normal_camera": p.plane.normal.as_slice(),
@@ -326,12 +339,16 @@ fn frame_json(
             })),
             "rig_vs_fit_deg": p.rig_vs_fit_deg,
             "rig_vs_fit_m": p.rig_vs_fit_m,
+            "rig_vs_fit_at_detections_m": p.rig_vs_fit_at_detections_m,
+            "replaced_rig": p.replaced_rig,
+            "height_sigma_m": p.height_sigma_m,
         },
         "detections": detections,
         "baskets_per_layer": baskets_per_layer,
         "full_baskets_per_layer": full_per_layer,
-        "hidden_baskets": total.saturating_sub(seen_baskets),
+        "hidden_baskets": hidden,
         "load_volume_m3": counts.volume_m3(s.basket_volume_m3),
+        "volume_rests_on_guess": f.volume_rests_on_guess(&s.params.layers),
         "layers_full": layers_full,
         "at_capacity": layers_full >= s.capacity_layers,
         "warnings": f.warnings,

@@ -20,6 +20,8 @@ pub struct HeightRow {
     pub distance_m: f64,
     /// Measured minus true height, metres (`None`: no height reported).
     pub error_m: Option<f64>,
+    /// The height's stated one σ, metres.
+    pub sigma_m: Option<f64>,
     /// Layer right.
     pub layer_ok: bool,
     /// The scene's platform is tilted against the rig's mounting.
@@ -39,6 +41,8 @@ pub struct FrameRow {
     pub baskets_ok: bool,
     /// The scene's platform is tilted against the rig's mounting.
     pub sloped: bool,
+    /// The frame said its volume rests on a guess.
+    pub guess: bool,
 }
 
 /// The rows of a run.
@@ -70,6 +74,13 @@ impl HeightEval {
             .filter(|r| r.distance_m >= lo && r.distance_m < hi && class.is_none_or(|c| r.class == c))
             .map(|r| r.error_m.map_or(f64::INFINITY, f64::abs))
             .collect()
+    }
+
+    /// Fraction of the measured heights within twice their stated σ of the
+    /// truth (about 95 % when the σ is honest).
+    pub fn within_two_sigma(&self) -> f64 {
+        let measured: Vec<(f64, f64)> = self.rows.iter().filter_map(|r| Some((r.error_m?, r.sigma_m?))).collect();
+        measured.iter().filter(|(e, s)| e.abs() <= 2.0 * s).count() as f64 / measured.len().max(1) as f64
     }
 
     /// Detections whose layer is wrong.
@@ -117,6 +128,92 @@ pub enum PlaneFrom {
     Rig,
     /// Fitted near the rig's.
     Fit,
+    /// The rig's unless the platform in view disagrees (the default).
+    Auto,
+}
+
+/// A kind of loading scene the figures are reported on, one per way
+/// `height-layers` went wrong on scenes it had not seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Slice {
+    /// Loaded trailers, every kind of basket and mounting mixed.
+    Mixed,
+    /// The platform pitched or rolled 2–3° from the rig's calibration.
+    Sloped,
+    /// One target on the centre line at 0.2–1.8 m, one or two layers, loose oranges beside.
+    Near,
+    /// Every basket full, fruit tops 15 mm below to 20 mm above the rim, up to 5 cm between fruit.
+    Full,
+    /// The camera at 60°.
+    Steep,
+    /// Every basket empty: the camera sees their floor through the opening.
+    Empty,
+}
+
+impl Slice {
+    /// Every slice, in the order of the tables.
+    pub const ALL: [Slice; 6] = [Slice::Mixed, Slice::Sloped, Slice::Near, Slice::Full, Slice::Steep, Slice::Empty];
+
+    /// Its name in the tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Slice::Mixed => "mixed",
+            Slice::Sloped => "platform 2–3° off the rig",
+            Slice::Near => "one target, 0.2–1.8 m",
+            Slice::Full => "full crates, fruit −15…+20 mm",
+            Slice::Steep => "camera at 60°",
+            Slice::Empty => "open empty crates",
+        }
+    }
+
+    /// The generator settings of the slice.
+    pub fn options(self) -> TrailerOptions {
+        let full = TrailerOptions { fill_top_m: (-0.015, 0.02), fruit_gap_m: 0.05, ..TrailerOptions::default() };
+        match self {
+            Slice::Mixed => TrailerOptions { sloped_fraction: 0.3, slope_range_deg: (1.0, 4.0), ..full },
+            Slice::Sloped => TrailerOptions { sloped_fraction: 1.0, slope_range_deg: (2.0, 3.0), ..full },
+            Slice::Near => TrailerOptions { single_target_m: Some((0.2, 1.8)), sloped_fraction: 0.0, ..full },
+            Slice::Full => TrailerOptions { full_fraction: 1.0, sloped_fraction: 0.0, ..full },
+            Slice::Steep => TrailerOptions { pitch_deg: Some(60.0), sloped_fraction: 0.0, ..full },
+            Slice::Empty => TrailerOptions { full_fraction: 0.0, sloped_fraction: 0.0, ..TrailerOptions::default() },
+        }
+    }
+}
+
+/// Which seeds and sensor effects a run uses: the split the method was
+/// developed on, the first held-out split (looked at once, after which two
+/// failure modes seen there were fixed), or the held-out split the figures
+/// are reported on (other seeds, stronger and differently shaped sensor
+/// effects than development), looked at only to report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Split {
+    /// Seeds 20000 + 1000 · slice, fattening up to 2 px, correlated noise 0.5 σ over 8 px.
+    Dev,
+    /// Seeds 40000 + 1000 · slice, fattening up to 3 px, correlated noise 1 σ over 14 px, 2 % dropout.
+    Looked,
+    /// Seeds 60000 + 1000 · slice, fattening up to 3 px, correlated noise 0.8 σ over 20 px, 3 % dropout.
+    HeldOut,
+}
+
+impl Split {
+    /// The first seed of `slice` in this split.
+    pub fn first_seed(self, slice: Slice) -> u64 {
+        let k = Slice::ALL.iter().position(|s| *s == slice).unwrap_or(0) as u64;
+        match self {
+            Split::Dev => 20_000 + 1000 * k,
+            Split::Looked => 40_000 + 1000 * k,
+            Split::HeldOut => 60_000 + 1000 * k,
+        }
+    }
+
+    /// The sensor model of this split.
+    pub fn noise(self) -> D455Noise {
+        match self {
+            Split::Dev => D455Noise::stereo(2, 0.5, 8),
+            Split::Looked => D455Noise { dropout: 0.02, ..D455Noise::stereo(3, 1.0, 14) },
+            Split::HeldOut => D455Noise { dropout: 0.03, ..D455Noise::stereo(3, 0.8, 20) },
+        }
+    }
 }
 
 /// Measures one rendered scene.
@@ -131,6 +228,7 @@ pub fn measure_scene(
     let choice = match plane {
         PlaneFrom::Rig => PlaneChoice::Rig(rig_plane),
         PlaneFrom::Fit => PlaneChoice::Fit { prior: Some(rig_plane) },
+        PlaneFrom::Auto => PlaneChoice::Auto(rig_plane),
     };
     measure_frame(depth, &Rays::of(&scene.camera), detections, &choice, params)
 }
@@ -160,6 +258,7 @@ pub fn evaluate_height(
                     truth_m3: load.load_volume_m3,
                     baskets_ok: false,
                     sloped,
+                    guess: true,
                 });
                 continue;
             };
@@ -169,11 +268,13 @@ pub fn evaluate_height(
                     class: t.detection.class.clone(),
                     distance_m: t.distance_m,
                     error_m: o.stats.map(|s| s.height_m - t.height_m),
+                    sigma_m: o.stats.map(|s| s.sigma_m),
                     layer_ok: o.layer == Some(t.layer),
                     sloped,
                 });
             }
-            eval.frames.push(frame_row(seed, &r.counts, &load, sloped));
+            let guess = r.volume_rests_on_guess(&params.layers);
+            eval.frames.push(FrameRow { guess, ..frame_row(seed, &r.counts, &load, sloped) });
         }
     }
     out
@@ -187,6 +288,7 @@ fn frame_row(seed: u64, counts: &LayerCounts, load: &super::trailer::LoadTruth, 
         truth_m3: load.load_volume_m3,
         baskets_ok: baskets == load.baskets_per_layer,
         sloped,
+        guess: false,
     }
 }
 

@@ -1,6 +1,9 @@
 //! The D455 noise model of the contract: depth RMS error growing with the
 //! square of distance (2 % at 4 m, the datasheet's bound), holes and flying
-//! pixels at depth edges, and RGB noise and blur.
+//! pixels at depth edges, and RGB noise and blur; optionally the effects a
+//! real stereo camera adds on top: foreground fattening (a depth edge
+//! dilated by a few pixels, wobbling along the edge, as block matching
+//! gives) and depth noise correlated over several pixels (not white).
 
 use crate::depth::DepthImage;
 use image::RgbImage;
@@ -27,6 +30,15 @@ pub struct D455Noise {
     pub rgb_sigma: f64,
     /// RGB blur, Gaussian sigma in pixels.
     pub blur_sigma_px: f32,
+    /// Foreground fattening: a nearer surface's depth spreads up to this
+    /// many pixels over the farther one at a depth edge (0 = off); the
+    /// width wobbles along the edge between 1 and this.
+    pub fatten_px: u32,
+    /// Depth noise correlated over `correlated_cell_px` pixels, its σ as a
+    /// fraction of [`D455Noise::depth_sigma_m`] (0 = white noise only).
+    pub correlated_fraction: f64,
+    /// Size of the correlated noise's cells, pixels.
+    pub correlated_cell_px: u32,
 }
 
 impl Default for D455Noise {
@@ -39,6 +51,9 @@ impl Default for D455Noise {
             edge_jump_m: 0.02,
             rgb_sigma: 3.0,
             blur_sigma_px: 0.8,
+            fatten_px: 0,
+            correlated_fraction: 0.0,
+            correlated_cell_px: 8,
         }
     }
 }
@@ -54,7 +69,17 @@ impl D455Noise {
             edge_jump_m: 0.02,
             rgb_sigma: 0.0,
             blur_sigma_px: 0.0,
+            fatten_px: 0,
+            correlated_fraction: 0.0,
+            correlated_cell_px: 8,
         }
+    }
+
+    /// The default model with a real stereo camera's edge and noise
+    /// effects on: fattening up to `fatten_px` and correlated noise of
+    /// `correlated_fraction` over `cell_px` pixels.
+    pub fn stereo(fatten_px: u32, correlated_fraction: f64, cell_px: u32) -> Self {
+        D455Noise { fatten_px, correlated_fraction, correlated_cell_px: cell_px.max(1), ..D455Noise::default() }
     }
 
     /// Depth RMS error at z-depth `z_m`, metres.
@@ -66,6 +91,14 @@ impl D455Noise {
     /// 16-bit depth image at `scale` metres per unit.
     pub fn apply_depth(&self, clean: &[f64], width: u32, height: u32, scale: f64, seed: u64) -> DepthImage {
         let (w, h) = (width as usize, height as usize);
+        let fattened;
+        let clean = if self.fatten_px > 0 {
+            fattened = self.fatten(clean, w, h, seed);
+            &fattened[..]
+        } else {
+            clean
+        };
+        let field = (self.correlated_fraction > 0.0).then(|| CorrelatedField::new(w, h, self.correlated_cell_px, seed));
         let data: Vec<u16> = (0..h)
             .into_par_iter()
             .flat_map_iter(|v| {
@@ -99,7 +132,8 @@ impl D455Noise {
                             }
                         }
                         let n: f64 = rng.sample(StandardNormal);
-                        zz += n * self.depth_sigma_m(zz);
+                        let c = field.as_ref().map_or(0.0, |f| f.at(u, v) * self.correlated_fraction);
+                        zz += (n + c) * self.depth_sigma_m(zz);
                         (zz / scale).round().clamp(0.0, 65535.0) as u16
                     })
                     .collect();
@@ -107,6 +141,41 @@ impl D455Noise {
             })
             .collect();
         DepthImage { width, height, data, scale }
+    }
+
+    /// Spreads each nearer surface over the farther one at its depth edges
+    /// by 1 to `fatten_px` pixels (the width a smooth function of the
+    /// position along the edge), as a stereo matcher's window does.
+    fn fatten(&self, clean: &[f64], w: usize, h: usize, seed: u64) -> Vec<f64> {
+        let k = self.fatten_px as i64;
+        let phase = (seed % 1000) as f64 * 0.37;
+        (0..h)
+            .into_par_iter()
+            .flat_map_iter(|v| {
+                (0..w)
+                    .map(|u| {
+                        let z = clean[v * w + u];
+                        // The wobble: a width that varies along any edge over a few tens of pixels.
+                        let wob = 0.5 + 0.5 * ((u as f64 * 0.11 + phase).sin() * (v as f64 * 0.13 + phase).cos());
+                        let reach = 1 + ((k - 1) as f64 * wob).round() as i64;
+                        let mut near = if z.is_finite() { z } else { f64::INFINITY };
+                        for d in 1..=reach {
+                            for (du, dv) in [(-d, 0), (d, 0), (0, -d), (0, d)] {
+                                let (nu, nv) = (u as i64 + du, v as i64 + dv);
+                                if nu < 0 || nv < 0 || nu >= w as i64 || nv >= h as i64 {
+                                    continue;
+                                }
+                                let zn = clean[nv as usize * w + nu as usize];
+                                if zn.is_finite() && zn < near - self.edge_jump_m {
+                                    near = zn;
+                                }
+                            }
+                        }
+                        if near.is_finite() { near } else { z }
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect()
     }
 
     /// Adds Gaussian noise and blur to a rendered colour image.
@@ -129,6 +198,34 @@ impl D455Noise {
             }
         });
         RgbImage::from_raw(w, raw.len() as u32 / (w * 3), raw).expect("same size")
+    }
+}
+
+/// Unit-σ Gaussian noise on a coarse grid, bilinearly interpolated: noise
+/// correlated over about one cell.
+struct CorrelatedField {
+    cells: Vec<f64>,
+    cols: usize,
+    cell: f64,
+}
+
+impl CorrelatedField {
+    fn new(w: usize, h: usize, cell_px: u32, seed: u64) -> Self {
+        let cell = cell_px.max(1) as usize;
+        let (cols, rows) = (w / cell + 2, h / cell + 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC0_44E1);
+        // Bilinear interpolation halves the variance in the middle of a
+        // cell; scaled so the field's RMS is about one.
+        let cells = (0..cols * rows).map(|_| rng.sample::<f64, _>(StandardNormal) * 1.5).collect();
+        CorrelatedField { cells, cols, cell: cell as f64 }
+    }
+
+    fn at(&self, u: usize, v: usize) -> f64 {
+        let (x, y) = (u as f64 / self.cell, v as f64 / self.cell);
+        let (i, j) = (x as usize, y as usize);
+        let (fx, fy) = (x - i as f64, y - j as f64);
+        let c = |a: usize, b: usize| self.cells[b * self.cols + a];
+        (c(i, j) * (1.0 - fx) + c(i + 1, j) * fx) * (1.0 - fy) + (c(i, j + 1) * (1.0 - fx) + c(i + 1, j + 1) * fx) * fy
     }
 }
 
@@ -165,5 +262,42 @@ mod tests {
         assert!(holes > 20 && holes < 60, "{holes}");
         assert!(flying > 10 && flying < 50, "{flying}");
         assert!(a.data[10 * 100 + 10] == 1000 && a.data[10 * 100 + 90] == 1500);
+    }
+
+    #[test]
+    fn fattening_spreads_a_near_surface_one_to_n_pixels_over_the_far_one() {
+        // A near strip (1 m) at columns 40–59 on a far wall (2 m).
+        let clean: Vec<f64> = (0..100 * 100).map(|i| if (40..60).contains(&(i % 100)) { 1.0 } else { 2.0 }).collect();
+        let m = D455Noise::stereo(3, 0.0, 8);
+        // Seed 10 puts the left edge where the wobble is widest.
+        let f = m.fatten(&clean, 100, 100, 10);
+        let mut widths = Vec::new();
+        for v in 0..100 {
+            let near: Vec<usize> = (0..100).filter(|&u| f[v * 100 + u] < 1.5).collect();
+            let (lo, hi) = (near[0], *near.last().unwrap());
+            assert_eq!(near.len(), hi - lo + 1, "row {v}: one run");
+            assert!((37..=39).contains(&lo) && (60..=62).contains(&hi), "row {v}: {lo}..={hi}");
+            widths.push(near.len());
+        }
+        assert!(widths.iter().min() < widths.iter().max(), "the width wobbles along the edge");
+        assert_eq!(D455Noise::default().fatten_px, 0, "off by default");
+    }
+
+    #[test]
+    fn correlated_noise_is_shared_by_neighbouring_pixels() {
+        let clean = vec![2.0; 200 * 200];
+        let lag_one = |m: D455Noise| {
+            let d = D455Noise { dropout: 0.0, ..m }.apply_depth(&clean, 200, 200, 0.0001, 5);
+            let e: Vec<f64> = d.data.iter().map(|&v| v as f64 * 0.0001 - 2.0).collect();
+            let var = e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64;
+            let cov = (0..200)
+                .flat_map(|v| (0..199).map(move |u| (v, u)))
+                .map(|(v, u)| e[v * 200 + u] * e[v * 200 + u + 1])
+                .sum::<f64>()
+                / (200.0 * 199.0);
+            cov / var
+        };
+        assert!(lag_one(D455Noise::default()) < 0.1);
+        assert!(lag_one(D455Noise::stereo(0, 1.0, 14)) > 0.3);
     }
 }

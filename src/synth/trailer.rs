@@ -53,6 +53,9 @@ pub struct Basket {
     pub oranges: Vec<([f64; 3], f64)>,
     /// Plastic colour.
     pub color: [f64; 3],
+    /// Top of the fill below the oranges, basket frame (origin at the box's
+    /// centre), metres.
+    pub fill_top_m: f64,
 }
 
 impl Basket {
@@ -115,11 +118,38 @@ pub struct TrailerOptions {
     pub sloped_fraction: f64,
     /// Fraction of scenes with the camera at 30° or 60° instead of 45°.
     pub other_pitch_fraction: f64,
+    /// The camera's pitch below the horizontal, degrees, ±1.5° (instead of
+    /// the 45° / 30° / 60° mix).
+    pub pitch_deg: Option<f64>,
+    /// Range of a sloped platform's tilt against the rig, degrees.
+    pub slope_range_deg: (f64, f64),
+    /// Fraction of first-layer baskets that are full.
+    pub full_fraction: f64,
+    /// Where a full basket's fruit tops are, relative to its rim, metres.
+    pub fill_top_m: (f64, f64),
+    /// Largest gap between neighbouring fruit of a full basket, metres
+    /// (0: packed); each basket draws its own in `[0, this)`.
+    pub fruit_gap_m: f64,
+    /// One target on the centre line below the camera, its centre at a
+    /// horizontal distance in this range (metres), one or two layers, loose
+    /// oranges beside, instead of a loaded trailer.
+    pub single_target_m: Option<(f64, f64)>,
 }
 
 impl Default for TrailerOptions {
     fn default() -> Self {
-        TrailerOptions { width: 1280, height: 720, sloped_fraction: 0.2, other_pitch_fraction: 0.3 }
+        TrailerOptions {
+            width: 1280,
+            height: 720,
+            sloped_fraction: 0.2,
+            other_pitch_fraction: 0.3,
+            pitch_deg: None,
+            slope_range_deg: (2.0, 6.0),
+            full_fraction: 0.75,
+            fill_top_m: (-0.01, 0.01),
+            fruit_gap_m: 0.0,
+            single_target_m: None,
+        }
     }
 }
 
@@ -199,11 +229,12 @@ enum Placement {
 impl TrailerScene {
     fn empty(seed: u64, opts: &TrailerOptions, rng: &mut ChaCha8Rng) -> TrailerScene {
         let camera = super::d455_camera(opts.width, opts.height);
-        let pitch_deg: f64 = if rng.random::<f64>() < opts.other_pitch_fraction {
+        let mix = if rng.random::<f64>() < opts.other_pitch_fraction {
             if rng.random::<bool>() { 30.0 } else { 60.0 }
         } else {
             45.0
-        } + rng.random_range(-1.5..1.5);
+        };
+        let pitch_deg: f64 = opts.pitch_deg.unwrap_or(mix) + rng.random_range(-1.5..1.5);
         let h0 = rng.random_range(0.75..0.95);
         let p = pitch_deg.to_radians();
         // Optical axes in platform coordinates: looking along +x, tilted down.
@@ -222,7 +253,8 @@ impl TrailerScene {
             UnitQuaternion::from_rotation_matrix(&rot),
         );
         let sloped = rng.random::<f64>() < opts.sloped_fraction;
-        let slope_deg: f64 = if sloped { rng.random_range(2.0..6.0) } else { 0.0 };
+        let slope_deg: f64 =
+            if sloped { rng.random_range(opts.slope_range_deg.0..opts.slope_range_deg.1) } else { 0.0 };
         let axis_angle = rng.random_range(0.0..std::f64::consts::TAU);
         let err = UnitQuaternion::from_axis_angle(
             &Unit::new_normalize(Vector3::new(axis_angle.cos(), axis_angle.sin(), 0.0)),
@@ -248,10 +280,15 @@ impl TrailerScene {
     pub fn sample(seed: u64, opts: &TrailerOptions) -> TrailerScene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut scene = TrailerScene::empty(seed, opts, &mut rng);
+        if let Some(range) = opts.single_target_m {
+            scene.place_single_target(&mut rng, opts, range);
+            return scene;
+        }
         let x_front = rng.random_range(0.03..0.15);
         for row in (0..5).rev() {
             for &y in &COLUMN_Y {
-                let options = scene.slot_options(&mut rng, x_front + BASKET_M[1] / 2.0 + row as f64 * ROW_PITCH, y);
+                let options =
+                    scene.slot_options(&mut rng, opts, x_front + BASKET_M[1] / 2.0 + row as f64 * ROW_PITCH, y);
                 for option in options {
                     let mut trial = scene.clone();
                     trial.place(&option);
@@ -278,7 +315,8 @@ impl TrailerScene {
         let mut plan: Vec<Vec<Placement>> = Vec::new();
         for row in (0..5).rev() {
             for &y in &COLUMN_Y {
-                let options = scene.slot_options(&mut rng, x_front + BASKET_M[1] / 2.0 + row as f64 * ROW_PITCH, y);
+                let options =
+                    scene.slot_options(&mut rng, opts, x_front + BASKET_M[1] / 2.0 + row as f64 * ROW_PITCH, y);
                 // The first option whose objects are each visible when placed.
                 plan.push(options.into_iter().next().unwrap_or_default());
             }
@@ -316,39 +354,90 @@ impl TrailerScene {
         frames
     }
 
-    /// What a slot may hold, most loaded first; an empty slot is always last.
-    fn slot_options(&self, rng: &mut ChaCha8Rng, x: f64, y: f64) -> Vec<Vec<Placement>> {
-        let basket = |base_z_m: f64, full: bool, rng: &mut ChaCha8Rng| {
-            let colors = [[40.0, 140.0, 70.0], [30.0, 90.0, 170.0], [190.0, 50.0, 40.0], [60.0, 60.0, 65.0]];
-            let mut b = Basket {
-                center_xy_m: [x + rng.random_range(-0.015..0.015), y + rng.random_range(-0.02..0.02)],
-                yaw_deg: 90.0 + rng.random_range(-4.0..4.0),
-                base_z_m,
-                full,
-                oranges: Vec::new(),
-                color: colors[rng.random_range(0..colors.len())],
-            };
-            if full {
-                let r_mean = rng.random_range(0.036..0.041);
-                let (ia, ib) = (BASKET_M[0] / 2.0 - WALL_M, BASKET_M[1] / 2.0 - WALL_M);
-                let (na, nb) = ((2.0 * ia / (2.0 * r_mean)).floor() as i32, (2.0 * ib / (2.0 * r_mean)).floor() as i32);
-                for i in 0..na {
-                    for j in 0..nb {
-                        let r = r_mean * rng.random_range(0.93..1.07);
-                        let cx = -ia + (i as f64 + 0.5) * 2.0 * ia / na as f64 + rng.random_range(-0.004..0.004);
-                        let cy = -ib + (j as f64 + 0.5) * 2.0 * ib / nb as f64 + rng.random_range(-0.004..0.004);
-                        // Filled to the brim: each orange's top within a centimetre of the rim.
-                        let top = BASKET_M[2] / 2.0 + rng.random_range(-0.01..0.01);
-                        b.oranges.push(([cx.clamp(-ia + r, ia - r), cy.clamp(-ib + r, ib - r), top - r], r));
-                    }
+    /// One basket (or a stack of two) on the centre line, its centre at a
+    /// horizontal distance in `range` from the point below the camera, and
+    /// one to three loose oranges beside it; the first draw whose top is in
+    /// view (at most 20 tries, then the last).
+    fn place_single_target(&mut self, rng: &mut ChaCha8Rng, opts: &TrailerOptions, range: (f64, f64)) {
+        let foot = self.camera_to_platform.translation.vector;
+        let fwd = self.camera_to_platform.rotation * Vector3::z();
+        let fwd = Vector3::new(fwd.x, fwd.y, 0.0).normalize();
+        let side = Vector3::new(-fwd.y, fwd.x, 0.0);
+        let empty = self.clone();
+        for _ in 0..20 {
+            *self = empty.clone();
+            let d = rng.random_range(range.0..range.1);
+            let c = foot + fwd * d;
+            let full = rng.random::<f64>() < opts.full_fraction.max(0.5);
+            let mut lower = self.basket(rng, opts, c.x, c.y, 0.0, full);
+            lower.yaw_deg = fwd.y.atan2(fwd.x).to_degrees() + 90.0 + rng.random_range(-4.0..4.0);
+            self.baskets.push(lower.clone());
+            if full && rng.random::<bool>() {
+                let upper_full = rng.random::<f64>() < 0.7;
+                let mut upper = self.basket(rng, opts, c.x, c.y, BASKET_M[2], upper_full);
+                upper.center_xy_m = lower.center_xy_m;
+                upper.yaw_deg = lower.yaw_deg + rng.random_range(-1.5..1.5);
+                self.baskets.push(upper);
+            }
+            for _ in 0..rng.random_range(1..=3) {
+                let r = rng.random_range(0.034..0.042);
+                let s = if rng.random::<bool>() { 1.0 } else { -1.0 } * rng.random_range(0.26..0.4);
+                let p = c + side * s + fwd * rng.random_range(-0.15..0.15);
+                self.oranges.push(LooseOrange { center_m: [p.x, p.y, r], radius_m: r });
+            }
+            let top = self.baskets.len() - 1;
+            if self.top_visible(&self.baskets[top].rim_samples()) {
+                return;
+            }
+        }
+    }
+
+    /// A basket at `(x, y)`, its bottom at `base_z_m`, empty or full.
+    fn basket(&self, rng: &mut ChaCha8Rng, opts: &TrailerOptions, x: f64, y: f64, base_z_m: f64, full: bool) -> Basket {
+        let colors = [[40.0, 140.0, 70.0], [30.0, 90.0, 170.0], [190.0, 50.0, 40.0], [60.0, 60.0, 65.0]];
+        let mut b = Basket {
+            center_xy_m: [x + rng.random_range(-0.015..0.015), y + rng.random_range(-0.02..0.02)],
+            yaw_deg: 90.0 + rng.random_range(-4.0..4.0),
+            base_z_m,
+            full,
+            oranges: Vec::new(),
+            color: colors[rng.random_range(0..colors.len())],
+            fill_top_m: BASKET_M[2] / 2.0 - 0.045,
+        };
+        if full {
+            let r_mean = rng.random_range(0.036..0.041);
+            let gap = if opts.fruit_gap_m > 0.0 { rng.random_range(0.0..opts.fruit_gap_m) } else { 0.0 };
+            let (ia, ib) = (BASKET_M[0] / 2.0 - WALL_M, BASKET_M[1] / 2.0 - WALL_M);
+            let pitch = 2.0 * r_mean + gap;
+            let (na, nb) = (((2.0 * ia / pitch).floor() as i32).max(1), ((2.0 * ib / pitch).floor() as i32).max(1));
+            let (lo, hi) = opts.fill_top_m;
+            let mut tops = 0.0;
+            for i in 0..na {
+                for j in 0..nb {
+                    let r = r_mean * rng.random_range(0.93..1.07);
+                    let cx = -ia + (i as f64 + 0.5) * 2.0 * ia / na as f64 + rng.random_range(-0.004..0.004);
+                    let cy = -ib + (j as f64 + 0.5) * 2.0 * ib / nb as f64 + rng.random_range(-0.004..0.004);
+                    // Each orange's top within the fill range of the rim.
+                    let top = BASKET_M[2] / 2.0 + rng.random_range(lo..hi);
+                    tops += top;
+                    b.oranges.push(([cx.clamp(-ia + r, ia - r), cy.clamp(-ib + r, ib - r), top - r], r));
                 }
             }
-            b
-        };
+            if gap > 0.0 {
+                // Between spaced fruit the camera sees the layer below.
+                b.fill_top_m = tops / (na * nb) as f64 - 1.6 * r_mean;
+            }
+        }
+        b
+    }
+
+    /// What a slot may hold, most loaded first; an empty slot is always last.
+    fn slot_options(&self, rng: &mut ChaCha8Rng, opts: &TrailerOptions, x: f64, y: f64) -> Vec<Vec<Placement>> {
+        let basket = |base_z_m: f64, full: bool, rng: &mut ChaCha8Rng| self.basket(rng, opts, x, y, base_z_m, full);
         let u: f64 = rng.random();
         let mut out = Vec::new();
         if u < 0.72 {
-            let full = rng.random::<f64>() < 0.75;
+            let full = rng.random::<f64>() < opts.full_fraction;
             let lower = basket(0.0, full, rng);
             if full && rng.random::<f64>() < 0.4 {
                 let upper_full = rng.random::<f64>() < 0.7;
@@ -609,7 +698,7 @@ impl Scene for TrailerScene {
             }
             if b.full {
                 let orange = [232.0, 128.0, 24.0];
-                let fill_top = z - 0.045;
+                let fill_top = b.fill_top_m;
                 part(
                     Vector3::new(0.0, 0.0, (-z + BOTTOM_M + fill_top) / 2.0),
                     Vector3::new(a - WALL_M, s - WALL_M, (fill_top - (-z + BOTTOM_M)) / 2.0),
@@ -665,7 +754,13 @@ mod tests {
 
     #[test]
     fn a_clean_render_puts_a_basket_rim_at_its_height() {
-        let opts = TrailerOptions { width: 640, height: 360, sloped_fraction: 0.0, other_pitch_fraction: 0.0 };
+        let opts = TrailerOptions {
+            width: 640,
+            height: 360,
+            sloped_fraction: 0.0,
+            other_pitch_fraction: 0.0,
+            ..Default::default()
+        };
         let scene = TrailerScene::sample(5, &opts);
         let (_, depth, clean) = scene.render(&D455Noise::none());
         let to_cam = scene.camera_to_platform.inverse();
@@ -685,5 +780,16 @@ mod tests {
             }
         }
         assert!(checked > 20, "{checked}");
+    }
+
+    #[test]
+    fn a_single_target_stands_on_the_centre_line_with_oranges_beside_it() {
+        let opts = TrailerOptions { width: 640, height: 360, single_target_m: Some((0.2, 1.8)), ..Default::default() };
+        for seed in 0..6 {
+            let scene = TrailerScene::sample(seed, &opts);
+            assert!((1..=2).contains(&scene.baskets.len()), "seed {seed}: {} baskets", scene.baskets.len());
+            assert!(scene.baskets.iter().all(|b| b.center_xy_m == scene.baskets[0].center_xy_m), "one stack");
+            assert!((1..=3).contains(&scene.oranges.len()), "seed {seed}");
+        }
     }
 }
