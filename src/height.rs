@@ -1515,16 +1515,7 @@ mod tests {
     #[test]
     fn rig_plane_and_both_models_agree_on_a_level_platform() {
         // Camera 1 m up, pitched 45° down; a point 0.3 m above the platform.
-        let p = std::f64::consts::FRAC_PI_4;
-        let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-            Vector3::new(0.0, -1.0, 0.0),
-            Vector3::new(-p.sin(), 0.0, -p.cos()),
-            Vector3::new(p.cos(), 0.0, -p.sin()),
-        ]));
-        let t = Isometry3::from_parts(
-            nalgebra::Translation3::new(0.0, 0.0, 1.0),
-            nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
-        );
+        let t = camera_to_platform(45.0, 1.0);
         let plane = platform_plane(&t);
         let q = t.inverse() * Point3::new(0.8, 0.1, 0.3);
         assert!((HeightModel::above(&plane).height(&q) - 0.3).abs() < 1e-12);
@@ -1607,20 +1598,26 @@ mod tests {
         assert_eq!((run.baskets, run.full), (vec![4, 1], vec![4, 0]));
     }
 
-    /// A camera 1.2 m above a platform, pitched 50° down along its x axis,
-    /// the platform then turned by `tilt_deg` about its y axis (a slope the
-    /// rig does not know): the rig's `camera_to_platform` and the true one.
-    fn mounting(tilt_deg: f64) -> (Isometry3<f64>, Isometry3<f64>) {
-        let p = 50f64.to_radians();
+    /// A camera `height_m` above a platform, pitched `pitch_deg` down
+    /// along its x axis.
+    fn camera_to_platform(pitch_deg: f64, height_m: f64) -> Isometry3<f64> {
+        let p = pitch_deg.to_radians();
         let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
             Vector3::new(0.0, -1.0, 0.0),
             Vector3::new(-p.sin(), 0.0, -p.cos()),
             Vector3::new(p.cos(), 0.0, -p.sin()),
         ]));
-        let rig = Isometry3::from_parts(
-            nalgebra::Translation3::new(0.0, 0.0, 1.2),
+        Isometry3::from_parts(
+            nalgebra::Translation3::new(0.0, 0.0, height_m),
             nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
-        );
+        )
+    }
+
+    /// A camera 1.2 m above a platform, pitched 50° down, the platform then
+    /// turned by `tilt_deg` about its y axis (a slope the rig does not
+    /// know): the rig's `camera_to_platform` and the true one.
+    fn mounting(tilt_deg: f64) -> (Isometry3<f64>, Isometry3<f64>) {
+        let rig = camera_to_platform(50.0, 1.2);
         let slope = Isometry3::rotation(Vector3::y() * tilt_deg.to_radians());
         (rig, slope * rig)
     }
@@ -1667,6 +1664,13 @@ mod tests {
         (DepthImage { width: 320, height: 240, data, scale: 0.001 }, cam, dets)
     }
 
+    /// `tops_scene` measured with `--plane auto` against the rig's mounting.
+    fn auto_frame(rig: &Isometry3<f64>, truth: &Isometry3<f64>, tops: [f64; 6], platform: bool) -> FrameResult {
+        let (depth, cam, dets) = tops_scene(truth, tops, platform);
+        let auto = PlaneChoice::Auto(platform_plane(rig));
+        measure_frame(&depth, &Rays::of(&cam), &dets, &auto, &FrameParams::default()).unwrap()
+    }
+
     fn heights(r: &FrameResult) -> Vec<f64> {
         r.objects.iter().map(|o| o.stats.map_or(f64::NAN, |s| s.height_m)).collect()
     }
@@ -1675,10 +1679,7 @@ mod tests {
     fn auto_replaces_a_rig_plane_the_platform_in_view_disagrees_with() {
         let (rig, truth) = mounting(3.0);
         let tops = [0.26, 0.26, 0.26, 0.26, 0.52, 0.26];
-        let (depth, cam, dets) = tops_scene(&truth, tops, true);
-        let rays = Rays::of(&cam);
-        let p = FrameParams::default();
-        let auto = measure_frame(&depth, &rays, &dets, &PlaneChoice::Auto(platform_plane(&rig)), &p).unwrap();
+        let auto = auto_frame(&rig, &truth, tops, true);
         assert_eq!((auto.platform.source, auto.platform.replaced_rig), ("fit", true), "{:?}", auto.warnings);
         assert!(auto.platform.rig_vs_fit_at_detections_m.unwrap() > 0.02);
         for (h, t) in heights(&auto).iter().zip(tops) {
@@ -1687,7 +1688,9 @@ mod tests {
         let layers: Vec<Option<u32>> = auto.objects.iter().map(|o| o.layer).collect();
         assert_eq!(layers, [1, 1, 1, 1, 2, 1].map(Some));
         // The rig alone measures against the slope it does not know.
-        let rigged = measure_frame(&depth, &rays, &dets, &PlaneChoice::Rig(platform_plane(&rig)), &p).unwrap();
+        let (depth, cam, dets) = tops_scene(&truth, tops, true);
+        let rig_only = PlaneChoice::Rig(platform_plane(&rig));
+        let rigged = measure_frame(&depth, &Rays::of(&cam), &dets, &rig_only, &FrameParams::default()).unwrap();
         assert_eq!((rigged.platform.source, rigged.platform.replaced_rig), ("rig", false));
         assert!(heights(&rigged).iter().zip(tops).any(|(h, t)| (h - t).abs() > 0.02), "{:?}", heights(&rigged));
     }
@@ -1695,15 +1698,7 @@ mod tests {
     #[test]
     fn auto_keeps_a_rig_plane_the_platform_in_view_agrees_with() {
         let (rig, _) = mounting(0.0);
-        let (depth, cam, dets) = tops_scene(&rig, [0.26; 6], true);
-        let r = measure_frame(
-            &depth,
-            &Rays::of(&cam),
-            &dets,
-            &PlaneChoice::Auto(platform_plane(&rig)),
-            &FrameParams::default(),
-        )
-        .unwrap();
+        let r = auto_frame(&rig, &rig, [0.26; 6], true);
         assert_eq!((r.platform.source, r.platform.replaced_rig, r.platform.height_sigma_m), ("rig", false, None));
         assert!(r.platform.rig_vs_fit_at_detections_m.unwrap() < 0.001);
         assert!(r.warnings.is_empty(), "{:?}", r.warnings);
@@ -1713,15 +1708,7 @@ mod tests {
     fn with_no_platform_in_view_the_rims_stand_in_for_it() {
         let (rig, truth) = mounting(3.0);
         let tops = [0.26, 0.26, 0.26, 0.26, 0.52, 0.52];
-        let (depth, cam, dets) = tops_scene(&truth, tops, false);
-        let r = measure_frame(
-            &depth,
-            &Rays::of(&cam),
-            &dets,
-            &PlaneChoice::Auto(platform_plane(&rig)),
-            &FrameParams::default(),
-        )
-        .unwrap();
+        let r = auto_frame(&rig, &truth, tops, false);
         assert_eq!((r.platform.source, r.platform.replaced_rig), ("rims", true), "{:?}", r.warnings);
         assert!(r.platform.rig_vs_fit_deg.unwrap() > 2.5, "{:?}", r.platform);
         for (h, t) in heights(&r).iter().zip(tops) {
@@ -1729,16 +1716,7 @@ mod tests {
         }
         assert!(r.warnings.iter().any(|w| w.contains("rims of 6 baskets")), "{:?}", r.warnings);
         // Level, the rims agree with the rig and change nothing.
-        let (depth, cam, dets) = tops_scene(&rig, tops, false);
-        let r = measure_frame(
-            &depth,
-            &Rays::of(&cam),
-            &dets,
-            &PlaneChoice::Auto(platform_plane(&rig)),
-            &FrameParams::default(),
-        )
-        .unwrap();
-        assert_eq!(r.platform.source, "rig");
+        assert_eq!(auto_frame(&rig, &rig, tops, false).platform.source, "rig");
     }
 
     /// Heights drawn about `h` with a triangular spread of ±`half_m`.
