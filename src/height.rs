@@ -1291,46 +1291,46 @@ pub fn measure_frame(
     let mut objects = measure_objects(depth, rays, detections, &clipped, &platform, params);
     // No platform in view to check the rig against: the baskets' rims,
     // each on a whole number of layers, are the platform's evidence.
-    if let (PlaneChoice::Auto(rig), false) = (plane, fit_decided) {
-        if let Some(rims) = rim_plane(rays, &objects, &platform.plane, &params.layers) {
-            let gap = plane_gap_m(rig, &rims.plane, rays, &probes);
-            let offset = (rig.signed_distance(&Point3::origin()) - rims.plane.signed_distance(&Point3::origin())).abs();
-            if gap > params.rim_replace_floor_m
-                && gap > params.replace_sigmas * rims.residual_m
-                && offset <= params.replace_max_offset_m
-            {
-                let mut rims = rims;
-                let against = |rims: &PlaneFit, objects: &mut Vec<ObjectResult>| {
-                    let platform = Platform {
-                        plane: rims.plane,
-                        source: "rims",
-                        replaced_rig: true,
-                        height_sigma_m: Some(rims.residual_m),
-                        ..compare(rig, &PlatformFit { fit: *rims, height_sigma_m: rims.residual_m })
-                    };
-                    *objects = measure_objects(depth, rays, detections, &clipped, &platform, params);
-                    platform
+    if let (PlaneChoice::Auto(rig), false) = (plane, fit_decided)
+        && let Some(rims) = rim_plane(rays, &objects, &platform.plane, &params.layers)
+    {
+        let gap = plane_gap_m(rig, &rims.plane, rays, &probes);
+        let offset = (rig.signed_distance(&Point3::origin()) - rims.plane.signed_distance(&Point3::origin())).abs();
+        if gap > params.rim_replace_floor_m
+            && gap > params.replace_sigmas * rims.residual_m
+            && offset <= params.replace_max_offset_m
+        {
+            let mut rims = rims;
+            let against = |rims: &PlaneFit, objects: &mut Vec<ObjectResult>| {
+                let platform = Platform {
+                    plane: rims.plane,
+                    source: "rims",
+                    replaced_rig: true,
+                    height_sigma_m: Some(rims.residual_m),
+                    ..compare(rig, &PlatformFit { fit: *rims, height_sigma_m: rims.residual_m })
                 };
-                platform = against(&rims, &mut objects);
-                // Each top was read against the rig's tilted plane; read
-                // against the rims' own, they place it better.
-                for _ in 0..RIM_ROUNDS {
-                    match rim_plane(rays, &objects, &rims.plane, &params.layers) {
-                        Some(next) if plane_gap_m(&rims.plane, &next.plane, rays, &probes) > 0.001 => {
-                            rims = next;
-                            platform = against(&rims, &mut objects);
-                        }
-                        _ => break,
+                *objects = measure_objects(depth, rays, detections, &clipped, &platform, params);
+                platform
+            };
+            platform = against(&rims, &mut objects);
+            // Each top was read against the rig's tilted plane; read
+            // against the rims' own, they place it better.
+            for _ in 0..RIM_ROUNDS {
+                match rim_plane(rays, &objects, &rims.plane, &params.layers) {
+                    Some(next) if plane_gap_m(&rims.plane, &next.plane, rays, &probes) > 0.001 => {
+                        rims = next;
+                        platform = against(&rims, &mut objects);
                     }
+                    _ => break,
                 }
-                warnings.push(format!(
-                    "no platform in view, and the rims of {} baskets put it {} off the rig's ({:.0} mm at a \
-                     detection); measured against the rims' plane",
-                    rims.inlier_count,
-                    off(&platform),
-                    plane_gap_m(rig, &rims.plane, rays, &probes) * 1000.0
-                ));
             }
+            warnings.push(format!(
+                "no platform in view, and the rims of {} baskets put it {} off the rig's ({:.0} mm at a \
+                 detection); measured against the rims' plane",
+                rims.inlier_count,
+                off(&platform),
+                plane_gap_m(rig, &rims.plane, rays, &probes) * 1000.0
+            ));
         }
     }
     let model = model_of(&platform, params);
