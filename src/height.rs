@@ -1294,8 +1294,10 @@ pub fn measure_frame(
     if let (PlaneChoice::Auto(rig), false) = (plane, fit_decided)
         && let Some(rims) = rim_plane(rays, &objects, &platform.plane, &params.layers)
     {
-        let gap = plane_gap_m(rig, &rims.plane, rays, &probes);
-        let offset = (rig.signed_distance(&Point3::origin()) - rims.plane.signed_distance(&Point3::origin())).abs();
+        // The same comparison with the rig as a fit in view gets.
+        let cmp = compare(rig, &PlatformFit { fit: rims, height_sigma_m: rims.residual_m });
+        let gap = cmp.rig_vs_fit_at_detections_m.unwrap_or(0.0);
+        let offset = cmp.rig_vs_fit_m.unwrap_or(0.0).abs();
         if gap > params.rim_replace_floor_m
             && gap > params.replace_sigmas * rims.residual_m
             && offset <= params.replace_max_offset_m
@@ -1329,7 +1331,7 @@ pub fn measure_frame(
                  detection); measured against the rims' plane",
                 rims.inlier_count,
                 off(&platform),
-                plane_gap_m(rig, &rims.plane, rays, &probes) * 1000.0
+                platform.rig_vs_fit_at_detections_m.unwrap_or(0.0) * 1000.0
             ));
         }
     }
