@@ -269,19 +269,26 @@ pub fn fit_platform(
             }
         })
         .collect();
+    let max_range2 = params.max_range_m * params.max_range_m;
     let gather = |stride: u32| {
         let mut points = Vec::new();
+        // Per row, which columns a detection covers.
+        let mut blocked = vec![false; depth.width as usize];
         for v in (stride / 2..depth.height).step_by(stride as usize) {
-            let boxes: Vec<&PixelBox> = exclude.iter().filter(|b| (b.v0..b.v1).contains(&v)).collect();
+            blocked.fill(false);
+            for b in exclude.iter().filter(|b| (b.v0..b.v1).contains(&v)) {
+                blocked[b.u0.min(b.u1) as usize..b.u1 as usize].fill(true);
+            }
+            let row = &depth.data[(v * depth.width) as usize..][..depth.width as usize];
             for u in (stride / 2..depth.width).step_by(stride as usize) {
-                let raw = depth.data[(v * depth.width + u) as usize];
-                if raw == 0 || boxes.iter().any(|b| (b.u0..b.u1).contains(&u)) {
+                let raw = row[u as usize];
+                if raw == 0 || blocked[u as usize] {
                     continue;
                 }
                 let z = raw as f64 * depth.scale;
                 let (x, y) = rays.at(u, v);
                 let p = Point3::new(x * z, y * z, z);
-                if p.coords.norm() > params.max_range_m
+                if p.coords.norm_squared() > max_range2
                     || prior.is_some_and(|pl| pl.signed_distance(&p).abs() > params.prior_band_m)
                 {
                     continue;
@@ -429,7 +436,7 @@ const FILL_SUPPORT: f64 = 0.25;
 const HIST_LO_M: f64 = -0.3;
 const HIST_BINS: usize = 1600;
 /// Pixels of a box read in full; larger boxes are read on a coarser grid.
-const MAX_ROI_PIXELS: usize = 60_000;
+const MAX_ROI_PIXELS: usize = 16_000;
 
 /// The heights of one box's pixels, as a histogram of 2 mm bins.
 #[derive(Debug, Clone, PartialEq)]
@@ -514,47 +521,6 @@ impl HeightHistogram {
         let b = ((h - HIST_LO_M) / BIN_M + 1.0).clamp(0.0, HIST_BINS as f64 + 1.0) as usize;
         self.bins[b] += 1;
         self.central[b] += central as u32;
-    }
-
-    /// Adds every `step`-th of a row of raw depths whose bin positions are
-    /// `raw · g + c` with `g` growing by `dg` a pixel (heights linear along
-    /// the row, in bins), the pixels in `central` (indices into the row)
-    /// counted as central too. A pixel outside `read`'s depth range, or one
-    /// below a farther depth (`ceiling`: per column, the farthest raw depth
-    /// of the rows just above it in the image), is left out. The hot loop of
-    /// a frame: a few compares, one multiply-add and two increments a pixel.
-    #[allow(clippy::too_many_arguments)]
-    fn add_row(
-        &mut self,
-        row: &[u16],
-        ceiling: &[u16],
-        read: &RoiRead,
-        step: usize,
-        g0: f64,
-        dg: f64,
-        c: f64,
-        central: std::ops::Range<usize>,
-    ) {
-        let (mut g, dg, c1) = (g0 as f32, (dg * step as f64) as f32, c as f32 + 1.0);
-        let (mut n, mut sum) = (0u32, 0.0f32);
-        let top = HIST_BINS as i32 + 1;
-        let (lo, hi, jump) = (read.raw_min, read.raw_max, read.edge_jump_raw as u32);
-        for (i, (&raw, &up)) in row.iter().zip(ceiling).enumerate().step_by(step) {
-            if raw >= lo && raw <= hi && up as u32 <= raw as u32 + jump {
-                let b = raw as f32 * g + c1;
-                sum += b;
-                n += 1;
-                let k = (b as i32).clamp(0, top) as usize;
-                self.bins[k] += 1;
-                if central.contains(&i) {
-                    self.central[k] += 1;
-                }
-            }
-            g += dg;
-        }
-        self.valid += n as usize;
-        // Back from bin units (shifted by one) to metres.
-        self.sum_m += (sum as f64 - n as f64) * BIN_M + n as f64 * HIST_LO_M;
     }
 
     /// The in-range bins.
@@ -684,6 +650,123 @@ impl HeightHistogram {
     }
 }
 
+/// The counts of a histogram being filled row by row, in [`LANES`]
+/// interleaved copies: neighbouring pixels of a surface mostly fall in the
+/// same bin, and one counter incremented pixel after pixel waits each time
+/// for its last store; pixels taken in turn by the copies do not.
+struct LaneCounts {
+    /// Bin `k` of lane `l` at `k · LANES + l`, the bins shifted by one as in [`HeightHistogram`].
+    bins: Vec<u32>,
+    /// The same for the central pixels.
+    central: Vec<u32>,
+    /// Pixels kept.
+    valid: usize,
+    /// Sum of their bin positions (in bins, shifted by one).
+    sum_bins: f64,
+}
+
+/// Interleaved copies of [`LaneCounts`].
+const LANES: usize = 2;
+
+impl LaneCounts {
+    fn new() -> Self {
+        LaneCounts {
+            bins: vec![0; (HIST_BINS + 2) * LANES],
+            central: vec![0; (HIST_BINS + 2) * LANES],
+            valid: 0,
+            sum_bins: 0.0,
+        }
+    }
+
+    /// Adds every `step`-th of a row of raw depths whose bin positions are
+    /// `raw · g + c` with `g` growing by `dg` a pixel (heights linear along
+    /// the row, in bins), the pixels in `central` (indices into the row)
+    /// counted as central too. A pixel outside `read`'s depth range, or one
+    /// below a farther depth (`ceiling`: per column, the farthest raw depth
+    /// of the rows just above it in the image), is left out.
+    #[allow(clippy::too_many_arguments)]
+    fn add_row(
+        &mut self,
+        row: &[u16],
+        ceiling: &[u16],
+        read: &RoiRead,
+        step: usize,
+        g0: f64,
+        dg: f64,
+        c: f64,
+        central: std::ops::Range<usize>,
+    ) {
+        // The row in three runs (before, in and after `central`), each
+        // starting on the `step` grid, so that the loop has no branch on it.
+        let n = row.len().min(ceiling.len());
+        let on_grid = |i: usize| i.min(n).div_ceil(step) * step;
+        let (c0, c1) = (on_grid(central.start), on_grid(central.end).max(on_grid(central.start)));
+        let at = |i: usize| g0 + dg * i as f64;
+        let run = |i: usize, j: usize| (&row[i.min(n)..j.min(n)], &ceiling[i.min(n)..j.min(n)]);
+        let (r, up) = run(0, c0);
+        self.add_run::<false>(r, up, read, step, at(0), dg, c);
+        let (r, up) = run(c0, c1);
+        self.add_run::<true>(r, up, read, step, at(c0), dg, c);
+        let (r, up) = run(c1, n);
+        self.add_run::<false>(r, up, read, step, at(c1), dg, c);
+    }
+
+    /// [`Self::add_row`] over one run, every pixel of it `CENTRAL` or none.
+    /// The hot loop of a frame: a few compares, one multiply-add and one or
+    /// two increments a pixel.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn add_run<const CENTRAL: bool>(
+        &mut self,
+        row: &[u16],
+        ceiling: &[u16],
+        read: &RoiRead,
+        step: usize,
+        g0: f64,
+        dg: f64,
+        c: f64,
+    ) {
+        let (g0, dg, c1) = (g0 as f32, (dg * step as f64) as f32, c as f32 + 1.0);
+        let (mut n, mut sum) = (0u32, [0.0f32; LANES]);
+        let top = HIST_BINS as i32 + 1;
+        let (lo, hi, jump) = (read.raw_min, read.raw_max, read.edge_jump_raw as u32);
+        let (bins, cbins) = (&mut self.bins[..], &mut self.central[..]);
+        // An index loop: zipped `step_by` iterators ran four times slower.
+        let len = row.len().min(ceiling.len());
+        let (mut i, mut j) = (0usize, 0u32);
+        while i < len {
+            let (raw, up) = (row[i], ceiling[i]);
+            let lane = j as usize % LANES;
+            let g = g0 + dg * j as f32;
+            i += step;
+            j += 1;
+            if raw >= lo && raw <= hi && up as u32 <= raw as u32 + jump {
+                let b = raw as f32 * g + c1;
+                sum[lane] += b;
+                n += 1;
+                let k = (b as i32).clamp(0, top) as usize * LANES + lane;
+                bins[k] += 1;
+                if CENTRAL {
+                    cbins[k] += 1;
+                }
+            }
+        }
+        self.valid += n as usize;
+        self.sum_bins += sum.iter().map(|&s| s as f64).sum::<f64>();
+    }
+
+    /// Into `hist`, the lanes summed.
+    fn fold_into(&self, hist: &mut HeightHistogram) {
+        for (k, (b, c)) in hist.bins.iter_mut().zip(hist.central.iter_mut()).enumerate() {
+            *b += self.bins[k * LANES..][..LANES].iter().sum::<u32>();
+            *c += self.central[k * LANES..][..LANES].iter().sum::<u32>();
+        }
+        hist.valid += self.valid;
+        // Back from bin units (shifted by one) to metres.
+        hist.sum_m += (self.sum_bins - self.valid as f64) * BIN_M + self.valid as f64 * HIST_LO_M;
+    }
+}
+
 /// Which number of a box's heights is the object's height.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Statistic {
@@ -776,6 +859,7 @@ pub fn roi_histogram(
             let step = ((roi.area() as f64 / MAX_ROI_PIXELS as f64).sqrt().ceil() as usize).max(1);
             let cols = roi.u0 as usize..roi.u1 as usize;
             let mut ceiling = vec![0u16; cols.len()];
+            let mut lanes = LaneCounts::new();
             for v in (roi.v0..roi.v1).step_by(step) {
                 let row = &depth.data[(v * w) as usize..][cols.clone()];
                 ceiling.fill(0);
@@ -791,8 +875,9 @@ pub fn roi_histogram(
                 } else {
                     0..0
                 };
-                hist.add_row(row, &ceiling, read, step, f * to_bins, model.k.x / fx * to_bins, c, central);
+                lanes.add_row(row, &ceiling, read, step, f * to_bins, model.k.x / fx * to_bins, c, central);
             }
+            lanes.fold_into(&mut hist);
             hist.looked =
                 (roi.v1 - roi.v0).div_ceil(step as u32) as usize * (roi.u1 - roi.u0).div_ceil(step as u32) as usize;
         }
