@@ -436,7 +436,7 @@ const FILL_SUPPORT: f64 = 0.25;
 const HIST_LO_M: f64 = -0.3;
 const HIST_BINS: usize = 1600;
 /// Pixels of a box read in full; larger boxes are read on a coarser grid.
-const MAX_ROI_PIXELS: usize = 16_000;
+const MAX_ROI_PIXELS: usize = 40_000;
 
 /// The heights of one box's pixels, as a histogram of 2 mm bins.
 #[derive(Debug, Clone, PartialEq)]
