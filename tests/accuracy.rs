@@ -8,6 +8,7 @@ use freightsense::synth::boxes::BoxSceneOptions;
 use freightsense::synth::eval::{evaluate_cloud_obb, percentile};
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn cloud_obb_meets_the_accuracy_figures_on_generated_scenes() {
     let s = evaluate_cloud_obb(0..60, &BoxSceneOptions::default(), &D455Noise::default(), &BoxParams::default());
     println!("{}", s.markdown());
@@ -37,6 +38,7 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
 /// the platform's distractors (wheel rows and slots, module seams) and the
 /// boxes' tape, labels and print, 35 % of the cameras tilted 5–15°.
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
     use freightsense::fusion::{FuseParams, ImageParams, Source};
     use freightsense::synth::eval::evaluate_fuse;
@@ -64,6 +66,7 @@ fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
 /// `hough-angle` alone (its platform yaw from the matched sides), cameras
 /// straight down: p95 ≤ 0.5°.
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn hough_angle_alone_straight_down() {
     use freightsense::fusion::{FuseParams, ImageParams};
     use freightsense::synth::eval::evaluate_fuse;
@@ -87,6 +90,7 @@ fn hough_angle_alone_straight_down() {
 /// every step's measured change within 0.3° of the true change, the total
 /// within 0.5° (the paper: up to 0.7° per step, 1.24° in total).
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn a_box_turned_in_ten_steps() {
     use freightsense::fusion::{FuseParams, ImageParams};
     use freightsense::geometry::wrap_deg;
@@ -122,6 +126,7 @@ fn a_box_turned_in_ten_steps() {
 /// sloped platforms, one and two layers, loose oranges, jittered and loose
 /// detection boxes; the paper's model beside it.
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
     use freightsense::height::FrameParams;
     use freightsense::synth::height_eval::{BINS_M, PlaneFrom, evaluate_height, evaluate_sequence};
@@ -173,6 +178,7 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
 /// paper's model with a p90 statistic. The held-out split is reported in
 /// docs/BENCHMARKS.md, not asserted here.
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn height_layers_holds_on_every_loading_slice() {
     use freightsense::height::{FrameParams, Statistic};
     use freightsense::synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};

@@ -143,6 +143,7 @@ fn damage_of(path: &Path, bytes: &[u8]) -> usize {
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn every_byte_flipped_in_a_chunk_and_every_cut_record_reads_as_damaged() {
     let dir = tempfile::tempdir().unwrap();
     let (mut flips, mut cuts, mut chunked) = (0usize, 0usize, 0usize);

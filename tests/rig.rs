@@ -13,6 +13,7 @@ use serde_json::{Value, json};
 use std::path::Path;
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn fitted_mountings_meet_the_figures_and_the_check_flags_only_a_moved_camera() {
     let rows = evaluate_mounting(9100, 50, 848, 480);
     let h: Vec<f64> = rows.iter().map(|r| r.height_error_m.abs()).collect();

@@ -162,6 +162,7 @@ fn a_tag_turned_by_a_known_angle_measures_that_angle() {
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn generated_scenes_meet_the_recall_and_pose_figures() {
     let opts = TagSceneOptions::default();
     let params = DetectorParams { families: opts.families.clone(), ..Default::default() };

@@ -46,21 +46,25 @@ fn check_run(kind: RunKind) {
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn straight_run_with_sideways_move_and_standstill() {
     check_run(RunKind::Straight);
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn a_370_degree_spin_on_the_spot_then_an_arc() {
     check_run(RunKind::SpinArc);
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn omni_drive_over_near_uniform_patches() {
     check_run(RunKind::Omni);
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn a_camera_5_mm_higher_than_the_rig_says_shrinks_the_path_by_its_height_ratio() {
     for dh in [0.005, -0.005] {
         let run = FloorRun::new(RunKind::Straight, 1, FloorRunOptions { height_error_m: dh, ..Default::default() });
@@ -81,6 +85,7 @@ fn a_camera_5_mm_higher_than_the_rig_says_shrinks_the_path_by_its_height_ratio()
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn the_paper_s_histogram_filter_and_ransac_run_on_tracked_matches() {
     use freightsense::odometry::Method;
     use freightsense::odometry::matches::Filter;
@@ -295,6 +300,7 @@ fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
 }
 
 #[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn forward_rgbd_odometry_drifts_less_than_1_percent_and_stands_still() {
     use freightsense::odometry::forward::ForwardParams;
     use freightsense::synth::room::{RoomRun, run_forward};
