@@ -1,9 +1,7 @@
 //! `tag-pose` on real photos (parity with the reference library's own output)
 //! and on generated scenes (accuracy against truth), its JSON and its errors.
 
-mod common;
-
-use common::{RosCompressed, RosImage, arg, assert_fails, cdr_bytes, data, header, run};
+use crate::common::{RosCompressed, RosImage, arg, assert_fails, cdr_bytes, data, header, run};
 use freightsense::synth::D455Noise;
 use freightsense::synth::tag_eval::evaluate_tags;
 use freightsense::synth::tags::{Placement, TagSceneOptions};

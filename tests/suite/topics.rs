@@ -1,9 +1,7 @@
 //! `topics` on real MCAP files (rosbag2's own bags and the RGB-D recording of
 //! real Kinect frames), and on damaged ones.
 
-mod common;
-
-use common::{arg, assert_fails, data, run};
+use crate::common::{arg, assert_fails, data, run};
 use serde_json::Value;
 
 fn channels(o: &Value) -> Vec<(String, String, u64)> {

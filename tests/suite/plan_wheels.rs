@@ -2,9 +2,7 @@
 //! the output fields, the edge rule, the paper's stop rule over a replayed
 //! log, and bad platform files and poses.
 
-mod common;
-
-use common::{arg, assert_fails, data, run};
+use crate::common::{arg, assert_fails, data, run};
 use freightsense::platform::{BoxPose, Goal, PlanParams, Platform, plan, rpm, surface_speed};
 use serde_json::{Value, json};
 

@@ -3,9 +3,7 @@
 //! the time window, a bad message, a damaged file and a CameraInfo of
 //! another size.
 
-mod common;
-
-use common::{arg, assert_fails, run};
+use crate::common::{arg, assert_fails, run};
 use freightsense::io::mcap as topics;
 use freightsense::io::mcap_write::McapWriter;
 use freightsense::synth::D455Noise;
@@ -692,7 +690,7 @@ fn out_mcap_draws_each_box_where_its_truth_projects() {
 
 /// The top-level chunks of a recording: (offset, total length, first message's log time).
 fn chunks(bytes: &[u8]) -> Vec<(usize, usize, u64)> {
-    common::mcap_records(bytes)
+    crate::common::mcap_records(bytes)
         .into_iter()
         .filter(|r| r.0 == 0x06)
         .map(|(_, at, len)| (at, len, u64::from_le_bytes(bytes[at + 9..at + 17].try_into().unwrap())))

@@ -1,21 +1,20 @@
 //! `hough-angle` and `fuse` as users run them: raw frames, the JSON pipeline,
 //! the contract's fields, and every bad input the issue names.
 
-mod common;
-
-use common::{arg, assert_fails, run};
+use crate::common::{arg, assert_fails, run};
 use serde_json::Value;
 
 const SCENES: [&str; 2] = ["synth/boxes_0007", "synth/boxes_0008"];
 
 fn truth_yaw(scene: &str) -> f64 {
     let t: Value =
-        serde_json::from_str(&std::fs::read_to_string(common::data(&format!("{scene}.truth.json"))).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(crate::common::data(&format!("{scene}.truth.json"))).unwrap())
+            .unwrap();
     t["boxes"][0]["yaw_deg"].as_f64().unwrap()
 }
 
 /// `fuse` on a scene's raw frames, with another colour image if given.
-fn fuse_raw(scene: &str, rgb: Option<&str>) -> common::Run {
+fn fuse_raw(scene: &str, rgb: Option<&str>) -> crate::common::Run {
     let rgb = rgb.map(str::to_string).unwrap_or_else(|| arg(&format!("{scene}.rgb.png")));
     let (depth, rig) = (arg(&format!("{scene}.depth.png")), arg(&format!("{scene}.rig.json")));
     run(&["fuse", "--rgb", &rgb, "--depth", &depth, "--rig", &rig], None)
@@ -84,7 +83,7 @@ fn hough_angle_with_a_manual_roi_and_a_depth_plane() {
         run(&["cloud-obb", "--depth", &arg(&format!("{s}.depth.png")), "--rig", &arg(&format!("{s}.rig.json"))], None)
             .json();
     // The box's pixel bounds from the cloud's result, by hand: a region a user would draw.
-    let rig = freightsense::rig::Rig::load(&common::data(&format!("{s}.rig.json"))).unwrap();
+    let rig = freightsense::rig::Rig::load(&crate::common::data(&format!("{s}.rig.json"))).unwrap();
     let t = rig.camera_to_platform.unwrap();
     let b: freightsense::fusion::CloudBox = serde_json::from_value(obb["boxes"][0].clone()).unwrap();
     let view = freightsense::fusion::View { camera: &rig.camera, camera_to_platform: &t };
@@ -156,7 +155,7 @@ fn bad_inputs_get_one_line_and_the_right_status() {
     assert_fails(&r, 2, &["expected schema `freightsense.hough-angle.v1`", "got `freightsense.cloud-obb.v1`"]);
     // No box: an empty platform (depth of the surface only) is exit 1 with an error object.
     let empty = dir.path().join("empty.png");
-    let r = freightsense::rig::Rig::load(&common::data(&format!("{s}.rig.json"))).unwrap();
+    let r = freightsense::rig::Rig::load(&crate::common::data(&format!("{s}.rig.json"))).unwrap();
     let t = r.camera_to_platform.unwrap();
     let flat_depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(848, 480, |u, v| {
         let p = freightsense::fusion::pixel_on_plane(&r.camera, &t, u as f64, v as f64, 0.0).unwrap();

@@ -2,9 +2,7 @@
 //! against their truth (the figures), and the subcommand's output,
 //! TUM file, resets and bad input.
 
-mod common;
-
-use common::{RosImage, arg, assert_fails, cdr_bytes, data, header, run};
+use crate::common::{RosImage, arg, assert_fails, cdr_bytes, data, header, run};
 use freightsense::odometry::trajectory::{evaluate, read_tum, yaw};
 use freightsense::odometry::{DownwardParams, Tracking};
 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
@@ -12,7 +10,7 @@ use serde_json::Value;
 use std::path::Path;
 
 /// `freightsense vo-odometry ARGS`.
-fn vo(args: &[&str]) -> common::Run {
+fn vo(args: &[&str]) -> crate::common::Run {
     run(&[&["vo-odometry"], args].concat(), None)
 }
 

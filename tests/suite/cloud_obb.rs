@@ -1,9 +1,7 @@
 //! `cloud-obb` end to end: the README's command, the real Kinect frames, the
 //! shipped generated scenes against their truth, and every kind of bad input.
 
-mod common;
-
-use common::{arg, assert_fails, data, run};
+use crate::common::{arg, assert_fails, data, run};
 use serde_json::Value;
 
 const RIG: &str = "real/box_floor/rig.json";

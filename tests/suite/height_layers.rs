@@ -2,9 +2,7 @@
 //! scenes' truth, stdin and YOLO input, loading runs, and every bad input
 //! the issue names.
 
-mod common;
-
-use common::{arg, assert_fails, data, run};
+use crate::common::{arg, assert_fails, data, run};
 use serde_json::{Value, json};
 
 fn truth(name: &str) -> Value {

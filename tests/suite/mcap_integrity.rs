@@ -3,9 +3,7 @@
 //! of those files: every byte of every chunk flipped in turn, every record
 //! cut short. Nothing damaged may read as complete.
 
-mod common;
-
-use common::{assert_fails, data, mcap_records as records, run};
+use crate::common::{assert_fails, data, mcap_records as records, run};
 use freightsense::io::mcap::{Crcs, Recording, Window, recording_info};
 use serde_json::Value;
 use std::collections::BTreeMap;

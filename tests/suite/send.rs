@@ -2,9 +2,7 @@
 //! echo, the paper's zeroed-byte echo, a corrupted echo, silence, a slow
 //! echo, a port that disappears mid-send; and the dry run. No hardware.
 
-mod common;
-
-use common::{assert_fails, run};
+use crate::common::{assert_fails, run};
 use serde_json::Value;
 use serialport::{SerialPort, TTYPort};
 use std::io::{Read, Write};
@@ -168,7 +166,15 @@ fn silence_is_a_timeout_and_a_slow_echo_within_the_timeout_is_fine() {
 fn a_port_that_disappears_mid_send_stops_the_batch() {
     let _one = serial();
     let plan = run(
-        &["plan-wheels", "--platform", &common::arg("platform/paper.json"), "--pose", "-", "--target-yaw-deg", "40"],
+        &[
+            "plan-wheels",
+            "--platform",
+            &crate::common::arg("platform/paper.json"),
+            "--pose",
+            "-",
+            "--target-yaw-deg",
+            "40",
+        ],
         Some(br#"{"schema":"freightsense.fuse.v1","center_m":[0.0,0.0,0.2],"yaw_deg":10,"size_m":[0.4,0.3,0.2]}"#),
     );
     assert_eq!(plan.code, 0, "{}", plan.stderr);

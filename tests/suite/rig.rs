@@ -2,9 +2,7 @@
 //! generated empty-platform frames, the check's verdicts, the origin
 //! options, the real Kinect floor frames, and bad input.
 
-mod common;
-
-use common::{arg, assert_fails, run};
+use crate::common::{arg, assert_fails, run};
 use freightsense::depth::DepthImage;
 use freightsense::synth::D455Noise;
 use freightsense::synth::eval::percentile;
