@@ -668,6 +668,16 @@ struct LaneCounts {
 /// Interleaved copies of [`LaneCounts`].
 const LANES: usize = 2;
 
+/// How a box's rows map to histogram bins: which depths count, every
+/// `step`-th pixel read, a pixel's bin position `raw · g + c` with `g`
+/// growing by `dg` a pixel along the row (heights linear along it, in bins).
+struct RowGrid<'a> {
+    read: &'a RoiRead,
+    step: usize,
+    dg: f64,
+    c: f64,
+}
+
 impl LaneCounts {
     fn new() -> Self {
         LaneCounts {
@@ -678,55 +688,35 @@ impl LaneCounts {
         }
     }
 
-    /// Adds every `step`-th of a row of raw depths whose bin positions are
-    /// `raw · g + c` with `g` growing by `dg` a pixel (heights linear along
-    /// the row, in bins), the pixels in `central` (indices into the row)
-    /// counted as central too. A pixel outside `read`'s depth range, or one
-    /// below a farther depth (`ceiling`: per column, the farthest raw depth
-    /// of the rows just above it in the image), is left out.
-    #[allow(clippy::too_many_arguments)]
-    fn add_row(
-        &mut self,
-        row: &[u16],
-        ceiling: &[u16],
-        read: &RoiRead,
-        step: usize,
-        g0: f64,
-        dg: f64,
-        c: f64,
-        central: std::ops::Range<usize>,
-    ) {
+    /// Adds every `grid.step`-th pixel of a row of raw depths whose first
+    /// pixel's bin position is `raw · g0 + grid.c`, the pixels in `central`
+    /// (indices into the row) counted as central too. A pixel outside the
+    /// depth range of `grid.read`, or one below a farther depth (`ceiling`:
+    /// per column, the farthest raw depth of the rows just above it in the
+    /// image), is left out.
+    fn add_row(&mut self, row: &[u16], ceiling: &[u16], grid: &RowGrid, g0: f64, central: std::ops::Range<usize>) {
         // The row in three runs (before, in and after `central`), each
         // starting on the `step` grid, so that the loop has no branch on it.
-        let n = row.len().min(ceiling.len());
+        let (n, step) = (row.len().min(ceiling.len()), grid.step);
         let on_grid = |i: usize| i.min(n).div_ceil(step) * step;
         let (c0, c1) = (on_grid(central.start), on_grid(central.end).max(on_grid(central.start)));
-        let at = |i: usize| g0 + dg * i as f64;
+        let at = |i: usize| g0 + grid.dg * i as f64;
         let run = |i: usize, j: usize| (&row[i.min(n)..j.min(n)], &ceiling[i.min(n)..j.min(n)]);
         let (r, up) = run(0, c0);
-        self.add_run::<false>(r, up, read, step, at(0), dg, c);
+        self.add_run::<false>(r, up, grid, at(0));
         let (r, up) = run(c0, c1);
-        self.add_run::<true>(r, up, read, step, at(c0), dg, c);
+        self.add_run::<true>(r, up, grid, at(c0));
         let (r, up) = run(c1, n);
-        self.add_run::<false>(r, up, read, step, at(c1), dg, c);
+        self.add_run::<false>(r, up, grid, at(c1));
     }
 
     /// [`Self::add_row`] over one run, every pixel of it `CENTRAL` or none.
     /// The hot loop of a frame: a few compares, one multiply-add and one or
     /// two increments a pixel.
-    #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn add_run<const CENTRAL: bool>(
-        &mut self,
-        row: &[u16],
-        ceiling: &[u16],
-        read: &RoiRead,
-        step: usize,
-        g0: f64,
-        dg: f64,
-        c: f64,
-    ) {
-        let (g0, dg, c1) = (g0 as f32, (dg * step as f64) as f32, c as f32 + 1.0);
+    fn add_run<const CENTRAL: bool>(&mut self, row: &[u16], ceiling: &[u16], grid: &RowGrid, g0: f64) {
+        let (read, step) = (grid.read, grid.step);
+        let (g0, dg, c1) = (g0 as f32, (grid.dg * step as f64) as f32, grid.c as f32 + 1.0);
         let (mut n, mut sum) = (0u32, [0.0f32; LANES]);
         let top = HIST_BINS as i32 + 1;
         let (lo, hi, jump) = (read.raw_min, read.raw_max, read.edge_jump_raw as u32);
@@ -860,6 +850,7 @@ pub fn roi_histogram(
             let cols = roi.u0 as usize..roi.u1 as usize;
             let mut ceiling = vec![0u16; cols.len()];
             let mut lanes = LaneCounts::new();
+            let grid = RowGrid { read, step, dg: model.k.x / fx * to_bins, c };
             for v in (roi.v0..roi.v1).step_by(step) {
                 let row = &depth.data[(v * w) as usize..][cols.clone()];
                 ceiling.fill(0);
@@ -875,7 +866,7 @@ pub fn roi_histogram(
                 } else {
                     0..0
                 };
-                lanes.add_row(row, &ceiling, read, step, f * to_bins, model.k.x / fx * to_bins, c, central);
+                lanes.add_row(row, &ceiling, &grid, f * to_bins, central);
             }
             lanes.fold_into(&mut hist);
             hist.looked =
