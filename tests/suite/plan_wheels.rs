@@ -157,20 +157,17 @@ fn the_papers_stop_rule_stops_at_record_36_for_good() {
         .collect();
     let poses = dir.path().join("poses.jsonl");
     std::fs::write(&poses, lines.join("\n")).unwrap();
-    let r = run(
-        &[
-            "plan-wheels",
-            "--platform",
-            &arg("platform/paper.json"),
-            "--poses",
-            poses.to_str().unwrap(),
-            "--target-yaw-deg",
-            "0",
-        ],
-        None,
-    );
-    assert_eq!(r.code, 0, "{}", r.stderr);
-    let out: Vec<Value> = r.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let paper = arg("platform/paper.json");
+    let plan = |extra: &[&str]| {
+        let mut args =
+            vec!["plan-wheels", "--platform", &paper, "--poses", poses.to_str().unwrap(), "--target-yaw-deg", "0"];
+        args.extend(extra);
+        let r = run(&args, None);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        let out: Vec<Value> = r.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        (r, out)
+    };
+    let (r, out) = plan(&[]);
     assert_eq!(out.len(), angles.len());
     for (k, o) in out.iter().enumerate() {
         assert_eq!(o["frame"], k);
@@ -194,21 +191,7 @@ fn the_papers_stop_rule_stops_at_record_36_for_good() {
     // The frames of the stopped records are the last five, and nothing but stop_all.
     assert!(frames[frames.len() - 5..].iter().all(|f| f["command"] == "stop_all"));
     // Without hysteresis the overshoot would restart it.
-    let r = run(
-        &[
-            "plan-wheels",
-            "--platform",
-            &arg("platform/paper.json"),
-            "--poses",
-            poses.to_str().unwrap(),
-            "--target-yaw-deg",
-            "0",
-            "--restart-deg",
-            "1",
-        ],
-        None,
-    );
-    let out: Vec<Value> = r.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let (_, out) = plan(&["--restart-deg", "1"]);
     assert!(out[36]["rotate_s"].as_f64().unwrap() > 0.0);
 }
 
