@@ -11,7 +11,7 @@ use freightsense::io::json::{read_values, schema, shown};
 use freightsense::odometry::flatfield::FlatField;
 use freightsense::odometry::forward::{ForwardEstimate, ForwardOdometer, ForwardParams};
 use freightsense::odometry::matches::Filter;
-use freightsense::odometry::trajectory::{Stamped, planar, write_tum};
+use freightsense::odometry::trajectory::{Resets, Stamped, planar, write_tum};
 use freightsense::odometry::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
 use freightsense::rig::Rig;
 use freightsense::{Error, Result};
@@ -102,8 +102,8 @@ pub struct Args {
     #[arg(long, value_name = "F")]
     tum: Option<PathBuf>,
     /// Absolute poses to reset the drift: tag-pose output (JSON Lines with
-    /// `timestamp_ns` and `robot_pose` {x_m, y_m, yaw_deg}); each applies at
-    /// the frame nearest its time, within 20 ms.
+    /// `timestamp_ns` and `robot_pose` {x_m, y_m, yaw_deg}); each applies
+    /// once, at the first frame within 20 ms of its time.
     #[arg(long, value_name = "F")]
     resets: Option<PathBuf>,
     /// Write a PNG plot of the trajectory (white tracked, red lost, yellow resets) over the inlier count.
@@ -216,7 +216,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let window = a.batch_args.window()?;
     let mut track = Track::default();
-    let mut state = Sequence { odo, resets: &resets, track: &mut track, index: 0 };
+    let mut state = Sequence { odo, resets: Resets::new(resets), track: &mut track, index: 0 };
     let code = if let Some(dir) = &a.frames {
         let frames = window.frames(list_frames(dir, "frames.txt")?);
         for f in &frames {
@@ -317,7 +317,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
 /// The odometer running over a sequence, writing each frame's line.
 struct Sequence<'a> {
     odo: Odometer,
-    resets: &'a [(u64, Isometry2<f64>)],
+    resets: Resets<Isometry2<f64>>,
     track: &'a mut Track,
     index: usize,
 }
@@ -332,7 +332,7 @@ impl Sequence<'_> {
             Error::Invalid(m) => Error::format(&source, m),
             other => other,
         };
-        let reset = self.resets.iter().find(|(rt, _)| rt.abs_diff(t) <= 20_000_000).map(|r| r.1);
+        let reset = self.resets.take_at(t);
         let (mut line, pose, lost, inliers, failure) = match &mut self.odo {
             Odometer::Downward(odo, method) => {
                 let processed = input.image.and_then(|f| match f {

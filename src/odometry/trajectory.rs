@@ -239,6 +239,34 @@ pub fn wrap_pi(a: f64) -> f64 {
     if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
+/// Absolute poses that reset the drift (tag fixes), each applied once: at
+/// the first frame within [`Resets::TOLERANCE_NS`] of its time.
+#[derive(Debug, Clone, Default)]
+pub struct Resets<P> {
+    /// The fixes not yet applied, `(timestamp_ns, pose)`.
+    left: Vec<(u64, P)>,
+}
+
+impl<P> Resets<P> {
+    /// How far a fix's time may lie from its frame's, nanoseconds (20 ms).
+    pub const TOLERANCE_NS: u64 = 20_000_000;
+
+    /// The fixes, in any order.
+    pub fn new(fixes: Vec<(u64, P)>) -> Self {
+        Self { left: fixes }
+    }
+
+    /// The fix for a frame at `t_ns`, if one not yet applied lies within
+    /// the tolerance (the nearest of them); it is not given again, so a fix
+    /// between two frames 33 ms apart resets one of them, not both.
+    pub fn take_at(&mut self, t_ns: u64) -> Option<P> {
+        let k = (0..self.left.len())
+            .filter(|&k| self.left[k].0.abs_diff(t_ns) <= Self::TOLERANCE_NS)
+            .min_by_key(|&k| self.left[k].0.abs_diff(t_ns))?;
+        Some(self.left.swap_remove(k).1)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -301,5 +329,20 @@ mod tests {
         let moved: Vec<_> = pts.iter().map(|p| 2.0 * (t * Point3::from(*p)).coords).collect();
         let (_, s) = umeyama(&pts, &moved, true);
         assert!((s - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_reset_applies_once_at_the_first_frame_within_20_ms() {
+        let mut r = Resets::new(vec![(100_000_000, 'a'), (140_000_000, 'b')]);
+        // Frames 33 ms apart: 'a' is within 20 ms of the frame at 83 ms and of the one at 116 ms.
+        assert_eq!(r.take_at(50_000_000), None);
+        assert_eq!(r.take_at(83_000_000), Some('a'));
+        assert_eq!(r.take_at(116_000_000), None, "'a' is not applied twice, 'b' is 24 ms away");
+        assert_eq!(r.take_at(149_000_000), Some('b'));
+        assert_eq!(r.take_at(182_000_000), None);
+        // Two fixes near one frame: the nearer first, the other at the next frame within reach.
+        let mut r = Resets::new(vec![(110_000_000, 'x'), (101_000_000, 'y')]);
+        assert_eq!(r.take_at(100_000_000), Some('y'));
+        assert_eq!(r.take_at(115_000_000), Some('x'));
     }
 }

@@ -231,6 +231,21 @@ fn a_reset_moves_the_trajectory_onto_the_tag_map() {
     let fwd = clean[7]["pose"]["x_m"].as_f64().unwrap() - clean[4]["pose"]["x_m"].as_f64().unwrap();
     let dy = out[7]["pose"]["y_m"].as_f64().unwrap() - 2.0;
     assert!((dy - fwd).abs() < 1e-4 && (out[7]["pose"]["x_m"].as_f64().unwrap() - 5.0).abs() < 1e-3, "{dy} vs {fwd}");
+    // A fix half-way between two frames is within 20 ms of both: it resets
+    // the first, once, and the motion to the second is kept.
+    let (t5, t6) = (clean[5]["timestamp_ns"].as_u64().unwrap(), clean[6]["timestamp_ns"].as_u64().unwrap());
+    assert!(t6 - t5 <= 40_000_000, "frames {} ms apart", (t6 - t5) / 1_000_000);
+    let mid = t5 + (t6 - t5) / 2;
+    std::fs::write(
+        &resets,
+        format!("{{\"timestamp_ns\": {mid}, \"robot_pose\": {{\"x_m\": 5.0, \"y_m\": 2.0, \"yaw_deg\": 90.0}}}}\n"),
+    )
+    .unwrap();
+    let out = lines(&vo(&["--frames", &arg("synth/floor_straight_0001"), "--resets", s(&resets)]).stdout);
+    assert_eq!((out[5]["reset"].as_bool(), out[6]["reset"].as_bool()), (Some(true), Some(false)));
+    let fwd = clean[6]["pose"]["x_m"].as_f64().unwrap() - clean[5]["pose"]["x_m"].as_f64().unwrap();
+    assert!(fwd > 1e-3, "the robot moves {fwd} m between the two frames");
+    assert!((out[6]["pose"]["y_m"].as_f64().unwrap() - 2.0 - fwd).abs() < 1e-4, "{} vs {fwd}", out[6]["pose"]);
     std::fs::write(&resets, "{\"timestamp_ns\": 5, \"robot_pose\": {\"x_m\": 1.0}}\n").unwrap();
     let r = vo(&["--frames", &arg("synth/floor_straight_0001"), "--resets", s(&resets)]);
     assert_fails(&r, 2, &["resets.jsonl", "entry 1", "y_m"]);
