@@ -260,10 +260,8 @@ impl<P> Resets<P> {
     /// the tolerance (the nearest of them); it is not given again, so a fix
     /// between two frames 33 ms apart resets one of them, not both.
     pub fn take_at(&mut self, t_ns: u64) -> Option<P> {
-        let k = (0..self.left.len())
-            .filter(|&k| self.left[k].0.abs_diff(t_ns) <= Self::TOLERANCE_NS)
-            .min_by_key(|&k| self.left[k].0.abs_diff(t_ns))?;
-        Some(self.left.swap_remove(k).1)
+        let (k, gap) = self.left.iter().map(|f| f.0.abs_diff(t_ns)).enumerate().min_by_key(|&(_, gap)| gap)?;
+        (gap <= Self::TOLERANCE_NS).then(|| self.left.swap_remove(k).1)
     }
 }
 
