@@ -8,6 +8,7 @@ use freightsense::io::json::schema;
 use freightsense::io::mcap_write::{ChunkCompression, Dialect, WriterOptions};
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
+use freightsense::synth::sensor::{Effect, SensorModel};
 use freightsense::synth::tags::{TagScene, TagSceneOptions};
 use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
 use serde_json::json;
@@ -69,8 +70,18 @@ pub struct Args {
     #[arg(long, default_value_t = 1, value_name = "N")]
     ply_stride: u32,
     /// Render without sensor noise.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "effects")]
     no_noise: bool,
+    /// Boxes: a real camera's effects on top of the noise model, each drawn at random per scene:
+    /// `all`, `none` or a comma-separated list of decimation (the PLY holds every 2nd–6th pixel,
+    /// instead of --ply-stride), occlusion (the stereo band beside near objects, baseline 50–95 mm),
+    /// fattening (depth edges dilated 1–3 px), flying (10–40 % flying pixels and holes at edges),
+    /// holes (30–90 % of dark pixels, 1–5 % dropout), correlated (depth noise correlated over
+    /// 6–24 px), threshold (no depth past a range between the platform and the floor), lighting
+    /// (vignetting, a gradient, soft shadows), blur (0.8–1.2 px), mount (70 % of cameras tilted
+    /// 5–15°). The truth file says the PLY's stride.
+    #[arg(long, default_value = "none", value_name = "LIST")]
+    effects: String,
     /// Floor runs: the true camera height minus the rig's, millimetres (the
     /// downward odometer's scale error).
     #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
@@ -142,20 +153,32 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
+    let effects = Effect::parse_list(&a.effects)?;
+    if !effects.is_empty() && !matches!(a.scene, SceneKind::Boxes) {
+        return Err(freightsense::Error::Invalid("--effects applies to boxes scenes only".into()));
+    }
     let topts = TrailerOptions { width: a.width, height: a.height, ..Default::default() };
     for k in 0..a.count {
         let seed = a.seed.wrapping_add(k);
         let (name, truth) = match a.scene {
             SceneKind::Boxes => {
+                let mut model = SensorModel::sample(seed, &effects);
+                if a.no_noise {
+                    model.noise = noise;
+                }
+                if !effects.contains(&Effect::Decimation) {
+                    model.decimation = a.ply_stride.max(1);
+                }
                 let opts = BoxSceneOptions {
                     width: a.width,
                     height: a.height,
                     box_count: (1, a.max_boxes.max(1)),
+                    tilted_fraction: model.tilted_fraction,
                     ..Default::default()
                 };
                 let scene = BoxScene::sample(seed, &opts);
                 let name = format!("boxes_{seed:04}");
-                scene.write(&a.out, &name, &noise, a.ply_stride)?;
+                scene.write(&a.out, &name, &model)?;
                 (name, scene.truth_json())
             }
             SceneKind::Trailer => {

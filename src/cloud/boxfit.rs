@@ -393,6 +393,17 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
         idx.extend((0..pts.len()).filter(|&i| plane.signed_distance(&pts[i]).abs() < band));
         plane = fit(&idx).ok_or("top layer is degenerate")?;
     }
+    // A box rests level on the platform unless its points say otherwise: on
+    // a small face, depth noise correlated over tens of pixels tilts a free
+    // fit by degrees and its band then loses part of the face. The level
+    // plane at the layer's median height competes with the fit, and the one
+    // that holds more points in the band is the top.
+    let mut at: Vec<f64> = idx.iter().map(|&i| z[i]).collect();
+    let level = Plane { normal: Vector3::z_axis(), d: median(&mut at) };
+    let level_idx = collect_within(pts.len(), (0..pts.len()).filter(|&i| (z[i] - level.d).abs() < band));
+    if level_idx.len() >= idx.len() {
+        (plane, idx) = (level, level_idx);
+    }
     let rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
     Ok((plane, idx, rms))
 }
@@ -425,6 +436,7 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
     for &c in &cell_of {
         occ[c as usize] = true;
     }
+    fill_holes(&mut occ, w, h);
     let r = ((min_width / 2.0) / cell).ceil() as i64;
     let dist = chamfer_distance(&occ, w, h);
     // Chamfer 3-4 units: 3 per cell step.
@@ -445,6 +457,47 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
         }),
     );
     (keep.len() >= 10).then_some(keep)
+}
+
+/// Marks occupied every empty cell that no path of empty cells joins to the
+/// grid's border: the holes a stereo camera leaves inside a face (dark print,
+/// a label's barcode, glossy tape), which would otherwise cut the eroded
+/// face into pieces.
+fn fill_holes(occ: &mut [bool], w: usize, h: usize) {
+    let mut outside = vec![false; w * h];
+    let mut stack: Vec<usize> = (0..w * h)
+        .filter(|&i| {
+            let (x, y) = (i % w, i / w);
+            !occ[i] && (x == 0 || y == 0 || x + 1 == w || y + 1 == h)
+        })
+        .collect();
+    for &i in &stack {
+        outside[i] = true;
+    }
+    while let Some(i) = stack.pop() {
+        let (x, y) = (i % w, i / w);
+        let mut visit = |j: usize| {
+            if !occ[j] && !outside[j] {
+                outside[j] = true;
+                stack.push(j);
+            }
+        };
+        if x > 0 {
+            visit(i - 1);
+        }
+        if x + 1 < w {
+            visit(i + 1);
+        }
+        if y > 0 {
+            visit(i - w);
+        }
+        if y + 1 < h {
+            visit(i + w);
+        }
+    }
+    for (o, out) in occ.iter_mut().zip(&outside) {
+        *o |= !out;
+    }
 }
 
 /// Chamfer (3-4) distance of every occupied cell to the nearest empty cell

@@ -6,6 +6,7 @@
 //! boxes carry tape, labels with barcodes and print on their tops.
 
 use super::noise::D455Noise;
+use super::sensor::{SensorModel, Shadow, occlusion_band};
 use super::render::{Hit, Scene, ray_box, ray_plane_z, rect_outline, render};
 use super::texture::{hash, unit};
 use crate::camera::CameraModel;
@@ -279,22 +280,63 @@ impl BoxScene {
 
     /// Renders the scene through the noise model: colour and depth.
     pub fn render(&self, noise: &D455Noise) -> (RgbImage, DepthImage) {
-        let clean = render(self, &self.camera, &self.camera_to_platform);
-        let depth = noise.apply_depth(&clean.depth, self.camera.width, self.camera.height, 0.001, self.seed ^ 0xD455);
-        let rgb = noise.apply_rgb(&clean.rgb, self.seed ^ 0xC0105);
-        (rgb, depth)
+        self.render_through(&SensorModel::contract(*noise))
+    }
+
+    /// Renders the scene through a real camera's effects (shadows on the
+    /// platform, the noise model, the occlusion band, holes on dark
+    /// surfaces, the threshold filter, lighting): colour and depth.
+    pub fn render_through(&self, model: &SensorModel) -> (RgbImage, DepthImage) {
+        let lit = Lit { scene: self, shadow: model.shadow.as_ref() };
+        let clean = render(&lit, &self.camera, &self.camera_to_platform);
+        let (w, h) = (self.camera.width, self.camera.height);
+        let mut depth = model.noise.apply_depth(&clean.depth, w, h, 0.001, self.seed ^ 0xD455);
+        let mut lost = vec![false; depth.data.len()];
+        if let Some(b) = model.baseline_m {
+            lost = occlusion_band(&clean.depth, w as usize, self.camera.fx, b);
+        }
+        if model.dark_hole > 0.0 {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x401E5);
+            for (l, px) in lost.iter_mut().zip(clean.rgb.pixels()) {
+                let grey = 0.299 * px.0[0] as f64 + 0.587 * px.0[1] as f64 + 0.114 * px.0[2] as f64;
+                let hole = rng.random::<f64>() < model.dark_hole;
+                *l |= grey < super::sensor::DARK_GREY && hole;
+            }
+        }
+        let cut_units = model.range_cut.map_or(u16::MAX, |c| (self.range_cut_m(c) / depth.scale) as u16);
+        for (d, l) in depth.data.iter_mut().zip(&lost) {
+            if *l || *d > cut_units {
+                *d = 0;
+            }
+        }
+        let mut rgb = clean.rgb;
+        model.light(&mut rgb);
+        (model.noise.apply_rgb(&rgb, self.seed ^ 0xC0105), depth)
+    }
+
+    /// The z-depth where a threshold filter at `cut` (0: just past the deck
+    /// under the optical axis, 1: past the floor) removes depth; never in
+    /// front of any part of a box, whose truth would then be unfair.
+    fn range_cut_m(&self, cut: f64) -> f64 {
+        let t = self.camera_to_platform;
+        let axis = t.rotation * Vector3::z();
+        let at = |z: f64| (z - t.translation.vector.z) / axis.z;
+        let (deck, floor) = (at(DECK_Z) + 0.05, at(FLOOR_Z) + 0.1);
+        let to_cam = t.inverse();
+        let boxes = self.boxes.iter().flat_map(|b| b.corners()).map(|p| (to_cam * p).z + 0.02).fold(0.0, f64::max);
+        (deck + cut * (floor - deck)).max(boxes)
     }
 
     /// Writes `NAME.rgb.png`, `NAME.depth.png`, `NAME.ply` (every
-    /// `ply_stride`-th pixel, camera frame, with colour), `NAME.rig.json` and
-    /// `NAME.truth.json` into `dir`.
-    pub fn write(&self, dir: &Path, name: &str, noise: &D455Noise, ply_stride: u32) -> Result<()> {
+    /// `model.decimation`-th pixel in u and v, camera frame, with colour),
+    /// `NAME.rig.json` and `NAME.truth.json` into `dir`.
+    pub fn write(&self, dir: &Path, name: &str, model: &SensorModel) -> Result<()> {
         use crate::error::Error;
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        let (rgb, depth) = self.render(noise);
+        let (rgb, depth) = self.render_through(model);
         crate::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
         crate::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
-        let cloud = colored_cloud(&depth, &rgb, &self.camera, ply_stride);
+        let cloud = colored_cloud(&depth, &rgb, &self.camera, model.decimation);
         let comment = format!("freightsense synth boxes seed {} (camera optical frame, metres)", self.seed);
         crate::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, &comment)?;
         let write_json = |file: String, v: serde_json::Value| -> Result<()> {
@@ -302,7 +344,9 @@ impl BoxScene {
             std::fs::write(&p, crate::io::json::pretty(&v)).map_err(|e| Error::io(&p, e))
         };
         write_json(format!("{name}.rig.json"), self.rig().to_json())?;
-        write_json(format!("{name}.truth.json"), self.truth_json())
+        let mut truth = self.truth_json();
+        truth["ply_stride"] = json!(model.decimation);
+        write_json(format!("{name}.truth.json"), truth)
     }
 
     /// Writes a conveyor run (see [`BoxScene::conveyor_run`]) as the
@@ -470,6 +514,27 @@ impl Scene for BoxScene {
             }
         }
         ray_plane_z(origin, dir, FLOOR_Z).map(|t| Hit { t, rgb: [60.0, 62.0, 58.0], id: 0 })
+    }
+}
+
+/// A box scene under a light whose shadows the boxes cast on the platform.
+struct Lit<'a> {
+    scene: &'a BoxScene,
+    shadow: Option<&'a Shadow>,
+}
+
+impl Scene for Lit<'_> {
+    fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
+        let mut hit = self.scene.hit(origin, dir)?;
+        if let Some(shadow) = self.shadow
+            && hit.id == 0
+        {
+            let p = origin + dir * hit.t;
+            let blocked = shadow.lights.iter().filter(|l| self.scene.boxes.iter().any(|b| b.blocks(l, &p))).count();
+            let gain = 1.0 - shadow.strength * blocked as f64 / shadow.lights.len().max(1) as f64;
+            hit.rgb = hit.rgb.map(|c| c * gain);
+        }
+        Some(hit)
     }
 }
 

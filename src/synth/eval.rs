@@ -3,10 +3,12 @@
 
 use super::boxes::{BoxScene, BoxSceneOptions, BoxSpec};
 use super::noise::D455Noise;
+use super::sensor::{Effect, SensorModel};
 use crate::cloud::boxfit::{BoxFit, BoxParams};
 use crate::cloud::plane::PlaneParams;
 use crate::geometry::angle_diff_deg;
 use crate::pose::box_pose;
+use nalgebra::Point3;
 
 /// The errors of one found box against its true box.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,7 +61,9 @@ pub fn compare(seed: u64, truth: &[BoxSpec], found: &[BoxFit], square_tolerance_
         let f = &found[i];
         let diff = t.size_m[0] - t.size_m[1];
         let near_square = diff < 2.0 * square_tolerance_m;
-        let period = if near_square || f.square { 90.0 } else { 180.0 };
+        // Modulo 90° only where the truth is square: a non-square box found
+        // square and turned by 90° is a long/short flip, and counts as one.
+        let period = if near_square { 90.0 } else { 180.0 };
         let center =
             ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2) + (f.center_m[2] - tc[2]).powi(2))
                 .sqrt();
@@ -309,34 +313,175 @@ pub fn evaluate_fuse(
     for seed in seeds {
         let scene = BoxScene::sample(seed, opts);
         let (rgb, depth) = scene.render(noise);
-        sum.scenes += 1;
-        let Some(fused) = fuse_scene(&scene, &rgb, &depth, params, image, rules) else {
-            sum.missed += scene.boxes.len();
-            continue;
-        };
-        for t in &scene.boxes {
-            let tc = t.top_center_m();
-            let hit = fused.iter().find(|f| (f.fused.center_m[0] - tc[0]).hypot(f.fused.center_m[1] - tc[1]) < 0.1);
-            let Some(f) = hit else {
-                sum.missed += 1;
-                continue;
-            };
-            sum.boxes += 1;
-            let near_square = t.size_m[0] - t.size_m[1] < 2.0 * params.square_tolerance_m;
-            let period = if near_square || f.fused.square { 90.0 } else { 180.0 };
-            let err = |y: f64| angle_diff_deg(y, t.yaw_deg, period);
-            let c = f.fused.center_m;
-            sum.center_m.push(((c[0] - tc[0]).powi(2) + (c[1] - tc[1]).powi(2) + (c[2] - tc[2]).powi(2)).sqrt());
-            sum.rows.push((
-                seed,
-                err(f.fused.cloud_yaw_deg),
-                f.image.as_ref().and_then(|i| i.yaw_deg).map(err),
-                err(f.fused.yaw_deg),
-                f.fused.source,
-            ));
-        }
+        fuse_into(&mut sum, &scene, &rgb, &depth, params, image, rules);
     }
     sum
+}
+
+/// The `fuse` path on one rendered frame, its errors added to `sum`.
+fn fuse_into(
+    sum: &mut FuseSummary,
+    scene: &BoxScene,
+    rgb: &image::RgbImage,
+    depth: &crate::depth::DepthImage,
+    params: &BoxParams,
+    image: &crate::fusion::ImageParams,
+    rules: &crate::fusion::FuseParams,
+) {
+    sum.scenes += 1;
+    let Some(fused) = fuse_scene(scene, rgb, depth, params, image, rules) else {
+        sum.missed += scene.boxes.len();
+        return;
+    };
+    for t in &scene.boxes {
+        let tc = t.top_center_m();
+        let hit = fused.iter().find(|f| (f.fused.center_m[0] - tc[0]).hypot(f.fused.center_m[1] - tc[1]) < 0.1);
+        let Some(f) = hit else {
+            sum.missed += 1;
+            continue;
+        };
+        sum.boxes += 1;
+        let near_square = t.size_m[0] - t.size_m[1] < 2.0 * params.square_tolerance_m;
+        // Modulo 90° only where the truth is square (a flip counts).
+        let period = if near_square { 90.0 } else { 180.0 };
+        let err = |y: f64| angle_diff_deg(y, t.yaw_deg, period);
+        let c = f.fused.center_m;
+        sum.center_m.push(((c[0] - tc[0]).powi(2) + (c[1] - tc[1]).powi(2) + (c[2] - tc[2]).powi(2)).sqrt());
+        sum.rows.push((
+            scene.seed,
+            err(f.fused.cloud_yaw_deg),
+            f.image.as_ref().and_then(|i| i.yaw_deg).map(err),
+            err(f.fused.yaw_deg),
+            f.fused.source,
+        ));
+    }
+}
+
+/// Which seeds and camera effects a box evaluation uses: the split the
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoxSplit {
+    /// Seeds from 20000; each effect on with probability 0.7, drawn per scene.
+    Dev,
+    /// Seeds from 40000; every effect on, the cloud every 2nd–6th pixel.
+    Looked,
+    /// Seeds from 60000; every effect on, the cloud every 4th pixel.
+    HeldOut,
+}
+
+impl BoxSplit {
+    /// The split named `dev`, `looked` or `held-out`.
+    pub fn parse(name: &str) -> Option<BoxSplit> {
+        match name {
+            "dev" => Some(BoxSplit::Dev),
+            "looked" => Some(BoxSplit::Looked),
+            "held-out" => Some(BoxSplit::HeldOut),
+            _ => None,
+        }
+    }
+
+    /// The first seed of the split.
+    pub fn first_seed(self) -> u64 {
+        match self {
+            BoxSplit::Dev => 20_000,
+            BoxSplit::Looked => 40_000,
+            BoxSplit::HeldOut => 60_000,
+        }
+    }
+
+    /// The camera effects of the scene of `seed`.
+    pub fn model(self, seed: u64) -> SensorModel {
+        use rand::{RngExt, SeedableRng};
+        match self {
+            BoxSplit::Dev => {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5B11);
+                let on: Vec<Effect> = Effect::ALL.iter().copied().filter(|_| rng.random::<f64>() < 0.7).collect();
+                SensorModel::sample(seed, &on)
+            }
+            BoxSplit::Looked => SensorModel::sample(seed, &Effect::ALL),
+            BoxSplit::HeldOut => SensorModel { decimation: 4, ..SensorModel::sample(seed, &Effect::ALL) },
+        }
+    }
+
+    /// The scene of `seed` and its camera effects.
+    pub fn scene(self, seed: u64, opts: &BoxSceneOptions) -> (BoxScene, SensorModel) {
+        let model = self.model(seed);
+        (BoxScene::sample(seed, &BoxSceneOptions { tilted_fraction: model.tilted_fraction, ..*opts }), model)
+    }
+}
+
+/// Every method's errors over a split: `cloud-obb` on the decimated cloud,
+/// `fuse` on the full depth and colour, and the simple peer.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SplitEval {
+    /// `cloud-obb` on the scene's cloud (every `decimation`-th pixel).
+    pub cloud: Summary,
+    /// `fuse` on the frame.
+    pub fuse: FuseSummary,
+    /// The simple peer's yaw error per non-square box: the minimum-area
+    /// rectangle of the true box's top points (segmented with the truth,
+    /// which favours the peer), as OpenCV's `minAreaRect` gives it.
+    pub peer_yaw_deg: Vec<f64>,
+}
+
+/// Runs `cloud-obb`, `fuse` and the simple peer on `count` scenes of a split.
+pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> SplitEval {
+    use crate::fusion::{FuseParams, ImageParams};
+    let params = BoxParams::default();
+    let mut out = SplitEval::default();
+    for seed in split.first_seed()..split.first_seed() + count {
+        let (scene, model) = split.scene(seed, opts);
+        let (rgb, depth) = scene.render_through(&model);
+        out.cloud.scenes += 1;
+        let cloud = depth.to_cloud_with(&scene.camera, model.decimation);
+        let pose = cloud
+            .as_ref()
+            .map_err(|e| e.to_string())
+            .and_then(|c| {
+                box_pose(c.clone(), Some(&scene.camera_to_platform), &params, &PlaneParams::default())
+                    .map_err(|e| e.to_string())
+            });
+        match pose {
+            Ok(pose) => {
+                let e = compare(seed, &scene.boxes, &pose.result.boxes, params.square_tolerance_m);
+                out.cloud.missed += e.missed;
+                out.cloud.spurious += e.spurious;
+                out.cloud.errors.extend(e.boxes);
+            }
+            Err(_) => out.cloud.missed += scene.boxes.len(),
+        }
+        if let Ok(c) = &cloud {
+            out.peer_yaw_deg.extend(peer_min_area_yaw(&scene, c, params.square_tolerance_m));
+        }
+        fuse_into(&mut out.fuse, &scene, &rgb, &depth, &params, &ImageParams::default(), &FuseParams::default());
+    }
+    out
+}
+
+/// The simple peer on one scene: for each non-square true box, the yaw error
+/// of the minimum-area rectangle of the points above the platform within its
+/// footprint (grown by 2 cm) and within 2 cm of its top.
+fn peer_min_area_yaw(scene: &BoxScene, cloud: &crate::cloud::PointCloud, square_tolerance_m: f64) -> Vec<f64> {
+    use crate::geometry::rect::{P2, min_area_rect};
+    let t = scene.camera_to_platform;
+    let pts: Vec<Point3<f64>> = cloud.points.iter().map(|p| t * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    scene
+        .boxes
+        .iter()
+        .filter(|b| b.size_m[0] - b.size_m[1] >= 2.0 * square_tolerance_m)
+        .map(|b| {
+            let (c, s) = (b.yaw_deg.to_radians().cos(), b.yaw_deg.to_radians().sin());
+            let top: Vec<P2> = pts
+                .iter()
+                .filter(|p| {
+                    let (dx, dy) = (p.x - b.center_xy_m[0], p.y - b.center_xy_m[1]);
+                    let (a, q) = (c * dx + s * dy, -s * dx + c * dy);
+                    a.abs() < b.size_m[0] / 2.0 + 0.02 && q.abs() < b.size_m[1] / 2.0 + 0.02 && (p.z - b.size_m[2]).abs() < 0.02
+                })
+                .map(|p| P2::new(p.x, p.y))
+                .collect();
+            min_area_rect(&top).map_or(90.0, |r| angle_diff_deg(r.long_first().angle_rad.to_degrees(), b.yaw_deg, 180.0))
+        })
+        .collect()
 }
 
 #[cfg(test)]

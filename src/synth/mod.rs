@@ -11,6 +11,7 @@ pub mod odometry;
 pub mod plan_cases;
 pub mod render;
 pub mod room;
+pub mod sensor;
 pub mod tag_eval;
 pub mod tags;
 pub mod texture;
