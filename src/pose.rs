@@ -81,8 +81,7 @@ pub fn box_pose_above(
     }
     let t = *camera_to_platform;
     let camera_origin = Point3::from(t.translation.vector);
-    let lattice = t.rotation * Vector3::x();
-    let params = BoxParams { lattice_angle_rad: lattice.y.atan2(lattice.x), ..params.clone() };
+    let params = BoxParams { camera_rotation: t.rotation, ..params.clone() };
     let result = fit_boxes_above(above, input_count.saturating_sub(nonfinite_count), &camera_origin, &params)?;
     Ok(BoxPose { source, camera_to_platform: t, nonfinite_count, result })
 }

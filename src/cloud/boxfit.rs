@@ -11,13 +11,14 @@
 //! rectangle fit with one shared orientation for all four sides.
 
 use super::filter::{Crop, crop};
+use super::lattice::{Bracket, Lattice, bracket_angle, bracket_offset};
 use super::neighbors;
 use super::{PointCloud, p64};
 use crate::error::{Error, Result};
 use crate::geometry::plane::mean_and_covariance;
 use crate::geometry::rect::{P2, Rect2, fit_shared_orientation, min_area_rect, ransac_line, rect_from_offsets};
 use crate::geometry::{Plane, wrap_square_yaw_deg, wrap_yaw_deg};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -40,9 +41,11 @@ pub struct BoxParams {
     pub min_top_width_m: f64,
     /// Long and short sides closer than this make the box square.
     pub square_tolerance_m: f64,
-    /// Angle of the sensor's pixel lattice in the platform plane (the camera's
-    /// `x` axis projected), for the sampling-bias correction of the edges.
-    pub lattice_angle_rad: f64,
+    /// The camera's orientation in the platform frame: its `x` axis gives the
+    /// pixel lattice's angle for the sampling-bias correction of the edges,
+    /// and the points' rays in its frame the lattice itself
+    /// ([`super::lattice`]).
+    pub camera_rotation: UnitQuaternion<f64>,
     /// RNG seed of the RANSAC steps.
     pub seed: u64,
 }
@@ -57,7 +60,7 @@ impl Default for BoxParams {
             min_cluster_points: 100,
             min_top_width_m: 0.04,
             square_tolerance_m: 0.01,
-            lattice_angle_rad: 0.0,
+            camera_rotation: UnitQuaternion::identity(),
             seed: 1,
         }
     }
@@ -294,16 +297,19 @@ fn fit_one(
     }
     // Each top point moved along its camera ray onto the top plane: the depth
     // error is along the ray, so this leaves only the pixel position.
+    let to_camera = params.camera_rotation.inverse();
     let top: Vec<TopPoint> = collect_within(
         top_idx.len(),
         top_idx.iter().filter_map(|&i| {
             let ray = pts[i] - origin;
             let flat = top_plane.intersect_ray(origin, &ray)?;
+            let r = to_camera * ray;
             Some(TopPoint {
                 flat: P2::new(flat.x, flat.y),
                 residual: top_plane.signed_distance(&pts[i]) / top_plane.normal.z,
                 ray_h: P2::new(ray.x, ray.y),
                 ray_v: -ray.z,
+                image: [r.x / r.z, r.y / r.z],
             })
         }),
     );
@@ -331,9 +337,25 @@ fn fit_one(
     let sides = boundary_points(&face, &rect0, spacing);
     let edges = ransac_edges(&sides.concat(), spacing, &top_plane, seed);
     let nadir = P2::new(origin.x, origin.y);
-    let rect = refine_rect(&top, &sides, &rect0, spacing, params.lattice_angle_rad, &nadir, top_rms)
-        .unwrap_or(rect0)
-        .long_first();
+    let lattice_x = params.camera_rotation * Vector3::x();
+    let lattice_angle = lattice_x.y.atan2(lattice_x.x);
+    let (rect, outline_sigma) =
+        refine_rect(&top, &sides, &rect0, spacing, lattice_angle, &nadir, top_rms).unwrap_or((rect0, f64::INFINITY));
+    let (rect, method) = match on_lattice(
+        &pts,
+        &top,
+        (&rect, outline_sigma),
+        spacing,
+        &top_plane,
+        origin,
+        &params.camera_rotation,
+        &nadir,
+        top_rms,
+    ) {
+        Some(r) => (r, "top-face rectangle (edges bracketed on the pixel lattice, shared orientation)"),
+        None => (rect, "top-face rectangle (shared-orientation fit of the four sides)"),
+    };
+    let rect = rect.long_first();
     let long = 2.0 * rect.half[0];
     let short = 2.0 * rect.half[1];
     let square = long - short < params.square_tolerance_m;
@@ -361,7 +383,7 @@ fn fit_one(
         pca_yaw_deg: pca_yaw_deg(&pts),
         top_tilt_deg: top_plane.normal.z.clamp(-1.0, 1.0).acos().to_degrees(),
         top_rms_m: top_rms,
-        method: "top-face rectangle (shared-orientation fit of the four sides)",
+        method,
         rect,
         cluster: Vec::new(),
     })
@@ -647,6 +669,7 @@ struct TopPoint {
     residual: f64,
     ray_h: P2,
     ray_v: f64,
+    image: [f64; 2],
 }
 
 /// The top rectangle. The camera sees the side faces that face it; their upper
@@ -665,12 +688,8 @@ fn refine_rect(
     lattice_angle: f64,
     nadir: &P2,
     sigma: f64,
-) -> Option<Rect2> {
-    let visible: [bool; 4] = std::array::from_fn(|s| {
-        let line = start.side(s);
-        let normal = P2::new(line.dir.y, -line.dir.x);
-        (nadir - line.point).dot(&normal) > 0.0
-    });
+) -> Option<(Rect2, f64)> {
+    let visible: [bool; 4] = std::array::from_fn(|s| side_visible(start, s, nadir));
     let mut sets: [Vec<P2>; 4] = sides.clone();
     let mut rect = *start;
     for _ in 0..3 {
@@ -699,7 +718,221 @@ fn refine_rect(
             sets[s] = sides[s].iter().zip(&d).filter(|(_, x)| **x <= limit).map(|(p, _)| *p).collect();
         }
     }
-    Some(rect)
+    // The orientation's formal σ: the outline's scatter about its sides
+    // over the spread of its points along them.
+    let (a, b) = rect.axes();
+    let (mut r2, mut spread, mut n) = (0.0, 0.0, 0usize);
+    for (s, set) in sets.iter().enumerate() {
+        let line = rect.side(s);
+        let dir = if s % 2 == 0 { b } else { a };
+        let mean = set.iter().map(|p| p.dot(&dir)).sum::<f64>() / set.len().max(1) as f64;
+        for p in set {
+            r2 += line.distance(p).powi(2);
+            spread += (p.dot(&dir) - mean).powi(2);
+            n += 1;
+        }
+    }
+    let sigma_angle = if n > 4 && spread > 0.0 { (r2 / (n - 4) as f64 / spread).sqrt() } else { f64::INFINITY };
+    Some((rect, sigma_angle))
+}
+
+/// Whether the camera sees side `s`'s face: its centre is on the outer side.
+fn side_visible(rect: &Rect2, s: usize, nadir: &P2) -> bool {
+    let line = rect.side(s);
+    (nadir - line.point).dot(&P2::new(line.dir.y, -line.dir.x)) > 0.0
+}
+
+/// The rectangle refitted on the pixel lattice ([`super::lattice`]), when
+/// the top points' rays lie on one: each hidden side's brackets (its last
+/// top points and the empty sites beyond them) give the shared orientation
+/// and that side's offset; a visible side's offset comes from
+/// [`visible_edge_offset`] at the new orientation. Brackets missed by more
+/// than half their width (an edge hole, a flying pixel in the top band, a
+/// hole near the edge) are dropped and the fit repeated.
+#[allow(clippy::too_many_arguments)]
+fn on_lattice(
+    pts: &[Point3<f64>],
+    top: &[TopPoint],
+    (rect, outline_sigma): (&Rect2, f64),
+    spacing: f64,
+    plane: &Plane,
+    origin: &Point3<f64>,
+    rotation: &UnitQuaternion<f64>,
+    nadir: &P2,
+    sigma: f64,
+) -> Option<Rect2> {
+    let coords: Vec<[f64; 2]> = top.iter().map(|t| t.image).collect();
+    let lattice = Lattice::recognise(&coords)?;
+    let index: Vec<[i64; 2]> = coords.iter().map(|c| lattice.index(*c)).collect();
+    let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
+    for i in &index {
+        for k in 0..2 {
+            lo[k] = lo[k].min(i[k]);
+            hi[k] = hi[k].max(i[k]);
+        }
+    }
+    let (w, h) = ((hi[0] - lo[0] + 3) as usize, (hi[1] - lo[1] + 3) as usize);
+    if w.saturating_mul(h) > 16_000_000 {
+        return None;
+    }
+    let cell = |i: [i64; 2]| ((i[1] - lo[1] + 1) as usize) * w + (i[0] - lo[0] + 1) as usize;
+    let mut occupied = vec![false; w * h];
+    for i in &index {
+        occupied[cell(*i)] = true;
+    }
+    let visible: [bool; 4] = std::array::from_fn(|s| side_visible(rect, s, nadir));
+    let band = 2.0 * spacing;
+    let mut sides: [Vec<Bracket>; 4] = Default::default();
+    for (t, i) in top.iter().zip(&index) {
+        for d in [[1, 0], [-1, 0], [0, 1], [0, -1]] {
+            let j = [i[0] + d[0], i[1] + d[1]];
+            if occupied[cell(j)] {
+                continue;
+            }
+            let c = lattice.site(j);
+            let Some(out) = plane.intersect_ray(origin, &(rotation * Vector3::new(c[0], c[1], 1.0))) else {
+                continue;
+            };
+            let outside = P2::new(out.x, out.y);
+            let step = outside - t.flat;
+            let len = step.norm();
+            // The side this step crosses: the one its direction faces most.
+            let Some((s, along)) = (0..4)
+                .map(|s| {
+                    let line = rect.side(s);
+                    (s, P2::new(line.dir.y, -line.dir.x).dot(&step) / len.max(1e-12))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+            else {
+                continue;
+            };
+            if visible[s] || along < 0.5 {
+                continue;
+            }
+            let line = rect.side(s);
+            let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+            let rel = t.flat - line.point;
+            let off = rel.dot(&P2::new(line.dir.y, -line.dir.x));
+            if off.abs() > band || rel.dot(&line.dir).abs() > half_len - 3.0 * spacing {
+                continue;
+            }
+            sides[s].push(Bracket { inside: t.flat, outside });
+        }
+    }
+    // Each axis needs a hidden side with brackets to orient it.
+    if (sides[0].len() + sides[2].len()) < 6 || (sides[1].len() + sides[3].len()) < 6 {
+        return None;
+    }
+    // An even subsample bounds the scan's cost: 200 brackets a side fix its
+    // line as well as a full-resolution side's thousand do.
+    for side in sides.iter_mut() {
+        let every = side.len().div_ceil(200).max(1);
+        if every > 1 {
+            *side = side.iter().step_by(every).copied().collect();
+        }
+    }
+    // Priors on the orientation: the plane of each visible side face, and
+    // the outline's least-squares orientation at half its formal σ (the
+    // weight that did best on the development split and the contract's
+    // scenes: it carries what the dithering of noise and fattening adds).
+    let mut priors: Vec<(f64, f64)> =
+        (0..4).filter(|&s| visible[s]).filter_map(|s| side_face_angle(pts, rect, s, plane, spacing)).collect();
+    if outline_sigma.is_finite() {
+        priors.push((rect.angle_rad, 0.5 * outline_sigma));
+    }
+    let mut angle = rect.angle_rad;
+    for round in 0..3 {
+        angle = bracket_angle(&sides, angle, if round == 0 { 3f64.to_radians() } else { 1f64.to_radians() }, &priors);
+        let a = P2::new(angle.cos(), angle.sin());
+        let normals = [a, P2::new(-a.y, a.x), -a, P2::new(a.y, -a.x)];
+        if round == 2 {
+            break;
+        }
+        for (s, n) in sides.iter_mut().zip(normals) {
+            if s.is_empty() {
+                continue;
+            }
+            let (c, _) = bracket_offset(s, &n);
+            s.retain(|b| {
+                let (ia, ob) = (b.inside.dot(&n), b.outside.dot(&n));
+                let miss = (ia - c).max(0.0).max(c - ob);
+                miss <= 0.5 * (ob - ia).abs()
+            });
+        }
+    }
+    let a = P2::new(angle.cos(), angle.sin());
+    let normals = [a, P2::new(-a.y, a.x), -a, P2::new(a.y, -a.x)];
+    let turned = Rect2 { angle_rad: angle, ..*rect };
+    let offsets: [f64; 4] = std::array::from_fn(|s| {
+        let line = turned.side(s);
+        let here = line.point.dot(&normals[s]);
+        if !sides[s].is_empty() {
+            bracket_offset(&sides[s], &normals[s]).0
+        } else if visible[s] {
+            here + visible_edge_offset(top, &turned, s, spacing, sigma).unwrap_or(0.0)
+        } else {
+            here
+        }
+    });
+    Some(rect_from_offsets(a, offsets))
+}
+
+/// The first axis's angle that the face below side `s` gives, and its σ
+/// (radians): a box's side face is the vertical plane through its top edge,
+/// so its points (below the top layer, above the bottom centimetre where
+/// flying and fattened pixels gather) lie on the side's line in the
+/// platform plane; a robust line through them, its σ from a jackknife over
+/// eight stretches along the side (depth noise correlated over many pixels
+/// leaves fewer independent points than there are). `None` with fewer than
+/// 40 points.
+fn side_face_angle(pts: &[Point3<f64>], rect: &Rect2, s: usize, plane: &Plane, spacing: f64) -> Option<(f64, f64)> {
+    let line = rect.side(s);
+    let normal = P2::new(line.dir.y, -line.dir.x);
+    let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+    let bottom = pts.iter().map(|p| p.z).fold(f64::INFINITY, f64::min) + 0.01;
+    let width = (3.0 * spacing).max(0.01);
+    let mut face: Vec<(f64, P2)> = pts
+        .iter()
+        .filter(|p| p.z > bottom && plane.signed_distance(p) < -0.01)
+        .filter_map(|p| {
+            let q = P2::new(p.x, p.y) - line.point;
+            let along = q.dot(&line.dir);
+            (q.dot(&normal).abs() < width && along.abs() < half_len - 2.0 * spacing)
+                .then_some((along, P2::new(p.x, p.y)))
+        })
+        .collect();
+    let fit = |set: &[(f64, P2)]| -> Option<crate::geometry::Line2> {
+        crate::geometry::Line2::fit(&set.iter().map(|x| x.1).collect::<Vec<_>>())
+    };
+    let mut l = fit(&face)?;
+    for _ in 0..3 {
+        let rms = (face.iter().map(|x| l.distance(&x.1).powi(2)).sum::<f64>() / face.len().max(1) as f64).sqrt();
+        face.retain(|x| l.distance(&x.1) <= 2.5 * rms.max(1e-4));
+        if face.len() < 40 {
+            return None;
+        }
+        l = fit(&face)?;
+    }
+    // The first axis from the face's direction: side 0's face runs along b
+    // (a turned a quarter), side 1's along −a, and so on round.
+    let angle_of = |l: &crate::geometry::Line2| -> f64 {
+        let d = if l.dir.dot(&line.dir) < 0.0 { -l.dir } else { l.dir };
+        d.y.atan2(d.x) - (s as f64 + 1.0) * std::f64::consts::FRAC_PI_2
+    };
+    let angle = angle_of(&l);
+    let blocks = 8;
+    let (lo, hi) = face.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x.0), b.max(x.0)));
+    let of = |x: &(f64, P2)| (((x.0 - lo) / (hi - lo).max(1e-9) * blocks as f64) as usize).min(blocks - 1);
+    let parts: Vec<f64> = (0..blocks)
+        .filter_map(|k| {
+            let rest: Vec<(f64, P2)> = face.iter().filter(|x| of(x) != k).copied().collect();
+            fit(&rest)
+                .map(|l| crate::geometry::wrap_deg((angle_of(&l) - angle).to_degrees(), -180.0, 360.0).to_radians())
+        })
+        .collect();
+    let mean = parts.iter().sum::<f64>() / parts.len().max(1) as f64;
+    let var = (blocks as f64 - 1.0) / blocks as f64 * parts.iter().map(|d| (d - mean).powi(2)).sum::<f64>();
+    Some((angle, var.sqrt().max(0.01f64.to_radians())))
 }
 
 /// The offset (along the outward normal, from side `s` of `rect`) of a side

@@ -3,6 +3,7 @@
 
 pub mod boxfit;
 pub mod filter;
+pub mod lattice;
 pub mod neighbors;
 pub mod plane;
 

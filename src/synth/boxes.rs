@@ -6,8 +6,8 @@
 //! boxes carry tape, labels with barcodes and print on their tops.
 
 use super::noise::D455Noise;
-use super::sensor::{SensorModel, Shadow, occlusion_band};
 use super::render::{Hit, Scene, ray_box, ray_plane_z, rect_outline, render};
+use super::sensor::{SensorModel, Shadow, occlusion_band};
 use super::texture::{hash, unit};
 use crate::camera::CameraModel;
 use crate::cloud::PointCloud;

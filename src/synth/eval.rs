@@ -433,13 +433,10 @@ pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> Sp
         let (rgb, depth) = scene.render_through(&model);
         out.cloud.scenes += 1;
         let cloud = depth.to_cloud_with(&scene.camera, model.decimation);
-        let pose = cloud
-            .as_ref()
-            .map_err(|e| e.to_string())
-            .and_then(|c| {
-                box_pose(c.clone(), Some(&scene.camera_to_platform), &params, &PlaneParams::default())
-                    .map_err(|e| e.to_string())
-            });
+        let pose = cloud.as_ref().map_err(|e| e.to_string()).and_then(|c| {
+            box_pose(c.clone(), Some(&scene.camera_to_platform), &params, &PlaneParams::default())
+                .map_err(|e| e.to_string())
+        });
         match pose {
             Ok(pose) => {
                 let e = compare(seed, &scene.boxes, &pose.result.boxes, params.square_tolerance_m);
@@ -463,7 +460,8 @@ pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> Sp
 fn peer_min_area_yaw(scene: &BoxScene, cloud: &crate::cloud::PointCloud, square_tolerance_m: f64) -> Vec<f64> {
     use crate::geometry::rect::{P2, min_area_rect};
     let t = scene.camera_to_platform;
-    let pts: Vec<Point3<f64>> = cloud.points.iter().map(|p| t * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    let pts: Vec<Point3<f64>> =
+        cloud.points.iter().map(|p| t * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
     scene
         .boxes
         .iter()
@@ -475,11 +473,14 @@ fn peer_min_area_yaw(scene: &BoxScene, cloud: &crate::cloud::PointCloud, square_
                 .filter(|p| {
                     let (dx, dy) = (p.x - b.center_xy_m[0], p.y - b.center_xy_m[1]);
                     let (a, q) = (c * dx + s * dy, -s * dx + c * dy);
-                    a.abs() < b.size_m[0] / 2.0 + 0.02 && q.abs() < b.size_m[1] / 2.0 + 0.02 && (p.z - b.size_m[2]).abs() < 0.02
+                    a.abs() < b.size_m[0] / 2.0 + 0.02
+                        && q.abs() < b.size_m[1] / 2.0 + 0.02
+                        && (p.z - b.size_m[2]).abs() < 0.02
                 })
                 .map(|p| P2::new(p.x, p.y))
                 .collect();
-            min_area_rect(&top).map_or(90.0, |r| angle_diff_deg(r.long_first().angle_rad.to_degrees(), b.yaw_deg, 180.0))
+            min_area_rect(&top)
+                .map_or(90.0, |r| angle_diff_deg(r.long_first().angle_rad.to_degrees(), b.yaw_deg, 180.0))
         })
         .collect()
 }
