@@ -8,6 +8,7 @@ use freightsense::io::json::schema;
 use freightsense::io::mcap_write::{ChunkCompression, Dialect, WriterOptions};
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
+use freightsense::synth::eval::BoxSplit;
 use freightsense::synth::sensor::{Effect, SensorModel};
 use freightsense::synth::tags::{TagScene, TagSceneOptions};
 use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
@@ -66,11 +67,12 @@ pub struct Args {
     /// Most boxes per scene (at least one).
     #[arg(long, default_value_t = 3, value_name = "N")]
     max_boxes: usize,
-    /// Write every N-th depth pixel to the PLY, in u and v.
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    ply_stride: u32,
+    /// Write every N-th depth pixel to the PLY, in u and v (default 1, or as the decimation
+    /// effect draws it).
+    #[arg(long, value_name = "N")]
+    ply_stride: Option<u32>,
     /// Render without sensor noise.
-    #[arg(long, conflicts_with = "effects")]
+    #[arg(long, conflicts_with_all = ["effects", "split"])]
     no_noise: bool,
     /// Boxes: a real camera's effects on top of the noise model, each drawn at random per scene:
     /// `all`, `none` or a comma-separated list of decimation (the PLY holds every 2nd–6th pixel,
@@ -80,8 +82,13 @@ pub struct Args {
     /// 6–24 px), threshold (no depth past a range between the platform and the floor), lighting
     /// (vignetting, a gradient, soft shadows), blur (0.8–1.2 px), mount (70 % of cameras tilted
     /// 5–15°). The truth file says the PLY's stride.
-    #[arg(long, default_value = "none", value_name = "LIST")]
+    #[arg(long, default_value = "none", value_name = "LIST", conflicts_with = "split")]
     effects: String,
+    /// Boxes: the camera effects as an evaluation split draws them for each seed (docs/BENCHMARKS.md):
+    /// `dev` (its seeds from 20000; each effect on with probability 0.7), `looked` (from 40000;
+    /// every effect) or `held-out` (from 60000; every effect, the PLY every 4th pixel).
+    #[arg(long, value_name = "NAME", value_parser = ["dev", "looked", "held-out"])]
+    split: Option<String>,
     /// Floor runs: the true camera height minus the rig's, millimetres (the
     /// downward odometer's scale error).
     #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
@@ -154,20 +161,23 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
     let effects = Effect::parse_list(&a.effects)?;
-    if !effects.is_empty() && !matches!(a.scene, SceneKind::Boxes) {
-        return Err(freightsense::Error::Invalid("--effects applies to boxes scenes only".into()));
+    if (!effects.is_empty() || a.split.is_some()) && !matches!(a.scene, SceneKind::Boxes) {
+        return Err(freightsense::Error::Invalid("--effects and --split apply to boxes scenes only".into()));
     }
     let topts = TrailerOptions { width: a.width, height: a.height, ..Default::default() };
     for k in 0..a.count {
         let seed = a.seed.wrapping_add(k);
         let (name, truth) = match a.scene {
             SceneKind::Boxes => {
-                let mut model = SensorModel::sample(seed, &effects);
+                let mut model = match a.split.as_deref().and_then(BoxSplit::parse) {
+                    Some(split) => split.model(seed),
+                    None => SensorModel::sample(seed, &effects),
+                };
                 if a.no_noise {
                     model.noise = noise;
                 }
-                if !effects.contains(&Effect::Decimation) {
-                    model.decimation = a.ply_stride.max(1);
+                if let Some(stride) = a.ply_stride {
+                    model.decimation = stride.max(1);
                 }
                 let opts = BoxSceneOptions {
                     width: a.width,

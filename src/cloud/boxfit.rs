@@ -418,12 +418,21 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     // A box rests level on the platform unless its points say otherwise: on
     // a small face, depth noise correlated over tens of pixels tilts a free
     // fit by degrees and its band then loses part of the face. The level
-    // plane at the layer's median height competes with the fit, and the one
-    // that holds more points in the band is the top.
+    // plane at the layer's median height competes with the fit: it is the
+    // top when it holds as many points in the band, or when the fit's tilt
+    // changes the height across the face by less than three times the
+    // noise (a tilt the points cannot tell from noise).
     let mut at: Vec<f64> = idx.iter().map(|&i| z[i]).collect();
     let level = Plane { normal: Vector3::z_axis(), d: median(&mut at) };
     let level_idx = collect_within(pts.len(), (0..pts.len()).filter(|&i| (z[i] - level.d).abs() < band));
-    if level_idx.len() >= idx.len() {
+    let fit_rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
+    let (cx, cy) = idx.iter().fold((0.0, 0.0), |(x, y), &i| (x + pts[i].x, y + pts[i].y));
+    let (cx, cy) = (cx / idx.len() as f64, cy / idx.len() as f64);
+    let radius = (idx.iter().map(|&i| (pts[i].x - cx).powi(2) + (pts[i].y - cy).powi(2)).sum::<f64>()
+        / idx.len() as f64)
+        .sqrt();
+    let rise = radius * plane.normal.z.clamp(-1.0, 1.0).acos().tan();
+    if level_idx.len() >= idx.len() || rise < 3.0 * fit_rms {
         (plane, idx) = (level, level_idx);
     }
     let rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();

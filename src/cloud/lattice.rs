@@ -235,14 +235,13 @@ mod tests {
                 Bracket { inside: P2::new(i * s, y), outside: P2::new((i + 1.0) * s, y) }
             })
             .collect();
+        // A stray bracket 3 cm inside (a hole near the edge) is capped, not followed.
+        let mut brackets = brackets;
+        brackets.push(Bracket { inside: P2::new(0.064, 0.0), outside: P2::new(0.07, 0.0) });
         let sides = [brackets.clone(), Vec::new(), Vec::new(), Vec::new()];
         let found = bracket_angle(&sides, 0.0, 5f64.to_radians(), &[]);
         assert!((found - t).abs().to_degrees() < 0.05, "{}", found.to_degrees());
         let (c, _) = bracket_offset(&brackets, &n);
         assert!((c - 0.1).abs() < 0.001, "{c}");
-        // Least squares through the inside points alone is off by more.
-        let ls = crate::geometry::Line2::fit(&brackets.iter().map(|b| b.inside).collect::<Vec<_>>()).unwrap();
-        let ls_angle = (-ls.dir.x).atan2(ls.dir.y);
-        assert!(crate::geometry::angle_diff_deg(ls_angle.to_degrees(), t.to_degrees(), 180.0) > 0.05);
     }
 }

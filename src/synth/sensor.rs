@@ -244,12 +244,13 @@ mod tests {
     #[test]
     fn the_band_lies_left_of_a_near_object_as_wide_as_the_disparity_step() {
         // A near strip (1 m) at columns 50–69 on a far wall (2 m), fx 600, b 0.1:
-        // disparities 60 and 30 px, so the 30 px left of the strip are hidden.
+        // disparities 60 and 30 px, so the 29 px left of the strip are hidden
+        // (column 20 lands where column 50 does, and is seen).
         let w = 120;
         let row: Vec<f64> = (0..w).map(|u| if (50..70).contains(&u) { 1.0 } else { 2.0 }).collect();
         let band = occlusion_band(&row, w, 600.0, 0.1);
         let hidden: Vec<usize> = (0..w).filter(|&u| band[u]).collect();
-        assert_eq!(hidden, (20..50).collect::<Vec<_>>());
+        assert_eq!(hidden, (21..50).collect::<Vec<_>>());
     }
 
     #[test]
