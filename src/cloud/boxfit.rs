@@ -341,17 +341,21 @@ fn fit_one(
     let lattice_angle = lattice_x.y.atan2(lattice_x.x);
     let (rect, outline_sigma) =
         refine_rect(&top, &sides, &rect0, spacing, lattice_angle, &nadir, top_rms).unwrap_or((rect0, f64::INFINITY));
-    let (rect, method) = match on_lattice(
-        &pts,
-        &top,
-        (&rect, outline_sigma),
-        spacing,
-        &top_plane,
-        origin,
-        &params.camera_rotation,
-        &nadir,
-        top_rms,
-    ) {
+    let (rect, method) = match if std::env::var("FS_NOLAT").is_ok() {
+        None
+    } else {
+        on_lattice(
+            &pts,
+            &top,
+            (&rect, outline_sigma),
+            spacing,
+            &top_plane,
+            origin,
+            &params.camera_rotation,
+            &nadir,
+            top_rms,
+        )
+    } {
         Some(r) => (r, "top-face rectangle (edges bracketed on the pixel lattice, shared orientation)"),
         None => (rect, "top-face rectangle (shared-orientation fit of the four sides)"),
     };
@@ -428,9 +432,8 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
     let fit_rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
     let (cx, cy) = idx.iter().fold((0.0, 0.0), |(x, y), &i| (x + pts[i].x, y + pts[i].y));
     let (cx, cy) = (cx / idx.len() as f64, cy / idx.len() as f64);
-    let radius = (idx.iter().map(|&i| (pts[i].x - cx).powi(2) + (pts[i].y - cy).powi(2)).sum::<f64>()
-        / idx.len() as f64)
-        .sqrt();
+    let radius =
+        (idx.iter().map(|&i| (pts[i].x - cx).powi(2) + (pts[i].y - cy).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
     let rise = radius * plane.normal.z.clamp(-1.0, 1.0).acos().tan();
     if level_idx.len() >= idx.len() || rise < 3.0 * fit_rms {
         (plane, idx) = (level, level_idx);
@@ -792,7 +795,13 @@ fn on_lattice(
     let visible: [bool; 4] = std::array::from_fn(|s| side_visible(rect, s, nadir));
     let band = 2.0 * spacing;
     let mut sides: [Vec<Bracket>; 4] = Default::default();
+    let (ax, bx) = rect.axes();
     for (t, i) in top.iter().zip(&index) {
+        // Only points within the band of a side can bracket it.
+        let d = t.flat - rect.center;
+        if d.dot(&ax).abs() < rect.half[0] - band && d.dot(&bx).abs() < rect.half[1] - band {
+            continue;
+        }
         for d in [[1, 0], [-1, 0], [0, 1], [0, -1]] {
             let j = [i[0] + d[0], i[1] + d[1]];
             if occupied[cell(j)] {
@@ -819,7 +828,7 @@ fn on_lattice(
                 continue;
             }
             let line = rect.side(s);
-            let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+            let half_len = if s.is_multiple_of(2) { rect.half[1] } else { rect.half[0] };
             let rel = t.flat - line.point;
             let off = rel.dot(&P2::new(line.dir.y, -line.dir.x));
             if off.abs() > band || rel.dot(&line.dir).abs() > half_len - 3.0 * spacing {
@@ -832,10 +841,10 @@ fn on_lattice(
     if (sides[0].len() + sides[2].len()) < 6 || (sides[1].len() + sides[3].len()) < 6 {
         return None;
     }
-    // An even subsample bounds the scan's cost: 200 brackets a side fix its
+    // An even subsample bounds the scan's cost: 120 brackets a side fix its
     // line as well as a full-resolution side's thousand do.
     for side in sides.iter_mut() {
-        let every = side.len().div_ceil(200).max(1);
+        let every = side.len().div_ceil(120).max(1);
         if every > 1 {
             *side = side.iter().step_by(every).copied().collect();
         }
@@ -850,11 +859,13 @@ fn on_lattice(
         priors.push((rect.angle_rad, 0.5 * outline_sigma));
     }
     let mut angle = rect.angle_rad;
-    for round in 0..3 {
-        angle = bracket_angle(&sides, angle, if round == 0 { 3f64.to_radians() } else { 1f64.to_radians() }, &priors);
+    // Two rounds: the brackets missed by more than half their width at the
+    // first angle are dropped before the second.
+    for round in 0..2 {
+        angle = bracket_angle(&sides, angle, if round == 0 { 2f64.to_radians() } else { 0.3f64.to_radians() }, &priors);
         let a = P2::new(angle.cos(), angle.sin());
         let normals = [a, P2::new(-a.y, a.x), -a, P2::new(a.y, -a.x)];
-        if round == 2 {
+        if round == 1 {
             break;
         }
         for (s, n) in sides.iter_mut().zip(normals) {
@@ -897,7 +908,7 @@ fn on_lattice(
 fn side_face_angle(pts: &[Point3<f64>], rect: &Rect2, s: usize, plane: &Plane, spacing: f64) -> Option<(f64, f64)> {
     let line = rect.side(s);
     let normal = P2::new(line.dir.y, -line.dir.x);
-    let half_len = if s % 2 == 0 { rect.half[1] } else { rect.half[0] };
+    let half_len = if s.is_multiple_of(2) { rect.half[1] } else { rect.half[0] };
     let bottom = pts.iter().map(|p| p.z).fold(f64::INFINITY, f64::min) + 0.01;
     let width = (3.0 * spacing).max(0.01);
     let mut face: Vec<(f64, P2)> = pts
@@ -911,7 +922,7 @@ fn side_face_angle(pts: &[Point3<f64>], rect: &Rect2, s: usize, plane: &Plane, s
         })
         .collect();
     let fit = |set: &[(f64, P2)]| -> Option<crate::geometry::Line2> {
-        crate::geometry::Line2::fit(&set.iter().map(|x| x.1).collect::<Vec<_>>())
+        set.iter().fold(Moments::default(), |m, x| m.with(&x.1)).line()
     };
     let mut l = fit(&face)?;
     for _ in 0..3 {
@@ -929,19 +940,78 @@ fn side_face_angle(pts: &[Point3<f64>], rect: &Rect2, s: usize, plane: &Plane, s
         d.y.atan2(d.x) - (s as f64 + 1.0) * std::f64::consts::FRAC_PI_2
     };
     let angle = angle_of(&l);
-    let blocks = 8;
+    // The jackknife from each stretch's moments: the fit without stretch k
+    // is the total's moments less k's.
+    const BLOCKS: usize = 8;
     let (lo, hi) = face.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x.0), b.max(x.0)));
-    let of = |x: &(f64, P2)| (((x.0 - lo) / (hi - lo).max(1e-9) * blocks as f64) as usize).min(blocks - 1);
-    let parts: Vec<f64> = (0..blocks)
-        .filter_map(|k| {
-            let rest: Vec<(f64, P2)> = face.iter().filter(|x| of(x) != k).copied().collect();
-            fit(&rest)
+    let mut block = [Moments::default(); BLOCKS];
+    for x in &face {
+        let k = (((x.0 - lo) / (hi - lo).max(1e-9) * BLOCKS as f64) as usize).min(BLOCKS - 1);
+        block[k] = block[k].with(&x.1);
+    }
+    let total = block.iter().fold(Moments::default(), |a, b| a.plus(b, 1.0));
+    let parts: Vec<f64> = block
+        .iter()
+        .filter_map(|b| {
+            total
+                .plus(b, -1.0)
+                .line()
                 .map(|l| crate::geometry::wrap_deg((angle_of(&l) - angle).to_degrees(), -180.0, 360.0).to_radians())
         })
         .collect();
+    let blocks = BLOCKS;
     let mean = parts.iter().sum::<f64>() / parts.len().max(1) as f64;
     let var = (blocks as f64 - 1.0) / blocks as f64 * parts.iter().map(|d| (d - mean).powi(2)).sum::<f64>();
     Some((angle, var.sqrt().max(0.01f64.to_radians())))
+}
+
+/// Sums of a set of 2D points, enough for its total-least-squares line.
+#[derive(Debug, Clone, Copy, Default)]
+struct Moments {
+    n: f64,
+    x: f64,
+    y: f64,
+    xx: f64,
+    xy: f64,
+    yy: f64,
+}
+
+impl Moments {
+    fn with(self, p: &P2) -> Moments {
+        Moments {
+            n: self.n + 1.0,
+            x: self.x + p.x,
+            y: self.y + p.y,
+            xx: self.xx + p.x * p.x,
+            xy: self.xy + p.x * p.y,
+            yy: self.yy + p.y * p.y,
+        }
+    }
+
+    fn plus(self, o: &Moments, sign: f64) -> Moments {
+        Moments {
+            n: self.n + sign * o.n,
+            x: self.x + sign * o.x,
+            y: self.y + sign * o.y,
+            xx: self.xx + sign * o.xx,
+            xy: self.xy + sign * o.xy,
+            yy: self.yy + sign * o.yy,
+        }
+    }
+
+    /// The total-least-squares line, as [`crate::geometry::Line2::fit`] gives it.
+    fn line(&self) -> Option<crate::geometry::Line2> {
+        if self.n < 2.0 {
+            return None;
+        }
+        let (mx, my) = (self.x / self.n, self.y / self.n);
+        let (sxx, sxy, syy) = (self.xx - self.n * mx * mx, self.xy - self.n * mx * my, self.yy - self.n * my * my);
+        if sxx + syy < 1e-18 {
+            return None;
+        }
+        let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        Some(crate::geometry::Line2 { point: P2::new(mx, my), dir: P2::new(theta.cos(), theta.sin()) })
+    }
 }
 
 /// The offset (along the outward normal, from side `s` of `rect`) of a side

@@ -63,11 +63,11 @@ fn axis(values: &mut [f64]) -> Option<(f64, f64)> {
 }
 
 impl Lattice {
-    /// The lattice of these normalised coordinates (at most 20000 are
+    /// The lattice of these normalised coordinates (at most 4000 are
     /// looked at), `None` when they are not on one: a resampled or merged
     /// cloud, or a lens model the depth was deprojected through.
     pub fn recognise(coords: &[[f64; 2]]) -> Option<Lattice> {
-        let every = coords.len().div_ceil(20_000).max(1);
+        let every = coords.len().div_ceil(4000).max(1);
         let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = coords.iter().step_by(every).map(|c| (c[0], c[1])).unzip();
         let (sx, px) = axis(&mut xs)?;
         let (sy, py) = axis(&mut ys)?;
@@ -118,7 +118,7 @@ pub fn bracket_offset(brackets: &[Bracket], normal: &P2) -> (f64, f64) {
     // Brackets missed by more than twice their cap are left out, and the
     // rest's convex piecewise quadratic minimised by Newton steps; a few
     // rounds settle which brackets count.
-    for _ in 0..4 {
+    for _ in 0..3 {
         let active: Vec<(f64, f64)> = ab.iter().copied().filter(|&(a, b)| miss(a, b, c) <= 2.0 * cap(a, b)).collect();
         for _ in 0..12 {
             let (mut g, mut h) = (0.0, 0.0);
@@ -183,11 +183,11 @@ pub fn bracket_angle(sides: &[Vec<Bracket>; 4], start: f64, half_range: f64, pri
         let n = (half / step).ceil() as i64;
         (-n..=n).map(|k| from + k as f64 * step).map(|t| (t, score(t))).collect()
     };
-    // A 0.1° scan finds the likely region, a 0.02° scan ±0.5° around its
+    // A 0.1° scan finds the likely region, a 0.02° scan ±0.3° around its
     // best weighs it (the likelihood is negligible further out).
     let coarse = scan(start, half_range, 0.1f64.to_radians());
     let centre = coarse.iter().min_by(|a, b| a.1.total_cmp(&b.1)).map_or(start, |c| c.0);
-    let fine = scan(centre, 0.5f64.to_radians(), 0.02f64.to_radians());
+    let fine = scan(centre, 0.3f64.to_radians(), 0.02f64.to_radians());
     let best = fine.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
     let (mut sum, mut weight) = (0.0, 0.0);
     for (t, c) in &fine {

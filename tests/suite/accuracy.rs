@@ -216,3 +216,26 @@ fn height_layers_holds_on_every_loading_slice() {
         (percentile(&all.errors(0.0, 10.0, None), 95.0), percentile(&peer.errors(0.0, 10.0, None), 95.0));
     assert!(ours_p95 * 3.0 < peer_p95, "ours {ours_p95}, the paper's p90 {peer_p95}");
 }
+
+/// Issue 20: box poses through a real camera's effects (decimated clouds,
+/// occlusion bands, fattening, flying pixels, holes, correlated noise, the
+/// threshold filter, lighting, blur, tilted mounts), on the development
+/// split's first 20 scenes; the held-out figures are in docs/BENCHMARKS.md.
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn box_poses_hold_through_real_camera_effects() {
+    use freightsense::synth::eval::{BoxSplit, evaluate_split};
+    let e = evaluate_split(BoxSplit::Dev, 20, &BoxSceneOptions::default());
+    println!("{}\n{}", e.cloud.markdown(), e.fuse.markdown());
+    assert_eq!(e.cloud.false_squares(), 0, "no oblong box called square");
+    assert_eq!((e.cloud.missed, e.cloud.spurious, e.fuse.missed), (0, 0, 0), "every box found once");
+    assert!(e.cloud.errors.len() >= 35, "{} boxes", e.cloud.errors.len());
+    let fused = sorted(e.fuse.rows.iter().map(|r| r.3).collect());
+    assert!(percentile(&fused, 95.0) <= 0.3, "fused yaw p95 {}", percentile(&fused, 95.0));
+    assert!(fused[fused.len() - 1] <= 1.0, "fused yaw max {}: a flip is never fused", fused[fused.len() - 1]);
+    let oblong = e.cloud.yaw_non_square();
+    assert!(percentile(&oblong, 95.0) <= 1.0, "cloud-obb yaw p95 {}", percentile(&oblong, 95.0));
+    let worst = e.cloud.errors.iter().map(|b| b.yaw_deg).fold(0.0, f64::max);
+    assert!(worst <= 2.5, "cloud-obb yaw max {worst}: no flip, no cut top");
+    assert!(percentile(&e.cloud.center(), 95.0) <= 0.004, "centre p95 {}", percentile(&e.cloud.center(), 95.0));
+}

@@ -317,3 +317,62 @@ fn help_explains_every_flag_with_units() {
     }
     assert!(r.stdout.contains("metres"));
 }
+
+#[test]
+fn a_decimated_cloud_through_every_camera_effect_keeps_each_box() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let r = run(
+        &[
+            "synth",
+            "boxes",
+            "--out",
+            out,
+            "--seed",
+            "20003",
+            "--width",
+            "848",
+            "--height",
+            "480",
+            "--effects",
+            "all",
+            "--ply-stride",
+            "4",
+        ],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let base = dir.path().join("boxes_20003");
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(base.with_extension("truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["ply_stride"], 4);
+    let p = |ext: &str| base.with_extension(ext).to_str().unwrap().to_string();
+    let r = run(&["cloud-obb", "--ply", &p("ply"), "--rig", &p("rig.json")], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let found = r.json()["boxes"].as_array().unwrap().clone();
+    let boxes = truth["boxes"].as_array().unwrap();
+    assert_eq!(found.len(), boxes.len(), "one result per box");
+    for t in boxes {
+        let c = arr(t, "center_m");
+        let f = found
+            .iter()
+            .min_by(|a, b| {
+                let d = |v: &Value| (arr(v, "center_m")[0] - c[0]).hypot(arr(v, "center_m")[1] - c[1]);
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        let fc = arr(f, "center_m");
+        assert!((fc[0] - c[0]).hypot(fc[1] - c[1]) < 0.01, "centre {fc:?} vs {c:?}");
+        // A top square within 2 cm has its yaw modulo 90°, and says so.
+        let size = arr(t, "size_m");
+        let period = if size[0] - size[1] < 0.02 { 90.0 } else { 180.0 };
+        assert_eq!(f["square"], size[0] - size[1] < 0.01, "square: {size:?}");
+        let d = (f["yaw_deg"].as_f64().unwrap() - t["yaw_deg"].as_f64().unwrap()).rem_euclid(period);
+        assert!(d.min(period - d) < 2.0, "yaw {} vs {}", f["yaw_deg"], t["yaw_deg"]);
+        assert!(f["method"].as_str().unwrap().contains("pixel lattice"), "{}", f["method"]);
+    }
+    let r = run(&["synth", "boxes", "--out", out, "--effects", "glare"], None);
+    assert_fails(&r, 2, &["unknown effect `glare`", "occlusion"]);
+    let r = run(&["synth", "trailer", "--out", out, "--effects", "all"], None);
+    assert_fails(&r, 2, &["--effects and --split apply to boxes scenes only"]);
+}
