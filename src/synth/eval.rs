@@ -250,15 +250,18 @@ impl FuseSummary {
     }
 }
 
+/// The settings the `fuse` path runs with: the cloud stage's, the image
+/// path's and the fusion rules.
+#[derive(Clone, Copy)]
+struct FuseSetup<'a>(&'a BoxParams, &'a crate::fusion::ImageParams, &'a crate::fusion::FuseParams);
+
 /// The `fuse` path on a rendered frame of `scene`, as `fuse --rgb --depth
 /// --rig` runs it; `None` when the cloud stage finds no box.
 fn fuse_scene(
     scene: &BoxScene,
     rgb: &image::RgbImage,
     depth: &crate::depth::DepthImage,
-    params: &BoxParams,
-    image: &crate::fusion::ImageParams,
-    rules: &crate::fusion::FuseParams,
+    FuseSetup(params, image, rules): FuseSetup,
 ) -> Option<Vec<crate::fusion::BoxFusion>> {
     use crate::fusion::{CloudBox, View, fuse_frame};
     let cloud = depth.to_cloud_with(&scene.camera, 1).ok()?;
@@ -292,8 +295,8 @@ pub fn turning_box(
             vec![BoxSpec { center_xy_m: [0.0, 0.0], yaw_deg: yaw, size_m: [0.40, 0.27, 0.22], texture_seed: seed }];
         scene.seed = seed * 100 + step;
         let (rgb, depth) = scene.render(noise);
-        let measured =
-            fuse_scene(&scene, &rgb, &depth, params, image, rules).and_then(|f| f.first().map(|f| f.fused.yaw_deg));
+        let measured = fuse_scene(&scene, &rgb, &depth, FuseSetup(params, image, rules))
+            .and_then(|f| f.first().map(|f| f.fused.yaw_deg));
         out.push((yaw, measured));
     }
     out
@@ -313,7 +316,7 @@ pub fn evaluate_fuse(
     for seed in seeds {
         let scene = BoxScene::sample(seed, opts);
         let (rgb, depth) = scene.render(noise);
-        fuse_into(&mut sum, &scene, &rgb, &depth, params, image, rules);
+        fuse_into(&mut sum, &scene, &rgb, &depth, FuseSetup(params, image, rules));
     }
     sum
 }
@@ -324,12 +327,11 @@ fn fuse_into(
     scene: &BoxScene,
     rgb: &image::RgbImage,
     depth: &crate::depth::DepthImage,
-    params: &BoxParams,
-    image: &crate::fusion::ImageParams,
-    rules: &crate::fusion::FuseParams,
+    setup: FuseSetup,
 ) {
+    let params = setup.0;
     sum.scenes += 1;
-    let Some(fused) = fuse_scene(scene, rgb, depth, params, image, rules) else {
+    let Some(fused) = fuse_scene(scene, rgb, depth, setup) else {
         sum.missed += scene.boxes.len();
         return;
     };
@@ -449,7 +451,8 @@ pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> Sp
         if let Ok(c) = &cloud {
             out.peer_yaw_deg.extend(peer_min_area_yaw(&scene, c, params.square_tolerance_m));
         }
-        fuse_into(&mut out.fuse, &scene, &rgb, &depth, &params, &ImageParams::default(), &FuseParams::default());
+        let setup = FuseSetup(&params, &ImageParams::default(), &FuseParams::default());
+        fuse_into(&mut out.fuse, &scene, &rgb, &depth, setup);
     }
     out
 }
