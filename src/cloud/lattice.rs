@@ -67,8 +67,18 @@ impl Lattice {
     /// looked at), `None` when they are not on one: a resampled or merged
     /// cloud, or a lens model the depth was deprojected through.
     pub fn recognise(coords: &[[f64; 2]]) -> Option<Lattice> {
-        let every = coords.len().div_ceil(4000).max(1);
-        let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = coords.iter().step_by(every).map(|c| (c[0], c[1])).unzip();
+        // One point from each of 4000 equal runs, at a hashed place in its
+        // run: every n-th point would alias with the rows (a run as long as
+        // a row's width divided evenly keeps the same columns every row).
+        let runs = coords.len().min(4000);
+        let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = (0..runs)
+            .map(|k| {
+                let (lo, hi) = (k * coords.len() / runs, (k + 1) * coords.len() / runs);
+                let h = (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 33;
+                let c = coords[lo + (h as usize) % (hi - lo).max(1)];
+                (c[0], c[1])
+            })
+            .unzip();
         let (sx, px) = axis(&mut xs)?;
         let (sy, py) = axis(&mut ys)?;
         Some(Lattice { step: [sx, sy], phase: [px, py] })
