@@ -11,7 +11,7 @@
 //! rectangle fit with one shared orientation for all four sides.
 
 use super::filter::{Crop, crop};
-use super::lattice::{Bracket, Lattice, bracket_angle, bracket_offset};
+use super::lattice::{Bracket, Lattice, bracket_angle, bracket_offset, side_normals};
 use super::neighbors;
 use super::{PointCloud, p64};
 use crate::error::{Error, Result};
@@ -341,21 +341,17 @@ fn fit_one(
     let lattice_angle = lattice_x.y.atan2(lattice_x.x);
     let (rect, outline_sigma) =
         refine_rect(&top, &sides, &rect0, spacing, lattice_angle, &nadir, top_rms).unwrap_or((rect0, f64::INFINITY));
-    let (rect, method) = match if std::env::var("FS_NOLAT").is_ok() {
-        None
-    } else {
-        on_lattice(
-            &pts,
-            &top,
-            (&rect, outline_sigma),
-            spacing,
-            &top_plane,
-            origin,
-            &params.camera_rotation,
-            &nadir,
-            top_rms,
-        )
-    } {
+    let (rect, method) = match on_lattice(
+        &pts,
+        &top,
+        (&rect, outline_sigma),
+        spacing,
+        &top_plane,
+        origin,
+        &params.camera_rotation,
+        &nadir,
+        top_rms,
+    ) {
         Some(r) => (r, "top-face rectangle (edges bracketed on the pixel lattice, shared orientation)"),
         None => (rect, "top-face rectangle (shared-orientation fit of the four sides)"),
     };
@@ -436,10 +432,12 @@ fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f
         (idx.iter().map(|&i| (pts[i].x - cx).powi(2) + (pts[i].y - cy).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
     let rise = radius * plane.normal.z.clamp(-1.0, 1.0).acos().tan();
     if level_idx.len() >= idx.len() || rise < 3.0 * fit_rms {
-        (plane, idx) = (level, level_idx);
+        let rms = (level_idx.iter().map(|&i| level.signed_distance(&pts[i]).powi(2)).sum::<f64>()
+            / level_idx.len() as f64)
+            .sqrt();
+        return Ok((level, level_idx, rms));
     }
-    let rms = (idx.iter().map(|&i| plane.signed_distance(&pts[i]).powi(2)).sum::<f64>() / idx.len() as f64).sqrt();
-    Ok((plane, idx, rms))
+    Ok((plane, idx, fit_rms))
 }
 
 /// The top face within the top layer: the layer is eroded on an occupancy
@@ -796,6 +794,8 @@ fn on_lattice(
     let band = 2.0 * spacing;
     let mut sides: [Vec<Bracket>; 4] = Default::default();
     let (ax, bx) = rect.axes();
+    let lines: [crate::geometry::Line2; 4] = std::array::from_fn(|s| rect.side(s));
+    let outward = side_normals(rect.angle_rad);
     for (t, i) in top.iter().zip(&index) {
         // Only points within the band of a side can bracket it.
         let d = t.flat - rect.center;
@@ -815,22 +815,18 @@ fn on_lattice(
             let step = outside - t.flat;
             let len = step.norm();
             // The side this step crosses: the one its direction faces most.
-            let Some((s, along)) = (0..4)
-                .map(|s| {
-                    let line = rect.side(s);
-                    (s, P2::new(line.dir.y, -line.dir.x).dot(&step) / len.max(1e-12))
-                })
-                .max_by(|a, b| a.1.total_cmp(&b.1))
+            let Some((s, along)) =
+                (0..4).map(|s| (s, outward[s].dot(&step) / len.max(1e-12))).max_by(|a, b| a.1.total_cmp(&b.1))
             else {
                 continue;
             };
             if visible[s] || along < 0.5 {
                 continue;
             }
-            let line = rect.side(s);
+            let line = &lines[s];
             let half_len = if s.is_multiple_of(2) { rect.half[1] } else { rect.half[0] };
             let rel = t.flat - line.point;
-            let off = rel.dot(&P2::new(line.dir.y, -line.dir.x));
+            let off = rel.dot(&outward[s]);
             if off.abs() > band || rel.dot(&line.dir).abs() > half_len - 3.0 * spacing {
                 continue;
             }
@@ -858,30 +854,23 @@ fn on_lattice(
     if outline_sigma.is_finite() {
         priors.push((rect.angle_rad, 0.5 * outline_sigma));
     }
-    let mut angle = rect.angle_rad;
     // Two rounds: the brackets missed by more than half their width at the
     // first angle are dropped before the second.
-    for round in 0..2 {
-        angle = bracket_angle(&sides, angle, if round == 0 { 2f64.to_radians() } else { 0.3f64.to_radians() }, &priors);
-        let a = P2::new(angle.cos(), angle.sin());
-        let normals = [a, P2::new(-a.y, a.x), -a, P2::new(a.y, -a.x)];
-        if round == 1 {
-            break;
+    let first = bracket_angle(&sides, rect.angle_rad, 2f64.to_radians(), &priors);
+    for (s, n) in sides.iter_mut().zip(side_normals(first)) {
+        if s.is_empty() {
+            continue;
         }
-        for (s, n) in sides.iter_mut().zip(normals) {
-            if s.is_empty() {
-                continue;
-            }
-            let (c, _) = bracket_offset(s, &n);
-            s.retain(|b| {
-                let (ia, ob) = (b.inside.dot(&n), b.outside.dot(&n));
-                let miss = (ia - c).max(0.0).max(c - ob);
-                miss <= 0.5 * (ob - ia).abs()
-            });
-        }
+        let (c, _) = bracket_offset(s, &n);
+        s.retain(|b| {
+            let (ia, ob) = (b.inside.dot(&n), b.outside.dot(&n));
+            let miss = (ia - c).max(0.0).max(c - ob);
+            miss <= 0.5 * (ob - ia).abs()
+        });
     }
-    let a = P2::new(angle.cos(), angle.sin());
-    let normals = [a, P2::new(-a.y, a.x), -a, P2::new(a.y, -a.x)];
+    let angle = bracket_angle(&sides, first, 0.3f64.to_radians(), &priors);
+    let normals = side_normals(angle);
+    let a = normals[0];
     let turned = Rect2 { angle_rad: angle, ..*rect };
     let offsets: [f64; 4] = std::array::from_fn(|s| {
         let line = turned.side(s);

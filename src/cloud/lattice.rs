@@ -125,14 +125,15 @@ pub fn bracket_offset(brackets: &[Bracket], normal: &P2) -> (f64, f64) {
     }
     let mid = mids.len() / 2;
     let mut c = *mids.select_nth_unstable_by(mid, f64::total_cmp).1;
-    // Brackets missed by more than twice their cap are left out, and the
-    // rest's convex piecewise quadratic minimised by Newton steps; a few
-    // rounds settle which brackets count.
+    // Brackets missed by more than twice their cap at the round's start are
+    // left out, and the rest's convex piecewise quadratic minimised by
+    // Newton steps; a few rounds settle which brackets count.
     for _ in 0..3 {
-        let active: Vec<(f64, f64)> = ab.iter().copied().filter(|&(a, b)| miss(a, b, c) <= 2.0 * cap(a, b)).collect();
+        let from = c;
+        let active = |&(a, b): &(f64, f64)| miss(a, b, from) <= 2.0 * cap(a, b);
         for _ in 0..12 {
             let (mut g, mut h) = (0.0, 0.0);
-            for &(a, b) in &active {
+            for &(a, b) in ab.iter().filter(|x| active(x)) {
                 if a > c {
                     g -= a - c;
                     h += 1.0;
@@ -157,6 +158,14 @@ pub fn bracket_offset(brackets: &[Bracket], normal: &P2) -> (f64, f64) {
     (c, cost(c))
 }
 
+/// The outward normals of a rectangle's sides 0–3 whose first axis `a` is at
+/// `angle` (radians): `a`, `b`, `−a`, `−b`, `b` a quarter turn on from `a`.
+pub fn side_normals(angle: f64) -> [P2; 4] {
+    let a = P2::new(angle.cos(), angle.sin());
+    let b = P2::new(-a.y, a.x);
+    [a, b, -a, -b]
+}
+
 /// The first axis's angle (radians, within `half_range` of `start`) that
 /// the sides' brackets give, each side `s` with its outward normal (`a`,
 /// `b`, `−a`, `−b` for `a` at that angle, `b` a quarter turn on); sides with
@@ -170,10 +179,7 @@ pub fn bracket_offset(brackets: &[Bracket], normal: &P2) -> (f64, f64) {
 /// weights by its Gaussian.
 pub fn bracket_angle(sides: &[Vec<Bracket>; 4], start: f64, half_range: f64, priors: &[(f64, f64)]) -> f64 {
     let cost = |angle: f64| -> f64 {
-        let a = P2::new(angle.cos(), angle.sin());
-        let b = P2::new(-a.y, a.x);
-        let normals = [a, b, -a, -b];
-        sides.iter().zip(normals).filter(|(s, _)| !s.is_empty()).map(|(s, n)| bracket_offset(s, &n).1).sum()
+        sides.iter().zip(side_normals(angle)).filter(|(s, _)| !s.is_empty()).map(|(s, n)| bracket_offset(s, &n).1).sum()
     };
     let widths: Vec<f64> = sides.iter().flatten().map(|b| (b.outside - b.inside).norm()).collect();
     if widths.is_empty() {

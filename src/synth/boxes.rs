@@ -291,10 +291,10 @@ impl BoxScene {
         let clean = render(&lit, &self.camera, &self.camera_to_platform);
         let (w, h) = (self.camera.width, self.camera.height);
         let mut depth = model.noise.apply_depth(&clean.depth, w, h, 0.001, self.seed ^ 0xD455);
-        let mut lost = vec![false; depth.data.len()];
-        if let Some(b) = model.baseline_m {
-            lost = occlusion_band(&clean.depth, w as usize, self.camera.fx, b);
-        }
+        let mut lost = match model.baseline_m {
+            Some(b) => occlusion_band(&clean.depth, w as usize, self.camera.fx, b),
+            None => vec![false; depth.data.len()],
+        };
         if model.dark_hole > 0.0 {
             let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x401E5);
             for (l, px) in lost.iter_mut().zip(clean.rgb.pixels()) {

@@ -434,11 +434,12 @@ pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> Sp
         let (scene, model) = split.scene(seed, opts);
         let (rgb, depth) = scene.render_through(&model);
         out.cloud.scenes += 1;
+        // The peer first: the cloud then moves into the fit.
         let cloud = depth.to_cloud_with(&scene.camera, model.decimation);
-        let pose = cloud.as_ref().map_err(|e| e.to_string()).and_then(|c| {
-            box_pose(c.clone(), Some(&scene.camera_to_platform), &params, &PlaneParams::default())
-                .map_err(|e| e.to_string())
-        });
+        if let Ok(c) = &cloud {
+            out.peer_yaw_deg.extend(peer_min_area_yaw(&scene, c, params.square_tolerance_m));
+        }
+        let pose = cloud.and_then(|c| box_pose(c, Some(&scene.camera_to_platform), &params, &PlaneParams::default()));
         match pose {
             Ok(pose) => {
                 let e = compare(seed, &scene.boxes, &pose.result.boxes, params.square_tolerance_m);
@@ -447,9 +448,6 @@ pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> Sp
                 out.cloud.errors.extend(e.boxes);
             }
             Err(_) => out.cloud.missed += scene.boxes.len(),
-        }
-        if let Ok(c) = &cloud {
-            out.peer_yaw_deg.extend(peer_min_area_yaw(&scene, c, params.square_tolerance_m));
         }
         let setup = FuseSetup(&params, &ImageParams::default(), &FuseParams::default());
         fuse_into(&mut out.fuse, &scene, &rgb, &depth, setup);
