@@ -12,7 +12,9 @@ aligned, over the true path length) and heading RMSE. Timing: single thread
 each, end to end from the PNG files (freightsense's whole CLI run with
 --threads 1; the peer's read, flat-field, ORB, match, fit).
 
-Usage: python3 benches/peers/vo_opencv.py [--bin target/release/freightsense] [--seed 1]
+Usage: python3 benches/peers/vo_opencv.py [--bin target/release/freightsense] [--seed 1] [--scenes A,B,...]
+(the scenes default to the three original runs; the hard floors are floor-joint,
+floor-spin-offset, floor-omni-creep).
 Needs: pip install opencv-python-headless evo numpy
 """
 import argparse, json, os, subprocess, sys, tempfile, time
@@ -118,10 +120,11 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="target/release/freightsense")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--scenes", default="floor-straight,floor-spin-arc,floor-omni")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for scene in ("floor-straight", "floor-spin-arc", "floor-omni"):
+        for scene in a.scenes.split(","):
             out = json.loads(subprocess.check_output([a.bin, "synth", scene, "--out", tmp, "--seed", str(a.seed)]))
             folder = out["files_prefix"]
             frames = sorted((f for f in os.listdir(folder) if f[0].isdigit() and f.endswith(".png")), key=lambda f: int(f[:-4]))
@@ -131,7 +134,8 @@ def main():
             t0 = time.perf_counter()
             p = subprocess.run([a.bin, "--threads", "1", "vo-odometry", "--frames", folder, "--tum", ours_tum], capture_output=True, text=True)
             ours_s = (time.perf_counter() - t0) / len(frames)
-            lost = sum(1 for l in p.stdout.splitlines() if json.loads(l).get("tracking") == "lost")
+            states = [json.loads(l).get("tracking") for l in p.stdout.splitlines()]
+            lost = f"{states.count('lost')}+{states.count('degraded')}d" if "degraded" in states else str(states.count("lost"))
             ours = evaluate(truth, ours_tum)
             poses, peer_lost, peer_s = peer(folder, frames, times)
             peer_tum = os.path.join(tmp, "peer.tum")

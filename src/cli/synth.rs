@@ -30,9 +30,12 @@ use std::process::ExitCode;
 /// hard case (glare, a cable, blur); writes NAME.rgb.png, NAME.rig.json (with
 /// camera_to_robot), NAME.tagmap.json (the tags' world poses) and
 /// NAME.truth.json (tag poses, corners, the robot's world pose).
-/// `floor-straight`, `floor-spin-arc`, `floor-omni`: runs of an AGV's
-/// downward odometry camera (808×608 mono, 0.15 m above a low-texture floor,
-/// 30 fps) as a frame folder: `<timestamp_ns>.png`, rig.json (camera_to_robot),
+/// `floor-straight`, `floor-spin-arc`, `floor-omni`, and the hard floors
+/// `floor-joint`, `floor-spin-offset`, `floor-omni-creep` (saw-cut joints,
+/// glossy epoxy mirroring the lamp, binned 404×304 frames, a camera 0.38 m
+/// off centre, creep; each floor's particulars drawn from the seed): runs of
+/// an AGV's downward odometry camera (808×608 mono, 0.15 m above a
+/// low-texture floor, 30 fps) as a frame folder: `<timestamp_ns>.png`, rig.json (camera_to_robot),
 /// dark.png, flat.png, truth.tum (the robot's poses, TUM) and truth.json;
 /// `--height-error-mm` makes the true height differ from the rig's.
 /// `room-run`: an AGV's forward D455 (640×480, 0.24 m up) driving through a
@@ -147,6 +150,13 @@ enum SceneKind {
     FloorSpinArc,
     /// A floor-camera run: omni drives while turning over near-uniform patches.
     FloorOmni,
+    /// A floor-camera run: forward up to 1 m/s over a saw-cut joint and a lane line, then sideways.
+    FloorJoint,
+    /// A floor-camera run, 404×304 binned, camera 0.38 m off centre: 180° spin at 90°/s, arc over epoxy.
+    FloorSpinOffset,
+    /// A floor-camera run, 404×304 binned: diagonal drive while turning, 3 cm/s creep, stop,
+    /// sideways, 180° spin, over two glossy epoxy patches.
+    FloorOmniCreep,
     /// A forward RGB-D camera's drive through a textured room.
     RoomRun,
     /// Boxes passing under one fixed conveyor camera, as an MCAP recording and a frame folder.
@@ -202,12 +212,20 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 let truth = TagScene::sample(seed, &opts).write(&a.out, &name, &noise)?;
                 (name, truth)
             }
-            SceneKind::FloorStraight | SceneKind::FloorSpinArc | SceneKind::FloorOmni => {
+            SceneKind::FloorStraight
+            | SceneKind::FloorSpinArc
+            | SceneKind::FloorOmni
+            | SceneKind::FloorJoint
+            | SceneKind::FloorSpinOffset
+            | SceneKind::FloorOmniCreep => {
                 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind};
                 let kind = match a.scene {
                     SceneKind::FloorStraight => RunKind::Straight,
                     SceneKind::FloorSpinArc => RunKind::SpinArc,
-                    _ => RunKind::Omni,
+                    SceneKind::FloorOmni => RunKind::Omni,
+                    SceneKind::FloorJoint => RunKind::Joint,
+                    SceneKind::FloorSpinOffset => RunKind::SpinOffset,
+                    _ => RunKind::OmniCreep,
                 };
                 let opts = FloorRunOptions {
                     height_error_m: a.height_error_mm / 1000.0,

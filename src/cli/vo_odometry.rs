@@ -25,18 +25,28 @@ use std::process::ExitCode;
 /// camera (--mode downward) or its forward RGB-D camera (--mode forward).
 ///
 /// Each frame is flat-field corrected, C = (I − D)·m / (F − D) with the dark
-/// frame D and flat frame F, binned 2×2, and rectified onto the floor in the
+/// frame D and flat frame F, binned 2×2 (frames under 640×480, which the
+/// camera binned already, are not), and rectified onto the floor in the
 /// robot frame through the rig's intrinsics, distortion and camera_to_robot
-/// (whose z is the camera's height: the odometer's scale). The motion from the
-/// current keyframe is estimated about the robot's centre (x forward, y left,
-/// as the contract's robot frame), so an off-centre camera and on-spot turns
-/// are handled; a new keyframe is taken only when the overlap runs low, so a
-/// standing robot does not drift. A frame that does not align is reported
-/// `tracking: "lost"` with the pose held at the last good one. The first
-/// frame is the odometry frame's origin until a --resets pose moves it into
-/// the tag map's world frame. One JSON line per frame: `frame`,
-/// `timestamp_ns`, `pose` {x_m, y_m, yaw_deg}, `tracking`, `inliers`,
-/// `residual`, `overlap_fraction`, `correlation_ratio`, `keyframe`.
+/// (whose z is the camera's height: the odometer's scale). Light that is
+/// smooth over a few millimetres (the lamp's reflection on glossy epoxy, a
+/// shadow) is taken off before the alignment. The motion from the current
+/// keyframe is estimated about the robot's centre (x forward, y left, as the
+/// contract's robot frame), from a constant-velocity prediction, so an
+/// off-centre camera and fast on-spot turns are handled; a new keyframe is
+/// taken only when the overlap runs low, so a standing robot does not drift.
+/// Every frame says how sure it is: `sigma` (1σ of the step from its
+/// keyframe and of the pose, from the alignment's information) and
+/// `tracking`: `ok` (measured, well constrained, agreeing with what the last
+/// velocity allows within 10 m/s² and 20 rad/s²), `degraded` (measured but
+/// weakly constrained, at odds with the prior, or just found again), `lost`
+/// (not aligned, unreadable, or contradicting the prior outright: the pose is
+/// the constant-velocity prediction for up to 0.5 s, then held, its sigma
+/// growing). The first frame is the odometry frame's origin until a --resets
+/// pose moves it into the tag map's world frame. One JSON line per frame:
+/// `frame`, `timestamp_ns`, `pose` {x_m, y_m, yaw_deg}, `tracking`, `sigma`,
+/// `prior_ratio`, `isotropy`, `inliers`, `residual`, `overlap_fraction`,
+/// `correlation_ratio`, `keyframe`.
 ///
 /// Forward mode: FAST-9 corners with BRIEF descriptors on the colour frame,
 /// lifted to 3D by the registered depth where its 3×3 neighbourhood agrees,
@@ -420,6 +430,14 @@ fn frame_json(e: &FrameEstimate, method: Method) -> Value {
         "overlap_fraction": e.overlap,
         "correlation_ratio": e.zncc,
         "keyframe": e.keyframe,
+        "sigma": {
+            "step_position_m": finite(e.sigma.step_position_m),
+            "step_yaw_deg": finite(e.sigma.step_yaw_rad.to_degrees()),
+            "position_m": finite(e.sigma.position_m),
+            "yaw_deg": finite(e.sigma.yaw_rad.to_degrees()),
+        },
+        "prior_ratio": finite(e.prior_ratio),
+        "isotropy": finite(e.isotropy),
     });
     if let Some(m) = e.matches {
         v["matches"] = json!(m);

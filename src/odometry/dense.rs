@@ -26,6 +26,8 @@ pub struct LevelMask {
     pub valid_cross: Vec<bool>,
     /// The level's grid.
     pub grid: FloorGrid,
+    /// 1 / the number of valid cells in each valid cell's high-pass box (0 off the floor).
+    inv_count: Vec<f32>,
 }
 
 impl LevelMask {
@@ -42,7 +44,15 @@ impl LevelMask {
                 }
             }
         }
-        LevelMask { valid, valid4, valid_cross, grid }
+        let ones: Vec<f32> = valid.iter().map(|&v| v as u8 as f32).collect();
+        let mut inv_count = vec![0f32; w * h];
+        for_each_box_row(&row_sums(&ones, w, HIGH_PASS_RADIUS), w, HIGH_PASS_RADIUS, |y, counts| {
+            let row = (&mut inv_count[y * w..(y + 1) * w], &valid[y * w..(y + 1) * w]);
+            for ((inv, &ok), &n) in row.0.iter_mut().zip(row.1).zip(counts) {
+                *inv = if ok && n > 0.5 { 1.0 / n } else { 0.0 };
+            }
+        });
+        LevelMask { valid, valid4, valid_cross, grid, inv_count }
     }
 }
 
@@ -144,8 +154,71 @@ impl Pyramid {
             }
             levels.push(Level { image: img, mask: mask.clone() });
         }
+        for level in &mut levels {
+            high_pass(&mut level.image, &level.mask);
+        }
         Pyramid { levels }
     }
+}
+
+/// Half-side of the local mean each level's image loses, cells.
+const HIGH_PASS_RADIUS: usize = 4;
+
+/// Running sums of each row of `values` over `radius` cells either side
+/// (cells past the edge count as 0).
+fn row_sums(values: &[f32], w: usize, radius: usize) -> Vec<f32> {
+    let mut rows = vec![0f32; values.len()];
+    for (row, out) in values.chunks_exact(w).zip(rows.chunks_exact_mut(w)) {
+        let mut acc: f32 = row[..(radius + 1).min(w)].iter().sum();
+        for x in 0..w {
+            out[x] = acc;
+            if x + radius + 1 < w {
+                acc += row[x + radius + 1];
+            }
+            if x >= radius {
+                acc -= row[x - radius];
+            }
+        }
+    }
+    rows
+}
+
+/// Calls `f(y, sums of row y)` with the column sums of `rows` over `radius`
+/// rows either side, for every row in order, so a caller may overwrite the
+/// values the row sums came from as it goes.
+fn for_each_box_row(rows: &[f32], w: usize, radius: usize, mut f: impl FnMut(usize, &[f32])) {
+    let h = rows.len() / w.max(1);
+    let mut col = vec![0f32; w];
+    for y in 0..(radius + 1).min(h) {
+        col.iter_mut().zip(&rows[y * w..(y + 1) * w]).for_each(|(c, v)| *c += v);
+    }
+    for y in 0..h {
+        f(y, &col);
+        if y + radius + 1 < h {
+            col.iter_mut().zip(&rows[(y + radius + 1) * w..][..w]).for_each(|(c, v)| *c += v);
+        }
+        if y >= radius {
+            col.iter_mut().zip(&rows[(y - radius) * w..][..w]).for_each(|(c, v)| *c -= v);
+        }
+    }
+}
+
+/// Subtracts from each valid cell the mean of the valid cells within
+/// [`HIGH_PASS_RADIUS`] (invalid cells hold 0). What is smooth over a few
+/// cells is not the floor's grain but light: the lamp's reflection on a
+/// glossy floor, which stays put in the image while the floor slides under
+/// it and would otherwise pull the alignment to no motion; the robot's
+/// shadow; the vignetting the flat field left.
+fn high_pass(image: &mut FloatImage, mask: &LevelMask) {
+    let w = image.width;
+    let rows = row_sums(&image.data, w, HIGH_PASS_RADIUS);
+    let data = &mut image.data;
+    for_each_box_row(&rows, w, HIGH_PASS_RADIUS, |y, sums| {
+        let (out, inv) = (&mut data[y * w..(y + 1) * w], &mask.inv_count[y * w..(y + 1) * w]);
+        for ((v, s), i) in out.iter_mut().zip(sums).zip(inv) {
+            *v -= s * i;
+        }
+    });
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -245,7 +318,19 @@ pub struct Alignment {
     pub residual: f64,
     /// Normalised cross-correlation of template and warped frame over the overlap.
     pub zncc: f64,
+    /// Covariance of `motion`'s error as a perturbation on its left (x, y
+    /// metres and θ radians in the keyframe's robot frame), from the finest
+    /// level's Gauss–Newton information and its residual noise, inflated by
+    /// [`CORRELATION_INFLATION`].
+    pub covariance: Matrix3<f64>,
 }
+
+/// The factor on the covariance for what the information matrix assumes
+/// away: neighbouring cells' noise is correlated (binning, the rectifier's
+/// bilinear taps, the lens's blur), and the residual is also the floor's
+/// unmodelled detail, not only noise. Chosen on the development seeds of the
+/// floor runs so that `ok` frames' step errors fall within 3σ (docs/BENCHMARKS.md).
+pub const CORRELATION_INFLATION: f64 = 16.0;
 
 /// Cell coordinates on `level` of the frame point `b · q` for keyframe point `q`.
 #[inline]
@@ -326,18 +411,30 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
     };
     let score = |r: &Option<Refined>| r.as_ref().map_or(f64::NEG_INFINITY, |r| r.zncc);
     let best = if score(&from_guess) > score(&from_coarse) { from_guess? } else { from_coarse? };
+    // The information is of the increment δ with b ← b·exp(δ)⁻¹, so the
+    // motion b⁻¹ ← exp(δ)·b⁻¹: a perturbation on the motion's left.
+    // A direction with no information has no bound: an infinite variance.
+    let covariance = best
+        .information
+        .try_inverse()
+        .filter(|c| c.iter().all(|v| v.is_finite()))
+        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::INFINITY))
+        * (best.sigma * best.sigma * CORRELATION_INFLATION);
     Some(Alignment {
         motion: best.b.inverse(),
         overlap: best.n as f64 / template.points[0].len().max(1) as f64,
         inliers: best.inliers,
         residual: best.residual,
         zncc: best.zncc,
+        covariance,
     })
 }
 
 /// Gauss–Newton from level `top` down to the finest.
 fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usize) -> Option<Refined> {
     let mut last = None;
+    let mut information = Matrix3::zeros();
+    let mut noise = 0.0f64;
     let mut residuals: Vec<(usize, f32)> = Vec::with_capacity(template.points[0].len());
     for l in (0..=top).rev() {
         let level = &frame.levels[l];
@@ -390,6 +487,10 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
             b *= dw.inverse();
             b.rotation.renormalize();
             last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt()));
+            if l == 0 {
+                information = h;
+                noise = sigma as f64;
+            }
             let cell = level.grid().cell_m;
             if delta.x.hypot(delta.y) < 0.01 * cell && delta.z.abs() < 0.01 * cell / 0.3 {
                 break;
@@ -399,7 +500,35 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
     let (n, inliers, residual) = last?;
     // The residuals are the finest level's last iteration's.
     let zncc = zncc_of(&template.points[0], &residuals);
-    Some(Refined { b, n, inliers, residual, zncc })
+    let information = signal_information(&information, &template.points[0], &residuals, noise, frame.levels[0].grid());
+    Some(Refined { b, n, inliers, residual, zncc, information, sigma: noise })
+}
+
+/// The information the floor's texture gives, without what the keyframe's
+/// own noise adds: Σ Jᵀ W J over noisy template gradients counts the noise's
+/// gradients as texture, which on a plain floor with one line claims the
+/// motion along the line is known. The noise's share, E[Jᵀ J] of a central
+/// difference of noise σₙ (σₙ²/2 per component, per cell²), is taken off,
+/// σₙ² = σ²/2 from the residual of two noisy images, and the result kept
+/// positive semi-definite.
+fn signal_information(
+    h: &Matrix3<f64>,
+    points: &[TemplatePoint],
+    residuals: &[(usize, f32)],
+    sigma: f64,
+    grid: &FloorGrid,
+) -> Matrix3<f64> {
+    let huber = 1.345 * sigma;
+    let mut s = Matrix3::<f64>::zeros();
+    for &(k, r) in residuals {
+        let w = if (r.abs() as f64) <= huber { 1.0 } else { huber / r.abs() as f64 };
+        let (x, y) = (points[k].q[0] as f64, points[k].q[1] as f64);
+        s += Matrix3::new(1.0, 0.0, -y, 0.0, 1.0, x, -y, x, x * x + y * y) * w;
+    }
+    let noise = s * (0.25 * sigma * sigma / (grid.cell_m * grid.cell_m));
+    let e = (h - noise).symmetric_eigen();
+    let vals = e.eigenvalues.map(|v| v.max(0.0));
+    e.eigenvectors * Matrix3::from_diagonal(&vals) * e.eigenvectors.transpose()
 }
 
 /// The outcome of [`refine`]: the warp, and at the finest level the overlap
@@ -410,6 +539,10 @@ struct Refined {
     inliers: usize,
     residual: f64,
     zncc: f64,
+    /// Σ Jᵀ W J at the finest level's last iteration.
+    information: Matrix3<f64>,
+    /// The robust residual noise there, grey levels.
+    sigma: f64,
 }
 
 /// ZNCC of template values and the frame's values (`value − residual`).

@@ -1,8 +1,14 @@
 //! The downward odometer: each frame is flat-field corrected, binned,
 //! rectified onto the floor in the robot frame and aligned to the current
 //! keyframe from a constant-velocity prediction; the keyframe changes only
-//! when the overlap runs low, so a standing robot adds no drift. A frame that
-//! does not align is flagged lost and the pose is held, never jumped.
+//! when the overlap runs low, so a standing robot adds no drift. Every frame
+//! says how sure it is: a covariance from the alignment's information,
+//! carried along the keyframes, and a tracking state judged from the
+//! evidence: `ok` when the floor constrains the motion and the motion agrees
+//! with what the last frames' velocity allows, `degraded` when either is
+//! weak, `lost` when the frame does not align or contradicts the motion
+//! prior outright; a lost frame's pose is the prior's prediction, never a
+//! jump.
 
 use super::FloatImage;
 use super::dense::{self, Pyramid, PyramidShape, Template};
@@ -12,7 +18,7 @@ use super::rectify::Rectifier;
 use crate::error::{Error, Result};
 use crate::rig::Rig;
 use image::GrayImage;
-use nalgebra::{Isometry2, Vector2};
+use nalgebra::{Isometry2, Matrix3, Vector2};
 
 /// How the frame-to-keyframe motion is estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,12 +39,16 @@ impl Method {
     }
 }
 
-/// Whether a frame's pose comes from a good alignment.
+/// How far a frame's pose can be trusted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Tracking {
-    /// Aligned; the pose is measured.
+    /// Measured: the floor constrains the motion and it agrees with the motion prior.
     Ok,
-    /// Not aligned (or unreadable): the pose is held at the last good one.
+    /// Measured, but weakly constrained or at odds with the motion prior: its
+    /// stated error covers the disagreement.
+    Degraded,
+    /// Not measured (no alignment, an unreadable frame, or one contradicting
+    /// the prior outright): the pose is the motion prior's prediction.
     Lost,
 }
 
@@ -47,10 +57,40 @@ impl Tracking {
     pub fn name(self) -> &'static str {
         match self {
             Tracking::Ok => "ok",
+            Tracking::Degraded => "degraded",
             Tracking::Lost => "lost",
         }
     }
 }
+
+/// One standard deviation of a frame's estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Uncertainty {
+    /// Of the frame's position relative to its keyframe, metres (the larger axis).
+    pub step_position_m: f64,
+    /// Of the frame's heading relative to its keyframe, radians.
+    pub step_yaw_rad: f64,
+    /// Of the pose in the odometry frame, accumulated over the keyframes, metres (the larger axis).
+    pub position_m: f64,
+    /// Of the heading in the odometry frame, radians.
+    pub yaw_rad: f64,
+}
+
+/// The fastest change of speed the motion prior allows between frames, m/s²
+/// (an AGV's emergency stop is under 1 g).
+pub const MAX_ACCELERATION_MPS2: f64 = 10.0;
+/// The fastest change of turn rate the motion prior allows, rad/s².
+pub const MAX_ANGULAR_ACCELERATION_RPS2: f64 = 20.0;
+/// How long a lost odometer goes on predicting with the last velocity before it holds the pose, seconds.
+const PREDICT_FOR_S: f64 = 0.5;
+/// The speed and turn rate a held pose's doubt grows by (an AGV's top speed), m/s and rad/s.
+const MAX_SPEED_MPS: f64 = 2.0;
+const MAX_TURN_RPS: f64 = std::f64::consts::PI;
+/// Frames agreeing with a measured prior before a found-again odometer says `ok`.
+const CONFIRM_FRAMES: usize = 3;
+/// A measured step whose 1σ exceeds these is weakly constrained: `degraded`.
+const DEGRADED_STEP_M: f64 = 0.5e-3;
+const DEGRADED_STEP_RAD: f64 = 0.1f64 * std::f64::consts::PI / 180.0;
 
 /// Settings of the downward odometer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -112,13 +152,32 @@ pub struct FrameEstimate {
     pub zncc: f64,
     /// Whether this frame became the keyframe.
     pub keyframe: bool,
+    /// How sure the estimate is.
+    pub sigma: Uncertainty,
+    /// The measured motion's deviation from the motion prior over what the
+    /// prior allows (above 1: at odds with it; 0 without a prior).
+    pub prior_ratio: f64,
+    /// How evenly the floor constrains the step's position: the smaller over
+    /// the larger eigenvalue of its information (1 for texture in every
+    /// direction, near 0 for a single line, which leaves motion along it free).
+    pub isotropy: f64,
 }
 
 struct Keyframe {
     pose: Isometry2<f64>,
+    /// Covariance of `pose` (x, y m, θ rad in the odometry frame).
+    cov: Matrix3<f64>,
     pyramid: Pyramid,
     template: Template,
     corners: Vec<[f64; 2]>,
+}
+
+/// How many pixels a side the odometer bins: 2 for frames of at least
+/// 640×480 (the floor's micro-texture is finer than the optics resolve
+/// there, and a quarter of the pixels is four times faster), 1 for frames a
+/// camera already binned, which would lose the texture at a second binning.
+pub fn odometry_binning(width: u32, height: u32) -> usize {
+    if width >= 640 && height >= 480 { 2 } else { 1 }
 }
 
 /// The downward odometer's state over a sequence.
@@ -132,6 +191,15 @@ pub struct DownwardOdometer {
     last: Option<(u64, Isometry2<f64>)>,
     /// Body twist (vx, vy m/s, ω rad/s) of the last measured step.
     twist: Option<[f64; 3]>,
+    /// Covariance of the current pose.
+    cov: Matrix3<f64>,
+    /// When the odometer last measured a pose it trusted (ns), while lost.
+    lost_since: Option<u64>,
+    /// Consecutive frames at odds with the prior.
+    disagreeing: usize,
+    /// Measured frames since the odometer was last lost that agreed with a
+    /// measured prior (`None` before it was ever lost).
+    confirmed: Option<usize>,
     binned: FloatImage,
     rectified: FloatImage,
 }
@@ -151,16 +219,21 @@ impl DownwardOdometer {
                 rig.camera.height
             )));
         }
-        let rectifier = Rectifier::new(&rig.camera, &mount, 2)?;
+        let bin = odometry_binning(rig.camera.width, rig.camera.height);
+        let rectifier = Rectifier::new(&rig.camera, &mount, bin)?;
         let shape = PyramidShape::new(rectifier.valid(), *rectifier.grid());
         Ok(DownwardOdometer {
             params,
-            flat,
+            flat: flat.binned(bin),
             rectifier,
             shape,
             key: None,
             last: None,
             twist: None,
+            cov: Matrix3::zeros(),
+            lost_since: None,
+            disagreeing: 0,
+            confirmed: None,
             binned: FloatImage::default(),
             rectified: FloatImage::default(),
         })
@@ -181,7 +254,21 @@ impl DownwardOdometer {
     fn make_key(&self, pose: Isometry2<f64>, pyramid: Pyramid) -> Keyframe {
         let template = Template::new(&pyramid);
         let corners = if self.params.method == Method::Matches { matches::corners(&pyramid) } else { Vec::new() };
-        Keyframe { pose, pyramid, template, corners }
+        Keyframe { pose, cov: self.cov, pyramid, template, corners }
+    }
+
+    /// The motion from the keyframe to a frame at `timestamp_ns` under the
+    /// constant-velocity prior, and whether a measured velocity backs it.
+    fn predict(&self, key: &Keyframe, timestamp_ns: u64) -> (Isometry2<f64>, bool) {
+        match (self.last, self.twist) {
+            (Some((t, pose)), Some(tw)) => {
+                let dt = timestamp_ns.saturating_sub(t) as f64 * 1e-9;
+                let step = Isometry2::new(Vector2::new(tw[0] * dt, tw[1] * dt), tw[2] * dt);
+                (key.pose.inverse() * pose * step, true)
+            }
+            (Some((_, pose)), None) => (key.pose.inverse() * pose, false),
+            _ => (Isometry2::identity(), false),
+        }
     }
 
     /// Processes the next frame, taken at `timestamp_ns`.
@@ -201,16 +288,17 @@ impl DownwardOdometer {
                 overlap: 1.0,
                 zncc: 1.0,
                 keyframe: true,
+                sigma: Uncertainty::default(),
+                prior_ratio: 0.0,
+                isotropy: 1.0,
             });
         };
-        let (guess, search) = match (self.last, self.twist) {
-            (Some((t, pose)), Some(tw)) => {
-                let dt = timestamp_ns.saturating_sub(t) as f64 * 1e-9;
-                let step = Isometry2::new(Vector2::new(tw[0] * dt, tw[1] * dt), tw[2] * dt);
-                (key.pose.inverse() * pose * step, 3)
-            }
-            (Some((_, pose)), None) => (key.pose.inverse() * pose, 10),
-            _ => (Isometry2::identity(), 8),
+        let (guess, backed) = self.predict(key, timestamp_ns);
+        // Lost, the prediction may be far off: the coarse search reaches further.
+        let search = match (backed && self.lost_since.is_none(), self.last.is_some()) {
+            (true, _) => 3,
+            (false, true) => 10,
+            _ => 8,
         };
         let estimate = match self.params.method {
             Method::Dense => dense::align(&key.template, &pyramid, &guess, search).map(|a| Step {
@@ -220,6 +308,7 @@ impl DownwardOdometer {
                 residual: a.residual,
                 overlap: a.overlap,
                 zncc: a.zncc,
+                covariance: a.covariance,
             }),
             Method::Matches => self.match_step(key, &pyramid, &guess),
         };
@@ -228,17 +317,47 @@ impl DownwardOdometer {
                 && e.zncc >= self.params.min_zncc
                 && e.motion.translation.vector.iter().all(|v| v.is_finite())
         });
-        let Some(step) = good else {
+        let Some(mut step) = good else {
             return Ok(self.lose(timestamp_ns, Some(pyramid), estimate));
         };
+        let dt = self.last.map_or(0.0, |(t, _)| timestamp_ns.saturating_sub(t) as f64 * 1e-9);
+        // The measurement against the prior: what the prior allows is the
+        // change of velocity the AGV can make in dt, plus both steps' noise.
+        let measured = step_sigma(&step.motion, &step.covariance);
+        let prior_ratio = if backed {
+            let d = guess.inverse() * step.motion;
+            let allow_t = 0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * measured.0 + 0.3e-3;
+            let allow_r = 0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 3.0 * measured.1 + 0.05f64.to_radians();
+            (d.translation.vector.norm() / allow_t).max(d.rotation.angle().abs() / allow_r)
+        } else {
+            0.0
+        };
+        if prior_ratio > 4.0 && self.disagreeing < 2 {
+            // Far from anything the AGV can do: not a measurement of this motion.
+            self.disagreeing += 1;
+            return Ok(self.lose(timestamp_ns, Some(pyramid), Some(step)));
+        }
+        let at_odds = prior_ratio > 1.0;
+        if at_odds {
+            // Either the prior or the frame is wrong: the error may be the whole disagreement.
+            let d = guess.inverse() * step.motion;
+            let (t2, r2) = (d.translation.vector.norm_squared(), d.rotation.angle().powi(2));
+            step.covariance[(0, 0)] += t2;
+            step.covariance[(1, 1)] += t2;
+            step.covariance[(2, 2)] += r2;
+        }
         let key_pose = key.pose;
+        let key_cov = key.cov;
         let mut pose = key_pose * step.motion;
         // A composed rotation drifts off the unit circle, and an inverse
         // (a conjugate) of one that has doubles the drift: keep it unit.
         pose.rotation.renormalize();
-        if let Some((t, prev)) = self.last {
-            let dt = timestamp_ns.saturating_sub(t) as f64 * 1e-9;
-            if dt > 0.0 {
+        self.cov = compose_covariance(&key_pose, &key_cov, &step.motion, &step.covariance);
+        // A frame at odds with the prior does not teach it its velocity,
+        // unless the disagreement persists (the AGV really braked or hit something).
+        self.disagreeing = if at_odds { self.disagreeing + 1 } else { 0 };
+        if !at_odds || self.disagreeing >= 3 {
+            if let Some((_, prev)) = self.last.filter(|_| dt > 0.0) {
                 let d = prev.inverse() * pose;
                 let v = d.translation.vector / dt;
                 self.twist = Some([v.x, v.y, d.rotation.angle() / dt]);
@@ -247,22 +366,52 @@ impl DownwardOdometer {
             }
         }
         self.last = Some((timestamp_ns, pose));
+        self.lost_since = None;
         let turn = step.motion.rotation.angle().abs().to_degrees();
         let new_key = step.overlap < self.params.keyframe_overlap || turn > self.params.keyframe_angle_deg;
         if new_key {
             self.key = Some(self.make_key(pose, pyramid));
         }
+        let (sp, sr) = step_sigma(&step.motion, &step.covariance);
+        // Found again after being lost, the prior is a prediction: the
+        // odometer trusts itself again after a few frames agree with a measured one.
+        let trusted = match self.confirmed.as_mut() {
+            Some(n) => {
+                if backed && !at_odds {
+                    *n += 1;
+                }
+                *n >= CONFIRM_FRAMES
+            }
+            None => true,
+        };
+        let tracking = if at_odds || !trusted || sp > DEGRADED_STEP_M || sr > DEGRADED_STEP_RAD {
+            Tracking::Degraded
+        } else {
+            Tracking::Ok
+        };
         Ok(FrameEstimate {
             timestamp_ns,
             pose,
-            tracking: Tracking::Ok,
+            tracking,
             inliers: step.inliers,
             matches: step.matches,
             residual: step.residual,
             overlap: step.overlap,
             zncc: step.zncc,
             keyframe: new_key,
+            sigma: self.uncertainty(sp, sr),
+            prior_ratio,
+            isotropy: isotropy(&step.covariance),
         })
+    }
+
+    fn uncertainty(&self, step_position_m: f64, step_yaw_rad: f64) -> Uncertainty {
+        Uncertainty {
+            step_position_m,
+            step_yaw_rad,
+            position_m: position_sigma(&self.cov),
+            yaw_rad: self.cov[(2, 2)].max(0.0).sqrt(),
+        }
     }
 
     fn match_step(&self, key: &Keyframe, pyramid: &Pyramid, guess: &Isometry2<f64>) -> Option<Step> {
@@ -281,19 +430,53 @@ impl DownwardOdometer {
             (kept.iter().map(|m| matches::transfer_error(&motion, m).powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
         // Matches cover the overlap as far as the corners spread over it.
         let overlap = all.len() as f64 / key.corners.len().max(1) as f64;
-        Some(Step { motion, inliers: kept.len(), matches: Some(all.len()), residual: rms * 1000.0, overlap, zncc: 1.0 })
+        let covariance = matches::motion_covariance(&kept, &motion, rms);
+        Some(Step {
+            motion,
+            inliers: kept.len(),
+            matches: Some(all.len()),
+            residual: rms * 1000.0,
+            overlap,
+            zncc: 1.0,
+            covariance,
+        })
     }
 
-    /// A frame that could not be used: the pose is held, the next good frame
-    /// starts a new keyframe (with `pyramid`, when the frame was readable).
+    /// A frame that could not be used: the pose is the motion prior's
+    /// prediction (the last velocity, for at most [`PREDICT_FOR_S`], then
+    /// held), its covariance grown by what the AGV could have done meanwhile;
+    /// the next frames align to this one (with `pyramid`, when the frame was
+    /// readable), or across the gap to the keyframe before it.
     fn lose(&mut self, timestamp_ns: u64, pyramid: Option<Pyramid>, failed: Option<Step>) -> FrameEstimate {
-        let pose = self.pose();
+        let since = *self.lost_since.get_or_insert(self.last.map_or(timestamp_ns, |l| l.0));
+        let holding = timestamp_ns.saturating_sub(since) as f64 * 1e-9 > PREDICT_FOR_S;
+        if holding {
+            self.twist = Some([0.0; 3]);
+        }
+        let (prev_t, prev) = self.last.unwrap_or((timestamp_ns, Isometry2::identity()));
+        let dt = timestamp_ns.saturating_sub(prev_t) as f64 * 1e-9;
+        let tw = self.twist.unwrap_or([0.0; 3]);
+        let mut pose = prev * Isometry2::new(Vector2::new(tw[0] * dt, tw[1] * dt), tw[2] * dt);
+        pose.rotation.renormalize();
+        // Unmeasured: the velocity may have changed by the limits' worth, and may be off by a third.
+        // Held, the AGV may be anywhere its top speed reaches.
+        let speed = tw[0].hypot(tw[1]);
+        let (grow_t, grow_r) = if holding {
+            (MAX_SPEED_MPS * dt, MAX_TURN_RPS * dt)
+        } else {
+            (
+                0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 0.3 * speed * dt,
+                0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 0.3 * tw[2].abs() * dt,
+            )
+        };
+        self.cov += Matrix3::from_diagonal(&nalgebra::Vector3::new(grow_t * grow_t, grow_t * grow_t, grow_r * grow_r));
         let pyramid_given = pyramid.is_some();
-        // The last velocity stays the best guess for finding the floor
-        // again, from this frame on: it is the new keyframe, at the held pose.
+        if pyramid_given {
+            self.last = Some((timestamp_ns, pose));
+        }
+        self.confirmed = Some(0);
         if let Some(p) = pyramid {
             self.key = Some(self.make_key(pose, p));
-            self.last = Some((timestamp_ns, pose));
         }
         FrameEstimate {
             timestamp_ns,
@@ -305,6 +488,9 @@ impl DownwardOdometer {
             overlap: failed.map_or(0.0, |s| s.overlap),
             zncc: failed.map_or(0.0, |s| s.zncc),
             keyframe: pyramid_given,
+            sigma: self.uncertainty(grow_t, grow_r),
+            prior_ratio: 0.0,
+            isotropy: failed.map_or(0.0, |s| isotropy(&s.covariance)),
         }
     }
 
@@ -319,7 +505,10 @@ impl DownwardOdometer {
     /// place relative to the robot so the next frames go on from there.
     pub fn reset(&mut self, pose: Isometry2<f64>) {
         let current = self.pose();
+        // A fix from a tag is as good as the tag: the odometry's accumulated doubt starts again.
+        self.cov = Matrix3::zeros();
         if let Some(k) = self.key.as_mut() {
+            k.cov = Matrix3::zeros();
             k.pose = pose * current.inverse() * k.pose;
             k.pose.rotation.renormalize();
         }
@@ -336,4 +525,53 @@ struct Step {
     residual: f64,
     overlap: f64,
     zncc: f64,
+    /// Of `motion`, a perturbation on its left (see [`dense::Alignment::covariance`]).
+    covariance: Matrix3<f64>,
+}
+
+/// 1σ of a step's position (larger axis, metres) and heading (radians), from
+/// the covariance of a perturbation on the motion's left.
+fn step_sigma(motion: &Isometry2<f64>, cov: &Matrix3<f64>) -> (f64, f64) {
+    let t = motion.translation.vector;
+    let a = nalgebra::Matrix2x3::new(1.0, 0.0, -t.y, 0.0, 1.0, t.x);
+    (largest_sigma(&(a * cov * a.transpose())), cov[(2, 2)].max(0.0).sqrt())
+}
+
+/// The eigenvalues of a symmetric 2×2 matrix, smaller first.
+fn eigenvalues(c: &nalgebra::Matrix2<f64>) -> (f64, f64) {
+    let (m, d) = (0.5 * (c[(0, 0)] + c[(1, 1)]), 0.5 * (c[(0, 0)] - c[(1, 1)]));
+    let r = (d * d + c[(0, 1)] * c[(1, 0)]).max(0.0).sqrt();
+    (m - r, m + r)
+}
+
+/// The square root of the larger eigenvalue of a 2×2 covariance.
+fn largest_sigma(c: &nalgebra::Matrix2<f64>) -> f64 {
+    eigenvalues(c).1.max(0.0).sqrt()
+}
+
+/// The smaller over the larger eigenvalue of a step covariance's position block.
+fn isotropy(cov: &Matrix3<f64>) -> f64 {
+    let (lo, hi) = eigenvalues(&cov.fixed_view::<2, 2>(0, 0).into_owned());
+    if hi > 0.0 && hi.is_finite() { (lo / hi).max(0.0) } else { 0.0 }
+}
+
+/// 1σ of a pose covariance's position, larger axis, metres.
+fn position_sigma(cov: &Matrix3<f64>) -> f64 {
+    largest_sigma(&cov.fixed_view::<2, 2>(0, 0).into_owned())
+}
+
+/// The covariance of `key · motion` in the odometry frame from the key's
+/// (odometry frame) and the motion's (a perturbation on its left, key frame).
+fn compose_covariance(
+    key: &Isometry2<f64>,
+    key_cov: &Matrix3<f64>,
+    motion: &Isometry2<f64>,
+    motion_cov: &Matrix3<f64>,
+) -> Matrix3<f64> {
+    let r = key.rotation.to_rotation_matrix();
+    let g = r * motion.translation.vector;
+    let a = Matrix3::new(1.0, 0.0, -g.y, 0.0, 1.0, g.x, 0.0, 0.0, 1.0);
+    let m = r.matrix();
+    let b = Matrix3::new(m[(0, 0)], m[(0, 1)], -g.y, m[(1, 0)], m[(1, 1)], g.x, 0.0, 0.0, 1.0);
+    a * key_cov * a.transpose() + b * motion_cov * b.transpose()
 }

@@ -1,4 +1,5 @@
-//! Flat-field correction C = (I − D)·m / (F − D), fused with 2×2 binning:
+//! Flat-field correction C = (I − D)·m / (F − D), fused with the binning
+//! (2×2 for full-size sensors, none for frames the camera already binned):
 //! the dark frame D removes the sensor's offset and fixed pattern, the flat
 //! frame F (an even white target) the vignetting and pixel gains, so the
 //! floor's texture has the same contrast from the centre to the corners.
@@ -18,9 +19,15 @@ const MAX_DEAD: f64 = 0.01;
 pub struct FlatField {
     width: u32,
     height: u32,
-    /// m / (F − D) per pixel, with binning's ¼ folded in.
+    /// Side of a bin, pixels (1 or 2).
+    bin: usize,
+    /// The dark frame, DN.
+    dark: Vec<f32>,
+    /// m / (F − D) per pixel.
+    unit_gain: Vec<f32>,
+    /// m / (F − D) per pixel with the binning's 1/bin² folded in.
     gain: Vec<f32>,
-    /// Σ gain · D over each 2×2 bin, so a bin is Σ gain · I − offset.
+    /// Σ gain · D over each bin, so a bin is Σ gain · I − offset.
     offset: Vec<f32>,
 }
 
@@ -57,26 +64,37 @@ impl FlatField {
         // A dead pixel keeps a neutral gain rather than an unbounded one.
         let gain: Vec<f32> = diff.iter().map(|&d| if d < DEAD_FRACTION * m { 1.0 } else { m / d }).collect();
         let dark: Vec<f32> = dark.as_raw().iter().map(|&d| d as f32).collect();
-        Ok(FlatField::from_parts(flat.width(), flat.height(), &dark, &gain))
+        Ok(FlatField::from_parts(flat.width(), flat.height(), dark, gain))
     }
 
-    fn from_parts(width: u32, height: u32, dark: &[f32], gain: &[f32]) -> FlatField {
-        let gain: Vec<f32> = gain.iter().map(|g| 0.25 * g).collect();
-        let (w, bw, bh) = (width as usize, width as usize / 2, height as usize / 2);
-        let mut offset = vec![0f32; bw * bh];
-        for by in 0..bh {
-            for bx in 0..bw {
-                let i = 2 * by * w + 2 * bx;
-                offset[by * bw + bx] = [i, i + 1, i + w, i + w + 1].iter().map(|&k| gain[k] * dark[k]).sum();
-            }
+    fn from_parts(width: u32, height: u32, dark: Vec<f32>, unit_gain: Vec<f32>) -> FlatField {
+        FlatField { width, height, bin: 0, dark, unit_gain, gain: Vec::new(), offset: Vec::new() }.binned(2)
+    }
+
+    /// The same correction binning `bin`×`bin` (1 or 2) pixels into one.
+    pub fn binned(mut self, bin: usize) -> FlatField {
+        let bin = bin.clamp(1, 2);
+        if bin == self.bin {
+            return self;
         }
-        FlatField { width, height, gain, offset }
+        let scale = 1.0 / (bin * bin) as f32;
+        self.gain = self.unit_gain.iter().map(|g| scale * g).collect();
+        let (w, bw, bh) = (self.width as usize, self.width as usize / bin, self.height as usize / bin);
+        self.offset = (0..bw * bh)
+            .map(|b| {
+                let i = bin * (b / bw) * w + bin * (b % bw);
+                let taps: &[usize] = if bin == 2 { &[i, i + 1, i + w, i + w + 1] } else { &[i] };
+                taps.iter().map(|&k| self.gain[k] * self.dark[k]).sum()
+            })
+            .collect();
+        self.bin = bin;
+        self
     }
 
     /// No correction (no dark or flat frame): offset 0, gain 1.
     pub fn identity(width: u32, height: u32) -> FlatField {
         let n = width as usize * height as usize;
-        FlatField::from_parts(width, height, &vec![0.0; n], &vec![1.0; n])
+        FlatField::from_parts(width, height, vec![0.0; n], vec![1.0; n])
     }
 
     /// The frame size it applies to.
@@ -84,7 +102,7 @@ impl FlatField {
         (self.width, self.height)
     }
 
-    /// Corrects `frame` and bins it 2×2 (mean of four), into `out`.
+    /// Corrects `frame` and bins it (the mean of each bin), into `out`.
     pub fn correct_binned(&self, frame: &GrayImage, out: &mut FloatImage) -> Result<()> {
         if frame.dimensions() != (self.width, self.height) {
             return Err(Error::Invalid(format!(
@@ -95,9 +113,16 @@ impl FlatField {
                 self.height
             )));
         }
+        let px = frame.as_raw();
+        if self.bin == 1 {
+            out.resize(self.width as usize, self.height as usize);
+            for (o, ((&p, g), off)) in out.data.iter_mut().zip(px.iter().zip(&self.gain).zip(&self.offset)) {
+                *o = p as f32 * g - off;
+            }
+            return Ok(());
+        }
         let (w, bw, bh) = (self.width as usize, self.width as usize / 2, self.height as usize / 2);
         out.resize(bw, bh);
-        let px = frame.as_raw();
         for by in 0..bh {
             let rows = |r: usize| (&px[r * w..][..2 * bw], &self.gain[r * w..][..2 * bw]);
             let ((p0, g0), (p1, g1)) = (rows(2 * by), rows(2 * by + 1));
@@ -134,6 +159,21 @@ mod tests {
         let mean = out.data.iter().sum::<f32>() / out.data.len() as f32;
         for v in &out.data {
             assert!((v - mean).abs() < 1.0, "{v} vs {mean}");
+        }
+    }
+
+    #[test]
+    fn unbinned_the_correction_keeps_every_pixel() {
+        let dark = GrayImage::from_fn(4, 2, |x, _| image::Luma([4 + x as u8]));
+        let flat = GrayImage::from_fn(4, 2, |x, _| image::Luma([104 + x as u8 + 20 * (x % 2) as u8]));
+        let frame = GrayImage::from_fn(4, 2, |x, _| image::Luma([54 + x as u8 + 10 * (x % 2) as u8]));
+        let ff = FlatField::new(&dark, &flat).unwrap().binned(1);
+        let mut out = FloatImage::default();
+        ff.correct_binned(&frame, &mut out).unwrap();
+        assert_eq!((out.width, out.height), (4, 2));
+        // Half the flat's signal everywhere: m/2 with m = 110.
+        for v in &out.data {
+            assert!((v - 55.0).abs() < 1e-3, "{:?}", out.data);
         }
     }
 

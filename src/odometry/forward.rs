@@ -100,7 +100,17 @@ pub struct ForwardOdometer {
     /// Last camera pose and the motion of the last step (cur ← prev, camera frames).
     last: Option<Isometry3<f64>>,
     step: Isometry3<f64>,
+    /// Consecutive frames predicted rather than measured.
+    predicted: usize,
 }
+
+/// Fewest inliers for a `degraded` measurement (below `min_inliers`), when it
+/// also agrees with the constant-velocity prediction.
+const DEGRADED_MIN_INLIERS: usize = 6;
+/// How far a weak measurement may stray from the prediction and still count: radians, metres.
+const DEGRADED_AGREE: (f64, f64) = (0.09, 0.08);
+/// Frames a lost odometer goes on at the last velocity before it holds the pose (0.5 s at 30 fps).
+const PREDICT_FRAMES: usize = 15;
 
 impl ForwardOdometer {
     /// An odometer for the colour camera of `rig` (depth registered to it, `camera_to_robot` known).
@@ -116,6 +126,7 @@ impl ForwardOdometer {
             key: None,
             last: None,
             step: Isometry3::identity(),
+            predicted: 0,
         })
     }
 
@@ -206,9 +217,24 @@ impl ForwardOdometer {
             }
         }
         let fit = self.fit(&obs, &both, &predicted);
-        let Some((motion, inliers, residual_px)) = fit.filter(|f| f.1 >= self.params.min_inliers) else {
-            let pose = last;
-            self.step = Isometry3::identity();
+        // A fit on few inliers is kept, as degraded, only where it agrees with the prediction.
+        let agrees = |m: &Isometry3<f64>| {
+            let d = predicted.inverse() * m;
+            d.rotation.angle() <= DEGRADED_AGREE.0 && d.translation.vector.norm() <= DEGRADED_AGREE.1
+        };
+        let measured = fit.filter(|f| {
+            f.1 >= self.params.min_inliers || (f.1 >= DEGRADED_MIN_INLIERS && self.predicted == 0 && agrees(&f.0))
+        });
+        let Some((motion, inliers, residual_px)) = measured else {
+            // Not measured: the motion goes on at the last velocity for a
+            // while (a blurred turn keeps turning), then the pose is held.
+            self.predicted += 1;
+            if self.predicted > PREDICT_FRAMES {
+                self.step = Isometry3::identity();
+            }
+            let mut pose = last * self.step.inverse();
+            pose.rotation.renormalize();
+            self.last = Some(pose);
             self.key = Some(make_key(pose, grey, features));
             return Ok(ForwardEstimate {
                 timestamp_ns,
@@ -220,6 +246,9 @@ impl ForwardOdometer {
                 keyframe: true,
             });
         };
+        let tracking =
+            if inliers >= self.params.min_inliers && self.predicted == 0 { Tracking::Ok } else { Tracking::Degraded };
+        self.predicted = 0;
         let mut camera_pose = key.camera_pose * motion.inverse();
         camera_pose.rotation.renormalize();
         // The last step, as the prediction above composes it: p_this = step · p_last.
@@ -232,7 +261,7 @@ impl ForwardOdometer {
         Ok(ForwardEstimate {
             timestamp_ns,
             pose: self.robot_pose(&camera_pose),
-            tracking: Tracking::Ok,
+            tracking,
             inliers,
             matches: pairs.len(),
             residual_px,

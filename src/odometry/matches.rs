@@ -270,6 +270,20 @@ pub fn motion_of(matches: &[Match]) -> Option<Isometry2<f64>> {
     rigid_2d(&from, &to)
 }
 
+/// The covariance of a least-squares motion of `matches` with residual RMS
+/// `rms_m`, as a perturbation on its left (x, y m, θ rad, keyframe frame);
+/// doubled, since the two coordinates of a match share its patch's error.
+pub fn motion_covariance(matches: &[Match], motion: &Isometry2<f64>, rms_m: f64) -> nalgebra::Matrix3<f64> {
+    let mut info = nalgebra::Matrix3::<f64>::zeros();
+    for m in matches {
+        let p = motion * nalgebra::Point2::new(m.frame_m[0], m.frame_m[1]);
+        let j = nalgebra::Matrix2x3::new(1.0, 0.0, -p.y, 0.0, 1.0, p.x);
+        info += j.transpose() * j;
+    }
+    // A single match or collinear ones leave the rotation free: unbounded.
+    info.try_inverse().map_or(nalgebra::Matrix3::from_diagonal_element(f64::INFINITY), |c| c * (2.0 * rms_m * rms_m))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,7 +12,7 @@ pub mod matches;
 pub mod rectify;
 pub mod trajectory;
 
-pub use downward::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
+pub use downward::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking, Uncertainty};
 
 /// A single-channel image of `f32` values (corrected grey levels), row-major.
 #[derive(Debug, Clone, Default, PartialEq)]

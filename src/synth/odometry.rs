@@ -38,6 +38,8 @@ pub struct Lane {
     pub angle_rad: f64,
     /// Width, metres.
     pub width_m: f64,
+    /// Reflectance inside it (0.82 for paint, about 0.1 for a saw-cut joint's groove).
+    pub reflectance: f32,
 }
 
 /// A patch of floor with almost no texture (fresh coating, a polished spot).
@@ -47,6 +49,9 @@ pub struct QuietPatch {
     pub center_m: [f64; 2],
     /// Radius of the fully quiet disc, metres (it fades out over 0.1 m beyond).
     pub radius_m: f64,
+    /// 0: a worn, matte quiet patch; 0 < c ≤ 1: fresh epoxy, keeping 1 − c
+    /// of the floor's texture and mirroring the camera's lamp with gloss c.
+    pub coating: f32,
 }
 
 /// A procedural, realistically low-texture factory floor: faint blotches
@@ -59,6 +64,9 @@ pub struct FloorTexture {
     pub lanes: Vec<Lane>,
     /// Near-uniform patches.
     pub quiet: Vec<QuietPatch>,
+    /// How much of the floor's own texture there is: 1 as generated, 0 a
+    /// plain floor (freshly painted, nothing but its lanes and joints).
+    pub grain: f32,
 }
 
 impl FloorTexture {
@@ -66,26 +74,48 @@ impl FloorTexture {
     pub fn reflectance(&self, x: f64, y: f64) -> f32 {
         let s = self.seed;
         let mut q = smoothstep(0.62, 0.8, vnoise(x / 0.45, y / 0.45, s ^ 11) + 0.5);
-        for p in &self.quiet {
-            let d = ((x - p.center_m[0]).powi(2) + (y - p.center_m[1]).powi(2)).sqrt() - p.radius_m;
-            q = q.max(1.0 - smoothstep(0.0, 0.1, d as f32));
+        for p in self.quiet.iter().filter(|p| p.coating == 0.0) {
+            q = q.max(p.weight(x, y));
         }
         let blotch = 0.08 * vnoise(x / 0.12, y / 0.12, s ^ 1) + 0.05 * vnoise(x / 0.03, y / 0.03, s ^ 2);
         let micro = 0.05 * vnoise(x / 0.0015, y / 0.0015, s ^ 3) + 0.04 * vnoise(x / 0.0006, y / 0.0006, s ^ 4);
-        let mut r = 0.42 + blotch * (1.0 - 0.8 * q) + micro * (1.0 - 0.6 * q);
-        if q < 0.99 {
-            r += (speck(x, y, s) + scuff(x, y, s)) * (1.0 - q);
+        let mut r = 0.42 + self.grain * (blotch * (1.0 - 0.8 * q) + micro * (1.0 - 0.6 * q));
+        if q < 0.99 && self.grain > 0.0 {
+            r += self.grain * (speck(x, y, s) + scuff(x, y, s)) * (1.0 - q);
         }
         for lane in &self.lanes {
             let (c, sn) = (lane.angle_rad.cos(), lane.angle_rad.sin());
             let d = (-(x - lane.point_m[0]) * sn + (y - lane.point_m[1]) * c).abs() as f32;
             let inside = 1.0 - smoothstep(lane.width_m as f32 / 2.0 - 0.001, lane.width_m as f32 / 2.0 + 0.001, d);
             if inside > 0.0 {
-                let paint = 0.82 + 0.03 * vnoise(x / 0.004, y / 0.004, s ^ 5);
+                let paint = lane.reflectance + 0.03 * vnoise(x / 0.004, y / 0.004, s ^ 5);
                 r += inside * (paint - r);
             }
         }
+        let e = self.gloss(x, y);
+        if e > 0.0 {
+            // Fresh epoxy: an even coat over the floor, its orange peel and
+            // trapped dust ±1.5 % of reflectance (a faint patch of floor keeps
+            // ±4 %), a trace of the floor's grain showing through.
+            let coat = 0.5
+                + self.grain
+                    * (0.03 * vnoise(x / 0.0015, y / 0.0015, s ^ 6) + 0.02 * vnoise(x / 0.004, y / 0.004, s ^ 7));
+            r += e * (coat - r);
+        }
         r.clamp(0.0, 1.0)
+    }
+
+    /// How much of the camera's lamp the floor mirrors at `(x, y)`: the epoxy's coating, 0 elsewhere.
+    pub fn gloss(&self, x: f64, y: f64) -> f32 {
+        self.quiet.iter().filter(|p| p.coating > 0.0).map(|p| p.coating * p.weight(x, y)).fold(0.0, f32::max)
+    }
+}
+
+impl QuietPatch {
+    /// 1 inside the disc, fading to 0 over 0.1 m beyond it.
+    fn weight(&self, x: f64, y: f64) -> f32 {
+        let d = ((x - self.center_m[0]).powi(2) + (y - self.center_m[1]).powi(2)).sqrt() - self.radius_m;
+        1.0 - smoothstep(0.0, 0.1, d as f32)
     }
 }
 
@@ -197,6 +227,14 @@ pub enum RunKind {
     SpinArc,
     /// Diagonal drives while turning, over near-uniform patches, with standstills.
     Omni,
+    /// 808×608: forward up to 1 m/s over a saw-cut joint and a lane line, then sideways.
+    Joint,
+    /// 404×304 binned, the camera 0.38 m off the centre: 180° on the spot at
+    /// 90°/s, then an arc over fresh epoxy.
+    SpinOffset,
+    /// 404×304 binned: a diagonal drive while turning, a 3 cm/s creep, a
+    /// stop, sideways, a 180° turn on the spot, over two epoxy patches.
+    OmniCreep,
 }
 
 impl RunKind {
@@ -206,7 +244,19 @@ impl RunKind {
             RunKind::Straight => "straight",
             RunKind::SpinArc => "spin_arc",
             RunKind::Omni => "omni",
+            RunKind::Joint => "joint",
+            RunKind::SpinOffset => "spin_offset",
+            RunKind::OmniCreep => "omni_creep",
         }
+    }
+
+    /// Every kind, the first three the original runs, the last three the hard floors.
+    pub const ALL: [RunKind; 6] =
+        [RunKind::Straight, RunKind::SpinArc, RunKind::Omni, RunKind::Joint, RunKind::SpinOffset, RunKind::OmniCreep];
+
+    /// Whether the camera bins its frames 2×2 on the sensor (404×304).
+    pub fn binned(self) -> bool {
+        matches!(self, RunKind::SpinOffset | RunKind::OmniCreep)
     }
 }
 
@@ -221,11 +271,13 @@ pub struct FloorRunOptions {
     pub height_error_m: f64,
     /// Render without sensor noise.
     pub noiseless: bool,
+    /// Bin the frames 2×2 on the sensor whatever the run (the hard floors' spin and creep runs always do).
+    pub binned: bool,
 }
 
 impl Default for FloorRunOptions {
     fn default() -> Self {
-        FloorRunOptions { fps: 30.0, exposure_s: 0.0006, height_error_m: 0.0, noiseless: false }
+        FloorRunOptions { fps: 30.0, exposure_s: 0.0006, height_error_m: 0.0, noiseless: false, binned: false }
     }
 }
 
@@ -243,8 +295,12 @@ pub struct FloorRun {
     pub kind: RunKind,
     /// Seed.
     pub seed: u64,
-    /// The odometry camera: 808×608, 4.8 µm pixels behind a 3.6 mm lens.
+    /// The odometry camera's sensor: 808×608, 4.8 µm pixels behind a 3.6 mm lens.
     pub camera: CameraModel,
+    /// Whether frames leave the camera binned 2×2 (404×304).
+    pub binned: bool,
+    /// The lamp's reflection on glossy floor, fixed in the image.
+    pub highlight: Option<Highlight>,
     /// The mounting as the rig states it (nominal height 0.15 m).
     pub rig_camera_to_robot: Isometry3<f64>,
     /// The true mounting (the rig's, `height_error_m` higher).
@@ -255,6 +311,31 @@ pub struct FloorRun {
     pub path: Path2,
     /// Settings.
     pub options: FloorRunOptions,
+}
+
+/// The reflection of the camera's lamp on a glossy floor: it moves with the
+/// camera, so it stays put in the image while the floor slides under it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Highlight {
+    /// Centre, full-resolution pixels.
+    pub center_px: [f64; 2],
+    /// Gaussian radius, pixels.
+    pub sigma_px: f64,
+    /// Peak on a fully glossy floor, DN.
+    pub amplitude_dn: f32,
+}
+
+/// `camera` binned 2×2: half the size, a binned pixel's centre the mean of its four.
+pub fn binned_camera(camera: &CameraModel) -> CameraModel {
+    CameraModel {
+        width: camera.width / 2,
+        height: camera.height / 2,
+        fx: camera.fx / 2.0,
+        fy: camera.fy / 2.0,
+        cx: (camera.cx - 0.5) / 2.0,
+        cy: (camera.cy - 0.5) / 2.0,
+        ..*camera
+    }
 }
 
 /// The floor camera of the paper's odometer: 808×608 px (the sensor's 608×808
@@ -310,8 +391,35 @@ impl FloorRun {
                     seg(0.5, 0.0, 0.0, 0.0),
                 ]
             }
+            RunKind::Joint => vec![
+                seg(0.3, 0.0, 0.0, 0.0),
+                seg(2.4, 1.0, 0.0, 0.0),
+                seg(0.6, 0.0, 0.0, 0.0),
+                seg(1.6, 0.0, 0.5, 0.0),
+                seg(0.4, 0.0, 0.0, 0.0),
+            ],
+            RunKind::SpinOffset => vec![
+                seg(0.2, 0.0, 0.0, 0.0),
+                seg(2.0, 0.0, 0.0, 90.0),
+                seg(0.5, 0.0, 0.0, 0.0),
+                seg(2.5, 0.5, 0.0, 25.0),
+                seg(0.4, 0.0, 0.0, 0.0),
+            ],
+            RunKind::OmniCreep => vec![
+                seg(0.2, 0.0, 0.0, 0.0),
+                seg(2.0, 0.5, 0.3, 15.0),
+                seg(3.0, 0.03, 0.0, 0.0),
+                seg(1.0, 0.0, 0.0, 0.0),
+                seg(1.5, 0.0, 0.4, 0.0),
+                seg(2.0, 0.0, 0.0, 90.0),
+                seg(0.3, 0.0, 0.0, 0.0),
+            ],
         };
         let path = Path2::integrate(start, &segments, 1.5, 300.0);
+        // The hard floors' particulars are drawn per seed, so a held-out seed
+        // is a floor, a joint, a coating and a lamp nothing was tuned on.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xF100_D0E5);
+        let mut uniform = |lo: f64, hi: f64| lo + (hi - lo) * rand::RngExt::random::<f64>(&mut rng);
         let point_at = |t: f64| {
             let p = path.at(t);
             [p[0], p[1]]
@@ -319,30 +427,76 @@ impl FloorRun {
         let (lanes, quiet) = match kind {
             RunKind::Straight => {
                 let p = path.at(1.6);
-                (vec![Lane { point_m: [p[0], p[1]], angle_rad: p[2] + 1.5, width_m: 0.05 }], vec![])
+                (vec![Lane { point_m: [p[0], p[1]], angle_rad: p[2] + 1.5, width_m: 0.05, reflectance: 0.82 }], vec![])
             }
             RunKind::SpinArc => {
                 let p = path.at(0.0);
-                (vec![Lane { point_m: [p[0] + 0.2, p[1] - 0.05], angle_rad: 0.3, width_m: 0.05 }], vec![])
+                (
+                    vec![Lane { point_m: [p[0] + 0.2, p[1] - 0.05], angle_rad: 0.3, width_m: 0.05, reflectance: 0.82 }],
+                    vec![],
+                )
             }
             RunKind::Omni => (
                 vec![],
                 vec![
-                    QuietPatch { center_m: point_at(1.2), radius_m: 0.45 },
-                    QuietPatch { center_m: point_at(4.3), radius_m: 0.45 },
+                    QuietPatch { center_m: point_at(1.2), radius_m: 0.45, coating: 0.0 },
+                    QuietPatch { center_m: point_at(4.3), radius_m: 0.45, coating: 0.0 },
                 ],
             ),
+            RunKind::Joint => {
+                let (j, l) = (path.at(uniform(0.9, 1.4)), path.at(uniform(1.9, 2.4)));
+                let joint = Lane {
+                    point_m: [j[0], j[1]],
+                    angle_rad: j[2] + uniform(1.2, 1.95),
+                    width_m: uniform(0.003, 0.006),
+                    reflectance: uniform(0.06, 0.16) as f32,
+                };
+                let lane = Lane {
+                    point_m: [l[0], l[1]],
+                    angle_rad: l[2] + uniform(1.3, 1.85),
+                    width_m: 0.05,
+                    reflectance: 0.82,
+                };
+                (vec![joint, lane], vec![])
+            }
+            RunKind::SpinOffset => {
+                let coat = uniform(0.85, 0.95) as f32;
+                (vec![], vec![QuietPatch { center_m: point_at(uniform(4.0, 4.6)), radius_m: 0.4, coating: coat }])
+            }
+            RunKind::OmniCreep => {
+                let coats = [uniform(0.85, 0.95) as f32, uniform(0.85, 0.95) as f32];
+                (
+                    vec![],
+                    vec![
+                        QuietPatch { center_m: point_at(uniform(1.0, 1.6)), radius_m: 0.35, coating: coats[0] },
+                        QuietPatch { center_m: point_at(uniform(3.2, 4.4)), radius_m: 0.35, coating: coats[1] },
+                    ],
+                )
+            }
         };
-        let rig_camera_to_robot = floor_mounting(0.15, 1.5);
+        let mut rig_camera_to_robot = floor_mounting(0.15, 1.5);
+        if kind == RunKind::SpinOffset {
+            let a = uniform(-50.0, 50.0).to_radians();
+            rig_camera_to_robot.translation.vector.x = 0.38 * a.cos();
+            rig_camera_to_robot.translation.vector.y = 0.38 * a.sin();
+        }
+        let glossy = matches!(kind, RunKind::SpinOffset | RunKind::OmniCreep);
+        let highlight = glossy.then(|| Highlight {
+            center_px: [uniform(250.0, 560.0), uniform(180.0, 430.0)],
+            sigma_px: uniform(40.0, 90.0),
+            amplitude_dn: uniform(20.0, 60.0) as f32,
+        });
         let mut true_camera_to_robot = rig_camera_to_robot;
         true_camera_to_robot.translation.vector.z += options.height_error_m;
         FloorRun {
             kind,
             seed,
             camera: floor_camera(),
+            binned: options.binned || kind.binned(),
+            highlight,
             rig_camera_to_robot,
             true_camera_to_robot,
-            texture: FloorTexture { seed: seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED, lanes, quiet },
+            texture: FloorTexture { seed: seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED, lanes, quiet, grain: 1.0 },
             path,
             options,
         }
@@ -350,7 +504,12 @@ impl FloorRun {
 
     /// The rig a user would have: intrinsics and the nominal mounting.
     pub fn rig(&self) -> Rig {
-        Rig { camera_to_robot: Some(self.rig_camera_to_robot), ..Rig::from_camera(self.camera) }
+        Rig { camera_to_robot: Some(self.rig_camera_to_robot), ..Rig::from_camera(self.output_camera()) }
+    }
+
+    /// The camera as its frames come out: the sensor's, or binned 2×2.
+    pub fn output_camera(&self) -> CameraModel {
+        if self.binned { binned_camera(&self.camera) } else { self.camera }
     }
 
     /// Number of frames.
@@ -412,9 +571,22 @@ impl FloorRun {
             .collect()
     }
 
+    /// The sensor's values as the camera's 8-bit frame (each 2×2 bin averaged when binned).
     fn to_image(&self, dn: Vec<f32>) -> GrayImage {
-        let px = dn.into_iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
-        GrayImage::from_raw(self.camera.width, self.camera.height, px).expect("sized")
+        let quantise = |v: f32| v.round().clamp(0.0, 255.0) as u8;
+        let out = self.output_camera();
+        let px = if self.binned {
+            let w = self.camera.width as usize;
+            (0..(out.width * out.height) as usize)
+                .map(|b| {
+                    let i = 2 * (b / out.width as usize) * w + 2 * (b % out.width as usize);
+                    quantise(0.25 * (dn[i] + dn[i + 1] + dn[i + w] + dn[i + w + 1]))
+                })
+                .collect()
+        } else {
+            dn.into_iter().map(quantise).collect()
+        };
+        GrayImage::from_raw(out.width, out.height, px).expect("sized")
     }
 
     /// The dark frame D (lens capped), averaged over 64 frames.
@@ -473,7 +645,11 @@ impl FloorRun {
                 for p in &poses {
                     acc += self.texture.reflectance(p[0] + p[2] * x - p[3] * y, p[1] + p[3] * x + p[2] * y);
                 }
-                let signal = GAIN_DN * cache.vignetting[i] * acc / samples as f32;
+                let mut signal = GAIN_DN * cache.vignetting[i] * acc / samples as f32;
+                if let Some(&lamp) = cache.highlight.get(i).filter(|&&l| l > 0.2) {
+                    let p = &poses[samples / 2];
+                    signal += lamp * self.texture.gloss(p[0] + p[2] * x - p[3] * y, p[1] + p[3] * x + p[2] * y);
+                }
                 let mut value = cache.dark[i] + signal;
                 if !self.options.noiseless {
                     let n: f32 = StandardNormal.sample(&mut rng);
@@ -487,7 +663,16 @@ impl FloorRun {
 
     /// What rendering every frame shares: per-pixel floor points, vignetting, dark level.
     pub fn cache(&self) -> RenderCache {
-        RenderCache { floor: self.floor_points(), vignetting: self.vignetting(), dark: self.dark_level() }
+        let highlight = self.highlight.map_or_else(Vec::new, |h| {
+            let w = self.camera.width as usize;
+            (0..(self.camera.width * self.camera.height) as usize)
+                .map(|i| {
+                    let (du, dv) = ((i % w) as f64 - h.center_px[0], (i / w) as f64 - h.center_px[1]);
+                    h.amplitude_dn * (-(du * du + dv * dv) / (2.0 * h.sigma_px * h.sigma_px)).exp() as f32
+                })
+                .collect()
+        });
+        RenderCache { floor: self.floor_points(), vignetting: self.vignetting(), dark: self.dark_level(), highlight }
     }
 
     /// Writes the run as a frame folder: `<timestamp_ns>.png` per frame,
@@ -514,6 +699,7 @@ impl FloorRun {
             "fps_hz": self.options.fps,
             "exposure_s": self.options.exposure_s,
             "height_error_m": self.options.height_error_m,
+            "binned": self.binned,
             "true_camera_height_m": self.true_camera_to_robot.translation.vector.z,
         });
         let files = [
@@ -535,6 +721,8 @@ pub struct RenderCache {
     floor: Vec<[f64; 2]>,
     vignetting: Vec<f32>,
     dark: Vec<f32>,
+    /// The lamp's reflection per pixel on a fully glossy floor, DN (empty without one).
+    highlight: Vec<f32>,
 }
 
 #[cfg(test)]
@@ -592,6 +780,71 @@ pub struct RunReport {
     pub estimates: Vec<crate::odometry::FrameEstimate>,
     /// Mean time per frame in the odometer (rendering excluded), seconds.
     pub seconds_per_frame: f64,
+    /// Each frame's error against the truth, beside what it stated.
+    pub errors: Vec<FrameError>,
+}
+
+/// One frame's error against the truth, and its stated 1σ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameError {
+    /// The frame's tracking state.
+    pub tracking: crate::odometry::Tracking,
+    /// Error of the position relative to the frame's keyframe, metres.
+    pub step_position_m: f64,
+    /// Error of the heading relative to the keyframe, radians.
+    pub step_yaw_rad: f64,
+    /// Error of the pose's position, the starts aligned, metres.
+    pub position_m: f64,
+    /// Error of the heading, the starts aligned, radians.
+    pub yaw_rad: f64,
+    /// What the frame stated.
+    pub sigma: crate::odometry::Uncertainty,
+}
+
+impl FrameError {
+    /// How many stated σ the step is off (the larger of position and heading).
+    pub fn step_ratio(&self) -> f64 {
+        (self.step_position_m / self.sigma.step_position_m.max(1e-12))
+            .max(self.step_yaw_rad / self.sigma.step_yaw_rad.max(1e-12))
+    }
+
+    /// How many stated σ the pose is off (the larger of position and heading).
+    pub fn pose_ratio(&self) -> f64 {
+        (self.position_m / self.sigma.position_m.max(1e-12)).max(self.yaw_rad / self.sigma.yaw_rad.max(1e-12))
+    }
+}
+
+/// Every frame's error against `truth` (same frames), relative to the frame's
+/// keyframe (the last earlier frame that became one) and overall.
+pub fn frame_errors(truth: &[Stamped], estimates: &[crate::odometry::FrameEstimate]) -> Vec<FrameError> {
+    let flat = |p: &Isometry3<f64>| {
+        let y = p.rotation.euler_angles().2;
+        nalgebra::Isometry2::new(nalgebra::Vector2::new(p.translation.x, p.translation.y), y)
+    };
+    let t0 = flat(&truth[0].pose);
+    let truth2: Vec<_> = truth.iter().map(|t| t0.inverse() * flat(&t.pose)).collect();
+    let mut key = 0usize;
+    let mut out = Vec::with_capacity(estimates.len());
+    for (k, e) in estimates.iter().enumerate() {
+        let off = |est: nalgebra::Isometry2<f64>, tru: nalgebra::Isometry2<f64>| {
+            let d = tru.inverse() * est;
+            (d.translation.vector.norm(), d.rotation.angle().abs())
+        };
+        let (sp, sr) = off(estimates[key].pose.inverse() * e.pose, truth2[key].inverse() * truth2[k]);
+        let (p, r) = off(e.pose, truth2[k]);
+        out.push(FrameError {
+            tracking: e.tracking,
+            step_position_m: sp,
+            step_yaw_rad: sr,
+            position_m: p,
+            yaw_rad: r,
+            sigma: e.sigma,
+        });
+        if e.keyframe {
+            key = k;
+        }
+    }
+    out
 }
 
 /// Renders `run` in memory and runs the downward odometer over it, with the
@@ -620,9 +873,11 @@ pub fn run_odometer(run: &FloorRun, params: crate::odometry::DownwardParams) -> 
     if run.options.height_error_m != 0.0 {
         name += &format!(" (height {:+.0} mm)", run.options.height_error_m * 1000.0);
     }
+    let truth = run.truth();
     Ok(RunReport {
         name,
-        evaluation: evaluate(&run.truth(), &est)?,
+        errors: frame_errors(&truth, &estimates),
+        evaluation: evaluate(&truth, &est)?,
         lost_frames: estimates.iter().filter(|e| e.tracking == crate::odometry::Tracking::Lost).count(),
         seconds_per_frame: busy / estimates.len().max(1) as f64,
         estimates,

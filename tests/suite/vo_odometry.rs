@@ -28,6 +28,11 @@ fn check_run(kind: RunKind) {
     let r = run_odometer(&run, DownwardParams::default()).unwrap();
     let e = r.evaluation;
     assert_eq!(r.lost_frames, 0, "{}: lost frames", r.name);
+    // Every frame is measured and says so, and none is off by more than 3σ of what it states.
+    for (k, f) in r.errors.iter().enumerate() {
+        assert_eq!(f.tracking, Tracking::Ok, "{}: frame {k} {f:?}", r.name);
+        assert!(f.step_ratio() <= 3.0, "{}: frame {k} off by {:.1}σ: {f:?}", r.name, f.step_ratio());
+    }
     assert!(e.drift_pct <= 0.5, "{}: drift {:.3}% of {:.2} m", r.name, e.drift_pct, e.path_length_m);
     assert!(e.heading_rmse_deg <= 0.5, "{}: heading RMSE {:.3}°", r.name, e.heading_rmse_deg);
     // A standing robot stays put: over every standstill the pose moves less than 0.2 mm.
@@ -59,6 +64,24 @@ fn a_370_degree_spin_on_the_spot_then_an_arc() {
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn omni_drive_over_near_uniform_patches() {
     check_run(RunKind::Omni);
+}
+
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn forward_at_1_m_per_s_over_a_saw_cut_joint_and_a_lane_line() {
+    check_run(RunKind::Joint);
+}
+
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn binned_frames_a_fast_spin_with_the_camera_far_off_centre_and_glossy_epoxy() {
+    check_run(RunKind::SpinOffset);
+}
+
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn binned_frames_a_creep_and_stops_over_two_glossy_epoxy_patches() {
+    check_run(RunKind::OmniCreep);
 }
 
 #[test]
@@ -115,6 +138,14 @@ fn the_shipped_run_gives_json_lines_and_a_tum_file_evo_reads() {
         for key in ["x_m", "y_m", "yaw_deg"] {
             assert!(l["pose"][key].is_f64(), "{l}");
         }
+        // What it states of itself: sub-millimetre over eight frames, the first frame exact.
+        for key in ["step_position_m", "position_m"] {
+            let v = l["sigma"][key].as_f64().unwrap();
+            assert!((0.0..1e-3).contains(&v) && (k > 0 || v == 0.0), "{l}");
+        }
+        assert!(l["sigma"]["yaw_deg"].as_f64().is_some_and(|v| (0.0..0.1).contains(&v)), "{l}");
+        assert!(l["prior_ratio"].as_f64().is_some_and(|v| (0.0..=1.0).contains(&v)), "{l}");
+        assert!(l["isotropy"].as_f64().is_some_and(|v| (0.0..=1.0).contains(&v)), "{l}");
     }
     let truth_path = data("synth/floor_straight_0001/truth.tum");
     let truth = read_tum(&std::fs::read_to_string(&truth_path).unwrap(), &truth_path).unwrap();
@@ -162,11 +193,22 @@ fn an_unreadable_frame_is_lost_with_its_index_and_odometry_carries_on() {
     assert_eq!(out[3]["tracking"], "lost");
     assert_eq!(out[3]["index"], 3);
     assert!(out[3]["error"]["message"].as_str().unwrap().contains("cannot decode image"), "{}", out[3]);
-    // The pose is held over the gap, and the next frame aligns across it.
-    assert_eq!(out[3]["pose"], out[2]["pose"]);
-    assert_eq!(out[4]["tracking"], "ok");
+    // Over the gap the pose is the last velocity's prediction: within 3 mm
+    // (the robot accelerates at 1.5 m/s², ½·a·dt² = 1.7 mm) and within its
+    // stated error of where the whole run puts that frame, though the robot
+    // moved 10 mm since the last (holding it would be that far off); the
+    // stated error grows, and the next frame aligns across the gap, found
+    // again but not yet trusted.
     let clean = vo(&["--frames", &arg("synth/floor_straight_0001")]);
     let clean = lines(&clean.stdout);
+    let x = |l: &Value| l["pose"]["x_m"].as_f64().unwrap();
+    let off = (x(&out[3]) - x(&clean[3])).abs();
+    let stated = out[3]["sigma"]["step_position_m"].as_f64().unwrap();
+    assert!(off < 3e-3 && off < stated, "{} against {}", out[3], clean[3]);
+    assert!((x(&out[2]) - x(&clean[3])).abs() > 5e-3, "{} against {}", out[2]["pose"], clean[3]["pose"]);
+    let sigma = |k: usize| out[k]["sigma"]["position_m"].as_f64().unwrap();
+    assert!(sigma(3) > sigma(2) + 1e-3, "{} then {}", sigma(2), sigma(3));
+    assert_eq!(out[4]["tracking"], "degraded");
     for k in [4, 7] {
         let dx = out[k]["pose"]["x_m"].as_f64().unwrap() - clean[k]["pose"]["x_m"].as_f64().unwrap();
         assert!(dx.abs() < 2e-4, "frame {k}: {dx}");
@@ -184,7 +226,7 @@ fn a_frame_of_another_size_is_lost_and_named() {
     assert_eq!(out[5]["tracking"], "lost");
     let msg = out[5]["error"]["message"].as_str().unwrap();
     assert!(msg.contains(&names[5]) && msg.contains("640×480") && msg.contains("808×608"), "{msg}");
-    assert_eq!(out[6]["tracking"], "ok");
+    assert_eq!(out[6]["tracking"], "degraded");
 }
 
 #[test]
