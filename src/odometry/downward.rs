@@ -324,8 +324,9 @@ impl DownwardOdometer {
         // The measurement against the prior: what the prior allows is the
         // change of velocity the AGV can make in dt, plus both steps' noise.
         let measured = step_sigma(&step.motion, &step.covariance);
+        let innovation = guess.inverse() * step.motion;
         let prior_ratio = if backed {
-            let d = guess.inverse() * step.motion;
+            let d = &innovation;
             let allow_t = 0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * measured.0 + 0.3e-3;
             let allow_r = 0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 3.0 * measured.1 + 0.05f64.to_radians();
             (d.translation.vector.norm() / allow_t).max(d.rotation.angle().abs() / allow_r)
@@ -340,8 +341,7 @@ impl DownwardOdometer {
         let at_odds = prior_ratio > 1.0;
         if at_odds {
             // Either the prior or the frame is wrong: the error may be the whole disagreement.
-            let d = guess.inverse() * step.motion;
-            let (t2, r2) = (d.translation.vector.norm_squared(), d.rotation.angle().powi(2));
+            let (t2, r2) = (innovation.translation.vector.norm_squared(), innovation.rotation.angle().powi(2));
             step.covariance[(0, 0)] += t2;
             step.covariance[(1, 1)] += t2;
             step.covariance[(2, 2)] += r2;

@@ -818,8 +818,10 @@ impl FrameError {
 /// keyframe (the last earlier frame that became one) and overall.
 pub fn frame_errors(truth: &[Stamped], estimates: &[crate::odometry::FrameEstimate]) -> Vec<FrameError> {
     let flat = |p: &Isometry3<f64>| {
-        let y = p.rotation.euler_angles().2;
-        nalgebra::Isometry2::new(nalgebra::Vector2::new(p.translation.x, p.translation.y), y)
+        nalgebra::Isometry2::new(
+            nalgebra::Vector2::new(p.translation.x, p.translation.y),
+            crate::odometry::trajectory::yaw(p),
+        )
     };
     let t0 = flat(&truth[0].pose);
     let truth2: Vec<_> = truth.iter().map(|t| t0.inverse() * flat(&t.pose)).collect();
