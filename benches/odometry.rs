@@ -2,6 +2,7 @@
 //! binned), single thread: flat-field correction, binning, rectification,
 //! pyramid with its high-pass, alignment, covariance and keyframes, over 30
 //! pre-rendered frames of each generated run (decoding excluded).
+//! Forward RGB-D odometry per frame at 640×480 (group `vo_forward`).
 //! `cargo bench --bench odometry`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -48,5 +49,33 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// Forward RGB-D odometry per frame at 640×480, single thread: grey frame
+/// and registered depth in, FAST + BRIEF, matching, RANSAC and LM, then the
+/// dense photometric (and depth) alignment, over 30 pre-rendered frames of a
+/// generated room run (frames 100–129; decoding excluded).
+fn forward(c: &mut Criterion) {
+    use freightsense::odometry::forward::{ForwardOdometer, ForwardParams};
+    use freightsense::synth::room::RoomRun;
+    let mut g = c.benchmark_group("vo_forward");
+    g.sample_size(10);
+    let run = RoomRun::new(1);
+    let frames: Vec<_> = (100..130)
+        .map(|k| {
+            let (rgb, depth) = run.render(k);
+            (run.timestamp_ns(k), image::DynamicImage::ImageRgb8(rgb).to_luma8(), depth)
+        })
+        .collect();
+    g.throughput(Throughput::Elements(frames.len() as u64));
+    g.bench_function("room_640x480", |b| {
+        b.iter(|| {
+            let mut odo = ForwardOdometer::new(&run.rig(), ForwardParams::default()).unwrap();
+            for (t, grey, depth) in &frames {
+                std::hint::black_box(odo.process(*t, grey, depth, *t).unwrap());
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench, forward);
 criterion_main!(benches);

@@ -55,6 +55,30 @@ impl CameraModel {
         }
     }
 
+    /// The Jacobian of [`distort`](Self::distort) at `(x, y)`:
+    /// `[[∂xd/∂x, ∂xd/∂y], [∂yd/∂x, ∂yd/∂y]]`, for Gauss–Newton through the lens.
+    pub fn distort_jacobian(&self, x: f64, y: f64) -> [[f64; 2]; 2] {
+        match self.distortion {
+            Distortion::None => [[1.0, 0.0], [0.0, 1.0]],
+            Distortion::BrownConrady { coeffs: [k1, k2, p1, p2, k3] } => {
+                let r2 = x * x + y * y;
+                let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                // d(radial)/d(r²); d(r²)/dx = 2x.
+                let dr = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2);
+                [
+                    [
+                        radial + 2.0 * x * x * dr + 2.0 * p1 * y + 6.0 * p2 * x,
+                        2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y,
+                    ],
+                    [
+                        2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y,
+                        radial + 2.0 * y * y * dr + 6.0 * p1 * y + 2.0 * p2 * x,
+                    ],
+                ]
+            }
+        }
+    }
+
     /// Removes the distortion from distorted normalised coordinates.
     ///
     /// Brown–Conrady has no closed-form inverse; the fixed-point iteration
@@ -136,6 +160,28 @@ mod tests {
             let (xd, yd) = cam.distort(x, y);
             let (xu, yu) = cam.undistort(xd, yd);
             assert!((xu - x).abs() < 1e-9 && (yu - y).abs() < 1e-9, "{x},{y} -> {xu},{yu}");
+        }
+    }
+
+    #[test]
+    fn the_distortion_jacobian_matches_finite_differences() {
+        let cam = CameraModel {
+            distortion: Distortion::BrownConrady { coeffs: [0.2624, -0.9531, -0.0054, 0.0026, 1.1633] },
+            ..distorted()
+        };
+        let h = 1e-6;
+        for &(x, y) in &[(0.0, 0.0), (0.5, -0.3), (-0.6, 0.45), (0.3, 0.2)] {
+            let j = cam.distort_jacobian(x, y);
+            let (xp, yp) = cam.distort(x + h, y);
+            let (xm, ym) = cam.distort(x - h, y);
+            let (xq, yq) = cam.distort(x, y + h);
+            let (xn, yn) = cam.distort(x, y - h);
+            let fd = [[(xp - xm) / (2.0 * h), (xq - xn) / (2.0 * h)], [(yp - ym) / (2.0 * h), (yq - yn) / (2.0 * h)]];
+            for r in 0..2 {
+                for c in 0..2 {
+                    assert!((j[r][c] - fd[r][c]).abs() < 1e-6, "({x}, {y}) [{r}][{c}]: {} vs {}", j[r][c], fd[r][c]);
+                }
+            }
         }
     }
 

@@ -51,8 +51,13 @@ use std::process::ExitCode;
 /// Forward mode: FAST-9 corners with BRIEF descriptors on the colour frame,
 /// lifted to 3D by the registered depth where its 3×3 neighbourhood agrees,
 /// matched to the keyframe, RANSAC on three-point rigid 3D fits, refined by
-/// Levenberg–Marquardt on the reprojection error; `pose` adds `z_m`,
-/// `position_m` and `rotation_quat_xyzw` (robot → odometry frame), and
+/// Levenberg–Marquardt on the reprojection error; then a dense photometric
+/// alignment to the keyframe on an image pyramid through the lens
+/// distortion (plus a depth term where the depth frame was taken with the
+/// colour), started from that fit or, where corners are too few or blurred,
+/// from the constant-velocity prediction. `method` says which measured the
+/// frame (`dense`, `features`, or `prediction` for a lost frame); `pose` adds
+/// `z_m`, `position_m` and `rotation_quat_xyzw` (robot → odometry frame), and
 /// `matches`, `reprojection_error_px`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -152,7 +157,8 @@ enum FilterArg {
 /// What one frame holds: a mono image (downward), or grey and depth (forward).
 enum Frame {
     Mono(GrayImage),
-    Rgbd(GrayImage, DepthImage),
+    /// Grey, depth, and the depth frame's time, ns.
+    Rgbd(GrayImage, DepthImage, u64),
 }
 
 /// One frame to process: its name, time, where it came from, and the image or why there is none.
@@ -256,7 +262,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     let d = nearest_frame(&depths, t, tolerance_ns).ok_or_else(|| {
                         Error::format(&f.path, format!("no depth frame within {} ms", a.sync_tolerance_ms))
                     })?;
-                    Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?))
+                    let depth_time = d.timestamp_ns.expect("nearest_frame only pairs timed frames");
+                    Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?, depth_time))
                 }),
             };
             Input { name: f.name, timestamp_ns: t, source: f.path, image }
@@ -302,7 +309,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                             rig.depth_scale,
                         )
                         .map_err(|e| Error::format(&label(d.log_time_ns), e))?;
-                        Ok(Frame::Rgbd(grey(&p.colour)?, depth))
+                        Ok(Frame::Rgbd(grey(&p.colour)?, depth, d.log_time_ns))
                     });
                 Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }
             };
@@ -363,7 +370,7 @@ impl Sequence<'_> {
             }
             Odometer::Forward(odo) => {
                 let processed = input.image.and_then(|f| match f {
-                    Frame::Rgbd(g, d) => odo.process(t, &g, &d).map_err(as_input),
+                    Frame::Rgbd(g, d, depth_time) => odo.process(t, &g, &d, depth_time).map_err(as_input),
                     Frame::Mono(_) => Err(Error::Invalid("a frame without depth reached forward odometry".into())),
                 });
                 let (mut e, failure) = match processed {
@@ -405,7 +412,7 @@ fn forward_json(e: &ForwardEstimate) -> Value {
             "rotation_quat_xyzw": [q.x, q.y, q.z, q.w],
         },
         "tracking": e.tracking.name(),
-        "method": "features",
+        "method": e.method.name(),
         "inliers": e.inliers,
         "matches": e.matches,
         "residual": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },

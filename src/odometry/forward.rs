@@ -7,6 +7,7 @@
 //! standing robot adds no drift.
 
 use super::Tracking;
+use super::rgbd::{RgbdAligner, RgbdParams, RgbdPyramid, RgbdReference};
 use super::trajectory::umeyama;
 use crate::camera::CameraModel;
 use crate::depth::DepthImage;
@@ -64,6 +65,8 @@ pub struct ForwardEstimate {
     pub pose: Isometry3<f64>,
     /// Whether the pose was measured.
     pub tracking: Tracking,
+    /// What measured it.
+    pub method: ForwardMethod,
     /// Matches consistent with the motion.
     pub inliers: usize,
     /// Matches to the keyframe.
@@ -72,6 +75,28 @@ pub struct ForwardEstimate {
     pub residual_px: f64,
     /// Whether this frame became the keyframe.
     pub keyframe: bool,
+}
+
+/// What measured a forward frame's motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ForwardMethod {
+    /// The feature matches' RANSAC and Levenberg–Marquardt fit.
+    Features,
+    /// The dense photometric (and depth) alignment, started from the features' fit or the prediction.
+    Dense,
+    /// Nothing: the constant-velocity prediction (the frame is lost).
+    Prediction,
+}
+
+impl ForwardMethod {
+    /// The name in the JSON output.
+    pub fn name(self) -> &'static str {
+        match self {
+            ForwardMethod::Features => "features",
+            ForwardMethod::Dense => "dense",
+            ForwardMethod::Prediction => "prediction",
+        }
+    }
 }
 
 struct Feature {
@@ -88,6 +113,10 @@ struct Keyframe {
     grey: GrayImage,
     features: Vec<Feature>,
     with_depth: usize,
+    /// Its pixels for the dense alignment.
+    reference: RgbdReference,
+    /// Whether its depth was taken with its colour (see `depth_synced`).
+    depth_synced: bool,
 }
 
 /// The forward odometer's state over a sequence.
@@ -96,12 +125,18 @@ pub struct ForwardOdometer {
     camera: CameraModel,
     camera_to_robot: Isometry3<f64>,
     pairs: Vec<TestPair>,
+    aligner: RgbdAligner,
     key: Option<Keyframe>,
     /// Last camera pose and the motion of the last step (cur ← prev, camera frames).
     last: Option<Isometry3<f64>>,
     step: Isometry3<f64>,
-    /// Consecutive frames predicted rather than measured.
-    predicted: usize,
+    /// Consecutive frames predicted rather than measured (lost or unreadable).
+    unmeasured: usize,
+    /// Whether the last frame was lost (not merely unreadable): the next
+    /// measurement is then against a predicted keyframe, and not `ok`.
+    recovering: bool,
+    /// The last frame's time, ns.
+    last_time_ns: Option<u64>,
 }
 
 /// Fewest inliers for a `degraded` measurement (below `min_inliers`), when it
@@ -111,6 +146,18 @@ const DEGRADED_MIN_INLIERS: usize = 6;
 const DEGRADED_AGREE: (f64, f64) = (0.09, 0.08);
 /// Frames a lost odometer goes on at the last velocity before it holds the pose (0.5 s at 30 fps).
 const PREDICT_FRAMES: usize = 15;
+/// Fewest of the keyframe's dense pixels that must land in the frame for the dense alignment to count.
+const MIN_OVERLAP: f64 = 0.5;
+/// How far the dense alignment may move from its start and still count: radians, metres (further is another minimum).
+const DENSE_AGREE: (f64, f64) = (0.05, 0.05);
+/// The keyframe is replaced when fewer of its dense pixels land in the frame than this.
+const KEY_OVERLAP: f64 = 0.85;
+/// The keyframe is replaced when the camera has turned this far from it, radians (8°).
+const KEY_ROTATION_RAD: f64 = 0.14;
+/// Motion between a colour frame and its depth frame under which the depth term is used: radians (0.1°), metres.
+const SYNC_ROTATION_RAD: f64 = 0.0017;
+/// See [`SYNC_ROTATION_RAD`].
+const SYNC_TRANSLATION_M: f64 = 0.002;
 
 impl ForwardOdometer {
     /// An odometer for the colour camera of `rig` (depth registered to it, `camera_to_robot` known).
@@ -123,11 +170,27 @@ impl ForwardOdometer {
             camera: rig.camera,
             camera_to_robot,
             pairs: test_pairs(0xB41E),
+            aligner: RgbdAligner::new(&rig.camera, RgbdParams::default()),
             key: None,
             last: None,
             step: Isometry3::identity(),
-            predicted: 0,
+            unmeasured: 0,
+            recovering: false,
+            last_time_ns: None,
         })
+    }
+
+    fn make_key(
+        &self,
+        camera_pose: Isometry3<f64>,
+        grey: &GrayImage,
+        features: Vec<Feature>,
+        pyramid: &RgbdPyramid,
+        depth_synced: bool,
+    ) -> Keyframe {
+        let with_depth = features.iter().filter(|f| f.point.is_some()).count();
+        let reference = self.aligner.reference(pyramid);
+        Keyframe { camera_pose, grey: grey.clone(), features, with_depth, reference, depth_synced }
     }
 
     fn robot_pose(&self, camera_pose: &Isometry3<f64>) -> Isometry3<f64> {
@@ -173,8 +236,15 @@ impl ForwardOdometer {
             .collect())
     }
 
-    /// Processes the next frame: its grey image and registered depth.
-    pub fn process(&mut self, timestamp_ns: u64, grey: &GrayImage, depth: &DepthImage) -> Result<ForwardEstimate> {
+    /// Processes the next frame: its grey image at `timestamp_ns` and the
+    /// registered depth taken at `depth_timestamp_ns`.
+    pub fn process(
+        &mut self,
+        timestamp_ns: u64,
+        grey: &GrayImage,
+        depth: &DepthImage,
+        depth_timestamp_ns: u64,
+    ) -> Result<ForwardEstimate> {
         let (w, h) = (self.camera.width, self.camera.height);
         if grey.dimensions() != (w, h) || (depth.width, depth.height) != (w, h) {
             return Err(Error::Invalid(format!(
@@ -186,14 +256,18 @@ impl ForwardOdometer {
             )));
         }
         let features = self.features(grey, depth)?;
+        let pyramid = self.aligner.pyramid(grey, depth);
+        let depth_synced = self.depth_synced(timestamp_ns, depth_timestamp_ns);
+        self.last_time_ns = Some(timestamp_ns);
         let Some(key) = &self.key else {
             let pose = self.last.unwrap_or_else(Isometry3::identity);
             self.last = Some(pose);
-            self.key = Some(make_key(pose, grey, features));
+            self.key = Some(self.make_key(pose, grey, features, &pyramid, depth_synced));
             return Ok(ForwardEstimate {
                 timestamp_ns,
                 pose: self.robot_pose(&pose),
                 tracking: Tracking::Ok,
+                method: ForwardMethod::Features,
                 inliers: 0,
                 matches: 0,
                 residual_px: 0.0,
@@ -217,56 +291,117 @@ impl ForwardOdometer {
             }
         }
         let fit = self.fit(&obs, &both, &predicted);
+        let within = |a: &Isometry3<f64>, b: &Isometry3<f64>, (rad, m): (f64, f64)| {
+            let d = a.inverse() * b;
+            d.rotation.angle() <= rad && d.translation.vector.norm() <= m
+        };
         // A fit on few inliers is kept, as degraded, only where it agrees with the prediction.
-        let agrees = |m: &Isometry3<f64>| {
-            let d = predicted.inverse() * m;
-            d.rotation.angle() <= DEGRADED_AGREE.0 && d.translation.vector.norm() <= DEGRADED_AGREE.1
-        };
         let measured = fit.filter(|f| {
-            f.1 >= self.params.min_inliers || (f.1 >= DEGRADED_MIN_INLIERS && self.predicted == 0 && agrees(&f.0))
+            f.1 >= self.params.min_inliers
+                || (f.1 >= DEGRADED_MIN_INLIERS && !self.recovering && within(&predicted, &f.0, DEGRADED_AGREE))
         });
-        let Some((motion, inliers, residual_px)) = measured else {
-            // Not measured: the motion goes on at the last velocity for a
-            // while (a blurred turn keeps turning), then the pose is held.
-            self.predicted += 1;
-            if self.predicted > PREDICT_FRAMES {
-                self.step = Isometry3::identity();
+        let strong = measured.is_some_and(|f| f.1 >= self.params.min_inliers) && !self.recovering;
+        // The dense alignment starts from the features' motion, or the
+        // prediction, and uses the depth term only where the depth was taken
+        // with the colour (or the camera moved too little between them to matter).
+        let guess = measured.map_or(predicted, |m| m.0);
+        let dense = self
+            .aligner
+            .align(&key.reference, &pyramid, &guess, depth_synced && key.depth_synced)
+            .filter(|d| d.overlap >= MIN_OVERLAP);
+        // Strong features check the dense alignment (far from them it found
+        // another minimum); weak ones, or none, leave it to the prior.
+        let aligned = dense.is_some();
+        let dense = dense.filter(|d| {
+            if strong { within(&guess, &d.motion, DENSE_AGREE) } else { within(&predicted, &d.motion, DEGRADED_AGREE) }
+        });
+        let (motion, tracking, method) = match (measured, dense) {
+            // Two independent measurements agree: the dense one is the finer.
+            (Some(_), Some(d)) if strong => (d.motion, Tracking::Ok, ForwardMethod::Dense),
+            // Strong features the dense alignment contradicts, or weak ones: degraded.
+            (Some(m), None) => {
+                let tracking = if strong && !aligned { Tracking::Ok } else { Tracking::Degraded };
+                (m.0, tracking, ForwardMethod::Features)
             }
-            let mut pose = last * self.step.inverse();
-            pose.rotation.renormalize();
-            self.last = Some(pose);
-            self.key = Some(make_key(pose, grey, features));
-            return Ok(ForwardEstimate {
-                timestamp_ns,
-                pose: self.robot_pose(&pose),
-                tracking: Tracking::Lost,
-                inliers: fit.map_or(0, |f| f.1),
-                matches: pairs.len(),
-                residual_px: fit.map_or(f64::NAN, |f| f.2),
-                keyframe: true,
-            });
+            // Features too few or blurred: the dense alignment alone, within the prior's reach.
+            (_, Some(d)) => (d.motion, Tracking::Degraded, ForwardMethod::Dense),
+            _ => {
+                // Not measured: the motion goes on at the last velocity for a
+                // while (a blurred turn keeps turning), then the pose is held.
+                let pose = self.predict(last);
+                self.recovering = true;
+                self.key = Some(self.make_key(pose, grey, features, &pyramid, depth_synced));
+                return Ok(ForwardEstimate {
+                    timestamp_ns,
+                    pose: self.robot_pose(&pose),
+                    tracking: Tracking::Lost,
+                    method: ForwardMethod::Prediction,
+                    inliers: fit.map_or(0, |f| f.1),
+                    matches: pairs.len(),
+                    residual_px: fit.map_or(f64::NAN, |f| f.2),
+                    keyframe: true,
+                });
+            }
         };
-        let tracking =
-            if inliers >= self.params.min_inliers && self.predicted == 0 { Tracking::Ok } else { Tracking::Degraded };
-        self.predicted = 0;
+        let (inliers, residual_px) = fit.map_or((0, f64::NAN), |f| (f.1, f.2));
+        self.unmeasured = 0;
+        self.recovering = false;
         let mut camera_pose = key.camera_pose * motion.inverse();
         camera_pose.rotation.renormalize();
         // The last step, as the prediction above composes it: p_this = step · p_last.
         self.step = camera_pose.inverse() * last;
         self.last = Some(camera_pose);
-        let new_key = (inliers as f64) < self.params.keyframe_fraction * key.with_depth as f64;
+        // The keyframe stays while the dense alignment sees most of it (a
+        // standing robot adds no drift); features alone keep it while enough
+        // of its points are found again.
+        let new_key = match dense {
+            Some(d) => d.overlap < KEY_OVERLAP || motion.rotation.angle() > KEY_ROTATION_RAD,
+            None => (inliers as f64) < self.params.keyframe_fraction * key.with_depth as f64,
+        };
         if new_key {
-            self.key = Some(make_key(camera_pose, grey, features));
+            self.key = Some(self.make_key(camera_pose, grey, features, &pyramid, depth_synced));
         }
         Ok(ForwardEstimate {
             timestamp_ns,
             pose: self.robot_pose(&camera_pose),
             tracking,
+            method,
             inliers,
             matches: pairs.len(),
             residual_px,
             keyframe: new_key,
         })
+    }
+
+    /// The next pose at the last velocity from `last` (held after
+    /// `PREDICT_FRAMES` predicted frames), made the last pose.
+    fn predict(&mut self, last: Isometry3<f64>) -> Isometry3<f64> {
+        self.unmeasured += 1;
+        if self.unmeasured > PREDICT_FRAMES {
+            self.step = Isometry3::identity();
+        }
+        let mut pose = last * self.step.inverse();
+        pose.rotation.renormalize();
+        self.last = Some(pose);
+        pose
+    }
+
+    /// Whether a depth frame taken at `depth_ns` for the colour frame at
+    /// `colour_ns` shows the same scene: the camera's motion between the two,
+    /// at the last step's speed, under 0.1° and 2 mm.
+    fn depth_synced(&self, colour_ns: u64, depth_ns: u64) -> bool {
+        let offset_s = colour_ns.abs_diff(depth_ns) as f64 * 1e-9;
+        if offset_s == 0.0 {
+            return true;
+        }
+        let Some(frame_s) = self.last_time_ns.map(|t| colour_ns.saturating_sub(t) as f64 * 1e-9).filter(|&s| s > 0.0)
+        else {
+            // No speed known yet: only a depth frame within a millisecond counts.
+            return offset_s <= 1e-3;
+        };
+        let share = offset_s / frame_s;
+        self.step.rotation.angle() * share <= SYNC_ROTATION_RAD
+            && self.step.translation.vector.norm() * share <= SYNC_TRANSLATION_M
     }
 
     /// RANSAC over three-point Kabsch hypotheses, then LM on the inliers:
@@ -276,13 +411,19 @@ impl ForwardOdometer {
         self.robot_pose(&self.last.unwrap_or_else(Isometry3::identity))
     }
 
-    /// A frame that could not be read: lost, the pose held; the next frame
-    /// is matched to the keyframe from before the gap.
+    /// A frame that could not be read: lost, its pose the constant-velocity
+    /// prediction (held after 0.5 s); the next frame is matched to the
+    /// keyframe from before the gap.
     pub fn skip(&mut self, timestamp_ns: u64) -> ForwardEstimate {
+        if let Some(last) = self.last {
+            self.predict(last);
+            self.last_time_ns = Some(timestamp_ns);
+        }
         ForwardEstimate {
             timestamp_ns,
             pose: self.pose(),
             tracking: Tracking::Lost,
+            method: ForwardMethod::Prediction,
             inliers: 0,
             matches: 0,
             residual_px: f64::NAN,
@@ -368,11 +509,6 @@ fn test_pairs(seed: u64) -> Vec<TestPair> {
         }
     }
     pairs
-}
-
-fn make_key(camera_pose: Isometry3<f64>, grey: &GrayImage, features: Vec<Feature>) -> Keyframe {
-    let with_depth = features.iter().filter(|f| f.point.is_some()).count();
-    Keyframe { camera_pose, grey: grey.clone(), features, with_depth }
 }
 
 /// Bilinear grey value at `(x, y)`, `None` off the image.
@@ -523,4 +659,31 @@ fn levenberg_marquardt(mut t: Isometry3<f64>, obs: &[(Point3<f64>, [f64; 2])]) -
         }
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_depth_frame_counts_as_the_colour_s_only_when_the_camera_barely_moved_between_them() {
+        let rig = crate::synth::room::RoomRun::new(1).rig();
+        let mut odo = ForwardOdometer::new(&rig, ForwardParams::default()).unwrap();
+        let ms = 1_000_000u64;
+        // No speed known yet: within a millisecond only.
+        assert!(odo.depth_synced(1000 * ms, 1000 * ms));
+        assert!(!odo.depth_synced(1000 * ms, 1015 * ms));
+        odo.last_time_ns = Some(1000 * ms - 33 * ms);
+        // Turning 3° a frame (90°/s, TUM fr1/rpy), 15 ms apart: 1.4° between them.
+        odo.step = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, 0.0523, 0.0));
+        assert!(!odo.depth_synced(1000 * ms, 1015 * ms));
+        assert!(odo.depth_synced(1000 * ms, 1000 * ms));
+        // Standing still, any offset within the pairing tolerance is the same scene.
+        odo.step = Isometry3::identity();
+        assert!(odo.depth_synced(1000 * ms, 1015 * ms));
+        // Driving 0.6 m/s (2 cm a frame), 3 ms apart: 1.8 mm, under the 2 mm allowed; 5 ms is not.
+        odo.step = Isometry3::translation(0.0, 0.0, 0.02);
+        assert!(odo.depth_synced(1000 * ms, 1003 * ms));
+        assert!(!odo.depth_synced(1000 * ms, 1005 * ms));
+    }
 }

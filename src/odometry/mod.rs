@@ -10,6 +10,7 @@ pub mod flatfield;
 pub mod forward;
 pub mod matches;
 pub mod rectify;
+pub mod rgbd;
 pub mod trajectory;
 
 pub use downward::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking, Uncertainty};

@@ -307,7 +307,8 @@ pub fn run_forward(run: &RoomRun, params: crate::odometry::forward::ForwardParam
         let (rgb, depth) = run.render(k);
         let t0 = std::time::Instant::now();
         let grey = image::DynamicImage::ImageRgb8(rgb).to_luma8();
-        estimates.push(odo.process(run.timestamp_ns(k), &grey, &depth)?);
+        // The generator renders colour and depth at the same instant.
+        estimates.push(odo.process(run.timestamp_ns(k), &grey, &depth, run.timestamp_ns(k))?);
         busy += t0.elapsed().as_secs_f64();
     }
     let est: Vec<Stamped> = estimates.iter().map(|e| Stamped { timestamp_ns: e.timestamp_ns, pose: e.pose }).collect();

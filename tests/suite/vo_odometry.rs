@@ -356,15 +356,15 @@ fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
 
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
-fn forward_rgbd_odometry_drifts_less_than_1_percent_and_stands_still() {
+fn forward_rgbd_odometry_drifts_less_than_0_2_percent_and_stands_still() {
     use freightsense::odometry::forward::ForwardParams;
     use freightsense::synth::room::{RoomRun, run_forward};
     let run = RoomRun::new(2);
     let r = run_forward(&run, ForwardParams::default()).unwrap();
     let e = r.evaluation;
     assert_eq!(r.lost_frames, 0);
-    assert!(e.drift_pct <= 1.0, "drift {:.3}% of {:.2} m", e.drift_pct, e.path_length_m);
-    assert!(e.heading_rmse_deg <= 1.0, "heading RMSE {:.3}°", e.heading_rmse_deg);
+    assert!(e.drift_pct <= 0.2, "drift {:.3}% of {:.2} m", e.drift_pct, e.path_length_m);
+    assert!(e.heading_rmse_deg <= 0.2, "heading RMSE {:.3}°", e.heading_rmse_deg);
     // Over each standstill (the first 0.3 s, the pause after the straight
     // run) the pose does not creep: from its first frame to its last it moves
     // less than 3 mm, the odometer's frame-to-frame noise.
@@ -460,4 +460,59 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     assert_eq!(out[5]["tracking"], "ok");
     let r = vo(&["--mode", "forward", "--frames", d, "--depth-frames", "/nonexistent"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
+}
+
+/// The pose of `truth` (100 Hz motion capture) at `t_ns`, interpolated.
+fn truth_at(truth: &[freightsense::odometry::trajectory::Stamped], t_ns: u64) -> nalgebra::Isometry3<f64> {
+    let k = truth.partition_point(|s| s.timestamp_ns <= t_ns);
+    assert!(k > 0 && k < truth.len(), "the ground truth covers {t_ns}");
+    let (a, b) = (&truth[k - 1], &truth[k]);
+    let f = (t_ns - a.timestamp_ns) as f64 / (b.timestamp_ns - a.timestamp_ns) as f64;
+    let p = a.pose.translation.vector.lerp(&b.pose.translation.vector, f);
+    nalgebra::Isometry3::from_parts(p.into(), a.pose.rotation.slerp(&b.pose.rotation, f))
+}
+
+#[test]
+fn forward_mode_keeps_tracking_a_real_hand_held_turn_through_motion_blur() {
+    // One second of TUM fr1/rpy (31 real frames, up to 90°/s, blurred; depth
+    // taken 15 ms from each colour frame): the frames where corners fail are
+    // measured by the dense alignment, none is lost, and the one-second
+    // relative pose and the trajectory meet the bars.
+    let dir = tempfile::tempdir().unwrap();
+    let tum = dir.path().join("est.tum");
+    let frames = data("real/vo/tum_fr1_rpy_31");
+    let r = vo(&["--mode", "forward", "--frames", s(&frames), "--tum", s(&tum)]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let out = lines(&r.stdout);
+    assert_eq!(out.len(), 31);
+    for l in &out {
+        assert_ne!(l["tracking"], "lost", "{l}");
+        assert!(["dense", "features"].contains(&l["method"].as_str().unwrap()), "{l}");
+    }
+    assert!(out.iter().filter(|l| l["method"] == "dense").count() >= 25, "the dense alignment refines the frames");
+    let gt_path = frames.join("groundtruth.txt");
+    let truth = read_tum(&std::fs::read_to_string(&gt_path).unwrap(), &gt_path).unwrap();
+    let est = read_tum(&std::fs::read_to_string(&tum).unwrap(), &tum).unwrap();
+    let gt: Vec<_> = est.iter().map(|e| truth_at(&truth, e.timestamp_ns)).collect();
+    // The relative pose over the second (camera frames on both sides: the rig's camera_to_robot is the identity).
+    let (first, last) = (0, est.len() - 1);
+    let rel_gt = gt[first].inverse() * gt[last];
+    let rel_est = est[first].pose.inverse() * est[last].pose;
+    let err = rel_gt.inverse() * rel_est;
+    let (rot_deg, trans_m) = (err.rotation.angle().to_degrees(), err.translation.vector.norm());
+    assert!(rel_gt.rotation.angle().to_degrees() > 50.0, "the segment turns fast");
+    assert!(rot_deg <= 3.0, "rotation error over 1 s {rot_deg:.2}°");
+    assert!(trans_m <= 0.03, "translation error over 1 s {trans_m:.4} m");
+    // ATE after the best rigid alignment of the positions.
+    let from: Vec<_> = est.iter().map(|e| e.pose.translation.vector).collect();
+    let to: Vec<_> = gt.iter().map(|g| g.translation.vector).collect();
+    let (align, _) = freightsense::odometry::trajectory::umeyama(&from, &to, false);
+    let ate = (from
+        .iter()
+        .zip(&to)
+        .map(|(f, t)| (align * nalgebra::Point3::from(*f) - t).coords.norm_squared())
+        .sum::<f64>()
+        / from.len() as f64)
+        .sqrt();
+    assert!(ate <= 0.03, "ATE {ate:.4} m");
 }
