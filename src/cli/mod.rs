@@ -415,6 +415,11 @@ impl Batch {
         self.write(&obj, timestamp_ns, None)
     }
 
+    /// A warning on stderr that is not a frame's error (the progress bar kept intact).
+    pub fn warn(&self, message: &str) {
+        self.bar.suspend(|| eprintln!("freightsense {}: warning: {message}", self.subcommand));
+    }
+
     fn error_record(
         &mut self,
         frame: &str,

@@ -11,7 +11,7 @@ use freightsense::io::json::{read_values, schema, shown};
 use freightsense::odometry::flatfield::FlatField;
 use freightsense::odometry::forward::{ForwardEstimate, ForwardOdometer, ForwardParams};
 use freightsense::odometry::matches::Filter;
-use freightsense::odometry::trajectory::{Resets, Stamped, planar, write_tum};
+use freightsense::odometry::trajectory::{Gap, Gaps, Resets, Stamped, planar, write_tum};
 use freightsense::odometry::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
 use freightsense::rig::Rig;
 use freightsense::{Error, Result};
@@ -46,7 +46,8 @@ use std::process::ExitCode;
 /// pose moves it into the tag map's world frame. One JSON line per frame:
 /// `frame`, `timestamp_ns`, `pose` {x_m, y_m, yaw_deg}, `tracking`, `sigma`,
 /// `prior_ratio`, `isotropy`, `inliers`, `residual`, `overlap_fraction`,
-/// `correlation_ratio`, `keyframe`.
+/// `correlation_ratio`, `keyframe`; in either mode the frame that ends a run
+/// of lost frames adds `gap` {first_index, last_index, frames, unmeasured_s}.
 ///
 /// Forward mode: FAST-9 corners with BRIEF descriptors on the colour frame,
 /// lifted to 3D by the registered depth where its 3×3 neighbourhood agrees,
@@ -232,7 +233,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let window = a.batch_args.window()?;
     let mut track = Track::default();
-    let mut state = Sequence { odo, resets: Resets::new(resets), track: &mut track, index: 0 };
+    let mut state = Sequence { odo, resets: Resets::new(resets), track: &mut track, index: 0, gaps: Gaps::default() };
     let code = if let Some(dir) = &a.frames {
         let frames = window.frames(list_frames(dir, "frames.txt")?);
         for f in &frames {
@@ -269,6 +270,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             Input { name: f.name, timestamp_ns: t, source: f.path, image }
         };
         super::ordered_parallel(frames.into_iter().map(Ok), load, |input| state.step(&mut batch, input, "frames"))?;
+        state.end(&batch);
         batch.finish()?
     } else {
         let mcap = a.mcap.as_ref().ok_or_else(|| super::usage("--frames or --mcap"))?;
@@ -317,6 +319,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 state.step(&mut batch, input, "mcap")
             })?;
         }
+        state.end(&batch);
         batch.finish()?
     };
     if let Some(p) = &a.tum {
@@ -337,9 +340,17 @@ struct Sequence<'a> {
     resets: Resets<Isometry2<f64>>,
     track: &'a mut Track,
     index: usize,
+    gaps: Gaps,
 }
 
 impl Sequence<'_> {
+    /// Reports a gap still open at the end of the run.
+    fn end(&self, batch: &Batch) {
+        if let Some(gap) = self.gaps.finish() {
+            batch.warn(&gap_message(&gap, "lost to the end of the run"));
+        }
+    }
+
     fn step(&mut self, batch: &mut Batch, input: Input, key: &str) -> Result<()> {
         let index = self.index;
         self.index += 1;
@@ -391,11 +402,38 @@ impl Sequence<'_> {
         self.track.resets.push(reset.is_some());
         line["index"] = json!(index);
         line["reset"] = json!(reset.is_some());
+        // A reset fixes the pose as a measurement does.
+        if let Some(gap) = self.gaps.push(index, t, lost && reset.is_none()) {
+            line["gap"] = gap_json(&gap);
+            batch.warn(&gap_message(&gap, "lost"));
+        }
         match failure {
             None => batch.emit(&input.name, Some(t), (key, &input.source), Ok(line)),
             Some(e) => batch.emit_failure(&input.name, Some(t), (key, &input.source), &e, line),
         }
     }
+}
+
+/// The `gap` object of the frame that ends one.
+fn gap_json(g: &Gap) -> Value {
+    json!({
+        "first_index": g.first_index,
+        "last_index": g.last_index,
+        "frames": g.frames(),
+        "unmeasured_s": g.unmeasured_ns as f64 * 1e-9,
+    })
+}
+
+fn gap_message(g: &Gap, what: &str) -> String {
+    let frames = if g.frames() == 1 {
+        format!("frame {}", g.first_index)
+    } else {
+        format!("frames {}–{}", g.first_index, g.last_index)
+    };
+    format!(
+        "{frames} {what} ({:.2} s unmeasured): their poses are the motion prior's prediction",
+        g.unmeasured_ns as f64 * 1e-9
+    )
 }
 
 fn forward_json(e: &ForwardEstimate) -> Value {

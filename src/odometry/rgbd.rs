@@ -144,11 +144,14 @@ impl RgbdAligner {
             })
             .collect();
         // Levels finer than the finest aligned one need no gradients.
-        let mut levels = vec![Level::new(w, h, g0, d0, self.params.finest == 0)];
+        let mut levels = Vec::with_capacity(self.params.levels);
+        let mut level = Level::new(w, h, g0, d0, self.params.finest == 0);
         for l in 1..self.params.levels {
-            let next = levels.last().expect("level 0 exists").half(l >= self.params.finest);
-            levels.push(next);
+            let next = level.half(l >= self.params.finest);
+            levels.push(level);
+            level = next;
         }
+        levels.push(level);
         RgbdPyramid { levels }
     }
 

@@ -239,6 +239,57 @@ pub fn wrap_pi(a: f64) -> f64 {
     if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
+/// A run of consecutive lost frames: poses predicted, not measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Gap {
+    /// Index of its first lost frame.
+    pub first_index: usize,
+    /// Index of its last lost frame.
+    pub last_index: usize,
+    /// Time from the last measured frame before it (its first frame, at the
+    /// start of a run) to the frame that ended it (its last frame, at the end), ns.
+    pub unmeasured_ns: u64,
+}
+
+impl Gap {
+    /// Frames it spans.
+    pub fn frames(&self) -> usize {
+        self.last_index - self.first_index + 1
+    }
+}
+
+/// Finds the gaps in a stream of frames as they arrive.
+#[derive(Debug, Clone, Default)]
+pub struct Gaps {
+    /// The open gap's first index and the time it was last measured before it.
+    open: Option<(usize, u64)>,
+    last_measured_ns: Option<u64>,
+    last: Option<(usize, u64)>,
+}
+
+impl Gaps {
+    /// Frame `index` at `t_ns`, lost or measured: the gap it ends, if any.
+    pub fn push(&mut self, index: usize, t_ns: u64, lost: bool) -> Option<Gap> {
+        self.last = Some((index, t_ns));
+        if lost {
+            if self.open.is_none() {
+                self.open = Some((index, self.last_measured_ns.unwrap_or(t_ns)));
+            }
+            return None;
+        }
+        self.last_measured_ns = Some(t_ns);
+        let (first_index, since) = self.open.take()?;
+        Some(Gap { first_index, last_index: index - 1, unmeasured_ns: t_ns.saturating_sub(since) })
+    }
+
+    /// The gap still open at the end of the run.
+    pub fn finish(&self) -> Option<Gap> {
+        let (first_index, since) = self.open?;
+        let (last_index, t) = self.last?;
+        Some(Gap { first_index, last_index, unmeasured_ns: t.saturating_sub(since) })
+    }
+}
+
 /// Absolute poses that reset the drift (tag fixes), each applied once: at
 /// the first frame within [`Resets::TOLERANCE_NS`] of its time.
 #[derive(Debug, Clone, Default)]
@@ -268,6 +319,24 @@ impl<P> Resets<P> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gap_is_the_run_of_lost_frames_with_the_time_left_unmeasured() {
+        let ms = 1_000_000;
+        let mut g = Gaps::default();
+        let lost = [false, false, true, true, true, false, true, false, true, true];
+        let ended: Vec<_> = lost.iter().enumerate().filter_map(|(k, &l)| g.push(k, k as u64 * 33 * ms, l)).collect();
+        // Frames 2–4 lost: measured at frame 1 (33 ms), again at frame 5 (165 ms).
+        assert_eq!(ended[0], Gap { first_index: 2, last_index: 4, unmeasured_ns: 132 * ms });
+        assert_eq!(ended[0].frames(), 3);
+        assert_eq!(ended[1], Gap { first_index: 6, last_index: 6, unmeasured_ns: 66 * ms });
+        assert_eq!(ended.len(), 2);
+        // The run ends inside frames 8–9: unmeasured from frame 7 to its last frame.
+        assert_eq!(g.finish(), Some(Gap { first_index: 8, last_index: 9, unmeasured_ns: 66 * ms }));
+        let mut none = Gaps::default();
+        assert_eq!(none.push(0, 0, false), None);
+        assert_eq!(none.finish(), None);
+    }
 
     fn real_groundtruth() -> Vec<Stamped> {
         let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata/real/vo/freiburg1_xyz-groundtruth.txt");

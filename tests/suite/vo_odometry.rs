@@ -6,7 +6,7 @@ use crate::common::{RosImage, arg, assert_fails, cdr_bytes, data, header, run};
 use freightsense::odometry::trajectory::{evaluate, read_tum, yaw};
 use freightsense::odometry::{DownwardParams, Tracking};
 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
-use serde_json::Value;
+use serde_json::{Value, json};
 use std::path::Path;
 
 /// `freightsense vo-odometry ARGS`.
@@ -209,6 +209,20 @@ fn an_unreadable_frame_is_lost_with_its_index_and_odometry_carries_on() {
     let sigma = |k: usize| out[k]["sigma"]["position_m"].as_f64().unwrap();
     assert!(sigma(3) > sigma(2) + 1e-3, "{} then {}", sigma(2), sigma(3));
     assert_eq!(out[4]["tracking"], "degraded");
+    // The frame that ends the gap says which frames went unmeasured, and so does stderr.
+    let gap = &out[4]["gap"];
+    assert_eq!(
+        (&gap["first_index"], &gap["last_index"], &gap["frames"]),
+        (&json!(3), &json!(3), &json!(1)),
+        "{}",
+        out[4]
+    );
+    assert!((gap["unmeasured_s"].as_f64().unwrap() - 2.0 / 30.0).abs() < 1e-3, "{gap}");
+    assert!(r.stderr.contains("frame 3 lost (0.07 s unmeasured)"), "{}", r.stderr);
+    assert!(
+        out.iter().enumerate().all(|(k, l)| (k == 4) != l["gap"].is_null()),
+        "only the frame after the gap has one"
+    );
     for k in [4, 7] {
         let dx = out[k]["pose"]["x_m"].as_f64().unwrap() - clean[k]["pose"]["x_m"].as_f64().unwrap();
         assert!(dx.abs() < 2e-4, "frame {k}: {dx}");
@@ -456,8 +470,11 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     assert_eq!(r.code, 1);
     let out = lines(&r.stdout);
     assert_eq!(out[4]["tracking"], "lost");
+    assert_eq!(out[4]["method"], "prediction");
     assert!(out[4]["error"]["message"].as_str().unwrap().contains("no depth frame within 5 ms"), "{}", out[4]);
+    // Matched to the keyframe from before the unreadable frame: measured as well as any.
     assert_eq!(out[5]["tracking"], "ok");
+    assert_eq!(out[5]["gap"]["first_index"], 4);
     let r = vo(&["--mode", "forward", "--frames", d, "--depth-frames", "/nonexistent"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
 }
