@@ -456,6 +456,10 @@ fn forward_json(e: &ForwardEstimate) -> Value {
         "residual": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },
         "reprojection_error_px": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },
         "keyframe": e.keyframe,
+        "sigma": e.sigma.map_or(Value::Null, |s| json!({
+            "step_rotation_deg": s.rotation_rad.to_degrees(),
+            "step_position_m": s.position_m,
+        })),
     })
 }
 

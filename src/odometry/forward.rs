@@ -7,7 +7,7 @@
 //! standing robot adds no drift.
 
 use super::Tracking;
-use super::rgbd::{RgbdAligner, RgbdParams, RgbdPyramid, RgbdReference};
+use super::rgbd::{RgbdAligner, RgbdAlignment, RgbdParams, RgbdPyramid, RgbdReference};
 use super::trajectory::umeyama;
 use crate::camera::CameraModel;
 use crate::depth::DepthImage;
@@ -75,6 +75,38 @@ pub struct ForwardEstimate {
     pub residual_px: f64,
     /// Whether this frame became the keyframe.
     pub keyframe: bool,
+    /// 1σ of the camera's motion from its keyframe; `None` without a dense alignment.
+    pub sigma: Option<StepUncertainty>,
+}
+
+/// 1σ of a forward frame's camera motion relative to its keyframe (the larger axis of each).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepUncertainty {
+    /// Of the rotation, radians.
+    pub rotation_rad: f64,
+    /// Of the translation, metres.
+    pub position_m: f64,
+}
+
+impl StepUncertainty {
+    /// From the dense alignment's covariance (rotation vector, translation),
+    /// inflated for the pixels' correlated noise, and widened to cover how
+    /// far the alignment moved from `other` (the prediction) when nothing
+    /// else confirmed it.
+    fn of(d: &RgbdAlignment, other: Option<&Isometry3<f64>>) -> StepUncertainty {
+        let largest =
+            |m: nalgebra::Matrix3<f64>| (m.symmetric_eigenvalues().max().max(0.0) * CORRELATION_INFLATION).sqrt();
+        let mut s = StepUncertainty {
+            rotation_rad: largest(d.covariance.fixed_view::<3, 3>(0, 0).into_owned()),
+            position_m: largest(d.covariance.fixed_view::<3, 3>(3, 3).into_owned()),
+        };
+        if let Some(o) = other {
+            let off = o.inverse() * d.motion;
+            s.rotation_rad = s.rotation_rad.hypot(off.rotation.angle());
+            s.position_m = s.position_m.hypot(off.translation.vector.norm());
+        }
+        s
+    }
 }
 
 /// What measured a forward frame's motion.
@@ -146,6 +178,10 @@ const DEGRADED_MIN_INLIERS: usize = 6;
 const DEGRADED_AGREE: (f64, f64) = (0.09, 0.08);
 /// Frames a lost odometer goes on at the last velocity before it holds the pose (0.5 s at 30 fps).
 const PREDICT_FRAMES: usize = 15;
+/// The dense alignment's covariance is that of independent pixels; neighbours'
+/// noise is correlated (blur, demosaicing, the pyramid's averaging), so its
+/// variances are scaled by this (chosen on room runs 1 and 2).
+const CORRELATION_INFLATION: f64 = 16.0;
 /// Fewest of the keyframe's dense pixels that must land in the frame for the dense alignment to count.
 const MIN_OVERLAP: f64 = 0.5;
 /// How far the dense alignment may move from its start and still count: radians, metres (further is another minimum).
@@ -272,6 +308,7 @@ impl ForwardOdometer {
                 matches: 0,
                 residual_px: 0.0,
                 keyframe: true,
+                sigma: Some(StepUncertainty { rotation_rad: 0.0, position_m: 0.0 }),
             });
         };
         let last = self.last.expect("a keyframe implies a last pose");
@@ -315,16 +352,21 @@ impl ForwardOdometer {
         let dense = dense.filter(|d| {
             if strong { within(&guess, &d.motion, DENSE_AGREE) } else { within(&predicted, &d.motion, DEGRADED_AGREE) }
         });
-        let (motion, tracking, method) = match (measured, dense) {
+        let (motion, tracking, method, sigma) = match (measured, dense) {
             // Two independent measurements agree: the dense one is the finer.
-            (Some(_), Some(d)) if strong => (d.motion, Tracking::Ok, ForwardMethod::Dense),
+            (Some(_), Some(d)) if strong => {
+                (d.motion, Tracking::Ok, ForwardMethod::Dense, Some(StepUncertainty::of(&d, None)))
+            }
             // Strong features the dense alignment contradicts, or weak ones: degraded.
             (Some(m), None) => {
                 let tracking = if strong && !aligned { Tracking::Ok } else { Tracking::Degraded };
-                (m.0, tracking, ForwardMethod::Features)
+                (m.0, tracking, ForwardMethod::Features, None)
             }
-            // Features too few or blurred: the dense alignment alone, within the prior's reach.
-            (_, Some(d)) => (d.motion, Tracking::Degraded, ForwardMethod::Dense),
+            // Features too few or blurred: the dense alignment alone, within
+            // the prior's reach; its stated error covers the prior's disagreement.
+            (_, Some(d)) => {
+                (d.motion, Tracking::Degraded, ForwardMethod::Dense, Some(StepUncertainty::of(&d, Some(&predicted))))
+            }
             _ => {
                 // Not measured: the motion goes on at the last velocity for a
                 // while (a blurred turn keeps turning), then the pose is held.
@@ -340,6 +382,7 @@ impl ForwardOdometer {
                     matches: pairs.len(),
                     residual_px: fit.map_or(f64::NAN, |f| f.2),
                     keyframe: true,
+                    sigma: None,
                 });
             }
         };
@@ -370,6 +413,7 @@ impl ForwardOdometer {
             matches: pairs.len(),
             residual_px,
             keyframe: new_key,
+            sigma,
         })
     }
 
@@ -428,6 +472,7 @@ impl ForwardOdometer {
             matches: 0,
             residual_px: f64::NAN,
             keyframe: false,
+            sigma: None,
         }
     }
 

@@ -295,6 +295,58 @@ pub struct RoomReport {
     pub estimates: Vec<crate::odometry::forward::ForwardEstimate>,
     /// Mean time per frame in the odometer (rendering excluded), seconds.
     pub seconds_per_frame: f64,
+    /// Each frame's step error against the truth, with what it stated.
+    pub errors: Vec<StepError>,
+}
+
+/// One forward frame's error in the camera's motion from its keyframe, and its stated 1σ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepError {
+    /// The frame's tracking state.
+    pub tracking: crate::odometry::Tracking,
+    /// Rotation error, radians.
+    pub rotation_rad: f64,
+    /// Translation error, metres.
+    pub position_m: f64,
+    /// What the frame stated.
+    pub sigma: Option<crate::odometry::forward::StepUncertainty>,
+}
+
+impl StepError {
+    /// How many stated σ the step is off (the larger of rotation and translation); `None` without a σ.
+    pub fn ratio(&self) -> Option<f64> {
+        let s = self.sigma?;
+        Some((self.rotation_rad / s.rotation_rad.max(1e-12)).max(self.position_m / s.position_m.max(1e-12)))
+    }
+}
+
+/// The camera's step errors of `estimates` (robot poses) against `truth`,
+/// each relative to the frame's keyframe, as `p_frame = T · p_key` left
+/// increments; `camera_to_robot` turns robot poses into the camera's.
+pub fn step_errors(
+    truth: &[Stamped],
+    estimates: &[crate::odometry::forward::ForwardEstimate],
+    camera_to_robot: &Isometry3<f64>,
+) -> Vec<StepError> {
+    let camera = |robot: &Isometry3<f64>| robot * camera_to_robot;
+    let mut key = 0usize;
+    let mut out = Vec::with_capacity(estimates.len());
+    for (k, e) in estimates.iter().enumerate() {
+        let motion = |a: &Isometry3<f64>, b: &Isometry3<f64>| camera(b).inverse() * camera(a);
+        let t_est = motion(&estimates[key].pose, &e.pose);
+        let t_true = motion(&truth[key].pose, &truth[k].pose);
+        let d = t_est * t_true.inverse();
+        out.push(StepError {
+            tracking: e.tracking,
+            rotation_rad: d.rotation.angle(),
+            position_m: d.translation.vector.norm(),
+            sigma: e.sigma,
+        });
+        if e.keyframe {
+            key = k;
+        }
+    }
+    out
 }
 
 /// Renders `run` in memory and runs the forward odometer over it.
@@ -312,8 +364,11 @@ pub fn run_forward(run: &RoomRun, params: crate::odometry::forward::ForwardParam
         busy += t0.elapsed().as_secs_f64();
     }
     let est: Vec<Stamped> = estimates.iter().map(|e| Stamped { timestamp_ns: e.timestamp_ns, pose: e.pose }).collect();
+    let truth = run.truth();
+    let camera_to_robot = run.rig().camera_to_robot.unwrap_or_else(Isometry3::identity);
     Ok(RoomReport {
-        evaluation: crate::odometry::trajectory::evaluate(&run.truth(), &est)?,
+        evaluation: crate::odometry::trajectory::evaluate(&truth, &est)?,
+        errors: step_errors(&truth, &estimates, &camera_to_robot),
         lost_frames: estimates.iter().filter(|e| e.tracking == crate::odometry::Tracking::Lost).count(),
         seconds_per_frame: busy / estimates.len().max(1) as f64,
         estimates,

@@ -505,6 +505,12 @@ fn forward_mode_keeps_tracking_a_real_hand_held_turn_through_motion_blur() {
     for l in &out {
         assert_ne!(l["tracking"], "lost", "{l}");
         assert!(["dense", "features"].contains(&l["method"].as_str().unwrap()), "{l}");
+        // A dense frame states its error; a blurred one more than a sharp one.
+        if l["method"] == "dense" && l["index"] != 0 {
+            let rot = l["sigma"]["step_rotation_deg"].as_f64().unwrap();
+            let pos = l["sigma"]["step_position_m"].as_f64().unwrap();
+            assert!(rot > 0.0 && rot < 10.0 && pos > 0.0 && pos < 0.5, "{l}");
+        }
     }
     assert!(out.iter().filter(|l| l["method"] == "dense").count() >= 25, "the dense alignment refines the frames");
     let gt_path = frames.join("groundtruth.txt");
