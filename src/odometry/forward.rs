@@ -352,6 +352,7 @@ impl ForwardOdometer {
         let dense = dense.filter(|d| {
             if strong { within(&guess, &d.motion, DENSE_AGREE) } else { within(&predicted, &d.motion, DEGRADED_AGREE) }
         });
+        let (inliers, residual_px) = fit.map_or((0, f64::NAN), |f| (f.1, f.2));
         let (motion, tracking, method, sigma) = match (measured, dense) {
             // Two independent measurements agree: the dense one is the finer.
             (Some(_), Some(d)) if strong => {
@@ -378,15 +379,14 @@ impl ForwardOdometer {
                     pose: self.robot_pose(&pose),
                     tracking: Tracking::Lost,
                     method: ForwardMethod::Prediction,
-                    inliers: fit.map_or(0, |f| f.1),
+                    inliers,
                     matches: pairs.len(),
-                    residual_px: fit.map_or(f64::NAN, |f| f.2),
+                    residual_px,
                     keyframe: true,
                     sigma: None,
                 });
             }
         };
-        let (inliers, residual_px) = fit.map_or((0, f64::NAN), |f| (f.1, f.2));
         self.unmeasured = 0;
         self.recovering = false;
         let mut camera_pose = key.camera_pose * motion.inverse();
@@ -435,9 +435,6 @@ impl ForwardOdometer {
     /// at the last step's speed, under 0.1° and 2 mm.
     fn depth_synced(&self, colour_ns: u64, depth_ns: u64) -> bool {
         let offset_s = colour_ns.abs_diff(depth_ns) as f64 * 1e-9;
-        if offset_s == 0.0 {
-            return true;
-        }
         let Some(frame_s) = self.last_time_ns.map(|t| colour_ns.saturating_sub(t) as f64 * 1e-9).filter(|&s| s > 0.0)
         else {
             // No speed known yet: only a depth frame within a millisecond counts.
