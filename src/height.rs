@@ -1344,7 +1344,7 @@ pub fn measure_frame(
         }
         (PlaneChoice::Fit { prior: None }, None) => {
             return Err(crate::Error::not_found(
-                "no_plane",
+                crate::ErrorKind::NoPlane,
                 format!("no platform plane: {} (give a rig with camera_to_platform and --plane rig)", weak(&fit)),
             ));
         }

@@ -23,4 +23,4 @@ pub mod synth;
 pub mod tags;
 pub mod viz;
 
-pub use error::{Error, Result};
+pub use error::{Error, ErrorKind, Result};

@@ -10,7 +10,7 @@
 use crate::camera::CameraModel;
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, inverse_depth_covariance, refine_on_inverse_depth};
 use crate::depth::DepthImage;
-use crate::error::{Error, Result};
+use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Plane;
 use crate::geometry::rect::{P2, min_area_rect};
 use crate::height::Rays;
@@ -79,7 +79,7 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
             }
         }
     }
-    let no_plane = |why: String| Error::not_found("no_plane", format!("no surface plane: {why}"));
+    let no_plane = |why: String| Error::not_found(ErrorKind::NoPlane, format!("no surface plane: {why}"));
     if points.len() < 100 {
         return Err(no_plane(format!("only {} pixels with depth within {} m", points.len(), params.max_range_m)));
     }
@@ -188,7 +188,7 @@ pub fn platform_frame(
             let off = plane.signed_distance(&centre).abs();
             if tilt > TAG_MAX_TILT_DEG || off > TAG_MAX_OFFSET_M {
                 return Err(Error::not_found(
-                    "tag_not_on_surface",
+                    ErrorKind::TagNotOnSurface,
                     format!(
                         "{name} is not lying on the surface: tilted {tilt:.1}° against it, its centre {:.0} mm off \
                          (at most {TAG_MAX_TILT_DEG}° and {:.0} mm)",
@@ -224,7 +224,7 @@ pub fn platform_frame(
                 })
                 .collect();
             let rect = min_area_rect(&flat)
-                .ok_or_else(|| Error::not_found("no_outline", "the surface has no rectangular outline"))?
+                .ok_or_else(|| Error::not_found(ErrorKind::NoOutline, "the surface has no rectangular outline"))?
                 .long_first();
             let to_cam = foot.inverse();
             let o = to_cam * Point3::new(rect.center.x, rect.center.y, 0.0);

@@ -5,7 +5,7 @@ use crate::cloud::PointCloud;
 use crate::cloud::boxfit::{BoxParams, BoxesResult, fit_boxes_above};
 use crate::cloud::filter::transform_crop;
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane};
-use crate::error::{Error, Result};
+use crate::error::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// Where the platform frame came from.
@@ -47,9 +47,9 @@ pub fn box_pose(
         Some(t) => (PlatformSource::Rig, *t),
         None => {
             let origin = Point3::origin();
-            let fit = dominant_plane(&cloud.points, &origin, plane)
-                .filter(|f| f.inlier_fraction >= 0.1)
-                .ok_or_else(|| Error::not_found("no_plane", "no support plane: no plane holds 10 % of the points"))?;
+            let fit = dominant_plane(&cloud.points, &origin, plane).filter(|f| f.inlier_fraction >= 0.1).ok_or_else(
+                || Error::not_found(ErrorKind::NoPlane, "no support plane: no plane holds 10 % of the points"),
+            )?;
             (PlatformSource::FittedPlane(fit), fit.plane.frame_transform(&origin, &Vector3::x()))
         }
     };
@@ -59,7 +59,7 @@ pub fn box_pose(
 
 fn empty(nonfinite_count: usize) -> Error {
     Error::not_found(
-        "empty_cloud",
+        ErrorKind::EmptyCloud,
         format!("the cloud has no finite point ({nonfinite_count} NaN or infinite points dropped)"),
     )
 }

@@ -10,7 +10,7 @@ use freightsense::io::frames::{FrameFile, list_frames, nearest_frame};
 use freightsense::io::json::{expect_schema, read_first, schema, shown};
 use freightsense::pose::box_pose;
 use freightsense::rig::{Rig, isometry_to_rows};
-use freightsense::{Error, Result};
+use freightsense::{Error, ErrorKind, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -213,7 +213,7 @@ fn viz_path(a: &Args, name: &str) -> Option<PathBuf> {
 }
 
 fn unpaired(source: &Path, tolerance_ms: f64) -> Error {
-    Error::not_found("unpaired", format!("{}: no depth frame within {tolerance_ms} ms", source.display()))
+    Error::not_found(ErrorKind::Unpaired, format!("{}: no depth frame within {tolerance_ms} ms", source.display()))
 }
 
 /// Every colour frame of a folder with its nearest depth frame, one JSON line each in time order.

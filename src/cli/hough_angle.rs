@@ -7,7 +7,7 @@ use freightsense::hough::HoughParams;
 use freightsense::io::frames::list_frames;
 use freightsense::io::json::{expect_schema, read_values, schema};
 use freightsense::rig::{Rig, isometry_from_rows};
-use freightsense::{Error, Result};
+use freightsense::{Error, ErrorKind, Result};
 use image::RgbImage;
 use nalgebra::Isometry3;
 use serde_json::{Value, json};
@@ -161,7 +161,7 @@ fn upstream_of(v: &Value, shown: &Path) -> Result<Upstream> {
     if let Some(e) = v.get("error") {
         let msg = e.get("message").and_then(Value::as_str).unwrap_or("no box");
         return Err(Error::not_found(
-            "no_box",
+            ErrorKind::NoBox,
             format!("upstream cloud-obb ({}) found no box: {msg}", shown.display()),
         ));
     }
@@ -232,7 +232,7 @@ fn measure_image(
     if results.iter().all(|r| r.image_angle_deg.is_none()) {
         let edges: usize = results.iter().map(|r| r.edge_count).sum();
         return Err(Error::not_found(
-            "no_line",
+            ErrorKind::NoLine,
             format!("no box edge found in {}: {edges} edge pixels, no line along a box side", source.display()),
         ));
     }
@@ -299,7 +299,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let roi = clip_roi(a.roi, w, h, &rgb_path)?;
             Some(freightsense::fusion::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
                 Error::not_found(
-                    "no_plane",
+                    ErrorKind::NoPlane,
                     format!("no depth above the platform inside the region in {}", d.display()),
                 )
             })?)
@@ -356,7 +356,7 @@ fn batch_frame(
     let up = match upstream {
         Some(map) => match map.get(name) {
             Some(Ok(u)) => Some(u),
-            Some(Err(e)) => return Err(Error::not_found("no_box", format!("frame {name}: {e}"))),
+            Some(Err(e)) => return Err(Error::not_found(ErrorKind::NoBox, format!("frame {name}: {e}"))),
             None => return Err(Error::format(from, format!("no cloud-obb result for frame {name}"))),
         },
         None => None,

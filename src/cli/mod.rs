@@ -14,7 +14,7 @@ mod topics;
 mod vo_odometry;
 
 use clap::{Parser, Subcommand};
-use freightsense::Error;
+use freightsense::{Error, ErrorKind};
 use serde_json::{Value, json};
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
@@ -58,13 +58,13 @@ pub struct CliError {
     subcommand: &'static str,
     code: u8,
     message: String,
-    kind: &'static str,
+    kind: ErrorKind,
 }
 
 impl CliError {
     fn new(subcommand: &'static str, err: Error) -> Self {
         let code = if err.is_input() { 2 } else { 1 };
-        CliError { subcommand, code, message: err.to_string(), kind: error_kind(&err) }
+        CliError { subcommand, code, message: err.to_string(), kind: err.kind() }
     }
 
     /// Prints the error as the contract says and returns the exit status.
@@ -79,16 +79,6 @@ impl CliError {
         }
         eprintln!("freightsense {}: {}", self.subcommand, self.message.replace('\n', " "));
         ExitCode::from(self.code)
-    }
-}
-
-/// The machine-readable kind of an error, as the `{"error": {"kind"}}` objects give it.
-pub fn error_kind(e: &Error) -> &'static str {
-    match e {
-        Error::NotFound { kind, .. } => kind,
-        Error::Io { .. } => "unreadable_input",
-        Error::Format { .. } => "bad_input",
-        Error::Invalid(_) => "invalid_input",
     }
 }
 
@@ -434,7 +424,7 @@ impl Batch {
             "schema": freightsense::io::json::schema(self.subcommand),
             "frame": frame,
             "timestamp_ns": timestamp_ns,
-            "error": {"kind": error_kind(e), "message": e.to_string()},
+            "error": {"kind": e.kind(), "message": e.to_string()},
         });
         v[input.0] = json!(input.1);
         if let Value::Object(fields) = extra {

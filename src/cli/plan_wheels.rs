@@ -6,7 +6,7 @@ use freightsense::io::json::{read_values, schema, shown};
 use freightsense::platform::{
     BoxPose, Goal, Motion, Phase, PhaseKind, Plan, PlanError, PlanParams, Platform, StopRule, WheelCommand, plan,
 };
-use freightsense::{Error, Result};
+use freightsense::{Error, ErrorKind, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -135,8 +135,8 @@ fn plan_json(pose: &BoxPose, goal: &Goal, p: &Plan) -> Value {
 
 fn plan_error(e: PlanError) -> Error {
     match e {
-        PlanError::OutsidePlatform(m) => Error::not_found("outside_platform", m),
-        PlanError::NoWheels(m) => Error::not_found("no_wheels", m),
+        PlanError::OutsidePlatform(m) => Error::not_found(ErrorKind::OutsidePlatform, m),
+        PlanError::NoWheels(m) => Error::not_found(ErrorKind::NoWheels, m),
     }
 }
 
@@ -191,7 +191,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let mut obj = out.unwrap_or_else(|e| {
             failed += 1;
             eprintln!("freightsense plan-wheels: pose {k}: {e}");
-            json!({"schema": schema("plan-wheels"), "error": {"kind": super::error_kind(&e), "message": e.to_string()}})
+            json!({"schema": schema("plan-wheels"), "error": {"kind": e.kind(), "message": e.to_string()}})
         });
         obj["frame"] = json!(k);
         emit_or_fail(&obj)?;

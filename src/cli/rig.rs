@@ -7,7 +7,7 @@ use freightsense::io::json::schema;
 use freightsense::mounting::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
 use freightsense::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
 use freightsense::synth::D455Noise;
-use freightsense::{Error, Result};
+use freightsense::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -281,12 +281,14 @@ fn tag_origin(a: &FitArgs, id: u32, rig: &Rig) -> Result<Origin> {
     match seen.iter().find(|o| o.key() == key) {
         Some(o) => match &o.pose {
             Some(p) => Ok(Origin::Tag { tag_to_camera: p.tag_to_camera, name }),
-            None => Err(Error::not_found("no_tag", format!("{}: {name} is seen but gives no pose", path.display()))),
+            None => {
+                Err(Error::not_found(ErrorKind::NoTag, format!("{}: {name} is seen but gives no pose", path.display())))
+            }
         },
         None => {
             let ids: Vec<String> = seen.iter().map(|o| o.detection.id.to_string()).collect();
             Err(Error::not_found(
-                "no_tag",
+                ErrorKind::NoTag,
                 format!(
                     "{}: {name} is not in the image (seen: {})",
                     path.display(),
@@ -418,7 +420,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         (2.0 * surface.sigma_tilt_deg).max(freightsense::mounting::TILT_FLOOR_DEG),
         (2.0 * surface.sigma_height_m).max(freightsense::mounting::HEIGHT_FLOOR_M) * 1000.0
     );
-    o["error"] = json!({"kind": "rig_moved", "message": message});
+    o["error"] = json!({"kind": ErrorKind::RigMoved, "message": message});
     emit_or_fail(&o)?;
     eprintln!("freightsense rig check: {message}");
     Ok(ExitCode::from(1))

@@ -14,7 +14,7 @@ use super::filter::{Crop, crop};
 use super::lattice::{Bracket, Lattice, bracket_angle, bracket_offset, side_normals};
 use super::neighbors;
 use super::{PointCloud, p64};
-use crate::error::{Error, Result};
+use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::plane::mean_and_covariance;
 use crate::geometry::rect::{P2, Rect2, fit_shared_orientation, min_area_rect, ransac_line, rect_from_offsets};
 use crate::geometry::{Plane, wrap_square_yaw_deg, wrap_yaw_deg};
@@ -184,7 +184,7 @@ pub fn fit_boxes_above(
     let mut stats = FilterStats { input_count, above_surface_count: pts.len(), ..Default::default() };
     if pts.len() < params.min_cluster_points.max(3) {
         return Err(Error::not_found(
-            "no_box",
+            ErrorKind::NoBox,
             format!(
                 "no box above the surface: {} of {} points lie between {} m and {} m above it",
                 pts.len(),
@@ -238,7 +238,7 @@ pub fn fit_boxes_above(
         } else {
             format!("{} object(s) above the surface, none box-shaped: {}", rejected.len(), rejected[0].reason)
         };
-        return Err(Error::not_found("no_box", format!("no box found: {why}")));
+        return Err(Error::not_found(ErrorKind::NoBox, format!("no box found: {why}")));
     }
     boxes.sort_by(|a, b| (b.size_m[0] * b.size_m[1]).total_cmp(&(a.size_m[0] * a.size_m[1])));
     // `keep` has one flag per point (neighbour counts of these points); a missing one drops it.

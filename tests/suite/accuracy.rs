@@ -142,7 +142,7 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
         &[(PlaneFrom::Fit, ours), (PlaneFrom::Rig, paper), (PlaneFrom::Auto, ours)],
     );
     let (e, p) = (&evals[0], &evals[1]);
-    // The default (--plane auto) as well as --plane fit, to the README's 5.2 mm.
+    // The default (--plane auto) as well as --plane fit, to docs/BENCHMARKS.md's 5.2 mm.
     for e in [&evals[0], &evals[2]] {
         let all = e.errors(0.0, 10.0, None);
         assert!(percentile(&all, 95.0) <= 0.0052, "p95 {}", percentile(&all, 95.0));

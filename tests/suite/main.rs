@@ -8,7 +8,9 @@ mod common;
 
 mod accuracy;
 mod cloud_obb;
+mod contract;
 mod fuse;
+mod guide;
 mod height_layers;
 mod mcap_integrity;
 mod panic_sites;
