@@ -456,6 +456,10 @@ pub fn fuse(cloud: &CloudBox, sides: &[SideEdge], p: &FuseParams) -> FusedBox {
     }
 }
 
+/// Pixels added around a box's projected bounds by default: the image's edge
+/// detector needs the background on both sides of every side.
+pub const ROI_MARGIN_PX: f64 = 20.0;
+
 /// The outline and ROI of a cloud box in the image: the top rectangle's
 /// corners, and the bounds of the whole box (top and its footprint on the
 /// surface) grown by `margin_px`.

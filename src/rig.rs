@@ -54,7 +54,7 @@ struct RawRig {
 }
 
 fn default_depth_scale() -> f64 {
-    0.001
+    Rig::DEFAULT_DEPTH_SCALE
 }
 
 /// A 4×4 row-major homogeneous matrix as the contract stores transforms.
@@ -97,14 +97,17 @@ pub fn isometry_from_rows(rows: &[[f64; 4]; 4], key: &str) -> std::result::Resul
 }
 
 impl Rig {
+    /// Metres per depth unit when a rig does not say: the RealSense default.
+    pub const DEFAULT_DEPTH_SCALE: f64 = 0.001;
+
     /// A rig with intrinsics only.
     pub fn from_camera(camera: CameraModel) -> Self {
-        Rig { camera, depth_scale: 0.001, camera_to_platform: None, camera_to_robot: None }
+        Rig { camera, depth_scale: Rig::DEFAULT_DEPTH_SCALE, camera_to_platform: None, camera_to_robot: None }
     }
 
     /// A camera mounted over a platform, at the RealSense depth scale (1 mm).
     pub fn over_platform(camera: CameraModel, camera_to_platform: Isometry3<f64>) -> Self {
-        Rig { camera, depth_scale: 0.001, camera_to_platform: Some(camera_to_platform), camera_to_robot: None }
+        Rig { camera, depth_scale: Rig::DEFAULT_DEPTH_SCALE, camera_to_platform: Some(camera_to_platform), camera_to_robot: None }
     }
 
     /// Loads `rig.json`, or a ROS `CameraInfo` YAML (intrinsics only, depth

@@ -61,10 +61,10 @@ pub struct Args {
     #[arg(long, default_value_t = 1, value_name = "N")]
     stride: u32,
     /// Lowest height above the surface that is kept, metres (just above the wheels' noise).
-    #[arg(long, default_value_t = 0.02, value_name = "M")]
+    #[arg(long, default_value_t = BoxParams::default().crop.min_z_m, value_name = "M")]
     min_height_m: f32,
     /// Highest height above the surface that is kept, metres.
-    #[arg(long, default_value_t = 1.5, value_name = "M")]
+    #[arg(long, default_value_t = BoxParams::default().crop.max_z_m, value_name = "M")]
     max_height_m: f32,
     /// Platform extent along x kept, `min,max` in metres (default: unbounded).
     #[arg(long, value_name = "MIN,MAX", value_parser = parse_pair, allow_hyphen_values = true)]
@@ -76,19 +76,19 @@ pub struct Args {
     #[arg(long, value_name = "M")]
     radius_m: Option<f32>,
     /// Radius outlier removal: a point with fewer neighbours inside the radius is dropped.
-    #[arg(long, default_value_t = 6, value_name = "N")]
+    #[arg(long, default_value_t = BoxParams::default().min_neighbors, value_name = "N")]
     min_neighbors: usize,
     /// Clusters with fewer points are debris, not boxes.
-    #[arg(long, default_value_t = 100, value_name = "N")]
+    #[arg(long, default_value_t = BoxParams::default().min_cluster_points, value_name = "N")]
     min_cluster_points: usize,
     /// A box's top face must be at least this wide, metres; thinner upright objects (a laptop, a board) are rejected.
-    #[arg(long, default_value_t = 0.04, value_name = "M")]
+    #[arg(long, default_value_t = BoxParams::default().min_top_width_m, value_name = "M")]
     min_top_width_m: f64,
     /// Long and short side closer than this report `square: true` and yaw in [-45, 45), metres.
-    #[arg(long, default_value_t = 0.01, value_name = "M")]
+    #[arg(long, default_value_t = BoxParams::default().square_tolerance_m, value_name = "M")]
     square_tolerance_m: f64,
     /// Support-plane RANSAC inlier band when the rig has no camera_to_platform, metres.
-    #[arg(long, default_value_t = 0.02, value_name = "M")]
+    #[arg(long, default_value_t = PlaneParams::default().threshold_m, value_name = "M")]
     plane_threshold_m: f64,
     /// Write a top view of points, clusters, edges and fitted rectangles to this PNG (with --frames or
     /// --mcap: a folder, one NAME.png per frame).

@@ -5,8 +5,8 @@ use super::hough_angle::{ImageArgs, Upstream, load_rgb_for, read_cloud_obb};
 use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::depth::DepthImage;
-use freightsense::fusion::{CloudBox, FuseParams, FusedBox, SideEdge, View, fuse, fuse_frame};
-use freightsense::io::frames::{FrameFile, list_frames, nearest_frame};
+use freightsense::fusion::{CloudBox, FuseParams, FusedBox, ROI_MARGIN_PX, SideEdge, View, fuse, fuse_frame};
+use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_frames, nearest_frame};
 use freightsense::io::json::{expect_schema, read_first, schema, shown};
 use freightsense::pose::box_pose;
 use freightsense::rig::{Rig, isometry_to_rows};
@@ -45,7 +45,7 @@ pub struct Args {
     depth_topic: Option<String>,
     /// With --frames or --mcap: a colour frame takes the depth frame nearest in time within this, milliseconds;
     /// a colour frame without one is an error record (`unpaired`).
-    #[arg(long, default_value_t = 20.0, value_name = "MS")]
+    #[arg(long, default_value_t = SYNC_TOLERANCE_MS, value_name = "MS")]
     sync_tolerance_ms: f64,
     /// Depth image, 16-bit PNG registered to the colour image.
     #[arg(long, value_name = "F", requires = "rgb")]
@@ -61,16 +61,16 @@ pub struct Args {
     hough: Option<PathBuf>,
     /// Image and cloud yaw agree within this, degrees (measured: the cloud's yaw error stays under 0.4°, a
     /// platform seam or wheel slot is off by whole degrees or lies elsewhere).
-    #[arg(long, default_value_t = 1.0, value_name = "DEG")]
+    #[arg(long, default_value_t = FuseParams::default().agree_deg, value_name = "DEG")]
     agree_deg: f64,
     /// An image side counts only within this distance of the cloud's side on the top plane, metres.
-    #[arg(long, default_value_t = 0.012, value_name = "M")]
+    #[arg(long, default_value_t = FuseParams::default().max_offset_m, value_name = "M")]
     max_offset_m: f64,
     /// Weight of the image's yaw against the cloud's in the mean (1 = equal).
-    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    #[arg(long, default_value_t = FuseParams::default().image_weight, value_name = "W")]
     image_weight: f64,
     /// Pixels added around each box's projected bounds.
-    #[arg(long, default_value_t = 20.0, value_name = "PX")]
+    #[arg(long, default_value_t = ROI_MARGIN_PX, value_name = "PX")]
     margin_px: f64,
     #[command(flatten)]
     image: ImageArgs,

@@ -80,10 +80,10 @@ pub struct Args {
     #[arg(long, value_name = "N")]
     samples: Option<usize>,
     /// Height of one layer (a basket), metres (at least 0.01).
-    #[arg(long, default_value_t = 0.26, value_name = "M")]
+    #[arg(long, default_value_t = LayerParams::default().layer_height_m, value_name = "M")]
     layer_height_m: f64,
     /// From this height an object is on the second layer (each further layer height one more), metres.
-    #[arg(long, default_value_t = 0.30, value_name = "M")]
+    #[arg(long, default_value_t = LayerParams::default().threshold_m, value_name = "M")]
     layer_threshold_m: f64,
     /// Basket outer size for the load volume, `long,short,height` in metres.
     #[arg(long, value_name = "L,W,H", value_delimiter = ',', default_value = "0.49,0.35,0.26")]
@@ -95,7 +95,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1, value_name = "N")]
     baskets_per_layer: u32,
     /// The top surface must hold this fraction of a box's valid pixels.
-    #[arg(long, default_value_t = 0.05, value_name = "FRACTION")]
+    #[arg(long, default_value_t = TopParams::default().min_fraction, value_name = "FRACTION")]
     min_top_fraction: f64,
     /// Write the height map with each box, its height and layer to this PNG (with --frames: a folder, NAME.png each).
     #[arg(long, value_name = "F.png")]

@@ -2,7 +2,7 @@
 
 use super::emit_or_fail;
 use freightsense::edges::{CannyParams, Roi};
-use freightsense::fusion::{CloudBox, ImageParams, ImageResult, View, box_in_image, image_path};
+use freightsense::fusion::{CloudBox, ImageParams, ImageResult, ROI_MARGIN_PX, View, box_in_image, image_path};
 use freightsense::hough::HoughParams;
 use freightsense::io::frames::list_frames;
 use freightsense::io::json::{expect_schema, read_values, schema};
@@ -57,7 +57,7 @@ pub struct Args {
     #[arg(long, value_name = "M", requires = "rig", conflicts_with_all = ["roi_from", "depth"])]
     top_height_m: Option<f64>,
     /// Pixels added around each box's projected bounds (with --roi-from).
-    #[arg(long, default_value_t = 20.0, value_name = "PX")]
+    #[arg(long, default_value_t = ROI_MARGIN_PX, value_name = "PX")]
     margin_px: f64,
     #[command(flatten)]
     image: ImageArgs,
@@ -79,19 +79,19 @@ pub struct ImageArgs {
     #[arg(long, value_name = "G")]
     canny_high: Option<f32>,
     /// Hough ρ resolution, pixels (0.1 to 100).
-    #[arg(long, default_value_t = 1.0, value_name = "PX")]
+    #[arg(long, default_value_t = HoughParams::default().rho_res_px, value_name = "PX")]
     rho_res_px: f64,
     /// Hough θ resolution, degrees, 0.05 to 45 (the reported angles are refined below it).
-    #[arg(long, default_value_t = 1.0, value_name = "DEG")]
+    #[arg(long, default_value_t = HoughParams::default().theta_res_deg, value_name = "DEG")]
     theta_res_deg: f64,
     /// Most Hough lines per region (up to 1000).
-    #[arg(long, default_value_t = 16, value_name = "N")]
+    #[arg(long, default_value_t = HoughParams::default().max_lines, value_name = "N")]
     max_lines: usize,
     /// Fewest votes of a Hough peak.
-    #[arg(long, default_value_t = 20, value_name = "N")]
+    #[arg(long, default_value_t = HoughParams::default().min_votes, value_name = "N")]
     min_votes: u32,
     /// Edge pixels farther than this from a box's projected outline are ignored, pixels.
-    #[arg(long, default_value_t = 6.0, value_name = "PX")]
+    #[arg(long, default_value_t = ImageParams::default().outline_band_px, value_name = "PX")]
     outline_band_px: f64,
 }
 

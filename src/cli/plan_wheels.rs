@@ -38,19 +38,19 @@ pub struct Args {
     #[arg(long, value_name = "X,Y", value_parser = super::parse_xy, allow_hyphen_values = true)]
     target_xy_m: Option<[f64; 2]>,
     /// Conveying speed, m/s (scaled down when a wheel would exceed its max rpm).
-    #[arg(long, default_value_t = 0.2, value_name = "MPS")]
+    #[arg(long, default_value_t = PlanParams::default().speed_mps, value_name = "MPS")]
     speed_mps: f64,
     /// Rotation rate, degrees per second (scaled down alike).
-    #[arg(long, default_value_t = 30.0, value_name = "DEG_PER_S")]
+    #[arg(long, default_value_t = PlanParams::default().omega_deg_s, value_name = "DEG_PER_S")]
     omega_deg_s: f64,
     /// Rotation stops once the yaw deviation is below this, degrees (the paper's 1°).
-    #[arg(long, default_value_t = 1.0, value_name = "DEG")]
+    #[arg(long, default_value_t = PlanParams::default().stop_deg, value_name = "DEG")]
     stop_deg: f64,
     /// Once stopped (--poses), rotation restarts only when the deviation grows past this, degrees.
     #[arg(long, default_value_t = 2.0, value_name = "DEG")]
     restart_deg: f64,
     /// A position error below this is not moved, metres.
-    #[arg(long, default_value_t = 0.005, value_name = "M")]
+    #[arg(long, default_value_t = PlanParams::default().tolerance_m, value_name = "M")]
     tolerance_m: f64,
     /// Draw the platform, the box, the active modules and each wheel's speed as an arrow (the first phase).
     #[arg(long, value_name = "F.png")]

@@ -42,10 +42,10 @@ struct Frame {
     #[arg(long, value_name = "F")]
     rgb: Option<PathBuf>,
     /// Surface RANSAC inlier band, metres.
-    #[arg(long, default_value_t = 0.02, value_name = "M")]
+    #[arg(long, default_value_t = SurfaceParams::default().ransac.threshold_m, value_name = "M")]
     plane_threshold_m: f64,
     /// Depth farther than this is not used, metres.
-    #[arg(long, default_value_t = 6.0, value_name = "M")]
+    #[arg(long, default_value_t = SurfaceParams::default().max_range_m, value_name = "M")]
     max_range_m: f64,
     /// Draw the depth with the surface's inliers, the origin and the axes to this PNG.
     #[arg(long, value_name = "F.png")]
@@ -73,7 +73,7 @@ struct FitArgs {
     #[arg(long, value_name = "TOPIC", requires = "camera_info")]
     camera_info_topic: Option<String>,
     /// Metres per depth unit, with --camera-info.
-    #[arg(long, default_value_t = 0.001, value_name = "M")]
+    #[arg(long, default_value_t = Rig::DEFAULT_DEPTH_SCALE, value_name = "M")]
     depth_scale: f64,
     /// The platform origin's pixel `u,v` (on the surface; needs --x-px).
     #[arg(long, value_name = "U,V", value_parser = parse_xy, requires = "x_px", conflicts_with = "outline")]

@@ -65,13 +65,13 @@ pub struct Args {
     #[arg(long, value_name = "NAME", value_delimiter = ',', default_value = "tag36h11")]
     family: Vec<Family>,
     /// Bit errors corrected when decoding (0–2).
-    #[arg(long, default_value_t = 2, value_name = "BITS")]
+    #[arg(long, default_value_t = DetectorParams::default().max_hamming, value_name = "BITS")]
     max_hamming: u8,
     /// Detect quads on the image decimated by this factor (faster, loses small tags; corners are still refined at full resolution).
-    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
+    #[arg(long, default_value_t = DetectorParams::default().decimate, value_name = "FACTOR")]
     decimate: f32,
     /// Gaussian blur before quad detection, pixels (0 = none; helps on noisy images).
-    #[arg(long, default_value_t = 0.0, value_name = "PX")]
+    #[arg(long, default_value_t = DetectorParams::default().sigma, value_name = "PX")]
     sigma_px: f32,
     /// Skip the snapping of quad edges to the full-resolution gradient.
     #[arg(long)]
@@ -81,12 +81,12 @@ pub struct Args {
     #[arg(long)]
     no_refine_corners: bool,
     /// Sharpening of the decoded bit image.
-    #[arg(long, default_value_t = 0.25, value_name = "K")]
+    #[arg(long, default_value_t = DetectorParams::default().decode_sharpening, value_name = "K")]
     decode_sharpening: f64,
     /// Least grey-level range (0–255) of a 12×12-pixel window for the quad search to binarise it:
     /// `auto` is 8× the image's own noise σ, at least 5 (the reference library's fixed value);
     /// lower it for tags of very low contrast, at a cost in time on noisy images.
-    #[arg(long, default_value_t = MinContrast::Auto, value_name = "auto|GREY")]
+    #[arg(long, default_value_t = DetectorParams::default().min_contrast, value_name = "auto|GREY")]
     min_contrast: MinContrast,
     /// Flag a pose ambiguous above this ratio of its error to the mirror solution's.
     #[arg(long, default_value_t = Ambiguity::default().max_ratio, value_name = "RATIO")]

@@ -5,7 +5,7 @@
 use super::Batch;
 use clap::ValueEnum;
 use freightsense::depth::DepthImage;
-use freightsense::io::frames::{FrameFile, list_frames, nearest_frame};
+use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_frames, nearest_frame};
 use freightsense::io::image::{load_depth, load_gray};
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::odometry::flatfield::FlatField;
@@ -91,7 +91,7 @@ pub struct Args {
     depth_frames: Option<PathBuf>,
     /// Forward mode: the most a depth frame's time may differ from its colour frame's, milliseconds
     /// (a colour frame without one is reported and skipped).
-    #[arg(long, default_value_t = 20.0, value_name = "MS")]
+    #[arg(long, default_value_t = SYNC_TOLERANCE_MS, value_name = "MS")]
     sync_tolerance_ms: f64,
     /// Dark frame D (lens capped), same size as the frames (default: the folder's dark.png).
     #[arg(long, value_name = "F", requires = "flat")]
@@ -109,10 +109,10 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = FilterArg::Ransac)]
     filter: FilterArg,
     /// The histogram filter's k: keep matches within μ ± kσ.
-    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    #[arg(long, default_value_t = DownwardParams::default().k, value_name = "K")]
     k: f64,
     /// Lowest correlation of an aligned frame with its keyframe (0–1); below it the frame is lost.
-    #[arg(long, default_value_t = 0.3, value_name = "R")]
+    #[arg(long, default_value_t = DownwardParams::default().min_zncc, value_name = "R")]
     min_correlation: f64,
     /// Write the trajectory in TUM format (`timestamp_s tx ty tz qx qy qz qw`), as evo reads it.
     #[arg(long, value_name = "F")]

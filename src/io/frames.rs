@@ -70,6 +70,10 @@ pub fn list_depth_frames(dir: &Path) -> Result<Vec<FrameFile>> {
     if sub.is_dir() { list_frames(&sub, "depth.txt") } else { list_frames(dir, "frames.txt") }
 }
 
+/// How far apart in time a colour frame and its depth frame may be by default,
+/// milliseconds: under the 33 ms between frames at 30 fps.
+pub const SYNC_TOLERANCE_MS: f64 = 20.0;
+
 /// The frame nearest `t_ns` within `tolerance_ns` (for pairing colour with depth).
 pub fn nearest_frame(frames: &[FrameFile], t_ns: u64, tolerance_ns: u64) -> Option<&FrameFile> {
     frames
