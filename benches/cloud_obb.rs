@@ -4,9 +4,9 @@
 //! `cargo bench --bench cloud_obb`; results in docs/BENCHMARKS.md.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
-use freightsense::pose::box_pose;
+use freightsense::cloud_obb::box_pose;
+use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, colored_cloud};
 use std::hint::black_box;

@@ -7,7 +7,7 @@
 //! `cargo bench --bench height`; results in docs/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use freightsense::height::{Detection, FrameParams, PlaneChoice, Rays, measure_frame, platform_plane};
+use freightsense::height_layers::{Detection, FrameParams, PlaneChoice, Rays, measure_frame, platform_plane};
 use freightsense::synth::D455Noise;
 use freightsense::synth::height_eval::{Slice, Split};
 use freightsense::synth::trailer::{TrailerOptions, TrailerScene};

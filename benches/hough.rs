@@ -5,12 +5,13 @@
 //! `cargo bench --bench hough`; results in docs/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
-use freightsense::edges::{CannyParams, canny};
-use freightsense::fusion::{CloudBox, FuseParams, ImageParams, View, box_in_image, fuse_frame, image_path};
-use freightsense::hough::{HoughParams, hough_lines};
-use freightsense::pose::box_pose;
+use freightsense::cloud_obb::box_pose;
+use freightsense::cloud_obb::boxfit::BoxParams;
+use freightsense::fuse::{FuseParams, fuse_frame};
+use freightsense::hough_angle::edges::{CannyParams, canny};
+use freightsense::hough_angle::hough::{HoughParams, hough_lines};
+use freightsense::hough_angle::{CloudBox, ImageParams, View, box_in_image, image_path};
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
 use std::hint::black_box;

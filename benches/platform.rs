@@ -4,7 +4,7 @@
 //! `cargo bench --bench platform`; results in docs/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use freightsense::platform::{BoxPose, Goal, PlanParams, Platform, plan};
+use freightsense::plan_wheels::{BoxFootprint, Goal, PlanParams, Platform, plan};
 use rand::{RngExt, SeedableRng};
 use std::hint::black_box;
 
@@ -12,8 +12,8 @@ fn bench_plan(c: &mut Criterion) {
     let p = Platform::paper();
     let (lo, hi) = p.extent();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let poses: Vec<BoxPose> = (0..256)
-        .map(|_| BoxPose {
+    let poses: Vec<BoxFootprint> = (0..256)
+        .map(|_| BoxFootprint {
             center_m: [rng.random_range(lo[0] + 0.3..hi[0] - 0.3), rng.random_range(lo[1] + 0.3..hi[1] - 0.3)],
             yaw_deg: rng.random_range(-90.0..90.0),
             size_m: [0.4, 0.3],

@@ -9,12 +9,12 @@
 //! `cargo bench --bench recordings`; results in docs/BENCHMARKS.md.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
+use freightsense::cloud_obb::box_pose;
+use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::io::mcap::{self as topics, Recording, Window};
 use freightsense::io::mcap_write::{ChunkCompression, WriterOptions};
 use freightsense::io::messages::{Content, decode_depth};
-use freightsense::pose::box_pose;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS, RunRecording};
 use std::hint::black_box;

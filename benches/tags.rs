@@ -7,8 +7,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use freightsense::synth::D455Noise;
 use freightsense::synth::tags::{TagScene, TagSceneOptions};
-use freightsense::tags::refine::refine_corners;
-use freightsense::tags::{
+use freightsense::tag_pose::refine::refine_corners;
+use freightsense::tag_pose::{
     Detector, DetectorParams, PoseParams, TagKey, TagSizes, estimate_tag_pose, gray_bt601, observe,
 };
 use std::hint::black_box;

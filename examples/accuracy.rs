@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release --example accuracy -- [FIRST_SEED] [COUNT] [WIDTH HEIGHT]`
 
-use freightsense::cloud::boxfit::BoxParams;
+use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::BoxSceneOptions;
 use freightsense::synth::eval::evaluate_cloud_obb;

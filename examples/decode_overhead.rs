@@ -13,12 +13,12 @@
 //!
 //! `cargo run --release --example decode_overhead -- [ROUNDS]`
 
-use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
+use freightsense::cloud_obb::box_pose;
+use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Recording, Window};
 use freightsense::io::mcap_write::{ChunkCompression, WriterOptions};
 use freightsense::io::messages::decode_depth;
-use freightsense::pose::box_pose;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
 use std::hint::black_box;

@@ -3,8 +3,9 @@
 //!
 //! `cargo run --release --example fuse_accuracy -- [FIRST_SEED] [COUNT] [TILTED_FRACTION] [AGREE_DEG] [IMAGE_WEIGHT]`
 
-use freightsense::cloud::boxfit::BoxParams;
-use freightsense::fusion::{FuseParams, ImageParams};
+use freightsense::cloud_obb::boxfit::BoxParams;
+use freightsense::fuse::FuseParams;
+use freightsense::hough_angle::ImageParams;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::BoxSceneOptions;
 use freightsense::synth::eval::evaluate_fuse;

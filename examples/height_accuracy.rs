@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release --example height_accuracy -- [FIRST] [COUNT]`
 
-use freightsense::height::{FrameParams, Statistic};
+use freightsense::height_layers::{FrameParams, Statistic};
 use freightsense::synth::D455Noise;
 use freightsense::synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
 use freightsense::synth::trailer::TrailerOptions;

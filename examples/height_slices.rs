@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release --example height_slices -- [dev|looked|held-out] [SCENES]`
 
-use freightsense::height::{FrameParams, Statistic};
+use freightsense::height_layers::{FrameParams, Statistic};
 use freightsense::synth::eval::percentile;
 use freightsense::synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
 

@@ -7,9 +7,9 @@
 //! `cloud-obb` result also the image path as `hough-angle --roi-from` runs it
 //! (Canny, the outline band, Hough, side matching, the top-plane mapping).
 
-use freightsense::edges::{CannyParams, Roi, canny};
-use freightsense::fusion::{CloudBox, ImageParams, View, box_in_image, image_path};
-use freightsense::hough::{HoughParams, hough_lines};
+use freightsense::hough_angle::edges::{CannyParams, Roi, canny};
+use freightsense::hough_angle::hough::{HoughParams, hough_lines};
+use freightsense::hough_angle::{CloudBox, ImageParams, View, box_in_image, image_path};
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -36,12 +36,12 @@ fn main() {
     }
     print!("{:.3} {:.3} {n_edges} {n_lines}", median(tc), median(th));
     if let (Some(rig), Some(obb)) = (args.get(3), args.get(4)) {
-        let rig = freightsense::rig::Rig::load(std::path::Path::new(rig)).expect("a rig");
+        let rig = freightsense::io::rig::Rig::load(std::path::Path::new(rig)).expect("a rig");
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(obb).expect("the cloud-obb JSON")).expect("JSON");
         let b: CloudBox = serde_json::from_value(v["boxes"][0].clone()).expect("a box");
         let rows: [[f64; 4]; 4] = serde_json::from_value(v["camera_to_platform"].clone()).expect("a transform");
-        let t = freightsense::rig::isometry_from_rows(&rows, "camera_to_platform").expect("a rigid transform");
+        let t = freightsense::io::rig::isometry_from_rows(&rows, "camera_to_platform").expect("a rigid transform");
         let view = View { camera: &rig.camera, camera_to_platform: &t };
         let mut ta = Vec::new();
         for _ in 0..repeat {

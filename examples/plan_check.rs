@@ -5,7 +5,7 @@
 //!
 //! `cargo run --release --example plan_check -- [COUNT]`
 
-use freightsense::platform::{Platform, plan};
+use freightsense::plan_wheels::{Platform, plan};
 use freightsense::synth::plan_cases::plan_cases;
 
 fn main() {

@@ -2,6 +2,6 @@
 //! `cargo run --example platform_file > testdata/platform/paper.json`.
 
 fn main() {
-    let p = freightsense::platform::Platform::paper();
+    let p = freightsense::plan_wheels::Platform::paper();
     println!("{}", serde_json::to_string_pretty(&p).expect("a platform serialises"));
 }

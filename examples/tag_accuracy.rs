@@ -7,7 +7,7 @@
 use freightsense::synth::D455Noise;
 use freightsense::synth::tag_eval::evaluate_tags;
 use freightsense::synth::tags::{Placement, TagSceneOptions};
-use freightsense::tags::{DetectorParams, PoseParams};
+use freightsense::tag_pose::{DetectorParams, PoseParams};
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();

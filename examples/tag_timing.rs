@@ -5,8 +5,8 @@
 //! `cargo run --release --example tag_timing -- DIR [REPEAT] [FAMILY,FAMILY] [auto|GREY]`
 //! (the last the contrast floor, `--min-contrast`)
 
-use freightsense::rig::Rig;
-use freightsense::tags::{
+use freightsense::io::rig::Rig;
+use freightsense::tag_pose::{
     Detector, DetectorParams, Family, MinContrast, PoseParams, TagKey, TagSizes, gray_bt601, observe,
 };
 use serde_json::{Value, json};

@@ -4,9 +4,9 @@
 //! dev: seeds 1–2 (what the settings were chosen on); held-out: seeds
 //! 101–103, run only to report.
 
-use freightsense::odometry::trajectory::Evaluation;
-use freightsense::odometry::{DownwardParams, Tracking};
 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
+use freightsense::vo_odometry::trajectory::Evaluation;
+use freightsense::vo_odometry::{DownwardParams, Tracking};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -1,7 +1,7 @@
 //! Depth images: 16-bit z-depth with its scale, and their point clouds.
 
 use crate::camera::CameraModel;
-use crate::cloud::{Frame, PointCloud};
+use crate::cloud::{CloudFrame, PointCloud};
 use rayon::prelude::*;
 
 /// A registered z-depth image: metres = value × `scale`, 0 = no measurement.
@@ -68,7 +68,7 @@ impl DepthImage {
                 out
             })
             .collect();
-        Ok(PointCloud::new(Frame::Camera, rows.concat()))
+        Ok(PointCloud::new(CloudFrame::Camera, rows.concat()))
     }
 
     /// Same as [`DepthImage::to_cloud`], computing the ray grid from `camera`.

@@ -2,25 +2,28 @@
 //! files. The library holds every algorithm as plain functions over plain
 //! types; the `freightsense` binary only reads inputs, calls them and writes
 //! JSON. Units, frames and formats follow `docs/CONVENTIONS.md`.
+//!
+//! One module per subcommand's algorithm, named after it (`cloud_obb`,
+//! `hough_angle`, `fuse`, `height_layers`, `plan_wheels`, `send`, `tag_pose`,
+//! `rig`, `vo_odometry`, `synth`); the pieces they share are `camera`,
+//! `cloud`, `depth`, `geometry`, `io` and `viz`.
 
 pub mod camera;
 pub mod cloud;
+pub mod cloud_obb;
 pub mod depth;
-pub mod edges;
 pub mod error;
-pub mod fusion;
+pub mod fuse;
 pub mod geometry;
-pub mod height;
-pub mod hough;
+pub mod height_layers;
+pub mod hough_angle;
 pub mod io;
-pub mod mounting;
-pub mod odometry;
-pub mod platform;
-pub mod pose;
+pub mod plan_wheels;
 pub mod rig;
-pub mod serial;
+pub mod send;
 pub mod synth;
-pub mod tags;
+pub mod tag_pose;
 pub mod viz;
+pub mod vo_odometry;
 
 pub use error::{Error, ErrorKind, Result};

@@ -1,335 +1,344 @@
-//! `rig.json`: one camera mounting (intrinsics, depth scale, and where the
-//! camera sits relative to the platform or robot), validated on load, plus ROS
-//! `CameraInfo` YAML for intrinsics.
+//! `rig fit` and `rig check`: making and checking a camera mounting from a depth frame of the empty
+//! platform (or trailer, or floor), for commissioning.
+//!
+//! The surface is fitted by RANSAC and refined on inverse depth (the D455's
+//! error grows with the square of the depth, so inverse depth is the
+//! maximum-likelihood fit); the fit's own covariance gives the uncertainty
+//! of the tilt and the height, and a check passes only when the deviation
+//! plus a margin for that uncertainty is within the thresholds.
 
-use crate::camera::{CameraModel, Distortion};
-use crate::error::{Error, Result};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
-use serde::{Deserialize, Serialize};
-use std::path::Path;
+use crate::camera::CameraModel;
+use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, inverse_depth_covariance, refine_on_inverse_depth};
+use crate::depth::DepthImage;
+use crate::error::{Error, ErrorKind, Result};
+use crate::geometry::Plane;
+use crate::geometry::rect::{P2, min_area_rect};
+use crate::height_layers::Rays;
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-/// A camera mounting as the contract's `rig.json` describes it.
+/// Parameters of [`fit_surface`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceParams {
+    /// Every `stride`-th pixel in u and v.
+    pub stride: u32,
+    /// Pixels farther than this are not used, metres.
+    pub max_range_m: f64,
+    /// RANSAC (its band is widened ×2 for the inverse-depth refinement).
+    pub ransac: PlaneParams,
+    /// A plane holding a smaller fraction of the pixels is not the surface.
+    pub min_inlier_fraction: f64,
+}
+
+impl Default for SurfaceParams {
+    fn default() -> Self {
+        SurfaceParams {
+            stride: 2,
+            max_range_m: 6.0,
+            ransac: PlaneParams { threshold_m: 0.02, iterations: 300, sample_count: 4000, seed: 1 },
+            min_inlier_fraction: 0.3,
+        }
+    }
+}
+
+/// The surface fitted to a frame, with what a commissioning report needs.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Rig {
-    /// The camera's intrinsics (depth is registered to this stream).
-    pub camera: CameraModel,
-    /// Metres per depth unit (RealSense default 0.001).
-    pub depth_scale: f64,
-    /// `p_platform = T · p_camera`, when the mounting over a platform is known.
-    pub camera_to_platform: Option<Isometry3<f64>>,
-    /// `p_robot = T · p_camera`, for a camera on a robot.
-    pub camera_to_robot: Option<Isometry3<f64>>,
+pub struct SurfaceFit {
+    /// The refined fit (camera frame, normal towards the camera).
+    pub fit: PlaneFit,
+    /// The camera's height above the surface, metres.
+    pub camera_height_m: f64,
+    /// Angle of the optical axis from straight down onto the surface, degrees.
+    pub tilt_deg: f64,
+    /// One σ of the height from the fit, metres.
+    pub sigma_height_m: f64,
+    /// One σ of the surface's direction from the fit, degrees.
+    pub sigma_tilt_deg: f64,
+    /// Fraction of the image's pixels with depth.
+    pub fill_fraction: f64,
+    /// RMS of the inliers' depth about the plane along their rays, metres.
+    pub depth_noise_m: f64,
+    /// The median depth of the inliers, metres.
+    pub median_depth_m: f64,
+    /// Pixel indices (v · width + u) of the inliers, for pictures.
+    pub inlier_pixels: Vec<u32>,
 }
 
-#[derive(Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-struct RawDistortion {
-    model: String,
-    coeffs: Vec<f64>,
-}
-
-#[derive(Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-struct RawCamera {
-    width: u32,
-    height: u32,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    distortion: Option<RawDistortion>,
-}
-
-#[derive(Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-struct RawRig {
-    camera: RawCamera,
-    #[serde(default = "default_depth_scale")]
-    depth_scale: f64,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    camera_to_platform: Option<[[f64; 4]; 4]>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    camera_to_robot: Option<[[f64; 4]; 4]>,
-}
-
-fn default_depth_scale() -> f64 {
-    Rig::DEFAULT_DEPTH_SCALE
-}
-
-/// A 4×4 row-major homogeneous matrix as the contract stores transforms.
-pub fn isometry_to_rows(t: &Isometry3<f64>) -> [[f64; 4]; 4] {
-    let m = t.to_homogeneous();
-    let mut rows = [[0.0; 4]; 4];
-    for (r, row) in rows.iter_mut().enumerate() {
-        for (c, x) in row.iter_mut().enumerate() {
-            *x = m[(r, c)];
-        }
-    }
-    rows
-}
-
-/// Reads a 4×4 row-major rigid transform, refusing anything that is not one.
-pub fn isometry_from_rows(rows: &[[f64; 4]; 4], key: &str) -> std::result::Result<Isometry3<f64>, String> {
-    if rows.iter().flatten().any(|x| !x.is_finite()) {
-        return Err(format!("`{key}` holds a non-finite number"));
-    }
-    let bottom = rows[3];
-    if bottom[0].abs() > 1e-9 || bottom[1].abs() > 1e-9 || bottom[2].abs() > 1e-9 || (bottom[3] - 1.0).abs() > 1e-9 {
-        return Err(format!("`{key}`: the last row must be [0, 0, 0, 1], got {bottom:?}"));
-    }
-    let r = Matrix3::from_fn(|i, j| rows[i][j]);
-    let orth = (r.transpose() * r - Matrix3::identity()).abs().max();
-    if orth > 1e-4 {
-        return Err(format!("`{key}`: the rotation part is not orthonormal (|RᵀR − I| = {orth:.2e}, tolerance 1e-4)"));
-    }
-    let det = r.determinant();
-    if det < 0.0 {
-        return Err(format!("`{key}`: the rotation part is a reflection (det = {det:.4}), not a rotation"));
-    }
-    // The nearest rotation (polar decomposition), so rounding in the file
-    // does not leave a slightly non-orthonormal matrix behind.
-    let svd = r.svd(true, true);
-    let (u, v_t) = (svd.u.expect("requested"), svd.v_t.expect("requested"));
-    let rot = Rotation3::from_matrix_unchecked(u * v_t);
-    let t = Translation3::new(rows[0][3], rows[1][3], rows[2][3]);
-    Ok(Isometry3::from_parts(t, UnitQuaternion::from_rotation_matrix(&rot)))
-}
-
-impl Rig {
-    /// Metres per depth unit when a rig does not say: the RealSense default.
-    pub const DEFAULT_DEPTH_SCALE: f64 = 0.001;
-
-    /// A rig with intrinsics only.
-    pub fn from_camera(camera: CameraModel) -> Self {
-        Rig { camera, depth_scale: Rig::DEFAULT_DEPTH_SCALE, camera_to_platform: None, camera_to_robot: None }
-    }
-
-    /// A camera mounted over a platform, at the RealSense depth scale (1 mm).
-    pub fn over_platform(camera: CameraModel, camera_to_platform: Isometry3<f64>) -> Self {
-        Rig { camera, depth_scale: Rig::DEFAULT_DEPTH_SCALE, camera_to_platform: Some(camera_to_platform), camera_to_robot: None }
-    }
-
-    /// Loads `rig.json`, or a ROS `CameraInfo` YAML (intrinsics only, depth
-    /// scale 0.001) when the file is YAML.
-    pub fn load(path: &Path) -> Result<Rig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        if text.trim_start().starts_with('{') {
-            Rig::from_json(&text).map_err(|m| Error::format(path, m))
-        } else {
-            let camera = camera_info_from_yaml(&text).map_err(|m| Error::format(path, m))?;
-            Ok(Rig::from_camera(camera))
-        }
-    }
-
-    /// Parses and validates a `rig.json` text.
-    pub fn from_json(text: &str) -> std::result::Result<Rig, String> {
-        let raw: RawRig = serde_json::from_str(text).map_err(|e| format!("not a valid rig: {e}"))?;
-        let c = &raw.camera;
-        if !(1..=MAX_CAMERA_SIDE).contains(&c.width) || !(1..=MAX_CAMERA_SIDE).contains(&c.height) {
-            return Err(format!("camera size {}×{} must be 1 to {MAX_CAMERA_SIDE} pixels a side", c.width, c.height));
-        }
-        for (name, f) in [("fx", c.fx), ("fy", c.fy)] {
-            if !(f.is_finite() && f > 0.0) {
-                return Err(format!("camera.{name} must be a positive focal length in pixels, got {f}"));
+/// Fits the surface that most of a frame's depth lies on; `no_plane` when
+/// no plane holds `min_inlier_fraction` of the pixels (a frame of clutter).
+pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> Result<SurfaceFit> {
+    let stride = params.stride.max(1);
+    let (mut points, mut pixels) = (Vec::new(), Vec::new());
+    for v in (0..depth.height).step_by(stride as usize) {
+        for u in (0..depth.width).step_by(stride as usize) {
+            let Some(z) = depth.metres(u, v) else { continue };
+            let (x, y) = rays.at(u, v);
+            let p = Point3::new(x * z, y * z, z);
+            if p.coords.norm() <= params.max_range_m {
+                points.push(p);
+                pixels.push(v * depth.width + u);
             }
         }
-        if !(c.cx.is_finite() && c.cy.is_finite()) {
-            return Err("camera.cx/cy must be finite".into());
-        }
-        let distortion = match &c.distortion {
-            None => Distortion::None,
-            Some(d) => distortion_from(&d.model, &d.coeffs)?,
-        };
-        if !(raw.depth_scale.is_finite() && raw.depth_scale > 0.0) {
-            return Err(format!("depth_scale must be positive (metres per unit), got {}", raw.depth_scale));
-        }
-        let camera_to_platform =
-            raw.camera_to_platform.as_ref().map(|m| isometry_from_rows(m, "camera_to_platform")).transpose()?;
-        let camera_to_robot =
-            raw.camera_to_robot.as_ref().map(|m| isometry_from_rows(m, "camera_to_robot")).transpose()?;
-        Ok(Rig {
-            camera: CameraModel {
-                width: c.width,
-                height: c.height,
-                fx: c.fx,
-                fy: c.fy,
-                cx: c.cx,
-                cy: c.cy,
-                distortion,
-            },
-            depth_scale: raw.depth_scale,
-            camera_to_platform,
-            camera_to_robot,
-        })
     }
-
-    /// The rig as the contract's JSON object (only the rig's own keys).
-    pub fn to_json(&self) -> serde_json::Value {
-        let c = &self.camera;
-        let raw = RawRig {
-            camera: RawCamera {
-                width: c.width,
-                height: c.height,
-                fx: c.fx,
-                fy: c.fy,
-                cx: c.cx,
-                cy: c.cy,
-                distortion: match c.distortion {
-                    Distortion::None => None,
-                    Distortion::BrownConrady { coeffs } => {
-                        Some(RawDistortion { model: "brown_conrady".into(), coeffs: coeffs.to_vec() })
-                    }
-                },
-            },
-            depth_scale: self.depth_scale,
-            camera_to_platform: self.camera_to_platform.as_ref().map(isometry_to_rows),
-            camera_to_robot: self.camera_to_robot.as_ref().map(isometry_to_rows),
-        };
-        crate::io::json::value_of(&raw)
+    let no_plane = |why: String| Error::not_found(ErrorKind::NoPlane, format!("no surface plane: {why}"));
+    if points.len() < 100 {
+        return Err(no_plane(format!("only {} pixels with depth within {} m", points.len(), params.max_range_m)));
     }
-
-    /// Refuses an image whose size is not the rig's.
-    pub fn check_size(&self, width: u32, height: u32, image: &Path) -> Result<()> {
-        if (width, height) != (self.camera.width, self.camera.height) {
-            return Err(Error::Invalid(format!(
-                "{}: image is {width}×{height} but the rig's camera is {}×{}",
-                image.display(),
-                self.camera.width,
-                self.camera.height
-            )));
-        }
-        Ok(())
+    let flat: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    let start =
+        dominant_plane(&flat, &Point3::origin(), &params.ransac).ok_or_else(|| no_plane("RANSAC found none".into()))?;
+    let band = 2.0 * params.ransac.threshold_m;
+    let (fit, inliers) = refine_on_inverse_depth(&points, &start, band);
+    if fit.inlier_fraction < params.min_inlier_fraction {
+        return Err(no_plane(format!(
+            "the best plane holds {:.0} % of the pixels, less than {:.0} % (is the platform empty and in view?)",
+            fit.inlier_fraction * 100.0,
+            params.min_inlier_fraction * 100.0
+        )));
     }
-}
-
-fn distortion_from(model: &str, coeffs: &[f64]) -> std::result::Result<Distortion, String> {
-    match model {
-        "brown_conrady" | "plumb_bob" | "none" => {}
-        other => {
-            return Err(format!(
-                "distortion model `{other}` is not supported (use `brown_conrady`, alias `plumb_bob`)"
-            ));
-        }
-    }
-    if coeffs.iter().any(|c| !c.is_finite()) {
-        return Err("distortion coefficients must be finite".into());
-    }
-    if model == "none" || coeffs.iter().all(|&c| c == 0.0) {
-        return Ok(Distortion::None);
-    }
-    // ROS gives 5 (plumb_bob) or sometimes 4 / 8 coefficients; beyond k3 the
-    // rational model is not Brown–Conrady, so refuse non-zero extras.
-    if coeffs.len() > 5 && coeffs[5..].iter().any(|&c| c != 0.0) {
-        return Err(format!("{} distortion coefficients given; brown_conrady takes k1 k2 p1 p2 k3", coeffs.len()));
-    }
-    let mut k = [0.0; 5];
-    for (dst, src) in k.iter_mut().zip(coeffs) {
-        *dst = *src;
-    }
-    Ok(Distortion::BrownConrady { coeffs: k })
-}
-
-/// Reads intrinsics from a ROS `CameraInfo` as YAML: either the calibration
-/// file of `camera_calibration_parsers` (`image_width`, `camera_matrix.data`, …)
-/// or a message dump (`width`, `k`, `d`, `distortion_model`).
-pub fn camera_info_from_yaml(text: &str) -> std::result::Result<CameraModel, String> {
-    use yaml_rust2::{Yaml, YamlLoader};
-    let docs = YamlLoader::load_from_str(text).map_err(|e| format!("not YAML: {e}"))?;
-    let doc = docs.first().ok_or("empty YAML document")?;
-    let num = |y: &Yaml| -> Option<f64> { y.as_f64().or_else(|| y.as_i64().map(|i| i as f64)) };
-    let list = |y: &Yaml| -> Option<Vec<f64>> {
-        let y = if y["data"].is_badvalue() { y } else { &y["data"] };
-        y.as_vec()?.iter().map(num).collect()
+    let plane = fit.plane;
+    let n = plane.normal.into_inner();
+    let on_plane = |p: &Point3<f64>| {
+        let r = p.coords / p.z;
+        plane.d / n.dot(&r) // z where the ray meets the plane
     };
-    let get_u32 = |keys: &[&str]| keys.iter().find_map(|k| doc[*k].as_i64()).map(|v| u32::try_from(v).unwrap_or(0));
-    let width = get_u32(&["image_width", "width"]).ok_or("CameraInfo has no image_width/width")?;
-    let height = get_u32(&["image_height", "height"]).ok_or("CameraInfo has no image_height/height")?;
-    let k = ["camera_matrix", "k", "K"]
-        .iter()
-        .find_map(|key| list(&doc[*key]))
-        .ok_or("CameraInfo has no camera_matrix/k")?;
-    let d = ["distortion_coefficients", "d", "D"].iter().find_map(|key| list(&doc[*key])).unwrap_or_default();
-    let model = doc["distortion_model"].as_str().unwrap_or("plumb_bob");
-    camera_from_info(width, height, &k, &d, model)
+    // Inverse depth is biased by the noise: E[1/z'] = (1/z)(1 + σ²/z²), so
+    // the fitted plane sits nearer by that factor; undo it with the noise
+    // the residuals show (a tenth of a millimetre at 1.4 m).
+    let rel2 =
+        inliers.iter().map(|p| ((p.z - on_plane(p)) / on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64;
+    let camera_height_m = plane.signed_distance(&Point3::origin()) * (1.0 + rel2);
+    let tilt_deg = (-n.z).clamp(-1.0, 1.0).acos().to_degrees();
+    let (sigma_height_m, sigma_tilt_deg) = match inverse_depth_covariance(&plane, &inliers) {
+        Some((m, cov)) => {
+            let len = m.norm();
+            let g = -m / len.powi(3);
+            let sh = (g.transpose() * cov * g)[0].max(0.0).sqrt();
+            let mh = m / len;
+            let p = Matrix3::identity() - mh * mh.transpose();
+            let cn = p * cov * p / (len * len);
+            (sh, cn.trace().max(0.0).sqrt().to_degrees())
+        }
+        None => (f64::INFINITY, f64::INFINITY),
+    };
+    let mut zs: Vec<f64> = inliers.iter().map(|p| p.z).collect();
+    let mid = zs.len() / 2;
+    // No inlier (a caller's inlier fraction of 0) has no median depth.
+    let median_depth_m = if zs.is_empty() { f64::NAN } else { *zs.select_nth_unstable_by(mid, f64::total_cmp).1 };
+    let depth_noise_m =
+        (inliers.iter().map(|p| (p.z - on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64).sqrt();
+    let inlier_pixels =
+        points.iter().zip(&pixels).filter(|(p, _)| plane.signed_distance(p).abs() < band).map(|(_, &i)| i).collect();
+    Ok(SurfaceFit {
+        fit,
+        camera_height_m,
+        tilt_deg,
+        sigma_height_m,
+        sigma_tilt_deg,
+        fill_fraction: depth.valid_fraction(),
+        depth_noise_m,
+        median_depth_m,
+        inlier_pixels,
+    })
 }
 
-/// The largest camera side read, pixels (the image decoders' bound too).
-pub const MAX_CAMERA_SIDE: u32 = 16384;
+/// Where the platform frame's origin and `x` axis come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Origin {
+    /// The surface point below the camera, `x` along the camera's `x`.
+    Foot,
+    /// Two pixels on the surface: the origin, and a point along `+x`.
+    Pixels {
+        /// The origin's pixel `(u, v)`.
+        origin_px: (f64, f64),
+        /// A pixel along the platform's `+x`.
+        x_px: (f64, f64),
+    },
+    /// The surface's rectangular outline in the depth: its centre, `x` along its long side.
+    Outline,
+    /// An AprilTag lying on the surface: origin at its centre, `x` along its `x` axis.
+    Tag {
+        /// The tag frame in the camera frame (from `tags::estimate_tag_pose`).
+        tag_to_camera: Isometry3<f64>,
+        /// The tag's name for messages (`tag36h11 id 3`).
+        name: String,
+    },
+}
 
-/// The camera of a ROS `CameraInfo`'s fields (from YAML or a recorded message).
-pub fn camera_from_info(
-    width: u32,
-    height: u32,
-    k: &[f64],
-    d: &[f64],
-    model: &str,
-) -> std::result::Result<CameraModel, String> {
-    if k.len() != 9 {
-        return Err(format!("camera matrix has {} entries, want 9", k.len()));
+/// Farthest a tag may tilt against the surface to count as lying on it, degrees.
+pub const TAG_MAX_TILT_DEG: f64 = 10.0;
+/// Farthest a tag's centre may be off the surface to count as lying on it, metres.
+pub const TAG_MAX_OFFSET_M: f64 = 0.03;
+
+/// The platform frame of a fitted surface: `camera_to_platform`.
+pub fn platform_frame(
+    surface: &SurfaceFit,
+    camera: &CameraModel,
+    depth: &DepthImage,
+    origin: &Origin,
+) -> Result<Isometry3<f64>> {
+    let plane = surface.fit.plane;
+    let foot = plane.frame_transform(&Point3::origin(), &Vector3::x());
+    match origin {
+        Origin::Foot => Ok(foot),
+        Origin::Tag { tag_to_camera, name } => {
+            let centre = Point3::from(tag_to_camera.translation.vector);
+            // Tag z points into the tag, i.e. into the surface it lies on.
+            let tag_z = tag_to_camera.rotation * Vector3::z();
+            let tilt = (-tag_z).angle(&plane.normal).to_degrees();
+            let off = plane.signed_distance(&centre).abs();
+            if tilt > TAG_MAX_TILT_DEG || off > TAG_MAX_OFFSET_M {
+                return Err(Error::not_found(
+                    ErrorKind::TagNotOnSurface,
+                    format!(
+                        "{name} is not lying on the surface: tilted {tilt:.1}° against it, its centre {:.0} mm off \
+                         (at most {TAG_MAX_TILT_DEG}° and {:.0} mm)",
+                        off * 1000.0,
+                        TAG_MAX_OFFSET_M * 1000.0
+                    ),
+                ));
+            }
+            // The origin where the ray through the tag's centre meets the
+            // fitted surface: the depth fixes the height, the tag the place.
+            let o = plane.intersect_ray(&Point3::origin(), &centre.coords).unwrap_or(centre);
+            Ok(frame(&plane, &o, &(tag_to_camera.rotation * Vector3::x())))
+        }
+        Origin::Pixels { origin_px, x_px } => {
+            let o = surface_point(&plane, camera, depth, *origin_px, "--origin-px")?;
+            let x = surface_point(&plane, camera, depth, *x_px, "--x-px")?;
+            let along = x - o;
+            if along.norm() < 0.01 {
+                return Err(Error::Invalid("--origin-px and --x-px are less than 1 cm apart on the surface".into()));
+            }
+            Ok(frame(&plane, &o, &along))
+        }
+        Origin::Outline => {
+            let flat: Vec<P2> = surface
+                .inlier_pixels
+                .iter()
+                .filter(|_| depth.width > 0)
+                .map(|&i| {
+                    let (u, v) = (i % depth.width, i / depth.width);
+                    let z = depth.metres(u, v).unwrap_or(0.0);
+                    let p = foot * camera.back_project(u as f64, v as f64, z);
+                    P2::new(p.x, p.y)
+                })
+                .collect();
+            let rect = min_area_rect(&flat)
+                .ok_or_else(|| Error::not_found(ErrorKind::NoOutline, "the surface has no rectangular outline"))?
+                .long_first();
+            let to_cam = foot.inverse();
+            let o = to_cam * Point3::new(rect.center.x, rect.center.y, 0.0);
+            let along = to_cam.rotation * Vector3::new(rect.angle_rad.cos(), rect.angle_rad.sin(), 0.0);
+            Ok(frame(&plane, &o, &along))
+        }
     }
-    let distortion = distortion_from(model, d)?;
-    let cam = CameraModel { width, height, fx: k[0], fy: k[4], cx: k[2], cy: k[5], distortion };
-    let side = 1..=MAX_CAMERA_SIDE;
-    if !(cam.fx > 0.0 && cam.fy > 0.0 && side.contains(&width) && side.contains(&height)) {
-        return Err(format!("CameraInfo intrinsics are not valid: {width}×{height}, fx {} fy {}", cam.fx, cam.fy));
+}
+
+/// Where the ray of pixel `px` meets the surface, after checking the pixel
+/// has depth and that depth lies on the surface.
+fn surface_point(
+    plane: &Plane,
+    camera: &CameraModel,
+    depth: &DepthImage,
+    px: (f64, f64),
+    flag: &str,
+) -> Result<Point3<f64>> {
+    let (u, v) = (px.0.round(), px.1.round());
+    if !(u >= 0.0 && v >= 0.0 && u < depth.width as f64 && v < depth.height as f64) {
+        return Err(Error::Invalid(format!(
+            "{flag} {},{} is outside the {}×{} image",
+            px.0, px.1, depth.width, depth.height
+        )));
     }
-    Ok(cam)
+    let z = depth
+        .metres(u as u32, v as u32)
+        .ok_or_else(|| Error::Invalid(format!("{flag} {},{}: the pixel has no depth", px.0, px.1)))?;
+    let off = plane.signed_distance(&camera.back_project(u, v, z));
+    if off.abs() > 0.05 {
+        return Err(Error::Invalid(format!(
+            "{flag} {},{}: the pixel is {:.0} mm off the fitted surface (not on the platform)",
+            px.0,
+            px.1,
+            off * 1000.0
+        )));
+    }
+    let (x, y) = camera.pixel_to_normalized(px.0, px.1);
+    plane
+        .intersect_ray(&Point3::origin(), &Vector3::new(x, y, 1.0))
+        .ok_or_else(|| Error::Invalid(format!("{flag} {},{}: the ray misses the surface", px.0, px.1)))
+}
+
+/// `camera_to_platform` for a frame with origin `o` on `plane`, `z` its
+/// normal, `x` along `along` projected onto it.
+fn frame(plane: &Plane, o: &Point3<f64>, along: &Vector3<f64>) -> Isometry3<f64> {
+    let z = plane.normal.into_inner();
+    let x = (along - z * z.dot(along)).normalize();
+    let y = z.cross(&x);
+    let r = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Isometry3::from_parts(Translation3::from(-(rot * o.coords)), rot)
+}
+
+/// How far a frame's surface is from a rig's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MountCheck {
+    /// Angle between the rig's surface and the fitted one, degrees.
+    pub tilt_deg: f64,
+    /// Fitted minus the rig's camera height, metres.
+    pub height_error_m: f64,
+    /// Within both thresholds, with twice the fit's uncertainty added.
+    pub ok: bool,
+}
+
+/// The smallest margin a check allows for the measurement, degrees: four
+/// times the tilt error p95 measured on generated frames (0.005°).
+pub const TILT_FLOOR_DEG: f64 = 0.02;
+/// The same for the height, metres (the error p95 is 0.03 mm; what the
+/// fit's σ does not see is the bias the depth noise leaves).
+pub const HEIGHT_FLOOR_M: f64 = 0.0002;
+
+/// Compares a fitted surface with the rig's `camera_to_platform`: ok only
+/// when the deviation plus a margin — twice the fit's σ, at least
+/// [`TILT_FLOOR_DEG`] / [`HEIGHT_FLOOR_M`] — is within `max_tilt_deg` and
+/// `max_height_error_m`, so a mounting moved by a threshold is flagged, not
+/// passed by the noise.
+pub fn check_mount(
+    surface: &SurfaceFit,
+    camera_to_platform: &Isometry3<f64>,
+    max_tilt_deg: f64,
+    max_height_error_m: f64,
+) -> MountCheck {
+    let rig = crate::height_layers::platform_plane(camera_to_platform);
+    let tilt_deg = rig.normal.angle(&surface.fit.plane.normal).to_degrees();
+    let height_error_m = surface.camera_height_m - rig.signed_distance(&Point3::origin());
+    let ok = tilt_deg + (2.0 * surface.sigma_tilt_deg).max(TILT_FLOOR_DEG) <= max_tilt_deg
+        && height_error_m.abs() + (2.0 * surface.sigma_height_m).max(HEIGHT_FLOOR_M) <= max_height_error_m;
+    MountCheck { tilt_deg, height_error_m, ok }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    const GOOD: &str = r#"{
-      "camera": {"width": 1280, "height": 720, "fx": 640.0, "fy": 640.0, "cx": 639.5, "cy": 359.5,
-                 "distortion": {"model": "brown_conrady", "coeffs": [0.01, 0, 0, 0, 0]}},
-      "depth_scale": 0.001,
-      "camera_to_platform": [[1,0,0,0],[0,-1,0,0],[0,0,-1,1.2],[0,0,0,1]]
-    }"#;
+    use crate::synth::D455Noise;
+    use crate::synth::floor::FloorScene;
 
     #[test]
-    fn the_contract_example_loads_and_round_trips() {
-        let rig = Rig::from_json(GOOD).unwrap();
-        assert_eq!(rig.camera.width, 1280);
-        let t = rig.camera_to_platform.unwrap();
-        let p = t * nalgebra::Point3::new(0.0, 0.0, 1.2);
-        assert!(p.coords.norm() < 1e-12, "a point 1.2 m ahead of the camera lies on the platform origin");
-        let again = Rig::from_json(&rig.to_json().to_string()).unwrap();
-        assert_eq!(again.camera, rig.camera);
-        let (a, b) = (again.camera_to_platform.unwrap().to_homogeneous(), t.to_homogeneous());
-        assert!((a - b).abs().max() < 1e-12);
-    }
-
-    #[test]
-    fn a_misspelt_key_is_refused_by_name() {
-        let bad = GOOD.replace("camera_to_platform", "camera_to_platfrom");
-        let err = Rig::from_json(&bad).unwrap_err();
-        assert!(err.contains("camera_to_platfrom"), "{err}");
-    }
-
-    #[test]
-    fn non_orthonormal_and_reflected_rotations_are_refused() {
-        let scaled = GOOD.replace("[1,0,0,0],[0,-1,0,0]", "[1.1,0,0,0],[0,-1,0,0]");
-        assert!(Rig::from_json(&scaled).unwrap_err().contains("not orthonormal"));
-        let mirror = GOOD.replace("[0,0,-1,1.2]", "[0,0,1,1.2]");
-        assert!(Rig::from_json(&mirror).unwrap_err().contains("reflection"));
-    }
-
-    #[test]
-    fn focal_lengths_must_be_positive() {
-        let bad = GOOD.replace("\"fx\": 640.0", "\"fx\": -640.0");
-        assert!(Rig::from_json(&bad).unwrap_err().contains("camera.fx"));
-    }
-
-    #[test]
-    fn camera_info_yaml_both_dialects() {
-        let calib = "image_width: 640\nimage_height: 480\ncamera_name: d455\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [600.0, 0, 320.5, 0, 601.0, 240.5, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0.1, -0.2, 0.0, 0.0, 0.0]\n";
-        let cam = camera_info_from_yaml(calib).unwrap();
-        assert_eq!((cam.width, cam.fx, cam.fy, cam.cx, cam.cy), (640, 600.0, 601.0, 320.5, 240.5));
-        assert!(matches!(cam.distortion, Distortion::BrownConrady { coeffs } if coeffs[0] == 0.1));
-        let msg = "height: 720\nwidth: 1280\ndistortion_model: plumb_bob\nd: [0.0, 0.0, 0.0, 0.0, 0.0]\nk: [640.0, 0.0, 639.5, 0.0, 640.0, 359.5, 0.0, 0.0, 1.0]\n";
-        let cam = camera_info_from_yaml(msg).unwrap();
-        assert_eq!((cam.width, cam.height, cam.distortion), (1280, 720, Distortion::None));
+    fn a_fitted_frame_reproduces_the_mounting_and_a_knock_is_seen() {
+        let scene = FloorScene::sample(4, 424, 240);
+        let depth = scene.render_depth(&D455Noise::default(), 1);
+        let s = fit_surface(&depth, &Rays::of(&scene.camera), &SurfaceParams::default()).unwrap();
+        let truth = scene.camera_to_platform.translation.vector.z;
+        assert!((s.camera_height_m - truth).abs() < 0.003, "{} vs {truth}", s.camera_height_m);
+        let t = platform_frame(&s, &scene.camera, &depth, &Origin::Foot).unwrap();
+        let c = check_mount(&s, &scene.camera_to_platform, 0.5, 0.005);
+        assert!(c.ok && c.tilt_deg < 0.1, "{c:?}");
+        // The fitted frame's z is the surface normal: the true frame's up.
+        let up =
+            (t.inverse().rotation * Vector3::z()).dot(&(scene.camera_to_platform.inverse().rotation * Vector3::z()));
+        assert!(up > (0.1f64).to_radians().cos());
+        let knocked = scene.knocked(1.0, 0.0, 30.0).render_depth(&D455Noise::default(), 1);
+        let k = fit_surface(&knocked, &Rays::of(&scene.camera), &SurfaceParams::default()).unwrap();
+        let c = check_mount(&k, &scene.camera_to_platform, 0.5, 0.005);
+        assert!(!c.ok && (c.tilt_deg - 1.0).abs() < 0.1, "{c:?}");
     }
 }

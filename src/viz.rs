@@ -1,6 +1,6 @@
 //! Overlays for people: PNG pictures of what an algorithm found.
 
-use crate::cloud::boxfit::BoxesResult;
+use crate::cloud_obb::boxfit::BoxesResult;
 use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_line_segment_mut};
 
@@ -69,7 +69,7 @@ pub fn top_view(result: &BoxesResult, width_px: u32) -> RgbImage {
 /// The colour frame with, per region: its rectangle (yellow), edge pixels
 /// (cyan), Hough lines' segments (blue), the sides matched to the box
 /// (green) and the long edge (red).
-pub fn hough_overlay(rgb: &RgbImage, results: &[crate::fusion::ImageResult]) -> RgbImage {
+pub fn hough_overlay(rgb: &RgbImage, results: &[crate::hough_angle::ImageResult]) -> RgbImage {
     use imageproc::drawing::draw_hollow_rect_mut;
     use imageproc::rect::Rect;
     let mut img = rgb.clone();
@@ -108,8 +108,8 @@ pub fn hough_overlay(rgb: &RgbImage, results: &[crate::fusion::ImageResult]) -> 
 /// The colour frame with each fused box's top outline (white) and, from its
 /// centre, the cloud's yaw (orange), the image's (cyan) and the fused one
 /// (white), each drawn along the box's long side.
-pub fn fuse_overlay(rgb: &RgbImage, view: &crate::fusion::View, fused: &[crate::fusion::FusedBox]) -> RgbImage {
-    use crate::fusion::CloudBox;
+pub fn fuse_overlay(rgb: &RgbImage, view: &crate::hough_angle::View, fused: &[crate::fuse::FusedBox]) -> RgbImage {
+    use crate::hough_angle::CloudBox;
     use nalgebra::Point3;
     let mut img = rgb.clone();
     for f in fused {
@@ -212,8 +212,8 @@ fn ramp(t: f64) -> [u8; 3] {
 /// its layer's colour with its height in metres and its layer (`0.26 L1`).
 pub fn height_overlay(
     depth: &crate::depth::DepthImage,
-    rays: &crate::height::Rays,
-    frame: &crate::height::FrameResult,
+    rays: &crate::height_layers::Rays,
+    frame: &crate::height_layers::FrameResult,
     max_height_m: f64,
 ) -> RgbImage {
     let mut img = RgbImage::new(depth.width, depth.height);
@@ -257,9 +257,9 @@ pub fn height_overlay(
 /// commanded wheel's speed as an arrow along its drive direction (the plan's
 /// first phase, full length at the wheel's max rpm).
 pub fn platform_view(
-    platform: &crate::platform::Platform,
-    pose: &crate::platform::BoxPose,
-    plan: &crate::platform::Plan,
+    platform: &crate::plan_wheels::Platform,
+    pose: &crate::plan_wheels::BoxFootprint,
+    plan: &crate::plan_wheels::Plan,
     width_px: u32,
 ) -> RgbImage {
     let (lo, hi) = platform.extent();
@@ -313,7 +313,11 @@ pub fn platform_view(
 /// The frame dimmed, each tag's outline (green when its pose is sure, orange
 /// when ambiguous, grey without a pose), its first corner marked, its id, and
 /// its axes projected from the pose (x red, y green, z blue, half a side long).
-pub fn tag_overlay(rgb: &RgbImage, camera: &crate::camera::CameraModel, tags: &[crate::tags::Observation]) -> RgbImage {
+pub fn tag_overlay(
+    rgb: &RgbImage,
+    camera: &crate::camera::CameraModel,
+    tags: &[crate::tag_pose::Observation],
+) -> RgbImage {
     let mut img = rgb.clone();
     for p in img.pixels_mut() {
         p.0 = p.0.map(|c| (c as u16 * 3 / 5) as u8);

@@ -363,8 +363,8 @@ fn targets(dir: &Path) -> Vec<Target> {
                 yaml,
             ],
             run: Box::new(|b, _| {
-                let _ = freightsense::rig::Rig::from_json(&text(b));
-                let _ = freightsense::rig::camera_info_from_yaml(&text(b));
+                let _ = freightsense::io::rig::Rig::from_json(&text(b));
+                let _ = freightsense::io::rig::camera_info_from_yaml(&text(b));
             }),
         },
         Target {
@@ -372,10 +372,10 @@ fn targets(dir: &Path) -> Vec<Target> {
             seeds: vec![read("platform/paper.json"), read("synth/tags_9005.tagmap.json"), carts],
             run: Box::new(|b, _| {
                 let t = text(b);
-                let _ = freightsense::platform::Platform::from_json(&t);
-                let _ = freightsense::tags::map::TagMap::from_json(&t);
-                let _ = freightsense::tags::map::sizes_from_json(&t);
-                let _ = freightsense::tags::map::carts_from_json(&t);
+                let _ = freightsense::plan_wheels::Platform::from_json(&t);
+                let _ = freightsense::tag_pose::map::TagMap::from_json(&t);
+                let _ = freightsense::tag_pose::map::sizes_from_json(&t);
+                let _ = freightsense::tag_pose::map::carts_from_json(&t);
             }),
         },
         Target {
@@ -389,7 +389,7 @@ fn targets(dir: &Path) -> Vec<Target> {
             name: "TUM trajectories",
             seeds: vec![tum],
             run: Box::new(|b, _| {
-                let _ = freightsense::odometry::trajectory::read_tum(&text(b), Path::new("t"));
+                let _ = freightsense::vo_odometry::trajectory::read_tum(&text(b), Path::new("t"));
             }),
         },
         Target {

@@ -1,18 +1,18 @@
 //! `cloud-obb`: box pose (yaw, centre, size) from a point cloud or a depth frame.
 
 use super::{emit_or_fail, parse_pair};
-use freightsense::cloud::boxfit::{BoxFit, BoxParams};
-use freightsense::cloud::filter::Crop;
-use freightsense::cloud::filter::platform_crop;
 use freightsense::cloud::plane::PlaneParams;
-use freightsense::cloud::{Frame, PointCloud};
+use freightsense::cloud::{CloudFrame, PointCloud};
+use freightsense::cloud_obb::BoxPose;
+use freightsense::cloud_obb::boxfit::{BoxFit, BoxParams};
+use freightsense::cloud_obb::filter::Crop;
+use freightsense::cloud_obb::filter::platform_crop;
+use freightsense::cloud_obb::{PlatformSource, box_pose, box_pose_above};
 use freightsense::depth::DepthImage;
 use freightsense::io::frames::{FrameFile, list_depth_frames};
 use freightsense::io::json::schema;
 use freightsense::io::ply;
-use freightsense::pose::BoxPose;
-use freightsense::pose::{PlatformSource, box_pose, box_pose_above};
-use freightsense::rig::{Rig, isometry_to_rows};
+use freightsense::io::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
@@ -307,7 +307,7 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
             }
             _ => {
                 let c = decode_points(format, m.payload(&label)?).map_err(|e| Error::format(&label, e))?;
-                let cloud = PointCloud { frame: Frame::Camera, points: c.points, colors: None };
+                let cloud = PointCloud { frame: CloudFrame::Camera, points: c.points, colors: None };
                 let platform = rig.as_ref().and_then(|r| r.camera_to_platform);
                 let mut pose = box_pose(cloud, platform.as_ref(), &s.params, &s.plane)?;
                 pose.nonfinite_count += c.nonfinite_count;

@@ -2,14 +2,15 @@
 
 use super::emit_or_fail;
 use super::hough_angle::{ImageArgs, Upstream, load_rgb_for, read_cloud_obb};
-use freightsense::cloud::boxfit::BoxParams;
 use freightsense::cloud::plane::PlaneParams;
+use freightsense::cloud_obb::box_pose;
+use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::depth::DepthImage;
-use freightsense::fusion::{CloudBox, FuseParams, FusedBox, ROI_MARGIN_PX, SideEdge, View, fuse, fuse_frame};
+use freightsense::fuse::{FuseParams, FusedBox, fuse, fuse_frame};
+use freightsense::hough_angle::{CloudBox, ROI_MARGIN_PX, SideEdge, View};
 use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_frames, nearest_frame};
 use freightsense::io::json::{expect_schema, read_first, schema, shown};
-use freightsense::pose::box_pose;
-use freightsense::rig::{Rig, isometry_to_rows};
+use freightsense::io::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, ErrorKind, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};

@@ -2,14 +2,14 @@
 //! their layers and the load volume, for one depth frame or a loading run.
 
 use super::emit_or_fail;
-use freightsense::height::{
+use freightsense::height_layers::{
     Cargo, FitParams, FrameParams, FrameResult, LayerCounts, LayerParams, ModelChoice, PlaneChoice, Rays, Statistic,
     TopParams, measure_frame, platform_plane,
 };
 use freightsense::io::detections::parse_detections;
 use freightsense::io::frames::list_depth_frames;
 use freightsense::io::json::{read_text, read_values, schema, shown};
-use freightsense::rig::Rig;
+use freightsense::io::rig::Rig;
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
@@ -294,7 +294,7 @@ fn frame_json(
         .iter()
         .enumerate()
         .map(|(k, o)| {
-            let stat = |g: fn(&freightsense::height::RoiStats) -> f64| o.stats.as_ref().map(g);
+            let stat = |g: fn(&freightsense::height_layers::RoiStats) -> f64| o.stats.as_ref().map(g);
             let mut d = json!({
                 "index": k,
                 "class": o.detection.class,

@@ -1,12 +1,12 @@
 //! `hough-angle`: the box's edges and yaw from the colour image (Canny + Hough).
 
 use super::emit_or_fail;
-use freightsense::edges::{CannyParams, Roi};
-use freightsense::fusion::{CloudBox, ImageParams, ImageResult, ROI_MARGIN_PX, View, box_in_image, image_path};
-use freightsense::hough::HoughParams;
+use freightsense::hough_angle::edges::{CannyParams, Roi};
+use freightsense::hough_angle::hough::HoughParams;
+use freightsense::hough_angle::{CloudBox, ImageParams, ImageResult, ROI_MARGIN_PX, View, box_in_image, image_path};
 use freightsense::io::frames::list_frames;
 use freightsense::io::json::{expect_schema, read_values, schema};
-use freightsense::rig::{Rig, isometry_from_rows};
+use freightsense::io::rig::{Rig, isometry_from_rows};
 use freightsense::{Error, ErrorKind, Result};
 use image::RgbImage;
 use nalgebra::Isometry3;
@@ -297,7 +297,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 )));
             }
             let roi = clip_roi(a.roi, w, h, &rgb_path)?;
-            Some(freightsense::fusion::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
+            Some(freightsense::hough_angle::top_height_in(&depth, &rig.camera, &t, roi).ok_or_else(|| {
                 Error::not_found(
                     ErrorKind::NoPlane,
                     format!("no depth above the platform inside the region in {}", d.display()),

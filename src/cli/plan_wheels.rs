@@ -3,8 +3,8 @@
 
 use super::emit_or_fail;
 use freightsense::io::json::{read_values, schema, shown};
-use freightsense::platform::{
-    BoxPose, Goal, Motion, Phase, PhaseKind, Plan, PlanError, PlanParams, Platform, StopRule, WheelCommand, plan,
+use freightsense::plan_wheels::{
+    BoxFootprint, Goal, Motion, Phase, PhaseKind, Plan, PlanError, PlanParams, Platform, StopRule, WheelCommand, plan,
 };
 use freightsense::{Error, ErrorKind, Result};
 use serde_json::{Value, json};
@@ -59,7 +59,7 @@ pub struct Args {
 
 /// The box pose in a `fuse` or `cloud-obb` result (or a bare object with
 /// `center_m`, `yaw_deg`, `size_m`).
-fn pose_of(v: &Value, path: &Path) -> Result<BoxPose> {
+fn pose_of(v: &Value, path: &Path) -> Result<BoxFootprint> {
     let bad = |why: String| Error::format(path, why);
     if let Some(s) = v.get("schema").and_then(Value::as_str)
         && s != schema("fuse")
@@ -89,7 +89,7 @@ fn pose_of(v: &Value, path: &Path) -> Result<BoxPose> {
     let s = nums("size_m", 2)?;
     let yaw =
         v.get("yaw_deg").and_then(Value::as_f64).filter(|y| y.is_finite()).ok_or_else(|| bad("no `yaw_deg`".into()))?;
-    Ok(BoxPose { center_m: [c[0], c[1]], yaw_deg: yaw, size_m: [s[0], s[1]] })
+    Ok(BoxFootprint { center_m: [c[0], c[1]], yaw_deg: yaw, size_m: [s[0], s[1]] })
 }
 
 fn commands_json(w: &[WheelCommand]) -> Vec<Value> {
@@ -117,7 +117,7 @@ fn phase_json(p: &Phase) -> Value {
     })
 }
 
-fn plan_json(pose: &BoxPose, goal: &Goal, p: &Plan) -> Value {
+fn plan_json(pose: &BoxFootprint, goal: &Goal, p: &Plan) -> Value {
     json!({
         "schema": schema("plan-wheels"),
         "pose": {"center_m": pose.center_m, "yaw_deg": pose.yaw_deg, "size_m": pose.size_m},

@@ -2,10 +2,10 @@
 //! empty platform, and check one before a shift.
 
 use super::{emit_or_fail, parse_xy};
-use freightsense::height::Rays;
+use freightsense::height_layers::Rays;
 use freightsense::io::json::schema;
-use freightsense::mounting::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
-use freightsense::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
+use freightsense::io::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
+use freightsense::rig::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
 use freightsense::synth::D455Noise;
 use freightsense::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3};
@@ -28,7 +28,7 @@ enum Action {
 
 /// The inputs both share.
 #[derive(Debug, clap::Args)]
-struct Frame {
+struct FrameInput {
     /// Depth image (16-bit PNG) of the empty platform, trailer or floor.
     #[arg(long, value_name = "F", required_unless_present = "mcap", conflicts_with = "mcap")]
     depth: Option<PathBuf>,
@@ -61,7 +61,7 @@ struct Frame {
 #[derive(Debug, clap::Args)]
 struct FitArgs {
     #[command(flatten)]
-    frame: Frame,
+    frame: FrameInput,
     /// Intrinsics: a rig.json (its camera_to_platform is replaced) or a ROS CameraInfo YAML.
     #[arg(long, value_name = "F", required_unless_present = "camera_info", conflicts_with = "camera_info")]
     rig: Option<PathBuf>,
@@ -93,7 +93,7 @@ struct FitArgs {
     tag_size: Option<f64>,
     /// With --tag-id: the tag's family.
     #[arg(long, value_name = "NAME", default_value = "tag36h11", requires = "tag_id")]
-    tag_family: freightsense::tags::Family,
+    tag_family: freightsense::tag_pose::Family,
     /// Write the rig file here (only the rig's own keys, so it loads as any rig).
     #[arg(long, value_name = "F")]
     out: Option<PathBuf>,
@@ -103,7 +103,7 @@ struct FitArgs {
 #[derive(Debug, clap::Args)]
 struct CheckArgs {
     #[command(flatten)]
-    frame: Frame,
+    frame: FrameInput,
     /// The rig to check (needs camera_to_platform).
     #[arg(long, value_name = "F")]
     rig: PathBuf,
@@ -123,7 +123,7 @@ struct Fitted {
 }
 
 /// Fits the `--depth` frame, or every frame of the `--mcap` recording.
-fn load_frames(f: &Frame, rig: &Rig) -> Result<Vec<Fitted>> {
+fn load_frames(f: &FrameInput, rig: &Rig) -> Result<Vec<Fitted>> {
     for (name, v) in [("plane-threshold-m", f.plane_threshold_m), ("max-range-m", f.max_range_m)] {
         if !(v.is_finite() && v > 0.0) {
             return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
@@ -220,7 +220,7 @@ fn surface_json(s: &SurfaceFit) -> Value {
 
 fn viz(
     path: &Path,
-    f: &Frame,
+    f: &FrameInput,
     depth: &freightsense::depth::DepthImage,
     rig: &Rig,
     s: &SurfaceFit,
@@ -267,7 +267,7 @@ fn viz(
 
 /// The pose of tag `id` in `--rgb`, for the platform origin.
 fn tag_origin(a: &FitArgs, id: u32, rig: &Rig) -> Result<Origin> {
-    use freightsense::tags::{Detector, DetectorParams, PoseParams, TagKey, TagSizes, gray_bt601, observe};
+    use freightsense::tag_pose::{Detector, DetectorParams, PoseParams, TagKey, TagSizes, gray_bt601, observe};
     let (Some(path), Some(size)) = (&a.frame.rgb, a.tag_size) else {
         return Err(super::usage("--rgb and --tag-size with --tag-id"));
     };
@@ -417,8 +417,8 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         c.height_error_m * 1000.0,
         a.max_tilt_deg,
         a.max_height_error_m * 1000.0,
-        (2.0 * surface.sigma_tilt_deg).max(freightsense::mounting::TILT_FLOOR_DEG),
-        (2.0 * surface.sigma_height_m).max(freightsense::mounting::HEIGHT_FLOOR_M) * 1000.0
+        (2.0 * surface.sigma_tilt_deg).max(freightsense::rig::TILT_FLOOR_DEG),
+        (2.0 * surface.sigma_height_m).max(freightsense::rig::HEIGHT_FLOOR_M) * 1000.0
     );
     o["error"] = json!({"kind": ErrorKind::RigMoved, "message": message});
     emit_or_fail(&o)?;

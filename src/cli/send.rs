@@ -3,7 +3,7 @@
 
 use super::emit_or_fail;
 use freightsense::io::json::{read_values, schema, shown};
-use freightsense::serial::{
+use freightsense::send::{
     Command, EchoCheck, SendReport, WheelSpeed, encode, encode_raw_f32, hex, send_frame, wheel_commands,
 };
 use freightsense::{Error, Result};

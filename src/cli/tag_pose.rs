@@ -4,9 +4,9 @@
 use super::emit_or_fail;
 use freightsense::io::frames::list_frames;
 use freightsense::io::json::{read_text, schema};
-use freightsense::rig::Rig;
-use freightsense::tags::map::{Combine, TagFix, carts_from_json, combine, dock, robot_from_tag, sizes_from_json};
-use freightsense::tags::{
+use freightsense::io::rig::Rig;
+use freightsense::tag_pose::map::{Combine, TagFix, carts_from_json, combine, dock, robot_from_tag, sizes_from_json};
+use freightsense::tag_pose::{
     Ambiguity, Detector, DetectorParams, Family, MinContrast, Observation, PoseParams, TagKey, TagMap, TagSizes,
 };
 use freightsense::{Error, Result};
@@ -128,7 +128,7 @@ struct Setup {
     pose: PoseParams,
     sizes: TagSizes,
     map: Option<TagMap>,
-    carts: BTreeMap<TagKey, freightsense::tags::Cart>,
+    carts: BTreeMap<TagKey, freightsense::tag_pose::Cart>,
     combine: Combine,
     smallest_px: u32,
 }
@@ -211,8 +211,8 @@ fn process_image(
         ));
     }
     s.rig.check_size(w, h, rgb_path)?;
-    let gray = freightsense::tags::gray_bt601(rgb);
-    let obs = freightsense::tags::observe(detector, &gray, &s.rig.camera, &s.sizes, &s.pose);
+    let gray = freightsense::tag_pose::gray_bt601(rgb);
+    let obs = freightsense::tag_pose::observe(detector, &gray, &s.rig.camera, &s.sizes, &s.pose);
     let camera_to_robot = s.rig.camera_to_robot;
     let mut fixes = Vec::new();
     let mut tags = Vec::new();

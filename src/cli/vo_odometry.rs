@@ -8,12 +8,12 @@ use freightsense::depth::DepthImage;
 use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_frames, nearest_frame};
 use freightsense::io::image::{load_depth, load_gray};
 use freightsense::io::json::{read_values, schema, shown};
-use freightsense::odometry::flatfield::FlatField;
-use freightsense::odometry::forward::{ForwardEstimate, ForwardOdometer, ForwardParams};
-use freightsense::odometry::matches::Filter;
-use freightsense::odometry::trajectory::{Gap, Gaps, Resets, Stamped, planar, write_tum};
-use freightsense::odometry::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
-use freightsense::rig::Rig;
+use freightsense::io::rig::Rig;
+use freightsense::vo_odometry::flatfield::FlatField;
+use freightsense::vo_odometry::forward::{ForwardEstimate, ForwardOdometer, ForwardParams};
+use freightsense::vo_odometry::matches::Filter;
+use freightsense::vo_odometry::trajectory::{Gap, Gaps, Resets, Stamped, planar, write_tum};
+use freightsense::vo_odometry::{DownwardOdometer, DownwardParams, FrameEstimate, Method, Tracking};
 use freightsense::{Error, Result};
 use image::GrayImage;
 use nalgebra::{Isometry2, Vector2};
@@ -156,7 +156,7 @@ enum FilterArg {
 }
 
 /// What one frame holds: a mono image (downward), or grey and depth (forward).
-enum Frame {
+enum Pixels {
     Mono(GrayImage),
     /// Grey, depth, and the depth frame's time, ns.
     Rgbd(GrayImage, DepthImage, u64),
@@ -167,7 +167,7 @@ struct Input {
     name: String,
     timestamp_ns: u64,
     source: PathBuf,
-    image: Result<Frame>,
+    image: Result<Pixels>,
 }
 
 /// Either odometer, as the mode picks.
@@ -258,13 +258,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let load = |f: FrameFile| {
             let t = f.timestamp_ns.expect("checked above");
             let image = match a.mode {
-                Mode::Downward => load_gray(&f.path).map(Frame::Mono),
+                Mode::Downward => load_gray(&f.path).map(Pixels::Mono),
                 Mode::Forward => load_gray(&f.path).and_then(|g| {
                     let d = nearest_frame(&depths, t, tolerance_ns).ok_or_else(|| {
                         Error::format(&f.path, format!("no depth frame within {} ms", a.sync_tolerance_ms))
                     })?;
                     let depth_time = d.timestamp_ns.expect("nearest_frame only pairs timed frames");
-                    Ok(Frame::Rgbd(g, load_depth(&d.path, rig.depth_scale)?, depth_time))
+                    Ok(Pixels::Rgbd(g, load_depth(&d.path, rig.depth_scale)?, depth_time))
                 }),
             };
             Input { name: f.name, timestamp_ns: t, source: f.path, image }
@@ -287,7 +287,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         if a.mode == Mode::Downward {
             let decode = |m: freightsense::io::mcap::Message| {
                 let t = m.log_time_ns;
-                Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image: grey(&m).map(Frame::Mono) }
+                Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image: grey(&m).map(Pixels::Mono) }
             };
             super::ordered_parallel(rec.messages(channel, &window)?, decode, |input| {
                 state.step(&mut batch, input, "mcap")
@@ -311,7 +311,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                             rig.depth_scale,
                         )
                         .map_err(|e| Error::format(&label(d.log_time_ns), e))?;
-                        Ok(Frame::Rgbd(grey(&p.colour)?, depth, d.log_time_ns))
+                        Ok(Pixels::Rgbd(grey(&p.colour)?, depth, d.log_time_ns))
                     });
                 Input { name: t.to_string(), timestamp_ns: t, source: mcap.clone(), image }
             };
@@ -364,9 +364,11 @@ impl Sequence<'_> {
         let (mut line, pose, lost, inliers, failure) = match &mut self.odo {
             Odometer::Downward(odo, method) => {
                 let processed = input.image.and_then(|f| match f {
-                    Frame::Mono(g) => odo.process(t, &g).map_err(as_input),
+                    Pixels::Mono(g) => odo.process(t, &g).map_err(as_input),
                     // The odometer and the frames are chosen by the same --mode.
-                    Frame::Rgbd(..) => Err(Error::Invalid("a colour and depth frame reached downward odometry".into())),
+                    Pixels::Rgbd(..) => {
+                        Err(Error::Invalid("a colour and depth frame reached downward odometry".into()))
+                    }
                 });
                 let (mut e, failure) = match processed {
                     Ok(e) => (e, None),
@@ -381,8 +383,8 @@ impl Sequence<'_> {
             }
             Odometer::Forward(odo) => {
                 let processed = input.image.and_then(|f| match f {
-                    Frame::Rgbd(g, d, depth_time) => odo.process(t, &g, &d, depth_time).map_err(as_input),
-                    Frame::Mono(_) => Err(Error::Invalid("a frame without depth reached forward odometry".into())),
+                    Pixels::Rgbd(g, d, depth_time) => odo.process(t, &g, &d, depth_time).map_err(as_input),
+                    Pixels::Mono(_) => Err(Error::Invalid("a frame without depth reached forward odometry".into())),
                 });
                 let (mut e, failure) = match processed {
                     Ok(e) => (e, None),
@@ -445,7 +447,7 @@ fn forward_json(e: &ForwardEstimate) -> Value {
             "x_m": p.x,
             "y_m": p.y,
             "z_m": p.z,
-            "yaw_deg": freightsense::odometry::trajectory::yaw(&e.pose).to_degrees(),
+            "yaw_deg": freightsense::vo_odometry::trajectory::yaw(&e.pose).to_degrees(),
             "position_m": [p.x, p.y, p.z],
             "rotation_quat_xyzw": [q.x, q.y, q.z, q.w],
         },

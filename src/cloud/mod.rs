@@ -1,17 +1,13 @@
-//! Point clouds and the steps that turn one into boxes: filtering, the
-//! kd-tree neighbourhood graph, clustering, plane fitting and box fitting.
+//! Point clouds, shared by every subcommand that reads one: the cloud type,
+//! its frame, and the dominant plane by RANSAC ([`plane`]).
 
-pub mod boxfit;
-pub mod filter;
-pub mod lattice;
-pub mod neighbors;
 pub mod plane;
 
 use nalgebra::Point3;
 
 /// The frame a cloud's coordinates are given in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Frame {
+pub enum CloudFrame {
     /// The camera's optical frame (x right, y down, z forward).
     Camera,
     /// The platform frame (z up from the conveying surface).
@@ -22,7 +18,7 @@ pub enum Frame {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PointCloud {
     /// The frame of `points`.
-    pub frame: Frame,
+    pub frame: CloudFrame,
     /// Coordinates in metres.
     pub points: Vec<[f32; 3]>,
     /// RGB per point, when the source had it.
@@ -31,7 +27,7 @@ pub struct PointCloud {
 
 impl PointCloud {
     /// A cloud without colour.
-    pub fn new(frame: Frame, points: Vec<[f32; 3]>) -> Self {
+    pub fn new(frame: CloudFrame, points: Vec<[f32; 3]>) -> Self {
         PointCloud { frame, points, colors: None }
     }
 

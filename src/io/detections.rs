@@ -3,7 +3,7 @@
 //! image size, one object per line).
 
 use crate::error::{Error, Result};
-use crate::height::Detection;
+use crate::height_layers::Detection;
 use serde_json::Value;
 use std::path::Path;
 

@@ -701,7 +701,7 @@ pub fn decode_camera_info(format: Format, bytes: &[u8]) -> std::result::Result<C
             (m.width, m.height, m.k, m.d, m.distortion_model)
         }
     };
-    crate::rig::camera_from_info(w, h, &k, &d, &model)
+    crate::io::rig::camera_from_info(w, h, &k, &d, &model)
 }
 
 /// The points of one point cloud message, camera frame as recorded.

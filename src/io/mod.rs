@@ -10,3 +10,4 @@ pub mod mcap;
 pub mod mcap_write;
 pub mod messages;
 pub mod ply;
+pub mod rig;

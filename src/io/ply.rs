@@ -9,7 +9,7 @@
 //! writes for invalid points. `read_ply_filtered` keeps only what a map keeps
 //! while decoding (see docs/BENCHMARKS.md).
 
-use crate::cloud::{Frame, PointCloud};
+use crate::cloud::{CloudFrame, PointCloud};
 use crate::error::{Error, Result};
 use ply_rs::parser::Parser;
 use ply_rs::ply::{
@@ -246,7 +246,7 @@ struct Vertices {
 
 impl Vertices {
     fn into_cloud(self) -> PointCloud {
-        PointCloud { frame: Frame::Camera, points: self.points, colors: self.colors }
+        PointCloud { frame: CloudFrame::Camera, points: self.points, colors: self.colors }
     }
     fn into_filtered(self, input_count: usize) -> FilteredPoints {
         FilteredPoints { points: self.points, input_count, nonfinite_count: self.nonfinite }
@@ -361,7 +361,7 @@ fn read_ascii_scalars<R: BufRead + ?Sized>(
             }));
         }
     }
-    Ok(PointCloud { frame: Frame::Camera, points, colors })
+    Ok(PointCloud { frame: CloudFrame::Camera, points, colors })
 }
 
 #[derive(Clone, Copy)]
@@ -612,7 +612,7 @@ fn read_general<R: BufRead + ?Sized>(
         })?;
     let points = verts.iter().map(|v| [v.xyz[0] as f32, v.xyz[1] as f32, v.xyz[2] as f32]).collect();
     let colors = (verts.first().map(|v| v.has_rgb) == Some(7)).then(|| verts.iter().map(|v| v.rgb).collect());
-    Ok(PointCloud { frame: Frame::Camera, points, colors })
+    Ok(PointCloud { frame: CloudFrame::Camera, points, colors })
 }
 
 /// Writes a binary little-endian PLY: float `x y z`, and `red green blue`
@@ -732,7 +732,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("c.ply");
         let cloud = PointCloud {
-            frame: Frame::Camera,
+            frame: CloudFrame::Camera,
             points: vec![[0.1, 0.2, 0.3], [f32::NAN, 1.0, 2.0]],
             colors: Some(vec![[1, 2, 3], [4, 5, 6]]),
         };

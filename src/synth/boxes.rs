@@ -14,7 +14,7 @@ use crate::cloud::PointCloud;
 use crate::depth::DepthImage;
 use crate::error::Result;
 use crate::geometry::wrap_yaw_deg;
-use crate::rig::Rig;
+use crate::io::rig::Rig;
 use image::RgbImage;
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -553,7 +553,7 @@ pub fn colored_cloud(depth: &DepthImage, rgb: &RgbImage, camera: &CameraModel, s
             }
         }
     }
-    PointCloud { frame: crate::cloud::Frame::Camera, points, colors: Some(colors) }
+    PointCloud { frame: crate::cloud::CloudFrame::Camera, points, colors: Some(colors) }
 }
 
 #[cfg(test)]

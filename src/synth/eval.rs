@@ -4,10 +4,10 @@
 use super::boxes::{BoxScene, BoxSceneOptions, BoxSpec};
 use super::noise::D455Noise;
 use super::sensor::{Effect, SensorModel};
-use crate::cloud::boxfit::{BoxFit, BoxParams};
 use crate::cloud::plane::PlaneParams;
+use crate::cloud_obb::box_pose;
+use crate::cloud_obb::boxfit::{BoxFit, BoxParams};
 use crate::geometry::angle_diff_deg;
-use crate::pose::box_pose;
 use nalgebra::Point3;
 
 /// The errors of one found box against its true box.
@@ -195,7 +195,7 @@ pub fn evaluate_cloud_obb(
 }
 
 /// One box's yaw errors: seed, cloud, image (if measured), fused, and the rule that fired.
-pub type FuseRow = (u64, f64, Option<f64>, f64, crate::fusion::Source);
+pub type FuseRow = (u64, f64, Option<f64>, f64, crate::fuse::Source);
 
 /// Yaw errors of the image path and the fusion against the truth.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -230,7 +230,7 @@ impl FuseSummary {
                 s[s.len() - 1]
             )
         };
-        let fused = self.rows.iter().filter(|r| r.4 == crate::fusion::Source::Fused).count();
+        let fused = self.rows.iter().filter(|r| r.4 == crate::fuse::Source::Fused).count();
         format!(
             "| yaw error (°) | boxes | median | p95 | max |\n|---|---|---|---|---|\n| fused {}\n| image (hough-angle) {}\n| cloud (cloud-obb) {}\n\n{} scenes, {} boxes, {} missed by the cloud stage; {} fused, {} from the cloud alone; centre p95 {:.1} mm.\n",
             col(&|r| Some(r.3)),
@@ -253,7 +253,7 @@ impl FuseSummary {
 /// The settings the `fuse` path runs with: the cloud stage's, the image
 /// path's and the fusion rules.
 #[derive(Clone, Copy)]
-struct FuseSetup<'a>(&'a BoxParams, &'a crate::fusion::ImageParams, &'a crate::fusion::FuseParams);
+struct FuseSetup<'a>(&'a BoxParams, &'a crate::hough_angle::ImageParams, &'a crate::fuse::FuseParams);
 
 /// The `fuse` path on a rendered frame of `scene`, as `fuse --rgb --depth
 /// --rig` runs it; `None` when the cloud stage finds no box.
@@ -262,8 +262,9 @@ fn fuse_scene(
     rgb: &image::RgbImage,
     depth: &crate::depth::DepthImage,
     FuseSetup(params, image, rules): FuseSetup,
-) -> Option<Vec<crate::fusion::BoxFusion>> {
-    use crate::fusion::{CloudBox, View, fuse_frame};
+) -> Option<Vec<crate::fuse::BoxFusion>> {
+    use crate::fuse::fuse_frame;
+    use crate::hough_angle::{CloudBox, View};
     let cloud = depth.to_cloud_with(&scene.camera, 1).ok()?;
     let pose = box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()).ok()?;
     let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
@@ -279,8 +280,8 @@ pub fn turning_box(
     opts: &BoxSceneOptions,
     noise: &D455Noise,
     params: &BoxParams,
-    image: &crate::fusion::ImageParams,
-    rules: &crate::fusion::FuseParams,
+    image: &crate::hough_angle::ImageParams,
+    rules: &crate::fuse::FuseParams,
 ) -> Vec<(f64, Option<f64>)> {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -309,8 +310,8 @@ pub fn evaluate_fuse(
     opts: &BoxSceneOptions,
     noise: &D455Noise,
     params: &BoxParams,
-    image: &crate::fusion::ImageParams,
-    rules: &crate::fusion::FuseParams,
+    image: &crate::hough_angle::ImageParams,
+    rules: &crate::fuse::FuseParams,
 ) -> FuseSummary {
     let mut sum = FuseSummary::default();
     for seed in seeds {
@@ -427,7 +428,8 @@ pub struct SplitEval {
 
 /// Runs `cloud-obb`, `fuse` and the simple peer on `count` scenes of a split.
 pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> SplitEval {
-    use crate::fusion::{FuseParams, ImageParams};
+    use crate::fuse::FuseParams;
+    use crate::hough_angle::ImageParams;
     let params = BoxParams::default();
     let mut out = SplitEval::default();
     for seed in split.first_seed()..split.first_seed() + count {

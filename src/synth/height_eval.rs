@@ -5,7 +5,7 @@
 use super::D455Noise;
 use super::eval::percentile;
 use super::trailer::{BASKET_M, TrailerOptions, TrailerScene};
-use crate::height::{
+use crate::height_layers::{
     Detection, FrameParams, FrameResult, LayerCounts, PlaneChoice, Rays, measure_frame, platform_plane,
 };
 

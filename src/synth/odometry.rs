@@ -8,8 +8,8 @@
 use super::texture::{hash, lane, value_noise};
 use crate::camera::{CameraModel, Distortion};
 use crate::error::{Error, Result};
-use crate::odometry::trajectory::{Stamped, planar, write_tum};
-use crate::rig::Rig;
+use crate::io::rig::Rig;
+use crate::vo_odometry::trajectory::{Stamped, planar, write_tum};
 use image::GrayImage;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -155,7 +155,7 @@ fn scuff(x: f64, y: f64, s: u64) -> f32 {
 
 /// One commanded motion of the robot, in its own frame, held for a duration.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Segment {
+pub struct DriveSegment {
     /// How long the command is held, seconds.
     pub duration_s: f64,
     /// Forward speed, m/s.
@@ -178,7 +178,7 @@ pub struct Path2 {
 impl Path2 {
     /// Integrates `segments` from `start` (x, y, yaw rad) with linear and
     /// angular acceleration limits (m/s², °/s²).
-    pub fn integrate(start: [f64; 3], segments: &[Segment], accel_mps2: f64, alpha_dps2: f64) -> Path2 {
+    pub fn integrate(start: [f64; 3], segments: &[DriveSegment], accel_mps2: f64, alpha_dps2: f64) -> Path2 {
         let step_s = 1e-4;
         let total: f64 = segments.iter().map(|s| s.duration_s).sum();
         let n = (total / step_s).ceil() as usize + 1;
@@ -362,7 +362,7 @@ impl FloorRun {
     /// Builds the run `kind` from `seed`.
     pub fn new(kind: RunKind, seed: u64, options: FloorRunOptions) -> FloorRun {
         let start = [0.4, 0.3, 10f64.to_radians()];
-        let seg = |d, vx, vy, w| Segment { duration_s: d, vx_mps: vx, vy_mps: vy, omega_dps: w };
+        let seg = |d, vx, vy, w| DriveSegment { duration_s: d, vx_mps: vx, vy_mps: vy, omega_dps: w };
         let segments = match kind {
             RunKind::Straight => {
                 vec![
@@ -733,7 +733,7 @@ mod tests {
     fn the_path_obeys_its_commands() {
         let p = Path2::integrate(
             [0.0, 0.0, 0.0],
-            &[Segment { duration_s: 3.0, vx_mps: 1.0, vy_mps: 0.0, omega_dps: 0.0 }],
+            &[DriveSegment { duration_s: 3.0, vx_mps: 1.0, vy_mps: 0.0, omega_dps: 0.0 }],
             1.5,
             300.0,
         );
@@ -773,11 +773,11 @@ pub struct RunReport {
     /// The run's name.
     pub name: String,
     /// Trajectory figures against the truth.
-    pub evaluation: crate::odometry::trajectory::Evaluation,
+    pub evaluation: crate::vo_odometry::trajectory::Evaluation,
     /// Frames flagged lost.
     pub lost_frames: usize,
     /// The per-frame estimates.
-    pub estimates: Vec<crate::odometry::FrameEstimate>,
+    pub estimates: Vec<crate::vo_odometry::FrameEstimate>,
     /// Mean time per frame in the odometer (rendering excluded), seconds.
     pub seconds_per_frame: f64,
     /// Each frame's error against the truth, beside what it stated.
@@ -788,7 +788,7 @@ pub struct RunReport {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameError {
     /// The frame's tracking state.
-    pub tracking: crate::odometry::Tracking,
+    pub tracking: crate::vo_odometry::Tracking,
     /// Error of the position relative to the frame's keyframe, metres.
     pub step_position_m: f64,
     /// Error of the heading relative to the keyframe, radians.
@@ -798,7 +798,7 @@ pub struct FrameError {
     /// Error of the heading, the starts aligned, radians.
     pub yaw_rad: f64,
     /// What the frame stated.
-    pub sigma: crate::odometry::Uncertainty,
+    pub sigma: crate::vo_odometry::Uncertainty,
 }
 
 impl FrameError {
@@ -816,11 +816,11 @@ impl FrameError {
 
 /// Every frame's error against `truth` (same frames), relative to the frame's
 /// keyframe (the last earlier frame that became one) and overall.
-pub fn frame_errors(truth: &[Stamped], estimates: &[crate::odometry::FrameEstimate]) -> Vec<FrameError> {
+pub fn frame_errors(truth: &[Stamped], estimates: &[crate::vo_odometry::FrameEstimate]) -> Vec<FrameError> {
     let flat = |p: &Isometry3<f64>| {
         nalgebra::Isometry2::new(
             nalgebra::Vector2::new(p.translation.x, p.translation.y),
-            crate::odometry::trajectory::yaw(p),
+            crate::vo_odometry::trajectory::yaw(p),
         )
     };
     let t0 = flat(&truth[0].pose);
@@ -851,10 +851,10 @@ pub fn frame_errors(truth: &[Stamped], estimates: &[crate::odometry::FrameEstima
 
 /// Renders `run` in memory and runs the downward odometer over it, with the
 /// run's own dark and flat frames.
-pub fn run_odometer(run: &FloorRun, params: crate::odometry::DownwardParams) -> Result<RunReport> {
-    use crate::odometry::trajectory::{evaluate, planar};
-    let flat = crate::odometry::flatfield::FlatField::new(&run.dark_frame(), &run.flat_frame())?;
-    let mut odo = crate::odometry::DownwardOdometer::new(&run.rig(), flat, params)?;
+pub fn run_odometer(run: &FloorRun, params: crate::vo_odometry::DownwardParams) -> Result<RunReport> {
+    use crate::vo_odometry::trajectory::{evaluate, planar};
+    let flat = crate::vo_odometry::flatfield::FlatField::new(&run.dark_frame(), &run.flat_frame())?;
+    let mut odo = crate::vo_odometry::DownwardOdometer::new(&run.rig(), flat, params)?;
     let cache = run.cache();
     let mut estimates = Vec::with_capacity(run.frame_count());
     let mut busy = 0.0;
@@ -880,7 +880,7 @@ pub fn run_odometer(run: &FloorRun, params: crate::odometry::DownwardParams) -> 
         name,
         errors: frame_errors(&truth, &estimates),
         evaluation: evaluate(&truth, &est)?,
-        lost_frames: estimates.iter().filter(|e| e.tracking == crate::odometry::Tracking::Lost).count(),
+        lost_frames: estimates.iter().filter(|e| e.tracking == crate::vo_odometry::Tracking::Lost).count(),
         seconds_per_frame: busy / estimates.len().max(1) as f64,
         estimates,
     })

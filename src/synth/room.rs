@@ -4,13 +4,13 @@
 //! noise. Truth is the robot's pose at every frame.
 
 use super::noise::D455Noise;
-use super::odometry::{Path2, Segment};
+use super::odometry::{DriveSegment, Path2};
 use super::texture::{hash, unit, value_noise as vnoise};
 use crate::camera::CameraModel;
 use crate::depth::DepthImage;
 use crate::error::{Error, Result};
-use crate::odometry::trajectory::{Stamped, planar, write_tum};
-use crate::rig::Rig;
+use crate::io::rig::Rig;
+use crate::vo_odometry::trajectory::{Stamped, planar, write_tum};
 use image::{Rgb, RgbImage};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
@@ -150,7 +150,7 @@ impl RoomRun {
     /// A 7.6 s drive at 30 fps: 0.6 m/s forward, a standstill, a 90° turn on
     /// the spot, an arc, a standstill; 640×480 D455 colour camera 0.24 m up.
     pub fn new(seed: u64) -> RoomRun {
-        let seg = |d, vx, w| Segment { duration_s: d, vx_mps: vx, vy_mps: 0.0, omega_dps: w };
+        let seg = |d, vx, w| DriveSegment { duration_s: d, vx_mps: vx, vy_mps: 0.0, omega_dps: w };
         let segments = [
             seg(0.3, 0.0, 0.0),
             seg(3.0, 0.6, 0.0),
@@ -288,11 +288,11 @@ impl RoomRun {
 #[derive(Debug, Clone)]
 pub struct RoomReport {
     /// Trajectory figures against the truth.
-    pub evaluation: crate::odometry::trajectory::Evaluation,
+    pub evaluation: crate::vo_odometry::trajectory::Evaluation,
     /// Frames flagged lost.
     pub lost_frames: usize,
     /// The per-frame estimates.
-    pub estimates: Vec<crate::odometry::forward::ForwardEstimate>,
+    pub estimates: Vec<crate::vo_odometry::forward::ForwardEstimate>,
     /// Mean time per frame in the odometer (rendering excluded), seconds.
     pub seconds_per_frame: f64,
     /// Each frame's step error against the truth, with what it stated.
@@ -303,13 +303,13 @@ pub struct RoomReport {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepError {
     /// The frame's tracking state.
-    pub tracking: crate::odometry::Tracking,
+    pub tracking: crate::vo_odometry::Tracking,
     /// Rotation error, radians.
     pub rotation_rad: f64,
     /// Translation error, metres.
     pub position_m: f64,
     /// What the frame stated.
-    pub sigma: Option<crate::odometry::forward::StepUncertainty>,
+    pub sigma: Option<crate::vo_odometry::forward::StepUncertainty>,
 }
 
 impl StepError {
@@ -325,7 +325,7 @@ impl StepError {
 /// increments; `camera_to_robot` turns robot poses into the camera's.
 pub fn step_errors(
     truth: &[Stamped],
-    estimates: &[crate::odometry::forward::ForwardEstimate],
+    estimates: &[crate::vo_odometry::forward::ForwardEstimate],
     camera_to_robot: &Isometry3<f64>,
 ) -> Vec<StepError> {
     let camera = |robot: &Isometry3<f64>| robot * camera_to_robot;
@@ -350,8 +350,8 @@ pub fn step_errors(
 }
 
 /// Renders `run` in memory and runs the forward odometer over it.
-pub fn run_forward(run: &RoomRun, params: crate::odometry::forward::ForwardParams) -> Result<RoomReport> {
-    use crate::odometry::forward::ForwardOdometer;
+pub fn run_forward(run: &RoomRun, params: crate::vo_odometry::forward::ForwardParams) -> Result<RoomReport> {
+    use crate::vo_odometry::forward::ForwardOdometer;
     let mut odo = ForwardOdometer::new(&run.rig(), params)?;
     let mut estimates = Vec::with_capacity(run.frame_count());
     let mut busy = 0.0;
@@ -367,9 +367,9 @@ pub fn run_forward(run: &RoomRun, params: crate::odometry::forward::ForwardParam
     let truth = run.truth();
     let camera_to_robot = run.rig().camera_to_robot.unwrap_or_else(Isometry3::identity);
     Ok(RoomReport {
-        evaluation: crate::odometry::trajectory::evaluate(&truth, &est)?,
+        evaluation: crate::vo_odometry::trajectory::evaluate(&truth, &est)?,
         errors: step_errors(&truth, &estimates, &camera_to_robot),
-        lost_frames: estimates.iter().filter(|e| e.tracking == crate::odometry::Tracking::Lost).count(),
+        lost_frames: estimates.iter().filter(|e| e.tracking == crate::vo_odometry::Tracking::Lost).count(),
         seconds_per_frame: busy / estimates.len().max(1) as f64,
         estimates,
     })

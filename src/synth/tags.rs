@@ -7,9 +7,9 @@
 
 use super::noise::D455Noise;
 use crate::camera::{CameraModel, Distortion};
-use crate::rig::Rig;
-use crate::tags::detector::{Family, FamilyLayout};
-use crate::tags::pose::tag_corners_m;
+use crate::io::rig::Rig;
+use crate::tag_pose::detector::{Family, FamilyLayout};
+use crate::tag_pose::pose::tag_corners_m;
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -416,7 +416,7 @@ impl TagScene {
             "robot_pose": {
                 "x_m": self.robot_to_world.translation.x,
                 "y_m": self.robot_to_world.translation.y,
-                "yaw_deg": crate::tags::map::yaw_deg(&self.robot_to_world),
+                "yaw_deg": crate::tag_pose::map::yaw_deg(&self.robot_to_world),
             },
             "tags": tags,
         })

@@ -15,8 +15,8 @@ use super::noise::D455Noise;
 use super::render::{Hit, Rendered, Scene, ray_box, ray_plane_z, ray_sphere, rect_outline, render};
 use crate::camera::CameraModel;
 use crate::error::{Error, Result};
-use crate::height::{Detection, LayerCounts};
-use crate::rig::Rig;
+use crate::height_layers::{Detection, LayerCounts};
+use crate::io::rig::Rig;
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -612,7 +612,7 @@ impl TrailerScene {
             "pitch_deg": self.pitch_deg,
             "slope_deg": self.slope_deg,
             "camera_height_m": self.camera_to_platform.translation.vector.z,
-            "camera_to_platform": crate::rig::isometry_to_rows(&self.camera_to_platform),
+            "camera_to_platform": crate::io::rig::isometry_to_rows(&self.camera_to_platform),
             "platform_normal_camera": (platform_to_camera.rotation * Vector3::z()).as_slice(),
             "detections": detections.iter().map(|d| json!({
                 "class": d.detection.class,

@@ -2,7 +2,7 @@
 //! D455 noise model, 1280×720, cameras straight down and tilted 5–15°, near-
 //! square boxes included): the whole path from a noisy depth image.
 
-use freightsense::cloud::boxfit::BoxParams;
+use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::synth::D455Noise;
 use freightsense::synth::boxes::BoxSceneOptions;
 use freightsense::synth::eval::{evaluate_cloud_obb, percentile};
@@ -40,7 +40,8 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
-    use freightsense::fusion::{FuseParams, ImageParams, Source};
+    use freightsense::fuse::{FuseParams, Source};
+    use freightsense::hough_angle::ImageParams;
     use freightsense::synth::eval::evaluate_fuse;
     let s = evaluate_fuse(
         3000..3050,
@@ -68,7 +69,8 @@ fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn hough_angle_alone_straight_down() {
-    use freightsense::fusion::{FuseParams, ImageParams};
+    use freightsense::fuse::FuseParams;
+    use freightsense::hough_angle::ImageParams;
     use freightsense::synth::eval::evaluate_fuse;
     let opts = BoxSceneOptions { tilted_fraction: 0.0, ..BoxSceneOptions::default() };
     let s = evaluate_fuse(
@@ -92,8 +94,9 @@ fn hough_angle_alone_straight_down() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn a_box_turned_in_ten_steps() {
-    use freightsense::fusion::{FuseParams, ImageParams};
+    use freightsense::fuse::FuseParams;
     use freightsense::geometry::wrap_deg;
+    use freightsense::hough_angle::ImageParams;
     use freightsense::synth::eval::turning_box;
     for seed in [11, 12] {
         let frames = turning_box(
@@ -128,7 +131,7 @@ fn a_box_turned_in_ten_steps() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
-    use freightsense::height::FrameParams;
+    use freightsense::height_layers::FrameParams;
     use freightsense::synth::height_eval::{BINS_M, PlaneFrom, evaluate_height, evaluate_sequence};
     use freightsense::synth::trailer::TrailerOptions;
     let ours = FrameParams::default();
@@ -180,7 +183,7 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn height_layers_holds_on_every_loading_slice() {
-    use freightsense::height::{FrameParams, Statistic};
+    use freightsense::height_layers::{FrameParams, Statistic};
     use freightsense::synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
     let ours = FrameParams::default();
     let p90 = FrameParams { statistic: Statistic::P90, ..FrameParams::paper() };

@@ -176,7 +176,7 @@ fn a_ply_without_z_is_refused() {
 }
 
 fn write_ply(path: &std::path::Path, pts: &[[f32; 3]]) {
-    let cloud = freightsense::cloud::PointCloud::new(freightsense::cloud::Frame::Camera, pts.to_vec());
+    let cloud = freightsense::cloud::PointCloud::new(freightsense::cloud::CloudFrame::Camera, pts.to_vec());
     freightsense::io::ply::write_ply(path, &cloud, "test").unwrap();
 }
 

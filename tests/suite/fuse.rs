@@ -83,11 +83,11 @@ fn hough_angle_with_a_manual_roi_and_a_depth_plane() {
         run(&["cloud-obb", "--depth", &arg(&format!("{s}.depth.png")), "--rig", &arg(&format!("{s}.rig.json"))], None)
             .json();
     // The box's pixel bounds from the cloud's result, by hand: a region a user would draw.
-    let rig = freightsense::rig::Rig::load(&crate::common::data(&format!("{s}.rig.json"))).unwrap();
+    let rig = freightsense::io::rig::Rig::load(&crate::common::data(&format!("{s}.rig.json"))).unwrap();
     let t = rig.camera_to_platform.unwrap();
-    let b: freightsense::fusion::CloudBox = serde_json::from_value(obb["boxes"][0].clone()).unwrap();
-    let view = freightsense::fusion::View { camera: &rig.camera, camera_to_platform: &t };
-    let (_, roi) = freightsense::fusion::box_in_image(&view, &b, 15.0).unwrap();
+    let b: freightsense::hough_angle::CloudBox = serde_json::from_value(obb["boxes"][0].clone()).unwrap();
+    let view = freightsense::hough_angle::View { camera: &rig.camera, camera_to_platform: &t };
+    let (_, roi) = freightsense::hough_angle::box_in_image(&view, &b, 15.0).unwrap();
     let roi_arg = format!("{},{},{},{}", roi.u, roi.v, roi.w, roi.h);
     let r = run(
         &[
@@ -155,10 +155,10 @@ fn bad_inputs_get_one_line_and_the_right_status() {
     assert_fails(&r, 2, &["expected schema `freightsense.hough-angle.v1`", "got `freightsense.cloud-obb.v1`"]);
     // No box: an empty platform (depth of the surface only) is exit 1 with an error object.
     let empty = dir.path().join("empty.png");
-    let r = freightsense::rig::Rig::load(&crate::common::data(&format!("{s}.rig.json"))).unwrap();
+    let r = freightsense::io::rig::Rig::load(&crate::common::data(&format!("{s}.rig.json"))).unwrap();
     let t = r.camera_to_platform.unwrap();
     let flat_depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(848, 480, |u, v| {
-        let p = freightsense::fusion::pixel_on_plane(&r.camera, &t, u as f64, v as f64, 0.0).unwrap();
+        let p = freightsense::hough_angle::pixel_on_plane(&r.camera, &t, u as f64, v as f64, 0.0).unwrap();
         image::Luma([((t.inverse() * p).z * 1000.0).round() as u16])
     });
     flat_depth.save(&empty).unwrap();

@@ -3,7 +3,7 @@
 //! log, and bad platform files and poses.
 
 use crate::common::{arg, assert_fails, data, run};
-use freightsense::platform::{BoxPose, Goal, PlanParams, Platform, plan, rpm, surface_speed};
+use freightsense::plan_wheels::{BoxFootprint, Goal, PlanParams, Platform, plan, rpm, surface_speed};
 use serde_json::{Value, json};
 
 #[test]
@@ -42,7 +42,7 @@ fn the_papers_rotation_time_is_a_quarter_of_the_rigid_body_one() {
     // Four wheels on the circle of radius R all run at v0 = ωR: their
     // speeds do not add, so t = θR / v0, not θR / (4 v0).
     let p = Platform::paper();
-    let pose = BoxPose { center_m: [0.0, 0.0], yaw_deg: 10.0, size_m: [0.25, 0.25] };
+    let pose = BoxFootprint { center_m: [0.0, 0.0], yaw_deg: 10.0, size_m: [0.25, 0.25] };
     let pl = plan(&p, &pose, &Goal { yaw_deg: Some(40.0), xy_m: None }, &PlanParams::default()).unwrap();
     let ph = &pl.phases[0];
     let on_circle: Vec<_> = ph.wheels.iter().filter(|c| p.rotation_circle.wheel_ids.contains(&c.id)).collect();

@@ -636,7 +636,7 @@ fn out_mcap_draws_each_box_where_its_truth_projects() {
     let r = run(&["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--out-mcap", out.to_str().unwrap()], None);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let results = lines(&r.stdout);
-    let rig = freightsense::rig::Rig::load(&run_dir.join("rig.json")).unwrap();
+    let rig = freightsense::io::rig::Rig::load(&run_dir.join("rig.json")).unwrap();
     let platform_to_camera = rig.camera_to_platform.unwrap().inverse();
     let bytes = std::fs::read(&out).unwrap();
     let (mut drawn, mut scenes) = (Vec::new(), Vec::new());

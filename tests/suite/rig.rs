@@ -44,7 +44,7 @@ fn write_scene(dir: &Path, scene: &FloorScene, keep: impl Fn(u32, u32) -> bool) 
 
 fn rows(v: &Value) -> nalgebra::Isometry3<f64> {
     let m: [[f64; 4]; 4] = serde_json::from_value(v.clone()).unwrap();
-    freightsense::rig::isometry_from_rows(&m, "camera_to_platform").unwrap()
+    freightsense::io::rig::isometry_from_rows(&m, "camera_to_platform").unwrap()
 }
 
 #[test]
@@ -85,7 +85,7 @@ fn rig_fit_writes_a_rig_that_loads_and_places_the_origin_where_asked() {
     }
     // The D455 model's noise at that depth is what the frame shows.
     assert!((o["depth_noise_ratio"].as_f64().unwrap() - 1.0).abs() < 0.15, "{}", o["depth_noise_ratio"]);
-    let loaded = freightsense::rig::Rig::load(&out).unwrap();
+    let loaded = freightsense::io::rig::Rig::load(&out).unwrap();
     assert_eq!(loaded.to_json()["camera"], o["rig"]["camera"]);
     let t = loaded.camera_to_platform.unwrap();
     let reported = rows(&o["rig"]["camera_to_platform"]);
@@ -295,7 +295,7 @@ fn write_tag_rgb(dir: &Path, scene: &FloorScene, id: u32, size_m: f64, at: [f64;
     let tag_to_platform =
         Isometry3::from_parts(Translation3::new(at[0], at[1], 0.0), UnitQuaternion::from_rotation_matrix(&r));
     let tag = TagSpec {
-        family: freightsense::tags::Family::Tag36h11,
+        family: freightsense::tag_pose::Family::Tag36h11,
         id,
         size_m,
         tag_to_camera: scene.camera_to_platform.inverse() * tag_to_platform,

@@ -5,8 +5,8 @@ use crate::common::{RosCompressed, RosImage, arg, assert_fails, cdr_bytes, data,
 use freightsense::synth::D455Noise;
 use freightsense::synth::tag_eval::evaluate_tags;
 use freightsense::synth::tags::{Placement, TagSceneOptions};
-use freightsense::tags::detector::REFERENCE_PIXEL_OFFSET;
-use freightsense::tags::{Detector, DetectorParams, PoseParams, gray_bt601};
+use freightsense::tag_pose::detector::REFERENCE_PIXEL_OFFSET;
+use freightsense::tag_pose::{Detector, DetectorParams, PoseParams, gray_bt601};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde_json::Value;
 
@@ -269,7 +269,7 @@ fn cart_tags_give_their_docking_point_in_the_robot_frame() {
     // The truth's hooking point: the tag's true pose carried into the robot frame.
     let p: Vec<f64> = serde_json::from_value(t0["position_m"].clone()).unwrap();
     let q = quat(&t0["rotation_quat_xyzw"]);
-    let rig = freightsense::rig::Rig::load(&data("synth/tags_9005.rig.json")).unwrap();
+    let rig = freightsense::io::rig::Rig::load(&data("synth/tags_9005.rig.json")).unwrap();
     let tag_to_camera = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), q);
     let want = rig.camera_to_robot.unwrap() * tag_to_camera * nalgebra::Point3::new(0.0, 0.2, 0.5);
     let got: Vec<f64> = serde_json::from_value(cart_tag["cart"]["dock_point_robot_m"].clone()).unwrap();

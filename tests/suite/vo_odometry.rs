@@ -3,9 +3,9 @@
 //! TUM file, resets and bad input.
 
 use crate::common::{RosImage, arg, assert_fails, cdr_bytes, data, header, run};
-use freightsense::odometry::trajectory::{evaluate, read_tum, yaw};
-use freightsense::odometry::{DownwardParams, Tracking};
 use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
+use freightsense::vo_odometry::trajectory::{evaluate, read_tum, yaw};
+use freightsense::vo_odometry::{DownwardParams, Tracking};
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -108,8 +108,8 @@ fn a_camera_5_mm_higher_than_the_rig_says_shrinks_the_path_by_its_height_ratio()
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn the_paper_s_histogram_filter_and_ransac_run_on_tracked_matches() {
-    use freightsense::odometry::Method;
-    use freightsense::odometry::matches::Filter;
+    use freightsense::vo_odometry::Method;
+    use freightsense::vo_odometry::matches::Filter;
     let run = FloorRun::new(RunKind::Straight, 2, FloorRunOptions::default());
     for filter in [Filter::Ransac, Filter::Histogram] {
         let params = DownwardParams { method: Method::Matches, filter, ..Default::default() };
@@ -310,8 +310,9 @@ fn a_reset_moves_the_trajectory_onto_the_tag_map() {
 #[test]
 fn the_first_frame_is_the_origin_and_tracking_is_reported() {
     let run_ = FloorRun::new(RunKind::Omni, 5, FloorRunOptions::default());
-    let flat = freightsense::odometry::flatfield::FlatField::new(&run_.dark_frame(), &run_.flat_frame()).unwrap();
-    let mut odo = freightsense::odometry::DownwardOdometer::new(&run_.rig(), flat, DownwardParams::default()).unwrap();
+    let flat = freightsense::vo_odometry::flatfield::FlatField::new(&run_.dark_frame(), &run_.flat_frame()).unwrap();
+    let mut odo =
+        freightsense::vo_odometry::DownwardOdometer::new(&run_.rig(), flat, DownwardParams::default()).unwrap();
     let cache = run_.cache();
     let first = odo.process(run_.timestamp_ns(0), &run_.render(0, &cache)).unwrap();
     assert_eq!(first.pose, nalgebra::Isometry2::identity());
@@ -371,8 +372,8 @@ fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn forward_rgbd_odometry_drifts_less_than_0_2_percent_and_stands_still() {
-    use freightsense::odometry::forward::ForwardParams;
     use freightsense::synth::room::{RoomRun, run_forward};
+    use freightsense::vo_odometry::forward::ForwardParams;
     let run = RoomRun::new(2);
     let r = run_forward(&run, ForwardParams::default()).unwrap();
     let e = r.evaluation;
@@ -429,7 +430,7 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     assert!(e.path_length_m > 0.05 && e.final_error_m < 0.01, "{e:?}");
     // The same run recorded (colour and depth on their own topics, one depth
     // frame left out) gives the folder's poses, and names the unpaired frame.
-    let rig = freightsense::rig::Rig::load(&dir.path().join("rig.json")).unwrap();
+    let rig = freightsense::io::rig::Rig::load(&dir.path().join("rig.json")).unwrap();
     let list = |d: &Path, index| freightsense::io::frames::list_frames(d, index).unwrap();
     let (colours, depths) = (list(dir.path(), "frames.txt"), list(&dir.path().join("depth"), "depth.txt"));
     let mcap = dir.path().join("run.mcap");
@@ -480,7 +481,7 @@ fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
 }
 
 /// The pose of `truth` (100 Hz motion capture) at `t_ns`, interpolated.
-fn truth_at(truth: &[freightsense::odometry::trajectory::Stamped], t_ns: u64) -> nalgebra::Isometry3<f64> {
+fn truth_at(truth: &[freightsense::vo_odometry::trajectory::Stamped], t_ns: u64) -> nalgebra::Isometry3<f64> {
     let k = truth.partition_point(|s| s.timestamp_ns <= t_ns);
     assert!(k > 0 && k < truth.len(), "the ground truth covers {t_ns}");
     let (a, b) = (&truth[k - 1], &truth[k]);
@@ -529,7 +530,7 @@ fn forward_mode_keeps_tracking_a_real_hand_held_turn_through_motion_blur() {
     // ATE after the best rigid alignment of the positions.
     let from: Vec<_> = est.iter().map(|e| e.pose.translation.vector).collect();
     let to: Vec<_> = gt.iter().map(|g| g.translation.vector).collect();
-    let (align, _) = freightsense::odometry::trajectory::umeyama(&from, &to, false);
+    let (align, _) = freightsense::vo_odometry::trajectory::umeyama(&from, &to, false);
     let ate = (from
         .iter()
         .zip(&to)

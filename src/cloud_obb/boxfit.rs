@@ -13,7 +13,7 @@
 use super::filter::{Crop, crop};
 use super::lattice::{Bracket, Lattice, bracket_angle, bracket_offset, side_normals};
 use super::neighbors;
-use super::{PointCloud, p64};
+use crate::cloud::{PointCloud, p64};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::plane::mean_and_covariance;
 use crate::geometry::rect::{P2, Rect2, fit_shared_orientation, min_area_rect, ransac_line, rect_from_offsets};
@@ -1078,7 +1078,7 @@ fn pca_yaw_deg(pts: &[Point3<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cloud::Frame;
+    use crate::cloud::CloudFrame;
     use crate::synth::D455Noise;
     use crate::synth::boxes::{BoxScene, BoxSceneOptions};
 
@@ -1090,7 +1090,7 @@ mod tests {
         let t = scene.camera_to_platform;
         let cam = depth.to_cloud_with(&scene.camera, 1).unwrap();
         let points = cam.points.iter().map(|p| (t * p64(p)).coords.cast::<f32>().into()).collect();
-        let cloud = PointCloud::new(Frame::Platform, points);
+        let cloud = PointCloud::new(CloudFrame::Platform, points);
         let origin = Point3::from(t.translation.vector);
         let r = fit_boxes(&cloud, &origin, &BoxParams::default()).unwrap();
         let e = crate::synth::eval::compare(11, &scene.boxes, &r.boxes, 0.01);

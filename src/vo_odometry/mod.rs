@@ -1,5 +1,5 @@
-//! Visual odometry of an omnidirectional AGV from its downward-looking floor
-//! camera: flat-field correction, rectification onto the floor in the robot
+//! `vo-odometry`: visual odometry of an omnidirectional AGV from its
+//! downward-looking floor camera (and, in [`forward`], its forward RGB-D camera): flat-field correction, rectification onto the floor in the robot
 //! frame, frame-to-keyframe SE(2) motion (dense direct alignment, or tracked
 //! patch matches with the paper's statistical filter or RANSAC), and the
 //! trajectory with its evaluation.

@@ -1,4 +1,4 @@
-//! Framed commands to the platform's master controller, and the echo check.
+//! `send`: framed commands to the platform's master controller, and the echo check.
 //!
 //! Frame format v1 (docs/CONVENTIONS.md has the table a firmware is written
 //! from): start byte `0xA5`, version `0x01`, command, payload length N, N

@@ -155,7 +155,7 @@ mod tests {
     use super::*;
     use crate::synth::D455Noise;
     use crate::synth::tags::{TagScene, TagSceneOptions};
-    use crate::tags::{Detector, DetectorParams, gray_bt601};
+    use crate::tag_pose::{Detector, DetectorParams, gray_bt601};
 
     #[test]
     fn refined_corners_are_closer_to_the_truth_than_the_detectors() {

@@ -97,7 +97,7 @@ impl Rectifier {
         let gw = cells_x.floor() as usize;
         let gh = cells_y.floor() as usize;
         // The dense alignment halves the grid three times and needs 2×2 cells at the top.
-        let least = 2 << (crate::odometry::dense::LEVELS - 1);
+        let least = 2 << (crate::vo_odometry::dense::LEVELS - 1);
         if gw < least || gh < least {
             return Err(Error::Invalid(format!(
                 "the camera sees {gw}×{gh} floor cells; odometry needs at least {least}×{least}"

@@ -1,4 +1,4 @@
-//! AprilTags: detection by the reference library, the 6-DoF pose of each tag,
+//! `tag-pose`: AprilTags: detection by the reference library, the 6-DoF pose of each tag,
 //! the robot's pose from a map of tags, and cart docking points.
 
 pub mod detector;
@@ -6,7 +6,7 @@ pub mod map;
 pub mod pose;
 pub mod refine;
 
-pub use detector::{Detection, Detector, DetectorParams, Family, FamilyLayout, MinContrast, noise_sigma};
+pub use detector::{Detector, DetectorParams, Family, FamilyLayout, MinContrast, TagDetection, noise_sigma};
 pub use map::{Cart, Combine, Dock, MappedTag, RobotPose, TagFix, TagKey, TagMap};
 pub use pose::{TagPose, estimate_tag_pose};
 
@@ -61,7 +61,7 @@ impl TagSizes {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
     /// What the detector found.
-    pub detection: Detection,
+    pub detection: TagDetection,
     /// The side used for the pose, metres.
     pub size_m: Option<f64>,
     /// The pose, if any.

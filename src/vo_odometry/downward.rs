@@ -16,7 +16,7 @@ use super::flatfield::FlatField;
 use super::matches::{self, Filter};
 use super::rectify::Rectifier;
 use crate::error::{Error, Result};
-use crate::rig::Rig;
+use crate::io::rig::Rig;
 use image::GrayImage;
 use nalgebra::{Isometry2, Matrix3, Vector2};
 

@@ -1,10 +1,17 @@
-//! Box pose from a camera-frame cloud: into the platform frame (from the rig,
-//! or from the fitted support plane when the rig has none), then the boxes.
+//! `cloud-obb`: box pose from a camera-frame cloud: into the platform frame
+//! (from the rig, or from the fitted support plane when the rig has none),
+//! then the boxes (crop, neighbourhood graph, clusters, top faces, the
+//! rectangle on the pixel lattice).
+
+pub mod boxfit;
+pub mod filter;
+pub mod lattice;
+pub mod neighbors;
 
 use crate::cloud::PointCloud;
-use crate::cloud::boxfit::{BoxParams, BoxesResult, fit_boxes_above};
-use crate::cloud::filter::transform_crop;
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane};
+use crate::cloud_obb::boxfit::{BoxParams, BoxesResult, fit_boxes_above};
+use crate::cloud_obb::filter::transform_crop;
 use crate::error::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
 
@@ -65,7 +72,7 @@ fn empty(nonfinite_count: usize) -> Error {
 }
 
 /// The boxes from the points already mapped through `camera_to_platform` and
-/// cropped to `params.crop` (by [`crate::cloud::filter::platform_crop`], say
+/// cropped to `params.crop` (by [`crate::cloud_obb::filter::platform_crop`], say
 /// while reading), of a cloud of `input_count` points of which
 /// `nonfinite_count` were dropped as NaN or infinite.
 pub fn box_pose_above(

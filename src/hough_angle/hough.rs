@@ -6,8 +6,8 @@
 //! the total-least-squares fit of the sub-pixel edge pixels that support the
 //! peak, which is what reaches hundredths of a degree on a long edge.
 
-use crate::edges::{EdgePixel, Edges};
 use crate::geometry::{Line2, P2, wrap_deg};
+use crate::hough_angle::edges::{EdgePixel, Edges};
 use serde::Serialize;
 
 /// Accumulator resolution and what makes a line.
@@ -359,12 +359,19 @@ fn refine(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::edges::{CannyParams, Roi, canny};
+    use crate::hough_angle::edges::{CannyParams, Roi, canny};
     use image::{Rgb, RgbImage};
 
     /// A dark bar on light ground at `angle_deg`.
     fn bar(angle_deg: f64) -> RgbImage {
-        crate::edges::tests::rectangle_image(240, 200, (90.0, 20.0), angle_deg, [50, 50, 50], [200, 200, 200])
+        crate::hough_angle::edges::tests::rectangle_image(
+            240,
+            200,
+            (90.0, 20.0),
+            angle_deg,
+            [50, 50, 50],
+            [200, 200, 200],
+        )
     }
 
     #[test]

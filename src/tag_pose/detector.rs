@@ -354,7 +354,7 @@ impl Default for DetectorParams {
 
 /// One tag the detector found, in the contract's pixel convention.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Detection {
+pub struct TagDetection {
     /// The tag's family.
     pub family: Family,
     /// The tag's id in its family.
@@ -418,7 +418,7 @@ impl Detector {
     }
 
     /// Every tag in a grey image, in the detector's order.
-    pub fn detect(&mut self, gray: &GrayImage) -> Vec<Detection> {
+    pub fn detect(&mut self, gray: &GrayImage) -> Vec<TagDetection> {
         let (w, h) = gray.dimensions();
         if w == 0 || h == 0 {
             return Vec::new();
@@ -449,7 +449,7 @@ impl Detector {
                 let family = self.family_of(d.family);
                 let Some(family) = family else { continue };
                 let p = |q: [f64; 2]| Point2::new(q[0] - REFERENCE_PIXEL_OFFSET, q[1] - REFERENCE_PIXEL_OFFSET);
-                out.push(Detection {
+                out.push(TagDetection {
                     family,
                     id: d.id as u32,
                     hamming: d.hamming as u32,

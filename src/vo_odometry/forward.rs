@@ -12,7 +12,7 @@ use super::trajectory::umeyama;
 use crate::camera::CameraModel;
 use crate::depth::DepthImage;
 use crate::error::{Error, Result};
-use crate::rig::Rig;
+use crate::io::rig::Rig;
 use image::GrayImage;
 use imageproc::binary_descriptors::BinaryDescriptor;
 use imageproc::binary_descriptors::brief::{BriefDescriptor, TestPair, brief};

@@ -1,6 +1,6 @@
 //! Pass-through filtering: keep the volume above the conveying surface.
 
-use super::PointCloud;
+use crate::cloud::PointCloud;
 
 /// The box of space kept by [`crop`], in the cloud's frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,12 +63,12 @@ pub fn transform_crop(points: &[[f32; 3]], t: &nalgebra::Isometry3<f64>, crop: &
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cloud::Frame;
+    use crate::cloud::CloudFrame;
 
     #[test]
     fn crop_keeps_only_the_volume() {
         let c = PointCloud::new(
-            Frame::Platform,
+            CloudFrame::Platform,
             vec![[0.0, 0.0, 0.005], [0.0, 0.0, 0.1], [2.0, 0.0, 0.1], [0.0, 0.0, 3.0]],
         );
         let k = crop(&c, &Crop { min_z_m: 0.01, max_z_m: 1.0, x_m: Some((-1.0, 1.0)), y_m: None });

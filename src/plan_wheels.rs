@@ -1,4 +1,4 @@
-//! Omni-wheel conveyor platforms: the platform description, which modules
+//! `plan-wheels`: omni-wheel conveyor platforms: the platform description, which modules
 //! to run under a box, and how fast each wheel turns to move and rotate it.
 //!
 //! Kinematics are rigid-body motion: a box moving with velocity `v` and
@@ -207,7 +207,7 @@ impl Platform {
 
 /// A box on the platform: footprint centre, yaw of the long side, size.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BoxPose {
+pub struct BoxFootprint {
     /// Centre, platform frame, metres.
     pub center_m: [f64; 2],
     /// Yaw of the long side, degrees.
@@ -216,7 +216,7 @@ pub struct BoxPose {
     pub size_m: [f64; 2],
 }
 
-impl BoxPose {
+impl BoxFootprint {
     /// True when `p` lies under the footprint.
     pub fn covers(&self, p: &[f64; 2]) -> bool {
         let (s, c) = self.yaw_deg.to_radians().sin_cos();
@@ -405,7 +405,7 @@ fn wrap_half_turn(deg: f64) -> f64 {
 }
 
 /// Plans the wheel commands that bring `pose` to `goal`.
-pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParams) -> Result<Plan, PlanError> {
+pub fn plan(platform: &Platform, pose: &BoxFootprint, goal: &Goal, params: &PlanParams) -> Result<Plan, PlanError> {
     let (lo, hi) = platform.extent();
     let c = pose.center_m;
     if !(c[0] >= lo[0] && c[0] <= hi[0] && c[1] >= lo[1] && c[1] <= hi[1]) {
@@ -414,7 +414,7 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
             c[0], c[1], lo[0], hi[0], lo[1], hi[1]
         )));
     }
-    let modules_at = |p: &BoxPose| -> Vec<ModuleState> {
+    let modules_at = |p: &BoxFootprint| -> Vec<ModuleState> {
         platform
             .modules
             .iter()
@@ -425,7 +425,7 @@ pub fn plan(platform: &Platform, pose: &BoxPose, goal: &Goal, params: &PlanParam
             .collect()
     };
     let modules = modules_at(pose);
-    let under = |p: &BoxPose| -> Vec<&Wheel> {
+    let under = |p: &BoxFootprint| -> Vec<&Wheel> {
         let active: HashSet<u32> = modules_at(p).iter().filter(|m| m.active).map(|m| m.id).collect();
         platform.wheels.iter().filter(|w| active.contains(&w.module) && p.covers(&w.position_m)).collect()
     };
@@ -496,7 +496,7 @@ fn make_phase(
     motion: Motion,
     duration_s: f64,
     wheels: &[&Wheel],
-    pose: &BoxPose,
+    pose: &BoxFootprint,
 ) -> Result<Phase, PlanError> {
     if wheels.is_empty() {
         return Err(PlanError::NoWheels(format!(
@@ -590,7 +590,7 @@ mod tests {
     #[test]
     fn rigid_body_speeds_invert_exactly_and_the_paper_counts_the_circle_four_times() {
         let p = Platform::paper();
-        let pose = BoxPose { center_m: [0.0, 0.0], yaw_deg: 20.0, size_m: [0.4, 0.3] };
+        let pose = BoxFootprint { center_m: [0.0, 0.0], yaw_deg: 20.0, size_m: [0.4, 0.3] };
         let plan =
             plan(&p, &pose, &Goal { yaw_deg: Some(50.0), xy_m: Some([0.3, 0.3]) }, &PlanParams::default()).unwrap();
         assert_eq!(plan.phases.len(), 2);
@@ -606,13 +606,13 @@ mod tests {
     }
 
     /// The frames `send` makes of a plan's first phase.
-    fn frames(p: &Plan) -> Vec<crate::serial::Command> {
+    fn frames(p: &Plan) -> Vec<crate::send::Command> {
         let speeds: Vec<_> = p
             .wheels_now()
             .iter()
-            .map(|w| crate::serial::WheelSpeed::new(w.module as f64, w.id as f64, w.speed_rpm, w.duration_s).unwrap())
+            .map(|w| crate::send::WheelSpeed::new(w.module as f64, w.id as f64, w.speed_rpm, w.duration_s).unwrap())
             .collect();
-        crate::serial::wheel_commands(&speeds)
+        crate::send::wheel_commands(&speeds)
     }
 
     #[test]
@@ -623,7 +623,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
         let (mut stopped, mut moving, mut refused) = (0, 0, 0);
         for _ in 0..20_000 {
-            let pose = BoxPose {
+            let pose = BoxFootprint {
                 center_m: [rng.random_range(lo[0] - 0.1..hi[0] + 0.1), rng.random_range(lo[1] - 0.1..hi[1] + 0.1)],
                 yaw_deg: rng.random_range(-180.0..180.0),
                 size_m: [rng.random_range(0.1..0.6), rng.random_range(0.05..0.4)],
@@ -655,14 +655,14 @@ mod tests {
             // A phase under half a millisecond is 0 ms on the wire: a stop too.
             if p.moves() && p.phases[0].duration_s >= 0.0005 {
                 moving += 1;
-                assert!(f.iter().all(|c| matches!(c, crate::serial::Command::Wheels { .. })), "{f:?}");
+                assert!(f.iter().all(|c| matches!(c, crate::send::Command::Wheels { .. })), "{f:?}");
             } else {
                 stopped += 1;
-                assert_eq!(f, [crate::serial::Command::StopAll], "{pose:?} {yaw:?} {xy:?} {params:?}");
+                assert_eq!(f, [crate::send::Command::StopAll], "{pose:?} {yaw:?} {xy:?} {params:?}");
             }
             // Nothing to do at all is always a stop.
             if yaw.is_none() && xy.is_none() && p.pose_used {
-                assert!(!p.moves() && f == [crate::serial::Command::StopAll]);
+                assert!(!p.moves() && f == [crate::send::Command::StopAll]);
             }
         }
         assert!(stopped > 1000 && moving > 1000 && refused > 100, "{stopped} {moving} {refused}");
@@ -674,13 +674,13 @@ mod tests {
         // before, that made a rotation phase of 0 s with the wheels at 15–17 rpm.
         let p = plan(
             &Platform::paper(),
-            &BoxPose { center_m: [0.0, 0.0], yaw_deg: 0.962, size_m: [0.3, 0.2] },
+            &BoxFootprint { center_m: [0.0, 0.0], yaw_deg: 0.962, size_m: [0.3, 0.2] },
             &Goal::default(),
             &PlanParams { stop_deg: 0.0, ..PlanParams::default() },
         )
         .unwrap();
         assert!(p.phases.is_empty() && p.wheels_now().is_empty() && !p.moves());
-        assert_eq!(frames(&p), [crate::serial::Command::StopAll]);
+        assert_eq!(frames(&p), [crate::send::Command::StopAll]);
     }
 
     #[test]
