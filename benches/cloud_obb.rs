@@ -7,8 +7,8 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::cloud_obb::box_pose;
 use freightsense::cloud_obb::boxfit::BoxParams;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, colored_cloud};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions, colored_cloud};
 use std::hint::black_box;
 
 fn scene(

@@ -8,9 +8,9 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use freightsense::height_layers::{Detection, FrameParams, PlaneChoice, Rays, measure_frame, platform_plane};
-use freightsense::synth::D455Noise;
-use freightsense::synth::height_eval::{Slice, Split};
-use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
+use freightsense_synth::D455Noise;
+use freightsense_synth::height_eval::{Slice, Split};
+use freightsense_synth::trailer::{TrailerOptions, TrailerScene};
 use std::hint::black_box;
 
 fn bench_height(c: &mut Criterion) {

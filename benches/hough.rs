@@ -12,8 +12,8 @@ use freightsense::fuse::{FuseParams, fuse_frame};
 use freightsense::hough_angle::edges::{CannyParams, canny};
 use freightsense::hough_angle::hough::{HoughParams, hough_lines};
 use freightsense::hough_angle::{CloudBox, ImageParams, View, box_in_image, image_path};
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions};
 use std::hint::black_box;
 
 fn bench_hough(c: &mut Criterion) {

@@ -6,9 +6,9 @@
 //! `cargo bench --bench odometry`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind};
 use freightsense::vo_odometry::flatfield::FlatField;
 use freightsense::vo_odometry::{DownwardOdometer, DownwardParams, Method};
+use freightsense_synth::odometry::{FloorRun, FloorRunOptions, RunKind};
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("vo_downward");
@@ -54,8 +54,8 @@ fn bench(c: &mut Criterion) {
 /// dense photometric (and depth) alignment, over 30 pre-rendered frames of a
 /// generated room run (frames 100–129; decoding excluded).
 fn forward(c: &mut Criterion) {
-    use freightsense::synth::room::RoomRun;
     use freightsense::vo_odometry::forward::{ForwardOdometer, ForwardParams};
+    use freightsense_synth::room::RoomRun;
     let mut g = c.benchmark_group("vo_forward");
     g.sample_size(10);
     let run = RoomRun::new(1);

@@ -15,8 +15,8 @@ use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::io::mcap::{self as topics, Recording, Window};
 use freightsense::io::mcap_write::{ChunkCompression, WriterOptions};
 use freightsense::io::messages::{Content, decode_depth};
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS, RunRecording};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS, RunRecording};
 use std::hint::black_box;
 
 const FRAMES: usize = 16;

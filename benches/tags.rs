@@ -5,12 +5,12 @@
 //! `cargo bench --bench tags`; results in docs/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use freightsense::synth::D455Noise;
-use freightsense::synth::tags::{TagScene, TagSceneOptions};
 use freightsense::tag_pose::refine::refine_corners;
 use freightsense::tag_pose::{
     Detector, DetectorParams, PoseParams, TagKey, TagSizes, estimate_tag_pose, gray_bt601, observe,
 };
+use freightsense_synth::D455Noise;
+use freightsense_synth::tags::{TagScene, TagSceneOptions};
 use std::hint::black_box;
 
 fn bench_tags(c: &mut Criterion) {

@@ -4,9 +4,9 @@
 //! `cargo run --release --example accuracy -- [FIRST_SEED] [COUNT] [WIDTH HEIGHT]`
 
 use freightsense::cloud_obb::boxfit::BoxParams;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::BoxSceneOptions;
-use freightsense::synth::eval::evaluate_cloud_obb;
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::BoxSceneOptions;
+use freightsense_synth::eval::evaluate_cloud_obb;
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();

@@ -5,8 +5,8 @@
 //!
 //! `cargo run --release --example box_splits -- [dev|looked|held-out] [SCENES]`
 
-use freightsense::synth::boxes::BoxSceneOptions;
-use freightsense::synth::eval::{BoxSplit, evaluate_split, percentile};
+use freightsense_synth::boxes::BoxSceneOptions;
+use freightsense_synth::eval::{BoxSplit, evaluate_split, percentile};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -19,8 +19,8 @@ use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Recording, Window};
 use freightsense::io::mcap_write::{ChunkCompression, WriterOptions};
 use freightsense::io::messages::decode_depth;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
 use std::hint::black_box;
 use std::time::Instant;
 

@@ -6,9 +6,9 @@
 use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::fuse::FuseParams;
 use freightsense::hough_angle::ImageParams;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::BoxSceneOptions;
-use freightsense::synth::eval::evaluate_fuse;
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::BoxSceneOptions;
+use freightsense_synth::eval::evaluate_fuse;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -4,9 +4,9 @@
 //! `cargo run --release --example height_accuracy -- [FIRST] [COUNT]`
 
 use freightsense::height_layers::{FrameParams, Statistic};
-use freightsense::synth::D455Noise;
-use freightsense::synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
-use freightsense::synth::trailer::TrailerOptions;
+use freightsense_synth::D455Noise;
+use freightsense_synth::height_eval::{PlaneFrom, evaluate_height, evaluate_sequence};
+use freightsense_synth::trailer::TrailerOptions;
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
@@ -37,14 +37,14 @@ fn main() {
         println!(
             "level scenes: {} detections, p95 {:.1} mm; sloped scenes: {} detections, p95 {:.1} mm\n",
             level.rows.len(),
-            freightsense::synth::eval::percentile(&level.errors(0.0, 10.0, None), 95.0) * 1000.0,
+            freightsense_synth::eval::percentile(&level.errors(0.0, 10.0, None), 95.0) * 1000.0,
             sloped.rows.len(),
-            freightsense::synth::eval::percentile(&sloped.errors(0.0, 10.0, None), 95.0) * 1000.0
+            freightsense_synth::eval::percentile(&sloped.errors(0.0, 10.0, None), 95.0) * 1000.0
         );
     }
     let carried = evaluate_sequence(first, &opts, &ours, true);
     let alone = evaluate_sequence(first, &opts, &ours, false);
-    let wrong = |rows: &[freightsense::synth::height_eval::FrameRow]| {
+    let wrong = |rows: &[freightsense_synth::height_eval::FrameRow]| {
         rows.iter().filter(|r| (r.volume_m3 - r.truth_m3).abs() > 1e-9 || !r.baskets_ok).count()
     };
     println!(

@@ -7,8 +7,8 @@
 //! `cargo run --release --example height_slices -- [dev|looked|held-out] [SCENES]`
 
 use freightsense::height_layers::{FrameParams, Statistic};
-use freightsense::synth::eval::percentile;
-use freightsense::synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
+use freightsense_synth::eval::percentile;
+use freightsense_synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -3,8 +3,8 @@
 //!
 //! `cargo run --release --example mount_accuracy -- [FIRST] [COUNT]`
 
-use freightsense::synth::eval::percentile;
-use freightsense::synth::floor::evaluate_mounting;
+use freightsense_synth::eval::percentile;
+use freightsense_synth::floor::evaluate_mounting;
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();

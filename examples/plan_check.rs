@@ -6,7 +6,7 @@
 //! `cargo run --release --example plan_check -- [COUNT]`
 
 use freightsense::plan_wheels::{Platform, plan};
-use freightsense::synth::plan_cases::plan_cases;
+use freightsense_synth::plan_cases::plan_cases;
 
 fn main() {
     let count: usize = std::env::args().nth(1).map_or(10_000, |a| a.parse().expect("a number"));

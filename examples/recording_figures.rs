@@ -10,8 +10,8 @@
 
 use freightsense::io::mcap as topics;
 use freightsense::io::mcap_write::McapWriter;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions, CONVEYOR_PERIOD_NS, CONVEYOR_START_NS};
 use std::path::Path;
 use std::process::Command;
 

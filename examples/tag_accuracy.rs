@@ -4,10 +4,10 @@
 //!
 //! `cargo run --release --example tag_accuracy -- [FIRST] [COUNT]`
 
-use freightsense::synth::D455Noise;
-use freightsense::synth::tag_eval::evaluate_tags;
-use freightsense::synth::tags::{Placement, TagSceneOptions};
 use freightsense::tag_pose::{DetectorParams, PoseParams};
+use freightsense_synth::D455Noise;
+use freightsense_synth::tag_eval::evaluate_tags;
+use freightsense_synth::tags::{Placement, TagSceneOptions};
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
@@ -36,8 +36,8 @@ fn main() {
     let flagged = normal.rows.iter().filter(|r| r.ambiguous).count();
     println!(
         "\nambiguity ratio p50 {:.3}, p95 {:.3}; flagged {flagged} of {}",
-        freightsense::synth::eval::percentile(&amb, 50.0),
-        freightsense::synth::eval::percentile(&amb, 95.0),
+        freightsense_synth::eval::percentile(&amb, 50.0),
+        freightsense_synth::eval::percentile(&amb, 95.0),
         amb.len()
     );
 }

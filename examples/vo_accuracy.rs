@@ -2,10 +2,10 @@
 //! table in docs/BENCHMARKS.md gives it:
 //! `cargo run --release --example vo_accuracy [-- dense|matches [histogram|ransac|none]]`.
 
-use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 use freightsense::vo_odometry::matches::Filter;
 use freightsense::vo_odometry::trajectory::Evaluation;
 use freightsense::vo_odometry::{DownwardParams, Method};
+use freightsense_synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

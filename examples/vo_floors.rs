@@ -4,9 +4,9 @@
 //! dev: seeds 1–2 (what the settings were chosen on); held-out: seeds
 //! 101–103, run only to report.
 
-use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 use freightsense::vo_odometry::trajectory::Evaluation;
 use freightsense::vo_odometry::{DownwardParams, Tracking};
+use freightsense_synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -28,7 +28,7 @@ fn main() {
             println!("{}", r.evaluation.markdown_row(&name, r.lost_frames, r.seconds_per_frame));
             let count = |t: Tracking| r.errors.iter().filter(|e| e.tracking == t).count();
             let ok: Vec<_> = r.errors.iter().filter(|e| e.tracking == Tracking::Ok).collect();
-            let over = |f: &dyn Fn(&&&freightsense::synth::odometry::FrameError) -> bool| ok.iter().filter(f).count();
+            let over = |f: &dyn Fn(&&&freightsense_synth::odometry::FrameError) -> bool| ok.iter().filter(f).count();
             let worst = ok.iter().map(|e| e.step_ratio()).fold(0.0, f64::max);
             calibration.push(format!(
                 "| {name} | {} | {} | {} | {} | {:.2} | {} | {:.2} |",

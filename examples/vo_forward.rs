@@ -3,10 +3,10 @@
 //! off in their step from the keyframe):
 //! `cargo run --release --example vo_forward [-- SEED COUNT]`.
 
-use freightsense::synth::room::{RoomRun, run_forward};
 use freightsense::vo_odometry::Tracking;
 use freightsense::vo_odometry::forward::ForwardParams;
 use freightsense::vo_odometry::trajectory::Evaluation;
+use freightsense_synth::room::{RoomRun, run_forward};
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();

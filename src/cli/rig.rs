@@ -6,7 +6,6 @@ use freightsense::height_layers::Rays;
 use freightsense::io::json::schema;
 use freightsense::io::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
 use freightsense::rig::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
-use freightsense::synth::D455Noise;
 use freightsense::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3};
 use serde_json::{Value, json};
@@ -202,7 +201,7 @@ fn frames_json(frames: &[Fitted]) -> (Value, Value) {
 
 /// The figures both reports carry.
 fn surface_json(s: &SurfaceFit) -> Value {
-    let model = D455Noise::default().depth_sigma_m(s.median_depth_m);
+    let model = freightsense::depth::d455_depth_sigma_m(s.median_depth_m);
     json!({
         "residual_m": s.fit.residual_m,
         "inlier_fraction": s.fit.inlier_fraction,

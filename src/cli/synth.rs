@@ -6,12 +6,12 @@ use clap::ValueEnum;
 use freightsense::Result;
 use freightsense::io::json::schema;
 use freightsense::io::mcap_write::{ChunkCompression, Dialect, WriterOptions};
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
-use freightsense::synth::eval::BoxSplit;
-use freightsense::synth::sensor::{Effect, SensorModel};
-use freightsense::synth::tags::{TagScene, TagSceneOptions};
-use freightsense::synth::trailer::{TrailerOptions, TrailerScene};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions, RunRecording};
+use freightsense_synth::eval::BoxSplit;
+use freightsense_synth::sensor::{Effect, SensorModel};
+use freightsense_synth::tags::{TagScene, TagSceneOptions};
+use freightsense_synth::trailer::{TrailerOptions, TrailerScene};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -218,7 +218,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             | SceneKind::FloorJoint
             | SceneKind::FloorSpinOffset
             | SceneKind::FloorOmniCreep => {
-                use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind};
+                use freightsense_synth::odometry::{FloorRun, FloorRunOptions, RunKind};
                 let kind = match a.scene {
                     SceneKind::FloorStraight => RunKind::Straight,
                     SceneKind::FloorSpinArc => RunKind::SpinArc,
@@ -238,7 +238,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 (name, truth)
             }
             SceneKind::RoomRun => {
-                let mut run = freightsense::synth::room::RoomRun::new(seed);
+                let mut run = freightsense_synth::room::RoomRun::new(seed);
                 run.noise = noise;
                 let name = format!("room_run_{seed:04}");
                 let range = a.first_frame..a.max_frames.map_or(usize::MAX, |n| a.first_frame.saturating_add(n));

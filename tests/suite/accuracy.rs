@@ -3,9 +3,9 @@
 //! square boxes included): the whole path from a noisy depth image.
 
 use freightsense::cloud_obb::boxfit::BoxParams;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::BoxSceneOptions;
-use freightsense::synth::eval::{evaluate_cloud_obb, percentile};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::BoxSceneOptions;
+use freightsense_synth::eval::{evaluate_cloud_obb, percentile};
 
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
@@ -42,7 +42,7 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
 fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
     use freightsense::fuse::{FuseParams, Source};
     use freightsense::hough_angle::ImageParams;
-    use freightsense::synth::eval::evaluate_fuse;
+    use freightsense_synth::eval::evaluate_fuse;
     let s = evaluate_fuse(
         3000..3050,
         &BoxSceneOptions::default(),
@@ -71,7 +71,7 @@ fn fuse_meets_the_accuracy_figures_on_generated_scenes() {
 fn hough_angle_alone_straight_down() {
     use freightsense::fuse::FuseParams;
     use freightsense::hough_angle::ImageParams;
-    use freightsense::synth::eval::evaluate_fuse;
+    use freightsense_synth::eval::evaluate_fuse;
     let opts = BoxSceneOptions { tilted_fraction: 0.0, ..BoxSceneOptions::default() };
     let s = evaluate_fuse(
         4000..4030,
@@ -97,7 +97,7 @@ fn a_box_turned_in_ten_steps() {
     use freightsense::fuse::FuseParams;
     use freightsense::geometry::wrap_deg;
     use freightsense::hough_angle::ImageParams;
-    use freightsense::synth::eval::turning_box;
+    use freightsense_synth::eval::turning_box;
     for seed in [11, 12] {
         let frames = turning_box(
             seed,
@@ -132,8 +132,8 @@ fn a_box_turned_in_ten_steps() {
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
     use freightsense::height_layers::FrameParams;
-    use freightsense::synth::height_eval::{BINS_M, PlaneFrom, evaluate_height, evaluate_sequence};
-    use freightsense::synth::trailer::TrailerOptions;
+    use freightsense_synth::height_eval::{BINS_M, PlaneFrom, evaluate_height, evaluate_sequence};
+    use freightsense_synth::trailer::TrailerOptions;
     let ours = FrameParams::default();
     let paper = FrameParams::paper();
     let opts = TrailerOptions::default();
@@ -166,7 +166,7 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
     // alone is not (a basket hidden behind a stack).
     let carried = evaluate_sequence(6000, &opts, &ours, true);
     let alone = evaluate_sequence(6000, &opts, &ours, false);
-    let wrong = |rows: &[freightsense::synth::height_eval::FrameRow]| {
+    let wrong = |rows: &[freightsense_synth::height_eval::FrameRow]| {
         rows.iter().filter(|r| (r.volume_m3 - r.truth_m3).abs() > 1e-9 || !r.baskets_ok).count()
     };
     assert!(carried.len() >= 10);
@@ -184,7 +184,7 @@ fn height_layers_meets_the_accuracy_figures_on_generated_scenes() {
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn height_layers_holds_on_every_loading_slice() {
     use freightsense::height_layers::{FrameParams, Statistic};
-    use freightsense::synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
+    use freightsense_synth::height_eval::{HeightEval, PlaneFrom, Slice, Split, evaluate_height};
     let ours = FrameParams::default();
     let p90 = FrameParams { statistic: Statistic::P90, ..FrameParams::paper() };
     let (mut all, mut peer) = (HeightEval::default(), HeightEval::default());
@@ -227,7 +227,7 @@ fn height_layers_holds_on_every_loading_slice() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn box_poses_hold_through_real_camera_effects() {
-    use freightsense::synth::eval::{BoxSplit, evaluate_split};
+    use freightsense_synth::eval::{BoxSplit, evaluate_split};
     let e = evaluate_split(BoxSplit::Dev, 20, &BoxSceneOptions::default());
     println!("{}\n{}", e.cloud.markdown(), e.fuse.markdown());
     assert_eq!(e.cloud.false_squares(), 0, "no oblong box called square");

@@ -1,5 +1,5 @@
-//! The `expect`/`unwrap`/`unreachable!`/`panic!` sites left in the library
-//! and the binary (outside tests) are exactly those docs/DESIGN.md lists
+//! The `expect`/`unwrap`/`unreachable!`/`panic!` sites left in the library,
+//! the generator and the binary (outside tests) are exactly those docs/DESIGN.md lists
 //! with the invariant that makes each unreachable: a new one, or one
 //! removed without the table changing, fails here.
 
@@ -9,7 +9,8 @@ use std::path::Path;
 /// `(file, site)` → count, where the site is an `expect`'s message, or the code for the other forms.
 fn sites(root: &Path) -> BTreeMap<(String, String), usize> {
     let mut out = BTreeMap::new();
-    let mut stack = vec![root.join("src")];
+    let mut stack: Vec<_> =
+        ["src", "crates/freightsense/src", "crates/synth/src"].iter().map(|d| root.join(d)).collect();
     while let Some(dir) = stack.pop() {
         for e in std::fs::read_dir(&dir).unwrap() {
             let p = e.unwrap().path();
@@ -48,7 +49,7 @@ fn every_remaining_panic_site_is_listed_with_its_invariant() {
         .lines()
         .filter_map(|l| {
             let cells: Vec<&str> = l.split('|').map(str::trim).collect();
-            (cells.len() >= 4 && cells[1].starts_with("`src/"))
+            (cells.len() >= 4 && (cells[1].starts_with("`src/") || cells[1].starts_with("`crates/")))
                 .then(|| (cells[1].trim_matches('`').to_string(), cells[2].trim_matches('`').to_string()))
         })
         .collect();

@@ -17,7 +17,7 @@ fn the_shipped_platform_is_the_papers() {
 fn every_plan_on_generated_poses_is_exact_rigid_motion_within_max_rpm() {
     let p = Platform::paper();
     let (mut plans, mut phases, mut scaled) = (0, 0, 0);
-    for (pose, goal, params) in freightsense::synth::plan_cases::plan_cases(&p, 9, 2000) {
+    for (pose, goal, params) in freightsense_synth::plan_cases::plan_cases(&p, 9, 2000) {
         let Ok(pl) = plan(&p, &pose, &goal, &params) else { continue };
         plans += 1;
         for ph in &pl.phases {

@@ -6,8 +6,8 @@
 use crate::common::{arg, assert_fails, run};
 use freightsense::io::mcap as topics;
 use freightsense::io::mcap_write::McapWriter;
-use freightsense::synth::D455Noise;
-use freightsense::synth::boxes::{BoxScene, BoxSceneOptions};
+use freightsense_synth::D455Noise;
+use freightsense_synth::boxes::{BoxScene, BoxSceneOptions};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 

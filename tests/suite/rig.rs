@@ -4,9 +4,9 @@
 
 use crate::common::{arg, assert_fails, run};
 use freightsense::depth::DepthImage;
-use freightsense::synth::D455Noise;
-use freightsense::synth::eval::percentile;
-use freightsense::synth::floor::{FloorScene, evaluate_mounting};
+use freightsense_synth::D455Noise;
+use freightsense_synth::eval::percentile;
+use freightsense_synth::floor::{FloorScene, evaluate_mounting};
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -286,7 +286,7 @@ fn a_recording_is_fitted_frame_by_frame_with_the_spread() {
 /// An RGB frame of the scene's floor with tag36h11 `id` of side `size_m`
 /// lying on it at platform `(x, y)`, its x axis at `yaw_deg`.
 fn write_tag_rgb(dir: &Path, scene: &FloorScene, id: u32, size_m: f64, at: [f64; 2], yaw_deg: f64) -> String {
-    use freightsense::synth::tags::{Placement, TagPainter, TagSpec};
+    use freightsense_synth::tags::{Placement, TagPainter, TagSpec};
     use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
     let yaw = yaw_deg.to_radians();
     let x = Vector3::new(yaw.cos(), yaw.sin(), 0.0);

@@ -2,11 +2,11 @@
 //! and on generated scenes (accuracy against truth), its JSON and its errors.
 
 use crate::common::{RosCompressed, RosImage, arg, assert_fails, cdr_bytes, data, header, run};
-use freightsense::synth::D455Noise;
-use freightsense::synth::tag_eval::evaluate_tags;
-use freightsense::synth::tags::{Placement, TagSceneOptions};
 use freightsense::tag_pose::detector::REFERENCE_PIXEL_OFFSET;
 use freightsense::tag_pose::{Detector, DetectorParams, PoseParams, gray_bt601};
+use freightsense_synth::D455Noise;
+use freightsense_synth::tag_eval::evaluate_tags;
+use freightsense_synth::tags::{Placement, TagSceneOptions};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde_json::Value;
 

@@ -3,9 +3,9 @@
 //! TUM file, resets and bad input.
 
 use crate::common::{RosImage, arg, assert_fails, cdr_bytes, data, header, run};
-use freightsense::synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 use freightsense::vo_odometry::trajectory::{evaluate, read_tum, yaw};
 use freightsense::vo_odometry::{DownwardParams, Tracking};
+use freightsense_synth::odometry::{FloorRun, FloorRunOptions, RunKind, run_odometer};
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -372,8 +372,8 @@ fn a_recording_of_mono8_frames_gives_the_same_trajectory_as_the_folder() {
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn forward_rgbd_odometry_drifts_less_than_0_2_percent_and_stands_still() {
-    use freightsense::synth::room::{RoomRun, run_forward};
     use freightsense::vo_odometry::forward::ForwardParams;
+    use freightsense_synth::room::{RoomRun, run_forward};
     let run = RoomRun::new(2);
     let r = run_forward(&run, ForwardParams::default()).unwrap();
     let e = r.evaluation;
@@ -412,7 +412,7 @@ fn forward_rgbd_odometry_drifts_less_than_0_2_percent_and_stands_still() {
 #[test]
 fn forward_mode_on_a_frame_folder_with_depth_and_its_bad_input() {
     let dir = tempfile::tempdir().unwrap();
-    freightsense::synth::room::RoomRun::new(3).write(dir.path(), 10..20).unwrap();
+    freightsense_synth::room::RoomRun::new(3).write(dir.path(), 10..20).unwrap();
     let d = dir.path().to_str().unwrap();
     let tum = dir.path().join("est.tum");
     let r = vo(&["--mode", "forward", "--frames", d, "--tum", s(&tum)]);

@@ -1,7 +1,7 @@
 //! Generated cases for `plan-wheels`: boxes anywhere on a platform clear of
 //! its border, any yaw, random targets and speeds, deterministic from a seed.
 
-use crate::plan_wheels::{BoxFootprint, Goal, PlanParams, Platform};
+use freightsense::plan_wheels::{BoxFootprint, Goal, PlanParams, Platform};
 use rand::{RngExt, SeedableRng};
 
 /// `count` cases on `platform`: boxes 0.2–0.6 m long with aspect 1–2, any

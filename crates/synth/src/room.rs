@@ -6,11 +6,11 @@
 use super::noise::D455Noise;
 use super::odometry::{DriveSegment, Path2};
 use super::texture::{hash, unit, value_noise as vnoise};
-use crate::camera::CameraModel;
-use crate::depth::DepthImage;
-use crate::error::{Error, Result};
-use crate::io::rig::Rig;
-use crate::vo_odometry::trajectory::{Stamped, planar, write_tum};
+use freightsense::camera::CameraModel;
+use freightsense::depth::DepthImage;
+use freightsense::error::{Error, Result};
+use freightsense::io::rig::Rig;
+use freightsense::vo_odometry::trajectory::{Stamped, planar, write_tum};
 use image::{Rgb, RgbImage};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
@@ -267,14 +267,14 @@ impl RoomRun {
         for k in frames.clone() {
             let t = self.timestamp_ns(k);
             let (rgb, depth) = self.render(k);
-            crate::io::image::save_rgb(&dir.join(format!("{t}.png")), &rgb)?;
-            crate::io::image::save_depth(&depth_dir.join(format!("{t}.png")), &depth)?;
+            freightsense::io::image::save_rgb(&dir.join(format!("{t}.png")), &rgb)?;
+            freightsense::io::image::save_depth(&depth_dir.join(format!("{t}.png")), &depth)?;
             index += &format!("{}.{:09} {t}.png\n", t / 1_000_000_000, t % 1_000_000_000);
         }
         let truth = self.truth()[frames].to_vec();
         let files = [
             (depth_dir.join("depth.txt"), index),
-            (dir.join("rig.json"), crate::io::json::pretty(&self.rig().to_json())),
+            (dir.join("rig.json"), freightsense::io::json::pretty(&self.rig().to_json())),
             (dir.join("truth.tum"), write_tum(&truth)),
         ];
         for (p, text) in files {
@@ -288,11 +288,11 @@ impl RoomRun {
 #[derive(Debug, Clone)]
 pub struct RoomReport {
     /// Trajectory figures against the truth.
-    pub evaluation: crate::vo_odometry::trajectory::Evaluation,
+    pub evaluation: freightsense::vo_odometry::trajectory::Evaluation,
     /// Frames flagged lost.
     pub lost_frames: usize,
     /// The per-frame estimates.
-    pub estimates: Vec<crate::vo_odometry::forward::ForwardEstimate>,
+    pub estimates: Vec<freightsense::vo_odometry::forward::ForwardEstimate>,
     /// Mean time per frame in the odometer (rendering excluded), seconds.
     pub seconds_per_frame: f64,
     /// Each frame's step error against the truth, with what it stated.
@@ -303,13 +303,13 @@ pub struct RoomReport {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepError {
     /// The frame's tracking state.
-    pub tracking: crate::vo_odometry::Tracking,
+    pub tracking: freightsense::vo_odometry::Tracking,
     /// Rotation error, radians.
     pub rotation_rad: f64,
     /// Translation error, metres.
     pub position_m: f64,
     /// What the frame stated.
-    pub sigma: Option<crate::vo_odometry::forward::StepUncertainty>,
+    pub sigma: Option<freightsense::vo_odometry::forward::StepUncertainty>,
 }
 
 impl StepError {
@@ -325,7 +325,7 @@ impl StepError {
 /// increments; `camera_to_robot` turns robot poses into the camera's.
 pub fn step_errors(
     truth: &[Stamped],
-    estimates: &[crate::vo_odometry::forward::ForwardEstimate],
+    estimates: &[freightsense::vo_odometry::forward::ForwardEstimate],
     camera_to_robot: &Isometry3<f64>,
 ) -> Vec<StepError> {
     let camera = |robot: &Isometry3<f64>| robot * camera_to_robot;
@@ -350,8 +350,8 @@ pub fn step_errors(
 }
 
 /// Renders `run` in memory and runs the forward odometer over it.
-pub fn run_forward(run: &RoomRun, params: crate::vo_odometry::forward::ForwardParams) -> Result<RoomReport> {
-    use crate::vo_odometry::forward::ForwardOdometer;
+pub fn run_forward(run: &RoomRun, params: freightsense::vo_odometry::forward::ForwardParams) -> Result<RoomReport> {
+    use freightsense::vo_odometry::forward::ForwardOdometer;
     let mut odo = ForwardOdometer::new(&run.rig(), params)?;
     let mut estimates = Vec::with_capacity(run.frame_count());
     let mut busy = 0.0;
@@ -367,9 +367,9 @@ pub fn run_forward(run: &RoomRun, params: crate::vo_odometry::forward::ForwardPa
     let truth = run.truth();
     let camera_to_robot = run.rig().camera_to_robot.unwrap_or_else(Isometry3::identity);
     Ok(RoomReport {
-        evaluation: crate::vo_odometry::trajectory::evaluate(&truth, &est)?,
+        evaluation: freightsense::vo_odometry::trajectory::evaluate(&truth, &est)?,
         errors: step_errors(&truth, &estimates, &camera_to_robot),
-        lost_frames: estimates.iter().filter(|e| e.tracking == crate::vo_odometry::Tracking::Lost).count(),
+        lost_frames: estimates.iter().filter(|e| e.tracking == freightsense::vo_odometry::Tracking::Lost).count(),
         seconds_per_frame: busy / estimates.len().max(1) as f64,
         estimates,
     })

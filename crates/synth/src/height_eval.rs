@@ -5,7 +5,7 @@
 use super::D455Noise;
 use super::eval::percentile;
 use super::trailer::{BASKET_M, TrailerOptions, TrailerScene};
-use crate::height_layers::{
+use freightsense::height_layers::{
     Detection, FrameParams, FrameResult, LayerCounts, PlaneChoice, Rays, measure_frame, platform_plane,
 };
 
@@ -219,11 +219,11 @@ impl Split {
 /// Measures one rendered scene.
 pub fn measure_scene(
     scene: &TrailerScene,
-    depth: &crate::depth::DepthImage,
+    depth: &freightsense::depth::DepthImage,
     detections: &[Detection],
     plane: PlaneFrom,
     params: &FrameParams,
-) -> crate::Result<FrameResult> {
+) -> freightsense::Result<FrameResult> {
     let rig_plane = platform_plane(&scene.rig_camera_to_platform);
     let choice = match plane {
         PlaneFrom::Rig => PlaneChoice::Rig(rig_plane),

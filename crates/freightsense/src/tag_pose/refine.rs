@@ -153,33 +153,6 @@ pub fn refine_corners(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::D455Noise;
-    use crate::synth::tags::{TagScene, TagSceneOptions};
-    use crate::tag_pose::{Detector, DetectorParams, gray_bt601};
-
-    #[test]
-    fn refined_corners_are_closer_to_the_truth_than_the_detectors() {
-        let opts = TagSceneOptions { hard_fraction: 0.0, ..Default::default() };
-        let params = DetectorParams { families: opts.families.clone(), ..Default::default() };
-        let mut det = Detector::new(&params).unwrap();
-        let (mut before, mut after, mut n) = (0.0f64, 0.0f64, 0);
-        for seed in [9001, 9002, 9005] {
-            let scene = TagScene::sample(seed, &opts);
-            let gray = gray_bt601(&scene.render(&D455Noise::default()));
-            for d in det.detect(&gray) {
-                let t = scene.tags.iter().find(|t| t.id == d.id && t.family == d.family).unwrap();
-                let truth = scene.corners_px(t);
-                let refined = refine_corners(&gray, &scene.camera, &d.corners_px, d.family.width_at_border()).unwrap();
-                for k in 0..4 {
-                    before = before.max((d.corners_px[k] - truth[k]).norm());
-                    after = after.max((refined[k] - truth[k]).norm());
-                }
-                n += 1;
-            }
-        }
-        assert!(n >= 6, "{n} tags");
-        assert!(after < 0.2 && after < before, "worst corner {before:.3} px → {after:.3} px");
-    }
 
     #[test]
     fn an_edge_without_contrast_leaves_the_corners_alone() {

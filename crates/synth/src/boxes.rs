@@ -9,12 +9,12 @@ use super::noise::D455Noise;
 use super::render::{Hit, Scene, ray_box, ray_plane_z, rect_outline, render};
 use super::sensor::{SensorModel, Shadow, occlusion_band};
 use super::texture::{hash, unit};
-use crate::camera::CameraModel;
-use crate::cloud::PointCloud;
-use crate::depth::DepthImage;
-use crate::error::Result;
-use crate::geometry::wrap_yaw_deg;
-use crate::io::rig::Rig;
+use freightsense::camera::CameraModel;
+use freightsense::cloud::PointCloud;
+use freightsense::depth::DepthImage;
+use freightsense::error::Result;
+use freightsense::geometry::wrap_yaw_deg;
+use freightsense::io::rig::Rig;
 use image::RgbImage;
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -146,7 +146,7 @@ pub struct RunRecording {
     /// With `Some(n)`, also the cloud of every `n`-th depth pixel on the points topic.
     pub points_stride: Option<u32>,
     /// Compression, dialect and chunk size.
-    pub writer: crate::io::mcap_write::WriterOptions,
+    pub writer: freightsense::io::mcap_write::WriterOptions,
 }
 
 impl BoxScene {
@@ -331,17 +331,17 @@ impl BoxScene {
     /// `model.decimation`-th pixel in u and v, camera frame, with colour),
     /// `NAME.rig.json` and `NAME.truth.json` into `dir`.
     pub fn write(&self, dir: &Path, name: &str, model: &SensorModel) -> Result<()> {
-        use crate::error::Error;
+        use freightsense::error::Error;
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let (rgb, depth) = self.render_through(model);
-        crate::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
-        crate::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
+        freightsense::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
+        freightsense::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
         let cloud = colored_cloud(&depth, &rgb, &self.camera, model.decimation);
         let comment = format!("freightsense synth boxes seed {} (camera optical frame, metres)", self.seed);
-        crate::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, &comment)?;
+        freightsense::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, &comment)?;
         let write_json = |file: String, v: serde_json::Value| -> Result<()> {
             let p = dir.join(file);
-            std::fs::write(&p, crate::io::json::pretty(&v)).map_err(|e| Error::io(&p, e))
+            std::fs::write(&p, freightsense::io::json::pretty(&v)).map_err(|e| Error::io(&p, e))
         };
         write_json(format!("{name}.rig.json"), self.rig().to_json())?;
         let mut truth = self.truth_json();
@@ -362,12 +362,13 @@ impl BoxScene {
         noise: &D455Noise,
         options: &RunRecording,
     ) -> Result<serde_json::Value> {
-        use crate::error::Error;
-        use crate::io::mcap as topics;
+        use freightsense::error::Error;
+        use freightsense::io::mcap as topics;
         let depth_dir = dir.join("depth");
         std::fs::create_dir_all(&depth_dir).map_err(|e| Error::io(&depth_dir, e))?;
         let first = scenes.first().ok_or_else(|| Error::Invalid("a conveyor run needs a frame".into()))?;
-        let mut w = crate::io::mcap_write::McapWriter::create_with(&dir.join("recording.mcap"), &options.writer)?;
+        let mut w =
+            freightsense::io::mcap_write::McapWriter::create_with(&dir.join("recording.mcap"), &options.writer)?;
         let mut truth = String::new();
         let frame_id = "camera_color_optical_frame";
         let info_depth = "/camera/camera/aligned_depth_to_color/camera_info";
@@ -382,8 +383,8 @@ impl BoxScene {
                 let cloud = depth.to_cloud_with(&scene.camera, stride)?;
                 w.points(topics::DEFAULT_POINTS_TOPIC, t, frame_id, &cloud.points)?;
             }
-            crate::io::image::save_rgb(&dir.join(format!("{t}.png")), &rgb)?;
-            crate::io::image::save_depth(&depth_dir.join(format!("{t}.png")), &depth)?;
+            freightsense::io::image::save_rgb(&dir.join(format!("{t}.png")), &rgb)?;
+            freightsense::io::image::save_depth(&depth_dir.join(format!("{t}.png")), &depth)?;
             let mut line = scene.truth_json();
             line["frame"] = json!(t.to_string());
             line["timestamp_ns"] = json!(t);
@@ -394,7 +395,7 @@ impl BoxScene {
             let p = dir.join(name);
             std::fs::write(&p, text).map_err(|e| Error::io(&p, e))
         };
-        write("rig.json", crate::io::json::pretty(&first.rig().to_json()))?;
+        write("rig.json", freightsense::io::json::pretty(&first.rig().to_json()))?;
         write("truth.jsonl", truth)?;
         Ok(json!({"frames": scenes.len(), "camera_height_m": first.camera_to_platform.translation.vector.z}))
     }
@@ -553,7 +554,7 @@ pub fn colored_cloud(depth: &DepthImage, rgb: &RgbImage, camera: &CameraModel, s
             }
         }
     }
-    PointCloud { frame: crate::cloud::CloudFrame::Camera, points, colors: Some(colors) }
+    PointCloud { frame: freightsense::cloud::CloudFrame::Camera, points, colors: Some(colors) }
 }
 
 #[cfg(test)]

@@ -6,10 +6,10 @@
 //! every frame.
 
 use super::texture::{hash, lane, value_noise};
-use crate::camera::{CameraModel, Distortion};
-use crate::error::{Error, Result};
-use crate::io::rig::Rig;
-use crate::vo_odometry::trajectory::{Stamped, planar, write_tum};
+use freightsense::camera::{CameraModel, Distortion};
+use freightsense::error::{Error, Result};
+use freightsense::io::rig::Rig;
+use freightsense::vo_odometry::trajectory::{Stamped, planar, write_tum};
 use image::GrayImage;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -687,10 +687,13 @@ impl FloorRun {
         let cache = self.cache();
         let frames = frames.start.min(self.frame_count())..frames.end.min(self.frame_count());
         for k in frames.clone() {
-            crate::io::image::save_gray(&dir.join(format!("{}.png", self.timestamp_ns(k))), &self.render(k, &cache))?;
+            freightsense::io::image::save_gray(
+                &dir.join(format!("{}.png", self.timestamp_ns(k))),
+                &self.render(k, &cache),
+            )?;
         }
-        crate::io::image::save_gray(&dir.join("dark.png"), &self.dark_frame())?;
-        crate::io::image::save_gray(&dir.join("flat.png"), &self.flat_frame())?;
+        freightsense::io::image::save_gray(&dir.join("dark.png"), &self.dark_frame())?;
+        freightsense::io::image::save_gray(&dir.join("flat.png"), &self.flat_frame())?;
         let truth = self.truth()[frames].to_vec();
         let summary = serde_json::json!({
             "run": self.kind.name(),
@@ -703,9 +706,9 @@ impl FloorRun {
             "true_camera_height_m": self.true_camera_to_robot.translation.vector.z,
         });
         let files = [
-            ("rig.json", crate::io::json::pretty(&self.rig().to_json())),
+            ("rig.json", freightsense::io::json::pretty(&self.rig().to_json())),
             ("truth.tum", write_tum(&truth)),
-            ("truth.json", crate::io::json::pretty(&summary)),
+            ("truth.json", freightsense::io::json::pretty(&summary)),
         ];
         for (name, text) in files {
             let p = dir.join(name);
@@ -773,11 +776,11 @@ pub struct RunReport {
     /// The run's name.
     pub name: String,
     /// Trajectory figures against the truth.
-    pub evaluation: crate::vo_odometry::trajectory::Evaluation,
+    pub evaluation: freightsense::vo_odometry::trajectory::Evaluation,
     /// Frames flagged lost.
     pub lost_frames: usize,
     /// The per-frame estimates.
-    pub estimates: Vec<crate::vo_odometry::FrameEstimate>,
+    pub estimates: Vec<freightsense::vo_odometry::FrameEstimate>,
     /// Mean time per frame in the odometer (rendering excluded), seconds.
     pub seconds_per_frame: f64,
     /// Each frame's error against the truth, beside what it stated.
@@ -788,7 +791,7 @@ pub struct RunReport {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameError {
     /// The frame's tracking state.
-    pub tracking: crate::vo_odometry::Tracking,
+    pub tracking: freightsense::vo_odometry::Tracking,
     /// Error of the position relative to the frame's keyframe, metres.
     pub step_position_m: f64,
     /// Error of the heading relative to the keyframe, radians.
@@ -798,7 +801,7 @@ pub struct FrameError {
     /// Error of the heading, the starts aligned, radians.
     pub yaw_rad: f64,
     /// What the frame stated.
-    pub sigma: crate::vo_odometry::Uncertainty,
+    pub sigma: freightsense::vo_odometry::Uncertainty,
 }
 
 impl FrameError {
@@ -816,11 +819,11 @@ impl FrameError {
 
 /// Every frame's error against `truth` (same frames), relative to the frame's
 /// keyframe (the last earlier frame that became one) and overall.
-pub fn frame_errors(truth: &[Stamped], estimates: &[crate::vo_odometry::FrameEstimate]) -> Vec<FrameError> {
+pub fn frame_errors(truth: &[Stamped], estimates: &[freightsense::vo_odometry::FrameEstimate]) -> Vec<FrameError> {
     let flat = |p: &Isometry3<f64>| {
         nalgebra::Isometry2::new(
             nalgebra::Vector2::new(p.translation.x, p.translation.y),
-            crate::vo_odometry::trajectory::yaw(p),
+            freightsense::vo_odometry::trajectory::yaw(p),
         )
     };
     let t0 = flat(&truth[0].pose);
@@ -851,10 +854,10 @@ pub fn frame_errors(truth: &[Stamped], estimates: &[crate::vo_odometry::FrameEst
 
 /// Renders `run` in memory and runs the downward odometer over it, with the
 /// run's own dark and flat frames.
-pub fn run_odometer(run: &FloorRun, params: crate::vo_odometry::DownwardParams) -> Result<RunReport> {
-    use crate::vo_odometry::trajectory::{evaluate, planar};
-    let flat = crate::vo_odometry::flatfield::FlatField::new(&run.dark_frame(), &run.flat_frame())?;
-    let mut odo = crate::vo_odometry::DownwardOdometer::new(&run.rig(), flat, params)?;
+pub fn run_odometer(run: &FloorRun, params: freightsense::vo_odometry::DownwardParams) -> Result<RunReport> {
+    use freightsense::vo_odometry::trajectory::{evaluate, planar};
+    let flat = freightsense::vo_odometry::flatfield::FlatField::new(&run.dark_frame(), &run.flat_frame())?;
+    let mut odo = freightsense::vo_odometry::DownwardOdometer::new(&run.rig(), flat, params)?;
     let cache = run.cache();
     let mut estimates = Vec::with_capacity(run.frame_count());
     let mut busy = 0.0;
@@ -880,7 +883,7 @@ pub fn run_odometer(run: &FloorRun, params: crate::vo_odometry::DownwardParams) 
         name,
         errors: frame_errors(&truth, &estimates),
         evaluation: evaluate(&truth, &est)?,
-        lost_frames: estimates.iter().filter(|e| e.tracking == crate::vo_odometry::Tracking::Lost).count(),
+        lost_frames: estimates.iter().filter(|e| e.tracking == freightsense::vo_odometry::Tracking::Lost).count(),
         seconds_per_frame: busy / estimates.len().max(1) as f64,
         estimates,
     })

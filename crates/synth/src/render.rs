@@ -1,7 +1,7 @@
 //! A small ray caster: every pixel's ray (through the camera model, so lens
 //! distortion is rendered too) meets the nearest surface of a [`Scene`].
 
-use crate::camera::CameraModel;
+use freightsense::camera::CameraModel;
 use image::RgbImage;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;

@@ -4,10 +4,10 @@
 use super::boxes::{BoxScene, BoxSceneOptions, BoxSpec};
 use super::noise::D455Noise;
 use super::sensor::{Effect, SensorModel};
-use crate::cloud::plane::PlaneParams;
-use crate::cloud_obb::box_pose;
-use crate::cloud_obb::boxfit::{BoxFit, BoxParams};
-use crate::geometry::angle_diff_deg;
+use freightsense::cloud::plane::PlaneParams;
+use freightsense::cloud_obb::box_pose;
+use freightsense::cloud_obb::boxfit::{BoxFit, BoxParams};
+use freightsense::geometry::angle_diff_deg;
 use nalgebra::Point3;
 
 /// The errors of one found box against its true box.
@@ -195,7 +195,7 @@ pub fn evaluate_cloud_obb(
 }
 
 /// One box's yaw errors: seed, cloud, image (if measured), fused, and the rule that fired.
-pub type FuseRow = (u64, f64, Option<f64>, f64, crate::fuse::Source);
+pub type FuseRow = (u64, f64, Option<f64>, f64, freightsense::fuse::Source);
 
 /// Yaw errors of the image path and the fusion against the truth.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -230,7 +230,7 @@ impl FuseSummary {
                 s[s.len() - 1]
             )
         };
-        let fused = self.rows.iter().filter(|r| r.4 == crate::fuse::Source::Fused).count();
+        let fused = self.rows.iter().filter(|r| r.4 == freightsense::fuse::Source::Fused).count();
         format!(
             "| yaw error (°) | boxes | median | p95 | max |\n|---|---|---|---|---|\n| fused {}\n| image (hough-angle) {}\n| cloud (cloud-obb) {}\n\n{} scenes, {} boxes, {} missed by the cloud stage; {} fused, {} from the cloud alone; centre p95 {:.1} mm.\n",
             col(&|r| Some(r.3)),
@@ -253,18 +253,18 @@ impl FuseSummary {
 /// The settings the `fuse` path runs with: the cloud stage's, the image
 /// path's and the fusion rules.
 #[derive(Clone, Copy)]
-struct FuseSetup<'a>(&'a BoxParams, &'a crate::hough_angle::ImageParams, &'a crate::fuse::FuseParams);
+struct FuseSetup<'a>(&'a BoxParams, &'a freightsense::hough_angle::ImageParams, &'a freightsense::fuse::FuseParams);
 
 /// The `fuse` path on a rendered frame of `scene`, as `fuse --rgb --depth
 /// --rig` runs it; `None` when the cloud stage finds no box.
 fn fuse_scene(
     scene: &BoxScene,
     rgb: &image::RgbImage,
-    depth: &crate::depth::DepthImage,
+    depth: &freightsense::depth::DepthImage,
     FuseSetup(params, image, rules): FuseSetup,
-) -> Option<Vec<crate::fuse::BoxFusion>> {
-    use crate::fuse::fuse_frame;
-    use crate::hough_angle::{CloudBox, View};
+) -> Option<Vec<freightsense::fuse::BoxFusion>> {
+    use freightsense::fuse::fuse_frame;
+    use freightsense::hough_angle::{CloudBox, View};
     let cloud = depth.to_cloud_with(&scene.camera, 1).ok()?;
     let pose = box_pose(cloud, Some(&scene.camera_to_platform), params, &PlaneParams::default()).ok()?;
     let boxes: Vec<CloudBox> = pose.result.boxes.iter().map(CloudBox::from).collect();
@@ -280,8 +280,8 @@ pub fn turning_box(
     opts: &BoxSceneOptions,
     noise: &D455Noise,
     params: &BoxParams,
-    image: &crate::hough_angle::ImageParams,
-    rules: &crate::fuse::FuseParams,
+    image: &freightsense::hough_angle::ImageParams,
+    rules: &freightsense::fuse::FuseParams,
 ) -> Vec<(f64, Option<f64>)> {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -310,8 +310,8 @@ pub fn evaluate_fuse(
     opts: &BoxSceneOptions,
     noise: &D455Noise,
     params: &BoxParams,
-    image: &crate::hough_angle::ImageParams,
-    rules: &crate::fuse::FuseParams,
+    image: &freightsense::hough_angle::ImageParams,
+    rules: &freightsense::fuse::FuseParams,
 ) -> FuseSummary {
     let mut sum = FuseSummary::default();
     for seed in seeds {
@@ -327,7 +327,7 @@ fn fuse_into(
     sum: &mut FuseSummary,
     scene: &BoxScene,
     rgb: &image::RgbImage,
-    depth: &crate::depth::DepthImage,
+    depth: &freightsense::depth::DepthImage,
     setup: FuseSetup,
 ) {
     let params = setup.0;
@@ -428,8 +428,8 @@ pub struct SplitEval {
 
 /// Runs `cloud-obb`, `fuse` and the simple peer on `count` scenes of a split.
 pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> SplitEval {
-    use crate::fuse::FuseParams;
-    use crate::hough_angle::ImageParams;
+    use freightsense::fuse::FuseParams;
+    use freightsense::hough_angle::ImageParams;
     let params = BoxParams::default();
     let mut out = SplitEval::default();
     for seed in split.first_seed()..split.first_seed() + count {
@@ -460,8 +460,8 @@ pub fn evaluate_split(split: BoxSplit, count: u64, opts: &BoxSceneOptions) -> Sp
 /// The simple peer on one scene: for each non-square true box, the yaw error
 /// of the minimum-area rectangle of the points above the platform within its
 /// footprint (grown by 2 cm) and within 2 cm of its top.
-fn peer_min_area_yaw(scene: &BoxScene, cloud: &crate::cloud::PointCloud, square_tolerance_m: f64) -> Vec<f64> {
-    use crate::geometry::rect::{P2, min_area_rect};
+fn peer_min_area_yaw(scene: &BoxScene, cloud: &freightsense::cloud::PointCloud, square_tolerance_m: f64) -> Vec<f64> {
+    use freightsense::geometry::rect::{P2, min_area_rect};
     let t = scene.camera_to_platform;
     let pts: Vec<Point3<f64>> =
         cloud.points.iter().map(|p| t * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();

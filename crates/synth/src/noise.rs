@@ -5,7 +5,7 @@
 //! dilated by a few pixels, wobbling along the edge, as block matching
 //! gives) and depth noise correlated over several pixels (not white).
 
-use crate::depth::DepthImage;
+use freightsense::depth::DepthImage;
 use image::RgbImage;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,7 +44,7 @@ pub struct D455Noise {
 impl Default for D455Noise {
     fn default() -> Self {
         D455Noise {
-            rms_fraction_at_4m: 0.02,
+            rms_fraction_at_4m: freightsense::depth::D455_RMS_FRACTION_AT_4M,
             dropout: 0.01,
             edge_hole: 0.2,
             flying: 0.15,

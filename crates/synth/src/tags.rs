@@ -6,10 +6,10 @@
 //! apart. Tags are drawn from the reference library's own code tables.
 
 use super::noise::D455Noise;
-use crate::camera::{CameraModel, Distortion};
-use crate::io::rig::Rig;
-use crate::tag_pose::detector::{Family, FamilyLayout};
-use crate::tag_pose::pose::tag_corners_m;
+use freightsense::camera::{CameraModel, Distortion};
+use freightsense::io::rig::Rig;
+use freightsense::tag_pose::detector::{Family, FamilyLayout};
+use freightsense::tag_pose::pose::tag_corners_m;
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -375,16 +375,16 @@ impl TagScene {
 
     /// Writes `NAME.rgb.png`, `NAME.rig.json`, `NAME.tagmap.json` and
     /// `NAME.truth.json` into `dir`; returns the truth.
-    pub fn write(&self, dir: &std::path::Path, name: &str, noise: &D455Noise) -> crate::Result<Value> {
-        use crate::error::Error;
+    pub fn write(&self, dir: &std::path::Path, name: &str, noise: &D455Noise) -> freightsense::Result<Value> {
+        use freightsense::error::Error;
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        crate::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &self.render(noise))?;
+        freightsense::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &self.render(noise))?;
         let truth = self.truth_json();
         for (suffix, value) in
             [("rig.json", self.rig().to_json()), ("tagmap.json", self.tag_map_json()), ("truth.json", truth.clone())]
         {
             let p = dir.join(format!("{name}.{suffix}"));
-            std::fs::write(&p, crate::io::json::pretty(&value)).map_err(|e| Error::io(&p, e))?;
+            std::fs::write(&p, freightsense::io::json::pretty(&value)).map_err(|e| Error::io(&p, e))?;
         }
         Ok(truth)
     }
@@ -416,7 +416,7 @@ impl TagScene {
             "robot_pose": {
                 "x_m": self.robot_to_world.translation.x,
                 "y_m": self.robot_to_world.translation.y,
-                "yaw_deg": crate::tag_pose::map::yaw_deg(&self.robot_to_world),
+                "yaw_deg": freightsense::tag_pose::map::yaw_deg(&self.robot_to_world),
             },
             "tags": tags,
         })

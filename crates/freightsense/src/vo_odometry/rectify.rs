@@ -166,26 +166,3 @@ impl Rectifier {
         Ok(())
     }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::synth::odometry::{floor_camera, floor_mounting};
-
-    #[test]
-    fn the_grid_covers_the_footprint_at_the_binned_resolution() {
-        let r = Rectifier::new(&floor_camera(), &floor_mounting(0.15, 1.5), 2).unwrap();
-        let g = r.grid();
-        assert!((g.cell_m - 0.0004).abs() < 1e-12);
-        // 808×608 px at 0.2 mm: about 162×122 mm, barrel distortion widening it.
-        assert!((400..=440).contains(&g.width) && (300..=335).contains(&g.height), "{g:?}");
-        let valid = r.valid().iter().filter(|&&v| v).count() as f64 / r.valid().len() as f64;
-        assert!(valid > 0.9, "{valid}");
-    }
-
-    #[test]
-    fn a_camera_looking_sideways_is_refused() {
-        let e = Rectifier::new(&floor_camera(), &Isometry3::translation(0.0, 0.0, 0.2), 2).unwrap_err();
-        assert!(e.to_string().contains("180° from straight down"), "{e}");
-    }
-}

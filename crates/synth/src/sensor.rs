@@ -5,7 +5,7 @@
 //! what it was tuned on.
 
 use super::noise::D455Noise;
-use crate::error::{Error, Result};
+use freightsense::error::{Error, Result};
 use image::RgbImage;
 use nalgebra::Point3;
 use rand::{RngExt, SeedableRng};

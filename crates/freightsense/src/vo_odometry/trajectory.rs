@@ -339,7 +339,7 @@ mod tests {
     }
 
     fn real_groundtruth() -> Vec<Stamped> {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata/real/vo/freiburg1_xyz-groundtruth.txt");
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../testdata/real/vo/freiburg1_xyz-groundtruth.txt");
         read_tum(&std::fs::read_to_string(&p).unwrap(), &p).unwrap()
     }
 

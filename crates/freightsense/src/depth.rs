@@ -4,6 +4,16 @@ use crate::camera::CameraModel;
 use crate::cloud::{CloudFrame, PointCloud};
 use rayon::prelude::*;
 
+/// The contract's D455 depth RMS error at 4 m, as a fraction of the distance
+/// (the datasheet's bound).
+pub const D455_RMS_FRACTION_AT_4M: f64 = 0.02;
+
+/// The contract's D455 depth RMS error at z-depth `z_m`, metres: growing with
+/// the square of the distance, [`D455_RMS_FRACTION_AT_4M`] of 4 m at 4 m.
+pub fn d455_depth_sigma_m(z_m: f64) -> f64 {
+    D455_RMS_FRACTION_AT_4M * 4.0 * (z_m / 4.0).powi(2)
+}
+
 /// A registered z-depth image: metres = value × `scale`, 0 = no measurement.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthImage {

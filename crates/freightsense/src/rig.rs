@@ -315,30 +315,3 @@ pub fn check_mount(
         && height_error_m.abs() + (2.0 * surface.sigma_height_m).max(HEIGHT_FLOOR_M) <= max_height_error_m;
     MountCheck { tilt_deg, height_error_m, ok }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::synth::D455Noise;
-    use crate::synth::floor::FloorScene;
-
-    #[test]
-    fn a_fitted_frame_reproduces_the_mounting_and_a_knock_is_seen() {
-        let scene = FloorScene::sample(4, 424, 240);
-        let depth = scene.render_depth(&D455Noise::default(), 1);
-        let s = fit_surface(&depth, &Rays::of(&scene.camera), &SurfaceParams::default()).unwrap();
-        let truth = scene.camera_to_platform.translation.vector.z;
-        assert!((s.camera_height_m - truth).abs() < 0.003, "{} vs {truth}", s.camera_height_m);
-        let t = platform_frame(&s, &scene.camera, &depth, &Origin::Foot).unwrap();
-        let c = check_mount(&s, &scene.camera_to_platform, 0.5, 0.005);
-        assert!(c.ok && c.tilt_deg < 0.1, "{c:?}");
-        // The fitted frame's z is the surface normal: the true frame's up.
-        let up =
-            (t.inverse().rotation * Vector3::z()).dot(&(scene.camera_to_platform.inverse().rotation * Vector3::z()));
-        assert!(up > (0.1f64).to_radians().cos());
-        let knocked = scene.knocked(1.0, 0.0, 30.0).render_depth(&D455Noise::default(), 1);
-        let k = fit_surface(&knocked, &Rays::of(&scene.camera), &SurfaceParams::default()).unwrap();
-        let c = check_mount(&k, &scene.camera_to_platform, 0.5, 0.005);
-        assert!(!c.ok && (c.tilt_deg - 1.0).abs() < 0.1, "{c:?}");
-    }
-}

@@ -4,7 +4,7 @@
 use super::eval::percentile;
 use super::noise::D455Noise;
 use super::tags::{Hard, Placement, TagScene, TagSceneOptions};
-use crate::tag_pose::{Detector, DetectorParams, PoseParams, TagSizes, gray_bt601, observe};
+use freightsense::tag_pose::{Detector, DetectorParams, PoseParams, TagSizes, gray_bt601, observe};
 use rayon::prelude::*;
 
 /// One true tag and what was found of it.
@@ -65,7 +65,7 @@ pub fn evaluate_tags(
                     by_tag: scene
                         .tags
                         .iter()
-                        .map(|t| (crate::tag_pose::TagKey { family: t.family, id: t.id }, t.size_m))
+                        .map(|t| (freightsense::tag_pose::TagKey { family: t.family, id: t.id }, t.size_m))
                         .collect(),
                 };
                 let obs = observe(det, &gray, &scene.camera, &sizes, params_pose);

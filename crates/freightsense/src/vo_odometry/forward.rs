@@ -709,7 +709,8 @@ mod tests {
 
     #[test]
     fn a_depth_frame_counts_as_the_colour_s_only_when_the_camera_barely_moved_between_them() {
-        let rig = crate::synth::room::RoomRun::new(1).rig();
+        let camera = CameraModel::pinhole(640, 480, 385.0, 385.0, 319.5, 239.5);
+        let rig = Rig { camera_to_robot: Some(Isometry3::identity()), ..Rig::from_camera(camera) };
         let mut odo = ForwardOdometer::new(&rig, ForwardParams::default()).unwrap();
         let ms = 1_000_000u64;
         // No speed known yet: within a millisecond only.

@@ -13,10 +13,10 @@
 
 use super::noise::D455Noise;
 use super::render::{Hit, Rendered, Scene, ray_box, ray_plane_z, ray_sphere, rect_outline, render};
-use crate::camera::CameraModel;
-use crate::error::{Error, Result};
-use crate::height_layers::{Detection, LayerCounts};
-use crate::io::rig::Rig;
+use freightsense::camera::CameraModel;
+use freightsense::error::{Error, Result};
+use freightsense::height_layers::{Detection, LayerCounts};
+use freightsense::io::rig::Rig;
 use image::RgbImage;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -525,7 +525,7 @@ impl TrailerScene {
 
     /// Renders the scene through the noise model, with the clean rendering
     /// (for its object ids).
-    pub fn render(&self, noise: &D455Noise) -> (RgbImage, crate::depth::DepthImage, Rendered) {
+    pub fn render(&self, noise: &D455Noise) -> (RgbImage, freightsense::depth::DepthImage, Rendered) {
         let clean = render(self, &self.camera, &self.camera_to_platform);
         let depth = noise.apply_depth(&clean.depth, self.camera.width, self.camera.height, 0.001, self.seed ^ 0xD455);
         let rgb = noise.apply_rgb(&clean.rgb, self.seed ^ 0xC0105);
@@ -612,7 +612,7 @@ impl TrailerScene {
             "pitch_deg": self.pitch_deg,
             "slope_deg": self.slope_deg,
             "camera_height_m": self.camera_to_platform.translation.vector.z,
-            "camera_to_platform": crate::io::rig::isometry_to_rows(&self.camera_to_platform),
+            "camera_to_platform": freightsense::io::rig::isometry_to_rows(&self.camera_to_platform),
             "platform_normal_camera": (platform_to_camera.rotation * Vector3::z()).as_slice(),
             "detections": detections.iter().map(|d| json!({
                 "class": d.detection.class,
@@ -633,15 +633,15 @@ impl TrailerScene {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let (rgb, depth, clean) = self.render(noise);
         let dets = self.detections(&clean);
-        crate::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
-        crate::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
+        freightsense::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
+        freightsense::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
         let write_json = |file: String, v: &Value| -> Result<()> {
             let p = dir.join(file);
-            std::fs::write(&p, crate::io::json::pretty(v)).map_err(|e| Error::io(&p, e))
+            std::fs::write(&p, freightsense::io::json::pretty(v)).map_err(|e| Error::io(&p, e))
         };
         write_json(format!("{name}.rig.json"), &self.rig().to_json())?;
         let det_json = json!({
-            "detections": dets.iter().map(|d| crate::io::json::value_of(&d.detection)).collect::<Vec<_>>()
+            "detections": dets.iter().map(|d| freightsense::io::json::value_of(&d.detection)).collect::<Vec<_>>()
         });
         write_json(format!("{name}.detections.json"), &det_json)?;
         let truth = self.truth_json(&dets);

@@ -5,8 +5,9 @@
 //!
 //! One module per subcommand's algorithm, named after it (`cloud_obb`,
 //! `hough_angle`, `fuse`, `height_layers`, `plan_wheels`, `send`, `tag_pose`,
-//! `rig`, `vo_odometry`, `synth`); the pieces they share are `camera`,
-//! `cloud`, `depth`, `geometry`, `io` and `viz`.
+//! `rig`, `vo_odometry`); the pieces they share are `camera`, `cloud`,
+//! `depth`, `geometry`, `io` and `viz`. The scene generator that measures
+//! them is its own crate, `freightsense-synth`.
 
 pub mod camera;
 pub mod cloud;
@@ -21,7 +22,6 @@ pub mod io;
 pub mod plan_wheels;
 pub mod rig;
 pub mod send;
-pub mod synth;
 pub mod tag_pose;
 pub mod viz;
 pub mod vo_odometry;

@@ -1078,30 +1078,6 @@ fn pca_yaw_deg(pts: &[Point3<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cloud::CloudFrame;
-    use crate::synth::D455Noise;
-    use crate::synth::boxes::{BoxScene, BoxSceneOptions};
-
-    #[test]
-    fn a_noise_free_scene_is_measured_to_the_pixel() {
-        let opts = BoxSceneOptions { width: 848, height: 480, box_count: (2, 2), ..Default::default() };
-        let scene = BoxScene::sample(11, &opts);
-        let (_, depth) = scene.render(&D455Noise::none());
-        let t = scene.camera_to_platform;
-        let cam = depth.to_cloud_with(&scene.camera, 1).unwrap();
-        let points = cam.points.iter().map(|p| (t * p64(p)).coords.cast::<f32>().into()).collect();
-        let cloud = PointCloud::new(CloudFrame::Platform, points);
-        let origin = Point3::from(t.translation.vector);
-        let r = fit_boxes(&cloud, &origin, &BoxParams::default()).unwrap();
-        let e = crate::synth::eval::compare(11, &scene.boxes, &r.boxes, 0.01);
-        assert_eq!((e.missed, e.spurious, e.boxes.len()), (0, 0, 2));
-        for b in &e.boxes {
-            // Without noise only the pixel lattice is left: a fraction of a degree and of a pixel.
-            assert!(b.yaw_deg < 0.3 && b.center_m < 0.002 && b.size_m < 0.003, "{b:?}");
-            assert!(!b.false_square);
-        }
-        assert!(r.boxes.iter().all(|b| b.edges.len() == 4));
-    }
 
     #[test]
     fn chamfer_distance_is_three_per_cell() {

@@ -4,9 +4,9 @@
 
 use super::noise::D455Noise;
 use super::render::{Hit, Scene, ray_plane_z, render};
-use crate::camera::CameraModel;
-use crate::depth::DepthImage;
-use crate::io::rig::Rig;
+use freightsense::camera::CameraModel;
+use freightsense::depth::DepthImage;
+use freightsense::io::rig::Rig;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -104,8 +104,8 @@ pub struct MountRow {
 /// untouched frame, a frame knocked by 0.5° and one moved by 5 mm (default
 /// thresholds 0.5° and 5 mm).
 pub fn evaluate_mounting(first: u64, count: u64, width: u32, height: u32) -> Vec<MountRow> {
-    use crate::height_layers::Rays;
-    use crate::rig::{SurfaceParams, check_mount, fit_surface};
+    use freightsense::height_layers::Rays;
+    use freightsense::rig::{SurfaceParams, check_mount, fit_surface};
     let noise = D455Noise::default();
     let params = SurfaceParams::default();
     (first..first + count)
@@ -115,7 +115,7 @@ pub fn evaluate_mounting(first: u64, count: u64, width: u32, height: u32) -> Vec
             let fit =
                 |s: &FloorScene| fit_surface(&s.render_depth(&noise, seed ^ 0xF1), &rays, &params).expect("a floor");
             let f = fit(&scene);
-            let true_plane = crate::height_layers::platform_plane(&scene.camera_to_platform);
+            let true_plane = freightsense::height_layers::platform_plane(&scene.camera_to_platform);
             let flagged = |s: &FloorScene| !check_mount(&fit(s), &scene.camera_to_platform, 0.5, 0.005).ok;
             MountRow {
                 seed,
