@@ -4,7 +4,7 @@ use super::{emit_or_fail, parse_pair};
 use freightsense::cloud::plane::PlaneParams;
 use freightsense::cloud::{CloudFrame, PointCloud};
 use freightsense::cloud_obb::BoxPose;
-use freightsense::cloud_obb::boxfit::{BoxFit, BoxParams};
+use freightsense::cloud_obb::boxfit::{BoxFit, BoxParams, FilterStats, Rejected};
 use freightsense::cloud_obb::filter::Crop;
 use freightsense::cloud_obb::filter::platform_crop;
 use freightsense::cloud_obb::{PlatformSource, box_pose, box_pose_above};
@@ -15,7 +15,8 @@ use freightsense::io::ply;
 use freightsense::io::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -147,7 +148,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let stdin_name = std::path::Path::new("<stdin>");
     let (pose, input) = match (&a.ply, &a.depth) {
         (Some(ply), _) => {
-            let input = json!({"ply": ply, "rig": a.rig});
+            let input = Input::Ply { ply, rig: a.rig.as_deref() };
             let from_stdin = ply.as_os_str() == "-";
             let pose = match platform {
                 // With the platform known, only the points above it are kept while reading.
@@ -177,7 +178,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let depth = freightsense::io::image::load_depth(depth_path, rig.depth_scale)?;
             (
                 depth_pose(&s, rig, &rig.camera.normalized_grid(), &depth, a.stride, depth_path)?,
-                json!({"depth": depth_path, "rig": a.rig}),
+                Input::Depth { depth: depth_path, rig: a.rig.as_deref() },
             )
         }
         (None, None) => return Err(super::usage("--ply, --depth, --frames or --mcap")),
@@ -201,41 +202,85 @@ fn depth_pose(
     box_pose(cloud, rig.camera_to_platform.as_ref(), &s.params, &s.plane)
 }
 
+/// What a `cloud-obb` result was measured from, as given.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Input<'a> {
+    /// A PLY file (or `-`).
+    Ply { ply: &'a Path, rig: Option<&'a Path> },
+    /// A depth image.
+    Depth { depth: &'a Path, rig: Option<&'a Path> },
+    /// A message of a recording.
+    Mcap { mcap: &'a Path, topic: &'a str, rig: Option<&'a Path> },
+}
+
+/// The `freightsense.cloud-obb.v1` object: the frame, and the first box's
+/// fields at the top level as well as in `boxes`.
+#[derive(Serialize)]
+struct CloudObbOutput<'a> {
+    schema: String,
+    input: Input<'a>,
+    pose_frame: &'static str,
+    camera_to_platform: [[f64; 4]; 4],
+    camera_height_m: f64,
+    camera_tilt_deg: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    plane: Option<PlaneOutput>,
+    #[serde(flatten)]
+    first: Option<&'a BoxFit>,
+    boxes: &'a [BoxFit],
+    rejected: &'a [Rejected],
+    filter: FilterOutput<'a>,
+}
+
+/// The fitted support plane, when the rig had no `camera_to_platform`.
+#[derive(Serialize)]
+struct PlaneOutput {
+    residual_m: f64,
+    inlier_fraction: f64,
+    inlier_count: usize,
+}
+
+/// What the filtering did, with the non-finite points the reading dropped.
+#[derive(Serialize)]
+struct FilterOutput<'a> {
+    #[serde(flatten)]
+    stats: &'a FilterStats,
+    nonfinite_count: usize,
+}
+
 /// The result object of one frame (and its top view, when asked for).
-fn pose_json(pose: &BoxPose, input: Value, viz: Option<&Path>) -> Result<Value> {
+fn pose_json(pose: &BoxPose, input: Input, viz: Option<&Path>) -> Result<Value> {
     let t = &pose.camera_to_platform;
     let optical = t.rotation * Vector3::z();
-    let mut out = json!({
-        "schema": schema("cloud-obb"),
-        "input": input,
-        "pose_frame": match pose.source { PlatformSource::Rig => "platform", PlatformSource::FittedPlane(_) => "fitted_plane" },
-        "camera_to_platform": isometry_to_rows(t),
-        "camera_height_m": t.translation.vector.z,
-        "camera_tilt_deg": (-optical.z).clamp(-1.0, 1.0).acos().to_degrees(),
-    });
-    if let PlatformSource::FittedPlane(fit) = pose.source {
-        out["plane"] = json!({
-            "residual_m": fit.residual_m,
-            "inlier_fraction": fit.inlier_fraction,
-            "inlier_count": fit.inlier_count,
-        });
-    }
-    let boxes: Vec<Value> = pose.result.boxes.iter().map(box_json).collect();
-    if let (Value::Object(top), Some(Value::Object(first))) = (&mut out, boxes.first()) {
-        for (k, v) in first {
-            top.insert(k.clone(), v.clone());
-        }
-    }
-    let mut filter = freightsense::io::json::value_of(&pose.result.stats);
-    filter["nonfinite_count"] = json!(pose.nonfinite_count);
-    out["boxes"] = Value::Array(boxes);
-    out["rejected"] = freightsense::io::json::value_of(&pose.result.rejected);
-    out["filter"] = filter;
+    let out = CloudObbOutput {
+        schema: schema("cloud-obb"),
+        input,
+        pose_frame: match pose.source {
+            PlatformSource::Rig => "platform",
+            PlatformSource::FittedPlane(_) => "fitted_plane",
+        },
+        camera_to_platform: isometry_to_rows(t),
+        camera_height_m: t.translation.vector.z,
+        camera_tilt_deg: (-optical.z).clamp(-1.0, 1.0).acos().to_degrees(),
+        plane: match pose.source {
+            PlatformSource::FittedPlane(fit) => Some(PlaneOutput {
+                residual_m: fit.residual_m,
+                inlier_fraction: fit.inlier_fraction,
+                inlier_count: fit.inlier_count,
+            }),
+            PlatformSource::Rig => None,
+        },
+        first: pose.result.boxes.first(),
+        boxes: &pose.result.boxes,
+        rejected: &pose.result.rejected,
+        filter: FilterOutput { stats: &pose.result.stats, nonfinite_count: pose.nonfinite_count },
+    };
     if let Some(path) = viz {
         let img = freightsense::viz::top_view(&pose.result, 900);
         freightsense::io::image::save_rgb(path, &img)?;
     }
-    Ok(out)
+    Ok(freightsense::io::json::value_of(&out))
 }
 
 /// Every depth frame of a folder, one JSON line each in time order, frames in parallel.
@@ -251,7 +296,7 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
         let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
         let pose = depth_pose(s, &rig, &rays, &depth, a.stride, &f.path)?;
         let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-        pose_json(&pose, json!({"depth": f.path, "rig": rig_path}), viz.as_deref())
+        pose_json(&pose, Input::Depth { depth: &f.path, rig: Some(&rig_path) }, viz.as_deref())
     };
     super::ordered_parallel(
         frames.into_iter().map(Ok),
@@ -297,7 +342,7 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
     let measure = |m: &Message| -> Result<super::Measured> {
         let t = m.log_time_ns;
         let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-        let input = json!({"mcap": mcap, "topic": topic, "rig": a.rig});
+        let input = Input::Mcap { mcap, topic, rig: a.rig.as_deref() };
         let (pose, header, camera) = match &rig {
             Some(rig) if !points => {
                 let depth =
@@ -333,8 +378,4 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
         |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;
     batch.finish()
-}
-
-fn box_json(b: &BoxFit) -> Value {
-    freightsense::io::json::value_of(b)
 }

@@ -12,7 +12,8 @@ use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_frames, neares
 use freightsense::io::json::{expect_schema, read_first, schema, shown};
 use freightsense::io::rig::{Rig, isometry_to_rows};
 use freightsense::{Error, ErrorKind, Result};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -144,21 +145,40 @@ fn rules(a: &Args) -> FuseParams {
     FuseParams { agree_deg: a.agree_deg, max_offset_m: a.max_offset_m, image_weight: a.image_weight }
 }
 
+/// What a `fuse` result was measured from, as given.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Input<'a> {
+    /// A colour and a depth image (one pair, or a folder's frame).
+    Images { rgb: &'a Path, depth: &'a Path, rig: &'a Path },
+    /// Upstream `cloud-obb` and `hough-angle` results.
+    Upstream { obb: &'a Path, hough: &'a Path },
+    /// A colour message of a recording and the depth message paired with it.
+    Mcap { mcap: &'a Path, rgb_topic: &'a str, depth_topic: &'a str, depth_timestamp_ns: u64, rig: &'a Path },
+}
+
+/// The `freightsense.fuse.v1` object: the first box's fields at the top
+/// level as well as in `boxes`.
+#[derive(Serialize)]
+struct FuseOutput<'a> {
+    schema: String,
+    input: Input<'a>,
+    camera_to_platform: [[f64; 4]; 4],
+    #[serde(flatten)]
+    first: Option<&'a FusedBox>,
+    boxes: &'a [FusedBox],
+}
+
 /// The result object of one frame.
-fn fused_json(fused: &[FusedBox], camera_to_platform: &nalgebra::Isometry3<f64>, input: Value) -> Value {
-    let boxes: Vec<Value> = fused.iter().map(|f: &FusedBox| freightsense::io::json::value_of(f)).collect();
-    let mut out = json!({
-        "schema": schema("fuse"),
-        "input": input,
-        "camera_to_platform": isometry_to_rows(camera_to_platform),
-    });
-    if let (Value::Object(top), Some(Value::Object(first))) = (&mut out, boxes.first()) {
-        for (k, v) in first {
-            top.insert(k.clone(), v.clone());
-        }
-    }
-    out["boxes"] = Value::Array(boxes);
-    out
+fn fused_json(fused: &[FusedBox], camera_to_platform: &nalgebra::Isometry3<f64>, input: Input) -> Value {
+    let out = FuseOutput {
+        schema: schema("fuse"),
+        input,
+        camera_to_platform: isometry_to_rows(camera_to_platform),
+        first: fused.first(),
+        boxes: fused,
+    };
+    freightsense::io::json::value_of(&out)
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -192,7 +212,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             );
             let rays = rig.camera.normalized_grid();
             let (fused, t) = fuse_images(&a, &rig, &rays, &rgb?, &depth?, (rgb_path, depth_path), a.viz.as_deref())?;
-            (fused, t, json!({"rgb": rgb_path, "depth": depth_path, "rig": rig_path}))
+            (fused, t, Input::Images { rgb: rgb_path, depth: depth_path, rig: rig_path })
         }
         (_, _, Some(obb), Some(hough)) => {
             if obb == Path::new("-") && hough == Path::new("-") {
@@ -201,7 +221,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let Upstream { boxes, camera_to_platform } = read_cloud_obb(obb)?;
             let sides = read_hough_sides(hough, &boxes)?;
             let fused: Vec<FusedBox> = boxes.iter().zip(&sides).map(|(b, s)| fuse(b, s, &rules)).collect();
-            (fused, camera_to_platform, json!({"obb": obb, "hough": hough}))
+            (fused, camera_to_platform, Input::Upstream { obb, hough })
         }
         _ => return Err(super::usage("--rgb, --depth and --rig, or --obb and --hough")),
     };
@@ -235,7 +255,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         let depth = freightsense::io::image::load_depth(&d.path, rig.depth_scale)?;
         let viz = viz_path(a, &f.name);
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&f.path, &d.path), viz.as_deref())?;
-        Ok(fused_json(&fused, &cam, json!({"rgb": f.path, "depth": d.path, "rig": rig_path})))
+        Ok(fused_json(&fused, &cam, Input::Images { rgb: &f.path, depth: &d.path, rig: &rig_path }))
     };
     let mut batch =
         super::Batch::new("fuse", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
@@ -276,8 +296,13 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
             .map_err(|e| Error::format(&depth_label, e))?;
         let viz = viz_path(a, &t.to_string());
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&label, &depth_label), viz.as_deref())?;
-        let input = json!({"mcap": mcap, "rgb_topic": colour.topic, "depth_topic": depth_channel.topic,
-                           "depth_timestamp_ns": d.log_time_ns, "rig": rig_path});
+        let input = Input::Mcap {
+            mcap,
+            rgb_topic: &colour.topic,
+            depth_topic: &depth_channel.topic,
+            depth_timestamp_ns: d.log_time_ns,
+            rig: rig_path,
+        };
         let mut out = super::Measured::from(fused_json(&fused, &cam, input));
         if draw {
             use freightsense::io::foxglove::{box_outlines, box_scene};

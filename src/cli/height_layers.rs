@@ -12,7 +12,8 @@ use freightsense::io::json::{read_text, read_values, schema, shown};
 use freightsense::io::rig::Rig;
 use freightsense::{Error, Result};
 use nalgebra::Vector3;
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -274,8 +275,78 @@ fn save_viz(
     freightsense::io::image::save_rgb(path, &img)
 }
 
-/// The output object of one frame; `counts` is the load (this frame's, or
-/// the run's so far).
+/// The `freightsense.height-layers.v1` object of one frame.
+#[derive(Serialize)]
+struct HeightLayersOutput<'a> {
+    schema: String,
+    depth: &'a Path,
+    model: &'static str,
+    statistic: &'static str,
+    plane: PlaneOutput,
+    detections: Vec<DetectionOutput<'a>>,
+    baskets_per_layer: Vec<u32>,
+    full_baskets_per_layer: Vec<u32>,
+    hidden_baskets: u32,
+    load_volume_m3: f64,
+    volume_rests_on_guess: bool,
+    layers_full: u32,
+    at_capacity: bool,
+    warnings: &'a [String],
+    /// In a run: the frame's name, its time and the baskets it shows itself.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    timestamp_ns: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    seen_baskets_per_layer: Option<Vec<u32>>,
+}
+
+/// The platform plane a frame was measured against.
+#[derive(Serialize)]
+struct PlaneOutput {
+    source: &'static str,
+    normal_camera: [f64; 3],
+    camera_height_m: f64,
+    fit: Option<FitOutput>,
+    rig_vs_fit_deg: Option<f64>,
+    rig_vs_fit_m: Option<f64>,
+    rig_vs_fit_at_detections_m: Option<f64>,
+    replaced_rig: bool,
+    height_sigma_m: Option<f64>,
+}
+
+/// The RANSAC fit of the platform.
+#[derive(Serialize)]
+struct FitOutput {
+    inlier_count: usize,
+    inlier_fraction: f64,
+    residual_m: f64,
+}
+
+/// One detection measured.
+#[derive(Serialize)]
+struct DetectionOutput<'a> {
+    index: usize,
+    class: &'a str,
+    score: Option<f64>,
+    bbox_px: [f64; 4],
+    roi_px: Option<[u32; 4]>,
+    height_m: Option<f64>,
+    height_p10_m: Option<f64>,
+    height_p90_m: Option<f64>,
+    height_mean_m: Option<f64>,
+    height_sigma_m: Option<f64>,
+    evidence: Option<&'static str>,
+    valid_fraction: f64,
+    valid_pixels: usize,
+    layer: Option<u32>,
+    distance_m: Option<f64>,
+    counted: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reason: Option<&'static str>,
+}
+
+/// The result object of one frame; in a run, `frame` is its name and time.
 fn frame_json(
     s: &Setup,
     depth_path: &Path,
@@ -286,80 +357,81 @@ fn frame_json(
     let p = &f.platform;
     let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
     let total: u32 = counts.baskets.iter().sum();
-    let hidden = total.saturating_sub(seen_baskets);
     let layers_full = counts.layers_full(s.per_layer);
-    let (baskets_per_layer, full_per_layer) = counts.per_layer();
-    let detections: Vec<Value> = f
+    let (baskets_per_layer, full_baskets_per_layer) = counts.per_layer();
+    let detections = f
         .objects
         .iter()
         .enumerate()
         .map(|(k, o)| {
             let stat = |g: fn(&freightsense::height_layers::RoiStats) -> f64| o.stats.as_ref().map(g);
-            let mut d = json!({
-                "index": k,
-                "class": o.detection.class,
-                "score": o.detection.score,
-                "bbox_px": o.detection.bbox_px,
-                "roi_px": o.roi.map(|r| [r.u0, r.v0, r.u1, r.v1]),
-                "height_m": stat(|s| s.height_m),
-                "height_p10_m": stat(|s| s.p10_m),
-                "height_p90_m": stat(|s| s.p90_m),
-                "height_mean_m": stat(|s| s.mean_m),
-                "height_sigma_m": stat(|s| s.sigma_m),
-                "evidence": o.stats.and_then(|s| s.evidence).map(|e| e.name()),
-                "valid_fraction": o.valid_fraction,
-                "valid_pixels": o.valid_pixels,
-                "layer": o.layer,
-                "distance_m": o.distance_m,
-                "counted": match (o.cargo, o.layer) {
+            DetectionOutput {
+                index: k,
+                class: &o.detection.class,
+                score: o.detection.score,
+                bbox_px: o.detection.bbox_px,
+                roi_px: o.roi.map(|r| [r.u0, r.v0, r.u1, r.v1]),
+                height_m: stat(|s| s.height_m),
+                height_p10_m: stat(|s| s.p10_m),
+                height_p90_m: stat(|s| s.p90_m),
+                height_mean_m: stat(|s| s.mean_m),
+                height_sigma_m: stat(|s| s.sigma_m),
+                evidence: o.stats.and_then(|s| s.evidence).map(|e| e.name()),
+                valid_fraction: o.valid_fraction,
+                valid_pixels: o.valid_pixels,
+                layer: o.layer,
+                distance_m: o.distance_m,
+                counted: match (o.cargo, o.layer) {
                     (Cargo::Full, Some(_)) => "full",
                     (Cargo::Empty, Some(_)) => "empty",
                     _ => "no",
                 },
-            });
-            if let Some(r) = o.reason {
-                d["reason"] = json!(r);
+                reason: o.reason,
             }
-            d
         })
         .collect();
-    let mut obj = json!({
-        "schema": schema("height-layers"),
-        "depth": depth_path,
-        "model": match s.params.model { ModelChoice::Plane => "plane", ModelChoice::Seed { .. } => "seed" },
-        "statistic": match s.params.statistic { Statistic::Top => "top", Statistic::Mean => "mean", Statistic::P90 => "p90" },
-        "plane": {
-            "source": p.source,
-            "normal_camera": p.plane.normal.as_slice(),
-            "camera_height_m": p.camera_height_m(),
-            "fit": p.fit.map(|f| json!({
-                "inlier_count": f.inlier_count,
-                "inlier_fraction": f.inlier_fraction,
-                "residual_m": f.residual_m,
-            })),
-            "rig_vs_fit_deg": p.rig_vs_fit_deg,
-            "rig_vs_fit_m": p.rig_vs_fit_m,
-            "rig_vs_fit_at_detections_m": p.rig_vs_fit_at_detections_m,
-            "replaced_rig": p.replaced_rig,
-            "height_sigma_m": p.height_sigma_m,
+    let out = HeightLayersOutput {
+        schema: schema("height-layers"),
+        depth: depth_path,
+        model: match s.params.model {
+            ModelChoice::Plane => "plane",
+            ModelChoice::Seed { .. } => "seed",
         },
-        "detections": detections,
-        "baskets_per_layer": baskets_per_layer,
-        "full_baskets_per_layer": full_per_layer,
-        "hidden_baskets": hidden,
-        "load_volume_m3": counts.volume_m3(s.basket_volume_m3),
-        "volume_rests_on_guess": f.volume_rests_on_guess(&s.params.layers),
-        "layers_full": layers_full,
-        "at_capacity": layers_full >= s.capacity_layers,
-        "warnings": f.warnings,
-    });
-    if let Some((name, ts)) = frame {
-        obj["frame"] = json!(name);
-        if let Some(ts) = ts {
-            obj["timestamp_ns"] = json!(ts);
-        }
-    }
-    obj
+        statistic: match s.params.statistic {
+            Statistic::Top => "top",
+            Statistic::Mean => "mean",
+            Statistic::P90 => "p90",
+        },
+        plane: PlaneOutput {
+            source: p.source,
+            normal_camera: [p.plane.normal.x, p.plane.normal.y, p.plane.normal.z],
+            camera_height_m: p.camera_height_m(),
+            fit: p.fit.map(|f| FitOutput {
+                inlier_count: f.inlier_count,
+                inlier_fraction: f.inlier_fraction,
+                residual_m: f.residual_m,
+            }),
+            rig_vs_fit_deg: p.rig_vs_fit_deg,
+            rig_vs_fit_m: p.rig_vs_fit_m,
+            rig_vs_fit_at_detections_m: p.rig_vs_fit_at_detections_m,
+            replaced_rig: p.replaced_rig,
+            height_sigma_m: p.height_sigma_m,
+        },
+        detections,
+        baskets_per_layer,
+        full_baskets_per_layer,
+        hidden_baskets: total.saturating_sub(seen_baskets),
+        load_volume_m3: counts.volume_m3(s.basket_volume_m3),
+        volume_rests_on_guess: f.volume_rests_on_guess(&s.params.layers),
+        layers_full,
+        at_capacity: layers_full >= s.capacity_layers,
+        warnings: &f.warnings,
+        frame: frame.map(|(name, _)| name),
+        timestamp_ns: frame.and_then(|(_, ts)| ts),
+        // What this frame shows itself, where `baskets_per_layer` is the run's so far.
+        seen_baskets_per_layer: frame.map(|_| f.counts.per_layer().0),
+    };
+    freightsense::io::json::value_of(&out)
 }
 
 /// Per-frame detections of a run: a folder of NAME.json / NAME.txt, or a
@@ -430,9 +502,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
                 if let Some(v) = &a.viz {
                     save_viz(&v.join(format!("{}.png", f.name)), &depth, &s, &frame, a.viz_max_m)?;
                 }
-                let mut obj = frame_json(&s, &f.path, &frame, &counts, Some((&f.name, f.timestamp_ns)));
-                obj["seen_baskets_per_layer"] = json!(frame.counts.per_layer().0);
-                Ok(obj)
+                Ok(frame_json(&s, &f.path, &frame, &counts, Some((&f.name, f.timestamp_ns))))
             }
             Err(e) => Err(e),
         };
@@ -487,8 +557,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
                 if let Some(v) = &a.viz {
                     save_viz(&v.join(format!("{name}.png")), &depth, &s, &frame, a.viz_max_m)?;
                 }
-                let mut obj = frame_json(&s, &label, &frame, &counts, Some((&name, Some(t))));
-                obj["seen_baskets_per_layer"] = json!(frame.counts.per_layer().0);
+                let obj = frame_json(&s, &label, &frame, &counts, Some((&name, Some(t))));
                 Ok(super::Measured { image: annotations(&frame), ..obj.into() })
             });
             batch.emit(&name, Some(t), ("mcap", mcap), result)

@@ -10,7 +10,8 @@ use freightsense::io::rig::{Rig, isometry_from_rows};
 use freightsense::{Error, ErrorKind, Result};
 use image::RgbImage;
 use nalgebra::Isometry3;
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -186,10 +187,6 @@ pub fn load_rgb_for(path: &Path, rig: Option<&Rig>) -> Result<RgbImage> {
 }
 
 /// One region's result as JSON.
-pub fn image_json(r: &ImageResult) -> Value {
-    freightsense::io::json::value_of(r)
-}
-
 /// The regions of one frame measured: one per upstream box, or the `--roi`
 /// (whole image by default) with the top plane at `height` when given.
 fn measure_image(
@@ -248,17 +245,33 @@ fn clip_roi(roi: Option<Roi>, w: u32, h: u32, source: &Path) -> Result<Roi> {
     })
 }
 
+/// What a `hough-angle` result was measured from, as given.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Input<'a> {
+    /// One colour image.
+    Rgb { rgb: &'a Path, rig: Option<&'a Path>, roi_from: Option<&'a Path>, depth: Option<&'a Path> },
+    /// A frame of a folder.
+    Frame { rgb: &'a Path, rig: Option<&'a Path>, roi_from: Option<&'a Path> },
+    /// A message of a recording.
+    Mcap { mcap: &'a Path, topic: &'a str, rig: Option<&'a Path>, roi_from: Option<&'a Path> },
+}
+
+/// The `freightsense.hough-angle.v1` object: one region per upstream box,
+/// the first one's fields at the top level as well as in `boxes`.
+#[derive(Serialize)]
+struct HoughOutput<'a> {
+    schema: String,
+    input: Input<'a>,
+    #[serde(flatten)]
+    first: Option<&'a ImageResult>,
+    boxes: &'a [ImageResult],
+}
+
 /// The result object of one frame.
-fn hough_json(input: Value, results: &[ImageResult]) -> Value {
-    let boxes: Vec<Value> = results.iter().map(image_json).collect();
-    let mut out = json!({"schema": schema("hough-angle"), "input": input});
-    if let (Value::Object(top), Value::Object(first)) = (&mut out, &boxes[0]) {
-        for (k, v) in first {
-            top.insert(k.clone(), v.clone());
-        }
-    }
-    out["boxes"] = Value::Array(boxes);
-    out
+fn hough_json(input: Input, results: &[ImageResult]) -> Value {
+    let out = HoughOutput { schema: schema("hough-angle"), input, first: results.first(), boxes: results };
+    freightsense::io::json::value_of(&out)
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -273,7 +286,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let rig = a.rig.as_deref().map(Rig::load).transpose()?;
     let rgb = load_rgb_for(&rgb_path, rig.as_ref())?;
     let (w, h) = rgb.dimensions();
-    let input = json!({"rgb": rgb_path, "rig": a.rig, "roi_from": a.roi_from, "depth": a.depth});
+    let input = Input::Rgb {
+        rgb: &rgb_path,
+        rig: a.rig.as_deref(),
+        roi_from: a.roi_from.as_deref(),
+        depth: a.depth.as_deref(),
+    };
     let up = a.roi_from.as_deref().map(read_cloud_obb).transpose()?;
     let height = match (&a.depth, a.top_height_m) {
         (_, Some(h)) => Some(h),
@@ -345,7 +363,7 @@ fn batch_frame(
     name: &str,
     rgb: Result<RgbImage>,
     source: &Path,
-    input: Value,
+    input: Input,
 ) -> Result<super::Measured> {
     let (a, params, rig, upstream) = (b.a, b.params, b.rig.as_ref(), b.upstream.as_ref());
     let rgb = rgb?;
@@ -412,7 +430,7 @@ fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {
-            let input = json!({"rgb": f.path, "rig": rig_path, "roi_from": a.roi_from});
+            let input = Input::Frame { rgb: &f.path, rig: rig_path.as_deref(), roi_from: a.roi_from.as_deref() };
             let rgb = freightsense::io::image::load_rgb(&f.path);
             let r = batch_frame(&setup, &f.name, rgb, &f.path, input);
             (f, r)
@@ -438,7 +456,8 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
             let (t, name) = (m.log_time_ns, m.log_time_ns.to_string());
             let label = PathBuf::from(format!("{}@{t}", mcap.display()));
             let rgb = m.payload(&label).and_then(|b| decode_colour(kind, b).map_err(|e| Error::format(&label, e)));
-            let input = json!({"mcap": mcap, "topic": channel.topic, "rig": a.rig, "roi_from": a.roi_from});
+            let input =
+                Input::Mcap { mcap, topic: &channel.topic, rig: a.rig.as_deref(), roi_from: a.roi_from.as_deref() };
             let r = batch_frame(&setup, &name, rgb, &label, input).map(|mut o| {
                 if setup.draw {
                     o.stamp_ns = Some(

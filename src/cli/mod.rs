@@ -15,7 +15,8 @@ mod vo_odometry;
 
 use clap::{Parser, Subcommand};
 use freightsense::{Error, ErrorKind};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 
@@ -70,16 +71,58 @@ impl CliError {
     /// Prints the error as the contract says and returns the exit status.
     pub fn report(self) -> ExitCode {
         if self.code == 1 {
-            let obj = json!({
-                "schema": freightsense::io::json::schema(self.subcommand),
-                "error": {"kind": self.kind, "message": self.message},
-            });
+            let obj = ErrorOutput {
+                schema: freightsense::io::json::schema(self.subcommand),
+                error: ErrorBody { kind: self.kind, message: self.message.clone() },
+            };
             // stdout may be closed; the stderr line still tells the user.
-            let _ = emit(&obj);
+            let _ = emit(&freightsense::io::json::value_of(&obj));
         }
         eprintln!("freightsense {}: {}", self.subcommand, self.message.replace('\n', " "));
         ExitCode::from(self.code)
     }
+}
+
+/// The contract's `error` object: its kind and the sentence for people.
+#[derive(Serialize)]
+pub struct ErrorBody {
+    kind: ErrorKind,
+    message: String,
+}
+
+impl ErrorBody {
+    /// An error object of `kind` saying `message`.
+    pub fn new(kind: ErrorKind, message: String) -> Self {
+        ErrorBody { kind, message }
+    }
+
+    /// The error object of `e`.
+    pub fn of(e: &Error) -> Self {
+        ErrorBody { kind: e.kind(), message: e.to_string() }
+    }
+}
+
+/// A processing failure on stdout (exit 1): `{"schema", "error"}`.
+#[derive(Serialize)]
+pub struct ErrorOutput {
+    /// `freightsense.<sub>.v1`.
+    pub schema: String,
+    /// What went wrong.
+    pub error: ErrorBody,
+}
+
+/// A batch's line for a frame that failed: which frame, from where, and why
+/// (with fields a subcommand adds, such as a recording's topic).
+#[derive(Serialize)]
+struct ErrorRecord<'a> {
+    schema: String,
+    frame: &'a str,
+    timestamp_ns: Option<u64>,
+    error: ErrorBody,
+    #[serde(flatten)]
+    source: std::collections::BTreeMap<&'a str, &'a std::path::Path>,
+    #[serde(flatten)]
+    extra: Option<&'a serde_json::Map<String, Value>>,
 }
 
 /// Writes one JSON object to stdout: pretty on a terminal, one line otherwise
@@ -376,10 +419,11 @@ impl Batch {
                 // Every subcommand's result is an object; anything else is wrapped, not indexed into.
                 let mut obj = match std::mem::take(&mut m.json) {
                     v @ Value::Object(_) => v,
-                    other => json!({"result": other}),
+                    other => serde_json::json!({"result": other}),
                 };
-                obj["frame"] = json!(frame);
-                obj["timestamp_ns"] = json!(timestamp_ns);
+                // Every line of a batch says which frame it is.
+                obj["frame"] = Value::from(frame);
+                obj["timestamp_ns"] = Value::from(timestamp_ns);
                 self.write(&obj, timestamp_ns, Some(&m))
             }
             Err(e) => {
@@ -420,19 +464,15 @@ impl Batch {
     ) -> Value {
         self.failed += 1;
         self.bar.suspend(|| eprintln!("freightsense {}: frame {frame}: {e}", self.subcommand));
-        let mut v = json!({
-            "schema": freightsense::io::json::schema(self.subcommand),
-            "frame": frame,
-            "timestamp_ns": timestamp_ns,
-            "error": {"kind": e.kind(), "message": e.to_string()},
-        });
-        v[input.0] = json!(input.1);
-        if let Value::Object(fields) = extra {
-            for (k, x) in fields {
-                v[k] = x;
-            }
-        }
-        v
+        let record = ErrorRecord {
+            schema: freightsense::io::json::schema(self.subcommand),
+            frame,
+            timestamp_ns,
+            error: ErrorBody { kind: e.kind(), message: e.to_string() },
+            source: std::collections::BTreeMap::from([input]),
+            extra: extra.as_object(),
+        };
+        freightsense::io::json::value_of(&record)
     }
 
     /// Clears the bar and closes the `--out-mcap` recording; exit 1 (with a
@@ -452,8 +492,8 @@ impl Batch {
 
 /// Writes JSON output; a closed pipe (the reader is gone) is not an error,
 /// any other write failure is.
-pub fn emit_or_fail(value: &Value) -> freightsense::Result<()> {
-    match emit(value) {
+pub fn emit_or_fail<T: serde::Serialize + ?Sized>(value: &T) -> freightsense::Result<()> {
+    match emit(&freightsense::io::json::value_of(value)) {
         // The reader went away (`| head`): nothing is lost that anyone reads.
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         other => other.map_err(|e| Error::io(std::path::Path::new("<stdout>"), e)),

@@ -1,13 +1,14 @@
 //! `plan-wheels`: which modules of an omni-wheel platform to run and how
 //! fast each wheel turns to rotate and move a measured box into place.
 
-use super::emit_or_fail;
+use super::{ErrorBody, emit_or_fail};
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::plan_wheels::{
     BoxFootprint, Goal, Motion, Phase, PhaseKind, Plan, PlanError, PlanParams, Platform, StopRule, WheelCommand, plan,
 };
 use freightsense::{Error, ErrorKind, Result};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -92,45 +93,128 @@ fn pose_of(v: &Value, path: &Path) -> Result<BoxFootprint> {
     Ok(BoxFootprint { center_m: [c[0], c[1]], yaw_deg: yaw, size_m: [s[0], s[1]] })
 }
 
-fn commands_json(w: &[WheelCommand]) -> Vec<Value> {
+/// One wheel's command.
+#[derive(Serialize)]
+struct CommandOutput {
+    id: u32,
+    module: u32,
+    speed_rpm: f64,
+    duration_s: f64,
+}
+
+/// A rigid-body motion of the box.
+#[derive(Serialize)]
+struct MotionOutput {
+    v_mps: [f64; 2],
+    omega_deg_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_residual_mps: Option<f64>,
+}
+
+/// One phase of a plan.
+#[derive(Serialize)]
+struct PhaseOutput {
+    kind: &'static str,
+    duration_s: f64,
+    scale: f64,
+    motion: MotionOutput,
+    wheels: Vec<CommandOutput>,
+    forward_check: Option<MotionOutput>,
+}
+
+/// One module under the box.
+#[derive(Serialize)]
+struct ModuleOutput {
+    id: u32,
+    active: bool,
+    d_m: f64,
+}
+
+/// The box as measured.
+#[derive(Serialize)]
+struct PoseOutput {
+    center_m: [f64; 2],
+    yaw_deg: f64,
+    size_m: [f64; 2],
+}
+
+/// Where the box should go.
+#[derive(Serialize)]
+struct GoalOutput {
+    yaw_deg: Option<f64>,
+    xy_m: Option<[f64; 2]>,
+}
+
+/// The `freightsense.plan-wheels.v1` object of one plan; with `--poses`
+/// also the pose's index, the deviation the stop rule saw and its state.
+#[derive(Serialize)]
+struct PlanOutput {
+    schema: String,
+    pose: PoseOutput,
+    goal: GoalOutput,
+    pose_used: bool,
+    yaw_error_deg: f64,
+    modules: Vec<ModuleOutput>,
+    wheels: Vec<CommandOutput>,
+    phases: Vec<PhaseOutput>,
+    rotate_s: f64,
+    translate_s: f64,
+    paper_rotate_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    stopped: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame: Option<usize>,
+}
+
+/// A pose of `--poses` that could not be planned.
+#[derive(Serialize)]
+struct PoseError {
+    schema: String,
+    error: ErrorBody,
+    frame: usize,
+}
+
+fn commands(w: &[WheelCommand]) -> Vec<CommandOutput> {
     w.iter()
-        .map(|c| json!({"id": c.id, "module": c.module, "speed_rpm": c.speed_rpm, "duration_s": c.duration_s}))
+        .map(|c| CommandOutput { id: c.id, module: c.module, speed_rpm: c.speed_rpm, duration_s: c.duration_s })
         .collect()
 }
 
-fn motion_json(m: &Motion) -> Value {
-    json!({"v_mps": m.v_mps, "omega_deg_s": m.omega_rad_s.to_degrees()})
+fn motion(m: &Motion, max_residual_mps: Option<f64>) -> MotionOutput {
+    MotionOutput { v_mps: m.v_mps, omega_deg_s: m.omega_rad_s.to_degrees(), max_residual_mps }
 }
 
-fn phase_json(p: &Phase) -> Value {
-    json!({
-        "kind": match p.kind { PhaseKind::Rotate => "rotate", PhaseKind::Translate => "translate", PhaseKind::Inward => "inward" },
-        "duration_s": p.duration_s,
-        "scale": p.scale,
-        "motion": motion_json(&p.motion),
-        "wheels": commands_json(&p.wheels),
-        "forward_check": p.forward.map(|(m, r)| {
-            let mut o = motion_json(&m);
-            o["max_residual_mps"] = json!(r);
-            o
-        }),
-    })
+fn phase(p: &Phase) -> PhaseOutput {
+    PhaseOutput {
+        kind: match p.kind {
+            PhaseKind::Rotate => "rotate",
+            PhaseKind::Translate => "translate",
+            PhaseKind::Inward => "inward",
+        },
+        duration_s: p.duration_s,
+        scale: p.scale,
+        motion: motion(&p.motion, None),
+        wheels: commands(&p.wheels),
+        forward_check: p.forward.map(|(m, r)| motion(&m, Some(r))),
+    }
 }
 
-fn plan_json(pose: &BoxFootprint, goal: &Goal, p: &Plan) -> Value {
-    json!({
-        "schema": schema("plan-wheels"),
-        "pose": {"center_m": pose.center_m, "yaw_deg": pose.yaw_deg, "size_m": pose.size_m},
-        "goal": {"yaw_deg": goal.yaw_deg, "xy_m": goal.xy_m},
-        "pose_used": p.pose_used,
-        "yaw_error_deg": p.yaw_error_deg,
-        "modules": p.modules.iter().map(|m| json!({"id": m.id, "active": m.active, "d_m": m.d_m})).collect::<Vec<_>>(),
-        "wheels": commands_json(p.wheels_now()),
-        "phases": p.phases.iter().map(phase_json).collect::<Vec<_>>(),
-        "rotate_s": p.rotate_s,
-        "translate_s": p.translate_s,
-        "paper_rotate_s": p.paper_rotate_s,
-    })
+fn plan_output(pose: &BoxFootprint, goal: &Goal, p: &Plan) -> PlanOutput {
+    PlanOutput {
+        schema: schema("plan-wheels"),
+        pose: PoseOutput { center_m: pose.center_m, yaw_deg: pose.yaw_deg, size_m: pose.size_m },
+        goal: GoalOutput { yaw_deg: goal.yaw_deg, xy_m: goal.xy_m },
+        pose_used: p.pose_used,
+        yaw_error_deg: p.yaw_error_deg,
+        modules: p.modules.iter().map(|m| ModuleOutput { id: m.id, active: m.active, d_m: m.d_m }).collect(),
+        wheels: commands(p.wheels_now()),
+        phases: p.phases.iter().map(phase).collect(),
+        rotate_s: p.rotate_s,
+        translate_s: p.translate_s,
+        paper_rotate_s: p.paper_rotate_s,
+        stopped: None,
+        frame: None,
+    }
 }
 
 fn plan_error(e: PlanError) -> Error {
@@ -170,7 +254,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         if let Some(viz) = &a.viz {
             freightsense::io::image::save_rgb(viz, &freightsense::viz::platform_view(&platform, &pose, &p, 800))?;
         }
-        emit_or_fail(&plan_json(&pose, &goal, &p))?;
+        emit_or_fail(&plan_output(&pose, &goal, &p))?;
         return Ok(ExitCode::SUCCESS);
     }
     let path = a.poses.as_ref().ok_or_else(|| super::usage("--pose or --poses"))?;
@@ -183,18 +267,21 @@ pub fn run(a: Args) -> Result<ExitCode> {
             // Stopped: only the translation goal (if any) is planned.
             let g = Goal { yaw_deg: if rotate { goal.yaw_deg } else { None }, ..goal };
             let p = plan(&platform, &pose, &g, &PlanParams { stop_deg: 0.0, ..params }).map_err(plan_error)?;
-            let mut o = plan_json(&pose, &goal, &p);
-            o["yaw_error_deg"] = json!(deviation);
-            o["stopped"] = json!(rule.stopped);
-            Ok(o)
+            Ok(PlanOutput {
+                yaw_error_deg: deviation,
+                stopped: Some(rule.stopped),
+                frame: Some(k),
+                ..plan_output(&pose, &goal, &p)
+            })
         });
-        let mut obj = out.unwrap_or_else(|e| {
-            failed += 1;
-            eprintln!("freightsense plan-wheels: pose {k}: {e}");
-            json!({"schema": schema("plan-wheels"), "error": {"kind": e.kind(), "message": e.to_string()}})
-        });
-        obj["frame"] = json!(k);
-        emit_or_fail(&obj)?;
+        match out {
+            Ok(o) => emit_or_fail(&o)?,
+            Err(e) => {
+                failed += 1;
+                eprintln!("freightsense plan-wheels: pose {k}: {e}");
+                emit_or_fail(&PoseError { schema: schema("plan-wheels"), error: ErrorBody::of(&e), frame: k })?;
+            }
+        }
     }
     Ok(if failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }

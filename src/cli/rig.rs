@@ -8,7 +8,8 @@ use freightsense::io::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
 use freightsense::rig::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
 use freightsense::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -167,18 +168,96 @@ fn load_frames(f: &FrameInput, rig: &Rig) -> Result<Vec<Fitted>> {
         .collect()
 }
 
+/// One frame of a recording: its fit, and for `rig check` its check.
+#[derive(Serialize)]
+struct FrameOutput {
+    timestamp_ns: Option<u64>,
+    height_m: f64,
+    tilt_deg: f64,
+    residual_m: f64,
+    inlier_fraction: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    check_tilt_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    height_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ok: Option<bool>,
+}
+
+/// How far a recording's frames spread.
+#[derive(Serialize)]
+struct SpreadOutput {
+    height_m: f64,
+    tilt_deg: f64,
+    normal_deg: f64,
+}
+
+/// The surface fit both reports carry.
+#[derive(Serialize)]
+struct SurfaceOutput {
+    residual_m: f64,
+    inlier_fraction: f64,
+    inlier_count: usize,
+    height_m: f64,
+    sigma_height_m: f64,
+    sigma_tilt_deg: f64,
+    fill_fraction: f64,
+    median_depth_m: f64,
+    depth_noise_m: f64,
+    depth_noise_d455_model_m: f64,
+    depth_noise_ratio: f64,
+}
+
+/// The `freightsense.rig-fit.v1` object.
+#[derive(Serialize)]
+struct RigFitOutput {
+    schema: String,
+    #[serde(flatten)]
+    surface: SurfaceOutput,
+    rig: Value,
+    tilt_deg: f64,
+    origin: &'static str,
+    camera_to_platform: [[f64; 4]; 4],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frames: Option<Vec<FrameOutput>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    spread: Option<SpreadOutput>,
+}
+
+/// The `freightsense.rig-check.v1` object: the worst frame's check.
+#[derive(Serialize)]
+struct RigCheckOutput {
+    schema: String,
+    #[serde(flatten)]
+    surface: SurfaceOutput,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frames: Option<Vec<FrameOutput>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    spread: Option<SpreadOutput>,
+    rig: Value,
+    tilt_deg: f64,
+    height_error_m: f64,
+    camera_tilt_deg: f64,
+    max_tilt_deg: f64,
+    max_height_error_m: f64,
+    ok: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<super::ErrorBody>,
+}
+
 /// Per-frame figures and their spread, for a recording.
-fn frames_json(frames: &[Fitted]) -> (Value, Value) {
-    let list: Vec<Value> = frames
+fn frames_output(frames: &[Fitted]) -> (Vec<FrameOutput>, SpreadOutput) {
+    let list = frames
         .iter()
-        .map(|f| {
-            json!({
-                "timestamp_ns": f.timestamp_ns,
-                "height_m": f.surface.camera_height_m,
-                "tilt_deg": f.surface.tilt_deg,
-                "residual_m": f.surface.fit.residual_m,
-                "inlier_fraction": f.surface.fit.inlier_fraction,
-            })
+        .map(|f| FrameOutput {
+            timestamp_ns: f.timestamp_ns,
+            height_m: f.surface.camera_height_m,
+            tilt_deg: f.surface.tilt_deg,
+            residual_m: f.surface.fit.residual_m,
+            inlier_fraction: f.surface.fit.inlier_fraction,
+            check_tilt_deg: None,
+            height_error_m: None,
+            ok: None,
         })
         .collect();
     let spread = |g: fn(&Fitted) -> f64| {
@@ -192,29 +271,30 @@ fn frames_json(frames: &[Fitted]) -> (Value, Value) {
             normal_spread = normal_spread.max(a.angle(b).to_degrees());
         }
     }
-    (
-        Value::Array(list),
-        json!({"height_m": spread(|f| f.surface.camera_height_m), "tilt_deg": spread(|f| f.surface.tilt_deg),
-               "normal_deg": normal_spread}),
-    )
+    let spread = SpreadOutput {
+        height_m: spread(|f| f.surface.camera_height_m),
+        tilt_deg: spread(|f| f.surface.tilt_deg),
+        normal_deg: normal_spread,
+    };
+    (list, spread)
 }
 
 /// The figures both reports carry.
-fn surface_json(s: &SurfaceFit) -> Value {
+fn surface_output(s: &SurfaceFit) -> SurfaceOutput {
     let model = freightsense::depth::d455_depth_sigma_m(s.median_depth_m);
-    json!({
-        "residual_m": s.fit.residual_m,
-        "inlier_fraction": s.fit.inlier_fraction,
-        "inlier_count": s.fit.inlier_count,
-        "height_m": s.camera_height_m,
-        "sigma_height_m": s.sigma_height_m,
-        "sigma_tilt_deg": s.sigma_tilt_deg,
-        "fill_fraction": s.fill_fraction,
-        "median_depth_m": s.median_depth_m,
-        "depth_noise_m": s.depth_noise_m,
-        "depth_noise_d455_model_m": model,
-        "depth_noise_ratio": s.depth_noise_m / model,
-    })
+    SurfaceOutput {
+        residual_m: s.fit.residual_m,
+        inlier_fraction: s.fit.inlier_fraction,
+        inlier_count: s.fit.inlier_count,
+        height_m: s.camera_height_m,
+        sigma_height_m: s.sigma_height_m,
+        sigma_tilt_deg: s.sigma_tilt_deg,
+        fill_fraction: s.fill_fraction,
+        median_depth_m: s.median_depth_m,
+        depth_noise_m: s.depth_noise_m,
+        depth_noise_d455_model_m: model,
+        depth_noise_ratio: s.depth_noise_m / model,
+    }
 }
 
 fn viz(
@@ -319,7 +399,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
         (None, None) => return Err(super::usage("--rig or --camera-info")),
     };
     let mut frames = load_frames(&a.frame, &rig)?;
-    let (list, spread) = frames_json(&frames);
+    let (list, spread) = frames_output(&frames);
     // With several frames the rig is the fit of the median frame by height.
     frames.sort_by(|x, y| x.surface.camera_height_m.total_cmp(&y.surface.camera_height_m));
     let Fitted { depth, surface, .. } = frames.swap_remove(frames.len() / 2);
@@ -338,21 +418,22 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
     if let Some(v) = &a.frame.viz {
         viz(v, &a.frame, &depth, &rig, &surface, &t)?;
     }
-    let mut o = surface_json(&surface);
-    o["schema"] = json!(schema("rig-fit"));
-    o["rig"] = rig_json;
-    o["tilt_deg"] = json!(surface.tilt_deg);
-    o["origin"] = json!(match origin {
-        Origin::Foot => "foot",
-        Origin::Pixels { .. } => "pixels",
-        Origin::Outline => "outline",
-        Origin::Tag { .. } => "tag",
-    });
-    o["camera_to_platform"] = json!(isometry_to_rows(&t));
-    if a.frame.mcap.is_some() {
-        o["frames"] = list;
-        o["spread"] = spread;
-    }
+    let recording = a.frame.mcap.is_some();
+    let o = RigFitOutput {
+        schema: schema("rig-fit"),
+        surface: surface_output(&surface),
+        rig: rig_json,
+        tilt_deg: surface.tilt_deg,
+        origin: match origin {
+            Origin::Foot => "foot",
+            Origin::Pixels { .. } => "pixels",
+            Origin::Outline => "outline",
+            Origin::Tag { .. } => "tag",
+        },
+        camera_to_platform: isometry_to_rows(&t),
+        frames: recording.then_some(list),
+        spread: recording.then_some(spread),
+    };
     emit_or_fail(&o)?;
     Ok(ExitCode::SUCCESS)
 }
@@ -368,13 +449,13 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         return Err(Error::Invalid(format!("{}: rig check needs camera_to_platform in the rig", a.rig.display())));
     };
     let frames = load_frames(&a.frame, &rig)?;
-    let (mut list, spread) = frames_json(&frames);
+    let (mut list, spread) = frames_output(&frames);
     let checks: Vec<_> =
         frames.iter().map(|f| check_mount(&f.surface, &t, a.max_tilt_deg, a.max_height_error_m)).collect();
-    for (entry, c) in list.as_array_mut().expect("an array").iter_mut().zip(&checks) {
-        entry["check_tilt_deg"] = json!(c.tilt_deg);
-        entry["height_error_m"] = json!(c.height_error_m);
-        entry["ok"] = json!(c.ok);
+    for (entry, c) in list.iter_mut().zip(&checks) {
+        entry.check_tilt_deg = Some(c.tilt_deg);
+        entry.height_error_m = Some(c.height_error_m);
+        entry.ok = Some(c.ok);
     }
     // The report is the worst frame's; ok only when every frame is.
     // `load_frames` never gives none, so there is a worst frame.
@@ -391,19 +472,21 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
     if let Some(v) = &a.frame.viz {
         viz(v, &a.frame, depth, &rig, surface, &t)?;
     }
-    let mut o = surface_json(surface);
-    o["schema"] = json!(schema("rig-check"));
-    if a.frame.mcap.is_some() {
-        o["frames"] = list;
-        o["spread"] = spread;
-    }
-    o["rig"] = rig.to_json();
-    o["tilt_deg"] = json!(c.tilt_deg);
-    o["height_error_m"] = json!(c.height_error_m);
-    o["camera_tilt_deg"] = json!(surface.tilt_deg);
-    o["max_tilt_deg"] = json!(a.max_tilt_deg);
-    o["max_height_error_m"] = json!(a.max_height_error_m);
-    o["ok"] = json!(c.ok);
+    let recording = a.frame.mcap.is_some();
+    let mut o = RigCheckOutput {
+        schema: schema("rig-check"),
+        surface: surface_output(surface),
+        frames: recording.then_some(list),
+        spread: recording.then_some(spread),
+        rig: rig.to_json(),
+        tilt_deg: c.tilt_deg,
+        height_error_m: c.height_error_m,
+        camera_tilt_deg: surface.tilt_deg,
+        max_tilt_deg: a.max_tilt_deg,
+        max_height_error_m: a.max_height_error_m,
+        ok: c.ok,
+        error: None,
+    };
     if c.ok {
         emit_or_fail(&o)?;
         return Ok(ExitCode::SUCCESS);
@@ -419,7 +502,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         (2.0 * surface.sigma_tilt_deg).max(freightsense::rig::TILT_FLOOR_DEG),
         (2.0 * surface.sigma_height_m).max(freightsense::rig::HEIGHT_FLOOR_M) * 1000.0
     );
-    o["error"] = json!({"kind": ErrorKind::RigMoved, "message": message});
+    o.error = Some(super::ErrorBody::new(ErrorKind::RigMoved, message.clone()));
     emit_or_fail(&o)?;
     eprintln!("freightsense rig check: {message}");
     Ok(ExitCode::from(1))

@@ -7,6 +7,7 @@ use freightsense::send::{
     Command, EchoCheck, SendReport, WheelSpeed, encode, encode_raw_f32, hex, send_frame, wheel_commands,
 };
 use freightsense::{Error, Result};
+use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -105,23 +106,38 @@ fn frames_of(v: &Value, path: &Path, protocol: Protocol) -> Result<Vec<(&'static
         .collect()
 }
 
-fn report_json(index: usize, command: &str, frame: &[u8], r: Option<&SendReport>) -> Value {
-    let mut o = json!({"schema": schema("send"), "index": index, "command": command, "frame_hex": hex(frame)});
-    match r {
-        None => o["result"] = json!("dry_run"),
-        Some(r) => {
-            o["result"] = json!(r.result);
-            o["attempts"] = json!(r.attempts);
-            o["echo_hex"] = json!(hex(&r.echo));
-            if let Some(a) = r.echo_angle_deg {
-                o["echo_angle_deg"] = json!(a);
-            }
-            if let Some(e) = &r.error {
-                o["error"] = json!(e);
-            }
-        }
+/// The `freightsense.send.v1` line of one frame: sent and echoed, or only
+/// encoded (`--dry-run`).
+#[derive(Serialize)]
+struct SendOutput<'a> {
+    schema: String,
+    index: usize,
+    command: &'a str,
+    frame_hex: String,
+    result: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    attempts: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    echo_hex: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    echo_angle_deg: Option<f64>,
+    /// The OS reason when the port went away.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<&'a str>,
+}
+
+fn report<'a>(index: usize, command: &'a str, frame: &[u8], r: Option<&'a SendReport>) -> SendOutput<'a> {
+    SendOutput {
+        schema: schema("send"),
+        index,
+        command,
+        frame_hex: hex(frame),
+        result: r.map_or("dry_run", |r| r.result),
+        attempts: r.map(|r| r.attempts),
+        echo_hex: r.map(|r| hex(&r.echo)),
+        echo_angle_deg: r.and_then(|r| r.echo_angle_deg),
+        error: r.and_then(|r| r.error.as_deref()),
     }
-    o
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -147,7 +163,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let Some(port_name) = a.port.as_deref() else {
         for (k, (cmd, f)) in frames.iter().enumerate() {
-            emit_or_fail(&report_json(k, cmd, f, None))?;
+            emit_or_fail(&report(k, cmd, f, None))?;
         }
         return Ok(ExitCode::SUCCESS);
     };
@@ -163,7 +179,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut failed = 0usize;
     for (k, (cmd, f)) in frames.iter().enumerate() {
         let r = send_frame(&mut port, f, check, timeout, a.retries);
-        emit_or_fail(&report_json(k, cmd, f, Some(&r)))?;
+        emit_or_fail(&report(k, cmd, f, Some(&r)))?;
         if r.result != "ok" {
             failed += 1;
             eprintln!(

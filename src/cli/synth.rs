@@ -12,7 +12,7 @@ use freightsense_synth::eval::BoxSplit;
 use freightsense_synth::sensor::{Effect, SensorModel};
 use freightsense_synth::tags::{TagScene, TagSceneOptions};
 use freightsense_synth::trailer::{TrailerOptions, TrailerScene};
-use serde_json::json;
+use serde::Serialize;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -275,16 +275,42 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 (name, truth)
             }
         };
-        emit_or_fail(&json!({
-            "schema": schema("synth"),
-            "scene": a.scene.to_possible_value().map(|v| v.get_name().to_string()),
-            "seed": seed,
-            "name": name,
-            "files_prefix": a.out.join(&name),
-            "truth": truth,
-        }))?;
+        emit_or_fail(&SynthOutput {
+            schema: schema("synth"),
+            scene: a.scene.to_possible_value().map(|v| v.get_name().to_string()),
+            seed,
+            name: &name,
+            files_prefix: a.out.join(&name),
+            truth,
+        })?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The `freightsense.synth.v1` line of one scene: where its files are, and its truth.
+#[derive(Serialize)]
+struct SynthOutput<'a> {
+    schema: String,
+    scene: Option<String>,
+    seed: u64,
+    name: &'a str,
+    files_prefix: std::path::PathBuf,
+    truth: serde_json::Value,
+}
+
+/// One line of a loading run's `detections.jsonl`.
+#[derive(Serialize)]
+struct FrameDetections<'a> {
+    frame: &'a str,
+    detections: Vec<&'a freightsense::height_layers::Detection>,
+}
+
+/// What a loading run's line says of the run: its length and its last frame's truth.
+#[derive(Serialize)]
+struct RunTruth {
+    frames: usize,
+    #[serde(rename = "final")]
+    last: Option<serde_json::Value>,
 }
 
 /// A loading run as a frame folder: `NNN.png` depth frames (timestamps one
@@ -299,10 +325,10 @@ fn write_run(dir: &std::path::Path, seed: u64, opts: &TrailerOptions, noise: &D4
         let (_, depth, clean) = scene.render(noise);
         freightsense::io::image::save_depth(&dir.join(format!("{name}.png")), &depth)?;
         let d = scene.detections(&clean);
-        let list: Vec<_> = d.iter().map(|t| freightsense::io::json::value_of(&t.detection)).collect();
-        dets += &(json!({"frame": name, "detections": list}).to_string() + "\n");
+        let line = FrameDetections { frame: &name, detections: d.iter().map(|t| &t.detection).collect() };
+        dets += &(freightsense::io::json::value_of(&line).to_string() + "\n");
         let mut t = scene.truth_json(&d);
-        t["frame"] = json!(name);
+        t["frame"] = serde_json::Value::from(name.as_str());
         truths += &(t.to_string() + "\n");
         if k == 0 {
             let p = dir.join("rig.json");
@@ -313,5 +339,8 @@ fn write_run(dir: &std::path::Path, seed: u64, opts: &TrailerOptions, noise: &D4
         let p = dir.join(file);
         std::fs::write(&p, text).map_err(|e| Error::io(&p, e))?;
     }
-    Ok(json!({"frames": frames.len(), "final": frames.last().map(|f| f.truth_json(&[]))}))
+    Ok(freightsense::io::json::value_of(&RunTruth {
+        frames: frames.len(),
+        last: frames.last().map(|f| f.truth_json(&[])),
+    }))
 }

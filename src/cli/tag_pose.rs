@@ -11,7 +11,7 @@ use freightsense::tag_pose::{
 };
 use freightsense::{Error, Result};
 use nalgebra::{Isometry3, UnitQuaternion};
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -117,8 +117,80 @@ fn quat_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.i, q.j, q.k, q.w]
 }
 
-fn pose_json(p: &Isometry3<f64>) -> (Vec<f64>, [f64; 4]) {
-    (p.translation.vector.as_slice().to_vec(), quat_xyzw(&p.rotation))
+fn pose_json(p: &Isometry3<f64>) -> ([f64; 3], [f64; 4]) {
+    let v = p.translation.vector;
+    ([v.x, v.y, v.z], quat_xyzw(&p.rotation))
+}
+
+/// The `freightsense.tag-pose.v1` object of one image.
+#[derive(Serialize)]
+struct TagPoseOutput<'a> {
+    schema: String,
+    image: &'a Path,
+    families: Vec<&'static str>,
+    tags: Vec<TagOutput<'a>>,
+    /// With a tag map: the robot's world pose (null when no mapped tag has a pose).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    robot_pose: Option<Option<RobotPoseOutput>>,
+}
+
+/// One tag seen: its detection, and its pose where its size is known.
+#[derive(Serialize)]
+struct TagOutput<'a> {
+    id: u32,
+    family: &'static str,
+    hamming: u32,
+    decision_margin: f32,
+    corners_px: Vec<[f64; 2]>,
+    center_px: [f64; 2],
+    size_m: Option<f64>,
+    position_m: Option<[f64; 3]>,
+    rotation_quat_xyzw: Option<[f64; 4]>,
+    reprojection_error_px: Option<f64>,
+    distance_m: Option<f64>,
+    ambiguity_ratio: Option<f64>,
+    alternative_error_px: Option<f64>,
+    ambiguous: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    alternative: Option<PoseOutput>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cart: Option<CartOutput<'a>>,
+}
+
+/// A pose as position and quaternion.
+#[derive(Serialize)]
+struct PoseOutput {
+    position_m: [f64; 3],
+    rotation_quat_xyzw: [f64; 4],
+}
+
+/// The docking point of the cart a tag is on.
+#[derive(Serialize)]
+struct CartOutput<'a> {
+    name: &'a Option<String>,
+    dock_point_robot_m: [f64; 3],
+    dock_heading_deg: f64,
+}
+
+/// A tag by family and id.
+#[derive(Serialize)]
+struct KeyOutput {
+    family: &'static str,
+    id: u32,
+}
+
+/// The robot's world pose from the mapped tags.
+#[derive(Serialize)]
+struct RobotPoseOutput {
+    x_m: f64,
+    y_m: f64,
+    yaw_deg: f64,
+    position_m: [f64; 3],
+    rotation_quat_xyzw: [f64; 4],
+    combine: &'static str,
+    tags_used: Vec<KeyOutput>,
+    spread_m: f64,
+    ambiguous: bool,
 }
 
 /// Everything a frame needs besides its image.
@@ -217,14 +289,15 @@ fn process_image(
     let mut fixes = Vec::new();
     let mut tags = Vec::new();
     for o in &obs {
-        let mut t = tag_json(o);
+        let mut t = tag_output(o);
         if let (Some(pose), Some(c2r)) = (&o.pose, &camera_to_robot) {
             if let Some(cart) = s.carts.get(&o.key()) {
                 let d = dock(cart, &pose.tag_to_camera, c2r);
-                t["cart"] = json!({
-                    "name": cart.name,
-                    "dock_point_robot_m": d.point_robot_m.coords.as_slice(),
-                    "dock_heading_deg": d.heading_deg,
+                let p = d.point_robot_m;
+                t.cart = Some(CartOutput {
+                    name: &cart.name,
+                    dock_point_robot_m: [p.x, p.y, p.z],
+                    dock_heading_deg: d.heading_deg,
                 });
             }
             if let Some(mapped) = s.map.as_ref().and_then(|m| m.tags.get(&o.key())) {
@@ -237,31 +310,30 @@ fn process_image(
         }
         tags.push(t);
     }
-    let mut out = json!({
-        "schema": schema("tag-pose"),
-        "image": rgb_path,
-        "families": s.params.families.iter().map(|f| f.name()).collect::<Vec<_>>(),
-        "tags": tags,
-    });
-    if s.map.is_some() {
-        out["robot_pose"] = match combine(&fixes, s.combine) {
-            Some(r) => {
-                let (position_m, rotation_quat_xyzw) = pose_json(&r.robot_to_world);
-                json!({
-                    "x_m": r.robot_to_world.translation.x,
-                    "y_m": r.robot_to_world.translation.y,
-                    "yaw_deg": r.yaw_deg,
-                    "position_m": position_m,
-                    "rotation_quat_xyzw": rotation_quat_xyzw,
-                    "combine": s.combine.name(),
-                    "tags_used": r.used.iter().map(key_json).collect::<Vec<_>>(),
-                    "spread_m": r.spread_m,
-                    "ambiguous": r.ambiguous,
-                })
+    let robot_pose = s.map.as_ref().map(|_| {
+        combine(&fixes, s.combine).map(|r| {
+            let (position_m, rotation_quat_xyzw) = pose_json(&r.robot_to_world);
+            RobotPoseOutput {
+                x_m: r.robot_to_world.translation.x,
+                y_m: r.robot_to_world.translation.y,
+                yaw_deg: r.yaw_deg,
+                position_m,
+                rotation_quat_xyzw,
+                combine: s.combine.name(),
+                tags_used: r.used.iter().map(|k| KeyOutput { family: k.family.name(), id: k.id }).collect(),
+                spread_m: r.spread_m,
+                ambiguous: r.ambiguous,
             }
-            None => Value::Null,
-        };
-    }
+        })
+    });
+    let out = TagPoseOutput {
+        schema: schema("tag-pose"),
+        image: rgb_path,
+        families: s.params.families.iter().map(|f| f.name()).collect(),
+        tags,
+        robot_pose,
+    };
+    let out = freightsense::io::json::value_of(&out);
     if let Some(p) = viz {
         let img = freightsense::viz::tag_overlay(rgb, &s.rig.camera, &obs);
         freightsense::io::image::save_rgb(p, &img)?;
@@ -390,39 +462,28 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     out.finish()
 }
 
-fn key_json(k: &TagKey) -> Value {
-    json!({"family": k.family.name(), "id": k.id})
-}
-
-fn tag_json(o: &Observation) -> Value {
+fn tag_output(o: &Observation) -> TagOutput<'_> {
     let d = &o.detection;
-    let mut t = json!({
-        "id": d.id,
-        "family": d.family.name(),
-        "hamming": d.hamming,
-        "decision_margin": d.decision_margin,
-        "corners_px": d.corners_px.iter().map(|c| [c.x, c.y]).collect::<Vec<_>>(),
-        "center_px": [d.center_px.x, d.center_px.y],
-        "size_m": o.size_m,
-        "position_m": Value::Null,
-        "rotation_quat_xyzw": Value::Null,
-        "reprojection_error_px": Value::Null,
-        "distance_m": Value::Null,
-        "ambiguity_ratio": Value::Null,
-        "alternative_error_px": Value::Null,
-        "ambiguous": o.ambiguous,
-    });
-    if let Some(p) = &o.pose {
-        let (position_m, q) = pose_json(&p.tag_to_camera);
-        let (alt_p, alt_q) = pose_json(&p.alternative);
-        t["position_m"] = json!(position_m);
-        t["rotation_quat_xyzw"] = json!(q);
-        t["reprojection_error_px"] = json!(p.reprojection_error_px);
-        t["distance_m"] = json!(p.tag_to_camera.translation.vector.norm());
-        t["ambiguity_ratio"] = json!(p.ambiguity_ratio);
-        t["alternative_error_px"] =
-            if p.alternative_error_px.is_finite() { json!(p.alternative_error_px) } else { Value::Null };
-        t["alternative"] = json!({"position_m": alt_p, "rotation_quat_xyzw": alt_q});
+    let pose = o.pose.as_ref();
+    TagOutput {
+        id: d.id,
+        family: d.family.name(),
+        hamming: d.hamming,
+        decision_margin: d.decision_margin,
+        corners_px: d.corners_px.iter().map(|c| [c.x, c.y]).collect(),
+        center_px: [d.center_px.x, d.center_px.y],
+        size_m: o.size_m,
+        position_m: pose.map(|p| pose_json(&p.tag_to_camera).0),
+        rotation_quat_xyzw: pose.map(|p| pose_json(&p.tag_to_camera).1),
+        reprojection_error_px: pose.map(|p| p.reprojection_error_px),
+        distance_m: pose.map(|p| p.tag_to_camera.translation.vector.norm()),
+        ambiguity_ratio: pose.map(|p| p.ambiguity_ratio),
+        alternative_error_px: pose.map(|p| p.alternative_error_px).filter(|e| e.is_finite()),
+        ambiguous: o.ambiguous,
+        alternative: pose.map(|p| {
+            let (position_m, rotation_quat_xyzw) = pose_json(&p.alternative);
+            PoseOutput { position_m, rotation_quat_xyzw }
+        }),
+        cart: None,
     }
-    t
 }

@@ -17,7 +17,7 @@ use freightsense::vo_odometry::{DownwardOdometer, DownwardParams, FrameEstimate,
 use freightsense::{Error, Result};
 use image::GrayImage;
 use nalgebra::{Isometry2, Vector2};
-use serde_json::{Value, json};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -361,7 +361,7 @@ impl Sequence<'_> {
             other => other,
         };
         let reset = self.resets.take_at(t);
-        let (mut line, pose, lost, inliers, failure) = match &mut self.odo {
+        let (estimate, pose, lost, inliers, failure) = match &mut self.odo {
             Odometer::Downward(odo, method) => {
                 let processed = input.image.and_then(|f| match f {
                     Pixels::Mono(g) => odo.process(t, &g).map_err(as_input),
@@ -379,7 +379,13 @@ impl Sequence<'_> {
                     e.pose = p;
                 }
                 let pose = planar(e.pose.translation.x, e.pose.translation.y, e.pose.rotation.angle());
-                (frame_json(&e, *method), pose, e.tracking == Tracking::Lost, e.inliers, failure)
+                (
+                    Estimate::Downward(downward_output(&e, *method)),
+                    pose,
+                    e.tracking == Tracking::Lost,
+                    e.inliers,
+                    failure,
+                )
             }
             Odometer::Forward(odo) => {
                 let processed = input.image.and_then(|f| match f {
@@ -395,20 +401,29 @@ impl Sequence<'_> {
                     odo.reset(robot);
                     e.pose = robot;
                 }
-                (forward_json(&e), e.pose, e.tracking == Tracking::Lost, e.inliers, failure)
+                (Estimate::Forward(forward_output(&e)), e.pose, e.tracking == Tracking::Lost, e.inliers, failure)
             }
         };
         self.track.poses.push(Stamped { timestamp_ns: t, pose });
         self.track.lost.push(lost);
         self.track.inliers.push(inliers);
         self.track.resets.push(reset.is_some());
-        line["index"] = json!(index);
-        line["reset"] = json!(reset.is_some());
         // A reset fixes the pose as a measurement does.
-        if let Some(gap) = self.gaps.push(index, t, lost && reset.is_none()) {
-            line["gap"] = gap_json(&gap);
-            batch.warn(&gap_message(&gap, "lost"));
+        let gap = self.gaps.push(index, t, lost && reset.is_none());
+        if let Some(gap) = &gap {
+            batch.warn(&gap_message(gap, "lost"));
         }
+        let line = freightsense::io::json::value_of(&VoLine {
+            estimate,
+            index,
+            reset: reset.is_some(),
+            gap: gap.as_ref().map(|g| GapOutput {
+                first_index: g.first_index,
+                last_index: g.last_index,
+                frames: g.frames(),
+                unmeasured_s: g.unmeasured_ns as f64 * 1e-9,
+            }),
+        });
         match failure {
             None => batch.emit(&input.name, Some(t), (key, &input.source), Ok(line)),
             Some(e) => batch.emit_failure(&input.name, Some(t), (key, &input.source), &e, line),
@@ -416,14 +431,110 @@ impl Sequence<'_> {
     }
 }
 
-/// The `gap` object of the frame that ends one.
-fn gap_json(g: &Gap) -> Value {
-    json!({
-        "first_index": g.first_index,
-        "last_index": g.last_index,
-        "frames": g.frames(),
-        "unmeasured_s": g.unmeasured_ns as f64 * 1e-9,
-    })
+/// The `freightsense.vo-odometry.v1` line of one frame: the estimate, its
+/// place in the run, and on the frame that ends a run of lost frames, the gap.
+#[derive(Serialize)]
+struct VoLine {
+    #[serde(flatten)]
+    estimate: Estimate,
+    index: usize,
+    reset: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gap: Option<GapOutput>,
+}
+
+/// One frame's estimate, downward or forward.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Estimate {
+    Downward(DownwardOutput),
+    Forward(ForwardOutput),
+}
+
+/// The lost frames a measured frame ends.
+#[derive(Serialize)]
+struct GapOutput {
+    first_index: usize,
+    last_index: usize,
+    frames: usize,
+    unmeasured_s: f64,
+}
+
+/// A downward frame's estimate.
+#[derive(Serialize)]
+struct DownwardOutput {
+    schema: String,
+    pose: PlanarPose,
+    tracking: &'static str,
+    method: &'static str,
+    inliers: usize,
+    residual: Option<f64>,
+    overlap_fraction: f64,
+    correlation_ratio: f64,
+    keyframe: bool,
+    sigma: DownwardSigma,
+    prior_ratio: Option<f64>,
+    isotropy: Option<f64>,
+    /// With --method matches: the matches and their RMS after the fit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    matches: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    match_rms_mm: Option<Option<f64>>,
+}
+
+/// The robot's pose in the plane.
+#[derive(Serialize)]
+struct PlanarPose {
+    x_m: f64,
+    y_m: f64,
+    yaw_deg: f64,
+}
+
+/// A downward frame's σ: of its step, and accumulated.
+#[derive(Serialize)]
+struct DownwardSigma {
+    step_position_m: Option<f64>,
+    step_yaw_deg: Option<f64>,
+    position_m: Option<f64>,
+    yaw_deg: Option<f64>,
+}
+
+/// A forward frame's estimate.
+#[derive(Serialize)]
+struct ForwardOutput {
+    schema: String,
+    pose: SpatialPose,
+    tracking: &'static str,
+    method: &'static str,
+    inliers: usize,
+    matches: usize,
+    residual: Option<f64>,
+    reprojection_error_px: Option<f64>,
+    keyframe: bool,
+    sigma: Option<ForwardSigma>,
+}
+
+/// The robot's pose in space, and its planar part.
+#[derive(Serialize)]
+struct SpatialPose {
+    x_m: f64,
+    y_m: f64,
+    z_m: f64,
+    yaw_deg: f64,
+    position_m: [f64; 3],
+    rotation_quat_xyzw: [f64; 4],
+}
+
+/// A forward frame's step σ.
+#[derive(Serialize)]
+struct ForwardSigma {
+    step_rotation_deg: f64,
+    step_position_m: f64,
+}
+
+/// `v` where it is a number (JSON has no NaN or infinity), else null.
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
 }
 
 fn gap_message(g: &Gap, what: &str) -> String {
@@ -438,63 +549,58 @@ fn gap_message(g: &Gap, what: &str) -> String {
     )
 }
 
-fn forward_json(e: &ForwardEstimate) -> Value {
+fn forward_output(e: &ForwardEstimate) -> ForwardOutput {
     let p = e.pose.translation.vector;
     let q = e.pose.rotation.coords;
-    json!({
-        "schema": schema("vo-odometry"),
-        "pose": {
-            "x_m": p.x,
-            "y_m": p.y,
-            "z_m": p.z,
-            "yaw_deg": freightsense::vo_odometry::trajectory::yaw(&e.pose).to_degrees(),
-            "position_m": [p.x, p.y, p.z],
-            "rotation_quat_xyzw": [q.x, q.y, q.z, q.w],
+    ForwardOutput {
+        schema: schema("vo-odometry"),
+        pose: SpatialPose {
+            x_m: p.x,
+            y_m: p.y,
+            z_m: p.z,
+            yaw_deg: freightsense::vo_odometry::trajectory::yaw(&e.pose).to_degrees(),
+            position_m: [p.x, p.y, p.z],
+            rotation_quat_xyzw: [q.x, q.y, q.z, q.w],
         },
-        "tracking": e.tracking.name(),
-        "method": e.method.name(),
-        "inliers": e.inliers,
-        "matches": e.matches,
-        "residual": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },
-        "reprojection_error_px": if e.residual_px.is_finite() { json!(e.residual_px) } else { Value::Null },
-        "keyframe": e.keyframe,
-        "sigma": e.sigma.map_or(Value::Null, |s| json!({
-            "step_rotation_deg": s.rotation_rad.to_degrees(),
-            "step_position_m": s.position_m,
-        })),
-    })
+        tracking: e.tracking.name(),
+        method: e.method.name(),
+        inliers: e.inliers,
+        matches: e.matches,
+        residual: finite(e.residual_px),
+        reprojection_error_px: finite(e.residual_px),
+        keyframe: e.keyframe,
+        sigma: e
+            .sigma
+            .map(|s| ForwardSigma { step_rotation_deg: s.rotation_rad.to_degrees(), step_position_m: s.position_m }),
+    }
 }
 
-fn frame_json(e: &FrameEstimate, method: Method) -> Value {
-    let finite = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
-    let mut v = json!({
-        "schema": schema("vo-odometry"),
-        "pose": {
-            "x_m": e.pose.translation.x,
-            "y_m": e.pose.translation.y,
-            "yaw_deg": freightsense::geometry::wrap_yaw_deg(e.pose.rotation.angle().to_degrees()),
+fn downward_output(e: &FrameEstimate, method: Method) -> DownwardOutput {
+    DownwardOutput {
+        schema: schema("vo-odometry"),
+        pose: PlanarPose {
+            x_m: e.pose.translation.x,
+            y_m: e.pose.translation.y,
+            yaw_deg: freightsense::geometry::wrap_yaw_deg(e.pose.rotation.angle().to_degrees()),
         },
-        "tracking": e.tracking.name(),
-        "method": method.name(),
-        "inliers": e.inliers,
-        "residual": finite(e.residual),
-        "overlap_fraction": e.overlap,
-        "correlation_ratio": e.zncc,
-        "keyframe": e.keyframe,
-        "sigma": {
-            "step_position_m": finite(e.sigma.step_position_m),
-            "step_yaw_deg": finite(e.sigma.step_yaw_rad.to_degrees()),
-            "position_m": finite(e.sigma.position_m),
-            "yaw_deg": finite(e.sigma.yaw_rad.to_degrees()),
+        tracking: e.tracking.name(),
+        method: method.name(),
+        inliers: e.inliers,
+        residual: finite(e.residual),
+        overlap_fraction: e.overlap,
+        correlation_ratio: e.zncc,
+        keyframe: e.keyframe,
+        sigma: DownwardSigma {
+            step_position_m: finite(e.sigma.step_position_m),
+            step_yaw_deg: finite(e.sigma.step_yaw_rad.to_degrees()),
+            position_m: finite(e.sigma.position_m),
+            yaw_deg: finite(e.sigma.yaw_rad.to_degrees()),
         },
-        "prior_ratio": finite(e.prior_ratio),
-        "isotropy": finite(e.isotropy),
-    });
-    if let Some(m) = e.matches {
-        v["matches"] = json!(m);
-        v["match_rms_mm"] = finite(e.residual);
+        prior_ratio: finite(e.prior_ratio),
+        isotropy: finite(e.isotropy),
+        matches: e.matches,
+        match_rms_mm: e.matches.map(|_| finite(e.residual)),
     }
-    v
 }
 
 /// The flat-field correction: --dark/--flat, else the folder's dark.png and
