@@ -2,9 +2,11 @@
 //! and labels on the image (`foxglove.ImageAnnotations`) and boxes in 3-D
 //! (`foxglove.SceneUpdate`), in Foxglove's JSON encoding, for `--out-mcap`.
 
+use super::messages::FoxgloveTime;
 use crate::camera::CameraModel;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 
 /// `foxglove.ImageAnnotations`.
 pub const IMAGE_ANNOTATIONS: &str = "foxglove.ImageAnnotations";
@@ -29,10 +31,113 @@ impl Rgba {
     /// A z axis.
     pub const Z: Rgba = Rgba([0.2, 0.4, 1.0, 1.0]);
 
-    fn json(self) -> Value {
+    fn color(self) -> Color {
         let [r, g, b, a] = self.0;
-        json!({"r": r, "g": g, "b": b, "a": a})
+        Color { r, g, b, a }
     }
+}
+
+/// `foxglove.Color`.
+#[derive(Serialize)]
+struct Color {
+    r: f64,
+    g: f64,
+    b: f64,
+    a: f64,
+}
+
+/// `foxglove.Point2`, `foxglove.Vector3`, `foxglove.Point3`, `foxglove.Quaternion` (`w` where it has one).
+#[derive(Serialize)]
+struct Xyzw {
+    x: f64,
+    y: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    z: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    w: Option<f64>,
+}
+
+/// A repeated field this crate never fills.
+type Empty = [u8; 0];
+
+/// `foxglove.PointsAnnotation`.
+#[derive(Serialize)]
+struct PointsAnnotation {
+    timestamp: FoxgloveTime,
+    #[serde(rename = "type")]
+    kind: u8,
+    points: Vec<Xyzw>,
+    outline_color: Color,
+    outline_colors: Empty,
+    fill_color: Color,
+    thickness: f64,
+}
+
+/// `foxglove.TextAnnotation`.
+#[derive(Serialize)]
+struct TextAnnotation<'a> {
+    timestamp: FoxgloveTime,
+    position: Xyzw,
+    text: &'a str,
+    font_size: f64,
+    text_color: Color,
+    background_color: Color,
+}
+
+/// `foxglove.ImageAnnotations`.
+#[derive(Serialize)]
+struct ImageAnnotationsMessage<'a> {
+    circles: Empty,
+    points: Vec<PointsAnnotation>,
+    texts: Vec<TextAnnotation<'a>>,
+}
+
+/// `foxglove.Pose`.
+#[derive(Serialize)]
+struct Pose {
+    position: Xyzw,
+    orientation: Xyzw,
+}
+
+/// `foxglove.CubePrimitive`.
+#[derive(Serialize)]
+struct CubePrimitive {
+    pose: Pose,
+    size: Xyzw,
+    color: Color,
+}
+
+/// `foxglove.Duration`.
+#[derive(Serialize)]
+struct Duration {
+    sec: u32,
+    nsec: u32,
+}
+
+/// `foxglove.SceneEntity`.
+#[derive(Serialize)]
+struct SceneEntity<'a> {
+    timestamp: FoxgloveTime,
+    frame_id: &'a str,
+    id: &'a str,
+    lifetime: Duration,
+    frame_locked: bool,
+    metadata: Empty,
+    arrows: Empty,
+    cubes: Vec<CubePrimitive>,
+    spheres: Empty,
+    cylinders: Empty,
+    lines: Empty,
+    triangles: Empty,
+    texts: Empty,
+    models: Empty,
+}
+
+/// `foxglove.SceneUpdate`.
+#[derive(Serialize)]
+struct SceneUpdate<'a> {
+    deletions: Empty,
+    entities: [SceneEntity<'a>; 1],
 }
 
 /// How a polyline's points join (Foxglove's `PointsAnnotation.type`).
@@ -79,12 +184,12 @@ pub struct ImageAnnotations {
 
 /// Foxglove's image coordinates put the origin at the top-left pixel's
 /// corner; the contract's at its centre.
-fn foxglove_px(p: &Point2<f64>) -> Value {
-    json!({"x": p.x + 0.5, "y": p.y + 0.5})
+fn foxglove_px(p: &Point2<f64>) -> Xyzw {
+    Xyzw { x: p.x + 0.5, y: p.y + 0.5, z: None, w: None }
 }
 
-fn time(stamp_ns: u64) -> Value {
-    super::json::value_of(&super::messages::FoxgloveTime::from_ns(stamp_ns))
+fn time(stamp_ns: u64) -> FoxgloveTime {
+    FoxgloveTime::from_ns(stamp_ns)
 }
 
 impl ImageAnnotations {
@@ -150,36 +255,32 @@ impl ImageAnnotations {
 
     /// The annotations as a `foxglove.ImageAnnotations` message for the image stamped `stamp_ns`.
     pub fn to_json(&self, stamp_ns: u64) -> Value {
-        let points: Vec<Value> = self
+        let points = self
             .lines
             .iter()
-            .map(|l| {
-                json!({
-                    "timestamp": time(stamp_ns),
-                    "type": l.stroke as u8,
-                    "points": l.points_px.iter().map(foxglove_px).collect::<Vec<_>>(),
-                    "outline_color": l.color.json(),
-                    "outline_colors": [],
-                    "fill_color": Rgba([0.0; 4]).json(),
-                    "thickness": l.thickness_px,
-                })
+            .map(|l| PointsAnnotation {
+                timestamp: time(stamp_ns),
+                kind: l.stroke as u8,
+                points: l.points_px.iter().map(foxglove_px).collect(),
+                outline_color: l.color.color(),
+                outline_colors: [],
+                fill_color: Rgba([0.0; 4]).color(),
+                thickness: l.thickness_px,
             })
             .collect();
-        let texts: Vec<Value> = self
+        let texts = self
             .labels
             .iter()
-            .map(|t| {
-                json!({
-                    "timestamp": time(stamp_ns),
-                    "position": foxglove_px(&t.at_px),
-                    "text": t.text,
-                    "font_size": 14.0,
-                    "text_color": t.color.json(),
-                    "background_color": Rgba([0.0, 0.0, 0.0, 0.6]).json(),
-                })
+            .map(|t| TextAnnotation {
+                timestamp: time(stamp_ns),
+                position: foxglove_px(&t.at_px),
+                text: &t.text,
+                font_size: 14.0,
+                text_color: t.color.color(),
+                background_color: Rgba([0.0, 0.0, 0.0, 0.6]).color(),
             })
             .collect();
-        json!({"circles": [], "points": points, "texts": texts})
+        super::json::value_of(&ImageAnnotationsMessage { circles: [], points, texts })
     }
 }
 
@@ -206,35 +307,39 @@ pub struct Scene {
 impl Scene {
     /// The scene as a `foxglove.SceneUpdate` replacing entity `id` at `stamp_ns`.
     pub fn to_json(&self, stamp_ns: u64, id: &str) -> Value {
-        let cubes: Vec<Value> = self
+        let cubes = self
             .cubes
             .iter()
             .map(|c| {
                 let t = c.pose.translation.vector;
                 let q = c.pose.rotation.coords;
-                json!({
-                    "pose": {
-                        "position": {"x": t.x, "y": t.y, "z": t.z},
-                        "orientation": {"x": q.x, "y": q.y, "z": q.z, "w": q.w},
+                CubePrimitive {
+                    pose: Pose {
+                        position: Xyzw { x: t.x, y: t.y, z: Some(t.z), w: None },
+                        orientation: Xyzw { x: q.x, y: q.y, z: Some(q.z), w: Some(q.w) },
                     },
-                    "size": {"x": c.size_m[0], "y": c.size_m[1], "z": c.size_m[2]},
-                    "color": c.color.json(),
-                })
+                    size: Xyzw { x: c.size_m[0], y: c.size_m[1], z: Some(c.size_m[2]), w: None },
+                    color: c.color.color(),
+                }
             })
             .collect();
-        json!({
-            "deletions": [],
-            "entities": [{
-                "timestamp": time(stamp_ns),
-                "frame_id": self.frame_id,
-                "id": id,
-                "lifetime": {"sec": 0, "nsec": 0},
-                "frame_locked": false,
-                "metadata": [],
-                "arrows": [], "cubes": cubes, "spheres": [], "cylinders": [],
-                "lines": [], "triangles": [], "texts": [], "models": [],
-            }],
-        })
+        let entity = SceneEntity {
+            timestamp: time(stamp_ns),
+            frame_id: &self.frame_id,
+            id,
+            lifetime: Duration { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata: [],
+            arrows: [],
+            cubes,
+            spheres: [],
+            cylinders: [],
+            lines: [],
+            triangles: [],
+            texts: [],
+            models: [],
+        };
+        super::json::value_of(&SceneUpdate { deletions: [], entities: [entity] })
     }
 }
 
@@ -288,6 +393,7 @@ pub fn box_scene(camera_to_platform: &Isometry3<f64>, frame_id: &str, boxes: &[P
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     #[test]
     fn a_box_below_a_downward_camera_is_outlined_where_it_projects() {
