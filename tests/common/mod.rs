@@ -120,3 +120,10 @@ pub fn header(t: u64) -> Header {
         frame_id: "color".into(),
     }
 }
+
+/// `fuse` on the shipped generated scene `synth/boxes_0007` (colour, depth, rig).
+pub fn fuse_boxes_0007() -> Run {
+    let (rgb, depth, rig) =
+        (arg("synth/boxes_0007.rgb.png"), arg("synth/boxes_0007.depth.png"), arg("synth/boxes_0007.rig.json"));
+    run(&["fuse", "--rgb", &rgb, "--depth", &depth, "--rig", &rig], None)
+}

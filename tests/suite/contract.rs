@@ -98,18 +98,7 @@ fn every_output_carries_the_fields_the_contract_names() {
         &["cloud-obb", "--depth", &arg("synth/boxes_0007.depth.png"), "--rig", &arg("synth/boxes_0007.rig.json")],
         None,
     );
-    let fused = run(
-        &[
-            "fuse",
-            "--rgb",
-            &arg("synth/boxes_0007.rgb.png"),
-            "--depth",
-            &arg("synth/boxes_0007.depth.png"),
-            "--rig",
-            &arg("synth/boxes_0007.rig.json"),
-        ],
-        None,
-    );
+    let fused = crate::common::fuse_boxes_0007();
     let (depth, rig, dets) = (
         arg("synth/trailer_6012.depth.png"),
         arg("synth/trailer_6012.rig.json"),

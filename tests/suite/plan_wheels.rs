@@ -67,18 +67,7 @@ fn pose_file(dir: &std::path::Path, name: &str, center: [f64; 2], yaw: f64, size
 
 #[test]
 fn a_fuse_result_becomes_module_and_wheel_commands() {
-    let fused = run(
-        &[
-            "fuse",
-            "--rgb",
-            &arg("synth/boxes_0007.rgb.png"),
-            "--depth",
-            &arg("synth/boxes_0007.depth.png"),
-            "--rig",
-            &arg("synth/boxes_0007.rig.json"),
-        ],
-        None,
-    );
+    let fused = crate::common::fuse_boxes_0007();
     assert_eq!(fused.code, 0, "{}", fused.stderr);
     let dir = tempfile::tempdir().unwrap();
     let viz = dir.path().join("p.png");
