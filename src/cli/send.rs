@@ -4,7 +4,7 @@
 use super::emit_or_fail;
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::send::{
-    Command, EchoCheck, SendReport, WheelSpeed, encode, encode_raw_f32, hex, send_frame, wheel_commands,
+    ControllerCommand, EchoCheck, SendReport, WheelSpeed, encode, encode_raw_f32, hex, send_frame, wheel_commands,
 };
 use freightsense::{Error, Result};
 use serde::Serialize;
@@ -71,7 +71,7 @@ fn frames_of(v: &Value, path: &Path, protocol: Protocol) -> Result<Vec<(&'static
         Ok(vec![match protocol {
             Protocol::RawF32 => ("raw_f32_angle", encode_raw_f32(a as f32)),
             Protocol::V1 => {
-                let c = Command::SetAngle(a as f32);
+                let c = ControllerCommand::SetAngle(a as f32);
                 (c.name(), encode(&c).ok_or_else(|| bad("a set_angle frame does not fit".into()))?)
             }
         }])

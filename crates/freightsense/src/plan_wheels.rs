@@ -606,7 +606,7 @@ mod tests {
     }
 
     /// The frames `send` makes of a plan's first phase.
-    fn frames(p: &Plan) -> Vec<crate::send::Command> {
+    fn frames(p: &Plan) -> Vec<crate::send::ControllerCommand> {
         let speeds: Vec<_> = p
             .wheels_now()
             .iter()
@@ -655,14 +655,14 @@ mod tests {
             // A phase under half a millisecond is 0 ms on the wire: a stop too.
             if p.moves() && p.phases[0].duration_s >= 0.0005 {
                 moving += 1;
-                assert!(f.iter().all(|c| matches!(c, crate::send::Command::Wheels { .. })), "{f:?}");
+                assert!(f.iter().all(|c| matches!(c, crate::send::ControllerCommand::Wheels { .. })), "{f:?}");
             } else {
                 stopped += 1;
-                assert_eq!(f, [crate::send::Command::StopAll], "{pose:?} {yaw:?} {xy:?} {params:?}");
+                assert_eq!(f, [crate::send::ControllerCommand::StopAll], "{pose:?} {yaw:?} {xy:?} {params:?}");
             }
             // Nothing to do at all is always a stop.
             if yaw.is_none() && xy.is_none() && p.pose_used {
-                assert!(!p.moves() && f == [crate::send::Command::StopAll]);
+                assert!(!p.moves() && f == [crate::send::ControllerCommand::StopAll]);
             }
         }
         assert!(stopped > 1000 && moving > 1000 && refused > 100, "{stopped} {moving} {refused}");
@@ -680,7 +680,7 @@ mod tests {
         )
         .unwrap();
         assert!(p.phases.is_empty() && p.wheels_now().is_empty() && !p.moves());
-        assert_eq!(frames(&p), [crate::send::Command::StopAll]);
+        assert_eq!(frames(&p), [crate::send::ControllerCommand::StopAll]);
     }
 
     #[test]

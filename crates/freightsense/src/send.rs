@@ -17,7 +17,7 @@ pub const VERSION: u8 = 0x01;
 
 /// A command to the master controller.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Command {
+pub enum ControllerCommand {
     /// `0x01`: the measured box angle, degrees (f32).
     SetAngle(f32),
     /// `0x02`: one module's wheel speeds: module id (u16), count (u8), then
@@ -32,29 +32,29 @@ pub enum Command {
     StopAll,
 }
 
-impl Command {
+impl ControllerCommand {
     /// The command byte.
     pub fn code(&self) -> u8 {
         match self {
-            Command::SetAngle(_) => 0x01,
-            Command::Wheels { .. } => 0x02,
-            Command::StopAll => 0x03,
+            ControllerCommand::SetAngle(_) => 0x01,
+            ControllerCommand::Wheels { .. } => 0x02,
+            ControllerCommand::StopAll => 0x03,
         }
     }
 
     /// A name for reports.
     pub fn name(&self) -> &'static str {
         match self {
-            Command::SetAngle(_) => "set_angle",
-            Command::Wheels { .. } => "wheels",
-            Command::StopAll => "stop_all",
+            ControllerCommand::SetAngle(_) => "set_angle",
+            ControllerCommand::Wheels { .. } => "wheels",
+            ControllerCommand::StopAll => "stop_all",
         }
     }
 
     fn payload(&self) -> Vec<u8> {
         match self {
-            Command::SetAngle(a) => a.to_le_bytes().to_vec(),
-            Command::Wheels { module, wheels } => {
+            ControllerCommand::SetAngle(a) => a.to_le_bytes().to_vec(),
+            ControllerCommand::Wheels { module, wheels } => {
                 let mut p = module.to_le_bytes().to_vec();
                 p.push(wheels.len() as u8);
                 for (id, rpm, ms) in wheels {
@@ -64,7 +64,7 @@ impl Command {
                 }
                 p
             }
-            Command::StopAll => Vec::new(),
+            ControllerCommand::StopAll => Vec::new(),
         }
     }
 }
@@ -114,9 +114,9 @@ impl WheelSpeed {
 /// `StopAll` when no wheel is to move. A wheel commanded for 0 ms goes out at
 /// 0 rpm: a controller may read 0 ms as "until the next command", and a
 /// command that runs for no time must not leave a wheel turning.
-pub fn wheel_commands(wheels: &[WheelSpeed]) -> Vec<Command> {
+pub fn wheel_commands(wheels: &[WheelSpeed]) -> Vec<ControllerCommand> {
     if !wheels.iter().any(WheelSpeed::moves) {
-        return vec![Command::StopAll];
+        return vec![ControllerCommand::StopAll];
     }
     let mut by_module: std::collections::BTreeMap<u16, Vec<(u16, f32, u32)>> = Default::default();
     for w in wheels {
@@ -127,7 +127,7 @@ pub fn wheel_commands(wheels: &[WheelSpeed]) -> Vec<Command> {
         .into_iter()
         .flat_map(|(module, list)| {
             list.chunks(MAX_WHEELS_PER_FRAME)
-                .map(|c| Command::Wheels { module, wheels: c.to_vec() })
+                .map(|c| ControllerCommand::Wheels { module, wheels: c.to_vec() })
                 .collect::<Vec<_>>()
         })
         .collect()
@@ -147,8 +147,8 @@ pub fn crc16_ccitt(data: &[u8]) -> u16 {
 
 /// The v1 frame of `cmd`; `None` when its payload is too long for one frame
 /// (a `Wheels` command of more than [`MAX_WHEELS_PER_FRAME`] wheels).
-pub fn encode(cmd: &Command) -> Option<Vec<u8>> {
-    if matches!(cmd, Command::Wheels { wheels, .. } if wheels.len() > MAX_WHEELS_PER_FRAME) {
+pub fn encode(cmd: &ControllerCommand) -> Option<Vec<u8>> {
+    if matches!(cmd, ControllerCommand::Wheels { wheels, .. } if wheels.len() > MAX_WHEELS_PER_FRAME) {
         return None;
     }
     let payload = cmd.payload();
@@ -276,11 +276,11 @@ mod tests {
         assert_eq!(crc16_ccitt(b"123456789"), 0x29B1, "the CRC-16/CCITT-FALSE check value");
         // The paper's log: "14.482°" (14.48172° before rounding for display) is 20 b5 67 41.
         assert_eq!(hex(&encode_raw_f32(14.48172)), "20 b5 67 41");
-        let f = encode(&Command::SetAngle(14.48172)).unwrap();
+        let f = encode(&ControllerCommand::SetAngle(14.48172)).unwrap();
         assert_eq!(&f[..8], &[0xA5, 0x01, 0x01, 0x04, 0x20, 0xb5, 0x67, 0x41]);
         assert_eq!(u16::from_le_bytes([f[8], f[9]]), crc16_ccitt(&f[1..8]));
-        assert_eq!(hex(&encode(&Command::StopAll).unwrap()[..4]), "a5 01 03 00");
-        let w = encode(&Command::Wheels { module: 8, wheels: vec![(80, -39.5, 1167)] }).unwrap();
+        assert_eq!(hex(&encode(&ControllerCommand::StopAll).unwrap()[..4]), "a5 01 03 00");
+        let w = encode(&ControllerCommand::Wheels { module: 8, wheels: vec![(80, -39.5, 1167)] }).unwrap();
         assert_eq!(w.len(), 4 + 3 + 10 + 2);
         assert_eq!(&w[4..7], &[8, 0, 1]);
     }
@@ -288,23 +288,26 @@ mod tests {
     #[test]
     fn wheel_commands_group_by_module_and_stop_when_nothing_moves() {
         let w = |module, id, rpm, ms| WheelSpeed { module, id, rpm, duration_ms: ms };
-        assert_eq!(wheel_commands(&[]), [Command::StopAll]);
+        assert_eq!(wheel_commands(&[]), [ControllerCommand::StopAll]);
         // The bug this guards: speeds with a duration of 0 were sent as they were.
-        assert_eq!(wheel_commands(&[w(8, 80, 15.9, 0), w(8, 82, -16.7, 0)]), [Command::StopAll]);
-        assert_eq!(wheel_commands(&[w(8, 80, 0.0, 500)]), [Command::StopAll]);
+        assert_eq!(wheel_commands(&[w(8, 80, 15.9, 0), w(8, 82, -16.7, 0)]), [ControllerCommand::StopAll]);
+        assert_eq!(wheel_commands(&[w(8, 80, 0.0, 500)]), [ControllerCommand::StopAll]);
         let c = wheel_commands(&[w(9, 90, 20.0, 500), w(8, 80, 10.0, 500), w(8, 81, 12.0, 0)]);
         assert_eq!(
             c,
             [
-                Command::Wheels { module: 8, wheels: vec![(80, 10.0, 500), (81, 0.0, 0)] },
-                Command::Wheels { module: 9, wheels: vec![(90, 20.0, 500)] },
+                ControllerCommand::Wheels { module: 8, wheels: vec![(80, 10.0, 500), (81, 0.0, 0)] },
+                ControllerCommand::Wheels { module: 9, wheels: vec![(90, 20.0, 500)] },
             ]
         );
         let many: Vec<_> = (0..30).map(|k| w(1, k, 5.0, 100)).collect();
         let c = wheel_commands(&many);
         assert_eq!(c.len(), 2);
         assert!(c.iter().all(|c| encode(c).is_some()));
-        assert!(encode(&Command::Wheels { module: 1, wheels: vec![(0, 1.0, 1); MAX_WHEELS_PER_FRAME + 1] }).is_none());
+        assert!(
+            encode(&ControllerCommand::Wheels { module: 1, wheels: vec![(0, 1.0, 1); MAX_WHEELS_PER_FRAME + 1] })
+                .is_none()
+        );
         assert_eq!(WheelSpeed::new(8.0, 80.0, 15.0, 1.1667), Ok(w(8, 80, 15.0, 1167)));
         for bad in [
             (-1.0, 0.0, 1.0, 1.0),
@@ -357,7 +360,7 @@ mod tests {
         let mut port = Loop { reply: zero_first, pending: Vec::new() };
         let r = send_frame(&mut port, &raw, EchoCheck::AngleWithin(0.001), Duration::from_millis(50), 0);
         assert_eq!((r.result, hex(&r.echo).as_str()), ("ok", "00 b5 67 41"));
-        let framed = encode(&Command::SetAngle(14.48172)).unwrap();
+        let framed = encode(&ControllerCommand::SetAngle(14.48172)).unwrap();
         let mut port = Loop { reply: zero_first, pending: Vec::new() };
         let r = send_frame(&mut port, &framed, EchoCheck::Exact, Duration::from_millis(50), 2);
         assert_eq!((r.result, r.attempts), ("mismatch", 3));

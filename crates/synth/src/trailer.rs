@@ -221,7 +221,7 @@ fn take(best: &mut Option<Hit>, t: f64, rgb: [f64; 3], id: u32) {
 
 /// One slot's contents as the layout is planned.
 #[derive(Debug, Clone, PartialEq)]
-enum Placement {
+enum BasketPlacement {
     Basket(Basket),
     Orange(LooseOrange),
 }
@@ -312,7 +312,7 @@ impl TrailerScene {
         // Always the paper's mounting: the run is about what gets hidden.
         scene = TrailerScene { pitch_deg: 45.0, slope_deg: 0.0, ..scene };
         let x_front = rng.random_range(0.03..0.15);
-        let mut plan: Vec<Vec<Placement>> = Vec::new();
+        let mut plan: Vec<Vec<BasketPlacement>> = Vec::new();
         for row in (0..5).rev() {
             for &y in &COLUMN_Y {
                 let options =
@@ -326,8 +326,8 @@ impl TrailerScene {
             for slot in &plan {
                 for p in slot {
                     let on_layer = match p {
-                        Placement::Basket(b) => b.layer() == layer,
-                        Placement::Orange(_) => layer == 1,
+                        BasketPlacement::Basket(b) => b.layer() == layer,
+                        BasketPlacement::Orange(_) => layer == 1,
                     };
                     if !on_layer {
                         continue;
@@ -335,11 +335,13 @@ impl TrailerScene {
                     let mut trial = scene.clone();
                     trial.place(std::slice::from_ref(p));
                     let just_placed = match p {
-                        Placement::Basket(_) => trial.top_visible(&trial.baskets.last().expect("placed").rim_samples()),
-                        Placement::Orange(o) => trial.top_visible(&o.samples()),
+                        BasketPlacement::Basket(_) => {
+                            trial.top_visible(&trial.baskets.last().expect("placed").rim_samples())
+                        }
+                        BasketPlacement::Orange(o) => trial.top_visible(&o.samples()),
                     };
                     let supported = match p {
-                        Placement::Basket(b) if b.layer() == 2 => {
+                        BasketPlacement::Basket(b) if b.layer() == 2 => {
                             scene.baskets.iter().any(|l| l.layer() == 1 && l.center_xy_m == b.center_xy_m)
                         }
                         _ => true,
@@ -432,7 +434,7 @@ impl TrailerScene {
     }
 
     /// What a slot may hold, most loaded first; an empty slot is always last.
-    fn slot_options(&self, rng: &mut ChaCha8Rng, opts: &TrailerOptions, x: f64, y: f64) -> Vec<Vec<Placement>> {
+    fn slot_options(&self, rng: &mut ChaCha8Rng, opts: &TrailerOptions, x: f64, y: f64) -> Vec<Vec<BasketPlacement>> {
         let basket = |base_z_m: f64, full: bool, rng: &mut ChaCha8Rng| self.basket(rng, opts, x, y, base_z_m, full);
         let u: f64 = rng.random();
         let mut out = Vec::new();
@@ -445,15 +447,15 @@ impl TrailerScene {
                 // A stacked basket sits square on the one below.
                 upper.center_xy_m = lower.center_xy_m;
                 upper.yaw_deg = lower.yaw_deg + rng.random_range(-1.5..1.5);
-                out.push(vec![Placement::Basket(lower.clone()), Placement::Basket(upper)]);
+                out.push(vec![BasketPlacement::Basket(lower.clone()), BasketPlacement::Basket(upper)]);
             }
-            out.push(vec![Placement::Basket(lower)]);
+            out.push(vec![BasketPlacement::Basket(lower)]);
         } else if u < 0.88 {
             let n = rng.random_range(1..=2);
             let oranges = (0..n)
                 .map(|_| {
                     let r = rng.random_range(0.034..0.042);
-                    Placement::Orange(LooseOrange {
+                    BasketPlacement::Orange(LooseOrange {
                         center_m: [x + rng.random_range(-0.1..0.1), y + rng.random_range(-0.15..0.15), r],
                         radius_m: r,
                     })
@@ -465,11 +467,11 @@ impl TrailerScene {
         out
     }
 
-    fn place(&mut self, placements: &[Placement]) {
+    fn place(&mut self, placements: &[BasketPlacement]) {
         for p in placements {
             match p {
-                Placement::Basket(b) => self.baskets.push(b.clone()),
-                Placement::Orange(o) => self.oranges.push(*o),
+                BasketPlacement::Basket(b) => self.baskets.push(b.clone()),
+                BasketPlacement::Orange(o) => self.oranges.push(*o),
             }
         }
     }

@@ -795,11 +795,11 @@ impl Recording {
                     .cloned()
                     .collect();
                 chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
-                Source::Indexed { chunks, next: 0, queue: Default::default(), seq: 0 }
+                MessageSource::Indexed { chunks, next: 0, queue: Default::default(), seq: 0 }
             }
             None => {
                 // The summary is not read here: its CRC is the opening's business.
-                Source::Linear {
+                MessageSource::Linear {
                     walk: Box::new(Walk::new(&self.file, &self.path, self.crcs, false)),
                     ids: Default::default(),
                     declared: Default::default(),
@@ -846,7 +846,7 @@ impl Ord for Queued {
     }
 }
 
-enum Source<'r> {
+enum MessageSource<'r> {
     /// Through the chunk index: chunks read one at a time (more only while
     /// they overlap in time), their messages merged in log-time order.
     Indexed {
@@ -869,7 +869,7 @@ pub struct Messages<'r> {
     ids: std::collections::HashMap<u16, usize>,
     window: Window,
     origin: u64,
-    source: Source<'r>,
+    source: MessageSource<'r>,
     /// Messages of the channel read so far.
     read: usize,
     /// Of those, inside the window.
@@ -891,7 +891,7 @@ impl Messages<'_> {
     fn next_raw(&mut self) -> Result<Option<(usize, u64, std::result::Result<Vec<u8>, String>)>> {
         loop {
             match &mut self.source {
-                Source::Indexed { chunks, next, queue, seq } => {
+                MessageSource::Indexed { chunks, next, queue, seq } => {
                     let due = queue.peek().map(|q| q.0.log_time_ns);
                     if *next < chunks.len() && due.is_none_or(|t| chunks[*next].message_start_time <= t) {
                         let chunk = &chunks[*next];
@@ -904,7 +904,7 @@ impl Messages<'_> {
                     }
                     return Ok(queue.pop().map(|q| (q.0.stream, q.0.log_time_ns, q.0.data)));
                 }
-                Source::Linear { walk, ids, declared } => match walk.next() {
+                MessageSource::Linear { walk, ids, declared } => match walk.next() {
                     None => return Ok(None),
                     Some(Err(d)) => match d.chunk_ns {
                         // A chunk the walk went past: which messages it held is

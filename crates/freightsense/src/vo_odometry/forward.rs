@@ -139,7 +139,7 @@ struct Feature {
     point: Option<Point3<f64>>,
 }
 
-struct Keyframe {
+struct ForwardKeyframe {
     /// Camera pose in the odometry frame.
     camera_pose: Isometry3<f64>,
     grey: GrayImage,
@@ -158,7 +158,7 @@ pub struct ForwardOdometer {
     camera_to_robot: Isometry3<f64>,
     pairs: Vec<TestPair>,
     aligner: RgbdAligner,
-    key: Option<Keyframe>,
+    key: Option<ForwardKeyframe>,
     /// Last camera pose and the motion of the last step (cur ← prev, camera frames).
     last: Option<Isometry3<f64>>,
     step: Isometry3<f64>,
@@ -223,10 +223,10 @@ impl ForwardOdometer {
         features: Vec<Feature>,
         pyramid: &RgbdPyramid,
         depth_synced: bool,
-    ) -> Keyframe {
+    ) -> ForwardKeyframe {
         let with_depth = features.iter().filter(|f| f.point.is_some()).count();
         let reference = self.aligner.reference(pyramid);
-        Keyframe { camera_pose, grey: grey.clone(), features, with_depth, reference, depth_synced }
+        ForwardKeyframe { camera_pose, grey: grey.clone(), features, with_depth, reference, depth_synced }
     }
 
     fn robot_pose(&self, camera_pose: &Isometry3<f64>) -> Isometry3<f64> {

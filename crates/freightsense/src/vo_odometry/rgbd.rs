@@ -43,7 +43,7 @@ impl Default for RgbdParams {
 
 /// One pyramid level: grey levels, their central-difference gradients, and
 /// depth in metres (NaN where there is none).
-struct Level {
+struct RgbdLevel {
     width: usize,
     height: usize,
     grey: Vec<f32>,
@@ -54,7 +54,7 @@ struct Level {
 
 /// A frame's image pyramid for dense alignment.
 pub struct RgbdPyramid {
-    levels: Vec<Level>,
+    levels: Vec<RgbdLevel>,
 }
 
 /// One reference pixel: its camera-frame point, grey level, and whether its
@@ -145,7 +145,7 @@ impl RgbdAligner {
             .collect();
         // Levels finer than the finest aligned one need no gradients.
         let mut levels = Vec::with_capacity(self.params.levels);
-        let mut level = Level::new(w, h, g0, d0, self.params.finest == 0);
+        let mut level = RgbdLevel::new(w, h, g0, d0, self.params.finest == 0);
         for l in 1..self.params.levels {
             let next = level.half(l >= self.params.finest);
             levels.push(level);
@@ -246,8 +246,8 @@ fn increment(delta: &Vector6<f64>) -> Isometry3<f64> {
     )
 }
 
-impl Level {
-    fn new(width: usize, height: usize, grey: Vec<f32>, depth: Vec<f32>, gradients: bool) -> Level {
+impl RgbdLevel {
+    fn new(width: usize, height: usize, grey: Vec<f32>, depth: Vec<f32>, gradients: bool) -> RgbdLevel {
         let n = if gradients { width * height } else { 0 };
         let (mut gx, mut gy) = (vec![0.0f32; n], vec![0.0f32; n]);
         for v in 1..if gradients { height.saturating_sub(1) } else { 0 } {
@@ -257,12 +257,12 @@ impl Level {
                 gy[i] = 0.5 * (grey[i + width] - grey[i - width]);
             }
         }
-        Level { width, height, grey, gx, gy, depth }
+        RgbdLevel { width, height, grey, gx, gy, depth }
     }
 
     /// The next level: 2×2 means of grey; of depth where the four agree (an
     /// edge's mean would be a point on neither surface).
-    fn half(&self, gradients: bool) -> Level {
+    fn half(&self, gradients: bool) -> RgbdLevel {
         let (w, h) = (self.width / 2, self.height / 2);
         let mut grey = Vec::with_capacity(w * h);
         let mut depth = Vec::with_capacity(w * h);
@@ -284,7 +284,7 @@ impl Level {
                 depth.push(if n > 0 && hi - lo <= DEPTH_EDGE * lo { sum / n as f32 } else { f32::NAN });
             }
         }
-        Level::new(w, h, grey, depth, gradients)
+        RgbdLevel::new(w, h, grey, depth, gradients)
     }
 }
 
@@ -292,7 +292,7 @@ impl Level {
 struct LevelSolve<'a> {
     camera: &'a CameraModel,
     points: &'a [RefPoint],
-    level: &'a Level,
+    level: &'a RgbdLevel,
     /// Full-resolution pixels per level pixel.
     scale: f64,
     /// Whether the depth residuals are used (the depth was taken with the colour).
