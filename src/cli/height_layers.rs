@@ -226,7 +226,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let (frame, depth) = measure(&s, &depth_path, &text, &a.detections, &a.classes)?;
             let mut counts = LayerCounts::default();
             counts.keep_max(&frame.counts);
-            let obj = frame_json(&s, &depth_path, &frame, &counts, None);
+            let obj = frame_json(&s, &depth_path, &frame, &counts, false);
             if let Some(viz) = &a.viz {
                 save_viz(viz, &depth, &s, &frame, a.viz_max_m)?;
             }
@@ -292,11 +292,8 @@ struct HeightLayersOutput<'a> {
     layers_full: u32,
     at_capacity: bool,
     warnings: &'a [String],
-    /// In a run: the frame's name, its time and the baskets it shows itself.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    frame: Option<&'a str>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    timestamp_ns: Option<u64>,
+    /// In a run: the baskets this frame shows itself (`baskets_per_layer`
+    /// is the run's so far). The batch adds the frame's name and time.
     #[serde(skip_serializing_if = "Option::is_none")]
     seen_baskets_per_layer: Option<Vec<u32>>,
 }
@@ -346,14 +343,8 @@ struct DetectionOutput<'a> {
     reason: Option<&'static str>,
 }
 
-/// The result object of one frame; in a run, `frame` is its name and time.
-fn frame_json(
-    s: &Setup,
-    depth_path: &Path,
-    f: &FrameResult,
-    counts: &LayerCounts,
-    frame: Option<(&str, Option<u64>)>,
-) -> Value {
+/// The result object of one frame; `in_run` for a frame of a loading run.
+fn frame_json(s: &Setup, depth_path: &Path, f: &FrameResult, counts: &LayerCounts, in_run: bool) -> Value {
     let p = &f.platform;
     let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
     let total: u32 = counts.baskets.iter().sum();
@@ -426,10 +417,7 @@ fn frame_json(
         layers_full,
         at_capacity: layers_full >= s.capacity_layers,
         warnings: &f.warnings,
-        frame: frame.map(|(name, _)| name),
-        timestamp_ns: frame.and_then(|(_, ts)| ts),
-        // What this frame shows itself, where `baskets_per_layer` is the run's so far.
-        seen_baskets_per_layer: frame.map(|_| f.counts.per_layer().0),
+        seen_baskets_per_layer: in_run.then(|| f.counts.per_layer().0),
     };
     freightsense::io::json::value_of(&out)
 }
@@ -502,7 +490,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
                 if let Some(v) = &a.viz {
                     save_viz(&v.join(format!("{}.png", f.name)), &depth, &s, &frame, a.viz_max_m)?;
                 }
-                Ok(frame_json(&s, &f.path, &frame, &counts, Some((&f.name, f.timestamp_ns))))
+                Ok(frame_json(&s, &f.path, &frame, &counts, true))
             }
             Err(e) => Err(e),
         };
@@ -557,7 +545,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
                 if let Some(v) = &a.viz {
                     save_viz(&v.join(format!("{name}.png")), &depth, &s, &frame, a.viz_max_m)?;
                 }
-                let obj = frame_json(&s, &label, &frame, &counts, Some((&name, Some(t))));
+                let obj = frame_json(&s, &label, &frame, &counts, true);
                 Ok(super::Measured { image: annotations(&frame), ..obj.into() })
             });
             batch.emit(&name, Some(t), ("mcap", mcap), result)

@@ -492,10 +492,16 @@ impl Batch {
 
 /// Writes JSON output; a closed pipe (the reader is gone) is not an error,
 /// any other write failure is.
-pub fn emit_or_fail<T: serde::Serialize + ?Sized>(value: &T) -> freightsense::Result<()> {
-    match emit(&freightsense::io::json::value_of(value)) {
+pub fn emit_or_fail(value: &Value) -> freightsense::Result<()> {
+    match emit(value) {
         // The reader went away (`| head`): nothing is lost that anyone reads.
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         other => other.map_err(|e| Error::io(std::path::Path::new("<stdout>"), e)),
     }
+}
+
+/// [`emit_or_fail`] for a typed output: through a JSON value, so its keys are
+/// written in the same (sorted) order as every other line.
+pub fn emit_output<T: Serialize>(output: &T) -> freightsense::Result<()> {
+    emit_or_fail(&freightsense::io::json::value_of(output))
 }

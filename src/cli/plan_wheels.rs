@@ -1,7 +1,7 @@
 //! `plan-wheels`: which modules of an omni-wheel platform to run and how
 //! fast each wheel turns to rotate and move a measured box into place.
 
-use super::{ErrorBody, emit_or_fail};
+use super::{ErrorBody, emit_output};
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::plan_wheels::{
     BoxFootprint, Goal, Motion, Phase, PhaseKind, Plan, PlanError, PlanParams, Platform, StopRule, WheelCommand, plan,
@@ -254,7 +254,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         if let Some(viz) = &a.viz {
             freightsense::io::image::save_rgb(viz, &freightsense::viz::platform_view(&platform, &pose, &p, 800))?;
         }
-        emit_or_fail(&plan_output(&pose, &goal, &p))?;
+        emit_output(&plan_output(&pose, &goal, &p))?;
         return Ok(ExitCode::SUCCESS);
     }
     let path = a.poses.as_ref().ok_or_else(|| super::usage("--pose or --poses"))?;
@@ -275,11 +275,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
             })
         });
         match out {
-            Ok(o) => emit_or_fail(&o)?,
+            Ok(o) => emit_output(&o)?,
             Err(e) => {
                 failed += 1;
                 eprintln!("freightsense plan-wheels: pose {k}: {e}");
-                emit_or_fail(&PoseError { schema: schema("plan-wheels"), error: ErrorBody::of(&e), frame: k })?;
+                emit_output(&PoseError { schema: schema("plan-wheels"), error: ErrorBody::of(&e), frame: k })?;
             }
         }
     }

@@ -1,7 +1,7 @@
 //! `rig fit` and `rig check`: make a camera mounting from a frame of the
 //! empty platform, and check one before a shift.
 
-use super::{emit_or_fail, parse_xy};
+use super::{emit_output, parse_xy};
 use freightsense::height_layers::Rays;
 use freightsense::io::json::schema;
 use freightsense::io::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
@@ -434,7 +434,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
         frames: recording.then_some(list),
         spread: recording.then_some(spread),
     };
-    emit_or_fail(&o)?;
+    emit_output(&o)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -488,7 +488,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         error: None,
     };
     if c.ok {
-        emit_or_fail(&o)?;
+        emit_output(&o)?;
         return Ok(ExitCode::SUCCESS);
     }
     let message = format!(
@@ -503,7 +503,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
         (2.0 * surface.sigma_height_m).max(freightsense::rig::HEIGHT_FLOOR_M) * 1000.0
     );
     o.error = Some(super::ErrorBody::new(ErrorKind::RigMoved, message.clone()));
-    emit_or_fail(&o)?;
+    emit_output(&o)?;
     eprintln!("freightsense rig check: {message}");
     Ok(ExitCode::from(1))
 }

@@ -1,7 +1,7 @@
 //! `send`: framed commands to the platform's master controller over a serial
 //! port, each verified by the controller's echo.
 
-use super::emit_or_fail;
+use super::emit_output;
 use freightsense::io::json::{read_values, schema, shown};
 use freightsense::send::{
     ControllerCommand, EchoCheck, SendReport, WheelSpeed, encode, encode_raw_f32, hex, send_frame, wheel_commands,
@@ -163,7 +163,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let Some(port_name) = a.port.as_deref() else {
         for (k, (cmd, f)) in frames.iter().enumerate() {
-            emit_or_fail(&report(k, cmd, f, None))?;
+            emit_output(&report(k, cmd, f, None))?;
         }
         return Ok(ExitCode::SUCCESS);
     };
@@ -179,7 +179,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut failed = 0usize;
     for (k, (cmd, f)) in frames.iter().enumerate() {
         let r = send_frame(&mut port, f, check, timeout, a.retries);
-        emit_or_fail(&report(k, cmd, f, Some(&r)))?;
+        emit_output(&report(k, cmd, f, Some(&r)))?;
         if r.result != "ok" {
             failed += 1;
             eprintln!(

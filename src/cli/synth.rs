@@ -1,7 +1,7 @@
 //! `synth`: the deterministic scene generator, for tests, benchmarks and users
 //! who want to try a pipeline on scenes with known truth.
 
-use super::emit_or_fail;
+use super::emit_output;
 use clap::ValueEnum;
 use freightsense::Result;
 use freightsense::io::json::schema;
@@ -275,7 +275,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 (name, truth)
             }
         };
-        emit_or_fail(&SynthOutput {
+        emit_output(&SynthOutput {
             schema: schema("synth"),
             scene: a.scene.to_possible_value().map(|v| v.get_name().to_string()),
             seed,

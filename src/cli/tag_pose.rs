@@ -465,6 +465,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
 fn tag_output(o: &Observation) -> TagOutput<'_> {
     let d = &o.detection;
     let pose = o.pose.as_ref();
+    let tag_to_camera = pose.map(|p| pose_json(&p.tag_to_camera));
     TagOutput {
         id: d.id,
         family: d.family.name(),
@@ -473,8 +474,8 @@ fn tag_output(o: &Observation) -> TagOutput<'_> {
         corners_px: d.corners_px.iter().map(|c| [c.x, c.y]).collect(),
         center_px: [d.center_px.x, d.center_px.y],
         size_m: o.size_m,
-        position_m: pose.map(|p| pose_json(&p.tag_to_camera).0),
-        rotation_quat_xyzw: pose.map(|p| pose_json(&p.tag_to_camera).1),
+        position_m: tag_to_camera.map(|(p, _)| p),
+        rotation_quat_xyzw: tag_to_camera.map(|(_, q)| q),
         reprojection_error_px: pose.map(|p| p.reprojection_error_px),
         distance_m: pose.map(|p| p.tag_to_camera.translation.vector.norm()),
         ambiguity_ratio: pose.map(|p| p.ambiguity_ratio),

@@ -1,6 +1,6 @@
 //! `topics`: what an MCAP recording holds.
 
-use super::emit_or_fail;
+use super::emit_output;
 use freightsense::io::json::schema;
 use freightsense::io::mcap::recording_info;
 use freightsense::{Error, Result};
@@ -94,7 +94,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         complete: info.damage.is_empty(),
         damage: info.damage.iter().map(|d| DamageOutput { offset_bytes: d.offset, message: &d.message }).collect(),
     };
-    emit_or_fail(&obj)?;
+    emit_output(&obj)?;
     match info.damage.first() {
         None => Ok(ExitCode::SUCCESS),
         Some(d) => {
