@@ -5,6 +5,7 @@ mod cloud_obb;
 mod fuse;
 mod height_layers;
 mod hough_angle;
+mod occupancy_grid;
 mod plan_wheels;
 mod rig;
 mod send;
@@ -43,6 +44,7 @@ enum Command {
     CloudObb(cloud_obb::Args),
     Fuse(fuse::Args),
     HeightLayers(height_layers::Args),
+    OccupancyGrid(occupancy_grid::Args),
     PlanWheels(plan_wheels::Args),
     Send(send::Args),
     TagPose(tag_pose::Args),
@@ -149,6 +151,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
         Command::Fuse(a) => fuse::run(a).map_err(|e| CliError::new("fuse", e)),
         Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),
+        Command::OccupancyGrid(a) => occupancy_grid::run(a).map_err(|e| CliError::new("occupancy-grid", e)),
         Command::PlanWheels(a) => plan_wheels::run(a).map_err(|e| CliError::new("plan-wheels", e)),
         Command::Send(a) => send::run(a).map_err(|e| CliError::new("send", e)),
         Command::TagPose(a) => tag_pose::run(a).map_err(|e| CliError::new("tag-pose", e)),
@@ -344,11 +347,13 @@ pub struct Measured {
     pub scene: Option<freightsense::io::foxglove::Scene>,
     /// The image's own stamp, which Foxglove matches annotations by (else the log time).
     pub stamp_ns: Option<u64>,
+    /// A `foxglove.Grid` message (occupancy-grid).
+    pub grid: Option<Value>,
 }
 
 impl From<Value> for Measured {
     fn from(json: Value) -> Measured {
-        Measured { json, image: Default::default(), scene: None, stamp_ns: None }
+        Measured { json, image: Default::default(), scene: None, stamp_ns: None, grid: None }
     }
 }
 
@@ -386,7 +391,7 @@ impl Batch {
     /// Writes one line to stdout and, with `--out-mcap`, the same object
     /// into the recording, with the frame's annotations when it has any.
     fn write(&mut self, obj: &Value, timestamp_ns: Option<u64>, drawn: Option<&Measured>) -> freightsense::Result<()> {
-        use freightsense::io::foxglove::{IMAGE_ANNOTATIONS, SCENE_UPDATE};
+        use freightsense::io::foxglove::{GRID, IMAGE_ANNOTATIONS, SCENE_UPDATE};
         if let Some(w) = &mut self.recording {
             let sub = self.subcommand;
             let t = timestamp_ns.unwrap_or(self.total as u64);
@@ -398,6 +403,9 @@ impl Batch {
                 }
                 if let Some(scene) = &m.scene {
                     w.json(&format!("/freightsense/{sub}/scene"), t, SCENE_UPDATE, &scene.to_json(stamp, sub))?;
+                }
+                if let Some(grid) = &m.grid {
+                    w.json(&format!("/freightsense/{sub}/grid"), t, GRID, grid)?;
                 }
             }
         }

@@ -46,6 +46,13 @@ use std::process::ExitCode;
 /// colour, aligned depth, their CameraInfo, with `--points-stride` the
 /// PointCloud2) and as a frame folder (colour `<timestamp_ns>.png`,
 /// `depth/<timestamp_ns>.png`, rig.json, truth.jsonl).
+/// `obstacles`: boxes, pallets, people, tables, shelves over the robot's band,
+/// thin poles and a beam above it around an AGV, on a floor with glossy patches
+/// (mirror images below the floor, phantom spots), with speckle and dark
+/// surfaces, seen by its low depth cameras (use 848×480): a folder with
+/// `<camera>.png` and `<camera>.rig.json` (camera_to_robot) per camera, or with
+/// `--max-frames N` a folder per camera of N frames, and truth.json (the truth
+/// grid on the default cells, the parts, the effects).
 /// `--first-frame` and `--max-frames` cut a run. Prints one JSON line per scene.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -89,9 +96,13 @@ pub struct Args {
     effects: String,
     /// Boxes: the camera effects as an evaluation split draws them for each seed (docs/BENCHMARKS.md):
     /// `dev` (its seeds from 20000; each effect on with probability 0.7), `looked` (from 40000;
-    /// every effect) or `held-out` (from 60000; every effect, the PLY every 4th pixel).
+    /// every effect) or `held-out` (from 60000; every effect, the PLY every 4th pixel). Obstacles:
+    /// the effect ranges of `dev` (the default) or the wider ones of `held-out`, at any seed.
     #[arg(long, value_name = "NAME", value_parser = ["dev", "looked", "held-out"])]
     split: Option<String>,
+    /// Obstacles: the robot's depth cameras, 1 (front), 2 (and rear) or 4 (and left, right).
+    #[arg(long, default_value_t = 4, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=4))]
+    cameras: u8,
     /// Floor runs: the true camera height minus the rig's, millimetres (the
     /// downward odometer's scale error).
     #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
@@ -161,6 +172,8 @@ enum SceneKind {
     RoomRun,
     /// Boxes passing under one fixed conveyor camera, as an MCAP recording and a frame folder.
     ConveyorRun,
+    /// Obstacles around an AGV seen by its low depth cameras (0.15–0.42 m up, tilted 0–20° down).
+    Obstacles,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -171,8 +184,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
     let effects = Effect::parse_list(&a.effects)?;
-    if (!effects.is_empty() || a.split.is_some()) && !matches!(a.scene, SceneKind::Boxes) {
-        return Err(freightsense::Error::Invalid("--effects and --split apply to boxes scenes only".into()));
+    if !effects.is_empty() && !matches!(a.scene, SceneKind::Boxes) {
+        return Err(freightsense::Error::Invalid("--effects applies to boxes scenes only".into()));
+    }
+    if a.split.is_some() && !matches!(a.scene, SceneKind::Boxes | SceneKind::Obstacles) {
+        return Err(freightsense::Error::Invalid("--split applies to boxes and obstacles scenes only".into()));
     }
     let topts = TrailerOptions { width: a.width, height: a.height, ..Default::default() };
     for k in 0..a.count {
@@ -267,6 +283,30 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 let writer = WriterOptions { compression, dialect, ..Default::default() };
                 let options = RunRecording { points_stride: points, writer };
                 let truth = BoxScene::write_conveyor_run(&a.out.join(&name), &frames, &noise, &options)?;
+                (name, truth)
+            }
+            SceneKind::Obstacles => {
+                use freightsense_synth::obstacles::{ObstacleScene, ObstacleSplit};
+                let split = match a.split.as_deref() {
+                    Some("held-out") => ObstacleSplit::HeldOut,
+                    Some("looked") => {
+                        return Err(freightsense::Error::Invalid("obstacles have the dev and held-out splits".into()));
+                    }
+                    _ => ObstacleSplit::Dev,
+                };
+                let mut scene = ObstacleScene::sample(seed, split, a.cameras as usize, a.width, a.height);
+                if a.no_noise {
+                    scene.effects.noise = noise;
+                }
+                let name = format!("obstacles_{seed:04}");
+                let params = freightsense::occupancy_grid::GridParams::default();
+                scene.write(&a.out.join(&name), a.max_frames.unwrap_or(1), &params)?;
+                let mut truth = scene.truth_json(&params);
+                if let Some(t) = truth.as_object_mut() {
+                    // The grid itself is in the folder's truth.json; the line says what is in it.
+                    t.remove("labels");
+                    t.remove("hanging");
+                }
                 (name, truth)
             }
             SceneKind::TrailerRun => {

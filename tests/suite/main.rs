@@ -13,6 +13,7 @@ mod fuse;
 mod guide;
 mod height_layers;
 mod mcap_integrity;
+mod occupancy_grid;
 mod panic_sites;
 mod plan_wheels;
 mod ply_real;

@@ -440,3 +440,49 @@ pub fn trajectory_plot(
     }
     img
 }
+
+/// A top view of an occupancy grid, `+x` right and `+y` up: unknown dark,
+/// free light, occupied cells by class (body red, hanging orange, floor
+/// level yellow), the cameras' feet green and the robot's origin blue.
+pub fn grid_view(grid: &crate::occupancy_grid::Grid, cameras: &[[f64; 2]]) -> RgbImage {
+    use crate::occupancy_grid::{CellClass, FREE, OCCUPIED};
+    let l = &grid.layout;
+    let px = (800 / l.width.max(l.height)).clamp(1, 16) as u32;
+    let (w, h) = (l.width as u32 * px, l.height as u32 * px);
+    let mut img = RgbImage::from_pixel(w, h, Rgb([50, 50, 56]));
+    let mut fill = |i: usize, c: [u8; 3]| {
+        let (col, row) = ((i % l.width) as u32, (i / l.width) as u32);
+        for dy in 0..px {
+            for dx in 0..px {
+                img.put_pixel(col * px + dx, h - 1 - (row * px + dy), Rgb(c));
+            }
+        }
+    };
+    for (i, &v) in grid.data.iter().enumerate() {
+        match v {
+            FREE => fill(i, [225, 225, 225]),
+            OCCUPIED => fill(i, [200, 40, 40]),
+            _ => {}
+        }
+    }
+    for c in &grid.cells {
+        let color = match c.class {
+            CellClass::Body => [200, 40, 40],
+            CellClass::Hanging => [240, 140, 0],
+            CellClass::FloorLevel => [230, 210, 60],
+        };
+        fill(c.cell[1] * l.width + c.cell[0], color);
+    }
+    let to_px = |x: f64, y: f64| {
+        let u = (x - l.origin_m[0]) / l.resolution_m * px as f64;
+        let v = h as f64 - (y - l.origin_m[1]) / l.resolution_m * px as f64;
+        (u as i32, v as i32)
+    };
+    for c in cameras {
+        draw_filled_circle_mut(&mut img, to_px(c[0], c[1]), 4, Rgb([0, 180, 60]));
+    }
+    let (u, v) = to_px(0.0, 0.0);
+    draw_line_segment_mut(&mut img, (u as f32 - 8.0, v as f32), (u as f32 + 8.0, v as f32), Rgb([40, 90, 230]));
+    draw_line_segment_mut(&mut img, (u as f32, v as f32 - 8.0), (u as f32, v as f32 + 8.0), Rgb([40, 90, 230]));
+    img
+}

@@ -11,6 +11,7 @@ pub mod eval;
 pub mod floor;
 pub mod height_eval;
 pub mod noise;
+pub mod obstacles;
 pub mod odometry;
 pub mod plan_cases;
 pub mod render;

@@ -439,3 +439,52 @@ mod tests {
         assert!(behind.is_empty());
     }
 }
+
+/// The schema name of an occupancy grid's messages.
+pub const GRID: &str = "foxglove.Grid";
+
+/// `foxglove.PackedElementField`.
+#[derive(Serialize)]
+struct PackedElementField {
+    name: &'static str,
+    offset: u32,
+    /// `foxglove.NumericType`: 2 is INT8.
+    #[serde(rename = "type")]
+    kind: u8,
+}
+
+/// `foxglove.Grid` (bytes as base64, as its JSON encoding has them).
+#[derive(Serialize)]
+struct GridMessage<'a> {
+    timestamp: FoxgloveTime,
+    frame_id: &'a str,
+    pose: Pose,
+    column_count: u32,
+    cell_size: Xyzw,
+    row_stride: u32,
+    cell_stride: u32,
+    fields: [PackedElementField; 1],
+    data: String,
+}
+
+/// An occupancy grid as a `foxglove.Grid` message in `frame_id` at `stamp_ns`:
+/// one INT8 field `occupancy` per cell (−1 unknown, 0 free, 100 occupied), rows along +y.
+pub fn grid_message(grid: &crate::occupancy_grid::Grid, frame_id: &str, stamp_ns: u64) -> Value {
+    use base64::Engine;
+    let l = &grid.layout;
+    let bytes: Vec<u8> = grid.data.iter().map(|&v| v as u8).collect();
+    super::json::value_of(&GridMessage {
+        timestamp: time(stamp_ns),
+        frame_id,
+        pose: Pose {
+            position: Xyzw { x: l.origin_m[0], y: l.origin_m[1], z: Some(0.0), w: None },
+            orientation: Xyzw { x: 0.0, y: 0.0, z: Some(0.0), w: Some(1.0) },
+        },
+        column_count: l.width as u32,
+        cell_size: Xyzw { x: l.resolution_m, y: l.resolution_m, z: None, w: None },
+        row_stride: l.width as u32,
+        cell_stride: 1,
+        fields: [PackedElementField { name: "occupancy", offset: 0, kind: 2 }],
+        data: base64::engine::general_purpose::STANDARD.encode(bytes),
+    })
+}

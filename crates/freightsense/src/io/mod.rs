@@ -6,6 +6,7 @@ pub mod foxglove;
 pub mod frames;
 pub mod image;
 pub mod json;
+pub mod map_server;
 pub mod mcap;
 pub mod mcap_write;
 pub mod messages;
