@@ -155,6 +155,17 @@ fn every_output_carries_the_fields_the_contract_names() {
         ("rig fit", run(&[&["rig", "fit"][..], &trailer[..]].concat(), None).stdout),
         ("rig check", run(&[&["rig", "check"][..], &trailer[..]].concat(), None).stdout),
     ];
+    let scenes = tempfile::tempdir().unwrap();
+    let out = scenes.path().to_str().unwrap();
+    let r = run(
+        &["synth", "obstacles", "--out", out, "--seed", "3", "--width", "848", "--height", "480", "--cameras", "1"],
+        None,
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let cam = scenes.path().join("obstacles_0003");
+    let (depth, rig) = (cam.join("front.png"), cam.join("front.rig.json"));
+    let grid = run(&["occupancy-grid", "--depth", depth.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    let outputs: Vec<(&str, String)> = outputs.into_iter().chain([("occupancy-grid", grid.stdout)]).collect();
     let contract = key_fields();
     for (sub, stdout) in &outputs {
         let mut found = std::collections::BTreeSet::new();
