@@ -84,11 +84,11 @@ fn four_cameras_map_a_scene_close_to_its_truth_and_the_cascade_is_what_keeps_pha
     let r = run(&full, None);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let g = r.json();
-    // Dev seed 3 measures F1 0.948, hanging recall 0.94 and phantoms 0.38 % of free (docs/BENCHMARKS.md).
+    // Dev seed 3 measures F1 0.950, hanging recall 0.948 and phantoms 0.39 % of free (docs/BENCHMARKS.md).
     let (f1, hanging, phantoms) = score(&g, &truth);
-    assert!(f1 >= 0.93, "F1 {f1}");
-    assert!(hanging >= 0.9, "hanging recall {hanging}");
-    assert!(phantoms <= 0.006, "phantoms {phantoms}");
+    assert!(f1 >= 0.94, "F1 {f1}");
+    assert!(hanging >= 0.93, "hanging recall {hanging}");
+    assert!(phantoms <= 0.005, "phantoms {phantoms}");
     // Every stage off: the points as they come, as a voxel layer takes them.
     let mut raw = full.clone();
     raw.extend([
