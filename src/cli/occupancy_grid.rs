@@ -99,8 +99,8 @@ pub struct Args {
     /// An isolated cell with at least this many points is kept all the same (a thin pole).
     #[arg(long, default_value_t = GridParams::default().keep_points, value_name = "N")]
     keep_points: u32,
-    /// An occupied cell whose lowest point is at least this high with the floor seen under it is
-    /// `hanging`, metres.
+    /// An occupied cell whose lowest point is at least this high, with the floor seen in it by a
+    /// camera lower than that point, is `hanging`, metres.
     #[arg(long, default_value_t = GridParams::default().hanging_clearance_m, value_name = "M")]
     hanging_clearance_m: f64,
     /// An occupied cell whose highest point is below this is `floor_level`, metres.

@@ -221,3 +221,98 @@ fn inputs_that_make_no_grid_are_refused_in_one_line() {
     let r = run(&["occupancy-grid", "--depth", rig, "--rig", rig], None);
     assert_fails(&r, 2, &["front.rig.json"]);
 }
+
+#[test]
+fn a_cloud_in_the_camera_frame_maps_through_the_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    // A camera 0.3 m up looking along the robot's +x.
+    let rig = dir.path().join("rig.json");
+    let pose = "[[0,0,1,0],[-1,0,0,0],[0,-1,0,0.3],[0,0,0,1]]";
+    let text = format!(
+        r#"{{"camera": {{"width": 848, "height": 480, "fx": 424, "fy": 424, "cx": 423.5, "cy": 239.5}}, "camera_to_robot": {pose}}}"#
+    );
+    std::fs::write(&rig, text).unwrap();
+    // A wall 2 m ahead from 0.05 to 0.5 m up and 1 m wide, and the floor before it.
+    let mut pts = Vec::new();
+    for i in 0..=100 {
+        for j in 0..=45 {
+            pts.push([-0.5 + i as f64 * 0.01, -0.2 + j as f64 * 0.01, 2.02]);
+        }
+    }
+    for i in 0..=100 {
+        for k in 0..=100 {
+            pts.push([-0.5 + i as f64 * 0.01, 0.3, 1.0 + k as f64 * 0.01]);
+        }
+    }
+    let mut ply = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+        pts.len()
+    );
+    for p in &pts {
+        ply += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    let path = dir.path().join("wall.ply");
+    std::fs::write(&path, ply).unwrap();
+    let r = run(&["occupancy-grid", "--ply", path.to_str().unwrap(), "--rig", rig.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let g = r.json();
+    let cells = g["cells"].as_array().unwrap();
+    // x = 2.02 is column (2.02 + 4) / 0.05 = 120; y from −0.5 to 0.5: the 20 rows 70…89 and the edge row 90.
+    assert!((20..=21).contains(&cells.len()), "{} cells", cells.len());
+    for c in cells {
+        assert_eq!(c["cell"][0], 120, "{c}");
+        assert_eq!(c["class"], "body");
+        assert!(
+            (c["z_max_m"].as_f64().unwrap() - 0.5).abs() < 1e-3 && (c["z_min_m"].as_f64().unwrap() - 0.05).abs() < 1e-3
+        );
+    }
+    // The floor seen before it is free; behind it nothing is known.
+    let at = |x: f64, y: f64| g["data"][(((y + 4.0) / 0.05) as usize) * 160 + ((x + 4.0) / 0.05) as usize].as_i64();
+    assert_eq!(at(1.5, 0.0), Some(0));
+    assert_eq!(at(2.5, 0.0), Some(-1));
+    assert_eq!(g["input"]["ply"][0], path.to_str().unwrap());
+}
+
+#[test]
+fn a_recording_gives_a_grid_a_depth_message() {
+    // The conveyor camera 1 m over its platform stands in for a robot's: the platform is the floor.
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "synth",
+        "conveyor-run",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--seed",
+        "3",
+        "--width",
+        "848",
+        "--height",
+        "480",
+        "--max-frames",
+        "3",
+    ];
+    let r = run(&args, None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let run_dir = dir.path().join("conveyor_run_0003");
+    let mut rig: Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("rig.json")).unwrap()).unwrap();
+    rig["camera_to_robot"] = rig["camera_to_platform"].clone();
+    let rig_path = dir.path().join("robot.rig.json");
+    std::fs::write(&rig_path, rig.to_string()).unwrap();
+    let mcap = run_dir.join("recording.mcap");
+    let r = run(&["occupancy-grid", "--mcap", mcap.to_str().unwrap(), "--rig", rig_path.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let lines: Vec<Value> = r.stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 3);
+    for l in &lines {
+        assert_eq!(l["input"]["topics"][0], "/camera/camera/aligned_depth_to_color/image_raw");
+        // The boxes on the platform stand in the band: occupied, body or floor level.
+        let cells = l["cells"].as_array().unwrap();
+        assert!(cells.len() > 20, "{} cells", cells.len());
+        assert!(cells.iter().all(|c| c["class"] != "hanging"), "a box on the floor hangs");
+    }
+    let r = run(
+        &["occupancy-grid", "--mcap", mcap.to_str().unwrap(), "--rig", rig_path.to_str().unwrap(), "--topic", "/nope"],
+        None,
+    );
+    assert_fails(&r, 2, &["recording.mcap", "/nope"]);
+}

@@ -77,7 +77,7 @@ pub struct GridParams {
     /// An isolated cell with at least this many points is kept all the same (a thin pole).
     pub keep_points: u32,
     /// An occupied cell whose lowest point is at least this high, with the floor
-    /// seen under it, is `hanging`, metres.
+    /// seen in it by a camera lower than that point, is `hanging`, metres.
     pub hanging_clearance_m: f64,
     /// An occupied cell whose highest point is below this is `floor_level`, metres.
     pub low_obstacle_m: f64,
@@ -236,7 +236,8 @@ pub enum CellClass {
     /// Standing on the floor and reaching above `low_obstacle_m`.
     Body,
     /// Its lowest point above `hanging_clearance_m` with the floor seen under it
-    /// (a table top, a shelf over the band): what a 2-D laser at wheel height misses.
+    /// by a camera lower than that point (a table top, a shelf over the band):
+    /// what a 2-D laser at wheel height misses.
     Hanging,
 }
 
@@ -326,6 +327,37 @@ struct CellStats {
 
 const EMPTY: CellStats = CellStats { count: 0, z_min: f32::INFINITY, z_max: f32::NEG_INFINITY };
 
+/// The median of nine values by Devillard's 19 compare-exchanges (no branch).
+fn median9(mut p: [u16; 9]) -> u16 {
+    const PAIRS: [(usize, usize); 19] = [
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (0, 1),
+        (3, 4),
+        (6, 7),
+        (1, 2),
+        (4, 5),
+        (7, 8),
+        (0, 3),
+        (5, 8),
+        (4, 7),
+        (3, 6),
+        (1, 4),
+        (2, 5),
+        (4, 7),
+        (4, 2),
+        (6, 4),
+        (4, 2),
+    ];
+    for (a, b) in PAIRS {
+        let (x, y) = (p[a], p[b]);
+        p[a] = x.min(y);
+        p[b] = x.max(y);
+    }
+    p[4]
+}
+
 /// Points counted by what the pass-through and the floor made of them.
 #[derive(Debug, Clone, Copy, Default)]
 struct PointCounts {
@@ -414,24 +446,36 @@ impl Bins<'_> {
                 if rad > 0 && height > band && height <= self.top {
                     let gate = (3.0 * sigma_per_m2 * z * z + 0.02) / scale;
                     let (lo, hi) = (d as f32 - gate, d as f32 + gate);
-                    let mut n = 0;
-                    for vv in v.saturating_sub(rad)..(v + rad + 1).min(h) {
-                        let nrow = &depth.data[vv * w..(vv + 1) * w];
-                        for &q in &nrow[u.saturating_sub(rad)..(u + rad + 1).min(w)] {
-                            let qf = q as f32;
-                            if q != 0 && qf >= lo && qf <= hi {
-                                // Insertion into the sorted window (at most 49 values).
-                                let mut j = n;
-                                while j > 0 && window[j - 1] > q {
-                                    window[j] = window[j - 1];
-                                    j -= 1;
+                    let inside = |q: u16| q != 0 && (q as f32) >= lo && (q as f32) <= hi;
+                    // The common case, a full 3×3 inside the gate, by a sorting network:
+                    // the insertion below branches on every value.
+                    let full = (rad == 1 && u >= 1 && v >= 1 && u + 1 < w && v + 1 < h)
+                        .then(|| {
+                            let at = |dv: usize, du: usize| depth.data[(v + dv - 1) * w + u + du - 1];
+                            [at(0, 0), at(0, 1), at(0, 2), at(1, 0), at(1, 1), at(1, 2), at(2, 0), at(2, 1), at(2, 2)]
+                        })
+                        .filter(|p| p.iter().all(|&q| inside(q)));
+                    if let Some(p) = full {
+                        z = median9(p) as f32 * scale;
+                    } else {
+                        let mut n = 0;
+                        for vv in v.saturating_sub(rad)..(v + rad + 1).min(h) {
+                            let nrow = &depth.data[vv * w..(vv + 1) * w];
+                            for &q in &nrow[u.saturating_sub(rad)..(u + rad + 1).min(w)] {
+                                if inside(q) {
+                                    // Insertion into the sorted window (at most 49 values).
+                                    let mut j = n;
+                                    while j > 0 && window[j - 1] > q {
+                                        window[j] = window[j - 1];
+                                        j -= 1;
+                                    }
+                                    window[j] = q;
+                                    n += 1;
                                 }
-                                window[j] = q;
-                                n += 1;
                             }
                         }
+                        z = window[n / 2] as f32 * scale;
                     }
-                    z = window[n / 2] as f32 * scale;
                 }
                 self.add(ray[0] * z, ray[1] * z, z);
             }
@@ -610,8 +654,12 @@ impl Mapper {
     }
 
     /// Whether a cell's points hang over floor seen beneath them.
+    /// Only a camera below the points sees the floor *under* them: one above
+    /// sees the floor beside a box's top in the same cell.
     fn hangs(&self, s: &CellStats, floor: u8) -> bool {
-        floor != 0 && s.z_min as f64 >= self.params.hanging_clearance_m
+        let z = s.z_min as f64;
+        z >= self.params.hanging_clearance_m
+            && self.poses.iter().enumerate().any(|(k, t)| floor & (1 << k) != 0 && t.translation.z < z)
     }
 
     /// The neighbour filter: isolated cells with little evidence are speckle.
@@ -842,6 +890,21 @@ mod tests {
         let mut g = empty.clone();
         mem.apply(&mut g, 1.2, 1.0);
         assert_eq!(value_at(&g, 2.02, 0.01), UNKNOWN, "older than the decay");
+    }
+
+    #[test]
+    fn the_network_median_is_the_sorted_middle() {
+        let mut state = 12345u64;
+        for _ in 0..20000 {
+            let mut p = [0u16; 9];
+            for v in &mut p {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                *v = (state >> 40) as u16 % 50;
+            }
+            let mut sorted = p;
+            sorted.sort_unstable();
+            assert_eq!(median9(p), sorted[4], "{p:?}");
+        }
     }
 
     #[test]
