@@ -19,8 +19,8 @@ fn main() {
     let mut frames = 0usize;
     for seed in split.first_seed()..split.first_seed() + count {
         let scene = ObstacleScene::sample(seed, split, 4, 848, 480);
-        let truth = scene.truth(&params);
-        let depths: Vec<_> = (0..scene.cameras.len()).map(|k| scene.render_depth(k, 0)).collect();
+        let (rendered, truth) = scene.render(1, &params);
+        let depths: Vec<_> = rendered.into_iter().flatten().collect();
         let rigs: Vec<_> = (0..scene.cameras.len()).map(|k| scene.rig(k)).collect();
         let rays: Vec<_> = rigs.iter().map(|r| r.camera.normalized_grid()).collect();
         let poses: Vec<_> =

@@ -143,6 +143,9 @@ impl Args {
     }
 }
 
+/// The frame the grid is in, as `frame_id` and as the `foxglove.Grid`'s.
+const ROBOT_FRAME: &str = "robot";
+
 /// One camera: its rig (from the file named) and its pose on the robot.
 struct Camera {
     rig: Rig,
@@ -296,7 +299,7 @@ fn output<'a>(grid: &'a Grid, input: Input<'a>, mapper: &Mapper) -> OccupancyGri
     OccupancyGridOutput {
         schema: schema("occupancy-grid"),
         input,
-        frame_id: "robot",
+        frame_id: ROBOT_FRAME,
         resolution_m: l.resolution_m,
         width: l.width,
         height: l.height,
@@ -315,23 +318,34 @@ fn batch_folders(a: &Args) -> Result<()> {
     super::viz_folder(a.pgm.as_deref())
 }
 
-/// One grid of a batch, with what `--out-mcap` draws of it.
-fn measured(
-    a: &Args,
-    grid: &Grid,
-    name: &str,
-    t_ns: Option<u64>,
-    cams: &[Camera],
-    input: Input,
-    m: &Mapper,
-) -> Result<super::Measured> {
-    let out = freightsense::io::json::value_of(&output(grid, input, m));
-    let pgm = a.pgm.as_ref().map(|d| d.join(format!("{name}.pgm")));
-    let viz = a.viz.as_ref().map(|d| d.join(format!("{name}.png")));
-    write_pictures(grid, cams, pgm.as_deref(), viz.as_deref())?;
-    let mut measured = super::Measured::from(out);
-    measured.grid = Some(freightsense::io::foxglove::grid_message(grid, "robot", t_ns.unwrap_or(0)));
-    Ok(measured)
+/// What every grid of a batch is finished with, in frame order: the cells
+/// remembered (`--decay-s`), the pictures, and for `--out-mcap` the grid message.
+struct Finish<'a> {
+    args: &'a Args,
+    cams: &'a [Camera],
+    mapper: &'a Mapper,
+    memory: Persistence,
+    /// Whether the batch records (`--out-mcap`), so the grid message is worth making.
+    records: bool,
+}
+
+impl Finish<'_> {
+    /// One grid of a batch as its line, with what `--out-mcap` draws of it.
+    fn measured(&mut self, mut grid: Grid, name: &str, t_ns: Option<u64>, input: Input) -> Result<super::Measured> {
+        let a = self.args;
+        if let Some(d) = a.decay_s {
+            self.memory.apply(&mut grid, t_ns.unwrap_or(0) as f64 * 1e-9, d);
+        }
+        let out = freightsense::io::json::value_of(&output(&grid, input, self.mapper));
+        let pgm = a.pgm.as_ref().map(|d| d.join(format!("{name}.pgm")));
+        let viz = a.viz.as_ref().map(|d| d.join(format!("{name}.png")));
+        write_pictures(&grid, self.cams, pgm.as_deref(), viz.as_deref())?;
+        let mut measured = super::Measured::from(out);
+        if self.records {
+            measured.grid = Some(freightsense::io::foxglove::grid_message(&grid, ROBOT_FRAME, t_ns.unwrap_or(0)));
+        }
+        Ok(measured)
+    }
 }
 
 /// Every frame of the first folder with the nearest frame of each other folder.
@@ -347,8 +361,8 @@ fn run_frames(a: &Args, params: GridParams) -> Result<ExitCode> {
     let mut batch = super::Batch::new("occupancy-grid", Some(driver.len() as u64))
         .recording_to(a.batch_args.out_mcap.as_deref())?;
     let tolerance_ns = (a.sync_ms * 1e6) as u64;
-    let mut memory = Persistence::default();
-    // In order and on one thread when cells are remembered from frame to frame.
+    let mut finish =
+        Finish { args: a, cams: &cams, mapper: &mapper, memory: Persistence::default(), records: batch.records() };
     let measure = |f: &FrameFile| -> Result<(Vec<PathBuf>, Grid)> {
         let mut paths = vec![f.path.clone()];
         for (k, list) in others.iter().enumerate() {
@@ -371,13 +385,10 @@ fn run_frames(a: &Args, params: GridParams) -> Result<ExitCode> {
             (f, r)
         },
         |(f, r)| {
-            let r = r.and_then(|(paths, mut grid)| {
-                if let Some(d) = a.decay_s {
-                    memory.apply(&mut grid, f.timestamp_ns.unwrap_or(0) as f64 * 1e-9, d);
-                }
+            let r = r.and_then(|(paths, grid)| {
                 let input =
                     Input::Frames { depth: paths.iter().map(PathBuf::as_path).collect(), rig: rig_paths.clone() };
-                measured(a, &grid, &f.name, f.timestamp_ns, &cams, input, &mapper)
+                finish.measured(grid, &f.name, f.timestamp_ns, input)
             });
             batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r)
         },
@@ -442,18 +453,16 @@ fn run_mcap(a: &Args, params: GridParams, mcap: &Path) -> Result<ExitCode> {
         }
         mapper.map(&observations(&depths, &cams))
     };
-    let mut memory = Persistence::default();
+    let mut finish =
+        Finish { args: a, cams: &cams, mapper: &mapper, memory: Persistence::default(), records: batch.records() };
     let rig_paths: Vec<&Path> = cams.iter().map(|c| c.rig_path.as_path()).collect();
     super::ordered_parallel(
         sets,
         |(m, partners)| (m.log_time_ns, measure(&m, &partners)),
         |(t, r)| {
-            let r = r.and_then(|mut grid| {
-                if let Some(d) = a.decay_s {
-                    memory.apply(&mut grid, t as f64 * 1e-9, d);
-                }
+            let r = r.and_then(|grid| {
                 let input = Input::Mcap { mcap, topics: &topics, rig: rig_paths.clone() };
-                measured(a, &grid, &t.to_string(), Some(t), &cams, input, &mapper)
+                finish.measured(grid, &t.to_string(), Some(t), input)
             });
             batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r)
         },

@@ -300,8 +300,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 }
                 let name = format!("obstacles_{seed:04}");
                 let params = freightsense::occupancy_grid::GridParams::default();
-                scene.write(&a.out.join(&name), a.max_frames.unwrap_or(1), &params)?;
-                let mut truth = scene.truth_json(&params);
+                let mut truth = scene.write(&a.out.join(&name), a.max_frames.unwrap_or(1), &params)?;
                 if let Some(t) = truth.as_object_mut() {
                     // The grid itself is in the folder's truth.json; the line says what is in it.
                     t.remove("labels");

@@ -445,7 +445,7 @@ pub fn trajectory_plot(
 /// free light, occupied cells by class (body red, hanging orange, floor
 /// level yellow), the cameras' feet green and the robot's origin blue.
 pub fn grid_view(grid: &crate::occupancy_grid::Grid, cameras: &[[f64; 2]]) -> RgbImage {
-    use crate::occupancy_grid::{CellClass, FREE, OCCUPIED};
+    use crate::occupancy_grid::{CellClass, FREE};
     let l = &grid.layout;
     let px = (800 / l.width.max(l.height)).clamp(1, 16) as u32;
     let (w, h) = (l.width as u32 * px, l.height as u32 * px);
@@ -458,11 +458,10 @@ pub fn grid_view(grid: &crate::occupancy_grid::Grid, cameras: &[[f64; 2]]) -> Rg
             }
         }
     };
+    // Every occupied cell is in `cells`, drawn below in its class's colour.
     for (i, &v) in grid.data.iter().enumerate() {
-        match v {
-            FREE => fill(i, [225, 225, 225]),
-            OCCUPIED => fill(i, [200, 40, 40]),
-            _ => {}
+        if v == FREE {
+            fill(i, [225, 225, 225]);
         }
     }
     for c in &grid.cells {

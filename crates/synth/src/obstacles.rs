@@ -459,8 +459,13 @@ impl ObstacleScene {
             && value_noise(x / 0.25, y / 0.25, self.seed ^ 0x6105) < self.effects.gloss
     }
 
+    /// Every camera's clean view, rendered once for all the frames and the truth.
+    fn views(&self) -> Vec<View> {
+        (0..self.cameras.len()).map(|k| self.clean_view(k)).collect()
+    }
+
     /// Camera `k`'s clean view: per pixel the first surface's z-depth and what it is.
-    fn clean_view(&self, k: usize) -> Vec<(f64, Hit, Vector3<f64>)> {
+    fn clean_view(&self, k: usize) -> View {
         let cam = &self.cameras[k];
         let (w, h) = (cam.camera.width, cam.camera.height);
         let o = cam.true_pose.translation.vector;
@@ -482,9 +487,25 @@ impl ObstacleScene {
 
     /// Camera `k`'s depth frame through the sensor model, noise drawn from `frame_seed`.
     pub fn render_depth(&self, k: usize, frame_seed: u64) -> DepthImage {
+        self.depth_through(k, &self.clean_view(k), frame_seed)
+    }
+
+    /// `frames` depth frames of every camera (noise new each frame, the scene
+    /// still) and the truth on `params`' cells, the clean views rendered once.
+    pub fn render(&self, frames: usize, params: &GridParams) -> (Vec<Vec<DepthImage>>, TruthGrid) {
+        let views = self.views();
+        let depths = views
+            .iter()
+            .enumerate()
+            .map(|(k, view)| (0..frames).map(|f| self.depth_through(k, view, f as u64)).collect())
+            .collect();
+        (depths, self.truth_of(&views, params))
+    }
+
+    /// Camera `k`'s clean `view` through the sensor model, noise drawn from `frame_seed`.
+    fn depth_through(&self, k: usize, view: &View, frame_seed: u64) -> DepthImage {
         let cam = &self.cameras[k];
         let (w, h) = (cam.camera.width, cam.camera.height);
-        let view = self.clean_view(k);
         let e = &self.effects;
         let s = self.seed ^ frame_seed.wrapping_mul(0x9E37_79B9) ^ (k as u64) << 40;
         let rot = cam.true_pose.rotation;
@@ -551,16 +572,15 @@ impl ObstacleScene {
         Rig { camera_to_robot: Some(self.cameras[k].rig_pose), ..Rig::from_camera(self.cameras[k].camera) }
     }
 
-    /// The truth grid on `params`' layout and band.
-    pub fn truth(&self, params: &GridParams) -> TruthGrid {
+    /// The truth grid on `params`' layout and band, from the cameras' clean views.
+    fn truth_of(&self, views: &[View], params: &GridParams) -> TruthGrid {
         let layout = GridLayout::of(params);
         let n = layout.len();
         let (mut hits, mut seen_floor) = (vec![0u32; n], vec![false; n]);
-        for k in 0..self.cameras.len() {
-            let view = self.clean_view(k);
+        for (k, view) in views.iter().enumerate() {
             let rot_inv = self.cameras[k].true_pose.rotation.inverse();
             let o = self.cameras[k].true_pose.translation.vector;
-            for &(_, hit, p) in &view {
+            for &(_, hit, p) in view {
                 // Within the sensor's range (z-depth), as the grid is asked to map.
                 let z_depth = (rot_inv * (p - o)).z;
                 if !(params.min_range_m..=params.max_range_m).contains(&z_depth) {
@@ -610,9 +630,8 @@ impl ObstacleScene {
         lowest
     }
 
-    /// The scene's truth.json: the truth grid, the parts and the cameras.
-    pub fn truth_json(&self, params: &GridParams) -> serde_json::Value {
-        let t = self.truth(params);
+    /// The scene's truth.json: the truth grid `t` (on `params`' cells), the parts and the cameras.
+    pub fn truth_json(&self, t: &TruthGrid, params: &GridParams) -> serde_json::Value {
         let parts: Vec<serde_json::Value> = self
             .parts
             .iter()
@@ -654,35 +673,38 @@ impl ObstacleScene {
     /// Writes `frames` frames per camera: with one frame `DIR/<camera>.png`
     /// and `DIR/<camera>.rig.json`; with more, a folder per camera
     /// `DIR/<camera>/` of `<t_ns>.png` at 30 fps with its `rig.json` (a parked
-    /// robot, the noise new each frame). And `DIR/truth.json`.
-    pub fn write(&self, dir: &Path, frames: usize, params: &GridParams) -> Result<()> {
+    /// robot, the noise new each frame). And `DIR/truth.json`, which it returns.
+    pub fn write(&self, dir: &Path, frames: usize, params: &GridParams) -> Result<serde_json::Value> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        for k in 0..self.cameras.len() {
+        let (depths, truth) = self.render(frames.max(1), params);
+        for (k, depths) in depths.iter().enumerate() {
             let name = &self.cameras[k].name;
             let rig = freightsense::io::json::pretty(&self.rig(k).to_json());
             if frames <= 1 {
                 let p = dir.join(format!("{name}.rig.json"));
                 std::fs::write(&p, rig).map_err(|e| Error::io(&p, e))?;
-                freightsense::io::image::save_depth(&dir.join(format!("{name}.png")), &self.render_depth(k, 0))?;
+                freightsense::io::image::save_depth(&dir.join(format!("{name}.png")), &depths[0])?;
             } else {
                 let sub = dir.join(name);
                 std::fs::create_dir_all(&sub).map_err(|e| Error::io(&sub, e))?;
                 let p = sub.join("rig.json");
                 std::fs::write(&p, rig).map_err(|e| Error::io(&p, e))?;
-                for f in 0..frames {
+                for (f, depth) in depths.iter().enumerate() {
                     let t_ns = 1_000_000_000 + f as u64 * 33_333_333;
-                    freightsense::io::image::save_depth(
-                        &sub.join(format!("{t_ns}.png")),
-                        &self.render_depth(k, f as u64),
-                    )?;
+                    freightsense::io::image::save_depth(&sub.join(format!("{t_ns}.png")), depth)?;
                 }
             }
         }
+        let json = self.truth_json(&truth, params);
         let p = dir.join("truth.json");
-        let text = self.truth_json(params).to_string();
-        std::fs::write(&p, text).map_err(|e| Error::io(&p, e))
+        std::fs::write(&p, json.to_string()).map_err(|e| Error::io(&p, e))?;
+        Ok(json)
     }
 }
+
+/// A camera's clean view: per pixel the first surface's distance along the
+/// ray (in units of its z-depth), what it is, and where.
+type View = Vec<(f64, Hit, Vector3<f64>)>;
 
 /// What a pixel's ray met first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

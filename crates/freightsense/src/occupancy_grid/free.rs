@@ -55,14 +55,14 @@ impl CameraFan {
 /// The grid's values: occupied where `occupied`, free where a camera saw the
 /// floor in the cell or along its azimuth beyond it with no obstacle between,
 /// unknown elsewhere. `floor[i]` has bit `k` set where camera `k` saw the floor.
-pub fn classify(layout: &GridLayout, fans: &[CameraFan], floor: &[u8], occupied: &[bool], res: f64) -> Vec<i8> {
+pub fn classify(layout: &GridLayout, fans: &[CameraFan], floor: &[u8], occupied: &[bool]) -> Vec<i8> {
     let mut data: Vec<i8> = occupied.iter().map(|&o| if o { OCCUPIED } else { UNKNOWN }).collect();
     for (i, f) in floor.iter().enumerate() {
         if *f != 0 && !occupied[i] {
             data[i] = FREE;
         }
     }
-    let res = res as f32;
+    let res = layout.resolution_m as f32;
     for (k, fan) in fans.iter().enumerate() {
         let bit = 1u8 << k;
         let (mut near, mut far, mut block) = ([f32::INFINITY; BINS], [0f32; BINS], [f32::INFINITY; BINS]);

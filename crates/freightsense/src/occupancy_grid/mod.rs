@@ -541,7 +541,7 @@ impl Mapper {
         self.isolate(&stats, &mut occupied, &mut stages);
         let cells: Vec<OccupiedCell> =
             occupied.iter().enumerate().filter(|(_, o)| **o).map(|(i, _)| self.cell(i, &stats[i], floor[i])).collect();
-        let data = free::classify(&self.layout, &self.cameras, &floor, &occupied, p.resolution_m);
+        let data = free::classify(&self.layout, &self.cameras, &floor, &occupied);
         Ok(Grid { layout: self.layout, data, cells, stages })
     }
 
