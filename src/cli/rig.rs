@@ -5,7 +5,9 @@ use super::{emit_output, parse_xy};
 use freightsense::height_layers::Rays;
 use freightsense::io::json::schema;
 use freightsense::io::rig::{Rig, camera_info_from_yaml, isometry_to_rows};
-use freightsense::rig::{Origin, SurfaceFit, SurfaceParams, check_mount, fit_surface, platform_frame};
+use freightsense::rig::{
+    Origin, Surface, SurfaceFit, SurfaceKind, SurfaceParams, check_mount, fit_surface, platform_frame,
+};
 use freightsense::{Error, ErrorKind, Result};
 use nalgebra::{Isometry3, Point3};
 use serde::Serialize;
@@ -47,9 +49,26 @@ struct FrameInput {
     /// Depth farther than this is not used, metres.
     #[arg(long, default_value_t = SurfaceParams::default().max_range_m, value_name = "M")]
     max_range_m: f64,
+    /// The surface objects rest on: `auto` takes the tops of wheels or rollers standing 4–60 mm out of
+    /// the fitted plate when they are seen all over it, else the plate; `plate` always the plate.
+    #[arg(long, value_enum, default_value_t = SurfaceArg::Auto, value_name = "WHICH", conflicts_with = "plate_offset_m")]
+    surface: SurfaceArg,
+    /// The surface objects rest on is this far above the fitted plate (the wheels' or rollers' datasheet
+    /// figure, for a deck too noisy to measure them), metres.
+    #[arg(long, value_name = "M")]
+    plate_offset_m: Option<f64>,
     /// Draw the depth with the surface's inliers, the origin and the axes to this PNG.
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
+}
+
+/// Which surface `rig fit` and `rig check` measure from.
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
+enum SurfaceArg {
+    /// The wheel or roller tops when a deck is seen, else the plate.
+    Auto,
+    /// The fitted plate.
+    Plate,
 }
 
 /// Fit the surface and write a complete rig with its camera_to_platform.
@@ -153,19 +172,33 @@ fn load_frames(f: &FrameInput, rig: &Rig) -> Result<Vec<Fitted>> {
     let params = SurfaceParams {
         max_range_m: f.max_range_m,
         ransac: freightsense::cloud::plane::PlaneParams { threshold_m: f.plane_threshold_m, ..defaults.ransac },
+        surface: match (f.plate_offset_m, f.surface) {
+            (Some(m), _) => Surface::AbovePlate(m),
+            (None, SurfaceArg::Auto) => defaults.surface,
+            (None, SurfaceArg::Plate) => Surface::Plate,
+        },
         ..defaults
     };
     if frames.is_empty() {
         return Err(Error::Invalid("no depth frame to fit".into()));
     }
-    frames
+    let fitted: Vec<Fitted> = frames
         .into_iter()
         .map(|(timestamp_ns, depth, path)| {
             rig.check_size(depth.width, depth.height, path)?;
             let surface = fit_surface(&depth, &Rays::of(&rig.camera), &params)?;
             Ok(Fitted { timestamp_ns, depth, surface })
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    // Once, not per frame of a recording.
+    if let Some(c) = fitted.iter().filter_map(|f| f.surface.conveying).find(|c| !c.measured) {
+        eprintln!(
+            "freightsense rig: warning: wheel tops seen about {:.0} mm above the plate, but too few clear of the depth \
+             noise to measure their height: the plate is the surface (--plate-offset-m gives the wheels' height)",
+            c.offset_m * 1000.0
+        );
+    }
+    Ok(fitted)
 }
 
 /// One frame of a recording: its fit, and for `rig check` its check.
@@ -195,6 +228,13 @@ struct SpreadOutput {
 /// The surface fit both reports carry.
 #[derive(Serialize)]
 struct SurfaceOutput {
+    surface: &'static str,
+    plate_offset_m: Option<f64>,
+    plate_offset_sigma_m: Option<f64>,
+    wheel_tops: Option<&'static str>,
+    wheel_groups: Option<usize>,
+    wheel_cover: Option<f64>,
+    wheel_snr: Option<f64>,
     residual_m: f64,
     inlier_fraction: f64,
     inlier_count: usize,
@@ -280,9 +320,25 @@ fn frames_output(frames: &[Fitted]) -> (Vec<FrameOutput>, SpreadOutput) {
 }
 
 /// The figures both reports carry.
-fn surface_output(s: &SurfaceFit) -> SurfaceOutput {
+fn surface_output(s: &SurfaceFit, f: &FrameInput) -> SurfaceOutput {
+    let searched = f.plate_offset_m.is_none() && f.surface == SurfaceArg::Auto;
     let model = freightsense::depth::d455_depth_sigma_m(s.median_depth_m);
     SurfaceOutput {
+        surface: match s.surface {
+            SurfaceKind::WheelTops => "wheel_tops",
+            SurfaceKind::Plate => "plate",
+            SurfaceKind::GivenOffset => "given_offset",
+        },
+        plate_offset_m: (s.surface != SurfaceKind::Plate).then_some(s.offset_m),
+        plate_offset_sigma_m: s.conveying.filter(|_| s.surface == SurfaceKind::WheelTops).map(|c| c.sigma_m),
+        wheel_tops: searched.then_some(match s.conveying {
+            Some(c) if c.measured => "measured",
+            Some(_) => "too_noisy",
+            None => "none",
+        }),
+        wheel_groups: s.conveying.map(|c| c.groups),
+        wheel_cover: s.conveying.map(|c| c.cover),
+        wheel_snr: s.conveying.map(|c| c.snr),
         residual_m: s.fit.residual_m,
         inlier_fraction: s.fit.inlier_fraction,
         inlier_count: s.fit.inlier_count,
@@ -421,7 +477,7 @@ fn run_fit(a: FitArgs) -> Result<ExitCode> {
     let recording = a.frame.mcap.is_some();
     let o = RigFitOutput {
         schema: schema("rig-fit"),
-        surface: surface_output(&surface),
+        surface: surface_output(&surface, &a.frame),
         rig: rig_json,
         tilt_deg: surface.tilt_deg,
         origin: match origin {
@@ -475,7 +531,7 @@ fn run_check(a: CheckArgs) -> Result<ExitCode> {
     let recording = a.frame.mcap.is_some();
     let mut o = RigCheckOutput {
         schema: schema("rig-check"),
-        surface: surface_output(surface),
+        surface: surface_output(surface, &a.frame),
         frames: recording.then_some(list),
         spread: recording.then_some(spread),
         rig: rig.to_json(),

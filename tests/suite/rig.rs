@@ -162,6 +162,8 @@ fn the_real_kinect_floor_frames_find_the_floor() {
     let t: Vec<f64> = fits.iter().map(|o| o["tilt_deg"].as_f64().unwrap()).collect();
     for o in &fits {
         assert!(o["inlier_fraction"].as_f64().unwrap() > 0.7 && o["residual_m"].as_f64().unwrap() < 0.01, "{o}");
+        // A floor with a box on it is no wheel deck.
+        assert_eq!(o["surface"], "plate", "{o}");
     }
     let spread = |v: &[f64]| v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min);
     assert!(spread(&h) <= 0.003, "heights {h:?}");
@@ -348,4 +350,43 @@ fn a_tag_on_the_surface_gives_the_origin_and_the_conveying_direction() {
     // --tag-id without the colour frame is a usage error.
     let r = run(&["rig", "fit", "--depth", &depth, "--rig", &rig, "--tag-id", "7", "--tag-size", "0.15"], None);
     assert_eq!(r.code, 2, "{}", r.stderr);
+}
+
+#[test]
+fn on_a_wheel_deck_the_surface_is_the_wheel_tops_not_the_plate() {
+    use freightsense_synth::eval::BoxSplit;
+    use freightsense_synth::floor::{deck_first_seed, empty_deck};
+    // A development deck (its wheels 12.4 mm out of the plate), every camera effect of the dev split drawn.
+    let seed = deck_first_seed(BoxSplit::Dev) + 7;
+    let (scene, depth) = empty_deck(BoxSplit::Dev, seed, 848, 480);
+    let dir = tempfile::tempdir().unwrap();
+    let dp = dir.path().join("deck.png");
+    freightsense::io::image::save_depth(&dp, &depth).unwrap();
+    let rp = dir.path().join("rig.json");
+    std::fs::write(&rp, scene.rig().to_json().to_string()).unwrap();
+    let (dp, rp) = (dp.to_string_lossy().into_owned(), rp.to_string_lossy().into_owned());
+    let truth = scene.camera_to_platform.translation.vector.z;
+    let protrusion = scene.deck.protrusion_m;
+    let fit = |extra: &[&str]| {
+        let out = run(&[&["rig", "fit", "--depth", &dp, "--rig", &rp][..], extra].concat(), None);
+        assert_eq!(out.code, 0, "{}", out.stderr);
+        serde_json::from_str::<Value>(&out.stdout).unwrap()
+    };
+    let tops = fit(&[]);
+    assert_eq!(tops["surface"], "wheel_tops");
+    let offset = tops["plate_offset_m"].as_f64().unwrap();
+    assert!((offset - protrusion).abs() <= 0.002, "plate offset {offset} for wheels {protrusion} out of the plate");
+    let h = tops["height_m"].as_f64().unwrap();
+    assert!((h - truth).abs() <= 0.002, "camera {h} m above the wheel tops, truly {truth}");
+    let sigma = tops["sigma_height_m"].as_f64().unwrap();
+    assert!((h - truth).abs() <= 2.0 * sigma, "the error {} m is within 2σ = {}", h - truth, 2.0 * sigma);
+    // The plate, when asked for, is the plate: the wheels' height farther.
+    let plate = fit(&["--surface", "plate"]);
+    assert_eq!(plate["surface"], "plate");
+    assert!(plate["plate_offset_m"].is_null());
+    let hp = plate["height_m"].as_f64().unwrap();
+    assert!((hp - (truth + protrusion)).abs() <= 0.002, "camera {hp} m above the plate, truly {}", truth + protrusion);
+    // The true rig passes its check on the deck.
+    let out = run(&["rig", "check", "--depth", &dp, "--rig", &rp], None);
+    assert_eq!(out.code, 0, "{}", out.stdout);
 }

@@ -8,6 +8,7 @@
 //! plus a margin for that uncertainty is within the thresholds.
 
 use crate::camera::CameraModel;
+use crate::cloud::conveying::{Conveying, ConveyingParams, conveying_surface, raised};
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, inverse_depth_covariance, refine_on_inverse_depth};
 use crate::depth::DepthImage;
 use crate::error::{Error, ErrorKind, Result};
@@ -27,6 +28,31 @@ pub struct SurfaceParams {
     pub ransac: PlaneParams,
     /// A plane holding a smaller fraction of the pixels is not the surface.
     pub min_inlier_fraction: f64,
+    /// Which surface the mounting is measured from.
+    pub surface: Surface,
+}
+
+/// The surface a mounting is measured from: the one objects rest on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Surface {
+    /// The tops of wheels or rollers above the fitted plate when they are
+    /// measured ([`crate::cloud::conveying`]), else the plate.
+    Auto(ConveyingParams),
+    /// The fitted plane itself (a belt, a floor).
+    Plate,
+    /// The given height above the fitted plate (a deck's datasheet figure), metres.
+    AbovePlate(f64),
+}
+
+/// Which surface a fit measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SurfaceKind {
+    /// The measured wheel tops.
+    WheelTops,
+    /// The plate (or floor, or belt).
+    Plate,
+    /// A given height above the plate.
+    GivenOffset,
 }
 
 impl Default for SurfaceParams {
@@ -36,6 +62,7 @@ impl Default for SurfaceParams {
             max_range_m: 6.0,
             ransac: PlaneParams { threshold_m: 0.02, iterations: 300, sample_count: 4000, seed: 1 },
             min_inlier_fraction: 0.3,
+            surface: Surface::Auto(ConveyingParams::default()),
         }
     }
 }
@@ -43,14 +70,25 @@ impl Default for SurfaceParams {
 /// The surface fitted to a frame, with what a commissioning report needs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SurfaceFit {
-    /// The refined fit (camera frame, normal towards the camera).
+    /// The refined fit (camera frame, normal towards the camera): the
+    /// conveying surface's plane, with the plate's inliers and residual.
     pub fit: PlaneFit,
+    /// The surface measured from.
+    pub surface: SurfaceKind,
+    /// Its height above the fitted plate (`fit.plane` is the plate's moved
+    /// up by it), metres; 0 for the plate.
+    pub offset_m: f64,
+    /// The wheel tops [`Surface::Auto`] saw above the plate, measured or not.
+    pub conveying: Option<Conveying>,
     /// The camera's height above the surface, metres.
     pub camera_height_m: f64,
     /// Angle of the optical axis from straight down onto the surface, degrees.
     pub tilt_deg: f64,
-    /// One σ of the height from the fit, metres.
+    /// One σ of the height from the fit (and the wheel tops' height), metres.
     pub sigma_height_m: f64,
+    /// The part of it a second frame of the same surface would scatter by
+    /// (the wheel tops' method error, the same in both, left out), metres.
+    pub sigma_height_repeat_m: f64,
     /// One σ of the surface's direction from the fit, degrees.
     pub sigma_tilt_deg: f64,
     /// Fraction of the image's pixels with depth.
@@ -87,7 +125,44 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
     let start =
         dominant_plane(&flat, &Point3::origin(), &params.ransac).ok_or_else(|| no_plane("RANSAC found none".into()))?;
     let band = 2.0 * params.ransac.threshold_m;
-    let (fit, inliers) = refine_on_inverse_depth(&points, &start, band);
+    let (mut fit, mut inliers) = refine_on_inverse_depth(&points, &start, band);
+    // Wheel tops a centimetre above the plate sit inside the band and pull
+    // the plate up; once seen, the plate is refitted without them. They are
+    // a few pixels wide, so every pixel is read for them.
+    let dense = || {
+        let mut all = Vec::with_capacity((depth.width * depth.height) as usize);
+        for v in 0..depth.height {
+            for u in 0..depth.width {
+                let Some(z) = depth.metres(u, v) else { continue };
+                let (x, y) = rays.at(u, v);
+                let p = Point3::new(x * z, y * z, z);
+                if p.coords.norm() <= params.max_range_m {
+                    all.push(p);
+                }
+            }
+        }
+        all
+    };
+    let (mut conveying, mut surface, mut offset_m) = (None, SurfaceKind::Plate, 0.0);
+    match params.surface {
+        Surface::Plate => {}
+        Surface::AbovePlate(m) => {
+            (fit, inliers) = refine_on_inverse_depth(&points, &fit, band.min(0.5 * m));
+            (surface, offset_m) = (SurfaceKind::GivenOffset, m);
+        }
+        Surface::Auto(c) => {
+            let all = dense();
+            conveying = conveying_surface(&all, &fit.plane, &c);
+            if let Some(seen) = conveying {
+                (fit, inliers) = refine_on_inverse_depth(&points, &fit, band.min(0.5 * seen.offset_m));
+                conveying = conveying_surface(&all, &fit.plane, &c);
+            }
+            if let Some(w) = conveying.filter(|w| w.measured) {
+                (surface, offset_m) = (SurfaceKind::WheelTops, w.offset_m);
+            }
+        }
+    }
+    let wheels = conveying.filter(|_| surface == SurfaceKind::WheelTops);
     if fit.inlier_fraction < params.min_inlier_fraction {
         return Err(no_plane(format!(
             "the best plane holds {:.0} % of the pixels, less than {:.0} % (is the platform empty and in view?)",
@@ -106,9 +181,9 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
     // the residuals show (a tenth of a millimetre at 1.4 m).
     let rel2 =
         inliers.iter().map(|p| ((p.z - on_plane(p)) / on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64;
-    let camera_height_m = plane.signed_distance(&Point3::origin()) * (1.0 + rel2);
+    let camera_height_m = plane.signed_distance(&Point3::origin()) * (1.0 + rel2) - offset_m;
     let tilt_deg = (-n.z).clamp(-1.0, 1.0).acos().to_degrees();
-    let (sigma_height_m, sigma_tilt_deg) = match inverse_depth_covariance(&plane, &inliers) {
+    let (sigma_plate_m, sigma_tilt_deg) = match inverse_depth_covariance(&plane, &inliers) {
         Some((m, cov)) => {
             let len = m.norm();
             let g = -m / len.powi(3);
@@ -120,6 +195,8 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
         }
         None => (f64::INFINITY, f64::INFINITY),
     };
+    let sigma_height_m = sigma_plate_m.hypot(wheels.map_or(0.0, |c| c.sigma_m));
+    let sigma_height_repeat_m = sigma_plate_m.hypot(wheels.map_or(0.0, |c| c.repeat_sigma_m));
     let mut zs: Vec<f64> = inliers.iter().map(|p| p.z).collect();
     let mid = zs.len() / 2;
     // No inlier (a caller's inlier fraction of 0) has no median depth.
@@ -128,11 +205,16 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
         (inliers.iter().map(|p| (p.z - on_plane(p)).powi(2)).sum::<f64>() / inliers.len().max(1) as f64).sqrt();
     let inlier_pixels =
         points.iter().zip(&pixels).filter(|(p, _)| plane.signed_distance(p).abs() < band).map(|(_, &i)| i).collect();
+    fit.plane = raised(&plane, offset_m);
     Ok(SurfaceFit {
         fit,
+        surface,
+        offset_m,
+        conveying,
         camera_height_m,
         tilt_deg,
         sigma_height_m,
+        sigma_height_repeat_m,
         sigma_tilt_deg,
         fill_fraction: depth.valid_fraction(),
         depth_noise_m,
@@ -298,7 +380,8 @@ pub const TILT_FLOOR_DEG: f64 = 0.02;
 pub const HEIGHT_FLOOR_M: f64 = 0.0002;
 
 /// Compares a fitted surface with the rig's `camera_to_platform`: ok only
-/// when the deviation plus a margin — twice the fit's σ, at least
+/// when the deviation plus a margin — twice the fit's repeat σ (a rig made
+/// by `rig fit` on the same deck shares the wheel tops' method error), at least
 /// [`TILT_FLOOR_DEG`] / [`HEIGHT_FLOOR_M`] — is within `max_tilt_deg` and
 /// `max_height_error_m`, so a mounting moved by a threshold is flagged, not
 /// passed by the noise.
@@ -312,6 +395,6 @@ pub fn check_mount(
     let tilt_deg = rig.normal.angle(&surface.fit.plane.normal).to_degrees();
     let height_error_m = surface.camera_height_m - rig.signed_distance(&Point3::origin());
     let ok = tilt_deg + (2.0 * surface.sigma_tilt_deg).max(TILT_FLOOR_DEG) <= max_tilt_deg
-        && height_error_m.abs() + (2.0 * surface.sigma_height_m).max(HEIGHT_FLOOR_M) <= max_height_error_m;
+        && height_error_m.abs() + (2.0 * surface.sigma_height_repeat_m).max(HEIGHT_FLOOR_M) <= max_height_error_m;
     MountCheck { tilt_deg, height_error_m, ok }
 }

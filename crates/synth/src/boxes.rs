@@ -126,6 +126,48 @@ pub struct BoxScene {
     pub tilt_deg: f64,
     /// The boxes.
     pub boxes: Vec<BoxSpec>,
+    /// The wheels and the plate they stand out of.
+    pub deck: Deck,
+}
+
+/// The omni-wheel deck: wheels standing out of a plate, their tops the
+/// conveying surface (the platform frame's `z = 0`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Deck {
+    /// Height of the wheel tops above the plate, metres.
+    pub protrusion_m: f64,
+    /// Wheel radius, metres; `None`: flat-topped wheels 58 mm long (the
+    /// contract scenes').
+    pub wheel_radius_m: Option<f64>,
+    /// Half the wheel's width along its axle, metres.
+    pub wheel_half_width_m: f64,
+}
+
+impl Default for Deck {
+    fn default() -> Self {
+        Deck { protrusion_m: 0.03, wheel_radius_m: None, wheel_half_width_m: 0.012 }
+    }
+}
+
+impl Deck {
+    /// A deck of round wheels as real ones are: radius 25–50 mm standing
+    /// 8–35 mm out of the plate, 16–32 mm wide.
+    pub fn sample(rng: &mut impl rand::Rng) -> Deck {
+        let r: f64 = rng.random_range(0.025..0.05);
+        Deck {
+            protrusion_m: rng.random_range(0.008..(0.035f64).min(0.8 * r)),
+            wheel_radius_m: Some(r),
+            wheel_half_width_m: rng.random_range(0.008..0.016),
+        }
+    }
+
+    /// Half the length of the wheel's footprint above the plate, metres.
+    fn half_length_m(&self) -> f64 {
+        match self.wheel_radius_m {
+            None => 0.029,
+            Some(r) => (r * r - (r - self.protrusion_m).powi(2)).max(0.0).sqrt(),
+        }
+    }
 }
 
 /// The first frame's time in a conveyor run, ns.
@@ -133,12 +175,10 @@ pub const CONVEYOR_START_NS: u64 = 1_000_000_000;
 /// Time between a conveyor run's frames, ns.
 pub const CONVEYOR_PERIOD_NS: u64 = 100_000_000;
 
-const DECK_Z: f64 = -0.03;
 const FLOOR_Z: f64 = -0.45;
 const MODULE_PITCH: f64 = 0.3;
 const PLATFORM_HALF: [f64; 2] = [1.5, 1.2];
 const WHEEL_OFFSET: f64 = 0.09;
-const WHEEL_HALF: [f64; 2] = [0.029, 0.012];
 
 /// How a conveyor run's recording is written.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -174,7 +214,8 @@ impl BoxScene {
         let pos = look - axis * (height / -axis.z);
         let camera_to_platform =
             Isometry3::from_parts(Translation3::from(pos.coords), UnitQuaternion::from_rotation_matrix(&rot));
-        let mut scene = BoxScene { seed, camera, camera_to_platform, tilt_deg, boxes: Vec::new() };
+        let mut scene =
+            BoxScene { seed, camera, camera_to_platform, tilt_deg, boxes: Vec::new(), deck: Deck::default() };
         scene.place_boxes(&mut rng, opts, look);
         scene
     }
@@ -321,7 +362,7 @@ impl BoxScene {
         let t = self.camera_to_platform;
         let axis = t.rotation * Vector3::z();
         let at = |z: f64| (z - t.translation.vector.z) / axis.z;
-        let (deck, floor) = (at(DECK_Z) + 0.05, at(FLOOR_Z) + 0.1);
+        let (deck, floor) = (at(-self.deck.protrusion_m) + 0.05, at(FLOOR_Z) + 0.1);
         let to_cam = t.inverse();
         let boxes = self.boxes.iter().flat_map(|b| b.corners()).map(|p| (to_cam * p).z + 0.02).fold(0.0, f64::max);
         (deck + cut * (floor - deck)).max(boxes)
@@ -421,6 +462,16 @@ impl BoxScene {
 
     /// The angle of the wheel whose footprint (grown by `grow`) covers `(x, y)`.
     fn wheel_at(&self, x: f64, y: f64, grow: f64) -> Option<f64> {
+        let (d, angle) = self.wheel_near(x, y)?;
+        let (dx, dy) = (d.x, d.y);
+        let (a, b) = (dx * angle.cos() + dy * angle.sin(), -dx * angle.sin() + dy * angle.cos());
+        let half = [self.deck.half_length_m(), self.deck.wheel_half_width_m];
+        (a.abs() < half[0] + grow && b.abs() < half[1] + grow).then_some(angle)
+    }
+
+    /// Where `(x, y)` is from the centre of the wheel nearest it, and that
+    /// wheel's rolling direction, on the platform.
+    fn wheel_near(&self, x: f64, y: f64) -> Option<(Vector2<f64>, f64)> {
         if x.abs() > PLATFORM_HALF[0] || y.abs() > PLATFORM_HALF[1] {
             return None;
         }
@@ -430,11 +481,52 @@ impl BoxScene {
         let ly = y + PLATFORM_HALF[1] - (my + 0.5) * MODULE_PITCH;
         let si = (lx / WHEEL_OFFSET).round().clamp(-1.0, 1.0);
         let sj = (ly / WHEEL_OFFSET).round().clamp(-1.0, 1.0);
-        let (dx, dy) = (lx - si * WHEEL_OFFSET, ly - sj * WHEEL_OFFSET);
         let pattern = [0.0f64, 90.0, 45.0, -45.0];
         let angle = pattern[((si + 1.0) as usize + 3 * (sj + 1.0) as usize + (mx + my) as usize) % 4].to_radians();
-        let (a, b) = (dx * angle.cos() + dy * angle.sin(), -dx * angle.sin() + dy * angle.cos());
-        (a.abs() < WHEEL_HALF[0] + grow && b.abs() < WHEEL_HALF[1] + grow).then_some(angle)
+        Some((Vector2::new(lx - si * WHEEL_OFFSET, ly - sj * WHEEL_OFFSET), angle))
+    }
+
+    /// The nearest hit of a ray on a round wheel (its tread or its side)
+    /// above the plate: the wheels near where the ray crosses the tops' and
+    /// the plate's heights.
+    fn round_wheel_hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>, r: f64) -> Option<f64> {
+        let plate = -self.deck.protrusion_m;
+        let mut best: Option<f64> = None;
+        for z in [0.0, plate] {
+            let Some(t) = ray_plane_z(origin, dir, z) else { continue };
+            let p = origin + dir * t;
+            let Some((d, angle)) = self.wheel_near(p.x, p.y) else { continue };
+            let (ca, sa) = (angle.cos(), angle.sin());
+            // The wheel's frame: a along the rolling direction, b along the
+            // axle, z up from the axle (at -r, the tops at 0).
+            let (ox, oy) = (origin.x - (p.x - d.x), origin.y - (p.y - d.y));
+            let (oa, ob) = (ox * ca + oy * sa, -ox * sa + oy * ca);
+            let (da, db) = (dir.x * ca + dir.y * sa, -dir.x * sa + dir.y * ca);
+            let oz = origin.z + r;
+            let inside = |t: f64| (ob + t * db).abs() <= self.deck.wheel_half_width_m && origin.z + t * dir.z >= plate;
+            // Tread: (oa + t da)² + (oz + t dz)² = r².
+            let qa = da * da + dir.z * dir.z;
+            let qb = 2.0 * (oa * da + oz * dir.z);
+            let qc = oa * oa + oz * oz - r * r;
+            let disc = qb * qb - 4.0 * qa * qc;
+            if disc >= 0.0 && qa > 0.0 {
+                let t = (-qb - disc.sqrt()) / (2.0 * qa);
+                if t > 0.0 && inside(t) && best.is_none_or(|b| t < b) {
+                    best = Some(t);
+                }
+            }
+            // Sides: the discs at b = ±half width.
+            if db.abs() > 1e-12 {
+                for side in [-1.0, 1.0] {
+                    let t = (side * self.deck.wheel_half_width_m - ob) / db;
+                    let (a, z) = (oa + t * da, origin.z + t * dir.z);
+                    if t > 0.0 && a * a + (z + r).powi(2) <= r * r && z >= plate && best.is_none_or(|b| t < b) {
+                        best = Some(t);
+                    }
+                }
+            }
+        }
+        best
     }
 
     fn box_color(&self, b: &BoxSpec, local: &Vector3<f64>, normal: &Vector3<f64>) -> [f64; 3] {
@@ -501,14 +593,19 @@ impl Scene for BoxScene {
         if best.is_some() {
             return best;
         }
-        if let Some(t) = ray_plane_z(origin, dir, 0.0) {
+        let wheel = match self.deck.wheel_radius_m {
+            Some(r) => self.round_wheel_hit(origin, dir, r),
+            None => ray_plane_z(origin, dir, 0.0).filter(|&t| {
+                let p = origin + dir * t;
+                self.wheel_at(p.x, p.y, 0.0).is_some()
+            }),
+        };
+        if let Some(t) = wheel {
             let p = origin + dir * t;
-            if self.wheel_at(p.x, p.y, 0.0).is_some() {
-                let hub = (p.x * 300.0).sin() * 12.0;
-                return Some(Hit { t, rgb: [38.0 + hub.abs(), 38.0, 42.0], id: 0 });
-            }
+            let hub = (p.x * 300.0).sin() * 12.0;
+            return Some(Hit { t, rgb: [38.0 + hub.abs(), 38.0, 42.0], id: 0 });
         }
-        if let Some(t) = ray_plane_z(origin, dir, DECK_Z) {
+        if let Some(t) = ray_plane_z(origin, dir, -self.deck.protrusion_m) {
             let p = origin + dir * t;
             if p.x.abs() < PLATFORM_HALF[0] && p.y.abs() < PLATFORM_HALF[1] {
                 return Some(Hit { t, rgb: self.platform_color(p.x, p.y), id: 0 });

@@ -129,3 +129,84 @@ pub fn evaluate_mounting(first: u64, count: u64, width: u32, height: u32) -> Vec
         })
         .collect()
 }
+
+/// One scene of [`evaluate_deck_mounting`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeckRow {
+    /// Scene seed.
+    pub seed: u64,
+    /// How far the wheel tops stand out of the plate, metres.
+    pub protrusion_m: f64,
+    /// The wheels' radius, metres.
+    pub wheel_radius_m: f64,
+    /// Fitted minus true camera height above the wheel tops, metres.
+    pub height_error_m: f64,
+    /// Angle between the fitted and the true surface normal, degrees.
+    pub tilt_error_deg: f64,
+    /// The plate offset found (`None`: the plate was taken as the surface).
+    pub offset_m: Option<f64>,
+    /// The fit's stated σ of the height, metres.
+    pub sigma_height_m: f64,
+}
+
+/// The first seed of an omni-wheel deck split: seeds apart from the box
+/// scenes' and the camera effects of [`crate::eval::BoxSplit`].
+pub fn deck_first_seed(split: crate::eval::BoxSplit) -> u64 {
+    split.first_seed() + 5_000
+}
+
+/// The empty omni-wheel deck of `seed` (a box scene's mounting, no boxes,
+/// [`crate::boxes::Deck::sample`]'s wheels) and its depth through the split's
+/// camera effects.
+pub fn empty_deck(
+    split: crate::eval::BoxSplit,
+    seed: u64,
+    width: u32,
+    height: u32,
+) -> (crate::boxes::BoxScene, DepthImage) {
+    use crate::boxes::{BoxScene, BoxSceneOptions, Deck};
+    let model = split.model(seed);
+    let opts = BoxSceneOptions { width, height, tilted_fraction: model.tilted_fraction, ..Default::default() };
+    let mut scene = BoxScene::sample(seed, &opts);
+    scene.boxes.clear();
+    scene.deck = Deck::sample(&mut ChaCha8Rng::seed_from_u64(seed ^ 0xDEC));
+    let (_, depth) = scene.render_through(&model);
+    (scene, depth)
+}
+
+/// `rig fit` on empty omni-wheel decks (round wheels 8–35 mm out of the
+/// plate, [`crate::boxes::Deck::sample`]) seen through a split's camera
+/// effects: the fitted surface against the wheel tops.
+pub fn evaluate_deck_mounting(split: crate::eval::BoxSplit, count: u64, width: u32, height: u32) -> Vec<DeckRow> {
+    use freightsense::height_layers::Rays;
+    use freightsense::rig::{SurfaceParams, fit_surface};
+    let first = deck_first_seed(split);
+    (first..first + count)
+        .map(|seed| {
+            let (scene, depth) = empty_deck(split, seed, width, height);
+            let fit = fit_surface(&depth, &Rays::of(&scene.camera), &SurfaceParams::default());
+            let true_plane = freightsense::height_layers::platform_plane(&scene.camera_to_platform);
+            let truth = scene.camera_to_platform.translation.vector.z;
+            match fit {
+                Ok(f) => DeckRow {
+                    seed,
+                    protrusion_m: scene.deck.protrusion_m,
+                    wheel_radius_m: scene.deck.wheel_radius_m.unwrap_or(f64::NAN),
+                    height_error_m: f.camera_height_m - truth,
+                    tilt_error_deg: true_plane.normal.angle(&f.fit.plane.normal).to_degrees(),
+                    offset_m: f.conveying.filter(|c| c.measured).map(|c| c.offset_m),
+                    sigma_height_m: f.sigma_height_m,
+                },
+                Err(_) => DeckRow {
+                    seed,
+                    protrusion_m: scene.deck.protrusion_m,
+                    wheel_radius_m: scene.deck.wheel_radius_m.unwrap_or(f64::NAN),
+                    height_error_m: f64::INFINITY,
+                    tilt_error_deg: f64::INFINITY,
+                    offset_m: None,
+                    sigma_height_m: f64::INFINITY,
+                },
+            }
+        })
+        .collect()
+}

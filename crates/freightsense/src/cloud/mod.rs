@@ -1,6 +1,7 @@
 //! Point clouds, shared by every subcommand that reads one: the cloud type,
 //! its frame, and the dominant plane by RANSAC ([`plane`]).
 
+pub mod conveying;
 pub mod plane;
 
 use nalgebra::Point3;
