@@ -239,6 +239,10 @@ struct PlaneOutput {
     residual_m: f64,
     inlier_fraction: f64,
     inlier_count: usize,
+    surface: &'static str,
+    plate_offset_m: Option<f64>,
+    plate_offset_sigma_m: Option<f64>,
+    wheel_tops: &'static str,
 }
 
 /// What the filtering did, with the non-finite points the reading dropped.
@@ -258,17 +262,24 @@ fn pose_json(pose: &BoxPose, input: Input, viz: Option<&Path>) -> Result<Value> 
         input,
         pose_frame: match pose.source {
             PlatformSource::Rig => "platform",
-            PlatformSource::FittedPlane(_) => "fitted_plane",
+            PlatformSource::FittedPlane { .. } => "fitted_plane",
         },
         camera_to_platform: isometry_to_rows(t),
         camera_height_m: t.translation.vector.z,
         camera_tilt_deg: (-optical.z).clamp(-1.0, 1.0).acos().to_degrees(),
         plane: match pose.source {
-            PlatformSource::FittedPlane(fit) => Some(PlaneOutput {
-                residual_m: fit.residual_m,
-                inlier_fraction: fit.inlier_fraction,
-                inlier_count: fit.inlier_count,
-            }),
+            PlatformSource::FittedPlane { fit, conveying } => {
+                let measured = conveying.filter(|c| c.measured);
+                Some(PlaneOutput {
+                    residual_m: fit.residual_m,
+                    inlier_fraction: fit.inlier_fraction,
+                    inlier_count: fit.inlier_count,
+                    surface: if measured.is_some() { "wheel_tops" } else { "plate" },
+                    plate_offset_m: measured.map(|c| c.offset_m),
+                    plate_offset_sigma_m: measured.map(|c| c.sigma_m),
+                    wheel_tops: freightsense::cloud::conveying::state_name(conveying.as_ref()),
+                })
+            }
             PlatformSource::Rig => None,
         },
         first: pose.result.boxes.first(),

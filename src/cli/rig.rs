@@ -331,11 +331,7 @@ fn surface_output(s: &SurfaceFit, f: &FrameInput) -> SurfaceOutput {
         },
         plate_offset_m: (s.surface != SurfaceKind::Plate).then_some(s.offset_m),
         plate_offset_sigma_m: s.conveying.filter(|_| s.surface == SurfaceKind::WheelTops).map(|c| c.sigma_m),
-        wheel_tops: searched.then_some(match s.conveying {
-            Some(c) if c.measured => "measured",
-            Some(_) => "too_noisy",
-            None => "none",
-        }),
+        wheel_tops: searched.then(|| freightsense::cloud::conveying::state_name(s.conveying.as_ref())),
         wheel_groups: s.conveying.map(|c| c.groups),
         wheel_cover: s.conveying.map(|c| c.cover),
         wheel_snr: s.conveying.map(|c| c.snr),

@@ -25,6 +25,10 @@ fn the_readme_command_reports_the_contract_fields() {
     assert_eq!(j["schema"], "freightsense.cloud-obb.v1");
     assert_eq!(j["pose_frame"], "fitted_plane", "the rig has no camera_to_platform, so the floor is fitted");
     assert!(f(&j["plane"], "residual_m") < 0.01 && f(&j["plane"], "inlier_fraction") > 0.5);
+    // A carpeted floor is no wheel deck: the box stands on the plane fitted.
+    assert_eq!(j["plane"]["surface"], "plate");
+    assert_eq!(j["plane"]["wheel_tops"], "none");
+    assert!(j["plane"]["plate_offset_m"].is_null());
     for k in ["center_m", "size_m", "aabb_min_m", "aabb_max_m"] {
         assert_eq!(arr(&j, k).len(), 3, "{k}");
     }
@@ -377,4 +381,30 @@ fn a_decimated_cloud_through_every_camera_effect_keeps_each_box() {
     assert_fails(&r, 2, &["--effects applies to boxes scenes only"]);
     let r = run(&["synth", "trailer", "--out", out, "--split", "dev"], None);
     assert_fails(&r, 2, &["--split applies to boxes and obstacles scenes only"]);
+}
+
+/// Without a mounting, on an omni-wheel deck: the fitted plane is the plate
+/// under the wheels, and the box stands on the wheel tops 15 mm above it.
+#[test]
+fn without_a_mounting_a_box_on_a_wheel_deck_stands_on_the_wheel_tops() {
+    use freightsense_synth::boxes::{BoxScene, BoxSceneOptions, Deck};
+    use freightsense_synth::{D455Noise, sensor::SensorModel};
+    let mut scene = BoxScene::sample(3, &BoxSceneOptions { width: 848, height: 480, ..Default::default() });
+    scene.boxes.truncate(1);
+    scene.deck = Deck { protrusion_m: 0.015, wheel_radius_m: Some(0.03), wheel_half_width_m: 0.012 };
+    let dir = tempfile::tempdir().unwrap();
+    scene.write(dir.path(), "deck", &SensorModel::contract(D455Noise::default())).unwrap();
+    let rig = freightsense::io::rig::Rig { camera_to_platform: None, ..scene.rig() };
+    let rig_path = dir.path().join("intrinsics.json");
+    std::fs::write(&rig_path, rig.to_json().to_string()).unwrap();
+    let ply = dir.path().join("deck.ply");
+    let r = run(&["cloud-obb", "--ply", ply.to_str().unwrap(), "--rig", rig_path.to_str().unwrap()], None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let j = r.json();
+    assert_eq!(j["plane"]["surface"], "wheel_tops", "{}", j["plane"]);
+    let offset = f(&j["plane"], "plate_offset_m");
+    assert!((offset - 0.015).abs() <= 0.002, "wheel tops {offset} m above the plate, truly 0.015");
+    let truth = scene.boxes[0].size_m[2];
+    let height = arr(&j, "size_m")[2];
+    assert!((height - truth).abs() <= 0.003, "box {height} m above the wheel tops, truly {truth}");
 }

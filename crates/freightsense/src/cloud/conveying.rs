@@ -96,8 +96,9 @@ const MASK_GROW_M: f64 = 0.015;
 const MAX_GROUP_RATIO: usize = 8;
 /// Of the raised groups' points, at least this fraction must be in wheel-like groups.
 const MIN_ALIKE: f64 = 0.6;
-/// Most cells the grid may have (a cloud spread over kilometres is no deck).
-const MAX_CELLS: usize = 1 << 23;
+/// Most cells the grid may have: its reach, 1.5 m around the camera's foot
+/// at 3 mm cells (a D455 at 1 m), is as far as wheels are resolved.
+const MAX_CELLS: usize = 1 << 20;
 
 /// The wheel tops above `plate` (normal towards the camera) among `points`
 /// (camera frame), or `None` when no conveying surface stands out of it.
@@ -114,7 +115,14 @@ pub fn conveying_surface(points: &[Point3<f64>], plate: &Plane, params: &Conveyi
     if flat.len() < 200 {
         return None;
     }
-    let grid = Grid::new(&flat)?;
+    // Cells of about two points, from the spacing near the camera's foot;
+    // the plate farther than the grid's reach is left out (a floor seen
+    // aslant runs on for metres, its points sparse there).
+    let cell = cell_size(&flat);
+    let reach = 0.5 * (MAX_CELLS as f64).sqrt() * cell;
+    let mut flat = flat;
+    flat.retain(|p| p[0].abs() < reach && p[1].abs() < reach);
+    let grid = Grid::new(&flat, cell)?;
     let smooth = grid.box_mean(&flat);
     // Twice: the wheels found with the plain median (grown by
     // [`MASK_GROW_M`]: a round wheel's flanks below the threshold and its
@@ -298,6 +306,18 @@ fn ridges(groups: &[Vec<[f64; 3]>], use_groups: &[usize]) -> Option<Vec<f64>> {
     Some(own.iter().map(|o| if c < 0.0 { (-o[1] / (2.0 * c)).clamp(-0.4, 0.4) } else { 0.0 }).collect())
 }
 
+/// The side of a cell holding about two points: 1.5 × the spacing of the
+/// points within a metre of the camera's foot (or of all, when too few are),
+/// from the points per occupied 2 cm square.
+fn cell_size(flat: &[[f64; 3]]) -> f64 {
+    let near: Vec<&[f64; 3]> = flat.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0).collect();
+    let pts: Vec<&[f64; 3]> = if near.len() >= 200 { near } else { flat.iter().collect() };
+    let squares: std::collections::HashSet<(i64, i64)> =
+        pts.iter().map(|p| ((p[0] / 0.02).floor() as i64, (p[1] / 0.02).floor() as i64)).collect();
+    let area = squares.len() as f64 * 0.02 * 0.02;
+    (1.5 * (area / pts.len().max(1) as f64).sqrt()).max(1e-3)
+}
+
 /// Square cells on the plate of about two points each, and the points sorted by cell.
 struct Grid {
     cell: f64,
@@ -310,7 +330,8 @@ struct Grid {
 }
 
 impl Grid {
-    fn new(flat: &[[f64; 3]]) -> Option<Grid> {
+    /// The grid of `cell`-sized squares over `flat`.
+    fn new(flat: &[[f64; 3]], cell: f64) -> Option<Grid> {
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for p in flat {
             for k in 0..2 {
@@ -318,18 +339,6 @@ impl Grid {
                 hi[k] = hi[k].max(p[k]);
             }
         }
-        // The spacing from the points per occupied 2 cm square.
-        let sq = 0.02;
-        let (sw, sh) = (((hi[0] - lo[0]) / sq) as usize + 1, ((hi[1] - lo[1]) / sq) as usize + 1);
-        if sw.checked_mul(sh)? > MAX_CELLS {
-            return None;
-        }
-        let mut occupied = vec![false; sw * sh];
-        for p in flat {
-            occupied[((p[1] - lo[1]) / sq) as usize * sw + ((p[0] - lo[0]) / sq) as usize] = true;
-        }
-        let area = occupied.iter().filter(|o| **o).count() as f64 * sq * sq;
-        let cell = (1.5 * (area / flat.len() as f64).sqrt()).max(1e-3);
         let (width, height) = (((hi[0] - lo[0]) / cell) as usize + 1, ((hi[1] - lo[1]) / cell) as usize + 1);
         if width.checked_mul(height)? > MAX_CELLS {
             return None;
@@ -388,32 +397,48 @@ impl Grid {
             .collect()
     }
 
-    /// The plate's local level under each cell: the median of the smoothed
-    /// heights of the cells not `masked` within 6 cm (a window twice the
-    /// longest wheel; the level changes slowly), taken every few cells and
-    /// every other cell of the window.
+    /// The plate's local level under each cell: the median, over a window
+    /// of 6 cm (twice the longest wheel; the level changes slowly), of the
+    /// mean smoothed heights of the cells not `masked` in blocks of about
+    /// 9 mm; one median per tile of blocks.
     fn local_median(&self, smooth: &[f64], masked: &[bool]) -> Vec<f64> {
         let r = ((0.06 / self.cell).round() as usize).max(3);
-        let step = (r / 3).max(1);
+        let b = (r / 7).max(1);
+        let (bw, bh) = (self.width.div_ceil(b), self.height.div_ceil(b));
+        let (mut sum, mut count) = (vec![0.0; bw * bh], vec![0u32; bw * bh]);
+        for (c, (&v, &m)) in smooth.iter().zip(masked).enumerate() {
+            if !m && v.is_finite() {
+                let k = (c / self.width / b) * bw + (c % self.width) / b;
+                sum[k] += v;
+                count[k] += 1;
+            }
+        }
+        let means: Vec<f64> =
+            sum.iter().zip(&count).map(|(s, &n)| if n > 0 { s / n as f64 } else { f64::NAN }).collect();
+        let (rb, tile) = ((r / b).max(1), (r / (3 * b)).max(1));
         let mut out = vec![f64::NAN; smooth.len()];
         let mut window = Vec::new();
-        for by in (step / 2..self.height).step_by(step) {
-            for bx in (step / 2..self.width).step_by(step) {
-                let c = by * self.width + bx;
+        for ty in (0..bh).step_by(tile) {
+            for tx in (0..bw).step_by(tile) {
+                let (cx, cy) = ((tx + tile / 2).min(bw - 1), (ty + tile / 2).min(bh - 1));
                 window.clear();
-                window.extend(
-                    self.around(c, r)
-                        .filter(|&k| (k % self.width + k / self.width).is_multiple_of(2) && !masked[k])
-                        .map(|k| smooth[k])
-                        .filter(|v| v.is_finite()),
-                );
+                for y in cy.saturating_sub(rb)..=(cy + rb).min(bh - 1) {
+                    for x in cx.saturating_sub(rb)..=(cx + rb).min(bw - 1) {
+                        let m = means[y * bw + x];
+                        if m.is_finite() {
+                            window.push(m);
+                        }
+                    }
+                }
                 if window.len() < 8 {
                     continue;
                 }
                 let mid = window.len() / 2;
-                let m = *window.select_nth_unstable_by(mid, f64::total_cmp).1;
-                for k in self.around(c, step / 2) {
-                    out[k] = m;
+                let level = *window.select_nth_unstable_by(mid, f64::total_cmp).1;
+                for y in ty * b..((ty + tile) * b).min(self.height) {
+                    for x in tx * b..((tx + tile) * b).min(self.width) {
+                        out[y * self.width + x] = level;
+                    }
                 }
             }
         }
@@ -517,6 +542,16 @@ impl Grid {
         let extent = |k: usize| (12.0 * local.iter().map(|q| q[k] * q[k]).sum::<f64>() / n).sqrt().max(1e-6);
         let (long, across) = (extent(0), extent(1));
         Some(local.iter().zip(&pts).map(|(q, p)| [q[0] / long, q[1] / across, p[2]]).collect())
+    }
+}
+
+/// What was seen above a plate, as reports name it: `measured`,
+/// `too_noisy` (wheel tops seen, their height not measured) or `none`.
+pub fn state_name(seen: Option<&Conveying>) -> &'static str {
+    match seen {
+        Some(c) if c.measured => "measured",
+        Some(_) => "too_noisy",
+        None => "none",
     }
 }
 

@@ -9,7 +9,9 @@ pub mod lattice;
 pub mod neighbors;
 
 use crate::cloud::PointCloud;
-use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane};
+use crate::cloud::conveying::{Conveying, ConveyingParams, conveying_surface, raised};
+use crate::cloud::p64;
+use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, refine_on_inverse_depth};
 use crate::cloud_obb::boxfit::{BoxParams, BoxesResult, fit_boxes_above};
 use crate::cloud_obb::filter::transform_crop;
 use crate::error::{Error, ErrorKind, Result};
@@ -21,8 +23,15 @@ pub enum PlatformSource {
     /// The rig's `camera_to_platform`.
     Rig,
     /// The dominant plane of the cloud (origin below the camera, `x` along
-    /// the camera's `x` projected on the plane).
-    FittedPlane(PlaneFit),
+    /// the camera's `x` projected on the plane), raised to the wheel tops
+    /// when a wheel deck's are measured above it.
+    FittedPlane {
+        /// The fitted plate.
+        fit: PlaneFit,
+        /// The wheel tops seen above it, measured or not
+        /// ([`crate::cloud::conveying`]); the frame's origin is on them when measured.
+        conveying: Option<Conveying>,
+    },
 }
 
 /// The boxes of one cloud, and the frame they are reported in.
@@ -54,10 +63,23 @@ pub fn box_pose(
         Some(t) => (PlatformSource::Rig, *t),
         None => {
             let origin = Point3::origin();
-            let fit = dominant_plane(&cloud.points, &origin, plane).filter(|f| f.inlier_fraction >= 0.1).ok_or_else(
-                || Error::not_found(ErrorKind::NoPlane, "no support plane: no plane holds 10 % of the points"),
-            )?;
-            (PlatformSource::FittedPlane(fit), fit.plane.frame_transform(&origin, &Vector3::x()))
+            let mut fit =
+                dominant_plane(&cloud.points, &origin, plane).filter(|f| f.inlier_fraction >= 0.1).ok_or_else(
+                    || Error::not_found(ErrorKind::NoPlane, "no support plane: no plane holds 10 % of the points"),
+                )?;
+            // On a wheel deck the boxes rest on the wheel tops, not on the
+            // plate the plane fit finds; the plate is refitted without them.
+            let all: Vec<Point3<f64>> = cloud.points.iter().map(p64).collect();
+            let mut conveying = conveying_surface(&all, &fit.plane, &ConveyingParams::default());
+            if let Some(seen) = conveying {
+                fit = refine_on_inverse_depth(&all, &fit, plane.threshold_m.min(0.5 * seen.offset_m)).0;
+                conveying = conveying_surface(&all, &fit.plane, &ConveyingParams::default());
+            }
+            let surface = match conveying.filter(|c| c.measured) {
+                Some(c) => raised(&fit.plane, c.offset_m),
+                None => fit.plane,
+            };
+            (PlatformSource::FittedPlane { fit, conveying }, surface.frame_transform(&origin, &Vector3::x()))
         }
     };
     let above = transform_crop(&cloud.points, &t, &params.crop);
