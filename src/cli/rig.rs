@@ -148,6 +148,11 @@ fn load_frames(f: &FrameInput, rig: &Rig) -> Result<Vec<Fitted>> {
             return Err(Error::Invalid(format!("--{name} must be positive, got {v}")));
         }
     }
+    if let Some(m) = f.plate_offset_m
+        && !(m.is_finite() && (0.0..=0.2).contains(&m))
+    {
+        return Err(Error::Invalid(format!("--plate-offset-m must be between 0 and 0.2 m, got {m}")));
+    }
     let frames: Vec<(Option<u64>, freightsense::depth::DepthImage, &Path)> = match (&f.depth, &f.mcap) {
         (Some(p), _) => vec![(None, freightsense::io::image::load_depth(p, rig.depth_scale)?, p.as_path())],
         (None, Some(m)) => {

@@ -390,3 +390,40 @@ fn on_a_wheel_deck_the_surface_is_the_wheel_tops_not_the_plate() {
     let out = run(&["rig", "check", "--depth", &dp, "--rig", &rp], None);
     assert_eq!(out.code, 0, "{}", out.stdout);
 }
+
+#[test]
+fn wheel_tops_too_noisy_to_measure_leave_the_plate_and_say_so() {
+    use freightsense_synth::eval::BoxSplit;
+    use freightsense_synth::floor::{deck_first_seed, empty_deck};
+    // A development deck whose correlated noise hides most of its wheels (15.3 mm out of the plate).
+    let seed = deck_first_seed(BoxSplit::Dev) + 14;
+    let (scene, depth) = empty_deck(BoxSplit::Dev, seed, 848, 480);
+    let dir = tempfile::tempdir().unwrap();
+    let dp = dir.path().join("deck.png");
+    freightsense::io::image::save_depth(&dp, &depth).unwrap();
+    let rp = dir.path().join("rig.json");
+    std::fs::write(&rp, scene.rig().to_json().to_string()).unwrap();
+    let (dp, rp) = (dp.to_string_lossy().into_owned(), rp.to_string_lossy().into_owned());
+    let truth = scene.camera_to_platform.translation.vector.z;
+    let protrusion = scene.deck.protrusion_m;
+    let out = run(&["rig", "fit", "--depth", &dp, "--rig", &rp], None);
+    assert_eq!(out.code, 0, "{}", out.stderr);
+    let j: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(j["surface"], "plate");
+    assert_eq!(j["wheel_tops"], "too_noisy");
+    assert!(out.stderr.contains("too few clear of the depth noise") && out.stderr.contains("--plate-offset-m"));
+    // The datasheet's height puts the surface on the wheel tops.
+    let given = format!("{protrusion}");
+    let out = run(&["rig", "fit", "--depth", &dp, "--rig", &rp, "--plate-offset-m", &given], None);
+    assert_eq!(out.code, 0, "{}", out.stderr);
+    let j: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(j["surface"], "given_offset");
+    assert!(j["wheel_tops"].is_null(), "not searched");
+    let h = j["height_m"].as_f64().unwrap();
+    assert!((h - truth).abs() <= 0.002, "camera {h} m above the wheel tops, truly {truth}");
+    let r = run(&["rig", "fit", "--depth", &dp, "--rig", &rp, "--plate-offset-m=-0.01"], None);
+    assert_fails(&r, 2, &["--plate-offset-m", "-0.01"]);
+    let r = run(&["rig", "fit", "--depth", &dp, "--rig", &rp, "--plate-offset-m", "0.01", "--surface", "plate"], None);
+    assert_eq!(r.code, 2, "a usage error");
+    assert!(r.stderr.contains("--plate-offset-m") && r.stderr.contains("--surface"), "{}", r.stderr);
+}
