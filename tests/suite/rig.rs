@@ -352,21 +352,26 @@ fn a_tag_on_the_surface_gives_the_origin_and_the_conveying_direction() {
     assert_eq!(r.code, 2, "{}", r.stderr);
 }
 
-#[test]
-fn on_a_wheel_deck_the_surface_is_the_wheel_tops_not_the_plate() {
+/// Dev deck `k` of `synth::floor::empty_deck` (848×480) written as a depth
+/// frame and its true rig: the folder, the two paths, the camera's true
+/// height above the wheel tops and the wheels' height above the plate.
+fn write_deck(k: u64) -> (tempfile::TempDir, String, String, f64, f64) {
     use freightsense_synth::eval::BoxSplit;
     use freightsense_synth::floor::{deck_first_seed, empty_deck};
-    // A development deck (its wheels 12.4 mm out of the plate), every camera effect of the dev split drawn.
-    let seed = deck_first_seed(BoxSplit::Dev) + 7;
-    let (scene, depth) = empty_deck(BoxSplit::Dev, seed, 848, 480);
+    let (scene, depth) = empty_deck(BoxSplit::Dev, deck_first_seed(BoxSplit::Dev) + k, 848, 480);
     let dir = tempfile::tempdir().unwrap();
     let dp = dir.path().join("deck.png");
     freightsense::io::image::save_depth(&dp, &depth).unwrap();
     let rp = dir.path().join("rig.json");
     std::fs::write(&rp, scene.rig().to_json().to_string()).unwrap();
     let (dp, rp) = (dp.to_string_lossy().into_owned(), rp.to_string_lossy().into_owned());
-    let truth = scene.camera_to_platform.translation.vector.z;
-    let protrusion = scene.deck.protrusion_m;
+    (dir, dp, rp, scene.camera_to_platform.translation.vector.z, scene.deck.protrusion_m)
+}
+
+#[test]
+fn on_a_wheel_deck_the_surface_is_the_wheel_tops_not_the_plate() {
+    // A development deck (its wheels 12.4 mm out of the plate), every camera effect of the dev split drawn.
+    let (_dir, dp, rp, truth, protrusion) = write_deck(7);
     let fit = |extra: &[&str]| {
         let out = run(&[&["rig", "fit", "--depth", &dp, "--rig", &rp][..], extra].concat(), None);
         assert_eq!(out.code, 0, "{}", out.stderr);
@@ -393,19 +398,8 @@ fn on_a_wheel_deck_the_surface_is_the_wheel_tops_not_the_plate() {
 
 #[test]
 fn wheel_tops_too_noisy_to_measure_leave_the_plate_and_say_so() {
-    use freightsense_synth::eval::BoxSplit;
-    use freightsense_synth::floor::{deck_first_seed, empty_deck};
     // A development deck whose correlated noise hides most of its wheels (15.3 mm out of the plate).
-    let seed = deck_first_seed(BoxSplit::Dev) + 14;
-    let (scene, depth) = empty_deck(BoxSplit::Dev, seed, 848, 480);
-    let dir = tempfile::tempdir().unwrap();
-    let dp = dir.path().join("deck.png");
-    freightsense::io::image::save_depth(&dp, &depth).unwrap();
-    let rp = dir.path().join("rig.json");
-    std::fs::write(&rp, scene.rig().to_json().to_string()).unwrap();
-    let (dp, rp) = (dp.to_string_lossy().into_owned(), rp.to_string_lossy().into_owned());
-    let truth = scene.camera_to_platform.translation.vector.z;
-    let protrusion = scene.deck.protrusion_m;
+    let (_dir, dp, rp, truth, protrusion) = write_deck(14);
     let out = run(&["rig", "fit", "--depth", &dp, "--rig", &rp], None);
     assert_eq!(out.code, 0, "{}", out.stderr);
     let j: Value = serde_json::from_str(&out.stdout).unwrap();
