@@ -8,7 +8,7 @@
 //! plus a margin for that uncertainty is within the thresholds.
 
 use crate::camera::CameraModel;
-use crate::cloud::conveying::{Conveying, ConveyingParams, conveying_surface, raised};
+use crate::cloud::conveying::{Conveying, ConveyingParams, above_refitted_plate, raised};
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, inverse_depth_covariance, refine_on_inverse_depth};
 use crate::depth::DepthImage;
 use crate::error::{Error, ErrorKind, Result};
@@ -126,9 +126,7 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
         dominant_plane(&flat, &Point3::origin(), &params.ransac).ok_or_else(|| no_plane("RANSAC found none".into()))?;
     let band = 2.0 * params.ransac.threshold_m;
     let (mut fit, mut inliers) = refine_on_inverse_depth(&points, &start, band);
-    // Wheel tops a centimetre above the plate sit inside the band and pull
-    // the plate up; once seen, the plate is refitted without them. They are
-    // a few pixels wide, so every pixel is read for them.
+    // Wheel tops are a few pixels wide, so every pixel is read for them.
     let dense = || {
         let mut all = Vec::with_capacity((depth.width * depth.height) as usize);
         for v in 0..depth.height {
@@ -151,12 +149,14 @@ pub fn fit_surface(depth: &DepthImage, rays: &Rays, params: &SurfaceParams) -> R
             (surface, offset_m) = (SurfaceKind::GivenOffset, m);
         }
         Surface::Auto(c) => {
-            let all = dense();
-            conveying = conveying_surface(&all, &fit.plane, &c);
-            if let Some(seen) = conveying {
-                (fit, inliers) = refine_on_inverse_depth(&points, &fit, band.min(0.5 * seen.offset_m));
-                conveying = conveying_surface(&all, &fit.plane, &c);
-            }
+            ((fit, inliers), conveying) = above_refitted_plate(
+                &dense(),
+                (fit, inliers),
+                |f| f.0.plane,
+                |f, b| refine_on_inverse_depth(&points, &f.0, b),
+                band,
+                &c,
+            );
             if let Some(w) = conveying.filter(|w| w.measured) {
                 (surface, offset_m) = (SurfaceKind::WheelTops, w.offset_m);
             }

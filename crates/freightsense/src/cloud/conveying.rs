@@ -545,6 +545,24 @@ impl Grid {
     }
 }
 
+/// The wheel tops above a fitted plate, with the plate refitted without
+/// them: wheel tops a centimetre up sit inside a plane fit's band and pull
+/// it, so once seen, `refit(plate, band)` refits it within half their
+/// height (at most `band_m`), and they are looked for again above it.
+pub fn above_refitted_plate<T>(
+    all: &[Point3<f64>],
+    plate: T,
+    plane: impl Fn(&T) -> Plane,
+    refit: impl FnOnce(&T, f64) -> T,
+    band_m: f64,
+    params: &ConveyingParams,
+) -> (T, Option<Conveying>) {
+    let Some(seen) = conveying_surface(all, &plane(&plate), params) else { return (plate, None) };
+    let plate = refit(&plate, band_m.min(0.5 * seen.offset_m));
+    let found = conveying_surface(all, &plane(&plate), params);
+    (plate, found)
+}
+
 /// What was seen above a plate, as reports name it: `measured`,
 /// `too_noisy` (wheel tops seen, their height not measured) or `none`.
 pub fn state_name(seen: Option<&Conveying>) -> &'static str {

@@ -9,7 +9,7 @@ pub mod lattice;
 pub mod neighbors;
 
 use crate::cloud::PointCloud;
-use crate::cloud::conveying::{Conveying, ConveyingParams, conveying_surface, raised};
+use crate::cloud::conveying::{Conveying, ConveyingParams, above_refitted_plate, raised};
 use crate::cloud::p64;
 use crate::cloud::plane::{PlaneFit, PlaneParams, dominant_plane, refine_on_inverse_depth};
 use crate::cloud_obb::boxfit::{BoxParams, BoxesResult, fit_boxes_above};
@@ -63,18 +63,20 @@ pub fn box_pose(
         Some(t) => (PlatformSource::Rig, *t),
         None => {
             let origin = Point3::origin();
-            let mut fit =
-                dominant_plane(&cloud.points, &origin, plane).filter(|f| f.inlier_fraction >= 0.1).ok_or_else(
-                    || Error::not_found(ErrorKind::NoPlane, "no support plane: no plane holds 10 % of the points"),
-                )?;
+            let fit = dominant_plane(&cloud.points, &origin, plane).filter(|f| f.inlier_fraction >= 0.1).ok_or_else(
+                || Error::not_found(ErrorKind::NoPlane, "no support plane: no plane holds 10 % of the points"),
+            )?;
             // On a wheel deck the boxes rest on the wheel tops, not on the
-            // plate the plane fit finds; the plate is refitted without them.
+            // plate the plane fit finds.
             let all: Vec<Point3<f64>> = cloud.points.iter().map(p64).collect();
-            let mut conveying = conveying_surface(&all, &fit.plane, &ConveyingParams::default());
-            if let Some(seen) = conveying {
-                fit = refine_on_inverse_depth(&all, &fit, plane.threshold_m.min(0.5 * seen.offset_m)).0;
-                conveying = conveying_surface(&all, &fit.plane, &ConveyingParams::default());
-            }
+            let (fit, conveying) = above_refitted_plate(
+                &all,
+                fit,
+                |f| f.plane,
+                |f, band| refine_on_inverse_depth(&all, f, band).0,
+                plane.threshold_m,
+                &ConveyingParams::default(),
+            );
             let surface = match conveying.filter(|c| c.measured) {
                 Some(c) => raised(&fit.plane, c.offset_m),
                 None => fit.plane,
