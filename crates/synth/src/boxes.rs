@@ -33,12 +33,74 @@ pub struct BoxSpec {
     pub size_m: [f64; 3],
     /// Seed of the top's texture.
     pub texture_seed: u64,
+    /// Height of its bottom above the conveying surface (a carton on the
+    /// layer below), metres.
+    pub base_z_m: f64,
+    /// Radius of the top's rounded edges (a carton's folded board), metres.
+    pub edge_round_m: f64,
+    /// How far the top's middle stands above its edges (negative: a sag), metres.
+    pub crown_m: f64,
 }
 
 impl BoxSpec {
+    /// A box standing on the conveying surface with sharp, flat top edges.
+    pub fn plain(center_xy_m: [f64; 2], yaw_deg: f64, size_m: [f64; 3], texture_seed: u64) -> BoxSpec {
+        BoxSpec { center_xy_m, yaw_deg, size_m, texture_seed, base_z_m: 0.0, edge_round_m: 0.0, crown_m: 0.0 }
+    }
+
+    /// Height of the top above the conveying surface, metres.
+    pub fn top_z_m(&self) -> f64 {
+        self.base_z_m + self.size_m[2]
+    }
+
     /// Centre of the top face, metres.
     pub fn top_center_m(&self) -> [f64; 3] {
-        [self.center_xy_m[0], self.center_xy_m[1], self.size_m[2]]
+        [self.center_xy_m[0], self.center_xy_m[1], self.top_z_m()]
+    }
+
+    /// True when the top is not a flat face with sharp edges.
+    fn shaped(&self) -> bool {
+        self.edge_round_m > 0.0 || self.crown_m != 0.0
+    }
+
+    /// The top's height above the box's bottom at `(a, s)` in its own frame
+    /// (a along the long side): the crown a paraboloid, the edges quarter
+    /// circles of `edge_round_m`.
+    fn top_height_at(&self, a: f64, s: f64) -> f64 {
+        let (ha, hs) = (self.size_m[0] / 2.0, self.size_m[1] / 2.0);
+        let crown = self.crown_m * (1.0 - (a / ha).powi(2)).max(0.0) * (1.0 - (s / hs).powi(2)).max(0.0);
+        let d = (ha - a.abs()).min(hs - s.abs()).max(0.0);
+        let r = self.edge_round_m;
+        let drop = if d < r { r - (r * r - (r - d).powi(2)).max(0.0).sqrt() } else { 0.0 };
+        self.size_m[2] + crown - drop
+    }
+
+    /// The hit of a ray (in the box's frame, origin at its bottom's centre)
+    /// on a shaped box: the bounding box, then the top surface found by
+    /// stepping along the ray onto it (the rays are within 40° of vertical,
+    /// the surface within millimetres of flat, so a few steps converge).
+    fn shaped_hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+        let top = self.size_m[2] + self.crown_m.max(0.0);
+        let half = Vector3::new(self.size_m[0] / 2.0, self.size_m[1] / 2.0, top / 2.0);
+        let centre = Vector3::new(0.0, 0.0, top / 2.0);
+        let (t0, n) = ray_box(&(o - centre), d, &half)?;
+        let p = o + d * t0;
+        let edge_z = self.size_m[2] - self.edge_round_m;
+        if (n.z.abs() < 0.5 && p.z <= edge_z) || d.z >= 0.0 {
+            return Some((t0, n));
+        }
+        let mut t = t0;
+        for _ in 0..6 {
+            let q = o + d * t;
+            t += (q.z - self.top_height_at(q.x, q.y)) / -d.z;
+        }
+        let q = o + d * t;
+        if q.x.abs() <= half.x && q.y.abs() <= half.y && t > 0.0 {
+            return Some((t, Vector3::z()));
+        }
+        // Past the rounded edge: the sides below it.
+        let core = Vector3::new(half.x, half.y, edge_z / 2.0);
+        ray_box(&(o - Vector3::new(0.0, 0.0, edge_z / 2.0)), d, &core).filter(|(_, n)| n.z.abs() < 0.5)
     }
 
     fn corners(&self) -> Vec<Point3<f64>> {
@@ -47,8 +109,8 @@ impl BoxSpec {
         for (a, b) in [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)] {
             let (la, lb) = (a * self.size_m[0] / 2.0, b * self.size_m[1] / 2.0);
             let p = Vector2::new(self.center_xy_m[0] + c * la - s * lb, self.center_xy_m[1] + s * la + c * lb);
-            out.push(Point3::new(p.x, p.y, 0.0));
-            out.push(Point3::new(p.x, p.y, self.size_m[2]));
+            out.push(Point3::new(p.x, p.y, self.base_z_m));
+            out.push(Point3::new(p.x, p.y, self.top_z_m()));
         }
         out
     }
@@ -60,7 +122,8 @@ impl BoxSpec {
         rect_outline(ha, hb, 32)
             .into_iter()
             .map(|(a, b)| {
-                Point3::new(self.center_xy_m[0] + c * a - s * b, self.center_xy_m[1] + s * a + c * b, self.size_m[2])
+                let z = self.base_z_m + self.top_height_at(a, b);
+                Point3::new(self.center_xy_m[0] + c * a - s * b, self.center_xy_m[1] + s * a + c * b, z)
             })
             .collect()
     }
@@ -76,7 +139,7 @@ impl BoxSpec {
     /// The box's own frame: origin at its centre, x along its long side.
     fn local_frame(&self) -> Isometry3<f64> {
         Isometry3::new(
-            Vector3::new(self.center_xy_m[0], self.center_xy_m[1], self.size_m[2] / 2.0),
+            Vector3::new(self.center_xy_m[0], self.center_xy_m[1], self.base_z_m + self.size_m[2] / 2.0),
             Vector3::z() * self.yaw_deg.to_radians(),
         )
     }
@@ -128,6 +191,9 @@ pub struct BoxScene {
     pub boxes: Vec<BoxSpec>,
     /// The wheels and the plate they stand out of.
     pub deck: Deck,
+    /// Boxes seen only from the side: the lower layer under a pallet's top
+    /// layer (rendered, not in the truth).
+    pub under: Vec<BoxSpec>,
 }
 
 /// The omni-wheel deck: wheels standing out of a plate, their tops the
@@ -193,8 +259,22 @@ impl BoxScene {
     /// Samples a scene from `seed`: the same seed gives the same scene.
     pub fn sample(seed: u64, opts: &BoxSceneOptions) -> BoxScene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut scene, look) = BoxScene::mounted(seed, &mut rng, opts, 0.9..1.4);
+        scene.place_boxes(&mut rng, opts, look);
+        scene
+    }
+
+    /// A scene of `seed` with no box yet: the camera `height` above the
+    /// conveying surface, straight down or tilted as `opts` says, and the
+    /// point on the surface it looks at.
+    pub(crate) fn mounted(
+        seed: u64,
+        rng: &mut ChaCha8Rng,
+        opts: &BoxSceneOptions,
+        height: std::ops::Range<f64>,
+    ) -> (BoxScene, Point3<f64>) {
         let camera = super::d455_camera(opts.width, opts.height);
-        let height = rng.random_range(0.9..1.4);
+        let height = rng.random_range(height);
         let tilted = rng.random::<f64>() < opts.tilted_fraction;
         let tilt_deg: f64 = if tilted { rng.random_range(5.0..15.0) } else { rng.random_range(0.0..1.0) };
         let psi = rng.random_range(0.0..std::f64::consts::TAU);
@@ -214,10 +294,16 @@ impl BoxScene {
         let pos = look - axis * (height / -axis.z);
         let camera_to_platform =
             Isometry3::from_parts(Translation3::from(pos.coords), UnitQuaternion::from_rotation_matrix(&rot));
-        let mut scene =
-            BoxScene { seed, camera, camera_to_platform, tilt_deg, boxes: Vec::new(), deck: Deck::default() };
-        scene.place_boxes(&mut rng, opts, look);
-        scene
+        let scene = BoxScene {
+            seed,
+            camera,
+            camera_to_platform,
+            tilt_deg,
+            boxes: Vec::new(),
+            deck: Deck::default(),
+            under: Vec::new(),
+        };
+        (scene, look)
     }
 
     /// A conveyor run as one fixed camera sees it: `frames` scenes with the
@@ -256,15 +342,10 @@ impl BoxScene {
                 };
                 let short = (long / aspect).max(0.06);
                 let spread = if k == 0 { 0.12 } else { 0.6 };
-                let b = BoxSpec {
-                    center_xy_m: [
-                        look.x + rng.random_range(-spread..spread),
-                        look.y + rng.random_range(-spread..spread),
-                    ],
-                    yaw_deg: rng.random_range(-90.0..90.0),
-                    size_m: [long.max(short), short.min(long), rng.random_range(0.05..0.4) * shrink.max(0.5)],
-                    texture_seed: rng.random(),
-                };
+                let center = [look.x + rng.random_range(-spread..spread), look.y + rng.random_range(-spread..spread)];
+                let yaw = rng.random_range(-90.0..90.0);
+                let size = [long.max(short), short.min(long), rng.random_range(0.05..0.4) * shrink.max(0.5)];
+                let b = BoxSpec::plain(center, yaw, size, rng.random());
                 if self.fits(&b) {
                     self.boxes.push(b);
                     break;
@@ -274,6 +355,16 @@ impl BoxScene {
     }
 
     fn fits(&self, b: &BoxSpec) -> bool {
+        let apart = self.boxes.iter().all(|o| {
+            let d = Vector2::new(o.center_xy_m[0] - b.center_xy_m[0], o.center_xy_m[1] - b.center_xy_m[1]).norm();
+            d > o.radius_m() + b.radius_m() + 0.05
+        });
+        apart && self.in_plain_view(b, &self.boxes)
+    }
+
+    /// True when the whole of `b` is in the image and its top's outline and
+    /// each of `others`' hide nothing of each other.
+    pub(crate) fn in_plain_view(&self, b: &BoxSpec, others: &[BoxSpec]) -> bool {
         let to_cam = self.camera_to_platform.inverse();
         let margin = 8.0;
         let visible = b.corners().iter().all(|p| {
@@ -284,18 +375,14 @@ impl BoxScene {
                     && px.y < self.camera.height as f64 - margin
             })
         });
-        let apart = self.boxes.iter().all(|o| {
-            let d = Vector2::new(o.center_xy_m[0] - b.center_xy_m[0], o.center_xy_m[1] - b.center_xy_m[1]).norm();
-            d > o.radius_m() + b.radius_m() + 0.05
-        });
         // Every box's top outline must be in plain view: a box hidden in part
         // behind another cannot be measured, and its truth would be unfair.
         let origin = Point3::from(self.camera_to_platform.translation.vector);
         let unoccluded = |top_of: &BoxSpec, blocker: &BoxSpec| {
             top_of.top_outline_samples().iter().all(|p| !blocker.blocks(&origin, p))
         };
-        let clear = self.boxes.iter().all(|o| unoccluded(b, o) && unoccluded(o, b));
-        visible && apart && clear
+        let clear = others.iter().all(|o| o == b || (unoccluded(b, o) && unoccluded(o, b)));
+        visible && clear
     }
 
     /// The rig a user would have for this mounting.
@@ -364,7 +451,13 @@ impl BoxScene {
         let at = |z: f64| (z - t.translation.vector.z) / axis.z;
         let (deck, floor) = (at(-self.deck.protrusion_m) + 0.05, at(FLOOR_Z) + 0.1);
         let to_cam = t.inverse();
-        let boxes = self.boxes.iter().flat_map(|b| b.corners()).map(|p| (to_cam * p).z + 0.02).fold(0.0, f64::max);
+        let boxes = self
+            .boxes
+            .iter()
+            .chain(&self.under)
+            .flat_map(|b| b.corners())
+            .map(|p| (to_cam * p).z + 0.02)
+            .fold(0.0, f64::max);
         (deck + cut * (floor - deck)).max(boxes)
     }
 
@@ -530,6 +623,17 @@ impl BoxScene {
     }
 
     fn box_color(&self, b: &BoxSpec, local: &Vector3<f64>, normal: &Vector3<f64>) -> [f64; 3] {
+        let c = self.box_print(b, local, normal);
+        // A rounded top edge turns away from the overhead light.
+        let d = (b.size_m[0] / 2.0 - local.x.abs()).min(b.size_m[1] / 2.0 - local.y.abs());
+        if normal.z > 0.5 && d < b.edge_round_m {
+            let shade = 0.7 + 0.3 * d / b.edge_round_m;
+            return c.map(|v| v * shade);
+        }
+        c
+    }
+
+    fn box_print(&self, b: &BoxSpec, local: &Vector3<f64>, normal: &Vector3<f64>) -> [f64; 3] {
         let t = b.texture_seed;
         let tint = (unit(hash(t, 1, 0)) - 0.5) * 30.0;
         let kraft = [182.0 + tint, 138.0 + tint * 0.8, 92.0 + tint * 0.6];
@@ -578,15 +682,20 @@ impl BoxScene {
 impl Scene for BoxScene {
     fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<Hit> {
         let mut best: Option<Hit> = None;
-        for (k, b) in self.boxes.iter().enumerate() {
+        for (k, b) in self.boxes.iter().chain(&self.under).enumerate() {
             let to_local = b.local_frame().inverse();
             let o = to_local * origin;
             let d = to_local.rotation * dir;
             let half = Vector3::new(b.size_m[0] / 2.0, b.size_m[1] / 2.0, b.size_m[2] / 2.0);
-            if let Some((t, n)) = ray_box(&o, &d, &half)
+            let hit = if b.shaped() {
+                let bottom = Vector3::new(0.0, 0.0, half.z);
+                b.shaped_hit(&(o + bottom), &d).map(|(t, n)| (t, n, o + d * t))
+            } else {
+                ray_box(&o, &d, &half).map(|(t, n)| (t, n, o + d * t))
+            };
+            if let Some((t, n, local)) = hit
                 && best.is_none_or(|h| t < h.t)
             {
-                let local = o + d * t;
                 best = Some(Hit { t, rgb: self.box_color(b, &local.coords, &n), id: k as u32 + 1 });
             }
         }
@@ -628,7 +737,11 @@ impl Scene for Lit<'_> {
             && hit.id == 0
         {
             let p = origin + dir * hit.t;
-            let blocked = shadow.lights.iter().filter(|l| self.scene.boxes.iter().any(|b| b.blocks(l, &p))).count();
+            let blocked = shadow
+                .lights
+                .iter()
+                .filter(|l| self.scene.boxes.iter().chain(&self.scene.under).any(|b| b.blocks(l, &p)))
+                .count();
             let gain = 1.0 - shadow.strength * blocked as f64 / shadow.lights.len().max(1) as f64;
             hit.rgb = hit.rgb.map(|c| c * gain);
         }

@@ -67,7 +67,8 @@ pub fn compare(seed: u64, truth: &[BoxSpec], found: &[BoxFit], square_tolerance_
         let center =
             ((f.center_m[0] - tc[0]).powi(2) + (f.center_m[1] - tc[1]).powi(2) + (f.center_m[2] - tc[2]).powi(2))
                 .sqrt();
-        let size = (0..3).map(|k| (f.size_m[k] - t.size_m[k]).abs()).fold(0.0, f64::max);
+        let truth_size = [t.size_m[0], t.size_m[1], t.top_z_m()];
+        let size = (0..3).map(|k| (f.size_m[k] - truth_size[k]).abs()).fold(0.0, f64::max);
         out.boxes.push(BoxError {
             seed,
             yaw_deg: angle_diff_deg(f.yaw_deg, t.yaw_deg, period),
@@ -292,8 +293,7 @@ pub fn turning_box(
         if step > 0 {
             yaw += rng.random_range(8.5..11.5);
         }
-        scene.boxes =
-            vec![BoxSpec { center_xy_m: [0.0, 0.0], yaw_deg: yaw, size_m: [0.40, 0.27, 0.22], texture_seed: seed }];
+        scene.boxes = vec![BoxSpec::plain([0.0, 0.0], yaw, [0.40, 0.27, 0.22], seed)];
         scene.seed = seed * 100 + step;
         let (rgb, depth) = scene.render(noise);
         let measured = fuse_scene(&scene, &rgb, &depth, FuseSetup(params, image, rules))

@@ -20,6 +20,7 @@ pub mod sensor;
 pub mod tag_eval;
 pub mod tags;
 pub mod texture;
+pub mod touching;
 pub mod trailer;
 
 pub use noise::D455Noise;

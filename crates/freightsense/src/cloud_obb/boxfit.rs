@@ -10,10 +10,11 @@
 //! boundary points, the paper's repeated-RANSAC edge lines, and a final
 //! rectangle fit with one shared orientation for all four sides.
 
-use super::filter::{Crop, crop};
+use super::filter::{Crop, crop, grey_level};
 use super::lattice::{Bracket, Lattice, bracket_angle, bracket_offset, side_normals};
 use super::neighbors;
 use crate::cloud::{PointCloud, p64};
+use crate::cloud_obb::seams::{SeamParams, split_touching};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::plane::mean_and_covariance;
 use crate::geometry::rect::{P2, Rect2, fit_shared_orientation, min_area_rect, ransac_line, rect_from_offsets};
@@ -48,6 +49,11 @@ pub struct BoxParams {
     pub camera_rotation: UnitQuaternion<f64>,
     /// RNG seed of the RANSAC steps.
     pub seed: u64,
+    /// Touching boxes: what counts as a seam between them; `None` (the
+    /// default): a cluster is one box. Not yet on by default: on the
+    /// development split it separates 27 % of touching cartons and splits
+    /// one single box in 40 scenes (docs/BENCHMARKS.md, touching boxes).
+    pub seams: Option<SeamParams>,
 }
 
 impl Default for BoxParams {
@@ -62,6 +68,7 @@ impl Default for BoxParams {
             square_tolerance_m: 0.01,
             camera_rotation: UnitQuaternion::identity(),
             seed: 1,
+            seams: None,
         }
     }
 }
@@ -170,13 +177,16 @@ pub struct BoxesResult {
 /// Finds the boxes in a platform-frame cloud seen from `camera_origin` (the
 /// camera centre in the platform frame; rays from it re-project the top points).
 pub fn fit_boxes(cloud: &PointCloud, camera_origin: &Point3<f64>, params: &BoxParams) -> Result<BoxesResult> {
-    fit_boxes_above(crop(cloud, &params.crop).points, cloud.len(), camera_origin, params)
+    let above = crop(cloud, &params.crop);
+    let grey = above.colors.as_ref().map(|c| c.iter().map(|&c| grey_level(c)).collect());
+    fit_boxes_above(above.points, grey, cloud.len(), camera_origin, params)
 }
 
 /// [`fit_boxes`] on the points already cropped to `params.crop` (of a cloud
-/// of `input_count` points).
+/// of `input_count` points), with their grey levels when the cloud has colours.
 pub fn fit_boxes_above(
     pts: Vec<[f32; 3]>,
+    grey: Option<Vec<f32>>,
     input_count: usize,
     camera_origin: &Point3<f64>,
     params: &BoxParams,
@@ -206,6 +216,30 @@ pub fn fit_boxes_above(
     stats.outlier_count = keep.iter().filter(|k| !**k).count();
     let clusters = grid.clusters(&keep, params.min_cluster_points);
     stats.cluster_count = clusters.len();
+    // Touching boxes make one cluster: cut along the seams between them.
+    let clusters: Vec<Vec<u32>> = match &params.seams {
+        None => clusters,
+        Some(seams) => clusters
+            .into_par_iter()
+            .flat_map_iter(|members| {
+                let cluster: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
+                let shade: Option<Vec<f32>> = grey
+                    .as_ref()
+                    .filter(|g| g.len() == pts.len())
+                    .map(|g| members.iter().map(|&i| g[i as usize]).collect());
+                let split = split_touching(&cluster, shade.as_deref(), spacing as f64, seams);
+                if split.pieces == 1 {
+                    return vec![members];
+                }
+                split
+                    .members()
+                    .into_iter()
+                    .map(|piece| piece.iter().map(|&k| members[k as usize]).collect::<Vec<u32>>())
+                    .filter(|piece| piece.len() >= params.min_cluster_points)
+                    .collect()
+            })
+            .collect(),
+    };
 
     // Clusters are independent: one per worker.
     let fits: Vec<std::result::Result<BoxFit, Rejected>> = clusters
@@ -535,7 +569,7 @@ fn fill_holes(occ: &mut [bool], w: usize, h: usize) {
 /// Chamfer (3-4) distance of every occupied cell to the nearest empty cell
 /// or the grid's border, in thirds of a cell: two raster passes, so eroding by
 /// a disk costs the same whatever its radius.
-fn chamfer_distance(occ: &[bool], w: usize, h: usize) -> Vec<u32> {
+pub(crate) fn chamfer_distance(occ: &[bool], w: usize, h: usize) -> Vec<u32> {
     let mut d: Vec<u32> = occ.iter().map(|&o| if o { u32::MAX / 2 } else { 0 }).collect();
     let at = |d: &[u32], x: isize, y: isize| -> u32 {
         if x < 0 || y < 0 || x >= w as isize || y >= h as isize { 0 } else { d[y as usize * w + x as usize] }

@@ -7,6 +7,7 @@ pub mod boxfit;
 pub mod filter;
 pub mod lattice;
 pub mod neighbors;
+pub mod seams;
 
 use crate::cloud::PointCloud;
 use crate::cloud::conveying::{Conveying, ConveyingParams, above_refitted_plate, raised};
@@ -84,8 +85,8 @@ pub fn box_pose(
             (PlatformSource::FittedPlane { fit, conveying }, surface.frame_transform(&origin, &Vector3::x()))
         }
     };
-    let above = transform_crop(&cloud.points, &t, &params.crop);
-    box_pose_above(above, cloud.len() + nonfinite_count, nonfinite_count, source, &t, params)
+    let (above, grey) = transform_crop(&cloud.points, cloud.colors.as_deref(), &t, &params.crop);
+    box_pose_above(Above { points: above, grey }, cloud.len() + nonfinite_count, nonfinite_count, source, &t, params)
 }
 
 fn empty(nonfinite_count: usize) -> Error {
@@ -95,12 +96,22 @@ fn empty(nonfinite_count: usize) -> Error {
     )
 }
 
+/// The points above the surface, in the platform frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Above {
+    /// The points, metres.
+    pub points: Vec<[f32; 3]>,
+    /// Each point's grey level (0–255) when the cloud has colours: the
+    /// seams between touching boxes show in it.
+    pub grey: Option<Vec<f32>>,
+}
+
 /// The boxes from the points already mapped through `camera_to_platform` and
 /// cropped to `params.crop` (by [`crate::cloud_obb::filter::platform_crop`], say
 /// while reading), of a cloud of `input_count` points of which
 /// `nonfinite_count` were dropped as NaN or infinite.
 pub fn box_pose_above(
-    above: Vec<[f32; 3]>,
+    above: Above,
     input_count: usize,
     nonfinite_count: usize,
     source: PlatformSource,
@@ -113,6 +124,12 @@ pub fn box_pose_above(
     let t = *camera_to_platform;
     let camera_origin = Point3::from(t.translation.vector);
     let params = BoxParams { camera_rotation: t.rotation, ..params.clone() };
-    let result = fit_boxes_above(above, input_count.saturating_sub(nonfinite_count), &camera_origin, &params)?;
+    let result = fit_boxes_above(
+        above.points,
+        above.grey,
+        input_count.saturating_sub(nonfinite_count),
+        &camera_origin,
+        &params,
+    )?;
     Ok(BoxPose { source, camera_to_platform: t, nonfinite_count, result })
 }

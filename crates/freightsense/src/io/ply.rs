@@ -37,13 +37,15 @@ type NoMap = fn(&[f32; 3]) -> Option<[f32; 3]>;
 pub struct FilteredPoints {
     /// The kept points, as `map` returned them.
     pub points: Vec<[f32; 3]>,
+    /// Their colours, when the file has them.
+    pub colors: Option<Vec<[u8; 3]>>,
     /// Vertices in the file.
     pub input_count: usize,
     /// Vertices with a NaN or infinite coordinate (dropped before `map`).
     pub nonfinite_count: usize,
 }
 
-/// Reads a PLY file keeping what `map` keeps (colours are not read).
+/// Reads a PLY file keeping what `map` keeps, with their colours.
 pub fn read_ply_filtered(path: &Path, map: &impl PointMap) -> Result<FilteredPoints> {
     with_file(path, |src| parse_source(src, Some(map)).map(|(v, n)| v.into_filtered(n)))
 }
@@ -249,7 +251,7 @@ impl Vertices {
         PointCloud { frame: CloudFrame::Camera, points: self.points, colors: self.colors }
     }
     fn into_filtered(self, input_count: usize) -> FilteredPoints {
-        FilteredPoints { points: self.points, input_count, nonfinite_count: self.nonfinite }
+        FilteredPoints { points: self.points, colors: self.colors, input_count, nonfinite_count: self.nonfinite }
     }
 }
 
@@ -282,18 +284,7 @@ fn read_vertices<S: VertexSource + ?Sized, M: PointMap>(
         }
         _ => {
             let cloud = read_general(reader, def, header)?;
-            Ok(match map {
-                None => Vertices { points: cloud.points, colors: cloud.colors, nonfinite: 0 },
-                Some(map) => {
-                    let finite: Vec<&[f32; 3]> =
-                        cloud.points.iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
-                    Vertices {
-                        nonfinite: cloud.points.len() - finite.len(),
-                        points: finite.into_iter().filter_map(map).collect(),
-                        colors: None,
-                    }
-                }
-            })
+            Ok(apply_map(cloud, map))
         }
     }
 }
@@ -303,12 +294,19 @@ fn apply_map<M: PointMap>(cloud: PointCloud, map: Option<&M>) -> Vertices {
     match map {
         None => Vertices { points: cloud.points, colors: cloud.colors, nonfinite: 0 },
         Some(map) => {
-            let finite: Vec<&[f32; 3]> = cloud.points.iter().filter(|p| p.iter().all(|c| c.is_finite())).collect();
-            Vertices {
-                nonfinite: cloud.points.len() - finite.len(),
-                points: finite.into_iter().filter_map(map).collect(),
-                colors: None,
+            let mut out =
+                Vertices { points: Vec::new(), colors: cloud.colors.as_ref().map(|_| Vec::new()), nonfinite: 0 };
+            for (i, p) in cloud.points.iter().enumerate() {
+                if !p.iter().all(|c| c.is_finite()) {
+                    out.nonfinite += 1;
+                } else if let Some(q) = map(p) {
+                    out.points.push(q);
+                    if let (Some(c), Some(all)) = (out.colors.as_mut(), cloud.colors.as_ref()) {
+                        c.push(all[i]);
+                    }
+                }
             }
+            out
         }
     }
 }
@@ -444,7 +442,6 @@ fn read_fixed_binary<S: VertexSource + ?Sized, M: PointMap>(
     let stride = offset;
     let xyz = [fields["x"], fields["y"], fields["z"]];
     let color: Option<[Field; 3]> = (|| {
-        map.is_none().then_some(())?;
         let mut c = [xyz[0]; 3];
         for (slot, names) in c.iter_mut().zip(COLOR_NAMES) {
             *slot = *names.iter().find_map(|n| fields.get(n))?;
@@ -503,12 +500,22 @@ fn decode_chunk<M: PointMap>(
             [decode(v, xyz[0], be) as f32, decode(v, xyz[1], be) as f32, decode(v, xyz[2], be) as f32]
         }
     };
+    let color_of = |v: &[u8], f: &[Field; 3]| -> [u8; 3] {
+        if u8_color {
+            [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
+        } else {
+            std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
+        }
+    };
     match map {
         Some(map) => {
-            let mut take = |q: [f32; 3]| {
+            let mut take = |q: [f32; 3], v: &[u8]| {
                 if q.iter().all(|x| x.is_finite()) {
                     if let Some(p) = map(&q) {
                         out.points.push(p);
+                        if let (Some(f), Some(c)) = (color, out.colors.as_mut()) {
+                            c.push(color_of(v, f));
+                        }
                     }
                 } else {
                     out.nonfinite += 1;
@@ -519,25 +526,22 @@ fn decode_chunk<M: PointMap>(
             if f32_le && oy == ox + 4 && oz == ox + 8 && ox + 12 <= stride {
                 for v in bytes.chunks_exact(stride) {
                     let b: &[u8; 12] = v[ox..ox + 12].try_into().expect("12 bytes");
-                    take([
+                    let q = [
                         f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
                         f32::from_le_bytes([b[4], b[5], b[6], b[7]]),
                         f32::from_le_bytes([b[8], b[9], b[10], b[11]]),
-                    ]);
+                    ];
+                    take(q, v);
                 }
             } else {
-                bytes.chunks_exact(stride).for_each(|v| take(xyz_of(v)));
+                bytes.chunks_exact(stride).for_each(|v| take(xyz_of(v), v));
             }
         }
         None => {
             for v in bytes.chunks_exact(stride) {
                 out.points.push(xyz_of(v));
                 if let (Some(f), Some(c)) = (color, out.colors.as_mut()) {
-                    c.push(if u8_color {
-                        [v[f[0].offset], v[f[1].offset], v[f[2].offset]]
-                    } else {
-                        std::array::from_fn(|k| color_u8(decode(v, f[k], be), f[k].ty))
-                    });
+                    c.push(color_of(v, f));
                 }
             }
         }
@@ -710,7 +714,10 @@ mod tests {
         }
         let keep = |p: &[f32; 3]| (p[2] > 1.5).then_some([p[0], p[1], -p[2]]);
         let f = parse_ply_filtered(&mut std::io::Cursor::new(&b), &keep).unwrap();
-        assert_eq!(f, FilteredPoints { points: vec![[0.5, 0.5, -3.0]], input_count: 4, nonfinite_count: 2 });
+        assert_eq!(
+            f,
+            FilteredPoints { points: vec![[0.5, 0.5, -3.0]], colors: None, input_count: 4, nonfinite_count: 2 }
+        );
         let ascii = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 2\nnan 0 2\n";
         let f = parse_ply_filtered(&mut std::io::Cursor::new(ascii.as_bytes()), &keep).unwrap();
         assert_eq!((f.points.len(), f.nonfinite_count), (1, 1));
