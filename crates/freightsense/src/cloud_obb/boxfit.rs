@@ -51,8 +51,8 @@ pub struct BoxParams {
     pub seed: u64,
     /// Touching boxes: what counts as a seam between them; `None` (the
     /// default): a cluster is one box. Not yet on by default: on the
-    /// development split it separates 27 % of touching cartons and splits
-    /// one single box in 40 scenes (docs/BENCHMARKS.md, touching boxes).
+    /// development split it separates 19 % of touching cartons
+    /// (docs/BENCHMARKS.md, touching boxes).
     pub seams: Option<SeamParams>,
 }
 

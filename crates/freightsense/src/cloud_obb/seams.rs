@@ -2,19 +2,22 @@
 //! by side, cut into one piece per box along the seams between them.
 //!
 //! Cartons that touch leave no gap for the neighbourhood graph to break at,
-//! but their seams still show in depth: the folded board's rounded edges and
-//! any gap make a groove between two tops of one height, and tops of
-//! different heights meet in a step. The cluster's heights are binned on a
-//! grid; a closing (the local upper envelope) less the heights gives each
-//! cell's dip below its surroundings. Straight seams are then found as
-//! profiles: across each candidate direction (the cluster's footprint axes,
-//! a few degrees either way) the cells' mean dip and mean height per strip;
-//! a seam is a strip whose dip stands far out of the profile's own spread,
-//! or a step in the mean height. The best seam cuts the piece in two and
-//! each side is searched again, so a grid's seams and a brick pattern's
-//! (rows first, then the cartons of each row) are found alike. A piece
-//! narrower than the smallest box is never cut off, and a single box, whose
-//! top has neither, stays whole.
+//! but their seams still show: the folded board's rounded edges and any gap
+//! make a groove between two tops of one height and a dark line in the
+//! colours, and tops of different heights meet in a step. Across each
+//! candidate direction (the cluster's footprint axes, up to 3° either way)
+//! the inner points' mean height and grey level are profiled in strips a
+//! third of the point spacing wide; a seam is a strip whose groove or dark
+//! line stands far out of the profile's own spread, or a step between two
+//! level tops, and it must show along three of the four segments of its
+//! line. The best seam cuts the piece in two and each side is searched
+//! again, so a grid's seams and a brick pattern's (rows first, then the
+//! cartons of each row) are found alike. A piece narrower than the smallest
+//! box is never cut off.
+//!
+//! Not on by default ([`crate::cloud_obb::boxfit::BoxParams::seams`]): on the
+//! development split of touching scenes it separates 19 % of the cartons
+//! (docs/BENCHMARKS.md), far from what a user needs.
 
 use crate::cloud_obb::boxfit::chamfer_distance;
 use crate::geometry::rect::{P2, min_area_rect};
@@ -44,7 +47,7 @@ impl Default for SeamParams {
             min_step_m: 0.012,
             min_dip_m: 0.0004,
             min_dark: 4.0,
-            min_dip_score: 6.0,
+            min_dip_score: 7.0,
             max_pieces: 32,
         }
     }
@@ -246,11 +249,113 @@ fn best_seam(cluster: &Cluster, piece_of: &[u32], piece: usize, axis: f64, param
     best
 }
 
+/// Segments along a seam's line that must each show it: a true seam runs
+/// straight across the piece, a patch of noise or print does not.
+const SEGMENTS: usize = 4;
+
+/// The profiles of one piece across one direction: per strip along the
+/// normal and per segment along the line, the sums of its inner points'
+/// heights and grey levels and their count.
+struct Profile {
+    lo: f64,
+    bin: f64,
+    n: usize,
+    height: Vec<[f64; SEGMENTS]>,
+    shade: Vec<[f64; SEGMENTS]>,
+    count: Vec<[u32; SEGMENTS]>,
+    valid: Vec<bool>,
+}
+
+/// Which segments a sum takes: one, or all.
+#[derive(Clone, Copy)]
+enum Along {
+    All,
+    Segment(usize),
+}
+
+impl Profile {
+    fn new(cluster: &Cluster, piece_of: &[u32], piece: usize, normal: [f64; 2], min_side: f64) -> Option<Profile> {
+        let pts = cluster.points;
+        let u_of = |p: &[f32; 3]| normal[0] * p[0] as f64 + normal[1] * p[1] as f64;
+        let v_of = |p: &[f32; 3]| -normal[1] * p[0] as f64 + normal[0] * p[1] as f64;
+        let (mut lo, mut hi, mut vlo, mut vhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for (k, p) in pts.iter().enumerate() {
+            if piece_of[k] as usize == piece && cluster.interior[k] {
+                let (u, v) = (u_of(p), v_of(p));
+                lo = lo.min(u);
+                hi = hi.max(u);
+                vlo = vlo.min(v);
+                vhi = vhi.max(v);
+            }
+        }
+        // The inner points lie 2 cm inside the outline.
+        if (hi - lo).is_nan() || hi - lo + 0.04 < 2.0 * min_side {
+            return None;
+        }
+        let bin = (cluster.spacing / 3.0).clamp(0.002, 0.006);
+        let n = ((hi - lo) / bin) as usize + 1;
+        let seg_len = ((vhi - vlo) / SEGMENTS as f64).max(1e-6);
+        let mut prof = Profile {
+            lo,
+            bin,
+            n,
+            height: vec![[0.0; SEGMENTS]; n],
+            shade: vec![[0.0; SEGMENTS]; n],
+            count: vec![[0; SEGMENTS]; n],
+            valid: Vec::new(),
+        };
+        for (k, p) in pts.iter().enumerate() {
+            if cluster.interior[k] && piece_of[k] as usize == piece {
+                let b = (((u_of(p) - lo) / bin) as usize).min(n - 1);
+                let s = (((v_of(p) - vlo) / seg_len) as usize).min(SEGMENTS - 1);
+                prof.height[b][s] += p[2] as f64;
+                if let Some(g) = cluster.grey {
+                    prof.shade[b][s] += g[k] as f64;
+                }
+                prof.count[b][s] += 1;
+            }
+        }
+        let totals: Vec<u32> = prof.count.iter().map(|c| c.iter().sum()).collect();
+        let mut nonzero: Vec<u32> = totals.iter().copied().filter(|&c| c > 0).collect();
+        if nonzero.len() < 8 {
+            return None;
+        }
+        let mid = nonzero.len() / 2;
+        let typical = *nonzero.select_nth_unstable(mid).1;
+        let min_count = (typical / 3).max(3);
+        prof.valid = totals.iter().map(|&c| c >= min_count).collect();
+        Some(prof)
+    }
+
+    /// The mean of `v` over the valid strips of `range`, along `along`.
+    fn mean(&self, v: &[[f64; SEGMENTS]], range: std::ops::Range<usize>, along: Along) -> Option<f64> {
+        let (mut s, mut c) = (0.0, 0u32);
+        for b in range.filter(|&b| b < self.n && self.valid[b]) {
+            match along {
+                Along::All => {
+                    s += v[b].iter().sum::<f64>();
+                    c += self.count[b].iter().sum::<u32>();
+                }
+                Along::Segment(k) => {
+                    s += v[b][k];
+                    c += self.count[b][k];
+                }
+            }
+        }
+        (c > 0).then(|| s / c as f64)
+    }
+
+    fn at(&self, b: usize) -> f64 {
+        self.lo + (b as f64 + 0.5) * self.bin
+    }
+}
+
 /// The best seam across `piece` perpendicular to `normal`, from the
 /// profiles along the normal of its inner points' mean height and grey
 /// level, in strips a third of the point spacing wide (the points of a
 /// long strip fall all over the pixel lattice, so a groove narrower than
-/// the spacing still shows).
+/// the spacing still shows); a seam must show in 3 of the 4 segments of
+/// its line.
 fn seam_across(
     cluster: &Cluster,
     piece_of: &[u32],
@@ -258,103 +363,66 @@ fn seam_across(
     normal: [f64; 2],
     params: &SeamParams,
 ) -> Option<Seam> {
-    let pts = cluster.points;
-    let u_of = |p: &[f32; 3]| normal[0] * p[0] as f64 + normal[1] * p[1] as f64;
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for (k, p) in pts.iter().enumerate() {
-        if piece_of[k] as usize == piece {
-            let u = u_of(p);
-            lo = lo.min(u);
-            hi = hi.max(u);
-        }
-    }
-    if (hi - lo).is_nan() || hi - lo < 2.0 * params.min_side_m {
-        return None;
-    }
-    let bin = (cluster.spacing / 3.0).clamp(0.002, 0.006);
-    let n = ((hi - lo) / bin) as usize + 1;
-    let (mut shade, mut height, mut count) = (vec![0.0; n], vec![0.0; n], vec![0u32; n]);
-    for (k, p) in pts.iter().enumerate() {
-        if cluster.interior[k] && piece_of[k] as usize == piece {
-            let b = (((u_of(p) - lo) / bin) as usize).min(n - 1);
-            height[b] += p[2] as f64;
-            if let Some(g) = cluster.grey {
-                shade[b] += g[k] as f64;
-            }
-            count[b] += 1;
-        }
-    }
-    let mut counts: Vec<u32> = count.iter().copied().filter(|&c| c > 0).collect();
-    if counts.len() < 8 {
-        return None;
-    }
-    let mid = counts.len() / 2;
-    let typical = *counts.select_nth_unstable(mid).1;
-    let min_count = (typical / 3).max(3);
-    let valid: Vec<bool> = count.iter().map(|&c| c >= min_count).collect();
-    // Cuts only where both sides keep the smallest box.
-    let margin = (params.min_side_m / bin).ceil() as usize;
-    let allowed = |b: usize| b >= margin && b + margin < n && valid[b];
-    let at = |b: usize| lo + (b as f64 + 0.5) * bin;
-    // The mean over 2 cm of strips.
+    let prof = Profile::new(cluster, piece_of, piece, normal, params.min_side_m)?;
+    let (n, bin) = (prof.n, prof.bin);
+    // Cuts only where both sides keep the smallest box (the inner points
+    // start 2 cm inside the outline).
+    let margin = ((params.min_side_m - 0.02).max(0.02) / bin).ceil() as usize;
+    let allowed = |b: usize| b >= margin && b + margin < n && prof.valid[b];
+    // Windows of 2 cm, a centimetre off the seam (where flying pixels,
+    // side faces and rounded edges are); the seam itself 8 mm wide.
     let k = ((0.02 / bin).ceil() as usize).max(2);
-    let side_mean = |v: &[f64], range: std::ops::Range<usize>| -> Option<f64> {
-        let (mut s, mut c) = (0.0, 0usize);
-        for b in range.filter(|&b| valid[b]) {
-            s += v[b];
-            c += count[b] as usize;
-        }
-        (c > 0).then(|| s / c as f64)
-    };
-    // A step: two level tops, the mean height over 2 cm either side (past
-    // the centimetre at the step, where flying pixels and side faces are)
-    // as different as two boxes' and far out of the profile of such
-    // differences (noise, crowned tops); each side level within half the
-    // step over its 2 cm, so that a top beside a side face or a slope is none.
     let near = ((0.01 / bin).ceil() as usize).max(2);
-    let level = |a: usize, b: usize| -> Option<f64> {
-        let (a, b) = (a.min(n), b.min(n));
-        let m = (a + b) / 2;
-        let (x, y) = (side_mean(&height, a..m)?, side_mean(&height, m..b)?);
+    let half = ((0.004 / bin).round() as usize).max(1);
+    let windows = |b: usize| -> Option<(std::ops::Range<usize>, std::ops::Range<usize>)> {
+        Some((b.checked_sub(near + k)?..b - near, b + near + 1..b + near + 1 + k))
+    };
+    // A step: two level tops either side, as different as two boxes' and
+    // far out of the profile of such differences (noise, crowned tops);
+    // each side level within half the step over its 2 cm, so that a top
+    // beside a side face or a slope is none.
+    let level = |r: std::ops::Range<usize>, along: Along| -> Option<f64> {
+        let m = (r.start + r.end) / 2;
+        let (x, y) = (prof.mean(&prof.height, r.start..m, along)?, prof.mean(&prof.height, m..r.end, along)?);
         Some((x + y) / 2.0).filter(|_| (x - y).abs() < params.min_step_m / 2.0)
     };
-    let steps: Vec<Option<f64>> = (0..n)
-        .map(|b| {
-            let l = level(b.checked_sub(near + k)?, b - near)?;
-            let r = level(b + near + 1, b + near + 1 + k)?;
-            Some((r - l).abs())
-        })
-        .collect();
-    let step_spread = robust_spread(steps.iter().flatten().copied().collect());
-    let step = (0..n)
+    let step_at = |b: usize, along: Along| -> Option<f64> {
+        let (l, r) = windows(b)?;
+        Some(level(r, along)? - level(l, along)?)
+    };
+    let steps: Vec<Option<f64>> = (0..n).map(|b| step_at(b, Along::All)).collect();
+    let step_spread = robust_spread(steps.iter().flatten().map(|d| d.abs()).collect());
+    let shows = |seg_ok: &dyn Fn(usize) -> Option<bool>| -> bool {
+        let votes: Vec<bool> = (0..SEGMENTS).filter_map(seg_ok).collect();
+        votes.len() >= SEGMENTS - 1 && votes.iter().filter(|v| **v).count() >= SEGMENTS - 1
+    };
+    let mut step_candidates: Vec<(usize, f64)> = (0..n)
         .filter(|&b| allowed(b))
         .filter_map(|b| Some((b, steps[b]?)))
-        .filter(|&(_, d)| d >= params.min_step_m && d >= params.min_dip_score * step_spread)
-        .max_by(|a, c| a.1.total_cmp(&c.1));
-    if let Some((b, d)) = step {
-        return Some(Seam { piece, normal, offset_m: at(b), new_piece: 0, kind: SeamKind::Step, strength: d });
+        .filter(|&(_, d)| d.abs() >= params.min_step_m && d.abs() >= params.min_dip_score * step_spread)
+        .collect();
+    step_candidates.sort_by(|a, c| c.1.abs().total_cmp(&a.1.abs()));
+    for &(b, d) in step_candidates.iter().take(8) {
+        if shows(&|s| step_at(b, Along::Segment(s)).map(|e| e * d.signum() >= 0.5 * d.abs())) {
+            let seam =
+                Seam { piece, normal, offset_m: prof.at(b), new_piece: 0, kind: SeamKind::Step, strength: d.abs() };
+            return Some(seam);
+        }
     }
     // A groove, or a dark line between two tops in the colours: how far the
-    // mean over the seam's width lies below the 2 cm a centimetre off on
-    // either side (the lower side, so that a step is neither), in robust
-    // standard deviations of that profile; the two scores add where both
-    // are known.
-    // A seam is 4–20 mm wide (two rounded edges and a gap): 8 mm of strips.
-    let half = ((0.004 / bin).round() as usize).max(1);
-    let top_hat = |v: &[f64]| -> Vec<Option<f64>> {
-        (0..n)
-            .map(|b| {
-                if !valid[b] || b < half || b + half >= n {
-                    return None;
-                }
-                let here = side_mean(v, b - half..b + half + 1)?;
-                let l = side_mean(v, b.saturating_sub(near + k)..b.saturating_sub(near))?;
-                let r = side_mean(v, (b + near + 1).min(n)..(b + near + 1 + k).min(n))?;
-                Some(l.min(r) - here)
-            })
-            .collect()
+    // mean over the seam's width lies below the windows either side (the
+    // lower one, so that a step is neither), in robust standard deviations
+    // of that profile; the two scores add where both are known.
+    let top_hat = |v: &[[f64; SEGMENTS]], b: usize, along: Along| -> Option<f64> {
+        if !prof.valid[b] || b < half {
+            return None;
+        }
+        let (l, r) = windows(b)?;
+        let here = prof.mean(v, b - half..b + half + 1, along)?;
+        Some(prof.mean(v, l, along)?.min(prof.mean(v, r, along)?) - here)
     };
-    let scored = |depth: Vec<Option<f64>>, least: f64| -> Option<Vec<f64>> {
+    let scored = |v: &[[f64; SEGMENTS]], least: f64| -> Option<(Vec<f64>, Vec<Option<f64>>)> {
+        let depth: Vec<Option<f64>> = (0..n).map(|b| top_hat(v, b, Along::All)).collect();
         let mut vals: Vec<f64> = depth.iter().flatten().copied().collect();
         if vals.len() < 8 {
             return None;
@@ -362,28 +430,36 @@ fn seam_across(
         let m = vals.len() / 2;
         let median = *vals.select_nth_unstable_by(m, f64::total_cmp).1;
         let spread = robust_spread(vals) + 1e-9;
-        Some(
-            depth
-                .iter()
-                .map(|d| d.map_or(0.0, |d| if d - median >= least { ((d - median) / spread).max(0.0) } else { 0.0 }))
-                .collect(),
-        )
+        let z = depth
+            .iter()
+            .map(|d| d.map_or(0.0, |d| if d - median >= least { ((d - median) / spread).max(0.0) } else { 0.0 }))
+            .collect();
+        Some((z, depth))
     };
-    let by_height = scored(top_hat(&height), params.min_dip_m)?;
-    let by_shade = match cluster.grey {
-        Some(_) => scored(top_hat(&shade), params.min_dark)?,
-        None => vec![0.0; n],
+    let (by_height, dip_height) = scored(&prof.height, params.min_dip_m)?;
+    let (by_shade, dip_shade) = match cluster.grey {
+        Some(_) => scored(&prof.shade, params.min_dark)?,
+        None => (vec![0.0; n], vec![None; n]),
     };
-    let (b, score) =
-        (0..n).filter(|&b| allowed(b)).map(|b| (b, by_height[b] + by_shade[b])).max_by(|a, c| a.1.total_cmp(&c.1))?;
-    (score >= params.min_dip_score).then_some(Seam {
-        piece,
-        normal,
-        offset_m: at(b),
-        new_piece: 0,
-        kind: SeamKind::Groove,
-        strength: score,
-    })
+    let mut candidates: Vec<(usize, f64)> = (0..n)
+        .filter(|&b| allowed(b))
+        .map(|b| (b, by_height[b] + by_shade[b]))
+        .filter(|&(_, z)| z >= params.min_dip_score)
+        .collect();
+    candidates.sort_by(|a, c| c.1.total_cmp(&a.1));
+    for &(b, score) in candidates.iter().take(8) {
+        // Each segment shows the groove or the dark line at half its depth
+        // over the whole line, in the cue that scored most.
+        let (v, whole) =
+            if by_shade[b] > by_height[b] { (&prof.shade, dip_shade[b]) } else { (&prof.height, dip_height[b]) };
+        let Some(whole) = whole else { continue };
+        if shows(&|s| top_hat(v, b, Along::Segment(s)).map(|d| d >= 0.5 * whole)) {
+            let seam =
+                Seam { piece, normal, offset_m: prof.at(b), new_piece: 0, kind: SeamKind::Groove, strength: score };
+            return Some(seam);
+        }
+    }
+    None
 }
 
 #[cfg(test)]
