@@ -51,7 +51,7 @@ pub struct BoxParams {
     pub seed: u64,
     /// Touching boxes: what counts as a seam between them; `None` (the
     /// default): a cluster is one box. Not yet on by default: on the
-    /// development split it separates 19 % of touching cartons
+    /// development split it separates a third of touching cartons
     /// (docs/BENCHMARKS.md, touching boxes).
     pub seams: Option<SeamParams>,
 }

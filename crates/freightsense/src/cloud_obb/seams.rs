@@ -16,7 +16,7 @@
 //! box is never cut off.
 //!
 //! Not on by default ([`crate::cloud_obb::boxfit::BoxParams::seams`]): on the
-//! development split of touching scenes it separates 19 % of the cartons
+//! development split of touching scenes it separates a third of the cartons
 //! (docs/BENCHMARKS.md), far from what a user needs.
 
 use crate::cloud_obb::boxfit::chamfer_distance;
@@ -29,9 +29,10 @@ pub struct SeamParams {
     pub min_side_m: f64,
     /// Least height step between two boxes' tops, metres.
     pub min_step_m: f64,
-    /// Least mean dip of a groove below the tops around it, metres.
+    /// Least dip of a groove below the tops beside it, metres.
     pub min_dip_m: f64,
-    /// Least mean darkening of a seam's line in the colours, grey levels.
+    /// Least darkening of a seam's line in the colours, as a fraction of the
+    /// grey level beside it.
     pub min_dark: f64,
     /// How far a groove's mean dip must stand out of the profile, in robust
     /// standard deviations of the profile's strips.
@@ -45,9 +46,9 @@ impl Default for SeamParams {
         SeamParams {
             min_side_m: 0.08,
             min_step_m: 0.012,
-            min_dip_m: 0.0004,
-            min_dark: 4.0,
-            min_dip_score: 7.0,
+            min_dip_m: 0.0015,
+            min_dark: 0.05,
+            min_dip_score: 4.0,
             max_pieces: 32,
         }
     }
@@ -411,8 +412,10 @@ fn seam_across(
     }
     // A groove, or a dark line between two tops in the colours: how far the
     // mean over the seam's width lies below the windows either side (the
-    // lower one, so that a step is neither), in robust standard deviations
-    // of that profile; the two scores add where both are known.
+    // lower one, so that a step is neither), taken in each segment of the
+    // line and the second weakest kept (a seam runs across the piece; print,
+    // tape and noise do not line up along it); then in robust standard
+    // deviations of that profile. The two cues' scores add where both are known.
     let top_hat = |v: &[[f64; SEGMENTS]], b: usize, along: Along| -> Option<f64> {
         if !prof.valid[b] || b < half {
             return None;
@@ -421,8 +424,30 @@ fn seam_across(
         let here = prof.mean(v, b - half..b + half + 1, along)?;
         Some(prof.mean(v, l, along)?.min(prof.mean(v, r, along)?) - here)
     };
-    let scored = |v: &[[f64; SEGMENTS]], least: f64| -> Option<(Vec<f64>, Vec<Option<f64>>)> {
-        let depth: Vec<Option<f64>> = (0..n).map(|b| top_hat(v, b, Along::All)).collect();
+    let along_line = |v: &[[f64; SEGMENTS]], b: usize, relative: bool| -> Option<f64> {
+        let mut d: Vec<f64> = (0..SEGMENTS)
+            .filter_map(|s| {
+                let dip = top_hat(v, b, Along::Segment(s))?;
+                // Grey levels as a fraction of the level around: a seam's
+                // shadow darkens a dim top as much as a bright one.
+                if relative {
+                    let (l, r) = windows(b)?;
+                    let around = prof.mean(v, l, Along::Segment(s))?.min(prof.mean(v, r, Along::Segment(s))?);
+                    return (around > 1.0).then(|| dip / around);
+                }
+                Some(dip)
+            })
+            .collect();
+        if d.len() < SEGMENTS - 1 {
+            return None;
+        }
+        d.sort_by(f64::total_cmp);
+        Some(if d.len() == SEGMENTS { d[1] } else { d[0] })
+    };
+    // A seam's score: how far out of the profile it stands (robust σ), where
+    // it is at least `least` deep along the line.
+    let scored = |v: &[[f64; SEGMENTS]], least: f64, relative: bool| -> Option<Vec<f64>> {
+        let depth: Vec<Option<f64>> = (0..n).map(|b| along_line(v, b, relative)).collect();
         let mut vals: Vec<f64> = depth.iter().flatten().copied().collect();
         if vals.len() < 8 {
             return None;
@@ -430,36 +455,31 @@ fn seam_across(
         let m = vals.len() / 2;
         let median = *vals.select_nth_unstable_by(m, f64::total_cmp).1;
         let spread = robust_spread(vals) + 1e-9;
-        let z = depth
-            .iter()
-            .map(|d| d.map_or(0.0, |d| if d - median >= least { ((d - median) / spread).max(0.0) } else { 0.0 }))
-            .collect();
-        Some((z, depth))
+        Some(
+            depth
+                .iter()
+                .map(|d| d.map_or(0.0, |d| if d >= least { ((d - median) / spread).max(0.0) } else { 0.0 }))
+                .collect(),
+        )
     };
-    let (by_height, dip_height) = scored(&prof.height, params.min_dip_m)?;
-    let (by_shade, dip_shade) = match cluster.grey {
-        Some(_) => scored(&prof.shade, params.min_dark)?,
-        None => (vec![0.0; n], vec![None; n]),
+    let by_height = scored(&prof.height, params.min_dip_m, false)?;
+    let by_shade = match cluster.grey {
+        Some(_) => scored(&prof.shade, params.min_dark, true)?,
+        None => vec![0.0; n],
     };
-    let mut candidates: Vec<(usize, f64)> = (0..n)
-        .filter(|&b| allowed(b))
-        .map(|b| (b, by_height[b] + by_shade[b]))
-        .filter(|&(_, z)| z >= params.min_dip_score)
-        .collect();
-    candidates.sort_by(|a, c| c.1.total_cmp(&a.1));
-    for &(b, score) in candidates.iter().take(8) {
-        // Each segment shows the groove or the dark line at half its depth
-        // over the whole line, in the cue that scored most.
-        let (v, whole) =
-            if by_shade[b] > by_height[b] { (&prof.shade, dip_shade[b]) } else { (&prof.height, dip_height[b]) };
-        let Some(whole) = whole else { continue };
-        if shows(&|s| top_hat(v, b, Along::Segment(s)).map(|d| d >= 0.5 * whole)) {
-            let seam =
-                Seam { piece, normal, offset_m: prof.at(b), new_piece: 0, kind: SeamKind::Groove, strength: score };
-            return Some(seam);
-        }
-    }
-    None
+    let (b, score) =
+        (0..n).filter(|&b| allowed(b)).map(|b| (b, by_height[b] + by_shade[b])).max_by(|a, c| a.1.total_cmp(&c.1))?;
+    // The depth alone is trusted only far above the threshold: on single
+    // boxes its noise (5–10 mm a point at 1–1.7 m) lines up by chance.
+    let trusted = by_shade[b] >= params.min_dip_score / 2.0 || by_height[b] >= 2.0 * params.min_dip_score;
+    (score >= params.min_dip_score && trusted).then_some(Seam {
+        piece,
+        normal,
+        offset_m: prof.at(b),
+        new_piece: 0,
+        kind: SeamKind::Groove,
+        strength: score,
+    })
 }
 
 #[cfg(test)]
@@ -488,9 +508,29 @@ mod tests {
         out
     }
 
+    /// Each point's grey level: kraft (180 ± 4) darkened to 70 % at the
+    /// rounded edge, within `round` of the nearest box side.
+    fn shades(pts: &[[f32; 3]], boxes: &[(f64, f64, f64, f64, f64)], round: f64) -> Vec<f32> {
+        pts.iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let (x, y) = (p[0] as f64, p[1] as f64);
+                let d = boxes
+                    .iter()
+                    .filter(|b| x >= b.0 && x <= b.1 && y >= b.2 && y <= b.3)
+                    .map(|b| (x - b.0).min(b.1 - x).min(y - b.2).min(b.3 - y))
+                    .fold(f64::INFINITY, f64::min);
+                let grain = 4.0 * ((k as f64 * 78.233).sin() * 12345.678).fract();
+                let shade = if d < round { 0.7 + 0.3 * d / round } else { 1.0 };
+                ((180.0 + grain) * shade) as f32
+            })
+            .collect()
+    }
+
     #[test]
     fn a_grid_of_touching_cartons_is_cut_at_its_seams_and_one_box_is_not() {
-        // 3 × 2 cartons 0.3 × 0.2 m, no gap, edges rounded by 5 mm.
+        // 3 × 2 cartons 0.3 × 0.2 m, no gap, edges rounded by 5 mm: too
+        // shallow a groove for the depth at 5 mm spacing, seen in the colours.
         let mut boxes = Vec::new();
         for i in 0..3 {
             for j in 0..2 {
@@ -499,13 +539,16 @@ mod tests {
             }
         }
         let pts = tops(&boxes, 0.005);
-        let split = split_touching(&pts, None, 0.005, &SeamParams::default());
+        let grey = shades(&pts, &boxes, 0.005);
+        assert_eq!(split_touching(&pts, None, 0.005, &SeamParams::default()).pieces, 1);
+        let split = split_touching(&pts, Some(&grey), 0.005, &SeamParams::default());
         assert_eq!(split.pieces, 6, "{:?}", split.seams);
         for m in split.members() {
             assert!((m.len() as f64 - pts.len() as f64 / 6.0).abs() < 0.05 * pts.len() as f64 / 6.0, "{}", m.len());
         }
-        let one = tops(&[(0.0, 0.6, 0.0, 0.4, 0.25)], 0.005);
-        assert_eq!(split_touching(&one, None, 0.005, &SeamParams::default()).pieces, 1);
+        let one = [(0.0, 0.6, 0.0, 0.4, 0.25)];
+        let pts = tops(&one, 0.005);
+        assert_eq!(split_touching(&pts, Some(&shades(&pts, &one, 0.005)), 0.005, &SeamParams::default()).pieces, 1);
     }
 
     #[test]
