@@ -6,7 +6,7 @@ use freightsense::cloud::{CloudFrame, PointCloud};
 use freightsense::cloud_obb::BoxPose;
 use freightsense::cloud_obb::boxfit::{BoxFit, BoxParams, FilterStats, Rejected};
 use freightsense::cloud_obb::filter::Crop;
-use freightsense::cloud_obb::filter::{grey_level, platform_crop};
+use freightsense::cloud_obb::filter::platform_crop;
 use freightsense::cloud_obb::{Above, PlatformSource, box_pose, box_pose_above};
 use freightsense::depth::DepthImage;
 use freightsense::io::frames::{FrameFile, list_depth_frames};
@@ -160,8 +160,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     } else {
                         ply::read_ply_filtered(ply, &keep)?
                     };
-                    let grey = f.colors.map(|c| c.into_iter().map(grey_level).collect());
-                    let above = Above { points: f.points, grey };
+                    let above = Above { points: f.points, colors: f.colors };
                     box_pose_above(above, f.input_count, f.nonfinite_count, PlatformSource::Rig, &t, params)?
                 }
                 None => {

@@ -178,15 +178,14 @@ pub struct BoxesResult {
 /// camera centre in the platform frame; rays from it re-project the top points).
 pub fn fit_boxes(cloud: &PointCloud, camera_origin: &Point3<f64>, params: &BoxParams) -> Result<BoxesResult> {
     let above = crop(cloud, &params.crop);
-    let grey = above.colors.as_ref().map(|c| c.iter().map(|&c| grey_level(c)).collect());
-    fit_boxes_above(above.points, grey, cloud.len(), camera_origin, params)
+    fit_boxes_above(above.points, above.colors, cloud.len(), camera_origin, params)
 }
 
 /// [`fit_boxes`] on the points already cropped to `params.crop` (of a cloud
-/// of `input_count` points), with their grey levels when the cloud has colours.
+/// of `input_count` points), with their colours when the cloud has them.
 pub fn fit_boxes_above(
     pts: Vec<[f32; 3]>,
-    grey: Option<Vec<f32>>,
+    colors: Option<Vec<[u8; 3]>>,
     input_count: usize,
     camera_origin: &Point3<f64>,
     params: &BoxParams,
@@ -223,10 +222,10 @@ pub fn fit_boxes_above(
             .into_par_iter()
             .flat_map_iter(|members| {
                 let cluster: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
-                let shade: Option<Vec<f32>> = grey
+                let shade: Option<Vec<f32>> = colors
                     .as_ref()
-                    .filter(|g| g.len() == pts.len())
-                    .map(|g| members.iter().map(|&i| g[i as usize]).collect());
+                    .filter(|c| c.len() == pts.len())
+                    .map(|c| members.iter().map(|&i| grey_level(c[i as usize])).collect());
                 let split = split_touching(&cluster, shade.as_deref(), spacing as f64, seams);
                 if split.pieces == 1 {
                     return vec![members];

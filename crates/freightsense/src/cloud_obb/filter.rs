@@ -54,36 +54,38 @@ pub fn platform_crop(t: &nalgebra::Isometry3<f64>, crop: Crop) -> impl Fn(&[f32;
 /// The points of a cloud mapped through `t` and kept when inside `crop`, in
 /// one pass (a depth frame has ten times more points than lie above the
 /// surface, so no transformed copy of the whole cloud is made), with the
-/// grey level of each kept point when the cloud has `colors`.
+/// colour of each kept point when `colors` are given.
 pub fn transform_crop(
     points: &[[f32; 3]],
     colors: Option<&[[u8; 3]]>,
     t: &nalgebra::Isometry3<f64>,
     crop: &Crop,
-) -> (Vec<[f32; 3]>, Option<Vec<f32>>) {
+) -> (Vec<[f32; 3]>, Option<Vec<[u8; 3]>>) {
     use rayon::prelude::*;
     const CHUNK: usize = 16384;
     let keep = platform_crop(t, *crop);
     let colors = colors.filter(|c| c.len() == points.len());
-    let parts: Vec<(Vec<[f32; 3]>, Vec<f32>)> = points
+    // Each chunk's kept points and their colours.
+    type Kept = (Vec<[f32; 3]>, Vec<[u8; 3]>);
+    let parts: Vec<Kept> = points
         .par_chunks(CHUNK)
         .enumerate()
         .map(|(k, chunk)| {
-            let (mut kept, mut grey) = (Vec::new(), Vec::new());
+            let (mut kept, mut kept_colors) = (Vec::new(), Vec::new());
             for (j, p) in chunk.iter().enumerate() {
                 if let Some(q) = keep(p) {
                     kept.push(q);
                     if let Some(c) = colors {
-                        grey.push(grey_level(c[k * CHUNK + j]));
+                        kept_colors.push(c[k * CHUNK + j]);
                     }
                 }
             }
-            (kept, grey)
+            (kept, kept_colors)
         })
         .collect();
     let kept = parts.iter().flat_map(|p| p.0.iter().copied()).collect();
-    let grey = colors.map(|_| parts.iter().flat_map(|p| p.1.iter().copied()).collect());
-    (kept, grey)
+    let kept_colors = colors.map(|_| parts.iter().flat_map(|p| p.1.iter().copied()).collect());
+    (kept, kept_colors)
 }
 
 /// The grey level (0–255, Rec. 601 weights) of an RGB colour.

@@ -85,8 +85,10 @@ pub fn box_pose(
             (PlatformSource::FittedPlane { fit, conveying }, surface.frame_transform(&origin, &Vector3::x()))
         }
     };
-    let (above, grey) = transform_crop(&cloud.points, cloud.colors.as_deref(), &t, &params.crop);
-    box_pose_above(Above { points: above, grey }, cloud.len() + nonfinite_count, nonfinite_count, source, &t, params)
+    // Colours serve only the seam search.
+    let colors = cloud.colors.as_deref().filter(|_| params.seams.is_some());
+    let (points, colors) = transform_crop(&cloud.points, colors, &t, &params.crop);
+    box_pose_above(Above { points, colors }, cloud.len() + nonfinite_count, nonfinite_count, source, &t, params)
 }
 
 fn empty(nonfinite_count: usize) -> Error {
@@ -101,9 +103,9 @@ fn empty(nonfinite_count: usize) -> Error {
 pub struct Above {
     /// The points, metres.
     pub points: Vec<[f32; 3]>,
-    /// Each point's grey level (0–255) when the cloud has colours: the
-    /// seams between touching boxes show in it.
-    pub grey: Option<Vec<f32>>,
+    /// Each point's colour when the cloud has colours: the seams between
+    /// touching boxes show in it.
+    pub colors: Option<Vec<[u8; 3]>>,
 }
 
 /// The boxes from the points already mapped through `camera_to_platform` and
@@ -126,7 +128,7 @@ pub fn box_pose_above(
     let params = BoxParams { camera_rotation: t.rotation, ..params.clone() };
     let result = fit_boxes_above(
         above.points,
-        above.grey,
+        above.colors,
         input_count.saturating_sub(nonfinite_count),
         &camera_origin,
         &params,

@@ -34,8 +34,9 @@ pub struct SeamParams {
     /// Least darkening of a seam's line in the colours, as a fraction of the
     /// grey level beside it.
     pub min_dark: f64,
-    /// How far a groove's mean dip must stand out of the profile, in robust
-    /// standard deviations of the profile's strips.
+    /// How far a seam must stand out of its profile, in robust standard
+    /// deviations: a step of the step profile, a groove's and a dark line's
+    /// scores (added) of theirs; the depth alone counts at twice this.
     pub min_dip_score: f64,
     /// Most pieces one cluster is cut into.
     pub max_pieces: usize,
@@ -416,26 +417,25 @@ fn seam_across(
     // line and the second weakest kept (a seam runs across the piece; print,
     // tape and noise do not line up along it); then in robust standard
     // deviations of that profile. The two cues' scores add where both are known.
-    let top_hat = |v: &[[f64; SEGMENTS]], b: usize, along: Along| -> Option<f64> {
+    // The lower window's mean beside the seam, and the mean over its width.
+    let top_hat = |v: &[[f64; SEGMENTS]], b: usize, along: Along| -> Option<(f64, f64)> {
         if !prof.valid[b] || b < half {
             return None;
         }
         let (l, r) = windows(b)?;
         let here = prof.mean(v, b - half..b + half + 1, along)?;
-        Some(prof.mean(v, l, along)?.min(prof.mean(v, r, along)?) - here)
+        Some((prof.mean(v, l, along)?.min(prof.mean(v, r, along)?), here))
     };
     let along_line = |v: &[[f64; SEGMENTS]], b: usize, relative: bool| -> Option<f64> {
         let mut d: Vec<f64> = (0..SEGMENTS)
             .filter_map(|s| {
-                let dip = top_hat(v, b, Along::Segment(s))?;
+                let (around, here) = top_hat(v, b, Along::Segment(s))?;
                 // Grey levels as a fraction of the level around: a seam's
                 // shadow darkens a dim top as much as a bright one.
                 if relative {
-                    let (l, r) = windows(b)?;
-                    let around = prof.mean(v, l, Along::Segment(s))?.min(prof.mean(v, r, Along::Segment(s))?);
-                    return (around > 1.0).then(|| dip / around);
+                    return (around > 1.0).then(|| (around - here) / around);
                 }
-                Some(dip)
+                Some(around - here)
             })
             .collect();
         if d.len() < SEGMENTS - 1 {
