@@ -3,6 +3,7 @@
 
 mod cloud_obb;
 mod fuse;
+mod grasp;
 mod height_layers;
 mod hough_angle;
 mod occupancy_grid;
@@ -43,6 +44,7 @@ enum Command {
     HoughAngle(hough_angle::Args),
     CloudObb(cloud_obb::Args),
     Fuse(fuse::Args),
+    Grasp(grasp::Args),
     HeightLayers(height_layers::Args),
     OccupancyGrid(occupancy_grid::Args),
     PlanWheels(plan_wheels::Args),
@@ -150,6 +152,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::HoughAngle(a) => hough_angle::run(a).map_err(|e| CliError::new("hough-angle", e)),
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
         Command::Fuse(a) => fuse::run(a).map_err(|e| CliError::new("fuse", e)),
+        Command::Grasp(a) => grasp::run(a).map_err(|e| CliError::new("grasp", e)),
         Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),
         Command::OccupancyGrid(a) => occupancy_grid::run(a).map_err(|e| CliError::new("occupancy-grid", e)),
         Command::PlanWheels(a) => plan_wheels::run(a).map_err(|e| CliError::new("plan-wheels", e)),

@@ -20,7 +20,9 @@ use std::process::ExitCode;
 ///
 /// `boxes`: express boxes on an omni-wheel conveyor platform seen from above;
 /// writes NAME.rgb.png, NAME.depth.png, NAME.ply (camera frame), NAME.rig.json
-/// and NAME.truth.json per scene. `trailer`: orchard baskets on a transporter's
+/// and NAME.truth.json per scene. `grasp`: one to five cuboids and standing
+/// or lying cylinders on a conveyor belt under a camera 0.5–0.9 m up, a
+/// third against a neighbour, half printed; the same files. `trailer`: orchard baskets on a transporter's
 /// trailer seen by a tilted camera; writes NAME.rgb.png, NAME.depth.png,
 /// NAME.rig.json, NAME.detections.json and NAME.truth.json. `trailer-run`: a
 /// loading run of trailer frames, as a frame folder (depth PNGs named by
@@ -84,7 +86,7 @@ pub struct Args {
     /// Render without sensor noise.
     #[arg(long, conflicts_with_all = ["effects", "split"])]
     no_noise: bool,
-    /// Boxes: a real camera's effects on top of the noise model, each drawn at random per scene:
+    /// Boxes and grasp: a real camera's effects on top of the noise model, each drawn at random per scene:
     /// `all`, `none` or a comma-separated list of decimation (the PLY holds every 2nd–6th pixel,
     /// instead of --ply-stride), occlusion (the stereo band beside near objects, baseline 50–95 mm),
     /// fattening (depth edges dilated 1–3 px), flying (10–40 % flying pixels and holes at edges),
@@ -94,7 +96,7 @@ pub struct Args {
     /// 5–15°). The truth file says the PLY's stride.
     #[arg(long, default_value = "none", value_name = "LIST", conflicts_with = "split")]
     effects: String,
-    /// Boxes: the camera effects as an evaluation split draws them for each seed (docs/BENCHMARKS.md):
+    /// Boxes and grasp: the camera effects as an evaluation split draws them for each seed (docs/BENCHMARKS.md):
     /// `dev` (its seeds from 20000; each effect on with probability 0.7), `looked` (from 40000;
     /// every effect) or `held-out` (from 60000; every effect, the PLY every 4th pixel). Obstacles:
     /// the effect ranges of `dev` (the default) or the wider ones of `held-out`, at any seed.
@@ -149,6 +151,8 @@ enum Compression {
 enum SceneKind {
     /// Boxes on an omni-wheel conveyor, camera 0.9–1.4 m above.
     Boxes,
+    /// Cuboids and standing and lying cylinders on a conveyor belt, camera 0.5–0.9 m above.
+    Grasp,
     /// Baskets on a trailer, camera 0.75–0.95 m above, tilted 30–60° down.
     Trailer,
     /// A loading run of a trailer: one frame per basket put on.
@@ -184,27 +188,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
     let effects = Effect::parse_list(&a.effects)?;
-    if !effects.is_empty() && !matches!(a.scene, SceneKind::Boxes) {
-        return Err(freightsense::Error::Invalid("--effects applies to boxes scenes only".into()));
+    if !effects.is_empty() && !matches!(a.scene, SceneKind::Boxes | SceneKind::Grasp) {
+        return Err(freightsense::Error::Invalid("--effects applies to boxes and grasp scenes only".into()));
     }
-    if a.split.is_some() && !matches!(a.scene, SceneKind::Boxes | SceneKind::Obstacles) {
-        return Err(freightsense::Error::Invalid("--split applies to boxes and obstacles scenes only".into()));
+    if a.split.is_some() && !matches!(a.scene, SceneKind::Boxes | SceneKind::Grasp | SceneKind::Obstacles) {
+        return Err(freightsense::Error::Invalid("--split applies to boxes, grasp and obstacles scenes only".into()));
     }
     let topts = TrailerOptions { width: a.width, height: a.height, ..Default::default() };
     for k in 0..a.count {
         let seed = a.seed.wrapping_add(k);
         let (name, truth) = match a.scene {
             SceneKind::Boxes => {
-                let mut model = match a.split.as_deref().and_then(BoxSplit::parse) {
-                    Some(split) => split.model(seed),
-                    None => SensorModel::sample(seed, &effects),
-                };
-                if a.no_noise {
-                    model.noise = noise;
-                }
-                if let Some(stride) = a.ply_stride {
-                    model.decimation = stride.max(1);
-                }
+                let model = camera_model(&a, seed, &effects, noise);
                 let opts = BoxSceneOptions {
                     width: a.width,
                     height: a.height,
@@ -214,6 +209,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 };
                 let scene = BoxScene::sample(seed, &opts);
                 let name = format!("boxes_{seed:04}");
+                scene.write(&a.out, &name, &model)?;
+                (name, scene.truth_json())
+            }
+            SceneKind::Grasp => {
+                let model = camera_model(&a, seed, &effects, noise);
+                let opts = BoxSceneOptions {
+                    width: a.width,
+                    height: a.height,
+                    tilted_fraction: model.tilted_fraction,
+                    ..Default::default()
+                };
+                let scene = freightsense_synth::grasp::GraspScene::sample(seed, &opts);
+                let name = format!("grasp_{seed:04}");
                 scene.write(&a.out, &name, &model)?;
                 (name, scene.truth_json())
             }
@@ -324,6 +332,22 @@ pub fn run(a: Args) -> Result<ExitCode> {
         })?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The camera effects of a boxes or grasp scene of `seed`: a split's, or
+/// the `effects` drawn for it, with the noise and PLY stride asked for.
+fn camera_model(a: &Args, seed: u64, effects: &[Effect], noise: D455Noise) -> SensorModel {
+    let mut model = match a.split.as_deref().and_then(BoxSplit::parse) {
+        Some(split) => split.model(seed),
+        None => SensorModel::sample(seed, effects),
+    };
+    if a.no_noise {
+        model.noise = noise;
+    }
+    if let Some(stride) = a.ply_stride {
+        model.decimation = stride.max(1);
+    }
+    model
 }
 
 /// The `freightsense.synth.v1` line of one scene: where its files are, and its truth.

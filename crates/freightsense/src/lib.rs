@@ -4,7 +4,7 @@
 //! JSON. Units, frames and formats follow `docs/CONVENTIONS.md`.
 //!
 //! One module per subcommand's algorithm, named after it (`cloud_obb`,
-//! `hough_angle`, `fuse`, `height_layers`, `occupancy_grid`, `plan_wheels`, `send`, `tag_pose`,
+//! `hough_angle`, `fuse`, `grasp`, `height_layers`, `occupancy_grid`, `plan_wheels`, `send`, `tag_pose`,
 //! `rig`, `vo_odometry`); the pieces they share are `camera`, `cloud`,
 //! `depth`, `geometry`, `io` and `viz`. The scene generator that measures
 //! them is its own crate, `freightsense-synth`.
@@ -16,6 +16,7 @@ pub mod depth;
 pub mod error;
 pub mod fuse;
 pub mod geometry;
+pub mod grasp;
 pub mod height_layers;
 pub mod hough_angle;
 pub mod io;

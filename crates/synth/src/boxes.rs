@@ -7,7 +7,7 @@
 
 use super::noise::D455Noise;
 use super::render::{Hit, Scene, ray_box, ray_plane_z, rect_outline, render};
-use super::sensor::{SensorModel, Shadow, occlusion_band};
+use super::sensor::{SensorModel, Shadow};
 use super::texture::{hash, unit};
 use freightsense::camera::CameraModel;
 use freightsense::cloud::PointCloud;
@@ -417,29 +417,8 @@ impl BoxScene {
     pub fn render_through(&self, model: &SensorModel) -> (RgbImage, DepthImage) {
         let lit = Lit { scene: self, shadow: model.shadow.as_ref() };
         let clean = render(&lit, &self.camera, &self.camera_to_platform);
-        let (w, h) = (self.camera.width, self.camera.height);
-        let mut depth = model.noise.apply_depth(&clean.depth, w, h, 0.001, self.seed ^ 0xD455);
-        let mut lost = match model.baseline_m {
-            Some(b) => occlusion_band(&clean.depth, w as usize, self.camera.fx, b),
-            None => vec![false; depth.data.len()],
-        };
-        if model.dark_hole > 0.0 {
-            let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x401E5);
-            for (l, px) in lost.iter_mut().zip(clean.rgb.pixels()) {
-                let grey = 0.299 * px.0[0] as f64 + 0.587 * px.0[1] as f64 + 0.114 * px.0[2] as f64;
-                let hole = rng.random::<f64>() < model.dark_hole;
-                *l |= grey < super::sensor::DARK_GREY && hole;
-            }
-        }
-        let cut_units = model.range_cut.map_or(u16::MAX, |c| (self.range_cut_m(c) / depth.scale) as u16);
-        for (d, l) in depth.data.iter_mut().zip(&lost) {
-            if *l || *d > cut_units {
-                *d = 0;
-            }
-        }
-        let mut rgb = clean.rgb;
-        model.light(&mut rgb);
-        (model.noise.apply_rgb(&rgb, self.seed ^ 0xC0105), depth)
+        let cut_m = model.range_cut.map(|c| self.range_cut_m(c));
+        model.apply(clean, &self.camera, self.seed, cut_m)
     }
 
     /// The z-depth where a threshold filter at `cut` (0: just past the deck
@@ -465,22 +444,9 @@ impl BoxScene {
     /// `model.decimation`-th pixel in u and v, camera frame, with colour),
     /// `NAME.rig.json` and `NAME.truth.json` into `dir`.
     pub fn write(&self, dir: &Path, name: &str, model: &SensorModel) -> Result<()> {
-        use freightsense::error::Error;
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let (rgb, depth) = self.render_through(model);
-        freightsense::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), &rgb)?;
-        freightsense::io::image::save_depth(&dir.join(format!("{name}.depth.png")), &depth)?;
-        let cloud = colored_cloud(&depth, &rgb, &self.camera, model.decimation);
         let comment = format!("freightsense synth boxes seed {} (camera optical frame, metres)", self.seed);
-        freightsense::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, &comment)?;
-        let write_json = |file: String, v: serde_json::Value| -> Result<()> {
-            let p = dir.join(file);
-            std::fs::write(&p, freightsense::io::json::pretty(&v)).map_err(|e| Error::io(&p, e))
-        };
-        write_json(format!("{name}.rig.json"), self.rig().to_json())?;
-        let mut truth = self.truth_json();
-        truth["ply_stride"] = json!(model.decimation);
-        write_json(format!("{name}.truth.json"), truth)
+        write_scene(dir, name, (&rgb, &depth, &self.camera), model.decimation, &comment, self.rig(), self.truth_json())
     }
 
     /// Writes a conveyor run (see [`BoxScene::conveyor_run`]) as the
@@ -747,6 +713,34 @@ impl Scene for Lit<'_> {
         }
         Some(hit)
     }
+}
+
+/// Writes one rendered scene into `dir`: `NAME.rgb.png`, `NAME.depth.png`,
+/// `NAME.ply` (every `stride`-th pixel in u and v, camera frame, with
+/// colour, `comment` in its header), `NAME.rig.json` and `NAME.truth.json`
+/// (`truth` with the PLY's `ply_stride`).
+pub(crate) fn write_scene(
+    dir: &Path,
+    name: &str,
+    (rgb, depth, camera): (&RgbImage, &DepthImage, &CameraModel),
+    stride: u32,
+    comment: &str,
+    rig: Rig,
+    mut truth: serde_json::Value,
+) -> Result<()> {
+    use freightsense::error::Error;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    freightsense::io::image::save_rgb(&dir.join(format!("{name}.rgb.png")), rgb)?;
+    freightsense::io::image::save_depth(&dir.join(format!("{name}.depth.png")), depth)?;
+    let cloud = colored_cloud(depth, rgb, camera, stride);
+    freightsense::io::ply::write_ply(&dir.join(format!("{name}.ply")), &cloud, comment)?;
+    let write_json = |file: String, v: serde_json::Value| -> Result<()> {
+        let p = dir.join(file);
+        std::fs::write(&p, freightsense::io::json::pretty(&v)).map_err(|e| Error::io(&p, e))
+    };
+    write_json(format!("{name}.rig.json"), rig.to_json())?;
+    truth["ply_stride"] = json!(stride);
+    write_json(format!("{name}.truth.json"), truth)
 }
 
 /// The camera-frame cloud of a depth image with each point's colour.

@@ -9,6 +9,7 @@
 pub mod boxes;
 pub mod eval;
 pub mod floor;
+pub mod grasp;
 pub mod height_eval;
 pub mod noise;
 pub mod obstacles;

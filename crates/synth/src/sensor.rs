@@ -5,6 +5,9 @@
 //! what it was tuned on.
 
 use super::noise::D455Noise;
+use super::render::Rendered;
+use freightsense::camera::CameraModel;
+use freightsense::depth::DepthImage;
 use freightsense::error::{Error, Result};
 use image::RgbImage;
 use nalgebra::Point3;
@@ -192,6 +195,41 @@ impl SensorModel {
             }
         }
         m
+    }
+
+    /// A clean rendering of `camera` through the model: the noise, the
+    /// occlusion band, holes on dark surfaces, the threshold filter at
+    /// `cut_m` (z-depth, metres) and the lighting; colour and depth.
+    pub fn apply(
+        &self,
+        clean: Rendered,
+        camera: &CameraModel,
+        seed: u64,
+        cut_m: Option<f64>,
+    ) -> (RgbImage, DepthImage) {
+        let (w, h) = (camera.width, camera.height);
+        let mut depth = self.noise.apply_depth(&clean.depth, w, h, 0.001, seed ^ 0xD455);
+        let mut lost = match self.baseline_m {
+            Some(b) => occlusion_band(&clean.depth, w as usize, camera.fx, b),
+            None => vec![false; depth.data.len()],
+        };
+        if self.dark_hole > 0.0 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x401E5);
+            for (l, px) in lost.iter_mut().zip(clean.rgb.pixels()) {
+                let grey = 0.299 * px.0[0] as f64 + 0.587 * px.0[1] as f64 + 0.114 * px.0[2] as f64;
+                let hole = rng.random::<f64>() < self.dark_hole;
+                *l |= grey < DARK_GREY && hole;
+            }
+        }
+        let cut_units = cut_m.map_or(u16::MAX, |c| (c / depth.scale) as u16);
+        for (d, l) in depth.data.iter_mut().zip(&lost) {
+            if *l || *d > cut_units {
+                *d = 0;
+            }
+        }
+        let mut rgb = clean.rgb;
+        self.light(&mut rgb);
+        (self.noise.apply_rgb(&rgb, seed ^ 0xC0105), depth)
     }
 
     /// Applies vignetting and the lighting gradient to a clean colour image.

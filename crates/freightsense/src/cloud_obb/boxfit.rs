@@ -204,17 +204,7 @@ pub fn fit_boxes_above(
         ));
     }
 
-    let spacing = neighbors::median_spacing(&pts, 2000).unwrap_or(0.005).max(1e-4);
-    let radius = params.radius_m.unwrap_or(params.radius_spacing_factor * spacing);
-    let grid = neighbors::CellGrid::new(&pts, radius);
-    let keep: Vec<bool> =
-        grid.neighbor_counts(params.min_neighbors).iter().map(|&c| c as usize >= params.min_neighbors).collect();
-    stats.spacing_m = spacing as f64;
-    stats.radius_m = radius as f64;
-    stats.min_neighbor_count = params.min_neighbors;
-    stats.outlier_count = keep.iter().filter(|k| !**k).count();
-    let clusters = grid.clusters(&keep, params.min_cluster_points);
-    stats.cluster_count = clusters.len();
+    let Clustering { spacing, keep, clusters } = cluster(&pts, params, &mut stats);
     // Touching boxes make one cluster: cut along the seams between them.
     let clusters: Vec<Vec<u32>> = match &params.seams {
         None => clusters,
@@ -281,6 +271,34 @@ pub fn fit_boxes_above(
     Ok(BoxesResult { boxes, rejected, stats, kept })
 }
 
+/// The points above the surface in objects: the sampling, which points
+/// survived radius outlier removal, and the Euclidean clusters.
+pub(crate) struct Clustering {
+    /// Median nearest-neighbour spacing, metres.
+    pub spacing: f32,
+    /// Per point: kept by the outlier removal.
+    pub keep: Vec<bool>,
+    /// Point indices per cluster, largest first.
+    pub clusters: Vec<Vec<u32>>,
+}
+
+/// Radius outlier removal and Euclidean clustering on one radius-neighbour
+/// graph at `params`' radius, the figures written into `stats`.
+pub(crate) fn cluster(pts: &[[f32; 3]], params: &BoxParams, stats: &mut FilterStats) -> Clustering {
+    let spacing = neighbors::median_spacing(pts, 2000).unwrap_or(0.005).max(1e-4);
+    let radius = params.radius_m.unwrap_or(params.radius_spacing_factor * spacing);
+    let grid = neighbors::CellGrid::new(pts, radius);
+    let keep: Vec<bool> =
+        grid.neighbor_counts(params.min_neighbors).iter().map(|&c| c as usize >= params.min_neighbors).collect();
+    stats.spacing_m = spacing as f64;
+    stats.radius_m = radius as f64;
+    stats.min_neighbor_count = params.min_neighbors;
+    stats.outlier_count = keep.iter().filter(|k| !**k).count();
+    let clusters = grid.clusters(&keep, params.min_cluster_points);
+    stats.cluster_count = clusters.len();
+    Clustering { spacing, keep, clusters }
+}
+
 /// The height of the densest layer of `z` values (the top face of a box
 /// seen from above: its points pile up at one height, the sides spread out).
 pub(crate) fn top_layer_height(z: &[f64], bin_m: f64) -> f64 {
@@ -314,7 +332,8 @@ fn median(v: &mut [f64]) -> f64 {
     v[mid]
 }
 
-fn fit_one(
+/// One cluster's box: top face, edges, rectangle; the reason when it is no box.
+pub(crate) fn fit_one(
     cluster: &[[f32; 3]],
     origin: &Point3<f64>,
     params: &BoxParams,
@@ -423,7 +442,7 @@ fn fit_one(
 }
 
 /// The top face as a plane, the indices of its points and their RMS distance.
-fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f64), String> {
+pub(crate) fn top_surface(pts: &[Point3<f64>]) -> std::result::Result<(Plane, Vec<usize>, f64), String> {
     let z: Vec<f64> = pts.iter().map(|p| p.z).collect();
     let peak = top_layer_height(&z, 0.004);
     // The noise of this layer sets its thickness (D455 noise grows with range).
@@ -528,7 +547,7 @@ fn open_top_face(points: &[P2], spacing: f64, min_width: f64) -> Option<Vec<usiz
 /// grid's border: the holes a stereo camera leaves inside a face (dark print,
 /// a label's barcode, glossy tape), which would otherwise cut the eroded
 /// face into pieces.
-fn fill_holes(occ: &mut [bool], w: usize, h: usize) {
+pub(crate) fn fill_holes(occ: &mut [bool], w: usize, h: usize) {
     let mut outside = vec![false; w * h];
     let mut stack: Vec<usize> = (0..w * h)
         .filter(|&i| {

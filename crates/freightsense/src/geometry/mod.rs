@@ -1,9 +1,11 @@
-//! Geometry shared by the algorithms: angle conventions, planes, 2D lines
-//! and rectangles.
+//! Geometry shared by the algorithms: angle conventions, planes, 2D lines,
+//! rectangles and circles.
 
+pub mod circle;
 pub mod plane;
 pub mod rect;
 
+pub use circle::Circle2;
 pub use plane::Plane;
 pub use rect::{Line2, P2, Rect2};
 

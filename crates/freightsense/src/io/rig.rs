@@ -19,6 +19,9 @@ pub struct Rig {
     pub camera_to_platform: Option<Isometry3<f64>>,
     /// `p_robot = T · p_camera`, for a camera on a robot.
     pub camera_to_robot: Option<Isometry3<f64>>,
+    /// `p_base = T · p_camera`, the base frame of a robot arm that picks
+    /// from the platform (`grasp` gives its grasps in it too).
+    pub camera_to_base: Option<Isometry3<f64>>,
 }
 
 #[derive(Deserialize, Serialize)]
@@ -51,6 +54,8 @@ struct RawRig {
     camera_to_platform: Option<[[f64; 4]; 4]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     camera_to_robot: Option<[[f64; 4]; 4]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    camera_to_base: Option<[[f64; 4]; 4]>,
 }
 
 fn default_depth_scale() -> f64 {
@@ -102,7 +107,13 @@ impl Rig {
 
     /// A rig with intrinsics only.
     pub fn from_camera(camera: CameraModel) -> Self {
-        Rig { camera, depth_scale: Rig::DEFAULT_DEPTH_SCALE, camera_to_platform: None, camera_to_robot: None }
+        Rig {
+            camera,
+            depth_scale: Rig::DEFAULT_DEPTH_SCALE,
+            camera_to_platform: None,
+            camera_to_robot: None,
+            camera_to_base: None,
+        }
     }
 
     /// A camera mounted over a platform, at the RealSense depth scale (1 mm).
@@ -112,6 +123,7 @@ impl Rig {
             depth_scale: Rig::DEFAULT_DEPTH_SCALE,
             camera_to_platform: Some(camera_to_platform),
             camera_to_robot: None,
+            camera_to_base: None,
         }
     }
 
@@ -153,6 +165,8 @@ impl Rig {
             raw.camera_to_platform.as_ref().map(|m| isometry_from_rows(m, "camera_to_platform")).transpose()?;
         let camera_to_robot =
             raw.camera_to_robot.as_ref().map(|m| isometry_from_rows(m, "camera_to_robot")).transpose()?;
+        let camera_to_base =
+            raw.camera_to_base.as_ref().map(|m| isometry_from_rows(m, "camera_to_base")).transpose()?;
         Ok(Rig {
             camera: CameraModel {
                 width: c.width,
@@ -166,6 +180,7 @@ impl Rig {
             depth_scale: raw.depth_scale,
             camera_to_platform,
             camera_to_robot,
+            camera_to_base,
         })
     }
 
@@ -190,6 +205,7 @@ impl Rig {
             depth_scale: self.depth_scale,
             camera_to_platform: self.camera_to_platform.as_ref().map(isometry_to_rows),
             camera_to_robot: self.camera_to_robot.as_ref().map(isometry_to_rows),
+            camera_to_base: self.camera_to_base.as_ref().map(isometry_to_rows),
         };
         crate::io::json::value_of(&raw)
     }
