@@ -91,7 +91,7 @@ fn setup(a: &Args) -> Result<Setup> {
     if !(0.0..=1.0).contains(&a.min_confidence) {
         return Err(Error::Invalid(format!("--min-confidence must be within 0 to 1, got {}", a.min_confidence)));
     }
-    if !(a.max_height_m > a.min_height_m) {
+    if a.max_height_m.is_nan() || a.min_height_m.is_nan() || a.max_height_m <= a.min_height_m {
         return Err(Error::Invalid(format!(
             "--max-height-m ({}) must be above --min-height-m ({})",
             a.max_height_m, a.min_height_m

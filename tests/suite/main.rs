@@ -10,6 +10,7 @@ mod accuracy;
 mod cloud_obb;
 mod contract;
 mod fuse;
+mod grasp;
 mod guide;
 mod height_layers;
 mod mcap_integrity;

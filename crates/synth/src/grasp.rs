@@ -314,7 +314,7 @@ impl GraspScene {
 
     /// The rig of the scene's camera.
     pub fn rig(&self) -> Rig {
-        Rig::over_platform(self.camera.clone(), self.camera_to_platform)
+        Rig::over_platform(self.camera, self.camera_to_platform)
     }
 
     /// The ground truth, `freightsense.synth-grasp.truth.v1`.
@@ -369,7 +369,8 @@ impl GraspScene {
         let c = if o.textured {
             // A label and bands of print, in the object's own coordinates.
             let band = ((local.x * 60.0 + local.y * 25.0).sin() * 0.5 + 0.5) > 0.8;
-            let letters = hash(o.seed, (local.x * 400.0).floor() as i64, (local.y * 400.0).floor() as i64) % 7 == 0;
+            let letters =
+                hash(o.seed, (local.x * 400.0).floor() as i64, (local.y * 400.0).floor() as i64).is_multiple_of(7);
             if band {
                 base.map(|v| v * 0.7)
             } else if letters {
@@ -498,7 +499,7 @@ impl GraspEval {
     /// The figures as a markdown table, by shape and over all.
     pub fn markdown(&self) -> String {
         let mut s = String::from(
-            "| objects | n | shape right | centre p95 | yaw p95 | diameter p95 | opening below size | grasped |\n|---|---|---|---|---|---|---|---|\n",
+            "| objects | n | shape right | centre p95 | yaw p95 | diameter p95 | opening below size | grasped | grasped with a wrong shape |\n|---|---|---|---|---|---|---|---|---|\n",
         );
         let mut row = |name: &str, o: Vec<&ObjectResult>| {
             let right = o.iter().filter(|r| r.shape_right).count();
@@ -508,11 +509,12 @@ impl GraspEval {
                 o.iter().filter(|r| r.shape_right).filter_map(|r| r.diameter_m.map(|d| d * 1e3)).collect();
             let below = o.iter().filter(|r| r.opening_margin_m.is_some_and(|m| m < 0.0)).count();
             let grasped = o.iter().filter(|r| r.reachable).count();
+            let wrong = o.iter().filter(|r| r.reachable && !r.shape_right).count();
             let p = |v: &[f64], unit: &str| {
                 if v.is_empty() { "–".to_string() } else { format!("{:.2}{unit}", percentile(v, 95.0)) }
             };
             s += &format!(
-                "| {name} | {} | {:.1} % | {} | {} | {} | {below} | {grasped} |\n",
+                "| {name} | {} | {:.1} % | {} | {} | {} | {below} | {grasped} | {wrong} |\n",
                 o.len(),
                 100.0 * right as f64 / o.len().max(1) as f64,
                 p(&cen, " mm"),

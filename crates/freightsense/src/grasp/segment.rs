@@ -23,7 +23,7 @@ pub struct SegmentParams {
 
 impl Default for SegmentParams {
     fn default() -> Self {
-        SegmentParams { cell_spacing_factor: 1.5, step_m: 0.012, neck_m: 0.004, min_width_m: 0.02 }
+        SegmentParams { cell_spacing_factor: 1.5, step_m: 0.008, neck_m: 0.004, min_width_m: 0.02 }
     }
 }
 
@@ -64,67 +64,23 @@ pub fn split_objects(
     let occ: Vec<bool> = top.iter().map(|t| t.is_finite()).collect();
     let step = params.step_m as f32;
     let (regions, count) = components(w, h, &occ, |a, b| (top[a] - top[b]).abs() < step);
-    let regions = merge_thin(regions, count, w, h, ((params.min_width_m / 2.0 / cell).ceil() as u32).max(1));
-    // Each region cut at its necks; labels renumbered over all regions.
+    let k_wide = ((params.min_width_m / 2.0 / cell).ceil() as u32).max(1);
+    let regions = merge_thin(regions, count, w, h, k_wide);
+    // Each region cut at its necks, on its own bounding box; labels
+    // renumbered over all regions.
     let mut label = vec![0u32; w * h];
     let mut next = 0u32;
     let k = ((params.neck_m / cell).ceil() as u32).max(1);
-    for r in 1..=count {
-        let mut mask: Vec<bool> = regions.iter().map(|&l| l == r).collect();
-        if !mask.iter().any(|m| *m) {
-            continue;
-        }
-        // Holes in a top (dark print the camera lost, edge pixels) are no
-        // necks: filled, and the outline closed by two cells.
-        let mut filled = close(&mask, w, h, 2);
-        fill_holes(&mut filled, w, h);
-        let dist = chamfer_distance(&filled, w, h);
-        // Chamfer 3-4 units: 3 per cell step.
-        let core: Vec<bool> = dist.iter().map(|&d| d > 3 * k).collect();
-        let (cores, n) = components(w, h, &core, |_, _| true);
-        let area = mask.iter().filter(|m| **m).count();
-        let mut sizes = vec![0usize; n as usize + 1];
-        for &c in &cores {
-            sizes[c as usize] += 1;
-        }
-        // A core counts when it holds a tenth of the region (not a stray knob).
-        let big: Vec<u32> = (1..=n).filter(|&c| sizes[c as usize] * 10 >= area).collect();
-        if big.len() < 2 {
-            for (l, m) in label.iter_mut().zip(&mask) {
-                if *m {
-                    *l = next + 1;
-                }
-            }
-            next += 1;
-            continue;
-        }
-        mask = filled;
-        // Every region cell to the nearest big core, by breadth-first growth.
-        let mut queue = VecDeque::new();
-        for (i, &c) in cores.iter().enumerate() {
-            if let Some(j) = big.iter().position(|&b| b == c) {
-                label[i] = next + 1 + j as u32;
-                queue.push_back(i);
+    for (r, view) in views(&regions, count, w, h).into_iter().enumerate() {
+        let Some(view) = view else { continue };
+        let (pieces, n) = split_region(&view.mask, view.w, view.h, k);
+        for (i, &p) in pieces.iter().enumerate() {
+            let g = view.global(i, w);
+            if p > 0 && (regions[g] == r as u32 + 1 || label[g] == 0) {
+                label[g] = next + p;
             }
         }
-        while let Some(i) = queue.pop_front() {
-            for j in around(i, w, h) {
-                if mask[j] && label[j] == 0 {
-                    label[j] = label[i];
-                    queue.push_back(j);
-                }
-            }
-        }
-        if !narrow_necks(&label, &mask, w, h, next + 1..next + 1 + big.len() as u32) {
-            for (l, m) in label.iter_mut().zip(&mask) {
-                if *m {
-                    *l = next + 1;
-                }
-            }
-            next += 1;
-            continue;
-        }
-        next += big.len() as u32;
+        next += n;
     }
     let mut out = vec![Vec::new(); next as usize];
     for (&c, &i) in cell_of.iter().zip(members) {
@@ -135,6 +91,99 @@ pub fn split_objects(
     out.retain(|o| o.len() >= min_points);
     out.sort_by_key(|o| std::cmp::Reverse(o.len()));
     out
+}
+
+/// One region's cells on its bounding box, two cells of margin around.
+struct View {
+    /// Column and row of the box's corner in the cluster's grid.
+    x0: usize,
+    y0: usize,
+    /// The box's size, cells.
+    w: usize,
+    h: usize,
+    /// The region's cells.
+    mask: Vec<bool>,
+}
+
+impl View {
+    /// The cluster grid's index of the box's cell `i`.
+    fn global(&self, i: usize, w: usize) -> usize {
+        (self.y0 + i / self.w) * w + self.x0 + i % self.w
+    }
+}
+
+/// Every region's [`View`] (`None` for a label no cell has), in one pass
+/// over the grid: the morphology then costs each region its own size, not
+/// the cluster's.
+fn views(regions: &[u32], count: u32, w: usize, h: usize) -> Vec<Option<View>> {
+    let mut bounds = vec![(usize::MAX, usize::MAX, 0usize, 0usize); count as usize];
+    for (i, &l) in regions.iter().enumerate() {
+        if l > 0 {
+            let b = &mut bounds[l as usize - 1];
+            let (x, y) = (i % w, i / w);
+            *b = (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y));
+        }
+    }
+    const PAD: usize = 2;
+    bounds
+        .iter()
+        .enumerate()
+        .map(|(r, &(x0, y0, x1, y1))| {
+            if x0 == usize::MAX {
+                return None;
+            }
+            let (x0, y0) = (x0.saturating_sub(PAD), y0.saturating_sub(PAD));
+            let (x1, y1) = ((x1 + PAD).min(w - 1), (y1 + PAD).min(h - 1));
+            let (vw, vh) = (x1 - x0 + 1, y1 - y0 + 1);
+            let mask = (0..vw * vh).map(|i| regions[(y0 + i / vw) * w + x0 + i % vw] == r as u32 + 1).collect();
+            Some(View { x0, y0, w: vw, h: vh, mask })
+        })
+        .collect()
+}
+
+/// A region cut at its necks: a piece label per cell (0 = none) and the
+/// number of pieces (1 when it is one object). Holes in a top (dark print
+/// the camera lost, edge pixels) are no necks: filled, and the outline
+/// closed by two cells, before an erosion by `k` cells looks for cores.
+fn split_region(mask: &[bool], w: usize, h: usize, k: u32) -> (Vec<u32>, u32) {
+    let mut filled = close(mask, w, h, 2);
+    fill_holes(&mut filled, w, h);
+    let whole = || (filled.iter().map(|&m| u32::from(m)).collect::<Vec<u32>>(), 1);
+    let dist = chamfer_distance(&filled, w, h);
+    // Chamfer 3-4 units: 3 per cell step.
+    let core: Vec<bool> = dist.iter().map(|&d| d > 3 * k).collect();
+    let (cores, n) = components(w, h, &core, |_, _| true);
+    let area = mask.iter().filter(|m| **m).count();
+    let mut sizes = vec![0usize; n as usize + 1];
+    for &c in &cores {
+        sizes[c as usize] += 1;
+    }
+    // A core counts when it holds a tenth of the region (not a stray knob).
+    let big: Vec<u32> = (1..=n).filter(|&c| sizes[c as usize] * 10 >= area).collect();
+    if big.len() < 2 {
+        return whole();
+    }
+    // Every region cell to the nearest big core, by breadth-first growth.
+    let mut label = vec![0u32; w * h];
+    let mut queue = VecDeque::new();
+    for (i, &c) in cores.iter().enumerate() {
+        if let Some(j) = big.iter().position(|&b| b == c) {
+            label[i] = 1 + j as u32;
+            queue.push_back(i);
+        }
+    }
+    while let Some(i) = queue.pop_front() {
+        for j in around(i, w, h) {
+            if filled[j] && label[j] == 0 {
+                label[j] = label[i];
+                queue.push_back(j);
+            }
+        }
+    }
+    if !narrow_necks(&label, &filled, w, h, 1..1 + big.len() as u32) {
+        return whole();
+    }
+    (label, big.len() as u32)
 }
 
 /// Morphological closing of `mask` by `r` cells (dilate, then erode).
@@ -175,15 +224,22 @@ fn narrow_necks(label: &[u32], mask: &[bool], w: usize, h: usize, labels: std::o
 
 /// Regions too thin for an object (no cell `k` cells from their border: the
 /// halo an oblique side wall's noisy points leave around a top) join the
-/// neighbouring region they share most cells' borders with.
+/// neighbouring region they share most cells' borders with, or, with none,
+/// are dropped (label 0).
 fn merge_thin(mut regions: Vec<u32>, count: u32, w: usize, h: usize, k: u32) -> Vec<u32> {
-    for r in 1..=count {
-        let mask: Vec<bool> = regions.iter().map(|&l| l == r).collect();
-        if chamfer_distance(&mask, w, h).iter().any(|&d| d > 3 * k) {
+    let all = views(&regions, count, w, h);
+    for (r, view) in all.iter().enumerate() {
+        let Some(view) = view else { continue };
+        let r = r as u32 + 1;
+        // Measured as the top it is: its holes filled and its outline closed.
+        let mut solid = close(&view.mask, view.w, view.h, 2);
+        fill_holes(&mut solid, view.w, view.h);
+        if chamfer_distance(&solid, view.w, view.h).iter().any(|&d| d > 3 * k) {
             continue;
         }
+        let cells: Vec<usize> = (0..view.mask.len()).filter(|&i| view.mask[i]).map(|i| view.global(i, w)).collect();
         let mut shared = std::collections::HashMap::new();
-        for i in (0..w * h).filter(|&i| mask[i]) {
+        for &i in &cells {
             for j in around(i, w, h) {
                 let l = regions[j];
                 if l != 0 && l != r {
@@ -191,12 +247,10 @@ fn merge_thin(mut regions: Vec<u32>, count: u32, w: usize, h: usize, k: u32) -> 
                 }
             }
         }
-        if let Some((&to, _)) = shared.iter().max_by_key(|(l, n)| (**n, std::cmp::Reverse(**l))) {
-            for (l, m) in regions.iter_mut().zip(&mask) {
-                if *m {
-                    *l = to;
-                }
-            }
+        // Alone, it is debris (a piece of wall, flying pixels): dropped.
+        let to = shared.iter().max_by_key(|(l, n)| (**n, std::cmp::Reverse(**l))).map_or(0, |(&l, _)| l);
+        for &i in &cells {
+            regions[i] = to;
         }
     }
     regions
@@ -205,10 +259,10 @@ fn merge_thin(mut regions: Vec<u32>, count: u32, w: usize, h: usize, k: u32) -> 
 /// The 8-neighbours of cell `i` of a `w`×`h` grid.
 fn around(i: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
     let (x, y) = ((i % w) as i64, (i / w) as i64);
-    (-1i64..=1).flat_map(move |dy| (-1i64..=1).map(move |dx| (x + dx, y + dy))).filter_map(move |(a, b)| {
-        (a >= 0 && b >= 0 && (a as usize) < w && (b as usize) < h && (a, b) != (x, y))
-            .then(|| b as usize * w + a as usize)
-    })
+    (-1i64..=1)
+        .flat_map(move |dy| (-1i64..=1).map(move |dx| (x + dx, y + dy)))
+        .filter(move |&(a, b)| a >= 0 && b >= 0 && (a as usize) < w && (b as usize) < h && (a, b) != (x, y))
+        .map(move |(a, b)| b as usize * w + a as usize)
 }
 
 /// 8-connected components of the cells with `occ`, two neighbours joined
