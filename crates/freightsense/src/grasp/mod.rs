@@ -25,7 +25,9 @@ use shape::{Evidence, Measured, fit_shape};
 /// Tuning of [`find_grasps`]; `Default` is what the CLI uses.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraspParams {
-    /// The crop, clustering and box fit of `cloud-obb`.
+    /// The crop, clustering and box fit of `cloud-obb`; its
+    /// `min_cluster_points` is the fewest points of an object however
+    /// sparse the cloud (on a dense one, those of a `segment.min_width_m` square).
     pub boxes: BoxParams,
     /// How clusters are cut into objects.
     pub segment: SegmentParams,
@@ -43,7 +45,7 @@ pub struct GraspParams {
 impl Default for GraspParams {
     fn default() -> Self {
         GraspParams {
-            boxes: BoxParams { min_cluster_points: 60, min_top_width_m: 0.02, ..BoxParams::default() },
+            boxes: BoxParams { min_cluster_points: 10, min_top_width_m: 0.02, ..BoxParams::default() },
             segment: SegmentParams::default(),
             clearance_m: 0.01,
             approach_m: 0.1,
@@ -170,22 +172,49 @@ pub fn find_grasps(
     let origin = Point3::from(camera_to_platform.translation.vector);
     let clustering = cluster(&pts, &boxes, &mut stats);
     let spacing = clustering.spacing as f64;
+    // The fewest points of an object: a square as wide as the narrowest one kept.
+    let min_points = boxes.min_cluster_points.max((params.segment.min_width_m / spacing.max(1e-4)).powi(2) as usize);
     let objects: Vec<Vec<u32>> = clustering
         .clusters
         .par_iter()
-        .flat_map_iter(|m| split_objects(&pts, m, spacing, &params.segment, boxes.min_cluster_points))
+        .flat_map_iter(|m| split_objects(&pts, m, spacing, &params.segment, min_points))
         .collect();
     let found: Vec<std::result::Result<GraspObject, Rejected>> = objects
         .par_iter()
         .enumerate()
-        .map(|(k, members)| {
+        .flat_map_iter(|(k, members)| {
             let object: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
-            match fit_shape(&object, &origin, &boxes, boxes.seed.wrapping_add(k as u64)) {
-                Ok(fit) => Ok(grasp_object(fit, object.len(), params, table)),
-                Err(reason) => {
+            let seed = boxes.seed.wrapping_add(k as u64);
+            let fit = fit_shape(&object, &origin, &boxes, seed);
+            if let Ok(f) = &fit
+                && f.confidence >= params.min_confidence
+            {
+                return vec![Ok(grasp_object(f.clone(), object.len(), params, table))];
+            }
+            // Uncertain: perhaps two touching objects whose tops the height
+            // map joined (a box against a lying cylinder's flank). Kept
+            // apart when both pieces are sure of their shapes.
+            let pieces = layer_pieces(&object, spacing, min_points).into_iter().find_map(|pieces| {
+                let fits: Vec<_> = pieces.iter().map(|p| (fit_shape(p, &origin, &boxes, seed), p.len())).collect();
+                fits.iter()
+                    .all(|(f, _)| f.as_ref().is_ok_and(|f| f.confidence >= params.min_confidence))
+                    .then_some(fits)
+            });
+            match (pieces, fit) {
+                (Some(fits), _) => fits
+                    .into_iter()
+                    .filter_map(|(f, n)| f.ok().map(|f| Ok(grasp_object(f, n, params, table))))
+                    .collect::<Vec<_>>(),
+                (None, Ok(f)) => vec![Ok(grasp_object(f, object.len(), params, table))],
+                (None, Err(reason)) => {
                     let p: Vec<Point3<f64>> = object.iter().map(p64).collect();
                     let c = mean_and_covariance(p.iter()).0;
-                    Err(Rejected { points_count: object.len(), centroid_m: [c.x, c.y, c.z], axis_deg: 0.0, reason })
+                    vec![Err(Rejected {
+                        points_count: object.len(),
+                        centroid_m: [c.x, c.y, c.z],
+                        axis_deg: 0.0,
+                        reason,
+                    })]
                 }
             }
         })
@@ -199,13 +228,64 @@ pub fn find_grasps(
     }
     if found_objects.is_empty() {
         let why = rejected.first().map_or_else(
-            || format!("no cluster of at least {} points above the surface", boxes.min_cluster_points),
+            || format!("no cluster of at least {min_points} points above the surface"),
             |r| format!("{} cluster(s) above the surface, none an object: {}", rejected.len(), r.reason),
         );
         return Err(Error::not_found(ErrorKind::NoBox, format!("no object found: {why}")));
     }
     found_objects.sort_by(|a, b| b.center_m[2].total_cmp(&a.center_m[2]));
     Ok(GraspResult { objects: found_objects, rejected, stats })
+}
+
+/// Ways to cut an object in two at one of its flat layers: the four heights
+/// (4 mm bins) that stand out most from their neighbours' counts, each
+/// layer taken where the height map is flat there (a box's top, not a
+/// cylinder's flank passing through that height); a piece is the layer's
+/// footprint with what lies under it, the other the rest, each at least
+/// `min_points`.
+fn layer_pieces(object: &[[f32; 3]], spacing: f64, min_points: usize) -> Vec<[Vec<[f32; 3]>; 2]> {
+    const BIN: f32 = 0.004;
+    let lo = object.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+    let n = ((object.iter().map(|p| p[2]).fold(lo, f32::max) - lo) / BIN) as usize + 1;
+    if !(3..=100_000).contains(&n) {
+        return Vec::new();
+    }
+    let mut hist = vec![0f32; n];
+    for p in object {
+        hist[((p[2] - lo) / BIN) as usize] += 1.0;
+    }
+    let mut bumps: Vec<(usize, f32)> = (1..n - 1).map(|i| (i, hist[i] - (hist[i - 1] + hist[i + 1]) / 2.0)).collect();
+    bumps.retain(|b| b.1 > 0.0);
+    bumps.sort_by(|a, b| b.1.total_cmp(&a.1));
+    // The height map: each cell's highest point.
+    let cell = (1.5 * spacing).max(1e-3) as f32;
+    let key = |p: &[f32; 3]| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
+    let mut top: std::collections::HashMap<(i64, i64), f32> = std::collections::HashMap::new();
+    for p in object {
+        let t = top.entry(key(p)).or_insert(f32::NEG_INFINITY);
+        *t = t.max(p[2]);
+    }
+    let around = |(x, y): (i64, i64)| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dx| (x + dx, y + dy)));
+    bumps
+        .into_iter()
+        .take(4)
+        .filter_map(|(i, _)| {
+            let z = lo + (i as f32 + 0.5) * BIN;
+            // Flat cells at the layer, grown by one cell (the rim's jitter).
+            let flat: Vec<(i64, i64)> = top
+                .iter()
+                .filter(|(c, t)| {
+                    (**t - z).abs() < 1.5 * BIN
+                        && around(**c).all(|d| top.get(&d).is_none_or(|u| (u - **t).abs() < BIN))
+                })
+                .map(|(c, _)| *c)
+                .collect();
+            let cells: std::collections::HashSet<(i64, i64)> = flat.into_iter().flat_map(around).collect();
+            let (a, b): (Vec<[f32; 3]>, Vec<[f32; 3]>) =
+                object.iter().partition(|p| p[2] < z + 1.5 * BIN && cells.contains(&key(p)));
+            (a.len() >= min_points && b.len() >= min_points).then_some([a, b])
+        })
+        .collect()
 }
 
 /// The object's output fields and its grasp from its shape fit.
@@ -283,4 +363,60 @@ fn grasp_object(fit: shape::ShapeFit, points_used: usize, params: &GraspParams, 
         Err(why) => object.reason = Some(why),
     }
     object
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// The surface a camera 0.6 m straight above sees, every 1.5 mm: a box
+    /// 6 × 4 cm with its top at 5 cm against the flank of a cylinder of 4 cm
+    /// radius lying along y, both resting on the surface (not in the cloud).
+    fn box_against_a_lying_cylinder() -> Vec<[f32; 3]> {
+        let mut pts = Vec::new();
+        for i in -80..=80 {
+            for j in -40..=40 {
+                let (x, y) = (i as f64 * 0.0015, j as f64 * 0.0015);
+                let cyl =
+                    if (x - 0.04).abs() < 0.04 { 0.04 + (0.04f64.powi(2) - (x - 0.04).powi(2)).sqrt() } else { 0.0 };
+                let boxed = if (-0.06..=0.0).contains(&x) && y.abs() <= 0.02 { 0.05 } else { 0.0 };
+                let z = cyl.max(boxed);
+                if z > 0.02 {
+                    pts.push([x as f32, y as f32, z as f32]);
+                }
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn a_box_against_a_lying_cylinder_is_two_objects_with_their_grasps() {
+        let pts = box_against_a_lying_cylinder();
+        let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let t = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.6), down);
+        let n = pts.len();
+        let r = find_grasps(pts, n, &t, &GraspParams::default(), &GripperTable::default()).unwrap();
+        let shapes: Vec<(Shape, Option<Axis>)> = r.objects.iter().map(|o| (o.shape, o.axis)).collect();
+        assert_eq!(shapes, [(Shape::Cylinder, Some(Axis::Horizontal)), (Shape::Cuboid, None)], "{:?}", r.objects);
+        let (cyl, cuboid) = (&r.objects[0], &r.objects[1]);
+        assert!((cyl.diameter_m.unwrap() - 0.08).abs() < 0.002 && (cyl.center_m[0] - 0.04).abs() < 0.002);
+        assert!((cyl.yaw_deg.unwrap().abs() - 90.0).abs() < 1.0, "{:?}", cyl.yaw_deg);
+        assert!(
+            (cuboid.size_m[0] - 0.06).abs() < 0.004 && (cuboid.size_m[1] - 0.04).abs() < 0.004,
+            "{:?}",
+            cuboid.size_m
+        );
+        // The box closes across its 4 cm side with the parallel gripper, the cylinder in the three-finger one.
+        let g = cuboid.grasp.unwrap();
+        assert_eq!(cuboid.gripper, Some(GripperKind::Parallel));
+        assert!((g.width_m - cuboid.size_m[1]).abs() < 1e-12 && g.opening_m >= 0.04 + 0.02 - 0.004);
+        assert!(
+            g.closing_direction.unwrap()[0].abs() < 0.05,
+            "across the short side, along y: {:?}",
+            g.closing_direction
+        );
+        assert_eq!(cyl.gripper, Some(GripperKind::ThreeFinger));
+        assert!((cyl.grasp.unwrap().grasp_m[2] - 0.04).abs() < 0.002, "closed at the axis height");
+    }
 }

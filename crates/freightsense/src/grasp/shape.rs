@@ -143,7 +143,7 @@ pub fn fit_shape(
     let circle = Circle2::fit_ransac(&rim, spacing, 200, seed);
     evidence.rim_rms_m = circle.map(|c| c.rms(&rim));
     if fill < DISC_FILL {
-        let c = circle.ok_or("its top's outline fits no circle")?;
+        let mut c = circle.ok_or("its top's outline fits no circle")?;
         // The rim on its circle within the sampling's and the noise's
         // reach, and the circle as wide as the object's footprint.
         let rim_limit = (RIM_SPACINGS * spacing).max(0.003);
@@ -152,6 +152,11 @@ pub fn fit_shape(
         let confidence = support(DISC_FILL - fill, 0.08)
             .min(support(rim_limit - c.rms(&rim), rim_limit / 2.0))
             .min(support(0.15 * d - (d - width).abs(), 0.05 * d));
+        if d > 1.5 * 2.0 * foot.half[0] {
+            // A circle wider than the object (a stray arc of a merged
+            // outline): the footprint's centre and width say more.
+            c = Circle2 { center: foot.center, radius: foot.half[1] };
+        }
         let z = (plane.d - plane.normal.x * c.center.x - plane.normal.y * c.center.y) / plane.normal.z;
         // The outermost sample of a bin lies on average half a spacing inside the rim.
         let diameter_m = 2.0 * (c.radius + RIM_INSET * spacing);
@@ -254,15 +259,19 @@ fn fit_lying(pts: &[Point3<f64>], center: &P2, angle_rad: f64, seed: u64) -> std
     // obliquely, a neighbour's edge are not on the circle), then the angle
     // whose least-squares circle through them fits best.
     let first = section_points(angle_rad, pts);
-    let c0 = Circle2::fit_ransac(&first, SECTION_BAND_M, 100, seed).ok_or("its cross-section fits no circle")?;
+    let sparse: Vec<P2> = first.iter().step_by(first.len().div_ceil(2000).max(1)).copied().collect();
+    let c0 = Circle2::fit_ransac(&sparse, SECTION_BAND_M, 100, seed).ok_or("its cross-section fits no circle")?;
     let inliers: Vec<Point3<f64>> =
         pts.iter().zip(&first).filter(|(_, q)| c0.residual(q).abs() < SECTION_BAND_M).map(|(p, _)| *p).collect();
-    let section = |a: f64| -> Option<(Circle2, f64)> {
-        let sz = section_points(a, &inliers);
+    let section = |a: f64, pts: &[Point3<f64>]| -> Option<(Circle2, f64)> {
+        let sz = section_points(a, pts);
         let c = Circle2::fit(&sz)?;
         Some((c, c.rms(&sz)))
     };
-    let cost = |a: f64| section(a).map_or(f64::INFINITY, |(_, r)| r);
+    // The angle from an even sample of the inliers (two thousand fix it to
+    // a hundredth of a degree), the circle at it from all of them.
+    let sample: Vec<Point3<f64>> = inliers.iter().step_by(inliers.len().div_ceil(2000).max(1)).copied().collect();
+    let cost = |a: f64| section(a, &sample).map_or(f64::INFINITY, |(_, r)| r);
     // A coarse scan of ±6°, then golden section around the best.
     let step = 1f64.to_radians();
     let best =
@@ -278,7 +287,7 @@ fn fit_lying(pts: &[Point3<f64>], center: &P2, angle_rad: f64, seed: u64) -> std
         }
     }
     let a = (lo + hi) / 2.0;
-    let (c, rms_m) = section(a).ok_or("its cross-section fits no circle")?;
+    let (c, rms_m) = section(a, &inliers).ok_or("its cross-section fits no circle")?;
     let u = P2::new(a.cos(), a.sin());
     let v = P2::new(-a.sin(), a.cos());
     let mut along: Vec<f64> = pts.iter().map(|p| (P2::new(p.x, p.y) - center).dot(&u)).collect();
