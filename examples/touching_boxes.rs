@@ -7,31 +7,21 @@
 
 use freightsense::cloud_obb::boxfit::BoxParams;
 use freightsense::cloud_obb::seams::SeamParams;
-use freightsense_synth::boxes::BoxSceneOptions;
-use freightsense_synth::eval::BoxSplit;
+use freightsense_synth::eval::SplitArgs;
 use freightsense_synth::touching::{TOUCHING_SEED_OFFSET, evaluate_touching, split_scene};
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    let write = args.iter().position(|a| a == "--write").map(|i| {
-        let dir = args.get(i + 1).cloned().unwrap_or_else(|| ".".into());
-        args.drain(i..(i + 2).min(args.len()));
-        dir
-    });
-    let name = args.first().map_or("dev", String::as_str);
-    let Some(split) = BoxSplit::parse(name) else {
-        eprintln!("split `{name}`: dev, looked or held-out");
+    let a = SplitArgs::parse(std::env::args().skip(1).collect(), (848, 480)).unwrap_or_else(|e| {
+        eprintln!("{e}");
         std::process::exit(2);
-    };
-    let count: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(40);
-    let width = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(848);
-    let height = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(480);
-    let opts = BoxSceneOptions { width, height, ..Default::default() };
+    });
+    let (split, count, opts, name) = (a.split, a.count, a.opts, a.name.as_str());
+    let (width, height) = (opts.width, opts.height);
     let first = split.first_seed() + TOUCHING_SEED_OFFSET;
-    if let Some(dir) = write {
+    if let Some(dir) = &a.write {
         for seed in first..first + count {
             let (scene, layout, model) = split_scene(split, seed, &opts);
-            if let Err(e) = scene.write(std::path::Path::new(&dir), &format!("touching_{seed}"), &model) {
+            if let Err(e) = scene.write(dir, &format!("touching_{seed}"), &model) {
                 eprintln!("{e}");
                 std::process::exit(1);
             }

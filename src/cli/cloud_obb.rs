@@ -310,14 +310,7 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
         let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
         pose_json(&pose, Input::Depth { depth: &f.path, rig: Some(&rig_path) }, viz.as_deref())
     };
-    super::ordered_parallel(
-        frames.into_iter().map(Ok),
-        |f| {
-            let r = measure(&f);
-            (f, r)
-        },
-        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r),
-    )?;
+    batch.frames(frames, "depth", measure)?;
     batch.finish()
 }
 

@@ -259,14 +259,7 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
     };
     let mut batch =
         super::Batch::new("fuse", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
-    super::ordered_parallel(
-        frames.into_iter().map(Ok),
-        |f| {
-            let r = measure(&f);
-            (f, r)
-        },
-        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
-    )?;
+    batch.frames(frames, "rgb", measure)?;
     batch.finish()
 }
 

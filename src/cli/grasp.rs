@@ -60,7 +60,7 @@ pub struct Args {
     /// a lying cylinder at its axis).
     #[arg(long, default_value_t = GraspParams::default().hold_m, value_name = "M")]
     hold_m: f64,
-    /// Objects whose shape confidence is below this (0.5–1) get no grasp.
+    /// Objects whose shape confidence (0–1, 0.5 on a threshold of the evidence) is below this get no grasp.
     #[arg(long, default_value_t = GraspParams::default().min_confidence, value_name = "C")]
     min_confidence: f64,
     /// Use every N-th depth pixel in u and v (1 = all).
@@ -188,14 +188,7 @@ fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
         let r = depth_grasps(s, &rig, &t, &rays, &depth, a.stride, &f.path)?;
         Ok(output_json(&r, Input::Depth { depth: &f.path, rig: &rig_path }, &t, rig.camera_to_base.as_ref()))
     };
-    super::ordered_parallel(
-        frames.into_iter().map(Ok),
-        |f| {
-            let r = measure(&f);
-            (f, r)
-        },
-        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), r),
-    )?;
+    batch.frames(frames, "depth", measure)?;
     batch.finish()
 }
 

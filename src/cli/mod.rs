@@ -444,6 +444,25 @@ impl Batch {
         }
     }
 
+    /// Measures every frame of a folder on the thread pool and writes each
+    /// result (or its error record, `input` naming the file's role) in the
+    /// frames' order.
+    pub fn frames<R: Into<Measured> + Send>(
+        &mut self,
+        frames: Vec<freightsense::io::frames::FrameFile>,
+        input: &str,
+        measure: impl Fn(&freightsense::io::frames::FrameFile) -> freightsense::Result<R> + Sync,
+    ) -> freightsense::Result<()> {
+        ordered_parallel(
+            frames.into_iter().map(Ok),
+            |f| {
+                let r = measure(&f);
+                (f, r)
+            },
+            |(f, r)| self.emit(&f.name, f.timestamp_ns, (input, &f.path), r),
+        )
+    }
+
     /// Writes a failed frame's error record with the fields of `extra` (an
     /// object) added, as a sequence subcommand reports what it did instead.
     pub fn emit_failure(

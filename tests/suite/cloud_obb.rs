@@ -378,9 +378,9 @@ fn a_decimated_cloud_through_every_camera_effect_keeps_each_box() {
     let r = run(&["synth", "boxes", "--out", out, "--effects", "glare"], None);
     assert_fails(&r, 2, &["unknown effect `glare`", "occlusion"]);
     let r = run(&["synth", "trailer", "--out", out, "--effects", "all"], None);
-    assert_fails(&r, 2, &["--effects applies to boxes scenes only"]);
+    assert_fails(&r, 2, &["--effects applies to boxes and grasp scenes only"]);
     let r = run(&["synth", "trailer", "--out", out, "--split", "dev"], None);
-    assert_fails(&r, 2, &["--split applies to boxes and obstacles scenes only"]);
+    assert_fails(&r, 2, &["--split applies to boxes, grasp and obstacles scenes only"]);
 }
 
 /// Without a mounting, on an omni-wheel deck: the fitted plane is the plate

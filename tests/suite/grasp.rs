@@ -220,3 +220,46 @@ fn help_explains_every_flag_with_units() {
     }
     assert!(r.stdout.contains("metres") && r.stdout.contains("camera_to_base"));
 }
+
+/// An ASCII PLY of `pts`, platform points (metres) seen by a camera 1 m
+/// straight above the origin, in that camera's frame; and its rig.
+fn platform_cloud(dir: &Path, name: &str, pts: &[[f64; 3]]) -> (String, String) {
+    let mut ply = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+        pts.len()
+    );
+    for [x, y, z] in pts {
+        ply += &format!("{x} {} {}\n", -y, 1.0 - z);
+    }
+    let (p, r) = (dir.join(format!("{name}.ply")), dir.join(format!("{name}.rig.json")));
+    std::fs::write(&p, ply).unwrap();
+    let rig = r#"{"camera": {"width": 640, "height": 480, "fx": 320, "fy": 320, "cx": 319.5, "cy": 239.5},
+        "camera_to_platform": [[1,0,0,0],[0,-1,0,0],[0,0,-1,1],[0,0,0,1]]}"#;
+    std::fs::write(&r, rig).unwrap();
+    (p.to_string_lossy().into_owned(), r.to_string_lossy().into_owned())
+}
+
+#[test]
+fn degenerate_clouds_get_an_answer_never_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let wall: Vec<[f64; 3]> =
+        (0..60).flat_map(|i| (0..40).map(move |j| [0.0, i as f64 * 0.002, 0.03 + j as f64 * 0.002])).collect();
+    let same = vec![[0.1, 0.1, 0.1]; 500];
+    let chain: Vec<[f64; 3]> = (0..3000).map(|i| [i as f64 * 0.01, i as f64 * 0.01, 0.1]).collect();
+    let tiny: Vec<[f64; 3]> = (0..12).map(|i| [i as f64 * 0.001, 0.0, 0.05]).collect();
+    for (name, pts) in [("wall", wall), ("same", same), ("chain", chain), ("tiny", tiny)] {
+        let (ply, rig) = platform_cloud(dir.path(), name, &pts);
+        let r = run(&["grasp", "--ply", &ply, "--rig", &rig], None);
+        assert!(!r.stderr.contains("panicked"), "{name}: {}", r.stderr);
+        assert!(r.code == 0 || r.code == 1, "{name}: exit {} {}", r.code, r.stderr);
+        let j = r.json();
+        assert_eq!(j["schema"], "freightsense.grasp.v1", "{name}");
+        if r.code == 1 {
+            assert_eq!(j["error"]["kind"], "no_box", "{name}: {j}");
+        } else {
+            for o in j["objects"].as_array().unwrap() {
+                assert!(o["reachable"] == false || f(o, "confidence") >= 0.75, "{name}: {o}");
+            }
+        }
+    }
+}

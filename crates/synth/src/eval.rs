@@ -412,6 +412,40 @@ impl BoxSplit {
     }
 }
 
+/// The command line of the split examples: `[dev|looked|held-out]
+/// [SCENES] [WIDTH HEIGHT] [--write DIR]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SplitArgs {
+    /// The split (`dev` when not given).
+    pub split: BoxSplit,
+    /// Its name as given.
+    pub name: String,
+    /// How many scenes (40 when not given).
+    pub count: u64,
+    /// Image size (`default_size` when not given).
+    pub opts: BoxSceneOptions,
+    /// `--write DIR`: write the scenes' files there instead of measuring.
+    pub write: Option<std::path::PathBuf>,
+}
+
+impl SplitArgs {
+    /// Parses `args` (the program's arguments after its name); the error
+    /// names a split that is none of the three.
+    pub fn parse(mut args: Vec<String>, default_size: (u32, u32)) -> std::result::Result<SplitArgs, String> {
+        let write = args.iter().position(|a| a == "--write").map(|i| {
+            let dir = args.get(i + 1).cloned().unwrap_or_else(|| ".".into());
+            args.drain(i..(i + 2).min(args.len()));
+            std::path::PathBuf::from(dir)
+        });
+        let name = args.first().cloned().unwrap_or_else(|| "dev".into());
+        let split = BoxSplit::parse(&name).ok_or_else(|| format!("split `{name}`: dev, looked or held-out"))?;
+        let count = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(40);
+        let width = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(default_size.0);
+        let height = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(default_size.1);
+        Ok(SplitArgs { split, name, count, opts: BoxSceneOptions { width, height, ..Default::default() }, write })
+    }
+}
+
 /// Every method's errors over a split: `cloud-obb` on the decimated cloud,
 /// `fuse` on the full depth and colour, and the simple peer.
 #[derive(Debug, Clone, PartialEq, Default)]

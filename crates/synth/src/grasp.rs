@@ -603,7 +603,9 @@ fn score(out: &mut GraspEval, seed: u64, truth: &[Object], found: &[GraspObject]
             r.reachable = f.reachable;
             match (*s, f.yaw_deg, f.diameter_m) {
                 (Solid::Cuboid(b), Some(y), _) if b.size_m[0] - b.size_m[1] >= 0.01 => {
-                    r.yaw_deg = Some(angle_diff_deg(y, b.yaw_deg, 180.0));
+                    // Found square (sides within 1 cm), its yaw is modulo 90°.
+                    let period = if f.size_m[0] - f.size_m[1] < 0.01 { 90.0 } else { 180.0 };
+                    r.yaw_deg = Some(angle_diff_deg(y, b.yaw_deg, period));
                 }
                 (Solid::Lying { yaw_deg, .. }, Some(y), _) => r.yaw_deg = Some(angle_diff_deg(y, yaw_deg, 180.0)),
                 _ => {}

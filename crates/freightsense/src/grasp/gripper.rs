@@ -143,14 +143,20 @@ pub fn choose<'a>(table: &'a GripperTable, need: &Need, clearance_m: f64) -> std
             let opening = w + 2.0 * clearance_m;
             (opening <= g.opening_m[1] && w >= g.opening_m[0]).then_some((k, opening))
         });
+        let narrowest = need.widths_m.iter().copied().fold(f64::INFINITY, f64::min);
         match fits {
             Some((across, opening_m)) => return Ok(Choice { gripper: g, across, opening_m }),
+            // Too narrow even across its widest side: the fingers cannot close on it.
+            None if need.widths_m.iter().all(|&w| w < g.opening_m[0]) => why.push(format!(
+                "{} closes to {:.3} m at the least, the object is {:.3} m wide",
+                g.name, g.opening_m[0], narrowest
+            )),
             None => why.push(format!(
                 "{} opens {:.3}–{:.3} m, the object needs {:.3} m",
                 g.name,
                 g.opening_m[0],
                 g.opening_m[1],
-                need.widths_m[0] + 2.0 * clearance_m
+                narrowest + 2.0 * clearance_m
             )),
         }
     }

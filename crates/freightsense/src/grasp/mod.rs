@@ -105,14 +105,14 @@ pub struct GraspObject {
     pub shape: Shape,
     /// A cylinder's axis; null for a cuboid.
     pub axis: Option<Axis>,
-    /// How clearly the evidence decided the shape, 0.5–1.
+    /// How well the evidence supports the shape, 0–1 (0.5 on a threshold).
     pub confidence: f64,
     /// What decided it.
     pub evidence: Evidence,
     /// Centre of the top (a lying cylinder: the middle of its top line), platform frame, metres.
     pub center_m: [f64; 3],
     /// The footprint box: long, short, height (a standing cylinder:
-    /// diameter, diameter, height; a lying one: length, diameter, diameter), metres.
+    /// diameter, diameter, height; a lying one: length, diameter, top height), metres.
     pub size_m: [f64; 3],
     /// Yaw of a cuboid's long side or a lying cylinder's axis (docs/CONVENTIONS.md); null for a standing cylinder.
     pub yaw_deg: Option<f64>,

@@ -47,7 +47,10 @@ pub fn split_objects(
     }
     let w = ((x1 - x0) / cell) as usize + 1;
     let h = ((y1 - y0) / cell) as usize + 1;
-    if !(x1 >= x0 && y1 >= y0) || w.saturating_mul(h) > 16_000_000 {
+    // A grid far larger than the points (a sparse chain of them, metres
+    // long) is not mapped: the cluster stays one object.
+    let cells = w.saturating_mul(h);
+    if !(x1 >= x0 && y1 >= y0) || cells > 16_000_000 || cells > 64 * members.len().max(4096) {
         return vec![members.to_vec()];
     }
     let cell_of: Vec<usize> = members
@@ -71,8 +74,9 @@ pub fn split_objects(
     let mut label = vec![0u32; w * h];
     let mut next = 0u32;
     let k = ((params.neck_m / cell).ceil() as u32).max(1);
-    for (r, view) in views(&regions, count, w, h).into_iter().enumerate() {
-        let Some(view) = view else { continue };
+    for (r, bounds) in region_bounds(&regions, count, w, h).into_iter().enumerate() {
+        let Some(bounds) = bounds else { continue };
+        let view = View::of(&regions, w, bounds, r as u32 + 1);
         let (pieces, n) = split_region(&view.mask, view.w, view.h, k);
         for (i, &p) in pieces.iter().enumerate() {
             let g = view.global(i, w);
@@ -112,10 +116,10 @@ impl View {
     }
 }
 
-/// Every region's [`View`] (`None` for a label no cell has), in one pass
-/// over the grid: the morphology then costs each region its own size, not
-/// the cluster's.
-fn views(regions: &[u32], count: u32, w: usize, h: usize) -> Vec<Option<View>> {
+/// Every region's bounding box with its margin, `(x0, y0, x1, y1)` (`None`
+/// for a label no cell has), in one pass over the grid: the morphology
+/// then costs each region its own size, not the cluster's.
+fn region_bounds(regions: &[u32], count: u32, w: usize, h: usize) -> Vec<Option<[usize; 4]>> {
     let mut bounds = vec![(usize::MAX, usize::MAX, 0usize, 0usize); count as usize];
     for (i, &l) in regions.iter().enumerate() {
         if l > 0 {
@@ -127,18 +131,21 @@ fn views(regions: &[u32], count: u32, w: usize, h: usize) -> Vec<Option<View>> {
     const PAD: usize = 2;
     bounds
         .iter()
-        .enumerate()
-        .map(|(r, &(x0, y0, x1, y1))| {
-            if x0 == usize::MAX {
-                return None;
-            }
-            let (x0, y0) = (x0.saturating_sub(PAD), y0.saturating_sub(PAD));
-            let (x1, y1) = ((x1 + PAD).min(w - 1), (y1 + PAD).min(h - 1));
-            let (vw, vh) = (x1 - x0 + 1, y1 - y0 + 1);
-            let mask = (0..vw * vh).map(|i| regions[(y0 + i / vw) * w + x0 + i % vw] == r as u32 + 1).collect();
-            Some(View { x0, y0, w: vw, h: vh, mask })
+        .map(|&(x0, y0, x1, y1)| {
+            (x0 != usize::MAX)
+                .then(|| [x0.saturating_sub(PAD), y0.saturating_sub(PAD), (x1 + PAD).min(w - 1), (y1 + PAD).min(h - 1)])
         })
         .collect()
+}
+
+impl View {
+    /// The cells labelled `r` in the box `bounds` of a grid `w` wide; made
+    /// one region at a time, so their memory is one region's.
+    fn of(regions: &[u32], w: usize, [x0, y0, x1, y1]: [usize; 4], r: u32) -> View {
+        let (vw, vh) = (x1 - x0 + 1, y1 - y0 + 1);
+        let mask = (0..vw * vh).map(|i| regions[(y0 + i / vw) * w + x0 + i % vw] == r).collect();
+        View { x0, y0, w: vw, h: vh, mask }
+    }
 }
 
 /// A region cut at its necks: a piece label per cell (0 = none) and the
@@ -202,7 +209,7 @@ fn narrow_necks(label: &[u32], mask: &[bool], w: usize, h: usize, labels: std::o
     let n = labels.len();
     let mut area = vec![0usize; n];
     let mut contact = vec![0usize; n * n];
-    for i in (0..w * h).filter(|&i| mask[i]) {
+    for i in (0..w * h).filter(|&i| mask[i] && labels.contains(&label[i])) {
         let a = (label[i] - labels.start) as usize;
         area[a] += 1;
         let mut seen = vec![false; n];
@@ -227,31 +234,39 @@ fn narrow_necks(label: &[u32], mask: &[bool], w: usize, h: usize, labels: std::o
 /// neighbouring region they share most cells' borders with, or, with none,
 /// are dropped (label 0).
 fn merge_thin(mut regions: Vec<u32>, count: u32, w: usize, h: usize, k: u32) -> Vec<u32> {
-    let all = views(&regions, count, w, h);
-    for (r, view) in all.iter().enumerate() {
-        let Some(view) = view else { continue };
+    // Where each region went (itself, another, or 0: dropped), followed to
+    // the end: a region merged into one that later merges moves with it.
+    let mut into: Vec<u32> = (0..=count).collect();
+    fn root(into: &[u32], mut r: u32) -> u32 {
+        while into[r as usize] != r {
+            r = into[r as usize];
+        }
+        r
+    }
+    for (r, bounds) in region_bounds(&regions, count, w, h).into_iter().enumerate() {
+        let Some(bounds) = bounds else { continue };
         let r = r as u32 + 1;
+        let view = View::of(&regions, w, bounds, r);
         // Measured as the top it is: its holes filled and its outline closed.
         let mut solid = close(&view.mask, view.w, view.h, 2);
         fill_holes(&mut solid, view.w, view.h);
         if chamfer_distance(&solid, view.w, view.h).iter().any(|&d| d > 3 * k) {
             continue;
         }
-        let cells: Vec<usize> = (0..view.mask.len()).filter(|&i| view.mask[i]).map(|i| view.global(i, w)).collect();
         let mut shared = std::collections::HashMap::new();
-        for &i in &cells {
-            for j in around(i, w, h) {
-                let l = regions[j];
+        for i in (0..view.mask.len()).filter(|&i| view.mask[i]) {
+            for j in around(view.global(i, w), w, h) {
+                let l = root(&into, regions[j]);
                 if l != 0 && l != r {
                     *shared.entry(l).or_insert(0usize) += 1;
                 }
             }
         }
         // Alone, it is debris (a piece of wall, flying pixels): dropped.
-        let to = shared.iter().max_by_key(|(l, n)| (**n, std::cmp::Reverse(**l))).map_or(0, |(&l, _)| l);
-        for &i in &cells {
-            regions[i] = to;
-        }
+        into[r as usize] = shared.iter().max_by_key(|(l, n)| (**n, std::cmp::Reverse(**l))).map_or(0, |(&l, _)| l);
+    }
+    for l in regions.iter_mut() {
+        *l = root(&into, *l);
     }
     regions
 }

@@ -29,8 +29,9 @@ pub struct Evidence {
     /// Area of the flat top's convex hull over its minimum-area rectangle's
     /// (a rectangle ≈ 1, a disc π/4); null for a curved top.
     pub top_fill: Option<f64>,
-    /// RMS distance of the top's outline from the fitted circle, metres
-    /// (a standing cylinder's rim; null for a curved top).
+    /// RMS distance of a flat top's outline from its best circle, metres
+    /// (a standing cylinder's rim is on it, a cuboid's corners are not;
+    /// null for a curved top).
     pub rim_rms_m: Option<f64>,
     /// A lying cylinder's cross-section: RMS distance of the points from
     /// the fitted circle, metres (null for a flat top).
@@ -112,22 +113,31 @@ pub fn fit_shape(
     };
     // A lying cylinder's top bends across its axis, not along it, and its
     // section's circle rests on the surface.
-    if sag_ratio > CURVED_SAG && sag_ratio_along < sag_ratio / 2.0 {
-        let lying = fit_lying(&pts, &foot.center, foot.angle_rad, seed)?;
-        evidence.section_rms_m = Some(lying.rms_m);
-        evidence.section_gap_m = Some(lying.gap_m);
+    if sag_ratio > CURVED_SAG
+        && sag_ratio_along < sag_ratio / 2.0
+        && let Ok(lying) = fit_lying(&pts, &foot.center, foot.angle_rad, seed)
+    {
         let diameter = match lying.measured {
             Measured::Lying { diameter_m, .. } => diameter_m,
             _ => 0.0,
         };
-        let rests = lying.gap_m.abs() < REST_GAP_FRACTION * diameter;
-        if rests {
+        if lying.gap_m.abs() < REST_GAP_FRACTION * diameter {
+            evidence.section_rms_m = Some(lying.rms_m);
+            evidence.section_gap_m = Some(lying.gap_m);
             let confidence = support(sag_ratio - CURVED_SAG, 0.1)
                 .min(support(REST_GAP_FRACTION * diameter - lying.gap_m.abs(), 0.1 * diameter));
             return Ok(ShapeFit { measured: lying.measured, confidence, evidence });
         }
     }
+    // A flat top, the more surely the less it bends across (a can lying on
+    // a carton bends and falls through to here, unsure). Along the long
+    // axis a tall object's walls, seen from the side, bend the fit: not
+    // evidence.
+    let flat_support = support(CURVED_SAG - sag_ratio, 0.05);
     let (plane, idx, _) = top_surface(&pts)?;
+    if plane.normal.z < 0.7 {
+        return Err(format!("its top layer is tilted {:.0}° from the platform", plane.normal.z.acos().to_degrees()));
+    }
     let flat: Vec<P2> = idx
         .iter()
         .filter_map(|&i| plane.intersect_ray(origin, &(pts[i] - origin)))
@@ -150,6 +160,7 @@ pub fn fit_shape(
         let width = 2.0 * foot.half[1];
         let d = 2.0 * c.radius;
         let confidence = support(DISC_FILL - fill, 0.08)
+            .min(flat_support)
             .min(support(rim_limit - c.rms(&rim), rim_limit / 2.0))
             .min(support(0.15 * d - (d - width).abs(), 0.05 * d));
         if d > 1.5 * 2.0 * foot.half[0] {
@@ -167,7 +178,7 @@ pub fn fit_shape(
         });
     }
     let fit = fit_one(cluster, origin, params, seed)?;
-    let confidence = support(fill - DISC_FILL, 0.08);
+    let confidence = support(fill - DISC_FILL, 0.08).min(flat_support);
     Ok(ShapeFit { measured: Measured::Cuboid(Box::new(fit)), confidence, evidence })
 }
 
