@@ -185,12 +185,12 @@ pub fn find_grasps(
         .flat_map_iter(|(k, members)| {
             let object: Vec<[f32; 3]> = members.iter().map(|&i| pts[i as usize]).collect();
             let seed = boxes.seed.wrapping_add(k as u64);
-            let fit = fit_shape(&object, &origin, &boxes, seed);
-            if let Ok(f) = &fit
-                && f.confidence >= params.min_confidence
-            {
-                return vec![Ok(grasp_object(f.clone(), object.len(), params, table))];
-            }
+            let fit = match fit_shape(&object, &origin, &boxes, seed) {
+                Ok(f) if f.confidence >= params.min_confidence => {
+                    return vec![Ok(grasp_object(f, object.len(), params, table))];
+                }
+                other => other,
+            };
             // Uncertain: perhaps two touching objects whose tops the height
             // map joined (a box against a lying cylinder's flank). Kept
             // apart when both pieces are sure of their shapes.
