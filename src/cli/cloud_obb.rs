@@ -297,13 +297,12 @@ fn pose_json(pose: &BoxPose, input: Input, viz: Option<&Path>) -> Result<Value> 
 
 /// Every depth frame of a folder, one JSON line each in time order, frames in parallel.
 fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
-    let frames = a.batch_args.window()?.frames(list_depth_frames(dir)?);
+    let (frames, range) = a.batch_args.window()?.select(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
     let rays = rig.camera.normalized_grid();
     super::viz_folder(a.viz.as_deref())?;
-    let mut batch =
-        super::Batch::new("cloud-obb", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("cloud-obb", Some(frames.len() as u64), dir, range)?;
     let measure = |f: &FrameFile| -> Result<Value> {
         let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
         let pose = depth_pose(s, &rig, &rays, &depth, a.stride, &f.path)?;
@@ -342,7 +341,7 @@ fn run_mcap(a: &Args, s: &Setup, mcap: &Path) -> Result<ExitCode> {
     };
     let rays = rig.as_ref().map(|r| r.camera.normalized_grid()).unwrap_or_default();
     super::viz_folder(a.viz.as_deref())?;
-    let mut batch = super::Batch::new("cloud-obb", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("cloud-obb", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
     let draw = batch.records();
     let measure = |m: &Message| -> Result<super::Measured> {
         let t = m.log_time_ns;

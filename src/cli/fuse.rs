@@ -239,7 +239,7 @@ fn unpaired(source: &Path, tolerance_ms: f64) -> Error {
 
 /// Every colour frame of a folder with its nearest depth frame, one JSON line each in time order.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
+    let (frames, range) = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
     let depths = list_frames(&dir.join("depth"), "depth.txt")?;
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
@@ -257,15 +257,14 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         let (fused, cam) = fuse_images(a, &rig, &rays, &rgb, &depth, (&f.path, &d.path), viz.as_deref())?;
         Ok(fused_json(&fused, &cam, Input::Images { rgb: &f.path, depth: &d.path, rig: &rig_path }))
     };
-    let mut batch =
-        super::Batch::new("fuse", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("fuse", Some(frames.len() as u64), dir, range)?;
     batch.frames(frames, "rgb", measure)?;
     batch.finish()
 }
 
 /// Every colour message of a recording with the depth message nearest in time, one JSON line each.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs, Window};
+    use freightsense::io::mcap::{DEFAULT_COLOUR_TOPIC, DEFAULT_DEPTH_TOPIC, Pair, Pairs};
     use freightsense::io::messages::{decode_colour, decode_depth};
     let rec = a.batch_args.open_recording(mcap)?;
     let rig_path = a.rig.as_ref().ok_or_else(|| super::usage("--rig with --mcap"))?;
@@ -274,10 +273,10 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let (colour, colour_kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let (depth_channel, depth_kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
     let window = a.batch_args.window()?;
-    let messages = rec.messages_of(&[colour, depth_channel], &Window { every: 1, ..window })?;
     let tolerance_ns = (a.sync_tolerance_ms * 1e6) as u64;
+    let messages = rec.messages_of(&[colour, depth_channel], &window.for_pairs(tolerance_ns))?;
     super::viz_folder(a.viz.as_deref())?;
-    let mut batch = super::Batch::new("fuse", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("fuse", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
     let draw = batch.records();
     let measure = |p: &Pair| -> Result<super::Measured> {
         let t = p.colour.log_time_ns;
@@ -308,7 +307,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         Ok(out)
     };
     super::ordered_parallel(
-        Pairs::new(messages, tolerance_ns, window.every),
+        Pairs::new(messages, tolerance_ns, window.every).in_range(rec.shard_range(&window)),
         |p| (p.colour.log_time_ns, measure(&p)),
         |(t, r)| batch.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
     )?;

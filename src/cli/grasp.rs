@@ -176,13 +176,12 @@ fn depth_grasps(
 
 /// Every depth frame of a folder, one JSON line each in time order, frames in parallel.
 fn run_frames(a: &Args, s: &Setup, dir: &Path) -> Result<ExitCode> {
-    let frames = a.batch_args.window()?.frames(list_depth_frames(dir)?);
+    let (frames, range) = a.batch_args.window()?.select(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let rig = Rig::load(&rig_path)?;
     let t = platform_of(&rig, &rig_path)?;
     let rays = rig.camera.normalized_grid();
-    let mut batch =
-        super::Batch::new("grasp", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("grasp", Some(frames.len() as u64), dir, range)?;
     let measure = |f: &FrameFile| -> Result<Value> {
         let depth = freightsense::io::image::load_depth(&f.path, rig.depth_scale)?;
         let r = depth_grasps(s, &rig, &t, &rays, &depth, a.stride, &f.path)?;

@@ -3,8 +3,8 @@
 
 use super::emit_or_fail;
 use freightsense::height_layers::{
-    Cargo, FitParams, FrameParams, FrameResult, LayerCounts, LayerParams, ModelChoice, PlaneChoice, Rays, Statistic,
-    TopParams, measure_frame, platform_plane,
+    Cargo, FitParams, FrameParams, FrameResult, LayerCounts, LayerParams, Load, ModelChoice, PlaneChoice, Rays,
+    RunTotals, Statistic, TopParams, measure_frame, platform_plane,
 };
 use freightsense::io::detections::parse_detections;
 use freightsense::io::frames::list_depth_frames;
@@ -134,9 +134,7 @@ struct Setup {
     rays: Rays,
     plane: PlaneChoice,
     params: FrameParams,
-    basket_volume_m3: f64,
-    capacity_layers: u32,
-    per_layer: u32,
+    load: Load,
 }
 
 fn positive(name: &str, v: f64) -> Result<()> {
@@ -206,9 +204,11 @@ fn setup(a: &Args, rig_path: &Path) -> Result<Setup> {
         rig,
         plane,
         params,
-        basket_volume_m3: a.basket_size_m.iter().product(),
-        capacity_layers: a.capacity_layers,
-        per_layer: a.baskets_per_layer,
+        load: Load {
+            basket_volume_m3: a.basket_size_m.iter().product(),
+            capacity_layers: a.capacity_layers,
+            per_layer: a.baskets_per_layer,
+        },
     })
 }
 
@@ -284,13 +284,9 @@ struct HeightLayersOutput<'a> {
     statistic: &'static str,
     plane: PlaneOutput,
     detections: Vec<DetectionOutput<'a>>,
-    baskets_per_layer: Vec<u32>,
-    full_baskets_per_layer: Vec<u32>,
-    hidden_baskets: u32,
-    load_volume_m3: f64,
+    #[serde(flatten)]
+    totals: RunTotals,
     volume_rests_on_guess: bool,
-    layers_full: u32,
-    at_capacity: bool,
     warnings: &'a [String],
     /// In a run: the baskets this frame shows itself (`baskets_per_layer`
     /// is the run's so far). The batch adds the frame's name and time.
@@ -347,9 +343,6 @@ struct DetectionOutput<'a> {
 fn frame_json(s: &Setup, depth_path: &Path, f: &FrameResult, counts: &LayerCounts, in_run: bool) -> Value {
     let p = &f.platform;
     let seen_baskets = f.objects.iter().filter(|o| o.cargo.is_basket() && o.layer.is_some()).count() as u32;
-    let total: u32 = counts.baskets.iter().sum();
-    let layers_full = counts.layers_full(s.per_layer);
-    let (baskets_per_layer, full_baskets_per_layer) = counts.per_layer();
     let detections = f
         .objects
         .iter()
@@ -409,13 +402,8 @@ fn frame_json(s: &Setup, depth_path: &Path, f: &FrameResult, counts: &LayerCount
             height_sigma_m: p.height_sigma_m,
         },
         detections,
-        baskets_per_layer,
-        full_baskets_per_layer,
-        hidden_baskets: total.saturating_sub(seen_baskets),
-        load_volume_m3: counts.volume_m3(s.basket_volume_m3),
+        totals: RunTotals::of(counts, seen_baskets, &s.load),
         volume_rests_on_guess: f.volume_rests_on_guess(&s.params.layers),
-        layers_full,
-        at_capacity: layers_full >= s.capacity_layers,
         warnings: &f.warnings,
         seen_baskets_per_layer: in_run.then(|| f.counts.per_layer().0),
     };
@@ -474,13 +462,12 @@ impl RunDetections {
 }
 
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = a.batch_args.window()?.frames(list_depth_frames(dir)?);
+    let (frames, range) = a.batch_args.window()?.select(list_depth_frames(dir)?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, &rig_path)?;
     let dets = RunDetections::open(&a.detections)?;
     super::viz_folder(a.viz.as_deref())?;
-    let mut batch =
-        super::Batch::new("height-layers", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("height-layers", Some(frames.len() as u64), dir, range)?;
     let mut counts = LayerCounts::default();
     for f in &frames {
         let result = dets.get(&f.name).and_then(|(text, path)| measure(&s, &f.path, &text, &path, &a.classes));
@@ -496,7 +483,18 @@ fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
         };
         batch.emit(&f.name, f.timestamp_ns, ("depth", &f.path), result)?;
     }
+    batch.carry(carry(&counts, &s.load));
     batch.finish()
+}
+
+/// What a shard of a loading run hands on (its report's `carry`): the
+/// counts at its end and the layout its totals are measured against.
+fn carry(counts: &LayerCounts, load: &Load) -> Value {
+    freightsense::io::json::value_of(&freightsense::merge::LoadCarry {
+        baskets: counts.baskets.clone(),
+        full: counts.full.clone(),
+        load: *load,
+    })
 }
 
 /// Each detection's box with its class, height and layer (or why it has no height).
@@ -533,7 +531,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
         let r = measure_depth(&s, depth, &label, &text, &path, &a.classes)?;
         Ok((r, label))
     };
-    let mut batch = super::Batch::new("height-layers", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("height-layers", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
     let mut counts = LayerCounts::default();
     super::ordered_parallel(
         rec.messages(channel, &a.batch_args.window()?)?,
@@ -551,5 +549,6 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
             batch.emit(&name, Some(t), ("mcap", mcap), result)
         },
     )?;
+    batch.carry(carry(&counts, &s.load));
     batch.finish()
 }

@@ -418,13 +418,12 @@ fn annotations(results: &[ImageResult]) -> freightsense::io::foxglove::ImageAnno
 
 /// Every colour frame of a folder, one JSON line each in time order, frames in parallel.
 fn run_frames(a: &Args, params: &ImageParams, dir: &Path) -> Result<ExitCode> {
-    let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
+    let (frames, range) = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().or_else(|| Some(dir.join("rig.json")).filter(|p| p.is_file()));
     let rig = rig_path.as_deref().map(Rig::load).transpose()?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
     super::viz_folder(a.viz.as_deref())?;
-    let mut batch =
-        super::Batch::new("hough-angle", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("hough-angle", Some(frames.len() as u64), dir, range)?;
     // Annotations go with a recording's images; a folder's lines are results only.
     let setup = BatchSetup { a, params, rig, upstream, draw: false };
     super::ordered_parallel(
@@ -448,7 +447,7 @@ fn run_mcap(a: &Args, params: &ImageParams, mcap: &Path) -> Result<ExitCode> {
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let upstream = a.roi_from.as_deref().map(read_upstream_run).transpose()?;
     super::viz_folder(a.viz.as_deref())?;
-    let mut batch = super::Batch::new("hough-angle", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("hough-angle", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
     let setup = BatchSetup { a, params, rig, upstream, draw: batch.records() };
     super::ordered_parallel(
         rec.messages(channel, &a.batch_args.window()?)?,

@@ -6,6 +6,7 @@ mod fuse;
 mod grasp;
 mod height_layers;
 mod hough_angle;
+mod merge;
 mod occupancy_grid;
 mod plan_wheels;
 mod rig;
@@ -53,6 +54,7 @@ enum Command {
     Rig(rig::Args),
     Topics(topics::Args),
     VoOdometry(vo_odometry::Args),
+    Merge(merge::Args),
     Synth(synth::Args),
 }
 
@@ -161,6 +163,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::Rig(a) => rig::run(a).map_err(|e| CliError::new("rig", e)),
         Command::Topics(a) => topics::run(a).map_err(|e| CliError::new("topics", e)),
         Command::VoOdometry(a) => vo_odometry::run(a).map_err(|e| CliError::new("vo-odometry", e)),
+        Command::Merge(a) => merge::run(a).map_err(|e| CliError::new("merge", e)),
         Command::Synth(a) => synth::run(a).map_err(|e| CliError::new("synth", e)),
     }
 }
@@ -235,6 +238,15 @@ pub struct BatchArgs {
     /// are checked, and a chunk that fails is an error record for each frame in it).
     #[arg(long)]
     pub no_verify: bool,
+    /// With --frames or --mcap: take only the K-th (from 1) of N equal time ranges of the window
+    /// (after --start, --end and --every), so N processes share a recording or folder; their
+    /// outputs in shard order are the unsharded run's (`freightsense merge` joins and checks them).
+    #[arg(long, value_name = "K/N", value_parser = freightsense::io::shard::Shard::parse)]
+    pub shard: Option<freightsense::io::shard::Shard>,
+    /// With --shard: write the shard's report to this JSON file (its range, lines, errors, seconds,
+    /// and the state a stateful subcommand carries over), which `freightsense merge` reads.
+    #[arg(long, value_name = "F.json", requires = "shard")]
+    pub shard_report: Option<std::path::PathBuf>,
 }
 
 /// The CRC policy `--no-verify` asks for.
@@ -260,7 +272,38 @@ impl BatchArgs {
         {
             return Err(Error::Invalid(format!("--end ({e} s) is before --start ({s} s)")));
         }
-        Ok(freightsense::io::mcap::Window { start_s: self.start, end_s: self.end, every: self.every as usize })
+        Ok(freightsense::io::mcap::Window {
+            start_s: self.start,
+            end_s: self.end,
+            every: self.every as usize,
+            shard: self.shard,
+            lead_ns: 0,
+        })
+    }
+
+    /// The batch's output for `subcommand` over `input`: `len` frames when
+    /// known, `--out-mcap` when asked for, and the shard report of `range`
+    /// written at the end when `--shard-report` is given.
+    pub fn batch(
+        &self,
+        subcommand: &'static str,
+        len: Option<u64>,
+        input: &std::path::Path,
+        range: Option<freightsense::io::shard::ShardRange>,
+    ) -> freightsense::Result<Batch> {
+        let mut batch = Batch::new(subcommand, len).recording_to(self.out_mcap.as_deref())?;
+        if let Some(path) = &self.shard_report {
+            batch.report = Some(ShardReporting {
+                path: path.clone(),
+                input: input.to_path_buf(),
+                range,
+                started: std::time::Instant::now(),
+                first_ns: None,
+                last_ns: None,
+                carry: Value::Null,
+            });
+        }
+        Ok(batch)
     }
 }
 
@@ -369,13 +412,25 @@ pub struct Batch {
     failed: usize,
     total: usize,
     recording: Option<freightsense::io::mcap_write::McapWriter>,
+    report: Option<ShardReporting>,
+}
+
+/// What a sharded batch gathers for its report.
+struct ShardReporting {
+    path: std::path::PathBuf,
+    input: std::path::PathBuf,
+    range: Option<freightsense::io::shard::ShardRange>,
+    started: std::time::Instant,
+    first_ns: Option<u64>,
+    last_ns: Option<u64>,
+    carry: Value,
 }
 
 impl Batch {
     /// A batch of `len` frames (unknown for a recording read as it streams).
     pub fn new(subcommand: &'static str, len: Option<u64>) -> Batch {
         let bar = len.map(indicatif::ProgressBar::new).unwrap_or_else(indicatif::ProgressBar::no_length);
-        Batch { subcommand, bar, failed: 0, total: 0, recording: None }
+        Batch { subcommand, bar, failed: 0, total: 0, recording: None, report: None }
     }
 
     /// Also writes every result into the MCAP `path` (`--out-mcap`), when given.
@@ -395,6 +450,10 @@ impl Batch {
     /// into the recording, with the frame's annotations when it has any.
     fn write(&mut self, obj: &Value, timestamp_ns: Option<u64>, drawn: Option<&Measured>) -> freightsense::Result<()> {
         use freightsense::io::foxglove::{GRID, IMAGE_ANNOTATIONS, SCENE_UPDATE};
+        if let (Some(r), Some(t)) = (&mut self.report, timestamp_ns) {
+            r.first_ns.get_or_insert(t);
+            r.last_ns = Some(t);
+        }
         if let Some(w) = &mut self.recording {
             let sub = self.subcommand;
             let t = timestamp_ns.unwrap_or(self.total as u64);
@@ -505,12 +564,35 @@ impl Batch {
         freightsense::io::json::value_of(&record)
     }
 
-    /// Clears the bar and closes the `--out-mcap` recording; exit 1 (with a
-    /// count on stderr) if any frame failed.
+    /// Sets what this shard hands on to the next (its report's `carry`).
+    pub fn carry(&mut self, carry: Value) {
+        if let Some(r) = &mut self.report {
+            r.carry = carry;
+        }
+    }
+
+    /// Clears the bar, closes the `--out-mcap` recording and writes the
+    /// shard report; exit 1 (with a count on stderr) if any frame failed.
     pub fn finish(self) -> freightsense::Result<ExitCode> {
         self.bar.finish_and_clear();
         if let Some(w) = self.recording {
             w.finish()?;
+        }
+        if let Some(r) = self.report {
+            use freightsense::io::shard::{SHARD_SCHEMA, ShardReport, write_report};
+            let report = ShardReport {
+                schema: SHARD_SCHEMA.to_string(),
+                subcommand: self.subcommand.to_string(),
+                input: r.input,
+                range: r.range,
+                lines: self.total,
+                errors: self.failed,
+                seconds: r.started.elapsed().as_secs_f64(),
+                first_timestamp_ns: r.first_ns,
+                last_timestamp_ns: r.last_ns,
+                carry: r.carry,
+            };
+            write_report(&r.path, &report)?;
         }
         if self.failed > 0 {
             eprintln!("freightsense {}: {} of {} frames failed", self.subcommand, self.failed, self.total);

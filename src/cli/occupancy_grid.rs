@@ -5,6 +5,7 @@ use super::emit_output;
 use freightsense::depth::DepthImage;
 use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_depth_frames, nearest_frame};
 use freightsense::io::json::schema;
+use freightsense::io::mcap::Window;
 use freightsense::io::rig::Rig;
 use freightsense::occupancy_grid::{
     FREE, Grid, GridParams, Mapper, OCCUPIED, Observation, OccupiedCell, Persistence, StageCounts, UNKNOWN,
@@ -330,6 +331,13 @@ struct Finish<'a> {
 }
 
 impl Finish<'_> {
+    /// A shard's warm-up frame: only remembered, for the frames of its range.
+    fn warm(&mut self, mut grid: Grid, t_ns: Option<u64>) {
+        if let Some(d) = self.args.decay_s {
+            self.memory.apply(&mut grid, t_ns.unwrap_or(0) as f64 * 1e-9, d);
+        }
+    }
+
     /// One grid of a batch as its line, with what `--out-mcap` draws of it.
     fn measured(&mut self, mut grid: Grid, name: &str, t_ns: Option<u64>, input: Input) -> Result<super::Measured> {
         let a = self.args;
@@ -348,18 +356,26 @@ impl Finish<'_> {
     }
 }
 
+/// How long before a shard's range its grids are remembered (`--decay-s`), ns:
+/// what the memory of its first frame holds.
+fn warmup_ns(a: &Args) -> u64 {
+    a.decay_s.map_or(0, |d| (d * 1e9).ceil() as u64)
+}
+
 /// Every frame of the first folder with the nearest frame of each other folder.
 fn run_frames(a: &Args, params: GridParams) -> Result<ExitCode> {
-    let window = a.batch_args.window()?;
+    let window = Window { lead_ns: warmup_ns(a), ..a.batch_args.window()? };
     let lists: Vec<Vec<FrameFile>> = a.frames.iter().map(|d| list_depth_frames(d)).collect::<Result<_>>()?;
     let cams = cameras(a, a.frames.len(), |k| Some(a.frames[k].join("rig.json")))?;
     let mapper = mapper(params, &cams)?;
     let mut lists = lists.into_iter();
-    let driver = window.frames(lists.next().unwrap_or_default());
+    let (mut driver, range) = window.select(lists.next().unwrap_or_default());
+    driver.retain(|f| !range.is_some_and(|r| f.timestamp_ns.is_some_and(|t| r.after(t))));
     let others: Vec<Vec<FrameFile>> = lists.collect();
     batch_folders(a)?;
-    let mut batch = super::Batch::new("occupancy-grid", Some(driver.len() as u64))
-        .recording_to(a.batch_args.out_mcap.as_deref())?;
+    let warming = |t: Option<u64>| range.is_some_and(|r| t.is_some_and(|t| r.before(t)));
+    let own = driver.iter().filter(|f| !warming(f.timestamp_ns)).count();
+    let mut batch = a.batch_args.batch("occupancy-grid", Some(own as u64), &a.frames[0], range)?;
     let tolerance_ns = (a.sync_ms * 1e6) as u64;
     let mut finish =
         Finish { args: a, cams: &cams, mapper: &mapper, memory: Persistence::default(), records: batch.records() };
@@ -385,6 +401,12 @@ fn run_frames(a: &Args, params: GridParams) -> Result<ExitCode> {
             (f, r)
         },
         |(f, r)| {
+            if warming(f.timestamp_ns) {
+                if let Ok((_, grid)) = r {
+                    finish.warm(grid, f.timestamp_ns);
+                }
+                return Ok(());
+            }
             let r = r.and_then(|(paths, grid)| {
                 let input =
                     Input::Frames { depth: paths.iter().map(PathBuf::as_path).collect(), rig: rig_paths.clone() };
@@ -398,7 +420,7 @@ fn run_frames(a: &Args, params: GridParams) -> Result<ExitCode> {
 
 /// Every depth image on the first topic, with the latest of each other topic's.
 fn run_mcap(a: &Args, params: GridParams, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Message, Window};
+    use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Message};
     use freightsense::io::messages::{Content, Format, decode_depth};
     let rec = a.batch_args.open_recording(mcap)?;
     let topics: Vec<String> = if a.topic.is_empty() { vec![DEFAULT_DEPTH_TOPIC.to_string()] } else { a.topic.clone() };
@@ -410,12 +432,17 @@ fn run_mcap(a: &Args, params: GridParams, mcap: &Path) -> Result<ExitCode> {
     let mapper = mapper(params, &cams)?;
     let formats: Vec<Format> = channels.iter().map(|c| c.1).collect();
     let window = a.batch_args.window()?;
+    let tolerance_ns = (a.sync_ms * 1e6) as u64;
+    let lead = warmup_ns(a);
     // `every` counts the first topic's messages, not all of them.
-    let all = Window { every: 1, ..window };
+    let all = window.for_pairs(tolerance_ns.max(lead));
     let messages = rec.messages_of(&channels.iter().map(|c| c.0).collect::<Vec<_>>(), &all)?;
     batch_folders(a)?;
-    let mut batch = super::Batch::new("occupancy-grid", None).recording_to(a.batch_args.out_mcap.as_deref())?;
-    let tolerance_ns = (a.sync_ms * 1e6) as u64;
+    let range = rec.shard_range(&window);
+    let mut batch = a.batch_args.batch("occupancy-grid", None, mcap, range)?;
+    // A shard's frames, and those of the warm-up before it that `--decay-s` remembers.
+    let wanted = move |t: u64| range.is_none_or(|r| r.reaches(t, lead) && !r.after(t));
+    let warming = |t: u64| range.is_some_and(|r| r.before(t));
     let (n, every) = (topics.len(), window.every.max(1));
     // Group each first-topic message with the latest of the others.
     let mut latest: Vec<Option<Message>> = vec![None; n];
@@ -429,10 +456,10 @@ fn run_mcap(a: &Args, params: GridParams, mcap: &Path) -> Result<ExitCode> {
         }
         Ok(m) => {
             seen += 1;
-            if !(seen - 1).is_multiple_of(every) {
+            let t = m.log_time_ns;
+            if !(seen - 1).is_multiple_of(every) || !wanted(t) {
                 return None;
             }
-            let t = m.log_time_ns;
             let partners: Vec<Option<Message>> =
                 latest[1..].iter().map(|p| p.clone().filter(|p| t.abs_diff(p.log_time_ns) <= tolerance_ns)).collect();
             Some(Ok((m, partners)))
@@ -460,6 +487,12 @@ fn run_mcap(a: &Args, params: GridParams, mcap: &Path) -> Result<ExitCode> {
         sets,
         |(m, partners)| (m.log_time_ns, measure(&m, &partners)),
         |(t, r)| {
+            if warming(t) {
+                if let Ok(grid) = r {
+                    finish.warm(grid, Some(t));
+                }
+                return Ok(());
+            }
             let r = r.and_then(|grid| {
                 let input = Input::Mcap { mcap, topics: &topics, rig: rig_paths.clone() };
                 finish.measured(grid, &t.to_string(), Some(t), input)

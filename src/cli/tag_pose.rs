@@ -408,13 +408,12 @@ impl<'a> DetectorPool<'a> {
 /// Every frame of a folder, one JSON line each in time order, frames in
 /// parallel (one detector per thread); a bad frame is an error record.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let frames = a.batch_args.window()?.frames(list_frames(dir, "frames.txt")?);
+    let (frames, range) = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, Rig::load(&rig_path)?, &rig_path)?;
     super::viz_folder(a.viz.as_deref())?;
     let pool = DetectorPool::new(&s.params);
-    let mut batch =
-        super::Batch::new("tag-pose", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut batch = a.batch_args.batch("tag-pose", Some(frames.len() as u64), dir, range)?;
     super::ordered_parallel(
         frames.into_iter().map(Ok),
         |f| {
@@ -440,7 +439,7 @@ fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
     let s = setup(a, rig, &rig_path)?;
     super::viz_folder(a.viz.as_deref())?;
     let pool = DetectorPool::new(&s.params);
-    let mut out = super::Batch::new("tag-pose", None).recording_to(a.batch_args.out_mcap.as_deref())?;
+    let mut out = a.batch_args.batch("tag-pose", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
     let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
     let draw = out.records();
     let measure = |m: &freightsense::io::mcap::Message| {

@@ -8,7 +8,10 @@ use freightsense::depth::DepthImage;
 use freightsense::io::frames::{FrameFile, SYNC_TOLERANCE_MS, list_frames, nearest_frame};
 use freightsense::io::image::{load_depth, load_gray};
 use freightsense::io::json::{read_values, schema, shown};
+use freightsense::io::mcap::Window;
 use freightsense::io::rig::Rig;
+use freightsense::io::shard::ShardRange;
+use freightsense::merge::{Anchor, ODOMETRY_WARMUP_NS, OdometryCarry};
 use freightsense::vo_odometry::flatfield::FlatField;
 use freightsense::vo_odometry::forward::{ForwardEstimate, ForwardOdometer, ForwardParams};
 use freightsense::vo_odometry::matches::Filter;
@@ -231,11 +234,22 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(p) => read_resets(p)?,
         None => Vec::new(),
     };
-    let window = a.batch_args.window()?;
+    // A shard runs odometry from a second before its range, writing none of
+    // those frames, so its poses join the shard before's (see `merge`).
+    let window = Window { lead_ns: ODOMETRY_WARMUP_NS, ..a.batch_args.window()? };
     let mut track = Track::default();
-    let mut state = Sequence { odo, resets: Resets::new(resets), track: &mut track, index: 0, gaps: Gaps::default() };
+    let mut state = Sequence {
+        odo,
+        resets: Resets::new(resets),
+        track: &mut track,
+        index: 0,
+        gaps: Gaps::default(),
+        range: None,
+        warmup: OdometryCarry { warmup_frames: 0, anchor: None, reset_in_warmup: false },
+    };
     let code = if let Some(dir) = &a.frames {
-        let frames = window.frames(list_frames(dir, "frames.txt")?);
+        let (frames, range) = window.select(list_frames(dir, "frames.txt")?);
+        state.range = range;
         for f in &frames {
             if f.timestamp_ns.is_none() {
                 return Err(Error::format(
@@ -252,8 +266,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
         };
         let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
-        let mut batch =
-            Batch::new("vo-odometry", Some(frames.len() as u64)).recording_to(a.batch_args.out_mcap.as_deref())?;
+        let mut batch = a.batch_args.batch("vo-odometry", Some(frames.len() as u64), dir, range)?;
         // Decoding runs in parallel; the odometry is sequential by nature.
         let load = |f: FrameFile| {
             let t = f.timestamp_ns.expect("checked above");
@@ -270,12 +283,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
             Input { name: f.name, timestamp_ns: t, source: f.path, image }
         };
         super::ordered_parallel(frames.into_iter().map(Ok), load, |input| state.step(&mut batch, input, "frames"))?;
-        state.end(&batch);
+        state.end(&mut batch);
         batch.finish()?
     } else {
         let mcap = a.mcap.as_ref().ok_or_else(|| super::usage("--frames or --mcap"))?;
-        let mut batch = Batch::new("vo-odometry", None).recording_to(a.batch_args.out_mcap.as_deref())?;
         let rec = a.batch_args.open_recording(mcap)?;
+        state.range = rec.shard_range(&window);
+        let mut batch = a.batch_args.batch("vo-odometry", None, mcap, state.range)?;
         let (channel, kind) = rec.image_channel(a.topic.as_deref(), freightsense::io::mcap::DEFAULT_COLOUR_TOPIC)?;
         let label = |t: u64| PathBuf::from(format!("{}@{t}", mcap.display()));
         let grey = |m: &freightsense::io::mcap::Message| {
@@ -293,10 +307,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 state.step(&mut batch, input, "mcap")
             })?;
         } else {
-            use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Pairs, Window};
+            use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Pairs};
             let (depth_channel, depth_kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
-            let messages = rec.messages_of(&[channel, depth_channel], &Window { every: 1, ..window })?;
             let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
+            let messages =
+                rec.messages_of(&[channel, depth_channel], &window.for_pairs(tolerance_ns.max(ODOMETRY_WARMUP_NS)))?;
             let decode = |p: freightsense::io::mcap::Pair| {
                 let t = p.colour.log_time_ns;
                 let image = p
@@ -319,7 +334,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 state.step(&mut batch, input, "mcap")
             })?;
         }
-        state.end(&batch);
+        state.end(&mut batch);
         batch.finish()?
     };
     if let Some(p) = &a.tum {
@@ -341,20 +356,31 @@ struct Sequence<'a> {
     track: &'a mut Track,
     index: usize,
     gaps: Gaps,
+    /// A shard's range: frames before it warm the odometry up unwritten, frames after it are not read.
+    range: Option<ShardRange>,
+    /// The warm-up so far, for the shard report.
+    warmup: OdometryCarry,
 }
 
 impl Sequence<'_> {
-    /// Reports a gap still open at the end of the run.
-    fn end(&self, batch: &Batch) {
+    /// Reports a gap still open at the end of the run, and hands the warm-up to the shard report.
+    fn end(&mut self, batch: &mut Batch) {
         if let Some(gap) = self.gaps.finish() {
             batch.warn(&gap_message(&gap, "lost to the end of the run"));
+        }
+        if self.range.is_some() {
+            batch.carry(freightsense::io::json::value_of(&self.warmup));
         }
     }
 
     fn step(&mut self, batch: &mut Batch, input: Input, key: &str) -> Result<()> {
+        let t = input.timestamp_ns;
+        if self.range.is_some_and(|r| t >= r.to) {
+            return Ok(());
+        }
+        let warming = self.range.is_some_and(|r| t < r.from);
         let index = self.index;
         self.index += 1;
-        let t = input.timestamp_ns;
         let source = input.source.clone();
         let as_input = |e: Error| match e {
             Error::Invalid(m) => Error::format(&source, m),
@@ -404,13 +430,15 @@ impl Sequence<'_> {
                 (Estimate::Forward(forward_output(&e)), e.pose, e.tracking == Tracking::Lost, e.inliers, failure)
             }
         };
-        self.track.poses.push(Stamped { timestamp_ns: t, pose });
-        self.track.lost.push(lost);
-        self.track.inliers.push(inliers);
-        self.track.resets.push(reset.is_some());
+        if !warming {
+            self.track.poses.push(Stamped { timestamp_ns: t, pose });
+            self.track.lost.push(lost);
+            self.track.inliers.push(inliers);
+            self.track.resets.push(reset.is_some());
+        }
         // A reset fixes the pose as a measurement does.
         let gap = self.gaps.push(index, t, lost && reset.is_none());
-        if let Some(gap) = &gap {
+        if let Some(gap) = gap.as_ref().filter(|_| !warming) {
             batch.warn(&gap_message(gap, "lost"));
         }
         let line = freightsense::io::json::value_of(&VoLine {
@@ -424,6 +452,12 @@ impl Sequence<'_> {
                 unmeasured_s: g.unmeasured_ns as f64 * 1e-9,
             }),
         });
+        if warming {
+            self.warmup.warmup_frames += 1;
+            self.warmup.reset_in_warmup |= reset.is_some();
+            self.warmup.anchor = Some(Anchor { timestamp_ns: t, pose: line["pose"].clone() });
+            return Ok(());
+        }
         match failure {
             None => batch.emit(&input.name, Some(t), (key, &input.source), Ok(line)),
             Some(e) => batch.emit_failure(&input.name, Some(t), (key, &input.source), &e, line),
@@ -581,7 +615,7 @@ fn downward_output(e: &FrameEstimate, method: Method) -> DownwardOutput {
         pose: PlanarPose {
             x_m: e.pose.translation.x,
             y_m: e.pose.translation.y,
-            yaw_deg: freightsense::geometry::wrap_yaw_deg(e.pose.rotation.angle().to_degrees()),
+            yaw_deg: freightsense::geometry::wrap_heading_deg(e.pose.rotation.angle().to_degrees()),
         },
         tracking: e.tracking.name(),
         method: method.name(),

@@ -21,6 +21,7 @@ mod ply_real;
 mod recordings;
 mod rig;
 mod send;
+mod shard;
 mod tag_pose;
 mod topics;
 mod vo_odometry;

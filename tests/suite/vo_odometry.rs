@@ -283,6 +283,8 @@ fn a_reset_moves_the_trajectory_onto_the_tag_map() {
     let out = lines(&vo(&["--frames", &arg("synth/floor_straight_0001"), "--resets", s(&resets)]).stdout);
     assert_eq!(out[4]["reset"], true);
     assert_eq!(out[4]["pose"]["x_m"], 5.0);
+    // A heading is directed: 90° stays 90°, not a box's undirected −90°.
+    assert!((out[4]["pose"]["yaw_deg"].as_f64().unwrap() - 90.0).abs() < 1e-9, "{}", out[4]["pose"]);
     // After it, the robot's forward motion runs along the world's +y.
     let fwd = clean[7]["pose"]["x_m"].as_f64().unwrap() - clean[4]["pose"]["x_m"].as_f64().unwrap();
     let dy = out[7]["pose"]["y_m"].as_f64().unwrap() - 2.0;

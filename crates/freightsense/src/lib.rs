@@ -20,6 +20,7 @@ pub mod grasp;
 pub mod height_layers;
 pub mod hough_angle;
 pub mod io;
+pub mod merge;
 pub mod occupancy_grid;
 pub mod plan_wheels;
 pub mod rig;

@@ -27,6 +27,11 @@ pub fn wrap_yaw_deg(a: f64) -> f64 {
     wrap_deg(a, -90.0, 180.0)
 }
 
+/// A heading's range `[-180, 180)`: a robot's yaw is directed, unlike a box's.
+pub fn wrap_heading_deg(a: f64) -> f64 {
+    wrap_deg(a, -180.0, 360.0)
+}
+
 /// The yaw range of a square box, `[-45, 45)` (four-fold symmetric).
 pub fn wrap_square_yaw_deg(a: f64) -> f64 {
     wrap_deg(a, -45.0, 90.0)

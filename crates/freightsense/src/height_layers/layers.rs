@@ -136,3 +136,48 @@ impl LayerCounts {
         self.full.iter().take_while(|&&f| f >= per_layer.max(1)).count() as u32
     }
 }
+
+/// What a loading run's totals are measured against: the transporter's
+/// layout (it is also what a shard hands on, with its counts, to the next).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Load {
+    /// Baskets a full layer holds.
+    pub per_layer: u32,
+    /// Layers the transporter takes.
+    pub capacity_layers: u32,
+    /// One basket's volume, m³.
+    pub basket_volume_m3: f64,
+}
+
+/// The run's load as one frame reports it: the counts so far, and what they make.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RunTotals {
+    /// Baskets on each layer so far, lowest first (hidden ones included).
+    pub baskets_per_layer: Vec<u32>,
+    /// Full baskets on each layer so far.
+    pub full_baskets_per_layer: Vec<u32>,
+    /// Baskets counted that this frame does not show.
+    pub hidden_baskets: u32,
+    /// Full baskets × a basket's volume, m³.
+    pub load_volume_m3: f64,
+    /// Layers from the bottom holding `per_layer` full baskets.
+    pub layers_full: u32,
+    /// Whether `layers_full` reached the capacity.
+    pub at_capacity: bool,
+}
+
+impl RunTotals {
+    /// The totals of `counts` for a frame that shows `seen_baskets` baskets itself.
+    pub fn of(counts: &LayerCounts, seen_baskets: u32, load: &Load) -> RunTotals {
+        let (baskets_per_layer, full_baskets_per_layer) = counts.per_layer();
+        let layers_full = counts.layers_full(load.per_layer);
+        RunTotals {
+            baskets_per_layer,
+            full_baskets_per_layer,
+            hidden_baskets: counts.baskets.iter().sum::<u32>().saturating_sub(seen_baskets),
+            load_volume_m3: counts.volume_m3(load.basket_volume_m3),
+            layers_full,
+            at_capacity: layers_full >= load.capacity_layers,
+        }
+    }
+}

@@ -1,6 +1,7 @@
 //! MCAP recordings through the `mcap` crate: what a recording holds.
 
 use super::messages::{Content, Format, decode_camera_info};
+use super::shard::{RangeBy, Shard, ShardRange};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -554,7 +555,13 @@ fn check_summary_crc(map: &[u8]) -> std::result::Result<(), Damage> {
 /// The channels of a recording: from its summary section when it has one
 /// (no chunk is decompressed), else by reading it through; and the log time
 /// of its first message, when known.
-fn channel_list(path: &Path, summary: Option<&mcap::Summary>, crcs: Crcs) -> Result<(Vec<ChannelInfo>, Option<u64>)> {
+/// The channels, and the first and last message time of the whole recording.
+#[allow(clippy::type_complexity)]
+fn channel_list(
+    path: &Path,
+    summary: Option<&mcap::Summary>,
+    crcs: Crcs,
+) -> Result<(Vec<ChannelInfo>, Option<(u64, u64)>)> {
     // A summary without the channel records its statistics count cannot list them.
     if let Some(summary) = summary
         && let Some(stats) = &summary.stats
@@ -574,16 +581,18 @@ fn channel_list(path: &Path, summary: Option<&mcap::Summary>, crcs: Crcs) -> Res
             })
             .collect();
         list.sort_by_key(|c| c.id);
-        let start = (stats.message_count > 0).then_some(stats.message_start_time);
-        return Ok((list, start));
+        let span = (stats.message_count > 0).then_some((stats.message_start_time, stats.message_end_time));
+        return Ok((list, span));
     }
     let channels = recording_info(path, crcs)?.channels;
     let start = channels.iter().filter_map(|c| c.time_range_ns.map(|r| r.0)).min();
-    Ok((channels, start))
+    let end = channels.iter().filter_map(|c| c.time_range_ns.map(|r| r.1)).max();
+    Ok((channels, start.zip(end)))
 }
 
 /// Which messages of a channel a batch takes: a time window in seconds from
-/// the recording's (or folder's) first message, and every N-th message in it.
+/// the recording's (or folder's) first message, every N-th message in it,
+/// and of those one shard's time range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Window {
     /// Skip messages before this many seconds after the first one.
@@ -592,11 +601,17 @@ pub struct Window {
     pub end_s: Option<f64>,
     /// Keep every N-th message inside the window (1 = all).
     pub every: usize,
+    /// Keep only this shard's time range of the window (`--shard K/N`).
+    pub shard: Option<Shard>,
+    /// How far past the shard's range (both sides, ns) messages are still
+    /// delivered: what the caller pairs or warms up on, and then cuts to the
+    /// range itself with [`ShardRange::contains`]. 0 for a single stream.
+    pub lead_ns: u64,
 }
 
 impl Default for Window {
     fn default() -> Self {
-        Window { start_s: None, end_s: None, every: 1 }
+        Window { start_s: None, end_s: None, every: 1, shard: None, lead_ns: 0 }
     }
 }
 
@@ -607,16 +622,45 @@ impl Window {
         self.start_s.is_none_or(|s| dt >= s) && self.end_s.is_none_or(|e| dt <= e)
     }
 
+    /// The window to read two streams through before pairing them (every
+    /// message; the pairing takes every N-th colour frame): a shard reaches
+    /// `tolerance_ns` past its range for the nearest depth frame, or back to
+    /// the window's start when colour frames must be counted from there.
+    pub fn for_pairs(&self, tolerance_ns: u64) -> Window {
+        Window { every: 1, lead_ns: if self.every > 1 { u64::MAX } else { tolerance_ns }, ..*self }
+    }
+
     /// The frames of a folder inside the window (times from the first frame's), every N-th.
     pub fn frames(&self, frames: Vec<super::frames::FrameFile>) -> Vec<super::frames::FrameFile> {
+        self.select(frames).0
+    }
+
+    /// [`Window::frames`], cut to the shard's range (widened by `lead_ns`),
+    /// and that range. The range is cut over the window's frames, every N-th
+    /// taken first, so the shards together hold exactly the unsharded
+    /// selection; by time when every frame has one, else by position.
+    pub fn select(&self, frames: Vec<super::frames::FrameFile>) -> (Vec<super::frames::FrameFile>, Option<ShardRange>) {
         let origin = frames.iter().filter_map(|f| f.timestamp_ns).min().unwrap_or(0);
-        frames
+        let selected: Vec<_> = frames
             .into_iter()
             .filter(|f| f.timestamp_ns.is_none_or(|t| self.contains(t, origin)))
             .enumerate()
             .filter(|(k, _)| k.is_multiple_of(self.every.max(1)))
             .map(|(_, f)| f)
-            .collect()
+            .collect();
+        let Some(shard) = self.shard else { return (selected, None) };
+        if selected.is_empty() {
+            return (selected, None);
+        }
+        let times: Option<Vec<u64>> = selected.iter().map(|f| f.timestamp_ns).collect();
+        let (keys, by, lead) = match times {
+            Some(t) => (t, RangeBy::TimestampNs, self.lead_ns),
+            None => ((0..selected.len() as u64).collect(), RangeBy::Position, 0),
+        };
+        let (first, last) = (keys.iter().copied().min().unwrap_or(0), keys.iter().copied().max().unwrap_or(0));
+        let range = shard.range(first, last, by);
+        let kept = selected.into_iter().zip(keys).filter(|(_, t)| range.reaches(*t, lead)).map(|(f, _)| f).collect();
+        (kept, Some(range))
     }
 }
 
@@ -648,7 +692,8 @@ pub struct Recording {
     /// The summary section, when the file has one.
     summary: Option<mcap::Summary>,
     channels: Vec<ChannelInfo>,
-    start_ns: Option<u64>,
+    /// The first and last message time on any topic.
+    span_ns: Option<(u64, u64)>,
     crcs: Crcs,
     summary_damage: Option<Damage>,
 }
@@ -670,9 +715,9 @@ impl Recording {
         };
         // Only the summary is read through the map; messages are read from the file as pulled.
         let summary = if summary_damage.is_some() { None } else { read_summary(&map) };
-        let (channels, start_ns) = channel_list(path, summary.as_ref(), crcs)?;
+        let (channels, span_ns) = channel_list(path, summary.as_ref(), crcs)?;
         let len = map.len() as u64;
-        Ok(Recording { path: path.to_path_buf(), file, len, summary, channels, start_ns, crcs, summary_damage })
+        Ok(Recording { path: path.to_path_buf(), file, len, summary, channels, span_ns, crcs, summary_damage })
     }
 
     /// Whether messages are read through the chunk index (in log-time
@@ -765,6 +810,17 @@ impl Recording {
         decode_camera_info(format, bytes).map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
     }
 
+    /// The shard's range of the window (`None` without `--shard`, or for a
+    /// recording with no message): the window's span in log time, from the
+    /// recording's first message on any topic to its last, cut in N.
+    pub fn shard_range(&self, window: &Window) -> Option<ShardRange> {
+        let (shard, (start, end)) = (window.shard?, self.span_ns?);
+        let at = |s: f64| start.saturating_add((s * 1e9) as u64);
+        let first = window.start_s.map_or(start, |s| at(s).min(end));
+        let last = window.end_s.map_or(end, |e| at(e).saturating_add(1).min(end)).max(first);
+        Some(shard.range(first, last, RangeBy::TimestampNs))
+    }
+
     /// The messages of `channel` inside `window`, in log-time order (file
     /// order in an unindexed file), read as they are pulled: through the
     /// chunk indexes one chunk at a time, or through the file as it lies, so
@@ -781,6 +837,7 @@ impl Recording {
     pub fn messages_of<'r>(&'r self, channels: &[&ChannelInfo], window: &Window) -> Result<Messages<'r>> {
         let topics: Vec<String> = channels.iter().map(|c| c.topic.clone()).collect();
         let ids: std::collections::HashMap<u16, usize> = channels.iter().enumerate().map(|(k, c)| (c.id, k)).collect();
+        let range = self.shard_range(window);
         let source = match self.summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
             Some(summary) => {
                 // The chunks that may hold a wanted channel (all of them
@@ -791,6 +848,16 @@ impl Recording {
                     .filter(|c| {
                         c.message_index_offsets.is_empty()
                             || c.message_index_offsets.keys().any(|id| ids.contains_key(id))
+                    })
+                    // A shard skips the chunks wholly outside its reach, but
+                    // only when nothing is counted (`every` counts from the
+                    // window's start, so the chunks before must be read).
+                    .filter(|c| {
+                        range.is_none_or(|r| {
+                            window.every > 1
+                                || (c.message_end_time >= r.from.saturating_sub(window.lead_ns)
+                                    && c.message_start_time < r.to.saturating_add(window.lead_ns))
+                        })
                     })
                     .cloned()
                     .collect();
@@ -811,7 +878,8 @@ impl Recording {
             topics,
             ids,
             window: *window,
-            origin: self.start_ns.unwrap_or(0),
+            origin: self.span_ns.map_or(0, |s| s.0),
+            range,
             source,
             read: 0,
             seen: 0,
@@ -869,6 +937,8 @@ pub struct Messages<'r> {
     ids: std::collections::HashMap<u16, usize>,
     window: Window,
     origin: u64,
+    /// The shard's range, when the window has a shard.
+    range: Option<ShardRange>,
     source: MessageSource<'r>,
     /// Messages of the channel read so far.
     read: usize,
@@ -1037,7 +1107,8 @@ impl Iterator for Messages<'_> {
                 }
                 Ok(None) => {
                     self.done = true;
-                    if self.delivered > 0 {
+                    // A shard may hold no frame of the channel: it then writes nothing.
+                    if self.delivered > 0 || self.window.shard.is_some() {
                         return None;
                     }
                     let what =
@@ -1051,7 +1122,9 @@ impl Iterator for Messages<'_> {
                         continue;
                     }
                     self.seen += 1;
-                    if (self.seen - 1).is_multiple_of(self.window.every.max(1)) {
+                    if (self.seen - 1).is_multiple_of(self.window.every.max(1))
+                        && self.range.is_none_or(|r| r.reaches(t, self.window.lead_ns))
+                    {
                         self.delivered += 1;
                         return Some(Ok(Message { stream, log_time_ns: t, data }));
                     }
@@ -1080,6 +1153,7 @@ pub struct Pairs<I> {
     inner: I,
     tolerance_ns: u64,
     every: usize,
+    range: Option<ShardRange>,
     colours: usize,
     latest_ns: u64,
     pending: std::collections::VecDeque<Message>,
@@ -1095,6 +1169,7 @@ impl<I: Iterator<Item = Result<Message>>> Pairs<I> {
             inner: messages,
             tolerance_ns,
             every: every.max(1),
+            range: None,
             colours: 0,
             latest_ns: 0,
             pending: Default::default(),
@@ -1102,6 +1177,12 @@ impl<I: Iterator<Item = Result<Message>>> Pairs<I> {
             done: false,
             error: None,
         }
+    }
+
+    /// Keeps only the colour frames in a shard's range (counted for `every` all the same).
+    pub fn in_range(mut self, range: Option<ShardRange>) -> Self {
+        self.range = range;
+        self
     }
 }
 
@@ -1135,7 +1216,9 @@ impl<I: Iterator<Item = Result<Message>>> Iterator for Pairs<I> {
                     self.latest_ns = self.latest_ns.max(m.log_time_ns);
                     if m.stream == 0 {
                         self.colours += 1;
-                        if (self.colours - 1).is_multiple_of(self.every) {
+                        if (self.colours - 1).is_multiple_of(self.every)
+                            && self.range.is_none_or(|r| r.contains(m.log_time_ns))
+                        {
                             self.pending.push_back(m);
                         }
                     } else {

@@ -12,3 +12,4 @@ pub mod mcap_write;
 pub mod messages;
 pub mod ply;
 pub mod rig;
+pub mod shard;
