@@ -25,16 +25,25 @@ pub struct Args {
     /// The shards' JSON Lines outputs, each with its report beside it (OUTPUT.shard.json).
     #[arg(value_name = "OUTPUT", required = true)]
     outputs: Vec<PathBuf>,
+    /// Also write the joined lines into this Parquet table (see --out-parquet of the batch subcommands).
+    #[arg(long, value_name = "F.parquet")]
+    out_parquet: Option<PathBuf>,
 }
 
 /// Runs `merge`.
 pub fn run(a: Args) -> Result<ExitCode> {
     let parts = a.outputs.iter().map(|p| Part::open(p)).collect::<Result<Vec<_>>>()?;
     let groups = plan(parts)?;
+    let mut table = a.out_parquet.as_deref().map(freightsense::io::parquet::ParquetSpool::create).transpose()?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut gone = false;
     let mut write = |line: &str| -> Result<()> {
+        if let Some(t) = &mut table {
+            let v: serde_json::Value =
+                serde_json::from_str(line).map_err(|e| Error::Invalid(format!("a merged line: {e}")))?;
+            t.push(&v)?;
+        }
         if gone {
             return Ok(());
         }
@@ -68,6 +77,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
             return Err(Error::io(std::path::Path::new("<stdout>"), e));
         }
         _ => {}
+    }
+    if let Some(t) = table {
+        t.finish()?;
     }
     if errors > 0 {
         eprintln!("freightsense merge: {errors} of {lines} frames failed");

@@ -234,6 +234,12 @@ pub struct BatchArgs {
     /// regions, tag outlines and axes, basket boxes) and foxglove.SceneUpdate boxes on .../scene.
     #[arg(long, value_name = "F.mcap")]
     pub out_mcap: Option<std::path::PathBuf>,
+    /// With --frames or --mcap: also write every line into this Parquet table, one row a frame:
+    /// each scalar field a column (nested objects' fields under dotted names, e.g.
+    /// `plane.camera_height_m`), lists (boxes, tags, detections) as list columns, for DuckDB,
+    /// Polars or Spark. The lines are spooled beside it (F.spool) until the batch ends.
+    #[arg(long, value_name = "F.parquet")]
+    pub out_parquet: Option<std::path::PathBuf>,
     /// With --mcap: do not check the recording's CRCs (by default every chunk read and the summary
     /// are checked, and a chunk that fails is an error record for each frame in it).
     #[arg(long)]
@@ -292,6 +298,7 @@ impl BatchArgs {
         range: Option<freightsense::io::shard::ShardRange>,
     ) -> freightsense::Result<Batch> {
         let mut batch = Batch::new(subcommand, len).recording_to(self.out_mcap.as_deref())?;
+        batch.table = self.out_parquet.as_deref().map(freightsense::io::parquet::ParquetSpool::create).transpose()?;
         if let Some(path) = &self.shard_report {
             batch.report = Some(ShardReporting {
                 path: path.clone(),
@@ -412,6 +419,7 @@ pub struct Batch {
     failed: usize,
     total: usize,
     recording: Option<freightsense::io::mcap_write::McapWriter>,
+    table: Option<freightsense::io::parquet::ParquetSpool>,
     report: Option<ShardReporting>,
 }
 
@@ -430,7 +438,7 @@ impl Batch {
     /// A batch of `len` frames (unknown for a recording read as it streams).
     pub fn new(subcommand: &'static str, len: Option<u64>) -> Batch {
         let bar = len.map(indicatif::ProgressBar::new).unwrap_or_else(indicatif::ProgressBar::no_length);
-        Batch { subcommand, bar, failed: 0, total: 0, recording: None, report: None }
+        Batch { subcommand, bar, failed: 0, total: 0, recording: None, table: None, report: None }
     }
 
     /// Also writes every result into the MCAP `path` (`--out-mcap`), when given.
@@ -453,6 +461,9 @@ impl Batch {
         if let (Some(r), Some(t)) = (&mut self.report, timestamp_ns) {
             r.first_ns.get_or_insert(t);
             r.last_ns = Some(t);
+        }
+        if let Some(table) = &mut self.table {
+            table.push(obj)?;
         }
         if let Some(w) = &mut self.recording {
             let sub = self.subcommand;
@@ -577,6 +588,9 @@ impl Batch {
         self.bar.finish_and_clear();
         if let Some(w) = self.recording {
             w.finish()?;
+        }
+        if let Some(t) = self.table {
+            t.finish()?;
         }
         if let Some(r) = self.report {
             use freightsense::io::shard::{SHARD_SCHEMA, ShardReport, write_report};

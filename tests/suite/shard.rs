@@ -263,3 +263,73 @@ fn merge_refuses_shards_that_do_not_cover_the_window_once() {
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("--shard"), "{}", r.stderr);
 }
+
+/// The rows of a Parquet file as JSON objects (columns by name).
+fn parquet_rows(path: &Path) -> Vec<serde_json::Map<String, Value>> {
+    use arrow_array::Array;
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float64Type, Int64Type};
+    let file = std::fs::File::open(path).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+    let mut rows = Vec::new();
+    for batch in reader {
+        let batch = batch.unwrap();
+        for i in 0..batch.num_rows() {
+            let mut row = serde_json::Map::new();
+            for (f, col) in batch.schema().fields().iter().zip(batch.columns()) {
+                let v = if col.is_null(i) {
+                    Value::Null
+                } else {
+                    match f.data_type() {
+                        t if t.is_floating() => Value::from(col.as_primitive::<Float64Type>().value(i)),
+                        t if t.is_integer() => Value::from(col.as_primitive::<Int64Type>().value(i)),
+                        _ => match col.as_string_opt::<i32>() {
+                            Some(s) => Value::from(s.value(i)),
+                            None => Value::from("<nested>"),
+                        },
+                    }
+                };
+                row.insert(f.name().clone(), v);
+            }
+            rows.push(row);
+        }
+    }
+    rows
+}
+
+#[test]
+fn a_batch_and_a_merge_write_their_lines_into_a_parquet_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = synth(
+        dir.path(),
+        &["conveyor-run", "--seed", "8", "--width", "424", "--height", "240", "--max-frames", "9"],
+        "conveyor_run_0008",
+    );
+    let (mcap, rig) = (run_dir.join("recording.mcap"), run_dir.join("rig.json"));
+    let table = dir.path().join("boxes.parquet");
+    let args = ["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap()];
+    let mut with_table = args.to_vec();
+    with_table.extend(["--out-parquet", table.to_str().unwrap()]);
+    let r = run(&with_table, None);
+    assert!(r.code == 0 || r.code == 1, "{}", r.stderr);
+    let lines = lines(&r.stdout);
+    let rows = parquet_rows(&table);
+    assert_eq!(rows.len(), lines.len());
+    assert!(!dir.path().join("boxes.parquet.spool").exists(), "the spool is removed");
+    for (row, line) in rows.iter().zip(&lines) {
+        assert_eq!(row["frame"], line["frame"]);
+        assert_eq!(row["timestamp_ns"], line["timestamp_ns"]);
+        // Nested objects are dotted columns; numbers are the lines' own.
+        assert_eq!(row["input.mcap"], line["input"]["mcap"]);
+        assert_eq!(row["camera_height_m"], line["camera_height_m"]);
+        assert_eq!(row["boxes"].is_null(), line["boxes"].is_null());
+    }
+    // merge writes the same table from the shards.
+    let (_, outputs) = sharded(dir.path(), &args, 2);
+    let merged = dir.path().join("merged.parquet");
+    let mut a = vec!["merge", "--out-parquet", merged.to_str().unwrap()];
+    a.extend(outputs.iter().map(|p| p.to_str().unwrap()));
+    let m = run(&a, None);
+    assert!(m.code == 0 || m.code == 1, "{}", m.stderr);
+    assert_eq!(parquet_rows(&merged), rows);
+}

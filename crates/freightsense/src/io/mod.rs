@@ -10,6 +10,7 @@ pub mod map_server;
 pub mod mcap;
 pub mod mcap_write;
 pub mod messages;
+pub mod parquet;
 pub mod ply;
 pub mod rig;
 pub mod shard;
