@@ -71,7 +71,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             errors += s.errors;
         }
     }
-    drop(write);
+
     match out.flush() {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
             return Err(Error::io(std::path::Path::new("<stdout>"), e));

@@ -9,6 +9,7 @@ mod common;
 mod accuracy;
 mod cloud_obb;
 mod contract;
+mod deploy;
 mod fuse;
 mod grasp;
 mod guide;

@@ -205,10 +205,18 @@ enum Carried {
 }
 
 /// Odometry across borders: lines written so far, and the run-frame poses
-/// (and σ) of the frames later shards anchor on.
+/// of the frames later shards anchor on (by time; `None` until written).
 struct Odometry {
     written: usize,
-    anchors: std::collections::HashMap<u64, Option<(Isometry3<f64>, Option<f64>, Option<f64>)>>,
+    anchors: std::collections::HashMap<u64, Option<InRun>>,
+}
+
+/// An anchor frame as the run has it: its pose and accumulated σ.
+#[derive(Debug, Clone, Copy)]
+struct InRun {
+    pose: Isometry3<f64>,
+    position_m: Option<f64>,
+    yaw_deg: Option<f64>,
 }
 
 /// Writes one input's shards (from [`plan`]) as the unsharded run: `write`
@@ -312,7 +320,7 @@ impl ShardState {
                 let (into_run, sigma) = match (&c.anchor, first || c.reset_in_warmup) {
                     (_, true) | (None, _) => (None, (None, None)),
                     (Some(a), false) => {
-                        let Some(Some((run, sp, sy))) = o.anchors.get(&a.timestamp_ns) else {
+                        let Some(Some(run)) = o.anchors.get(&a.timestamp_ns) else {
                             return Err(Error::format(
                                 &part.output,
                                 format!("its anchor frame at {} ns is in no earlier shard's output", a.timestamp_ns),
@@ -320,7 +328,7 @@ impl ShardState {
                         };
                         let local = pose_of(&a.pose)
                             .ok_or_else(|| Error::format(&part.output, "its anchor has no readable pose"))?;
-                        (Some(run * local.inverse()), (*sp, *sy))
+                        (Some(run.pose * local.inverse()), (run.position_m, run.yaw_deg))
                     }
                 };
                 ShardState::Odometry { offset, into_run, sigma, reset: false }
@@ -398,7 +406,7 @@ impl ShardState {
                     && let Some(pose) = v.get("pose").and_then(pose_of)
                 {
                     let s = |k: &str| v.get("sigma").and_then(|s| s.get(k)).and_then(Value::as_f64);
-                    *slot = Some((pose, s("position_m"), s("yaw_deg")));
+                    *slot = Some(InRun { pose, position_m: s("position_m"), yaw_deg: s("yaw_deg") });
                 }
                 Ok(changed)
             }

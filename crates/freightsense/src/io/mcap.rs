@@ -810,14 +810,24 @@ impl Recording {
         decode_camera_info(format, bytes).map_err(|e| Error::format(path, format!("{}: {e}", channel.topic)))
     }
 
+    /// The window's first and last log time that can hold a message inside it
+    /// (a nanosecond of slack past each end; all of time for a recording with no message).
+    fn window_ns(&self, window: &Window) -> (u64, u64) {
+        let Some((start, end)) = self.span_ns else { return (0, u64::MAX) };
+        let at = |s: f64| start.saturating_add((s * 1e9) as u64);
+        let first = window.start_s.map_or(start, |s| at(s).saturating_sub(1));
+        let last = window.end_s.map_or(end, |e| at(e).saturating_add(1));
+        (first, last)
+    }
+
     /// The shard's range of the window (`None` without `--shard`, or for a
     /// recording with no message): the window's span in log time, from the
     /// recording's first message on any topic to its last, cut in N.
     pub fn shard_range(&self, window: &Window) -> Option<ShardRange> {
-        let (shard, (start, end)) = (window.shard?, self.span_ns?);
-        let at = |s: f64| start.saturating_add((s * 1e9) as u64);
-        let first = window.start_s.map_or(start, |s| at(s).min(end));
-        let last = window.end_s.map_or(end, |e| at(e).saturating_add(1).min(end)).max(first);
+        let (shard, (_, end)) = (window.shard?, self.span_ns?);
+        let (first, last) = self.window_ns(window);
+        let first = first.min(end);
+        let last = last.min(end).max(first);
         Some(shard.range(first, last, RangeBy::TimestampNs))
     }
 
@@ -838,6 +848,7 @@ impl Recording {
         let topics: Vec<String> = channels.iter().map(|c| c.topic.clone()).collect();
         let ids: std::collections::HashMap<u16, usize> = channels.iter().enumerate().map(|(k, c)| (c.id, k)).collect();
         let range = self.shard_range(window);
+        let bounds = self.window_ns(window);
         let source = match self.summary.as_ref().filter(|s| !s.chunk_indexes.is_empty()) {
             Some(summary) => {
                 // The chunks that may hold a wanted channel (all of them
@@ -849,6 +860,9 @@ impl Recording {
                         c.message_index_offsets.is_empty()
                             || c.message_index_offsets.keys().any(|id| ids.contains_key(id))
                     })
+                    // Chunks wholly outside the window are never read (`every`
+                    // counts from the window's start, so nothing before it counts).
+                    .filter(|c| c.message_end_time >= bounds.0 && c.message_start_time <= bounds.1)
                     // A shard skips the chunks wholly outside its reach, but
                     // only when nothing is counted (`every` counts from the
                     // window's start, so the chunks before must be read).
