@@ -42,6 +42,12 @@ if [[ ${#args[@]} -eq 0 || ${#inputs[@]} -eq 0 ]]; then
   exit 2
 fi
 shards=${shards:-$jobs}
+if [[ -n $hosts ]]; then
+  # Remote jobs start in the remote home: every path absolute.
+  out=$(realpath -m "$out")
+  for i in "${!inputs[@]}"; do inputs[i]=$(realpath -m "${inputs[i]}"); done
+  [[ $bin == */* ]] && bin=$(realpath -m "$bin")
+fi
 command -v parallel > /dev/null || { echo "$0: GNU Parallel is not installed (apt install parallel)" >&2; exit 2; }
 mkdir -p "$out"
 
@@ -65,9 +71,11 @@ export -f job
 
 ssh=()
 [[ -n $hosts ]] && ssh=(--sshlogin "$hosts" --env job --env outname)
+# ${a[@]+"${a[@]}"}: an empty array under `set -u` on bash before 4.4.
 # A frame that fails exits 1 and is an error record in its shard: the merge
 # reports it, so the shards' own exit status is not a reason to stop here.
-parallel --jobs "$jobs" "${ssh[@]}" --halt never \
+# -q: each word reaches the job as it is here (paths and arguments with spaces or $).
+parallel -q --jobs "$jobs" ${ssh[@]+"${ssh[@]}"} --halt never \
   job {1} {2} "$shards" "$out" "$bin" "${args[@]}" ::: "${inputs[@]}" ::: $(seq 1 "$shards") || true
 
 # The outputs in input order, each input's shards in shard order.
@@ -77,4 +85,4 @@ for input in "${inputs[@]}"; do
 done
 table=()
 [[ $parquet == 1 ]] && table=(--out-parquet "$out/merged.parquet")
-"$bin" merge "${table[@]}" "${outputs[@]}" > "$out/merged.jsonl"
+"$bin" merge ${table[@]+"${table[@]}"} "${outputs[@]}" > "$out/merged.jsonl"

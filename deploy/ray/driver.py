@@ -57,20 +57,24 @@ def main():
     binary = os.environ.get("FREIGHTSENSE") or shutil.which("freightsense") or "freightsense"
     ray.init(address=opts.address, include_dashboard=False, log_to_driver=False)
     os.makedirs(opts.out, exist_ok=True)
+    # Every (input, shard) task first, so the cluster is busy across inputs; then gather in order.
+    tasks = [
+        (input_path, shard.remote(binary, args, os.path.abspath(input_path), k, opts.shards))
+        for input_path in opts.inputs
+        for k in range(1, opts.shards + 1)
+    ]
     outputs = []
-    for input_path in opts.inputs:
-        path = os.path.abspath(input_path)
-        tasks = [shard.remote(binary, args, path, k, opts.shards) for k in range(1, opts.shards + 1)]
-        for k, code, stdout, report, stderr in ray.get(tasks):
-            base = os.path.join(opts.out, f"{outname(input_path)}.{k}.jsonl")
-            # Exit 1 is a frame's failure, kept as its error record; anything else ends the run.
-            if code not in (0, 1) or report is None:
-                sys.exit(f"shard {k}/{opts.shards} of {path} failed (exit {code}): {stderr.strip()}")
-            with open(base, "w") as f:
-                f.write(stdout)
-            with open(base + ".shard.json", "w") as f:
-                f.write(report)
-            outputs.append(base)
+    for input_path, task in tasks:
+        k, code, stdout, report, stderr = ray.get(task)
+        base = os.path.join(opts.out, f"{outname(input_path)}.{k}.jsonl")
+        # Exit 1 is a frame's failure, kept as its error record; anything else ends the run.
+        if code not in (0, 1) or report is None:
+            sys.exit(f"shard {k}/{opts.shards} of {input_path} failed (exit {code}): {stderr.strip()}")
+        with open(base, "w") as f:
+            f.write(stdout)
+        with open(base + ".shard.json", "w") as f:
+            f.write(report)
+        outputs.append(base)
     table = ["--out-parquet", os.path.join(opts.out, "merged.parquet")] if opts.parquet else []
     with open(os.path.join(opts.out, "merged.jsonl"), "w") as merged:
         code = subprocess.run([binary, "merge", *table, *outputs], stdout=merged).returncode

@@ -4,7 +4,7 @@
 #
 # Environment (exported by submit.sh): FREIGHTSENSE (the binary), INPUT (a
 # recording or frame folder on shared storage), OUT (a shared folder),
-# ARGS (the subcommand and its flags, one string).
+# ARGS (the subcommand and its flags, shell-quoted).
 #SBATCH --job-name=freightsense-shard
 #SBATCH --cpus-per-task=1
 #SBATCH --output=%x-%A_%a.log
@@ -14,6 +14,7 @@ n=$SLURM_ARRAY_TASK_COUNT
 flag=--mcap
 [[ -d $INPUT ]] && flag=--frames
 base="$OUT/$(printf '%s' "$INPUT" | sed 's|^/||; s|/*$||; s|/|_|g').$k.jsonl"
-# shellcheck disable=SC2086 # ARGS is a word list on purpose
-"$FREIGHTSENSE" --threads "${SLURM_CPUS_PER_TASK:-1}" $ARGS "$flag" "$INPUT" \
+# ARGS is shell-quoted by submit.sh (printf %q): eval gives back each word as given.
+eval "args=($ARGS)"
+"$FREIGHTSENSE" --threads "${SLURM_CPUS_PER_TASK:-1}" ${args[@]+"${args[@]}"} "$flag" "$INPUT" \
   --shard "$k/$n" --shard-report "$base.shard.json" > "$base" || [[ $? == 1 ]]

@@ -17,8 +17,9 @@ n=$1 out=$2 input=$3
 shift 3
 here=$(cd "$(dirname "$0")" && pwd)
 mkdir -p "$out"
-export FREIGHTSENSE=${FREIGHTSENSE:-$(command -v freightsense)} INPUT=$input OUT=$out ARGS="$*"
+# ARGS: the arguments shell-quoted, so shard.sbatch gets each word as given.
+export FREIGHTSENSE=${FREIGHTSENSE:-$(command -v freightsense)} INPUT=$input OUT=$out ARGS=$(printf '%q ' "$@")
 array=$(sbatch --parsable --array="1-$n" --export=ALL "$here/shard.sbatch")
 outputs=$(for k in $(seq 1 "$n"); do printf '%q ' "$out/$(printf '%s' "$input" | sed 's|^/||; s|/*$||; s|/|_|g').$k.jsonl"; done)
 sbatch --parsable --dependency="afterany:$array" --job-name=freightsense-merge --output="$out/merge.log" \
-  --wrap="$FREIGHTSENSE merge $outputs > $out/merged.jsonl"
+  --wrap="$(printf '%q' "$FREIGHTSENSE") merge $outputs > $(printf '%q' "$out/merged.jsonl")"

@@ -284,6 +284,7 @@ impl BatchArgs {
             every: self.every as usize,
             shard: self.shard,
             lead_ns: 0,
+            counted: false,
         })
     }
 
@@ -303,6 +304,11 @@ impl BatchArgs {
             batch.report = Some(ShardReporting {
                 path: path.clone(),
                 input: input.to_path_buf(),
+                selection: freightsense::io::shard::Selection {
+                    start_s: self.start,
+                    end_s: self.end,
+                    every: self.every,
+                },
                 range,
                 started: std::time::Instant::now(),
                 first_ns: None,
@@ -427,6 +433,7 @@ pub struct Batch {
 struct ShardReporting {
     path: std::path::PathBuf,
     input: std::path::PathBuf,
+    selection: freightsense::io::shard::Selection,
     range: Option<freightsense::io::shard::ShardRange>,
     started: std::time::Instant,
     first_ns: Option<u64>,
@@ -598,6 +605,7 @@ impl Batch {
                 schema: SHARD_SCHEMA.to_string(),
                 subcommand: self.subcommand.to_string(),
                 input: r.input,
+                selection: r.selection,
                 range: r.range,
                 lines: self.total,
                 errors: self.failed,

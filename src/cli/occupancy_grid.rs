@@ -435,7 +435,8 @@ fn run_mcap(a: &Args, params: GridParams, mcap: &Path) -> Result<ExitCode> {
     let tolerance_ns = (a.sync_ms * 1e6) as u64;
     let lead = warmup_ns(a);
     // `every` counts the first topic's messages, not all of them.
-    let all = window.for_pairs(tolerance_ns.max(lead));
+    // A warm-up frame's partners lie up to the tolerance before it.
+    let all = window.for_pairs(tolerance_ns.saturating_add(lead));
     let messages = rec.messages_of(&channels.iter().map(|c| c.0).collect::<Vec<_>>(), &all)?;
     batch_folders(a)?;
     let range = rec.shard_range(&window);

@@ -310,8 +310,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
             use freightsense::io::mcap::{DEFAULT_DEPTH_TOPIC, Pairs};
             let (depth_channel, depth_kind) = rec.image_channel(a.depth_topic.as_deref(), DEFAULT_DEPTH_TOPIC)?;
             let tolerance_ns = (a.sync_tolerance_ms.max(0.0) * 1e6) as u64;
-            let messages =
-                rec.messages_of(&[channel, depth_channel], &window.for_pairs(tolerance_ns.max(ODOMETRY_WARMUP_NS)))?;
+            let messages = rec.messages_of(
+                &[channel, depth_channel],
+                &window.for_pairs(tolerance_ns.saturating_add(ODOMETRY_WARMUP_NS)),
+            )?;
             let decode = |p: freightsense::io::mcap::Pair| {
                 let t = p.colour.log_time_ns;
                 let image = p
@@ -375,7 +377,9 @@ impl Sequence<'_> {
 
     fn step(&mut self, batch: &mut Batch, input: Input, key: &str) -> Result<()> {
         let t = input.timestamp_ns;
-        if self.range.is_some_and(|r| t >= r.to) {
+        // Frames past the range, or before its warm-up (delivered when
+        // --every counts from the window's start), are not this shard's.
+        if self.range.is_some_and(|r| r.after(t) || r.before(t.saturating_add(ODOMETRY_WARMUP_NS))) {
             return Ok(());
         }
         let warming = self.range.is_some_and(|r| t < r.from);

@@ -66,8 +66,10 @@ fn stateless_shards_concatenate_to_the_unsharded_run_byte_for_byte() {
     let (folder, rig) = (run_dir.to_str().unwrap(), run_dir.join("rig.json"));
     let mcap = run_dir.join("recording.mcap");
     let (mcap, rig) = (mcap.to_str().unwrap(), rig.to_str().unwrap());
-    let cases: [&[&str]; 5] = [
+    let cases: [&[&str]; 7] = [
         &["hough-angle", "--frames", folder],
+        &["tag-pose", "--mcap", mcap, "--rig", rig, "--tag-size", "0.1"],
+        &["grasp", "--frames", folder],
         &["hough-angle", "--mcap", mcap, "--every", "2"],
         &["fuse", "--mcap", mcap, "--rig", rig, "--start", "0.25", "--every", "3"],
         &["fuse", "--frames", folder, "--end", "1.4"],
@@ -167,6 +169,13 @@ fn odometry_shards_join_within_their_stated_error() {
     let own = lines(&std::fs::read_to_string(&outputs[3]).unwrap());
     assert!((last(&merged) - last(&whole)).abs() < 0.002, "{} vs {}", last(&merged), last(&whole));
     assert!(last(&own) < last(&whole) - 0.2, "a shard's own poses start at its warm-up");
+    // Frames further apart than the warm-up at a border: the poses cannot be joined, and merge says so.
+    let sparse = dir.path().join("sparse");
+    std::fs::create_dir(&sparse).unwrap();
+    let mut every = args.to_vec();
+    every.extend(["--every", "60"]);
+    let (_, outputs) = sharded(&sparse, &every, 4);
+    assert_fails(&merge(&outputs), 2, &["has no frame in the 1 s before its range", "use fewer shards"]);
 }
 
 #[test]
@@ -224,7 +233,7 @@ fn merge_refuses_shards_that_do_not_cover_the_window_once() {
     assert_fails(
         &merge(&[outputs[0].clone(), outputs[1].clone(), other.clone()]),
         2,
-        &["other.jsonl", "another window"],
+        &["other.jsonl", "other --start, --end or --every"],
     );
     // A shard cut short.
     let text = std::fs::read_to_string(&outputs[2]).unwrap();
@@ -245,6 +254,44 @@ fn merge_refuses_shards_that_do_not_cover_the_window_once() {
         2,
         &["swapped.jsonl", "line 1", "outside its shard's range"],
     );
+    // Another --every.
+    let every = dir.path().join("every.jsonl");
+    let r = run(
+        &[
+            "hough-angle",
+            "--frames",
+            folder,
+            "--every",
+            "2",
+            "--shard",
+            "3/3",
+            "--shard-report",
+            &format!("{}.shard.json", every.display()),
+        ],
+        None,
+    );
+    std::fs::write(&every, r.stdout).unwrap();
+    assert_fails(
+        &merge(&[outputs[0].clone(), outputs[1].clone(), every]),
+        2,
+        &["every.jsonl", "other --start, --end or --every"],
+    );
+    // A window with no frame: the shards write nothing, and their merge is refused as the unsharded run is.
+    let empty: Vec<PathBuf> = (1..=2)
+        .map(|k| {
+            let out = dir.path().join(format!("empty{k}.jsonl"));
+            let shard = format!("{k}/2");
+            let report = format!("{}.shard.json", out.display());
+            let r = run(
+                &["hough-angle", "--frames", folder, "--start", "100", "--shard", &shard, "--shard-report", &report],
+                None,
+            );
+            assert_eq!((r.code, r.stdout.as_str()), (0, ""), "{}", r.stderr);
+            std::fs::write(&out, "").unwrap();
+            out
+        })
+        .collect();
+    assert_fails(&merge(&empty), 2, &["no shard wrote a frame"]);
     // No report.
     let bare = dir.path().join("bare.jsonl");
     std::fs::write(&bare, "").unwrap();

@@ -135,15 +135,14 @@ pub fn plan(parts: Vec<Part>) -> Result<Vec<Vec<Part>>> {
 fn check_group(g: &mut [Part]) -> Result<()> {
     let first = &g[0];
     let input = first.report.input.display().to_string();
-    // A shard whose window held no frame has no range; the others say how many there are.
+    // As the unsharded run refuses a window with no frame, so does the merge of its shards.
+    if g.iter().all(|p| p.report.lines == 0) {
+        return Err(Error::Invalid(format!("{input}: no shard wrote a frame (the window holds none)")));
+    }
     let Some(count) = g.iter().find_map(|p| p.report.range.map(|r| r.shard.count)) else {
-        return match g.len() {
-            1 => Ok(()),
-            _ => {
-                Err(Error::Invalid(format!("{input}: {} shard reports, none with a range (an empty window)", g.len())))
-            }
-        };
+        return Err(Error::Invalid(format!("{input}: shards wrote frames but none has a range")));
     };
+    // A shard whose window held no frame has no range; the others say how many there are.
     for p in g.iter() {
         if p.report.subcommand != first.report.subcommand {
             return Err(Error::format(
@@ -159,6 +158,12 @@ fn check_group(g: &mut [Part]) -> Result<()> {
         let Some(r) = p.report.range else {
             return Err(Error::format(&p.output, "its shard report has no range beside shards that have one"));
         };
+        if p.report.selection != first.report.selection {
+            return Err(Error::format(
+                &p.output,
+                format!("picked its frames with other --start, --end or --every than {}", first.output.display()),
+            ));
+        }
         if r.shard.count != count {
             return Err(Error::format(
                 &p.output,
@@ -187,7 +192,7 @@ fn check_group(g: &mut [Part]) -> Result<()> {
         if a.window != b.window || a.by != b.by {
             return Err(Error::format(
                 here,
-                format!("covers another window than {} (a different --start, --end or --every?)", before.display()),
+                format!("covers another window than {} (another recording of the same name?)", before.display()),
             ));
         }
         if a.to != b.from {
@@ -318,7 +323,20 @@ impl ShardState {
                 let c = odometry_carry(part)?;
                 let offset = o.written as isize - c.warmup_frames as isize;
                 let (into_run, sigma) = match (&c.anchor, first || c.reset_in_warmup) {
-                    (_, true) | (None, _) => (None, (None, None)),
+                    (_, true) => (None, (None, None)),
+                    // Nothing before it to join to (every earlier shard empty): its origin is the run's.
+                    (None, false) if o.written == 0 => (None, (None, None)),
+                    (None, false) if part.report.lines > 0 => {
+                        return Err(Error::format(
+                            &part.output,
+                            format!(
+                                "has no frame in the {} s before its range to join its poses to the shard before \
+                                 (frames further apart at its border: use fewer shards)",
+                                ODOMETRY_WARMUP_NS as f64 * 1e-9
+                            ),
+                        ));
+                    }
+                    (None, false) => (None, (None, None)),
                     (Some(a), false) => {
                         let Some(Some(run)) = o.anchors.get(&a.timestamp_ns) else {
                             return Err(Error::format(
@@ -477,6 +495,7 @@ mod tests {
             schema: SHARD_SCHEMA.into(),
             subcommand: subcommand.into(),
             input: "run".into(),
+            selection: crate::io::shard::Selection { start_s: None, end_s: None, every: 1 },
             range: Some(range),
             lines: lines.len(),
             errors: 0,

@@ -607,11 +607,15 @@ pub struct Window {
     /// delivered: what the caller pairs or warms up on, and then cuts to the
     /// range itself with [`ShardRange::contains`]. 0 for a single stream.
     pub lead_ns: u64,
+    /// Whether the caller counts the messages from the window's start (it
+    /// takes every N-th itself): a shard then delivers everything before its
+    /// range too.
+    pub counted: bool,
 }
 
 impl Default for Window {
     fn default() -> Self {
-        Window { start_s: None, end_s: None, every: 1, shard: None, lead_ns: 0 }
+        Window { start_s: None, end_s: None, every: 1, shard: None, lead_ns: 0, counted: false }
     }
 }
 
@@ -624,10 +628,15 @@ impl Window {
 
     /// The window to read two streams through before pairing them (every
     /// message; the pairing takes every N-th colour frame): a shard reaches
-    /// `tolerance_ns` past its range for the nearest depth frame, or back to
+    /// `tolerance_ns` past its range for the nearest depth frame, and back to
     /// the window's start when colour frames must be counted from there.
     pub fn for_pairs(&self, tolerance_ns: u64) -> Window {
-        Window { every: 1, lead_ns: if self.every > 1 { u64::MAX } else { tolerance_ns }, ..*self }
+        Window { every: 1, lead_ns: tolerance_ns, counted: self.every > 1, ..*self }
+    }
+
+    /// Whether a shard needs the messages before its range (they are counted).
+    fn counts_before(&self) -> bool {
+        self.every > 1 || self.counted
     }
 
     /// The frames of a folder inside the window (times from the first frame's), every N-th.
@@ -863,14 +872,13 @@ impl Recording {
                     // Chunks wholly outside the window are never read (`every`
                     // counts from the window's start, so nothing before it counts).
                     .filter(|c| c.message_end_time >= bounds.0 && c.message_start_time <= bounds.1)
-                    // A shard skips the chunks wholly outside its reach, but
-                    // only when nothing is counted (`every` counts from the
-                    // window's start, so the chunks before must be read).
+                    // A shard skips the chunks wholly outside its reach, those
+                    // before it only when nothing is counted (`every` counts
+                    // from the window's start, so those chunks must be read).
                     .filter(|c| {
                         range.is_none_or(|r| {
-                            window.every > 1
-                                || (c.message_end_time >= r.from.saturating_sub(window.lead_ns)
-                                    && c.message_start_time < r.to.saturating_add(window.lead_ns))
+                            (window.counts_before() || c.message_end_time >= r.from.saturating_sub(window.lead_ns))
+                                && c.message_start_time < r.to.saturating_add(window.lead_ns)
                         })
                     })
                     .cloned()
@@ -1137,7 +1145,10 @@ impl Iterator for Messages<'_> {
                     }
                     self.seen += 1;
                     if (self.seen - 1).is_multiple_of(self.window.every.max(1))
-                        && self.range.is_none_or(|r| r.reaches(t, self.window.lead_ns))
+                        && self.range.is_none_or(|r| {
+                            (self.window.counted || t >= r.from.saturating_sub(self.window.lead_ns))
+                                && t < r.to.saturating_add(self.window.lead_ns)
+                        })
                     {
                         self.delivered += 1;
                         return Some(Ok(Message { stream, log_time_ns: t, data }));

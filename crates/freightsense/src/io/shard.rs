@@ -104,7 +104,9 @@ pub struct ShardReport {
     pub subcommand: String,
     /// The frame folder or recording read.
     pub input: std::path::PathBuf,
-    /// The shard and its range (null bounds when the window held no frame).
+    /// The frames picked before the window was cut (`--start`, `--end`, `--every`).
+    pub selection: Selection,
+    /// The shard and its range (null when the window held no frame).
     pub range: Option<ShardRange>,
     /// Lines written (frames and error records).
     pub lines: usize,
@@ -118,6 +120,19 @@ pub struct ShardReport {
     pub last_timestamp_ns: Option<u64>,
     /// What a stateful subcommand carries into the next shard (see `merge`).
     pub carry: serde_json::Value,
+}
+
+/// What picked a batch's frames before the shards cut them: the shards of
+/// one run agree on it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Selection {
+    /// `--start`, seconds.
+    pub start_s: Option<f64>,
+    /// `--end`, seconds.
+    pub end_s: Option<f64>,
+    /// `--every`.
+    pub every: u64,
 }
 
 /// The schema of a shard report.
