@@ -15,6 +15,13 @@ fn synth(dir: &Path, args: &[&str], sub: &str) -> PathBuf {
     dir.join(sub)
 }
 
+/// A small generated conveyor run (424×240, its folder with `recording.mcap`).
+fn conveyor(dir: &Path, seed: u32, frames: u32) -> PathBuf {
+    let (seed, frames) = (seed.to_string(), frames.to_string());
+    let args = ["conveyor-run", "--seed", &seed, "--width", "424", "--height", "240", "--max-frames", &frames];
+    synth(dir, &args, &format!("conveyor_run_{seed:0>4}"))
+}
+
 /// Runs `args` unsharded and as `n` shards (outputs and reports in `dir`):
 /// the unsharded stdout and the shards' output paths. A frame may fail (exit
 /// 1, its error record in the output); the shards then fail with it.
@@ -58,11 +65,7 @@ fn lines(s: &str) -> Vec<Value> {
 #[test]
 fn stateless_shards_concatenate_to_the_unsharded_run_byte_for_byte() {
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = synth(
-        dir.path(),
-        &["conveyor-run", "--seed", "5", "--width", "424", "--height", "240", "--max-frames", "17"],
-        "conveyor_run_0005",
-    );
+    let run_dir = conveyor(dir.path(), 5, 17);
     let (folder, rig) = (run_dir.to_str().unwrap(), run_dir.join("rig.json"));
     let mcap = run_dir.join("recording.mcap");
     let (mcap, rig) = (mcap.to_str().unwrap(), rig.to_str().unwrap());
@@ -108,11 +111,7 @@ fn stateless_shards_concatenate_to_the_unsharded_run_byte_for_byte() {
 #[test]
 fn shards_with_no_frame_write_nothing_and_merge_all_the_same() {
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = synth(
-        dir.path(),
-        &["conveyor-run", "--seed", "6", "--width", "424", "--height", "240", "--max-frames", "3"],
-        "conveyor_run_0006",
-    );
+    let run_dir = conveyor(dir.path(), 6, 3);
     let mcap = run_dir.join("recording.mcap");
     let (whole, outputs) = sharded(dir.path(), &["hough-angle", "--mcap", mcap.to_str().unwrap()], 8);
     let empty = outputs.iter().filter(|p| std::fs::read_to_string(p).unwrap().is_empty()).count();
@@ -199,11 +198,7 @@ fn occupancy_memory_is_warmed_up_before_a_shard() {
 #[test]
 fn merge_refuses_shards_that_do_not_cover_the_window_once() {
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = synth(
-        dir.path(),
-        &["conveyor-run", "--seed", "7", "--width", "424", "--height", "240", "--max-frames", "6"],
-        "conveyor_run_0007",
-    );
+    let run_dir = conveyor(dir.path(), 7, 6);
     let folder = run_dir.to_str().unwrap();
     let (_, outputs) = sharded(dir.path(), &["hough-angle", "--frames", folder], 3);
     let path = |k: usize| outputs[k].to_str().unwrap().to_string();
@@ -347,11 +342,7 @@ fn parquet_rows(path: &Path) -> Vec<serde_json::Map<String, Value>> {
 #[test]
 fn a_batch_and_a_merge_write_their_lines_into_a_parquet_table() {
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = synth(
-        dir.path(),
-        &["conveyor-run", "--seed", "8", "--width", "424", "--height", "240", "--max-frames", "9"],
-        "conveyor_run_0008",
-    );
+    let run_dir = conveyor(dir.path(), 8, 9);
     let (mcap, rig) = (run_dir.join("recording.mcap"), run_dir.join("rig.json"));
     let table = dir.path().join("boxes.parquet");
     let args = ["cloud-obb", "--mcap", mcap.to_str().unwrap(), "--rig", rig.to_str().unwrap()];
