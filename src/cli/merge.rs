@@ -38,11 +38,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut gone = false;
-    let mut write = |line: &str| -> Result<()> {
+    let mut write = |line: &str, v: &serde_json::Value| -> Result<()> {
         if let Some(t) = &mut table {
-            let v: serde_json::Value =
-                serde_json::from_str(line).map_err(|e| Error::Invalid(format!("a merged line: {e}")))?;
-            t.push(&v)?;
+            t.push(v)?;
         }
         if gone {
             return Ok(());

@@ -195,6 +195,17 @@ fn occupancy_memory_is_warmed_up_before_a_shard() {
     assert_eq!(concatenated(&outputs), whole, "each shard remembers the frames before it");
 }
 
+/// Shard 3/3 of hough-angle over `folder` with `extra` flags, as `dir/NAME.jsonl` with its report.
+fn last_shard_with(dir: &Path, folder: &str, name: &str, extra: &[&str]) -> PathBuf {
+    let out = dir.join(format!("{name}.jsonl"));
+    let report = format!("{}.shard.json", out.display());
+    let mut args = vec!["hough-angle", "--frames", folder];
+    args.extend(extra);
+    args.extend(["--shard", "3/3", "--shard-report", &report]);
+    std::fs::write(&out, run(&args, None).stdout).unwrap();
+    out
+}
+
 #[test]
 fn merge_refuses_shards_that_do_not_cover_the_window_once() {
     let dir = tempfile::tempdir().unwrap();
@@ -209,22 +220,7 @@ fn merge_refuses_shards_that_do_not_cover_the_window_once() {
         &["shard 2/3 given twice"],
     );
     // Another window's shard.
-    let other = dir.path().join("other.jsonl");
-    let r = run(
-        &[
-            "hough-angle",
-            "--frames",
-            folder,
-            "--start",
-            "0.2",
-            "--shard",
-            "3/3",
-            "--shard-report",
-            &format!("{}.shard.json", other.display()),
-        ],
-        None,
-    );
-    std::fs::write(&other, r.stdout).unwrap();
+    let other = last_shard_with(dir.path(), folder, "other", &["--start", "0.2"]);
     assert_fails(
         &merge(&[outputs[0].clone(), outputs[1].clone(), other.clone()]),
         2,
@@ -250,22 +246,7 @@ fn merge_refuses_shards_that_do_not_cover_the_window_once() {
         &["swapped.jsonl", "line 1", "outside its shard's range"],
     );
     // Another --every.
-    let every = dir.path().join("every.jsonl");
-    let r = run(
-        &[
-            "hough-angle",
-            "--frames",
-            folder,
-            "--every",
-            "2",
-            "--shard",
-            "3/3",
-            "--shard-report",
-            &format!("{}.shard.json", every.display()),
-        ],
-        None,
-    );
-    std::fs::write(&every, r.stdout).unwrap();
+    let every = last_shard_with(dir.path(), folder, "every", &["--every", "2"]);
     assert_fails(
         &merge(&[outputs[0].clone(), outputs[1].clone(), every]),
         2,

@@ -225,8 +225,8 @@ struct InRun {
 }
 
 /// Writes one input's shards (from [`plan`]) as the unsharded run: `write`
-/// gets each line's text. Returns what each shard contributed.
-pub fn join(group: &[Part], mut write: impl FnMut(&str) -> Result<()>) -> Result<Vec<PartSummary>> {
+/// gets each line's text and its parsed value. Returns what each shard contributed.
+pub fn join(group: &[Part], mut write: impl FnMut(&str, &Value) -> Result<()>) -> Result<Vec<PartSummary>> {
     let subcommand = group[0].report.subcommand.as_str();
     let mut carried = match subcommand {
         "height-layers" => Carried::Load(LayerCounts::default()),
@@ -266,8 +266,8 @@ pub fn join(group: &[Part], mut write: impl FnMut(&str) -> Result<()>) -> Result
                 }
             }
             match shard.apply(&mut v, &mut carried).map_err(at)? {
-                false => write(&line)?,
-                true => write(&serde_json::to_string(&v).map_err(|e| at(e.to_string()))?)?,
+                false => write(&line, &v)?,
+                true => write(&serde_json::to_string(&v).map_err(|e| at(e.to_string()))?, &v)?,
             }
         }
         if lines != part.report.lines {
@@ -511,8 +511,8 @@ mod tests {
     fn joined(parts: Vec<Part>) -> Vec<Value> {
         let mut out = Vec::new();
         for g in plan(parts).unwrap() {
-            join(&g, |l| {
-                out.push(serde_json::from_str(l).unwrap());
+            join(&g, |_, v| {
+                out.push(v.clone());
                 Ok(())
             })
             .unwrap();
