@@ -3,6 +3,8 @@
 //! split by placement and by hard case.
 //!
 //! `cargo run --release --example tag_accuracy -- [FIRST] [COUNT]`
+//! (`NO_REFINE=1`: the detector's own corners; `NO_SECOND_PASS=1`: the
+//! reference library's detections alone)
 
 use freightsense::tag_pose::{DetectorParams, PoseParams};
 use freightsense_synth::D455Noise;
@@ -13,7 +15,8 @@ fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
     let (first, count) = (args.first().copied().unwrap_or(9000), args.get(1).copied().unwrap_or(200));
     let opts = TagSceneOptions::default();
-    let params = DetectorParams { families: opts.families.clone(), ..Default::default() };
+    let second_pass = std::env::var_os("NO_SECOND_PASS").is_none();
+    let params = DetectorParams { families: opts.families.clone(), second_pass, ..Default::default() };
     let refine = std::env::var_os("NO_REFINE").is_none();
     let pose = PoseParams { refine_corners: refine, ..Default::default() };
     let e = evaluate_tags(first, count, &opts, &D455Noise::default(), &params, &pose);

@@ -88,6 +88,11 @@ pub struct Args {
     /// lower it for tags of very low contrast, at a cost in time on noisy images.
     #[arg(long, default_value_t = DetectorParams::default().min_contrast, value_name = "auto|GREY")]
     min_contrast: MinContrast,
+    /// Skip the second pass, which decodes the quads the reference library gave up on (a glare
+    /// spot, a cable across the border, blur) with their unreadable cells left out; its tags
+    /// say `"pass": "second"` and how many cells they could not read (`erased_cells`).
+    #[arg(long)]
+    no_second_pass: bool,
     /// Flag a pose ambiguous above this ratio of its error to the mirror solution's.
     #[arg(long, default_value_t = Ambiguity::default().max_ratio, value_name = "RATIO")]
     max_ambiguity_ratio: f64,
@@ -105,7 +110,8 @@ pub struct Args {
     /// from the cart's tag in the tag frame; gives each cart tag's docking point (needs camera_to_robot).
     #[arg(long, value_name = "F")]
     carts: Option<PathBuf>,
-    /// Write the frame with each tag's outline, id and axes (x red, y green, z blue) to this PNG
+    /// Write the frame with each tag's outline (doubled for the second pass's tags), id and axes
+    /// (x red, y green, z blue) to this PNG
     /// (with --frames or --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,
@@ -141,6 +147,8 @@ struct TagOutput<'a> {
     family: &'static str,
     hamming: u32,
     decision_margin: f32,
+    pass: &'static str,
+    erased_cells: u32,
     corners_px: Vec<[f64; 2]>,
     center_px: [f64; 2],
     size_m: Option<f64>,
@@ -248,6 +256,7 @@ fn setup(a: &Args, rig: Rig, rig_path: &Path) -> Result<Setup> {
         decode_sharpening: a.decode_sharpening,
         threads,
         min_contrast: a.min_contrast,
+        second_pass: !a.no_second_pass,
     };
     // Fails early on bad detector settings rather than once per frame.
     params.validate()?;
@@ -470,6 +479,8 @@ fn tag_output(o: &Observation) -> TagOutput<'_> {
         family: d.family.name(),
         hamming: d.hamming,
         decision_margin: d.decision_margin,
+        pass: d.pass.name(),
+        erased_cells: d.erased_cells,
         corners_px: d.corners_px.iter().map(|c| [c.x, c.y]).collect(),
         center_px: [d.center_px.x, d.center_px.y],
         size_m: o.size_m,

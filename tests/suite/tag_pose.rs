@@ -212,6 +212,8 @@ fn the_robot_pose_from_the_tag_map_matches_the_truth() {
                 "family",
                 "hamming",
                 "decision_margin",
+                "pass",
+                "erased_cells",
                 "corners_px",
                 "position_m",
                 "rotation_quat_xyzw",
@@ -550,4 +552,66 @@ fn the_contrast_floor_keeps_every_tag_of_the_reference_floor_and_a_floor_above_t
         "{}",
         r.stderr
     );
+}
+
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn the_second_pass_adds_hard_case_tags_and_no_false_positive() {
+    // Every scene a hard case (seeds no parameter was chosen on).
+    let opts = TagSceneOptions { hard_fraction: 1.0, ..Default::default() };
+    let eval = |second_pass| {
+        let params = DetectorParams { families: opts.families.clone(), second_pass, ..Default::default() };
+        evaluate_tags(9400, 60, &opts, &D455Noise::default(), &params, &PoseParams::default())
+    };
+    let (lib, both) = (eval(false), eval(true));
+    assert_eq!((lib.false_positives, both.false_positives), (0, 0));
+    for h in ["glare", "cable", "blur"] {
+        let recall =
+            |e: &freightsense_synth::tag_eval::TagEval| e.only(|r| r.hard.map(|x| x.name()) == Some(h)).recall();
+        let n = lib.only(|r| r.hard.map(|x| x.name()) == Some(h)).rows.len();
+        println!("{h}: {n} tags, library {:.3}, with the second pass {:.3}", recall(&lib), recall(&both));
+        assert!(recall(&both) >= recall(&lib), "{h}: the second pass lost a tag");
+    }
+    let cable =
+        |e: &freightsense_synth::tag_eval::TagEval| e.only(|r| r.hard.map(|x| x.name()) == Some("cable")).recall();
+    assert!(cable(&both) >= cable(&lib) + 0.15, "cable: {:.3} against {:.3}", cable(&both), cable(&lib));
+    // The tags both find are the same tags with the same corners.
+    for (a, b) in lib.rows.iter().zip(&both.rows).filter(|(a, _)| a.found) {
+        assert!(b.found && (a.corner_err_px - b.corner_err_px).abs() < 1e-9, "{a:?} / {b:?}");
+    }
+}
+
+#[test]
+fn a_tag_a_cable_crosses_is_found_by_the_second_pass_and_says_so() {
+    // Generated scene 9020 (dev split): a 2–4 px cable across the first tag's
+    // border, which the reference library's decoder gives up on.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = freightsense_synth::tags::TagScene::sample(9020, &TagSceneOptions::default());
+    assert_eq!(scene.hard.map(|h| h.name()), Some("cable"));
+    let truth = scene.write(dir.path(), "s", &D455Noise::default()).unwrap();
+    let cabled = &truth["tags"][0];
+    let p = |s: &str| dir.path().join(s).to_str().unwrap().to_string();
+    let (viz, rgb, rig) = (p("v.png"), p("s.rgb.png"), p("s.rig.json"));
+    let run_with = |extra: &[&str]| {
+        let mut a = vec!["tag-pose", "--rgb", &rgb[..], "--rig", &rig[..]];
+        a.extend(["--tag-size", "0.1", "--family", "tagStandard41h12,tag36h11"]);
+        a.extend(extra);
+        tag_pose(&a)["tags"].as_array().unwrap().clone()
+    };
+    let is_cabled = |t: &Value| t["id"] == cabled["id"] && t["family"] == cabled["family"];
+    let first_only = run_with(&["--no-second-pass"]);
+    assert!(!first_only.iter().any(is_cabled), "the library alone finds it: {first_only:?}");
+    assert!(first_only.iter().all(|t| t["pass"] == "first" && t["erased_cells"] == 0));
+    let both = run_with(&["--viz", &viz]);
+    let t = both.iter().find(|t| is_cabled(t)).expect("the second pass finds the cabled tag");
+    assert_eq!(t["pass"], "second");
+    // Its corners are the true ones (refined on the closed image).
+    let truth_c: Vec<[f64; 2]> = serde_json::from_value(cabled["corners_px"].clone()).unwrap();
+    let found_c: Vec<[f64; 2]> = serde_json::from_value(t["corners_px"].clone()).unwrap();
+    for (a, b) in found_c.iter().zip(&truth_c) {
+        assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 1.0, "corner {a:?} vs truth {b:?}");
+    }
+    // Nothing else is added: every other tag is the first pass's, as before.
+    assert_eq!(both.len(), first_only.len() + 1);
+    assert!(image::open(&viz).is_ok());
 }

@@ -329,9 +329,17 @@ pub fn tag_overlay(
             (Some(_), true) => [255, 150, 0],
             (Some(_), false) => [60, 230, 90],
         };
-        for i in 0..4 {
-            let (a, b) = (d.corners_px[i], d.corners_px[(i + 1) % 4]);
-            draw_line_segment_mut(&mut img, (a.x as f32, a.y as f32), (b.x as f32, b.y as f32), Rgb(c));
+        // The second pass's tags get a second outline 3 px inside the first.
+        let insets: &[f64] = if d.pass == crate::tag_pose::Pass::Second { &[0.0, 3.0] } else { &[0.0] };
+        for &inset in insets {
+            let q = d.corners_px.map(|p| {
+                let towards = d.center_px - p;
+                p + towards * (inset / towards.norm().max(1.0))
+            });
+            for i in 0..4 {
+                let (a, b) = (q[i], q[(i + 1) % 4]);
+                draw_line_segment_mut(&mut img, (a.x as f32, a.y as f32), (b.x as f32, b.y as f32), Rgb(c));
+            }
         }
         let c0 = d.corners_px[0];
         draw_filled_circle_mut(&mut img, (c0.x as i32, c0.y as i32), 3, Rgb(c));

@@ -8,6 +8,7 @@
 //! Every pointer the library returns is copied into plain Rust values and
 //! freed before the function returns.
 
+use super::second_pass::{CLOSING_RADIUS_PX, CodeBook, close_square, decode_quad, half, inside_quad, to_detection};
 use crate::error::{Error, Result};
 use apriltag_sys as sys;
 use image::GrayImage;
@@ -15,6 +16,24 @@ use nalgebra::Point2;
 use std::ffi::CStr;
 use std::fmt;
 use std::str::FromStr;
+
+/// The library's candidate quad (`struct quad` of `apriltag.h`), by value in
+/// the array `apriltag_quad_thresh` returns.
+#[repr(C)]
+struct Quad {
+    p: [[f32; 2]; 4],
+    reversed_border: bool,
+    h: *mut sys::matd_t,
+    hinv: *mut sys::matd_t,
+}
+
+unsafe extern "C" {
+    /// The library's quad search (thresholding, segmentation, quad fits),
+    /// compiled into the same static library; not in the crate's bindings.
+    fn apriltag_quad_thresh(td: *mut sys::apriltag_detector_t, im: *mut sys::image_u8) -> *mut sys::zarray;
+    /// The C allocator's `free`, which the library's arrays come from.
+    fn free(p: *mut std::ffi::c_void);
+}
 
 /// A tag family the detector knows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -312,6 +331,8 @@ pub struct DetectorParams {
     pub threads: u8,
     /// Contrast floor of the quad search.
     pub min_contrast: MinContrast,
+    /// Run the second pass (`second_pass`) over what the library's decoder gave up on.
+    pub second_pass: bool,
 }
 
 impl DetectorParams {
@@ -348,6 +369,7 @@ impl Default for DetectorParams {
             decode_sharpening: 0.25,
             threads: 1,
             min_contrast: MinContrast::Auto,
+            second_pass: true,
         }
     }
 }
@@ -369,6 +391,29 @@ pub struct TagDetection {
     pub corners_px: [Point2<f64>; 4],
     /// The tag centre (the diagonals' crossing), pixels.
     pub center_px: Point2<f64>,
+    /// Which pass found the tag.
+    pub pass: Pass,
+    /// Data cells the second pass could not read (0 for the first pass).
+    pub erased_cells: u32,
+}
+
+/// Which pass of the detector found a tag.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pass {
+    /// The reference library's detection.
+    First,
+    /// The second pass (`second_pass`): closed image, erasure decoding.
+    Second,
+}
+
+impl Pass {
+    /// The contract's name of the pass.
+    pub fn name(self) -> &'static str {
+        match self {
+            Pass::First => "first",
+            Pass::Second => "second",
+        }
+    }
 }
 
 /// The reference library puts pixel centres at `i + 0.5`; the contract at `i`.
@@ -379,6 +424,8 @@ pub struct Detector {
     td: *mut sys::apriltag_detector_t,
     families: Vec<(Family, *mut sys::apriltag_family_t)>,
     min_contrast: MinContrast,
+    /// The second pass's code books, one per family (empty when it is off).
+    books: Vec<CodeBook>,
 }
 
 // SAFETY: the detector owns its C objects exclusively; the C library keeps no
@@ -394,7 +441,7 @@ impl Detector {
         if td.is_null() {
             return Err(Error::Invalid("the AprilTag detector could not be created".into()));
         }
-        let mut det = Detector { td, families: Vec::new(), min_contrast: params.min_contrast };
+        let mut det = Detector { td, families: Vec::new(), min_contrast: params.min_contrast, books: Vec::new() };
         let mut seen = params.families.clone();
         seen.sort();
         seen.dedup();
@@ -404,6 +451,9 @@ impl Detector {
             // detector because `Drop` destroys the detector first.
             unsafe { sys::apriltag_detector_add_family_bits(td, fam, params.max_hamming as i32) };
             det.families.push((family, fam));
+            if params.second_pass {
+                det.books.push(CodeBook::new(family, params.max_hamming));
+            }
         }
         // SAFETY: `td` is valid and exclusively ours; plain field writes.
         unsafe {
@@ -456,11 +506,90 @@ impl Detector {
                     decision_margin: d.decision_margin,
                     corners_px: [p(d.p[0]), p(d.p[1]), p(d.p[2]), p(d.p[3])],
                     center_px: p(d.c),
+                    pass: Pass::First,
+                    erased_cells: 0,
                 });
             }
             sys::apriltag_detections_destroy(za);
         }
+        if !self.books.is_empty() {
+            let more = self.second_pass(gray, &out);
+            out.extend(more);
+        }
         out
+    }
+
+    /// The second pass (see [`second_pass`](super::second_pass)): the quads
+    /// of the closed image at half resolution that no first-pass tag covers,
+    /// decoded with erasures.
+    fn second_pass(&mut self, gray: &GrayImage, first: &[TagDetection]) -> Vec<TagDetection> {
+        let closed = close_square(gray, CLOSING_RADIUS_PX);
+        let small = half(&closed);
+        let mut found: Vec<TagDetection> = Vec::new();
+        for quad in self.quads(&small) {
+            // Half-resolution pixel i spans full-resolution pixels 2i and 2i + 1.
+            let q = quad.map(|p| Point2::new(2.0 * p.x + 0.5, 2.0 * p.y + 0.5));
+            let centre = Point2::from((q[0].coords + q[1].coords + q[2].coords + q[3].coords) / 4.0);
+            if first.iter().any(|d| inside_quad(&d.corners_px, centre)) {
+                continue;
+            }
+            let best =
+                self.books.iter().filter_map(|b| decode_quad(&closed, &q, b)).min_by_key(|d| (d.errors, d.erased));
+            let Some(d) = best else { continue };
+            // The same tag from two quads (its outer and inner outline): the surer reading.
+            if let Some(k) = found
+                .iter()
+                .position(|f| f.family == d.family && f.id == d.id && inside_quad(&f.corners_px, d.center_px))
+            {
+                if (d.errors, d.erased) < (found[k].hamming, found[k].erased_cells) {
+                    found[k] = to_detection(&d);
+                }
+                continue;
+            }
+            found.push(to_detection(&d));
+        }
+        found
+    }
+
+    /// The reference library's candidate quads of an image, in contract pixels
+    /// (library corner order). Needs the worker pool a first detection makes.
+    fn quads(&mut self, img: &GrayImage) -> Vec<[Point2<f64>; 4]> {
+        let (w, h) = img.dimensions();
+        // SAFETY: `td` is valid and exclusively ours.
+        if w == 0 || h == 0 || unsafe { (*self.td).wp.is_null() } {
+            return Vec::new();
+        }
+        let mut im = sys::image_u8 {
+            width: w as i32,
+            height: h as i32,
+            stride: w as i32,
+            buf: img.as_raw().as_ptr() as *mut u8,
+        };
+        let mut quads = Vec::new();
+        // SAFETY: `im` describes `img`'s buffer (the library only reads it);
+        // the worker pool exists (checked above); the returned array holds
+        // `size` quads by value, copied out, their matrices (null at this
+        // stage, but freed as the library frees them) and the array freed.
+        unsafe {
+            let za = apriltag_quad_thresh(self.td, &mut im);
+            if za.is_null() {
+                return quads;
+            }
+            let n = (*za).size.max(0) as usize;
+            let items = (*za).data as *mut Quad;
+            for i in 0..n {
+                let q = &*items.add(i);
+                let p = |k: usize| {
+                    Point2::new(q.p[k][0] as f64 - REFERENCE_PIXEL_OFFSET, q.p[k][1] as f64 - REFERENCE_PIXEL_OFFSET)
+                };
+                quads.push([p(0), p(1), p(2), p(3)]);
+                sys::matd_destroy(q.h);
+                sys::matd_destroy(q.hinv);
+            }
+            free((*za).data as *mut std::ffi::c_void);
+            free(za as *mut std::ffi::c_void);
+        }
+        quads
     }
 
     fn family_of(&self, ptr: *mut sys::apriltag_family_t) -> Option<Family> {

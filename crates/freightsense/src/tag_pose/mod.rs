@@ -5,8 +5,9 @@ pub mod detector;
 pub mod map;
 pub mod pose;
 pub mod refine;
+pub mod second_pass;
 
-pub use detector::{Detector, DetectorParams, Family, FamilyLayout, MinContrast, TagDetection, noise_sigma};
+pub use detector::{Detector, DetectorParams, Family, FamilyLayout, MinContrast, Pass, TagDetection, noise_sigma};
 pub use map::{Cart, Combine, Dock, MappedTag, RobotPose, TagFix, TagKey, TagMap};
 pub use pose::{TagPose, estimate_tag_pose};
 
@@ -114,13 +115,23 @@ pub fn observe(
     sizes: &TagSizes,
     params: &PoseParams,
 ) -> Vec<Observation> {
-    detector
-        .detect(gray)
+    let detections = detector.detect(gray);
+    // The second pass's tags are refined on the image it decoded them from,
+    // where a thin dark line across an edge no longer pulls the edge fit.
+    let closed = detections
+        .iter()
+        .any(|d| d.pass == Pass::Second)
+        .then(|| second_pass::close_square(gray, second_pass::CLOSING_RADIUS_PX));
+    detections
         .into_iter()
         .map(|mut detection| {
             if params.refine_corners {
                 let cells = detection.family.width_at_border();
-                if let Some(c) = refine::refine_corners(gray, camera, &detection.corners_px, cells) {
+                let img = match (&closed, detection.pass) {
+                    (Some(c), Pass::Second) => c,
+                    _ => gray,
+                };
+                if let Some(c) = refine::refine_corners(img, camera, &detection.corners_px, cells) {
                     detection.corners_px = c;
                 }
             }
