@@ -4,9 +4,11 @@
 //!
 //! `cargo run --release --example tag_accuracy -- [FIRST] [COUNT]`
 //! (`NO_REFINE=1`: the detector's own corners; `NO_SECOND_PASS=1`: the
-//! reference library's detections alone)
+//! reference library's detections alone; `CAMERA_PIPELINE=1`: scenes
+//! rendered through a colour camera's processing, `synth tags --camera-pipeline`;
+//! `MIN_CONTRAST=5`: the reference library's contrast floor)
 
-use freightsense::tag_pose::{DetectorParams, PoseParams};
+use freightsense::tag_pose::{DetectorParams, MinContrast, PoseParams};
 use freightsense_synth::D455Noise;
 use freightsense_synth::tag_eval::evaluate_tags;
 use freightsense_synth::tags::{Placement, TagSceneOptions};
@@ -14,9 +16,11 @@ use freightsense_synth::tags::{Placement, TagSceneOptions};
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("a number")).collect();
     let (first, count) = (args.first().copied().unwrap_or(9000), args.get(1).copied().unwrap_or(200));
-    let opts = TagSceneOptions::default();
+    let opts = TagSceneOptions { camera_pipeline: std::env::var_os("CAMERA_PIPELINE").is_some(), ..Default::default() };
     let second_pass = std::env::var_os("NO_SECOND_PASS").is_none();
-    let params = DetectorParams { families: opts.families.clone(), second_pass, ..Default::default() };
+    let min_contrast =
+        std::env::var("MIN_CONTRAST").map_or(MinContrast::Auto, |v| v.parse().expect("auto or a grey level"));
+    let params = DetectorParams { families: opts.families.clone(), second_pass, min_contrast, ..Default::default() };
     let refine = std::env::var_os("NO_REFINE").is_none();
     let pose = PoseParams { refine_corners: refine, ..Default::default() };
     let e = evaluate_tags(first, count, &opts, &D455Noise::default(), &params, &pose);

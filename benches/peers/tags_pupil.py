@@ -5,7 +5,15 @@ and rotation errors against the truth, and time per 1280x720 image on one thread
 
     python3 -m venv /tmp/peers && /tmp/peers/bin/pip install pupil-apriltags numpy opencv-python-headless
     cargo build --release --examples
-    /tmp/peers/bin/python benches/peers/tags_pupil.py [--scenes 100] [--seed 9000]
+    /tmp/peers/bin/python benches/peers/tags_pupil.py [--scenes 100] [--seed 9000] [--camera-pipeline]
+
+`--camera-pipeline` renders the scenes through a colour camera's processing
+(mosaic noise, demosaicing, sharpening, JPEG: `synth tags --camera-pipeline`),
+whose noise is correlated over a few pixels. The last lines time tag-pose as a
+whole process over a frame folder of the scenes (PNG decoding, grey,
+detection, second pass, refinement, pose, JSON) against pupil-apriltags'
+detector alone on grey images already decoded, one family (tag36h11), on one
+thread each and on two (tag-pose: two frames at once; pupil: nthreads=2).
 
 pupil-apriltags detects one family per detector, so it runs once per family
 (tagStandard41h12, then tag36h11) and its times are summed; tag-pose detects
@@ -76,9 +84,11 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=9000)
+    ap.add_argument("--camera-pipeline", action="store_true")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        subprocess.run([BIN, "synth", "tags", "--out", d, "--seed", str(a.seed), "--count", str(a.scenes)],
+        subprocess.run([BIN, "synth", "tags", "--out", d, "--seed", str(a.seed), "--count", str(a.scenes)]
+                       + (["--camera-pipeline"] if a.camera_pipeline else []),
                        check=True, stdout=subprocess.DEVNULL)
         def run_ours(*args):
             out = subprocess.run([EXAMPLE, d, *args], check=True, capture_output=True, text=True).stdout
@@ -161,6 +171,34 @@ def main():
         m_ours, m_ours5, m_theirs = float(np.median(ours1)), float(np.median(ours15)), float(np.median(theirs1))
         print(f"tag36h11 only, every scene: tag-pose {m_ours:.1f} ms, pupil-apriltags {m_theirs:.1f} ms per image (median): ratio {m_theirs / m_ours:.2f}x")
         print(f"tag36h11 only, tag-pose at the reference floor of 5: {m_ours5:.1f} ms: ratio {m_theirs / m_ours5:.2f}x")
+        # tag-pose as a user runs it: one process over a frame folder.
+        frames = os.path.join(d, "frames")
+        os.makedirs(frames)
+        names = sorted(ours)
+        for k, name in enumerate(names):
+            os.symlink(os.path.join(d, name + ".rgb.png"), os.path.join(frames, f"{(k + 1) * 33_333_333:012d}.png"))
+        os.symlink(os.path.join(d, names[0] + ".rig.json"), os.path.join(frames, "rig.json"))
+        grays = [cv2.cvtColor(cv2.imread(os.path.join(d, n + ".rgb.png")), cv2.COLOR_BGR2GRAY) for n in names]
+        for threads in (1, 2):
+            walls = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                subprocess.run([BIN, "tag-pose", "--frames", frames, "--tag-size", "0.1", "--family", "tag36h11"],
+                               check=True, stdout=subprocess.DEVNULL, env={**os.environ, "RAYON_NUM_THREADS": str(threads)})
+                walls.append((time.perf_counter() - t0) * 1e3 / len(names))
+            det = pupil_apriltags.Detector(families="tag36h11", nthreads=threads, quad_decimate=1.0, quad_sigma=0.0,
+                                           refine_edges=1, decode_sharpening=0.25)
+            theirs = []
+            for _ in range(3):
+                t_ms = 0.0
+                for g in grays:
+                    t0 = time.perf_counter()
+                    det.detect(g)
+                    t_ms += (time.perf_counter() - t0) * 1e3
+                theirs.append(t_ms / len(grays))
+            m_ours, m_theirs = min(walls), min(theirs)
+            print(f"tag36h11, {threads} thread(s): tag-pose --frames {m_ours:.1f} ms per image (whole process), "
+                  f"pupil-apriltags detect {m_theirs:.1f} ms: ratio {m_theirs / m_ours:.2f}x")
 
 
 if __name__ == "__main__":

@@ -105,6 +105,11 @@ pub struct Args {
     /// Obstacles: the robot's depth cameras, 1 (front), 2 (and rear) or 4 (and left, right).
     #[arg(long, default_value_t = 4, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=4))]
     cameras: u8,
+    /// Tags: render each scene through a colour camera's processing instead of white noise: noise
+    /// on the Bayer mosaic (read noise 1.5–4 levels plus shot noise), bilinear demosaicing, the
+    /// ISP's sharpening (0–1) and, in four scenes of five, JPEG at quality 70–95; drawn per seed.
+    #[arg(long)]
+    camera_pipeline: bool,
     /// Floor runs: the true camera height minus the rig's, millimetres (the
     /// downward odometer's scale error).
     #[arg(long, default_value_t = 0.0, value_name = "MM", allow_negative_numbers = true)]
@@ -188,6 +193,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let noise = if a.no_noise { D455Noise::none() } else { D455Noise::default() };
     let effects = Effect::parse_list(&a.effects)?;
+    if a.camera_pipeline && !matches!(a.scene, SceneKind::Tags) {
+        return Err(freightsense::Error::Invalid("--camera-pipeline applies to tags scenes only".into()));
+    }
     if !effects.is_empty() && !matches!(a.scene, SceneKind::Boxes | SceneKind::Grasp) {
         return Err(freightsense::Error::Invalid("--effects applies to boxes and grasp scenes only".into()));
     }
@@ -232,7 +240,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
             SceneKind::Tags => {
                 let name = format!("tags_{seed:04}");
-                let opts = TagSceneOptions { width: a.width, height: a.height, ..Default::default() };
+                let opts = TagSceneOptions {
+                    width: a.width,
+                    height: a.height,
+                    camera_pipeline: a.camera_pipeline,
+                    ..Default::default()
+                };
                 let truth = TagScene::sample(seed, &opts).write(&a.out, &name, &noise)?;
                 (name, truth)
             }

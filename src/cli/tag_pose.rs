@@ -84,7 +84,8 @@ pub struct Args {
     #[arg(long, default_value_t = DetectorParams::default().decode_sharpening, value_name = "K")]
     decode_sharpening: f64,
     /// Least grey-level range (0–255) of a 12×12-pixel window for the quad search to binarise it:
-    /// `auto` is 8× the image's own noise σ, at least 5 (the reference library's fixed value);
+    /// `auto` is 1.7× the first quartile of the image's own window ranges (about 8σ of white noise),
+    /// at least 5 (the reference library's fixed value);
     /// lower it for tags of very low contrast, at a cost in time on noisy images.
     #[arg(long, default_value_t = DetectorParams::default().min_contrast, value_name = "auto|GREY")]
     min_contrast: MinContrast,

@@ -381,6 +381,8 @@ fn a_decimated_cloud_through_every_camera_effect_keeps_each_box() {
     assert_fails(&r, 2, &["--effects applies to boxes and grasp scenes only"]);
     let r = run(&["synth", "trailer", "--out", out, "--split", "dev"], None);
     assert_fails(&r, 2, &["--split applies to boxes, grasp and obstacles scenes only"]);
+    let r = run(&["synth", "boxes", "--out", out, "--camera-pipeline"], None);
+    assert_fails(&r, 2, &["--camera-pipeline applies to tags scenes only"]);
 }
 
 /// Without a mounting, on an omni-wheel deck: the fitted plane is the plate

@@ -3,7 +3,7 @@
 
 use crate::common::{RosCompressed, RosImage, arg, assert_fails, cdr_bytes, data, header, run};
 use freightsense::tag_pose::detector::REFERENCE_PIXEL_OFFSET;
-use freightsense::tag_pose::{Detector, DetectorParams, PoseParams, gray_bt601};
+use freightsense::tag_pose::{Detector, DetectorParams, MinContrast, PoseParams, gray_bt601};
 use freightsense_synth::D455Noise;
 use freightsense_synth::tag_eval::evaluate_tags;
 use freightsense_synth::tags::{Placement, TagSceneOptions};
@@ -614,4 +614,23 @@ fn a_tag_a_cable_crosses_is_found_by_the_second_pass_and_says_so() {
     // Nothing else is added: every other tag is the first pass's, as before.
     assert_eq!(both.len(), first_only.len() + 1);
     assert!(image::open(&viz).is_ok());
+}
+
+#[test]
+fn on_frames_from_a_camera_pipeline_the_automatic_floor_still_rises_and_keeps_every_tag() {
+    // Mosaic noise, demosaicing, sharpening and JPEG correlate the noise
+    // over a few pixels; a pixel-scale noise estimate read a quarter of it
+    // and dropped the floor to the reference's 5 (no speed-up left).
+    let opts = TagSceneOptions { camera_pipeline: true, ..Default::default() };
+    let detect = |floor: MinContrast, gray: &image::GrayImage| {
+        let params = DetectorParams { families: opts.families.clone(), min_contrast: floor, ..Default::default() };
+        let found = Detector::new(&params).unwrap().detect(gray);
+        found.iter().map(|d| (d.family, d.id, d.corners_px.map(|c| (c.x, c.y)))).collect::<Vec<_>>()
+    };
+    for seed in 9000..9008 {
+        let gray = gray_bt601(&freightsense_synth::tags::TagScene::sample(seed, &opts).render(&D455Noise::default()));
+        let floor = MinContrast::Auto.for_image(&gray);
+        assert!(floor > MinContrast::REFERENCE + 2, "seed {seed}: floor {floor}");
+        assert_eq!(detect(MinContrast::Auto, &gray), detect(MinContrast::Grey(5), &gray), "seed {seed}");
+    }
 }

@@ -201,6 +201,114 @@ impl D455Noise {
     }
 }
 
+/// A colour camera's processing between the sensor and the file, which the
+/// contract's white RGB noise leaves out: noise on the Bayer mosaic (read
+/// noise and shot noise growing with the signal) before bilinear
+/// demosaicing, so it is correlated over 2–3 px and across channels; the
+/// ISP's sharpening, which amplifies it; and JPEG compression, which turns
+/// it into 8×8 blocks. A real frame's noise looks like this, not like
+/// independent pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ColourPipeline {
+    /// Read noise on the mosaic, 8-bit levels.
+    pub read_sigma: f64,
+    /// Shot noise: the variance added per level of signal.
+    pub shot_gain: f64,
+    /// Unsharp-mask strength of the ISP (0 = none), over a 1 px σ blur.
+    pub sharpen: f32,
+    /// JPEG quality (`None`: stored losslessly).
+    pub jpeg_quality: Option<u8>,
+}
+
+impl ColourPipeline {
+    /// The pipeline of one scene: read noise 1.5–4 levels, shot gain 0–0.05,
+    /// sharpening 0–1, and JPEG at quality 70–95 in four scenes of five.
+    pub fn sample(seed: u64) -> ColourPipeline {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x15B_C0DE);
+        ColourPipeline {
+            read_sigma: rng.random_range(1.5..4.0),
+            shot_gain: rng.random_range(0.0..0.05),
+            sharpen: rng.random_range(0.0..1.0),
+            jpeg_quality: rng.random_bool(0.8).then(|| rng.random_range(70..=95)),
+        }
+    }
+
+    /// A clean (already blurred) colour image through the pipeline.
+    pub fn apply(&self, clean: &RgbImage, seed: u64) -> RgbImage {
+        let (w, h) = clean.dimensions();
+        let (wu, hu) = (w as usize, h as usize);
+        // The mosaic: RGGB, one channel a pixel, with its noise.
+        let channel = |u: usize, v: usize| match (u % 2, v % 2) {
+            (0, 0) => 0,
+            (1, 1) => 2,
+            _ => 1,
+        };
+        let src = clean.as_raw();
+        let mut mosaic = vec![0f32; wu * hu];
+        mosaic.par_chunks_mut(wu).enumerate().for_each(|(v, row)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed.rotate_left(23) ^ v as u64);
+            for (u, m) in row.iter_mut().enumerate() {
+                let x = src[(v * wu + u) * 3 + channel(u, v)] as f64;
+                let sigma = (self.read_sigma * self.read_sigma + self.shot_gain * x).sqrt();
+                let n: f64 = rng.sample(StandardNormal);
+                *m = (x + sigma * n).clamp(0.0, 255.0) as f32;
+            }
+        });
+        // Bilinear demosaicing: each missing channel the mean of the nearest
+        // pixels that sampled it (clamped at the borders).
+        let at =
+            |u: i64, v: i64| mosaic[(v.clamp(0, hu as i64 - 1) as usize) * wu + u.clamp(0, wu as i64 - 1) as usize];
+        let mut raw = vec![0u8; wu * hu * 3];
+        raw.par_chunks_mut(wu * 3).enumerate().for_each(|(v, row)| {
+            let v = v as i64;
+            for u in 0..wu as i64 {
+                let mut px = [0f32; 3];
+                let own = channel(u as usize, v as usize);
+                px[own] = at(u, v);
+                let cross = (at(u - 1, v) + at(u + 1, v) + at(u, v - 1) + at(u, v + 1)) / 4.0;
+                let diag = (at(u - 1, v - 1) + at(u + 1, v - 1) + at(u - 1, v + 1) + at(u + 1, v + 1)) / 4.0;
+                let horiz = (at(u - 1, v) + at(u + 1, v)) / 2.0;
+                let vert = (at(u, v - 1) + at(u, v + 1)) / 2.0;
+                match own {
+                    0 | 2 => {
+                        px[1] = cross;
+                        px[2 - own] = diag;
+                    }
+                    _ => {
+                        // A green pixel: red and blue beside it in its row or column.
+                        let red_in_row = v % 2 == 0;
+                        px[0] = if red_in_row { horiz } else { vert };
+                        px[2] = if red_in_row { vert } else { horiz };
+                    }
+                }
+                for c in 0..3 {
+                    row[u as usize * 3 + c] = px[c].round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        });
+        let mut img = RgbImage::from_raw(w, h, raw).expect("3 bytes a pixel");
+        if self.sharpen > 0.0 {
+            let soft = imageproc::filter::gaussian_blur_f32(&img, 1.0);
+            for (p, q) in img.pixels_mut().zip(soft.pixels()) {
+                for c in 0..3 {
+                    let x = p[c] as f32;
+                    p[c] = (x + self.sharpen * (x - q[c] as f32)).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        if let Some(q) = self.jpeg_quality {
+            let mut bytes = Vec::new();
+            let encoded = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, q).encode_image(&img);
+            if let (Ok(()), Ok(decoded)) =
+                (encoded, image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg))
+            {
+                img = decoded.to_rgb8();
+            }
+        }
+        img
+    }
+}
+
 /// Unit-σ Gaussian noise on a coarse grid, bilinearly interpolated: noise
 /// correlated over about one cell.
 struct CorrelatedField {
@@ -299,5 +407,35 @@ mod tests {
         };
         assert!(lag_one(D455Noise::default()) < 0.1);
         assert!(lag_one(D455Noise::stereo(0, 1.0, 14)) > 0.3);
+    }
+
+    #[test]
+    fn the_colour_pipeline_correlates_its_noise_and_is_deterministic() {
+        let flat = RgbImage::from_pixel(128, 128, image::Rgb([120, 120, 120]));
+        let p = ColourPipeline { read_sigma: 3.0, shot_gain: 0.0, sharpen: 0.0, jpeg_quality: None };
+        let out = p.apply(&flat, 7);
+        assert_eq!(out, p.apply(&flat, 7));
+        let g: Vec<f64> = out.pixels().map(|q| q[1] as f64 - 120.0).collect();
+        let at = |u: usize, v: usize| g[v * 128 + u];
+        let (mut var, mut cov) = (0.0, 0.0);
+        for v in 2..126 {
+            for u in 2..126 {
+                var += at(u, v) * at(u, v);
+                cov += at(u, v) * at(u + 1, v);
+            }
+        }
+        // Demosaicing averages neighbours: adjacent pixels share noise (white
+        // noise would give a correlation near 0), and the spread per pixel
+        // drops below the mosaic's σ.
+        let corr = cov / var;
+        let sigma = (var / (124.0 * 124.0)).sqrt();
+        assert!(corr > 0.3, "neighbour correlation {corr:.2}");
+        assert!(sigma < 3.0 && sigma > 1.0, "σ {sigma:.2}");
+        // JPEG and sharpening keep the image's size and mean.
+        let q = ColourPipeline { sharpen: 0.8, jpeg_quality: Some(80), ..p }.apply(&flat, 7);
+        assert_eq!(q.dimensions(), (128, 128));
+        let mean = q.pixels().map(|x| x[1] as f64).sum::<f64>() / (128.0 * 128.0);
+        assert!((mean - 120.0).abs() < 2.0, "{mean}");
+        assert_eq!(ColourPipeline::sample(3), ColourPipeline::sample(3));
     }
 }

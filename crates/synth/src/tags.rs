@@ -5,7 +5,7 @@
 //! cable across the border, strong blur) are flagged so they are reported
 //! apart. Tags are drawn from the reference library's own code tables.
 
-use super::noise::D455Noise;
+use super::noise::{ColourPipeline, D455Noise};
 use freightsense::camera::{CameraModel, Distortion};
 use freightsense::io::rig::Rig;
 use freightsense::tag_pose::detector::{Family, FamilyLayout};
@@ -94,6 +94,10 @@ pub struct TagSceneOptions {
     pub hard_fraction: f64,
     /// Whether the lens has distortion.
     pub distortion: bool,
+    /// Render through a colour camera's processing (mosaic noise,
+    /// demosaicing, sharpening, JPEG; [`ColourPipeline`]) instead of the
+    /// contract's white noise, drawn per scene.
+    pub camera_pipeline: bool,
 }
 
 impl Default for TagSceneOptions {
@@ -106,6 +110,7 @@ impl Default for TagSceneOptions {
             distance_m: (0.5, 1.5),
             hard_fraction: 0.25,
             distortion: true,
+            camera_pipeline: false,
         }
     }
 }
@@ -126,6 +131,9 @@ pub struct TagScene {
     /// Robot frame → world frame: where the robot stands in the plant whose
     /// map holds these tags.
     pub robot_to_world: Isometry3<f64>,
+    /// The colour camera's processing, if the scene is rendered through one
+    /// (drawn from its own stream, so the rest of the scene is the same).
+    pub pipeline: Option<ColourPipeline>,
     /// Scene appearance parameters drawn with the scene.
     look: Look,
 }
@@ -293,7 +301,8 @@ impl TagScene {
             Translation3::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0), 0.0),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
         );
-        TagScene { seed, camera, camera_to_robot, tags, hard, robot_to_world, look }
+        let pipeline = opts.camera_pipeline.then(|| ColourPipeline::sample(seed));
+        TagScene { seed, camera, camera_to_robot, tags, hard, robot_to_world, pipeline, look }
     }
 
     /// The rig a user would have: the intrinsics and the forward mounting.
@@ -350,7 +359,13 @@ impl TagScene {
         });
         let clean = RgbImage::from_raw(w, h, raw).expect("sized");
         let noise = D455Noise { blur_sigma_px: noise.blur_sigma_px.max(self.look.blur_px), ..*noise };
-        noise.apply_rgb(&clean, self.seed ^ 0x7A65)
+        match &self.pipeline {
+            Some(p) => {
+                let optics = D455Noise { rgb_sigma: 0.0, ..noise };
+                p.apply(&optics.apply_rgb(&clean, 0), self.seed ^ 0x7A65)
+            }
+            None => noise.apply_rgb(&clean, self.seed ^ 0x7A65),
+        }
     }
 
     /// The plant's tag map: every tag of the scene at its true world pose.

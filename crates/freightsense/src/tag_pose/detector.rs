@@ -222,23 +222,25 @@ impl FamilyLayout {
 /// component and no candidate quad.
 ///
 /// The reference library's fixed 5 grey levels lies inside the range of plain
-/// sensor noise (about 5σ over a window's 144 pixels; σ ≈ 2 on a D455 colour
-/// frame), so every flat surface breaks into noise blobs whose quad fits take
-/// nine tenths of the detection time. Scaled to the image's own noise, the
-/// floor keeps flat regions out while a tag edge still clears it
-/// (docs/BENCHMARKS.md, "tag-pose: speed").
+/// sensor noise (a flat window's 144 pixels span about 5σ; σ ≈ 2 on a D455
+/// colour frame), so every flat surface breaks into noise blobs whose quad
+/// fits take nine tenths of the detection time. Scaled to the image's own
+/// flat windows, the floor keeps flat regions out while a tag edge still
+/// clears it (docs/BENCHMARKS.md, "tag-pose: speed").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MinContrast {
-    /// `max(5, ⌈8σ⌉)` grey levels, σ the image's noise (`noise_sigma`).
+    /// `max(5, ⌈1.7·R⌉)` grey levels, `R` the image's flat-window range (`flat_window_range`).
     Auto,
     /// A fixed floor, grey levels (the reference library's is 5).
     Grey(u8),
 }
 
 impl MinContrast {
-    /// Noise multiple of the automatic floor: above a flat window's range
-    /// (≈ 5σ, rarely 7σ) and well below a tag's black/white step.
-    pub const NOISE_MULTIPLE: f32 = 8.0;
+    /// Multiple of the flat-window range that makes the automatic floor:
+    /// with white noise the range's first quartile is about 4.8σ and its
+    /// far tail 7–8σ, so the floor sits at 8σ (where the earlier noise-σ
+    /// rule put it), well below a tag's black/white step.
+    pub const RANGE_MULTIPLE: f32 = 1.7;
     /// The reference library's fixed floor, also the automatic one's least.
     pub const REFERENCE: u8 = 5;
 
@@ -247,7 +249,7 @@ impl MinContrast {
         match self {
             MinContrast::Grey(g) => g,
             MinContrast::Auto => {
-                let floor = (Self::NOISE_MULTIPLE * noise_sigma(gray)).ceil();
+                let floor = (Self::RANGE_MULTIPLE * flat_window_range(gray) as f32).ceil();
                 floor.clamp(Self::REFERENCE as f32, 255.0) as u8
             }
         }
@@ -273,42 +275,56 @@ impl FromStr for MinContrast {
     }
 }
 
-/// The noise σ of a grey image, grey levels: the median absolute response
-/// of Immerkær's 3×3 noise kernel (a second difference that cancels planes
-/// and ramps), scaled to a Gaussian's σ. The median, unlike Immerkær's mean,
-/// ignores the edges and texture that cover less than half the image.
-pub fn noise_sigma(gray: &GrayImage) -> f32 {
+/// The grey range of the image's flat windows: the first quartile, over
+/// the 12×12-pixel windows the quad search thresholds (3×3 tiles of 4×4
+/// pixels), of each window's maximum minus minimum.
+///
+/// This is the statistic the contrast floor acts on, so it holds whatever
+/// the noise looks like: a camera's demosaicing, sharpening and JPEG
+/// correlate the noise over a few pixels, which hides it from a pixel-scale
+/// noise estimate (Immerkær's kernel, this function's predecessor, read σ ≈
+/// 0.5 on such frames whose windows span 10–15 levels) but not from the
+/// windows' own range. The first quartile needs only a quarter of the image
+/// flat; edges and texture raise the upper ones.
+pub fn flat_window_range(gray: &GrayImage) -> u8 {
+    const TILE: usize = 4;
     let (w, h) = (gray.width() as usize, gray.height() as usize);
-    if w < 3 || h < 3 {
-        return 0.0;
+    let (tw, th) = (w / TILE, h / TILE);
+    if tw < 3 || th < 3 {
+        return 0;
     }
     let px = gray.as_raw();
-    // |response| ≤ 16·255; every other row and column is plenty for a median.
-    let mut hist = vec![0u32; 16 * 255 + 1];
+    let (mut lo, mut hi) = (vec![255u8; tw * th], vec![0u8; tw * th]);
+    for y in 0..th * TILE {
+        let row = &px[y * w..y * w + tw * TILE];
+        let (l, h) = (&mut lo[(y / TILE) * tw..(y / TILE + 1) * tw], &mut hi[(y / TILE) * tw..(y / TILE + 1) * tw]);
+        for ((tile, l), h) in row.chunks_exact(TILE).zip(l.iter_mut()).zip(h.iter_mut()) {
+            for &v in tile {
+                *l = (*l).min(v);
+                *h = (*h).max(v);
+            }
+        }
+    }
+    let mut hist = [0u32; 256];
     let mut n = 0u32;
-    for y in (1..h - 1).step_by(2) {
-        let (a, b, c) = (&px[(y - 1) * w..y * w], &px[y * w..(y + 1) * w], &px[(y + 1) * w..(y + 2) * w]);
-        for x in (1..w - 1).step_by(2) {
-            let p = |r: &[u8], i: usize| r[i] as i32;
-            let corners = p(a, x - 1) + p(a, x + 1) + p(c, x - 1) + p(c, x + 1);
-            let sides = p(a, x) + p(b, x - 1) + p(b, x + 1) + p(c, x);
-            let r = corners - 2 * sides + 4 * p(b, x);
-            hist[r.unsigned_abs() as usize] += 1;
+    for ty in 1..th - 1 {
+        for tx in 1..tw - 1 {
+            let (mut a, mut b) = (255u8, 0u8);
+            for k in [(ty - 1) * tw, ty * tw, (ty + 1) * tw] {
+                a = a.min(lo[k + tx - 1]).min(lo[k + tx]).min(lo[k + tx + 1]);
+                b = b.max(hi[k + tx - 1]).max(hi[k + tx]).max(hi[k + tx + 1]);
+            }
+            hist[(b - a) as usize] += 1;
             n += 1;
         }
     }
     let mut seen = 0u32;
-    let median = hist
-        .iter()
+    hist.iter()
         .position(|&k| {
             seen += k;
-            2 * seen > n
+            4 * seen >= n
         })
-        .unwrap_or(0);
-    // The kernel's weights square-sum to 36 (response σ = 6σ); a Gaussian's
-    // median absolute value is 0.6745σ. Integer responses round the median
-    // down by half a level on average.
-    (median as f32 + 0.5) / (0.6745 * 6.0)
+        .unwrap_or(0) as u8
 }
 
 /// The detector's settings (the reference library's, with its defaults but
@@ -467,8 +483,19 @@ impl Detector {
         Ok(det)
     }
 
-    /// Every tag in a grey image, in the detector's order.
+    /// Every tag in a grey image: the first pass's in the library's order,
+    /// then the second pass's (when it is on).
     pub fn detect(&mut self, gray: &GrayImage) -> Vec<TagDetection> {
+        let mut out = self.first_pass(gray);
+        if !self.books.is_empty() {
+            let more = self.second_pass(gray, &out);
+            out.extend(more);
+        }
+        out
+    }
+
+    /// The reference library's detections alone, at this image's contrast floor.
+    pub fn first_pass(&mut self, gray: &GrayImage) -> Vec<TagDetection> {
         let (w, h) = gray.dimensions();
         if w == 0 || h == 0 {
             return Vec::new();
@@ -512,17 +539,30 @@ impl Detector {
             }
             sys::apriltag_detections_destroy(za);
         }
-        if !self.books.is_empty() {
-            let more = self.second_pass(gray, &out);
-            out.extend(more);
-        }
         out
     }
 
-    /// The second pass (see [`second_pass`](super::second_pass)): the quads
-    /// of the closed image at half resolution that no first-pass tag covers,
-    /// decoded with erasures.
-    fn second_pass(&mut self, gray: &GrayImage, first: &[TagDetection]) -> Vec<TagDetection> {
+    /// The library's candidate quads of a grey image at its contrast floor
+    /// (what the first pass decodes; their count is what its time follows).
+    pub fn candidates(&mut self, gray: &GrayImage) -> Vec<[Point2<f64>; 4]> {
+        // SAFETY: `td` is valid and exclusively ours.
+        if unsafe { (*self.td).wp.is_null() } {
+            // The quad search runs on the worker pool a detection creates.
+            self.first_pass(&GrayImage::new(16, 16));
+        }
+        let floor = self.min_contrast.for_image(gray);
+        // SAFETY: as in `first_pass`.
+        unsafe { (*self.td).qtp.min_white_black_diff = floor as i32 };
+        self.quads(gray)
+    }
+
+    /// The second pass (see [`second_pass`](super::second_pass)) after the
+    /// first pass on the same image: the quads of the closed image at half
+    /// resolution that no first-pass tag covers, decoded with erasures.
+    pub fn second_pass(&mut self, gray: &GrayImage, first: &[TagDetection]) -> Vec<TagDetection> {
+        if self.books.is_empty() {
+            return Vec::new();
+        }
         let closed = close_square(gray, CLOSING_RADIUS_PX);
         let small = half(&closed);
         let mut found: Vec<TagDetection> = Vec::new();
@@ -690,15 +730,23 @@ mod tests {
     }
 
     #[test]
-    fn noise_sigma_reads_the_noise_through_edges_and_ramps() {
+    fn the_flat_window_range_reads_white_and_correlated_noise_alike() {
         for (sigma, seed) in [(1.0, 1), (2.0, 2), (3.0, 3), (6.0, 4)] {
-            let est = noise_sigma(&noisy_scene(sigma, seed)) as f64;
-            // 40-px checks put an edge in one pixel of ten: the median holds.
-            assert!((est - sigma).abs() < 0.08 * sigma + 0.15, "σ {sigma}: estimated {est}");
+            let r = flat_window_range(&noisy_scene(sigma, seed)) as f64;
+            // 144 white-noise pixels span about 4.8σ at the first quartile.
+            assert!((r / sigma - 4.8).abs() < 0.6 + 1.0 / sigma, "σ {sigma}: range {r}");
         }
-        let flat = GrayImage::from_pixel(64, 64, image::Luma([128]));
-        assert!(noise_sigma(&flat) < 0.2, "{}", noise_sigma(&flat));
-        assert_eq!(noise_sigma(&GrayImage::new(2, 2)), 0.0);
+        // σ 6 noise correlated over 3 px by a 3×3 box blur (σ 2 left, and a
+        // pixel-scale estimate would read a fraction of that): the windows
+        // still span 8–14 levels, and the floor sits well above them.
+        let white = noisy_scene(6.0, 5);
+        let correlated = imageproc::filter::box_filter(&white, 1, 1);
+        let floor = MinContrast::Auto.for_image(&correlated);
+        let r = flat_window_range(&correlated);
+        assert!((8..=14).contains(&r), "{r}");
+        assert!(floor as f32 >= 1.6 * r as f32, "{floor} for range {r}");
+        assert_eq!(flat_window_range(&GrayImage::from_pixel(64, 64, image::Luma([128]))), 0);
+        assert_eq!(flat_window_range(&GrayImage::new(8, 8)), 0);
     }
 
     #[test]

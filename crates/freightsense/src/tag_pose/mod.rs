@@ -7,7 +7,9 @@ pub mod pose;
 pub mod refine;
 pub mod second_pass;
 
-pub use detector::{Detector, DetectorParams, Family, FamilyLayout, MinContrast, Pass, TagDetection, noise_sigma};
+pub use detector::{
+    Detector, DetectorParams, Family, FamilyLayout, MinContrast, Pass, TagDetection, flat_window_range,
+};
 pub use map::{Cart, Combine, Dock, MappedTag, RobotPose, TagFix, TagKey, TagMap};
 pub use pose::{TagPose, estimate_tag_pose};
 
