@@ -84,7 +84,7 @@ pub struct Args {
     #[arg(long, value_name = "N")]
     ply_stride: Option<u32>,
     /// Render without sensor noise.
-    #[arg(long, conflicts_with_all = ["effects", "split"])]
+    #[arg(long, conflicts_with_all = ["effects", "split", "camera_pipeline"])]
     no_noise: bool,
     /// Boxes and grasp: a real camera's effects on top of the noise model, each drawn at random per scene:
     /// `all`, `none` or a comma-separated list of decimation (the PLY holds every 2nd–6th pixel,

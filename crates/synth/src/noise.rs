@@ -255,9 +255,21 @@ impl ColourPipeline {
             }
         });
         // Bilinear demosaicing: each missing channel the mean of the nearest
-        // pixels that sampled it (clamped at the borders).
-        let at =
-            |u: i64, v: i64| mosaic[(v.clamp(0, hu as i64 - 1) as usize) * wu + u.clamp(0, wu as i64 - 1) as usize];
+        // pixels that sampled it; past a border the mosaic is mirrored
+        // (-1 → 1), which keeps its colour pattern, where clamping would not.
+        let mirror = |i: i64, n: usize| {
+            let n = n as i64;
+            if n == 1 {
+                0
+            } else if i < 0 {
+                -i
+            } else if i >= n {
+                2 * (n - 1) - i
+            } else {
+                i
+            }
+        };
+        let at = |u: i64, v: i64| mosaic[mirror(v, hu) as usize * wu + mirror(u, wu) as usize];
         let mut raw = vec![0u8; wu * hu * 3];
         raw.par_chunks_mut(wu * 3).enumerate().for_each(|(v, row)| {
             let v = v as i64;

@@ -432,6 +432,9 @@ impl Pass {
     }
 }
 
+/// The least image side the library's thresholding handles (one 4-pixel tile).
+const MIN_SIDE_PX: u32 = 4;
+
 /// The reference library puts pixel centres at `i + 0.5`; the contract at `i`.
 pub const REFERENCE_PIXEL_OFFSET: f64 = 0.5;
 
@@ -497,7 +500,9 @@ impl Detector {
     /// The reference library's detections alone, at this image's contrast floor.
     pub fn first_pass(&mut self, gray: &GrayImage) -> Vec<TagDetection> {
         let (w, h) = gray.dimensions();
-        if w == 0 || h == 0 {
+        // The library's thresholding reads out of bounds on a side under one
+        // 4-pixel tile; no tag fits there anyway.
+        if w < MIN_SIDE_PX || h < MIN_SIDE_PX {
             return Vec::new();
         }
         let mut im = sys::image_u8 {
@@ -558,9 +563,14 @@ impl Detector {
 
     /// The second pass (see [`second_pass`](super::second_pass)) after the
     /// first pass on the same image: the quads of the closed image at half
-    /// resolution that no first-pass tag covers, decoded with erasures.
+    /// resolution that no first-pass tag covers, decoded with erasures. It
+    /// searches at the contrast floor the first pass measured on the full
+    /// image (the closing and halving only lower a window's noise range),
+    /// and finds nothing before a first pass has made the library's worker
+    /// pool.
     pub fn second_pass(&mut self, gray: &GrayImage, first: &[TagDetection]) -> Vec<TagDetection> {
-        if self.books.is_empty() {
+        // At half resolution the image must still hold one tile.
+        if self.books.is_empty() || gray.width() < 2 * MIN_SIDE_PX || gray.height() < 2 * MIN_SIDE_PX {
             return Vec::new();
         }
         let closed = close_square(gray, CLOSING_RADIUS_PX);
@@ -596,7 +606,7 @@ impl Detector {
     fn quads(&mut self, img: &GrayImage) -> Vec<[Point2<f64>; 4]> {
         let (w, h) = img.dimensions();
         // SAFETY: `td` is valid and exclusively ours.
-        if w == 0 || h == 0 || unsafe { (*self.td).wp.is_null() } {
+        if w < MIN_SIDE_PX || h < MIN_SIDE_PX || unsafe { (*self.td).wp.is_null() } {
             return Vec::new();
         }
         let mut im = sys::image_u8 {
@@ -744,7 +754,8 @@ mod tests {
         let floor = MinContrast::Auto.for_image(&correlated);
         let r = flat_window_range(&correlated);
         assert!((8..=14).contains(&r), "{r}");
-        assert!(floor as f32 >= 1.6 * r as f32, "{floor} for range {r}");
+        // 1.7 × 8–14 levels: the floor clears the windows' noise, well above the reference's 5.
+        assert!((14..=24).contains(&floor), "{floor} for range {r}");
         assert_eq!(flat_window_range(&GrayImage::from_pixel(64, 64, image::Luma([128]))), 0);
         assert_eq!(flat_window_range(&GrayImage::new(8, 8)), 0);
     }
@@ -783,6 +794,15 @@ mod tests {
         assert!(MinContrast::Auto.for_image(&noisy) > 20);
         let found = Detector::new(&DetectorParams::default()).unwrap().detect(&noisy);
         assert_eq!(found.iter().map(|d| d.id).collect::<Vec<_>>(), [3], "{found:?}");
+    }
+
+    #[test]
+    fn tiny_and_empty_images_give_no_tag_and_no_fault() {
+        let mut det = Detector::new(&DetectorParams::default()).unwrap();
+        for (w, h) in [(0, 0), (0, 9), (3, 40), (5, 5), (7, 30), (9, 9)] {
+            assert!(det.detect(&GrayImage::from_pixel(w, h, image::Luma([90]))).is_empty(), "{w}×{h}");
+        }
+        assert!(det.candidates(&GrayImage::new(2, 2)).is_empty());
     }
 
     #[test]

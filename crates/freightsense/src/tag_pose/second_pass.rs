@@ -472,6 +472,35 @@ mod tests {
     }
 
     #[test]
+    fn every_turn_of_the_quad_gives_the_librarys_id_and_corner_order() {
+        for family in [Family::Tag36h11, Family::TagStandard41h12] {
+            let (img, _) = drawn(family, 33, 12);
+            // The tag turned a quarter, so its top is not the image's.
+            let img = image::imageops::rotate90(&img);
+            let lib = super::super::Detector::new(&super::super::DetectorParams {
+                families: vec![family],
+                second_pass: false,
+                ..Default::default()
+            })
+            .unwrap()
+            .first_pass(&img);
+            assert_eq!(lib.len(), 1, "{family}: {lib:?}");
+            let c = lib[0].corners_px;
+            // The library's corners (-1,1), (1,1), (1,-1), (-1,-1) are the quad
+            // (-1,-1), (1,-1), (1,1), (-1,1) backwards; start it at each corner.
+            let quad = [c[3], c[2], c[1], c[0]];
+            for k in 0..4 {
+                let q = [quad[k], quad[(k + 1) % 4], quad[(k + 2) % 4], quad[(k + 3) % 4]];
+                let d = decode_quad(&img, &q, &CodeBook::new(family, 2)).expect("decoded");
+                assert_eq!(d.id, 33, "{family}, start {k}");
+                for (a, b) in d.corners_px.iter().zip(&c) {
+                    assert!((a - b).norm() < 1e-6, "{family}, start {k}: {a} vs the library's {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn a_saturated_spot_is_read_as_unknown_cells_not_as_errors() {
         let (mut img, quad) = drawn(Family::Tag36h11, 42, 12);
         // A saturated disc of three quarters of a cell's radius over the data.
