@@ -435,6 +435,19 @@ impl Pass {
 /// The least image side the library's thresholding handles (one 4-pixel tile).
 const MIN_SIDE_PX: u32 = 4;
 
+/// The library's view of a grey image (it only reads the buffer, stride =
+/// width), or `None` for a side under one 4-pixel tile, which its
+/// thresholding reads past (no tag fits there anyway).
+fn library_image(img: &GrayImage) -> Option<sys::image_u8> {
+    let (w, h) = img.dimensions();
+    (w >= MIN_SIDE_PX && h >= MIN_SIDE_PX).then(|| sys::image_u8 {
+        width: w as i32,
+        height: h as i32,
+        stride: w as i32,
+        buf: img.as_raw().as_ptr() as *mut u8,
+    })
+}
+
 /// The reference library puts pixel centres at `i + 0.5`; the contract at `i`.
 pub const REFERENCE_PIXEL_OFFSET: f64 = 0.5;
 
@@ -499,19 +512,7 @@ impl Detector {
 
     /// The reference library's detections alone, at this image's contrast floor.
     pub fn first_pass(&mut self, gray: &GrayImage) -> Vec<TagDetection> {
-        let (w, h) = gray.dimensions();
-        // The library's thresholding reads out of bounds on a side under one
-        // 4-pixel tile; no tag fits there anyway.
-        if w < MIN_SIDE_PX || h < MIN_SIDE_PX {
-            return Vec::new();
-        }
-        let mut im = sys::image_u8 {
-            width: w as i32,
-            height: h as i32,
-            stride: w as i32,
-            // The library only reads the input image.
-            buf: gray.as_raw().as_ptr() as *mut u8,
-        };
+        let Some(mut im) = library_image(gray) else { return Vec::new() };
         let floor = self.min_contrast.for_image(gray);
         // SAFETY: `td` is valid and exclusively ours; a plain field write.
         unsafe { (*self.td).qtp.min_white_black_diff = floor as i32 };
@@ -604,17 +605,11 @@ impl Detector {
     /// The reference library's candidate quads of an image, in contract pixels
     /// (library corner order). Needs the worker pool a first detection makes.
     fn quads(&mut self, img: &GrayImage) -> Vec<[Point2<f64>; 4]> {
-        let (w, h) = img.dimensions();
         // SAFETY: `td` is valid and exclusively ours.
-        if w < MIN_SIDE_PX || h < MIN_SIDE_PX || unsafe { (*self.td).wp.is_null() } {
+        if unsafe { (*self.td).wp.is_null() } {
             return Vec::new();
         }
-        let mut im = sys::image_u8 {
-            width: w as i32,
-            height: h as i32,
-            stride: w as i32,
-            buf: img.as_raw().as_ptr() as *mut u8,
-        };
+        let Some(mut im) = library_image(img) else { return Vec::new() };
         let mut quads = Vec::new();
         // SAFETY: `im` describes `img`'s buffer (the library only reads it);
         // the worker pool exists (checked above); the returned array holds
