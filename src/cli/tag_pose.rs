@@ -91,7 +91,7 @@ pub struct Args {
     min_contrast: MinContrast,
     /// Skip the second pass, which decodes the quads the reference library gave up on (a glare
     /// spot, a cable across the border, blur) with their unreadable cells left out; its tags
-    /// say `"pass": "second"` and how many cells they could not read (`erased_cells`).
+    /// say `"pass": "second"` and how many cells they could not read (`erased_cell_count`).
     #[arg(long)]
     no_second_pass: bool,
     /// Flag a pose ambiguous above this ratio of its error to the mirror solution's.
@@ -149,7 +149,7 @@ struct TagOutput<'a> {
     hamming: u32,
     decision_margin: f32,
     pass: &'static str,
-    erased_cells: u32,
+    erased_cell_count: u32,
     corners_px: Vec<[f64; 2]>,
     center_px: [f64; 2],
     size_m: Option<f64>,
@@ -481,7 +481,7 @@ fn tag_output(o: &Observation) -> TagOutput<'_> {
         hamming: d.hamming,
         decision_margin: d.decision_margin,
         pass: d.pass.name(),
-        erased_cells: d.erased_cells,
+        erased_cell_count: d.erased_cells,
         corners_px: d.corners_px.iter().map(|c| [c.x, c.y]).collect(),
         center_px: [d.center_px.x, d.center_px.y],
         size_m: o.size_m,

@@ -213,7 +213,7 @@ fn the_robot_pose_from_the_tag_map_matches_the_truth() {
                 "hamming",
                 "decision_margin",
                 "pass",
-                "erased_cells",
+                "erased_cell_count",
                 "corners_px",
                 "position_m",
                 "rotation_quat_xyzw",
@@ -601,7 +601,7 @@ fn a_tag_a_cable_crosses_is_found_by_the_second_pass_and_says_so() {
     let is_cabled = |t: &Value| t["id"] == cabled["id"] && t["family"] == cabled["family"];
     let first_only = run_with(&["--no-second-pass"]);
     assert!(!first_only.iter().any(is_cabled), "the library alone finds it: {first_only:?}");
-    assert!(first_only.iter().all(|t| t["pass"] == "first" && t["erased_cells"] == 0));
+    assert!(first_only.iter().all(|t| t["pass"] == "first" && t["erased_cell_count"] == 0));
     let both = run_with(&["--viz", &viz]);
     let t = both.iter().find(|t| is_cabled(t)).expect("the second pass finds the cabled tag");
     assert_eq!(t["pass"], "second");
