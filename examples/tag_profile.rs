@@ -7,6 +7,7 @@
 //! `cargo run --release --example tag_profile -- [FIRST] [COUNT]`
 //! (`CAMERA_PIPELINE=1`: scenes through a colour camera's processing)
 
+use freightsense::tag_pose::second_pass::{CLOSING_RADIUS_PX, close_square};
 use freightsense::tag_pose::{
     Detector, DetectorParams, Family, MinContrast, PoseParams, TagSizes, gray_bt601, observe,
 };
@@ -46,7 +47,7 @@ fn main() {
             let found = det.first_pass(gray);
             let t_first = t.elapsed().as_secs_f64() * 1e3;
             let t = Instant::now();
-            det.second_pass(gray, &found);
+            det.second_pass(&close_square(gray, CLOSING_RADIUS_PX), &found);
             let t_second = t.elapsed().as_secs_f64() * 1e3;
             let t = Instant::now();
             observe(&mut det, gray, &scene.camera, &sizes, &PoseParams::default());

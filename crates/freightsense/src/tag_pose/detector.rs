@@ -8,7 +8,7 @@
 //! Every pointer the library returns is copied into plain Rust values and
 //! freed before the function returns.
 
-use super::second_pass::{CLOSING_RADIUS_PX, CodeBook, close_square, decode_quad, half, inside_quad, to_detection};
+use super::second_pass::{CLOSING_RADIUS_PX, CodeBook, close_square, decode_quad, half, inside_quad};
 use crate::error::{Error, Result};
 use apriltag_sys as sys;
 use image::GrayImage;
@@ -502,12 +502,21 @@ impl Detector {
     /// Every tag in a grey image: the first pass's in the library's order,
     /// then the second pass's (when it is on).
     pub fn detect(&mut self, gray: &GrayImage) -> Vec<TagDetection> {
+        self.detect_passes(gray).0
+    }
+
+    /// As [`Detector::detect`], with the closed image the second pass decoded
+    /// its tags on (`None` when the pass is off), for refining them there.
+    pub fn detect_passes(&mut self, gray: &GrayImage) -> (Vec<TagDetection>, Option<GrayImage>) {
         let mut out = self.first_pass(gray);
-        if !self.books.is_empty() {
-            let more = self.second_pass(gray, &out);
+        // At half resolution the image must still hold one tile.
+        let big_enough = gray.width() >= 2 * MIN_SIDE_PX && gray.height() >= 2 * MIN_SIDE_PX;
+        let closed = (!self.books.is_empty() && big_enough).then(|| close_square(gray, CLOSING_RADIUS_PX));
+        if let Some(c) = &closed {
+            let more = self.second_pass(c, &out);
             out.extend(more);
         }
-        out
+        (out, closed)
     }
 
     /// The reference library's detections alone, at this image's contrast floor.
@@ -563,19 +572,19 @@ impl Detector {
     }
 
     /// The second pass (see [`second_pass`](super::second_pass)) after the
-    /// first pass on the same image: the quads of the closed image at half
-    /// resolution that no first-pass tag covers, decoded with erasures. It
-    /// searches at the contrast floor the first pass measured on the full
-    /// image (the closing and halving only lower a window's noise range),
-    /// and finds nothing before a first pass has made the library's worker
-    /// pool.
-    pub fn second_pass(&mut self, gray: &GrayImage, first: &[TagDetection]) -> Vec<TagDetection> {
+    /// first pass on the same image, given that image grey-closed
+    /// ([`close_square`] by [`CLOSING_RADIUS_PX`]): the quads of the closed
+    /// image at half resolution that no first-pass tag covers, decoded with
+    /// erasures. It searches at the contrast floor the first pass measured
+    /// on the full image (the closing and halving only lower a window's
+    /// noise range), and finds nothing before a first pass has made the
+    /// library's worker pool.
+    pub fn second_pass(&mut self, closed: &GrayImage, first: &[TagDetection]) -> Vec<TagDetection> {
         // At half resolution the image must still hold one tile.
-        if self.books.is_empty() || gray.width() < 2 * MIN_SIDE_PX || gray.height() < 2 * MIN_SIDE_PX {
+        if self.books.is_empty() || closed.width() < 2 * MIN_SIDE_PX || closed.height() < 2 * MIN_SIDE_PX {
             return Vec::new();
         }
-        let closed = close_square(gray, CLOSING_RADIUS_PX);
-        let small = half(&closed);
+        let small = half(closed);
         let mut found: Vec<TagDetection> = Vec::new();
         for quad in self.quads(&small) {
             // Half-resolution pixel i spans full-resolution pixels 2i and 2i + 1.
@@ -584,20 +593,18 @@ impl Detector {
             if first.iter().any(|d| inside_quad(&d.corners_px, centre)) {
                 continue;
             }
-            let best =
-                self.books.iter().filter_map(|b| decode_quad(&closed, &q, b)).min_by_key(|d| (d.errors, d.erased));
+            let sureness = |d: &TagDetection| (d.hamming, d.erased_cells);
+            let best = self.books.iter().filter_map(|b| decode_quad(closed, &q, b)).min_by_key(sureness);
             let Some(d) = best else { continue };
             // The same tag from two quads (its outer and inner outline): the surer reading.
-            if let Some(k) = found
+            match found
                 .iter()
                 .position(|f| f.family == d.family && f.id == d.id && inside_quad(&f.corners_px, d.center_px))
             {
-                if (d.errors, d.erased) < (found[k].hamming, found[k].erased_cells) {
-                    found[k] = to_detection(&d);
-                }
-                continue;
+                Some(k) if sureness(&d) < sureness(&found[k]) => found[k] = d,
+                Some(_) => {}
+                None => found.push(d),
             }
-            found.push(to_detection(&d));
         }
         found
     }

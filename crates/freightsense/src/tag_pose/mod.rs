@@ -117,13 +117,9 @@ pub fn observe(
     sizes: &TagSizes,
     params: &PoseParams,
 ) -> Vec<Observation> {
-    let detections = detector.detect(gray);
     // The second pass's tags are refined on the image it decoded them from,
     // where a thin dark line across an edge no longer pulls the edge fit.
-    let closed = detections
-        .iter()
-        .any(|d| d.pass == Pass::Second)
-        .then(|| second_pass::close_square(gray, second_pass::CLOSING_RADIUS_PX));
+    let (detections, closed) = detector.detect_passes(gray);
     detections
         .into_iter()
         .map(|mut detection| {

@@ -12,7 +12,7 @@ use image::GrayImage;
 use nalgebra::{Matrix2, Point2, Point3, Vector2};
 
 /// Grey level at a sub-pixel position (bilinear; pixel centres at integers).
-fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
+pub(super) fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
     let (w, h) = img.dimensions();
     if x < 0.0 || y < 0.0 || x > (w - 1) as f64 || y > (h - 1) as f64 {
         return None;

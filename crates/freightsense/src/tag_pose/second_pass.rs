@@ -18,7 +18,7 @@
 //! evidence, so a tag with nine unknown cells of 36 must match the other 27
 //! exactly.
 
-use super::detector::{Family, FamilyLayout, TagDetection};
+use super::detector::{Family, FamilyLayout, Pass, TagDetection};
 use image::GrayImage;
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 
@@ -37,25 +37,6 @@ pub enum Cell {
     White,
     /// Saturated, too close to the middle level, or outside the image.
     Unknown,
-}
-
-/// A code read from a quad: which tag, how sure.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ErasureDecode {
-    /// The tag's family.
-    pub family: Family,
-    /// The tag's id.
-    pub id: u32,
-    /// Known data cells that disagree with the code.
-    pub errors: u32,
-    /// Data cells left unread.
-    pub erased: u32,
-    /// Mean distance of the known cells from their middle level, grey levels.
-    pub margin: f32,
-    /// Corners in the library's order for the code's turn (contract pixels).
-    pub corners_px: [Point2<f64>; 4],
-    /// The tag centre, pixels.
-    pub center_px: Point2<f64>,
 }
 
 /// A family's codes in the form the erasure decoder compares.
@@ -109,19 +90,6 @@ fn project(h: &Matrix3<f64>, x: f64, y: f64) -> Point2<f64> {
     Point2::new(p.x / p.z, p.y / p.z)
 }
 
-/// Bilinear grey value at a contract-pixel position, if inside.
-fn sample(img: &GrayImage, p: Point2<f64>) -> Option<f64> {
-    let (w, h) = img.dimensions();
-    if !(p.x >= 0.0 && p.y >= 0.0 && p.x <= (w - 1) as f64 && p.y <= (h - 1) as f64) {
-        return None;
-    }
-    let (x0, y0) = (p.x.floor() as u32, p.y.floor() as u32);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
-    let g = |x, y| img.get_pixel(x, y)[0] as f64;
-    Some((g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx) * (1.0 - fy) + (g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx) * fy)
-}
-
 /// The cells of a quad's grid (`total_width²`, from the family's least cell
 /// coordinate): each cell's grey value, `None` where unread.
 struct Grid {
@@ -147,7 +115,8 @@ impl Grid {
                 for dy in [-0.25, 0.0, 0.25] {
                     for dx in [-0.25, 0.0, 0.25] {
                         let t = |c: f64| 2.0 * (c / wab - 0.5);
-                        if let Some(v) = sample(img, project(h, t(cx + dx), t(cy + dy))) {
+                        let p = project(h, t(cx + dx), t(cy + dy));
+                        if let Some(v) = super::refine::sample(img, p.x, p.y) {
                             s.push(v);
                         }
                     }
@@ -212,9 +181,11 @@ impl Grid {
     }
 }
 
-/// Reads the cells of a quad and decodes them with erasures; `None` when the
-/// border does not hold or no code is sure enough.
-pub fn decode_quad(img: &GrayImage, corners: &[Point2<f64>; 4], book: &CodeBook) -> Option<ErasureDecode> {
+/// Reads the cells of a quad and decodes them with erasures: the tag, its
+/// `hamming` the known data cells that disagree with the code and
+/// `erased_cells` the data cells left unread; `None` when the border does
+/// not hold or no code is sure enough.
+pub fn decode_quad(img: &GrayImage, corners: &[Point2<f64>; 4], book: &CodeBook) -> Option<TagDetection> {
     let layout = &book.layout;
     let h = tag_homography(corners)?;
     let mut grid = Grid::read(img, &h, layout);
@@ -250,7 +221,7 @@ pub fn decode_quad(img: &GrayImage, corners: &[Point2<f64>; 4], book: &CodeBook)
     // Each cell against the middle of its 3×3 neighbourhood's extremes when
     // they span a black/white step (a glare's slope moves both), else against
     // the border's levels.
-    let classify = |x: i32, y: i32| -> (Cell, f64) {
+    let read = |x: i32, y: i32| -> (Cell, f64) {
         let Some(v) = grid.at(x, y) else { return (Cell::Unknown, 0.0) };
         let (mut lo, mut hi, mut unread_beside) = (f64::MAX, f64::MIN, false);
         for dy in -1..=1 {
@@ -273,6 +244,16 @@ pub fn decode_quad(img: &GrayImage, corners: &[Point2<f64>; 4], book: &CodeBook)
         } else {
             (Cell::Black, d)
         }
+    };
+    // Every cell read once; the rings and the four turns look them up.
+    let cells: Vec<(Cell, f64)> = (0..grid.n as i32)
+        .flat_map(|gy| (0..grid.n as i32).map(move |gx| (gx, gy)))
+        .map(|(gx, gy)| read(gx + grid.min, gy + grid.min))
+        .collect();
+    let classify = |x: i32, y: i32| {
+        let (gx, gy) = (x - grid.min, y - grid.min);
+        let inside = (0..grid.n as i32).contains(&gx) && (0..grid.n as i32).contains(&gy);
+        if inside { cells[gy as usize * grid.n + gx as usize] } else { (Cell::Unknown, 0.0) }
     };
     // The rings must read as they are printed.
     let (mut ring_known, mut ring_wrong) = (0, 0);
@@ -356,14 +337,15 @@ pub fn decode_quad(img: &GrayImage, corners: &[Point2<f64>; 4], book: &CodeBook)
         project(&h, u, v)
     };
     let corners_px = [corner(-1.0, 1.0), corner(1.0, 1.0), corner(1.0, -1.0), corner(-1.0, -1.0)];
-    Some(ErasureDecode {
+    Some(TagDetection {
         family: book.family,
         id: c as u32,
-        errors,
-        erased,
-        margin,
+        hamming: errors,
+        decision_margin: margin,
         corners_px,
         center_px: project(&h, 0.0, 0.0),
+        pass: Pass::Second,
+        erased_cells: erased,
     })
 }
 
@@ -375,7 +357,10 @@ pub fn close_square(img: &GrayImage, r: u32) -> GrayImage {
 }
 
 /// A separable `(2r + 1)²` max or min filter (edges clamp to the image),
-/// written over whole rows so the compiler vectorises it.
+/// written over whole rows so the compiler vectorises it. The same result
+/// as imageproc's `grayscale_dilate`/`grayscale_erode` with a square mask
+/// (a test checks it), which visit every mask row: 2.6 ms against 1.0 ms
+/// for the closing of a 1280×720 frame, a tenth of a frame's detection.
 fn extreme_filter(img: &GrayImage, r: u32, pick: impl Fn(u8, u8) -> u8 + Copy) -> GrayImage {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let r = r as usize;
@@ -424,20 +409,6 @@ pub fn inside_quad(q: &[Point2<f64>; 4], p: Point2<f64>) -> bool {
     s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0)
 }
 
-/// The second pass's detection of a decoded quad, in the first pass's form.
-pub fn to_detection(d: &ErasureDecode) -> TagDetection {
-    TagDetection {
-        family: d.family,
-        id: d.id,
-        hamming: d.errors,
-        decision_margin: d.margin,
-        corners_px: d.corners_px,
-        center_px: d.center_px,
-        pass: super::detector::Pass::Second,
-        erased_cells: d.erased,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -467,7 +438,7 @@ mod tests {
         for (family, id) in [(Family::Tag36h11, 7), (Family::TagStandard41h12, 100)] {
             let (img, quad) = drawn(family, id, 12);
             let d = decode_quad(&img, &quad, &CodeBook::new(family, 2)).expect("decoded");
-            assert_eq!((d.id, d.errors, d.erased), (id as u32, 0, 0), "{family}");
+            assert_eq!((d.id, d.hamming, d.erased_cells), (id as u32, 0, 0), "{family}");
         }
     }
 
@@ -519,7 +490,7 @@ mod tests {
         // ...the erasure decoder leaves them out and finds no error.
         let d = decode_quad(&img, &quad, &CodeBook::new(Family::Tag36h11, 2)).expect("decoded");
         assert_eq!(d.id, 42);
-        assert!(d.erased >= 1 && d.errors == 0, "{d:?}");
+        assert!(d.erased_cells >= 1 && d.hamming == 0, "{d:?}");
     }
 
     #[test]
@@ -542,6 +513,15 @@ mod tests {
         assert_eq!(book.errors_allowed(36), Some(2));
         assert!(book.errors_allowed(30).unwrap() < 2);
         assert_eq!(book.errors_allowed(20), None);
+    }
+
+    #[test]
+    fn the_closing_is_imageprocs_grayscale_closing_by_a_square() {
+        let img = GrayImage::from_fn(97, 61, |x, y| image::Luma([((x * 37 + y * 101 + x * y * 7) % 251) as u8]));
+        for r in [1u8, 2, 3] {
+            let reference = imageproc::morphology::grayscale_close(&img, &imageproc::morphology::Mask::square(r));
+            assert_eq!(close_square(&img, r as u32), reference, "radius {r}");
+        }
     }
 
     #[test]
