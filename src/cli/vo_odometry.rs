@@ -40,9 +40,11 @@ use std::process::ExitCode;
 /// taken only when the overlap runs low, so a standing robot does not drift.
 /// Every frame says how sure it is: `sigma` (1σ of the step from its
 /// keyframe and of the pose, from the alignment's information) and
-/// `tracking`: `ok` (measured, well constrained, agreeing with what the last
-/// velocity allows within 10 m/s² and 20 rad/s²), `degraded` (measured but
-/// weakly constrained, at odds with the prior, or just found again), `lost`
+/// `tracking`: `ok` (measured, well constrained in every direction, agreeing
+/// with what the last velocity allows within 10 m/s² and 20 rad/s²),
+/// `degraded` (measured but weakly or one-sidedly constrained — a line on a
+/// plain floor, along which the pose is the prior's — at odds with the
+/// prior, or just found again), `lost`
 /// (not aligned, unreadable, or contradicting the prior outright: the pose is
 /// the constant-velocity prediction for up to 0.5 s, then held, its sigma
 /// growing). The first frame is the odometry frame's origin until a --resets

@@ -84,6 +84,39 @@ fn binned_frames_a_creep_and_stops_over_two_glossy_epoxy_patches() {
     check_run(RunKind::OmniCreep);
 }
 
+/// On a plain floor (no grain: the run's lanes and joint only) motion along
+/// a line is unobservable: no frame may claim `ok` while off by more than 3σ
+/// of what it states, and every stated σ is a number or unbounded, never NaN.
+fn check_plain(kind: RunKind) {
+    let run = FloorRun::new(kind, 1, FloorRunOptions { plain: true, ..Default::default() });
+    let r = run_odometer(&run, DownwardParams::default()).unwrap();
+    let degraded = r.errors.iter().filter(|f| f.tracking == Tracking::Degraded).count();
+    assert!(degraded > 0, "{}: a line on a plain floor is measured across it, degraded", r.name);
+    for (k, f) in r.errors.iter().enumerate() {
+        let s = f.sigma;
+        assert!(
+            ![s.step_position_m, s.step_yaw_rad, s.position_m, s.yaw_rad].iter().any(|v| v.is_nan()),
+            "{}: frame {k} states a NaN σ: {f:?}",
+            r.name
+        );
+        if f.tracking == Tracking::Ok {
+            assert!(f.step_ratio() <= 3.0, "{}: ok frame {k} off by {:.1}σ: {f:?}", r.name, f.step_ratio());
+        }
+    }
+}
+
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn a_plain_floor_s_joint_and_lane_at_1_m_per_s_are_never_ok_while_wrong() {
+    check_plain(RunKind::Joint);
+}
+
+#[test]
+#[ignore = "slow sweep: cargo test --locked -- --ignored"]
+fn a_plain_floor_s_lane_under_a_spin_and_an_arc_is_never_ok_while_wrong() {
+    check_plain(RunKind::SpinArc);
+}
+
 #[test]
 #[ignore = "slow sweep: cargo test --locked -- --ignored"]
 fn a_camera_5_mm_higher_than_the_rig_says_shrinks_the_path_by_its_height_ratio() {

@@ -273,11 +273,21 @@ pub struct FloorRunOptions {
     pub noiseless: bool,
     /// Bin the frames 2×2 on the sensor whatever the run (the hard floors' spin and creep runs always do).
     pub binned: bool,
+    /// A plain floor: none of the floor's own texture, only the run's lanes,
+    /// joints and coatings (where motion along a line is not observable).
+    pub plain: bool,
 }
 
 impl Default for FloorRunOptions {
     fn default() -> Self {
-        FloorRunOptions { fps: 30.0, exposure_s: 0.0006, height_error_m: 0.0, noiseless: false, binned: false }
+        FloorRunOptions {
+            fps: 30.0,
+            exposure_s: 0.0006,
+            height_error_m: 0.0,
+            noiseless: false,
+            binned: false,
+            plain: false,
+        }
     }
 }
 
@@ -496,7 +506,12 @@ impl FloorRun {
             highlight,
             rig_camera_to_robot,
             true_camera_to_robot,
-            texture: FloorTexture { seed: seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED, lanes, quiet, grain: 1.0 },
+            texture: FloorTexture {
+                seed: seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED,
+                lanes,
+                quiet,
+                grain: if options.plain { 0.0 } else { 1.0 },
+            },
             path,
             options,
         }

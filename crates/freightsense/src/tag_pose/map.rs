@@ -375,13 +375,17 @@ mod tests {
         // A forward camera 0.3 m ahead of the rotation centre at 0.24 m height.
         let camera_to_robot = Isometry3::from_parts(
             Translation3::new(0.3, 0.0, 0.24),
-            UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0)),
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+                0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+            ))),
         );
         let robot = iso([2.0, 1.0, 0.0], [0.0, 0.0, 30.0]);
         // A wall tag facing the robot: tag z (into the tag) along world −x.
         let tag_to_world = Isometry3::from_parts(
             Translation3::new(4.0, 2.0, 0.5),
-            UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0)),
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+                0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+            ))),
         );
         let tag_to_camera = camera_to_robot.inverse() * robot.inverse() * tag_to_world;
         let est = robot_from_tag(&tag_to_world, &tag_to_camera, &camera_to_robot);
@@ -411,7 +415,9 @@ mod tests {
     fn the_dock_point_is_the_offset_carried_into_the_robot_frame() {
         let camera_to_robot = Isometry3::from_parts(
             Translation3::new(0.3, 0.0, 0.24),
-            UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0)),
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+                0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+            ))),
         );
         // The tag 1 m straight ahead of the camera, facing it, turned 20° about
         // the vertical (its z into the tag, yawed left in the robot frame).

@@ -321,8 +321,11 @@ pub struct Alignment {
     /// Covariance of `motion`'s error as a perturbation on its left (x, y
     /// metres and θ radians in the keyframe's robot frame), from the finest
     /// level's Gauss–Newton information and its residual noise, inflated by
-    /// [`CORRELATION_INFLATION`].
+    /// [`CORRELATION_INFLATION`]; infinite where a direction is unconstrained.
     pub covariance: Matrix3<f64>,
+    /// The same as an information matrix (its inverse where bounded), which
+    /// keeps the directions the floor does constrain when another is free.
+    pub information: Matrix3<f64>,
 }
 
 /// The factor on the covariance for what the information matrix assumes
@@ -413,27 +416,34 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
     let best = if score(&from_guess) > score(&from_coarse) { from_guess? } else { from_coarse? };
     // The information is of the increment δ with b ← b·exp(δ)⁻¹, so the
     // motion b⁻¹ ← exp(δ)·b⁻¹: a perturbation on the motion's left.
-    // A direction with no information has no bound: an infinite variance.
-    let covariance = best
-        .information
-        .try_inverse()
-        .filter(|c| c.iter().all(|v| v.is_finite()))
-        .unwrap_or_else(|| Matrix3::from_diagonal_element(f64::INFINITY))
-        * (best.sigma * best.sigma * CORRELATION_INFLATION);
+    let information = best.information / (best.sigma * best.sigma * CORRELATION_INFLATION);
     Some(Alignment {
         motion: best.b.inverse(),
         overlap: best.n as f64 / template.points[0].len().max(1) as f64,
         inliers: best.inliers,
         residual: best.residual,
         zncc: best.zncc,
-        covariance,
+        covariance: covariance_of(&information),
+        information,
     })
+}
+
+/// The inverse of a positive semi-definite information matrix, or an
+/// unbounded (infinite) covariance where a direction holds almost none: an
+/// inverse through that direction would be rounding noise, not a variance.
+pub fn covariance_of(information: &Matrix3<f64>) -> Matrix3<f64> {
+    let e = information.symmetric_eigen();
+    let top = e.eigenvalues.max();
+    // A NaN or non-positive top counts as no information too.
+    if top.is_nan() || top <= 0.0 || e.eigenvalues.min() <= 1e-9 * top {
+        return Matrix3::from_diagonal_element(f64::INFINITY);
+    }
+    e.eigenvectors * Matrix3::from_diagonal(&e.eigenvalues.map(|v| 1.0 / v)) * e.eigenvectors.transpose()
 }
 
 /// Gauss–Newton from level `top` down to the finest.
 fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usize) -> Option<Refined> {
     let mut last = None;
-    let mut information = Matrix3::zeros();
     let mut noise = 0.0f64;
     let mut residuals: Vec<(usize, f32)> = Vec::with_capacity(template.points[0].len());
     for l in (0..=top).rev() {
@@ -488,7 +498,6 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
             b.rotation.renormalize();
             last = Some((residuals.len(), inl, (ss / residuals.len() as f64).sqrt()));
             if l == 0 {
-                information = h;
                 noise = sigma as f64;
             }
             let cell = level.grid().cell_m;
@@ -500,36 +509,63 @@ fn refine(template: &Template, frame: &Pyramid, mut b: Isometry2<f64>, top: usiz
     let (n, inliers, residual) = last?;
     // The residuals are the finest level's last iteration's.
     let zncc = zncc_of(&template.points[0], &residuals);
-    let information = signal_information(&information, &template.points[0], &residuals, noise, frame.levels[0].grid());
+    let information = confirmed_information(&template.points[0], &residuals, &frame.levels[0], &b, noise);
     Some(Refined { b, n, inliers, residual, zncc, information, sigma: noise })
 }
 
-/// The information the floor's texture gives, without what the keyframe's
-/// own noise adds: Σ Jᵀ W J over noisy template gradients counts the noise's
-/// gradients as texture, which on a plain floor with one line claims the
-/// motion along the line is known. The noise's share, E[Jᵀ J] of a central
-/// difference of noise σₙ (σₙ²/2 per component, per cell²), is taken off,
-/// σₙ² = σ²/2 from the residual of two noisy images, and the result kept
-/// positive semi-definite.
-fn signal_information(
-    h: &Matrix3<f64>,
+/// The information the frame confirms: Σ w J_Tᵀ J_I over the template's
+/// gradients J_T and the frame's own gradients J_I at the warped points
+/// (rotated into the keyframe), symmetrised and kept positive semi-definite.
+/// Where the frame matches the keyframe both are the floor's gradient and
+/// this is the information; their noises are independent, so unlike Jᵀ J
+/// it holds no noise share; and along a direction the alignment did not
+/// find (a wrong offset along a line, texture that only looks aligned) the
+/// two gradients do not correlate and the information there is near none.
+fn confirmed_information(
     points: &[TemplatePoint],
     residuals: &[(usize, f32)],
+    level: &Level,
+    b: &Isometry2<f64>,
     sigma: f64,
-    grid: &FloorGrid,
 ) -> Matrix3<f64> {
+    let a = cell_affine(b, level.grid());
     let huber = 1.345 * sigma;
-    let mut s = Matrix3::<f64>::zeros();
+    let inv_cell = 1.0 / level.grid().cell_m;
+    // Frame gradient (cells) → keyframe metres: Rᵀ ∇I / cell.
+    let (c, s) = (b.rotation.cos_angle(), b.rotation.sin_angle());
+    let mut m = Matrix3::<f64>::zeros();
+    let mut pairs = Vec::with_capacity(residuals.len());
     for &(k, r) in residuals {
+        let p = &points[k];
+        let (x, y) = warp_to_cells(&a, p.q);
+        let (Some(xp), Some(xm), Some(yp), Some(ym)) =
+            (level.sample(x + 1.0, y), level.sample(x - 1.0, y), level.sample(x, y + 1.0), level.sample(x, y - 1.0))
+        else {
+            continue;
+        };
+        let (gx, gy) = (0.5 * (xp - xm) as f64 * inv_cell, 0.5 * (yp - ym) as f64 * inv_cell);
+        let (kx, ky) = (c * gx + s * gy, -s * gx + c * gy);
+        let (qx, qy) = (p.q[0] as f64, p.q[1] as f64);
+        let jf = Vector3::new(kx, ky, -qy * kx + qx * ky);
+        let jt = Vector3::new(p.jac[0] as f64, p.jac[1] as f64, p.jac[2] as f64);
         let w = if (r.abs() as f64) <= huber { 1.0 } else { huber / r.abs() as f64 };
-        let (x, y) = (points[k].q[0] as f64, points[k].q[1] as f64);
-        s += Matrix3::new(1.0, 0.0, -y, 0.0, 1.0, x, -y, x, x * x + y * y) * w;
+        m += jt * jf.transpose() * w;
+        pairs.push((jt, jf, w));
     }
-    let noise = s * (0.25 * sigma * sigma / (grid.cell_m * grid.cell_m));
-    let e = (h - noise).symmetric_eigen();
-    let vals = e.eigenvalues.map(|v| v.max(0.0));
+    let e = (0.5 * (m + m.transpose())).symmetric_eigen();
+    // Each direction's information is a sum of products of two noisy
+    // gradients; what does not stand CONFIRMED_SE standard errors above
+    // none is not information (a plain floor's along-line direction).
+    let vals = Vector3::from_fn(|i, _| {
+        let v = e.eigenvectors.column(i);
+        let var: f64 = pairs.iter().map(|(jt, jf, w)| (w * jt.dot(&v) * jf.dot(&v)).powi(2)).sum();
+        (e.eigenvalues[i] - CONFIRMED_SE * var.sqrt()).max(0.0)
+    });
     e.eigenvectors * Matrix3::from_diagonal(&vals) * e.eigenvectors.transpose()
 }
+
+/// Standard errors a direction's confirmed information must exceed to count.
+const CONFIRMED_SE: f64 = 3.0;
 
 /// The outcome of [`refine`]: the warp, and at the finest level the overlap
 /// count, inliers, RMS residual and correlation (of its last iteration).
@@ -539,7 +575,7 @@ struct Refined {
     inliers: usize,
     residual: f64,
     zncc: f64,
-    /// Σ Jᵀ W J at the finest level's last iteration.
+    /// The information the frame confirms at the finest level (see [`confirmed_information`]), per unit noise variance.
     information: Matrix3<f64>,
     /// The robust residual noise there, grey levels.
     sigma: f64,

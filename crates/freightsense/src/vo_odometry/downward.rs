@@ -18,7 +18,7 @@ use super::rectify::Rectifier;
 use crate::error::{Error, Result};
 use crate::io::rig::Rig;
 use image::GrayImage;
-use nalgebra::{Isometry2, Matrix3, Vector2};
+use nalgebra::{Isometry2, Matrix3, Vector2, Vector3};
 
 /// How the frame-to-keyframe motion is estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -88,6 +88,15 @@ const MAX_SPEED_MPS: f64 = 2.0;
 const MAX_TURN_RPS: f64 = std::f64::consts::PI;
 /// Frames agreeing with a measured prior before a found-again odometer says `ok`.
 const CONFIRM_FRAMES: usize = 3;
+/// A step whose information on the position is this much weaker one way
+/// than the other (a line with no texture beside it) is `degraded`: the weak
+/// direction's σ then rests on the paint's faint marks and the flat field's
+/// residue, whose errors the noise model does not know (the textured floor
+/// runs' `ok` frames measure 0.04 and more, a plain floor's line under 0.003).
+const MIN_ISOTROPY: f64 = 0.01;
+/// The prior's least spread, the measurement floor of the prior test: metres, radians.
+const PRIOR_FLOOR_M: f64 = 0.3e-3;
+const PRIOR_FLOOR_RAD: f64 = 0.05f64 * std::f64::consts::PI / 180.0;
 /// A measured step whose 1σ exceeds these is weakly constrained: `degraded`.
 const DEGRADED_STEP_M: f64 = 0.5e-3;
 const DEGRADED_STEP_RAD: f64 = 0.1f64 * std::f64::consts::PI / 180.0;
@@ -308,7 +317,7 @@ impl DownwardOdometer {
                 residual: a.residual,
                 overlap: a.overlap,
                 zncc: a.zncc,
-                covariance: a.covariance,
+                information: a.information,
             }),
             Method::Matches => self.match_step(key, &pyramid, &guess),
         };
@@ -323,12 +332,12 @@ impl DownwardOdometer {
         let dt = self.last.map_or(0.0, |(t, _)| timestamp_ns.saturating_sub(t) as f64 * 1e-9);
         // The measurement against the prior: what the prior allows is the
         // change of velocity the AGV can make in dt, plus both steps' noise.
-        let measured = step_sigma(&step.motion, &step.covariance);
+        let measured = step_sigma(&step.motion, &dense::covariance_of(&step.information));
         let innovation = guess.inverse() * step.motion;
         let prior_ratio = if backed {
             let d = &innovation;
-            let allow_t = 0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * measured.0 + 0.3e-3;
-            let allow_r = 0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 3.0 * measured.1 + 0.05f64.to_radians();
+            let allow_t = 0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * measured.0 + PRIOR_FLOOR_M;
+            let allow_r = 0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 3.0 * measured.1 + PRIOR_FLOOR_RAD;
             (d.translation.vector.norm() / allow_t).max(d.rotation.angle().abs() / allow_r)
         } else {
             0.0
@@ -339,12 +348,25 @@ impl DownwardOdometer {
             return Ok(self.lose(timestamp_ns, Some(pyramid), Some(step)));
         }
         let at_odds = prior_ratio > 1.0;
+        // Where the floor leaves a direction open (a line on a plain floor
+        // constrains nothing along it) the motion prior fills it in.
+        let isotropy = isotropy(&step.information);
+        let spread = prior_spread(dt, self.twist.filter(|_| backed));
+        let spread = (spread.0.max(PRIOR_FLOOR_M), spread.1.max(PRIOR_FLOOR_RAD));
+        // A direction with a hundredth of the other's information is not
+        // trusted at all (see MIN_ISOTROPY): the prior alone speaks for it.
+        let trusted_information =
+            if isotropy < MIN_ISOTROPY { without_weakest(&step.information) } else { step.information };
+        let (motion, mut covariance) = fuse_with_prior(&step.motion, &trusted_information, &guess, spread);
+        let kept = step_sigma(&step.motion, &dense::covariance_of(&trusted_information));
+        let prior_led = kept.0 > spread.0 || kept.1 > spread.1;
+        step.motion = motion;
         if at_odds {
             // Either the prior or the frame is wrong: the error may be the whole disagreement.
             let (t2, r2) = (innovation.translation.vector.norm_squared(), innovation.rotation.angle().powi(2));
-            step.covariance[(0, 0)] += t2;
-            step.covariance[(1, 1)] += t2;
-            step.covariance[(2, 2)] += r2;
+            covariance[(0, 0)] += t2;
+            covariance[(1, 1)] += t2;
+            covariance[(2, 2)] += r2;
         }
         let key_pose = key.pose;
         let key_cov = key.cov;
@@ -352,7 +374,7 @@ impl DownwardOdometer {
         // A composed rotation drifts off the unit circle, and an inverse
         // (a conjugate) of one that has doubles the drift: keep it unit.
         pose.rotation.renormalize();
-        self.cov = compose_covariance(&key_pose, &key_cov, &step.motion, &step.covariance);
+        self.cov = compose_covariance(&key_pose, &key_cov, &step.motion, &covariance);
         // A frame at odds with the prior does not teach it its velocity,
         // unless the disagreement persists (the AGV really braked or hit something).
         self.disagreeing = if at_odds { self.disagreeing + 1 } else { 0 };
@@ -368,11 +390,12 @@ impl DownwardOdometer {
         self.last = Some((timestamp_ns, pose));
         self.lost_since = None;
         let turn = step.motion.rotation.angle().abs().to_degrees();
-        let new_key = step.overlap < self.params.keyframe_overlap || turn > self.params.keyframe_angle_deg;
+        // A prior-led frame is a keyframe, so the prior's doubt adds up frame by frame.
+        let new_key = step.overlap < self.params.keyframe_overlap || turn > self.params.keyframe_angle_deg || prior_led;
         if new_key {
             self.key = Some(self.make_key(pose, pyramid));
         }
-        let (sp, sr) = step_sigma(&step.motion, &step.covariance);
+        let (sp, sr) = step_sigma(&step.motion, &covariance);
         // Found again after being lost, the prior is a prediction: the
         // odometer trusts itself again after a few frames agree with a measured one.
         let trusted = match self.confirmed.as_mut() {
@@ -384,11 +407,8 @@ impl DownwardOdometer {
             }
             None => true,
         };
-        let tracking = if at_odds || !trusted || sp > DEGRADED_STEP_M || sr > DEGRADED_STEP_RAD {
-            Tracking::Degraded
-        } else {
-            Tracking::Ok
-        };
+        let weak = measured.0 > DEGRADED_STEP_M || measured.1 > DEGRADED_STEP_RAD || isotropy < MIN_ISOTROPY;
+        let tracking = if at_odds || !trusted || weak { Tracking::Degraded } else { Tracking::Ok };
         Ok(FrameEstimate {
             timestamp_ns,
             pose,
@@ -401,7 +421,7 @@ impl DownwardOdometer {
             keyframe: new_key,
             sigma: self.uncertainty(sp, sr),
             prior_ratio,
-            isotropy: isotropy(&step.covariance),
+            isotropy,
         })
     }
 
@@ -430,7 +450,10 @@ impl DownwardOdometer {
             (kept.iter().map(|m| matches::transfer_error(&motion, m).powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
         // Matches cover the overlap as far as the corners spread over it.
         let overlap = all.len() as f64 / key.corners.len().max(1) as f64;
-        let covariance = matches::motion_covariance(&kept, &motion, rms);
+        let information = matches::motion_covariance(&kept, &motion, rms)
+            .try_inverse()
+            .filter(|i| i.iter().all(|v| v.is_finite()))
+            .unwrap_or_else(Matrix3::zeros);
         Some(Step {
             motion,
             inliers: kept.len(),
@@ -438,7 +461,7 @@ impl DownwardOdometer {
             residual: rms * 1000.0,
             overlap,
             zncc: 1.0,
-            covariance,
+            information,
         })
     }
 
@@ -460,15 +483,7 @@ impl DownwardOdometer {
         pose.rotation.renormalize();
         // Unmeasured: the velocity may have changed by the limits' worth, and may be off by a third.
         // Held, the AGV may be anywhere its top speed reaches.
-        let speed = tw[0].hypot(tw[1]);
-        let (grow_t, grow_r) = if holding {
-            (MAX_SPEED_MPS * dt, MAX_TURN_RPS * dt)
-        } else {
-            (
-                0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 0.3 * speed * dt,
-                0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 0.3 * tw[2].abs() * dt,
-            )
-        };
+        let (grow_t, grow_r) = prior_spread(dt, (!holding).then_some(tw));
         self.cov += Matrix3::from_diagonal(&nalgebra::Vector3::new(grow_t * grow_t, grow_t * grow_t, grow_r * grow_r));
         let pyramid_given = pyramid.is_some();
         if pyramid_given {
@@ -490,7 +505,7 @@ impl DownwardOdometer {
             keyframe: pyramid_given,
             sigma: self.uncertainty(grow_t, grow_r),
             prior_ratio: 0.0,
-            isotropy: failed.map_or(0.0, |s| isotropy(&s.covariance)),
+            isotropy: failed.map_or(0.0, |s| isotropy(&s.information)),
         }
     }
 
@@ -517,6 +532,57 @@ impl DownwardOdometer {
     }
 }
 
+/// How far the motion over `dt` may depart from the constant-velocity
+/// prediction of `twist` (x, y m/s, ω rad/s), 1σ: the velocity may change by
+/// the limits' worth and be off by a third; without a measured velocity
+/// (none, or held) the AGV may be anywhere its top speed reaches. Metres
+/// and radians.
+fn prior_spread(dt: f64, twist: Option<[f64; 3]>) -> (f64, f64) {
+    match twist {
+        Some(tw) => (
+            0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 0.3 * tw[0].hypot(tw[1]) * dt,
+            0.5 * MAX_ANGULAR_ACCELERATION_RPS2 * dt * dt + 0.3 * tw[2].abs() * dt,
+        ),
+        None => (MAX_SPEED_MPS * dt, MAX_TURN_RPS * dt),
+    }
+}
+
+/// `information` without any of it along the position's weakest direction
+/// (the line's, on a plain floor), its couplings to the other two included.
+fn without_weakest(information: &Matrix3<f64>) -> Matrix3<f64> {
+    let e = information.fixed_view::<2, 2>(0, 0).into_owned().symmetric_eigen();
+    let k = if e.eigenvalues[0] <= e.eigenvalues[1] { 0 } else { 1 };
+    let u = Vector3::new(e.eigenvectors[(0, k)], e.eigenvectors[(1, k)], 0.0);
+    let p = Matrix3::identity() - u * u.transpose();
+    p * information * p
+}
+
+/// The step `motion` (information `information`, a perturbation on its
+/// left) fused with the prior's prediction `guess`, whose 1σ is `spread`
+/// (metres, radians):
+/// where the floor constrains the motion the prior weighs nothing, where it
+/// does not the motion and its covariance are the prior's. The fused motion
+/// and its covariance, always bounded.
+fn fuse_with_prior(
+    motion: &Isometry2<f64>,
+    information: &Matrix3<f64>,
+    guess: &Isometry2<f64>,
+    spread: (f64, f64),
+) -> (Isometry2<f64>, Matrix3<f64>) {
+    let (st, sr) = spread;
+    let prior = Matrix3::from_diagonal(&Vector3::new(1.0 / (st * st), 1.0 / (st * st), 1.0 / (sr * sr)));
+    // The prediction as a perturbation on the measured motion's left.
+    let d = guess * motion.inverse();
+    let towards = Vector3::new(d.translation.x, d.translation.y, d.rotation.angle());
+    // A positive prior on a positive semi-definite information: invertible.
+    let covariance =
+        (information + prior).try_inverse().unwrap_or_else(|| prior.map(|v| if v > 0.0 { 1.0 / v } else { 0.0 }));
+    let e = covariance * (prior * towards);
+    let mut fused = Isometry2::new(Vector2::new(e.x, e.y), e.z) * motion;
+    fused.rotation.renormalize();
+    (fused, covariance)
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Step {
     motion: Isometry2<f64>,
@@ -525,13 +591,17 @@ struct Step {
     residual: f64,
     overlap: f64,
     zncc: f64,
-    /// Of `motion`, a perturbation on its left (see [`dense::Alignment::covariance`]).
-    covariance: Matrix3<f64>,
+    /// Of `motion`, a perturbation on its left (see [`dense::Alignment::information`]).
+    information: Matrix3<f64>,
 }
 
 /// 1σ of a step's position (larger axis, metres) and heading (radians), from
 /// the covariance of a perturbation on the motion's left.
 fn step_sigma(motion: &Isometry2<f64>, cov: &Matrix3<f64>) -> (f64, f64) {
+    // An unbounded direction (infinite variance) would turn into NaN below.
+    if !cov.iter().all(|v| v.is_finite()) {
+        return (f64::INFINITY, f64::INFINITY);
+    }
     let t = motion.translation.vector;
     let a = nalgebra::Matrix2x3::new(1.0, 0.0, -t.y, 0.0, 1.0, t.x);
     (largest_sigma(&(a * cov * a.transpose())), cov[(2, 2)].max(0.0).sqrt())
@@ -549,9 +619,12 @@ fn largest_sigma(c: &nalgebra::Matrix2<f64>) -> f64 {
     eigenvalues(c).1.max(0.0).sqrt()
 }
 
-/// The smaller over the larger eigenvalue of a step covariance's position block.
-fn isotropy(cov: &Matrix3<f64>) -> f64 {
-    let (lo, hi) = eigenvalues(&cov.fixed_view::<2, 2>(0, 0).into_owned());
+/// The smaller over the larger eigenvalue of the information on the step's
+/// position with its heading held (the information's position block): how
+/// evenly the floor's texture constrains the position, not the coupling of
+/// position and heading that the camera's lever arm adds.
+fn isotropy(information: &Matrix3<f64>) -> f64 {
+    let (lo, hi) = eigenvalues(&information.fixed_view::<2, 2>(0, 0).into_owned());
     if hi > 0.0 && hi.is_finite() { (lo / hi).max(0.0) } else { 0.0 }
 }
 
@@ -574,4 +647,43 @@ fn compose_covariance(
     let m = r.matrix();
     let b = Matrix3::new(m[(0, 0)], m[(0, 1)], -g.y, m[(1, 0)], m[(1, 1)], g.x, 0.0, 0.0, 1.0);
     a * key_cov * a.transpose() + b * motion_cov * b.transpose()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_prior_fills_only_the_direction_the_floor_leaves_open() {
+        // The floor fixes y and the heading to 10 µm / 0.001°, x not at all (a line along x).
+        let info = Matrix3::from_diagonal(&Vector3::new(0.0, 1e10, 1e10));
+        let measured = Isometry2::new(Vector2::new(0.030, 0.002), 0.001);
+        let guess = Isometry2::new(Vector2::new(0.010, 0.004), 0.003);
+        let (fused, cov) = fuse_with_prior(&measured, &info, &guess, (0.005, 0.01));
+        // The prior's 0.002 rad more turn moves its x by 0.002 × y = 4 µm in the measured heading.
+        assert!((fused.translation.x - 0.010).abs() < 1e-5, "x is the prior's: {fused}");
+        assert!((fused.translation.y - 0.002).abs() < 1e-6, "y stays measured: {fused}");
+        assert!((fused.rotation.angle() - 0.001).abs() < 1e-6, "the heading stays measured: {fused}");
+        assert!((cov[(0, 0)].sqrt() - 0.005).abs() < 1e-6, "x's σ is the prior's: {cov}");
+        assert!(cov[(1, 1)].sqrt() < 2e-5, "y's σ is the floor's: {cov}");
+    }
+
+    #[test]
+    fn the_weakest_position_direction_is_taken_out_with_its_couplings() {
+        // Strong across (y) and in heading, weak along x, coupled to the heading.
+        let info = Matrix3::new(1e4, 0.0, 3e3, 0.0, 1e8, 0.0, 3e3, 0.0, 1e8);
+        let kept = without_weakest(&info);
+        assert!(kept.column(0).norm() < 1e-6 && kept.row(0).norm() < 1e-6, "{kept}");
+        assert_eq!(kept[(1, 1)], 1e8);
+        assert_eq!(kept[(2, 2)], 1e8);
+    }
+
+    #[test]
+    fn an_unbounded_step_has_an_unbounded_sigma_not_nan() {
+        let (p, r) =
+            step_sigma(&Isometry2::new(Vector2::new(0.01, 0.0), 0.0), &Matrix3::from_diagonal_element(f64::INFINITY));
+        assert!(p.is_infinite() && r.is_infinite(), "{p} {r}");
+        assert_eq!(isotropy(&Matrix3::from_diagonal(&Vector3::new(0.0, 1.0, 1.0))), 0.0);
+        assert!((isotropy(&Matrix3::from_diagonal(&Vector3::new(2.0, 4.0, 1e-3))) - 0.5).abs() < 1e-12);
+    }
 }

@@ -121,7 +121,9 @@ pub fn umeyama(from: &[Vector3<f64>], to: &[Vector3<f64>], with_scale: bool) -> 
     let scale =
         if with_scale && var > 0.0 { (svd.singular_values.component_mul(&s.diagonal())).sum() / var } else { 1.0 };
     let t = mt - scale * r * mf;
-    let rot = UnitQuaternion::from_matrix(&r);
+    // U S Vᵀ is a rotation by construction; the iterative `from_matrix` would
+    // never end on a NaN one (a NaN pose among the inputs).
+    let rot = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r));
     (Isometry3::from_parts(Translation3::from(t), rot), scale)
 }
 
