@@ -319,8 +319,9 @@ pub struct Alignment {
     /// Normalised cross-correlation of template and warped frame over the overlap.
     pub zncc: f64,
     /// Covariance of `motion`'s error as a perturbation on its left (x, y
-    /// metres and θ radians in the keyframe's robot frame), from the finest
-    /// level's Gauss–Newton information and its residual noise, inflated by
+    /// metres and θ radians in the keyframe's robot frame), from the
+    /// information the frame confirms at the finest level (see
+    /// `confirmed_information`) and its residual noise, inflated by
     /// [`CORRELATION_INFLATION`]; infinite where a direction is unconstrained.
     pub covariance: Matrix3<f64>,
     /// The same as an information matrix (its inverse where bounded), which
@@ -434,8 +435,8 @@ pub fn align(template: &Template, frame: &Pyramid, guess: &Isometry2<f64>, searc
 pub fn covariance_of(information: &Matrix3<f64>) -> Matrix3<f64> {
     let e = information.symmetric_eigen();
     let top = e.eigenvalues.max();
-    // A NaN or non-positive top counts as no information too.
-    if top.is_nan() || top <= 0.0 || e.eigenvalues.min() <= 1e-9 * top {
+    // NaN entries, or a non-positive top, count as no information too.
+    if !information.iter().all(|v| v.is_finite()) || top.is_nan() || top <= 0.0 || e.eigenvalues.min() <= 1e-9 * top {
         return Matrix3::from_diagonal_element(f64::INFINITY);
     }
     e.eigenvectors * Matrix3::from_diagonal(&e.eigenvalues.map(|v| 1.0 / v)) * e.eigenvectors.transpose()

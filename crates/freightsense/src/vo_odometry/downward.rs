@@ -1,8 +1,9 @@
 //! The downward odometer: each frame is flat-field corrected, binned,
 //! rectified onto the floor in the robot frame and aligned to the current
 //! keyframe from a constant-velocity prediction; the keyframe changes only
-//! when the overlap runs low, so a standing robot adds no drift. Every frame
-//! says how sure it is: a covariance from the alignment's information,
+//! when the overlap runs low, the turn grows large or the floor leaves a
+//! direction to the prior, so a standing robot adds no drift. Every frame
+//! says how sure it is: a covariance from the information the frame confirms,
 //! carried along the keyframes, and a tracking state judged from the
 //! evidence: `ok` when the floor constrains the motion and the motion agrees
 //! with what the last frames' velocity allows, `degraded` when either is
@@ -164,7 +165,8 @@ pub struct FrameEstimate {
     /// How sure the estimate is.
     pub sigma: Uncertainty,
     /// The measured motion's deviation from the motion prior over what the
-    /// prior allows (above 1: at odds with it; 0 without a prior).
+    /// prior allows (above 1: at odds with it; 0 without a prior, or when
+    /// the floor leaves a direction unbounded).
     pub prior_ratio: f64,
     /// How evenly the floor constrains the step's position: the smaller over
     /// the larger eigenvalue of its information (1 for texture in every
@@ -325,6 +327,7 @@ impl DownwardOdometer {
             e.overlap >= self.params.min_overlap
                 && e.zncc >= self.params.min_zncc
                 && e.motion.translation.vector.iter().all(|v| v.is_finite())
+                && e.information.iter().all(|v| v.is_finite())
         });
         let Some(mut step) = good else {
             return Ok(self.lose(timestamp_ns, Some(pyramid), estimate));
@@ -359,7 +362,9 @@ impl DownwardOdometer {
             if isotropy < MIN_ISOTROPY { without_weakest(&step.information) } else { step.information };
         let (motion, mut covariance) = fuse_with_prior(&step.motion, &trusted_information, &guess, spread);
         let kept = step_sigma(&step.motion, &dense::covariance_of(&trusted_information));
-        let prior_led = kept.0 > spread.0 || kept.1 > spread.1;
+        // Only a direction the floor leaves weaker than `ok` allows is the
+        // prior's to lead (a fast camera's floor-level spread is below that).
+        let prior_led = kept.0 > spread.0.max(DEGRADED_STEP_M) || kept.1 > spread.1.max(DEGRADED_STEP_RAD);
         step.motion = motion;
         if at_odds {
             // Either the prior or the frame is wrong: the error may be the whole disagreement.
@@ -430,7 +435,7 @@ impl DownwardOdometer {
             step_position_m,
             step_yaw_rad,
             position_m: position_sigma(&self.cov),
-            yaw_rad: self.cov[(2, 2)].max(0.0).sqrt(),
+            yaw_rad: sigma_of(self.cov[(2, 2)]),
         }
     }
 
@@ -604,7 +609,7 @@ fn step_sigma(motion: &Isometry2<f64>, cov: &Matrix3<f64>) -> (f64, f64) {
     }
     let t = motion.translation.vector;
     let a = nalgebra::Matrix2x3::new(1.0, 0.0, -t.y, 0.0, 1.0, t.x);
-    (largest_sigma(&(a * cov * a.transpose())), cov[(2, 2)].max(0.0).sqrt())
+    (largest_sigma(&(a * cov * a.transpose())), sigma_of(cov[(2, 2)]))
 }
 
 /// The eigenvalues of a symmetric 2×2 matrix, smaller first.
@@ -616,7 +621,13 @@ fn eigenvalues(c: &nalgebra::Matrix2<f64>) -> (f64, f64) {
 
 /// The square root of the larger eigenvalue of a 2×2 covariance.
 fn largest_sigma(c: &nalgebra::Matrix2<f64>) -> f64 {
-    eigenvalues(c).1.max(0.0).sqrt()
+    sigma_of(eigenvalues(c).1)
+}
+
+/// The square root of a variance, clamped at 0, and unbounded for a NaN
+/// (`f64::max` would turn a NaN into 0: a σ of nothing, which reads as `ok`).
+fn sigma_of(variance: f64) -> f64 {
+    if variance.is_nan() { f64::INFINITY } else { variance.max(0.0).sqrt() }
 }
 
 /// The smaller over the larger eigenvalue of the information on the step's
@@ -683,6 +694,9 @@ mod tests {
         let (p, r) =
             step_sigma(&Isometry2::new(Vector2::new(0.01, 0.0), 0.0), &Matrix3::from_diagonal_element(f64::INFINITY));
         assert!(p.is_infinite() && r.is_infinite(), "{p} {r}");
+        // A NaN variance is no bound either, not a σ of 0 (which reads as `ok`).
+        assert!(sigma_of(f64::NAN).is_infinite());
+        assert_eq!(sigma_of(-1e-30), 0.0);
         assert_eq!(isotropy(&Matrix3::from_diagonal(&Vector3::new(0.0, 1.0, 1.0))), 0.0);
         assert!((isotropy(&Matrix3::from_diagonal(&Vector3::new(2.0, 4.0, 1e-3))) - 0.5).abs() < 1e-12);
     }
