@@ -2,6 +2,7 @@
 //! JSON. Errors become the contract's exit status here and nowhere else.
 
 mod cloud_obb;
+mod detect;
 mod fuse;
 mod grasp;
 mod height_layers;
@@ -44,6 +45,7 @@ pub struct Cli {
 enum Command {
     HoughAngle(hough_angle::Args),
     CloudObb(cloud_obb::Args),
+    Detect(detect::Args),
     Fuse(fuse::Args),
     Grasp(grasp::Args),
     HeightLayers(height_layers::Args),
@@ -153,6 +155,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
     match cli.command {
         Command::HoughAngle(a) => hough_angle::run(a).map_err(|e| CliError::new("hough-angle", e)),
         Command::CloudObb(a) => cloud_obb::run(a).map_err(|e| CliError::new("cloud-obb", e)),
+        Command::Detect(a) => detect::run(a).map_err(|e| CliError::new("detect", e)),
         Command::Fuse(a) => fuse::run(a).map_err(|e| CliError::new("fuse", e)),
         Command::Grasp(a) => grasp::run(a).map_err(|e| CliError::new("grasp", e)),
         Command::HeightLayers(a) => height_layers::run(a).map_err(|e| CliError::new("height-layers", e)),

@@ -10,6 +10,7 @@ mod accuracy;
 mod cloud_obb;
 mod contract;
 mod deploy;
+mod detect;
 mod fuse;
 mod grasp;
 mod guide;

@@ -3,7 +3,7 @@
 //! types; the `freightsense` binary only reads inputs, calls them and writes
 //! JSON. Units, frames and formats follow `docs/CONVENTIONS.md`.
 //!
-//! One module per subcommand's algorithm, named after it (`cloud_obb`,
+//! One module per subcommand's algorithm, named after it (`cloud_obb`, `detect`,
 //! `hough_angle`, `fuse`, `grasp`, `height_layers`, `occupancy_grid`, `plan_wheels`, `send`, `tag_pose`,
 //! `rig`, `vo_odometry`); the pieces they share are `camera`, `cloud`,
 //! `depth`, `geometry`, `io` and `viz`. The scene generator that measures
@@ -13,6 +13,7 @@ pub mod camera;
 pub mod cloud;
 pub mod cloud_obb;
 pub mod depth;
+pub mod detect;
 pub mod error;
 pub mod fuse;
 pub mod geometry;

@@ -207,6 +207,37 @@ fn ramp(t: f64) -> [u8; 3] {
     [c(0) as u8, c(1) as u8, c(2) as u8]
 }
 
+/// The frame with each detection's box in its class's colour (by the
+/// class's index in `classes`), class and score above it.
+pub fn detection_overlay(
+    rgb: &RgbImage,
+    detections: &[crate::height_layers::Detection],
+    classes: &[String],
+) -> RgbImage {
+    let mut img = rgb.clone();
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    for d in detections {
+        let k = classes.iter().position(|c| *c == d.class).unwrap_or(classes.len());
+        let c = PALETTE[k % PALETTE.len()];
+        let [x1, y1, x2, y2] = d.bbox_px.map(|v| v.max(0.0));
+        let (x2, y2) = (x2.min(w), y2.min(h));
+        if x2 - x1 < 1.0 || y2 - y1 < 1.0 {
+            continue;
+        }
+        for inset in 0..2u32 {
+            let (u0, v0) = (x1 as i32 + inset as i32, y1 as i32 + inset as i32);
+            let (bw, bh) = ((x2 - x1) as u32, (y2 - y1) as u32);
+            if bw > 2 * inset && bh > 2 * inset {
+                let rect = imageproc::rect::Rect::at(u0, v0).of_size(bw - 2 * inset, bh - 2 * inset);
+                imageproc::drawing::draw_hollow_rect_mut(&mut img, rect, Rgb(c));
+            }
+        }
+        let label = format!("{} {:.2}", d.class, d.score.unwrap_or(0.0));
+        draw_label(&mut img, x1 as i64 + 3, (y1 as i64 - 12).max(0), &label, 2, c);
+    }
+    img
+}
+
 /// The height map of a frame in colour (blue at the platform to red at
 /// `max_height_m`; black where there is no depth), each detection's box in
 /// its layer's colour with its height in metres and its layer (`0.26 L1`).

@@ -174,6 +174,21 @@ pub struct TrailerScene {
     pub oranges: Vec<LooseOrange>,
 }
 
+/// A visible top object with its exact pixel box, the truth a detector learns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisibleObject {
+    /// `basket`, `fullbasket` or `orange`.
+    pub class: &'static str,
+    /// `[x1, y1, x2, y2]`: the edges of its visible pixels.
+    pub bbox_px: [f64; 4],
+    /// The object's top above the true platform, metres.
+    pub height_m: f64,
+    /// Its layer, counted from 1.
+    pub layer: u32,
+    /// Horizontal distance of its top's centre from the point below the camera, metres.
+    pub distance_m: f64,
+}
+
 /// A detection with the truth behind it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TruthDetection {
@@ -534,13 +549,12 @@ impl TrailerScene {
         (rgb, depth, clean)
     }
 
-    /// Detections of every visible top object from the clean rendering's
-    /// ids: the box of its pixels, each side jittered by a few pixels
-    /// (σ 2.5 px, less on small objects), one in eight grown loose by 5–12 %
-    /// a side. An orange is detected when at least half of it is in view.
-    pub fn detections(&self, clean: &Rendered) -> Vec<TruthDetection> {
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xDE7EC7);
-        let (w, h) = (self.camera.width, self.camera.height);
+    /// Every visible top object of the clean rendering: its class and the
+    /// exact box of its pixels (edges, so the last pixel's right side), the
+    /// labels a detector is trained on. An orange counts when at least half
+    /// of it is in view.
+    pub fn visible_objects(&self, clean: &Rendered) -> Vec<VisibleObject> {
+        let w = self.camera.width;
         let bbox_of = |id: u32| {
             let mut bb = [u32::MAX, u32::MAX, 0, 0];
             let mut n = 0usize;
@@ -549,10 +563,10 @@ impl TrailerScene {
                 bb = [bb[0].min(u), bb[1].min(v), bb[2].max(u), bb[3].max(v)];
                 n += 1;
             }
-            (n > 30).then_some(bb)
+            (n > 30).then_some([bb[0] as f64, bb[1] as f64, bb[2] as f64 + 1.0, bb[3] as f64 + 1.0])
         };
         let foot = self.camera_to_platform.translation.vector;
-        let mut objects: Vec<(u32, &str, f64, u32, [f64; 2])> = Vec::new();
+        let mut objects: Vec<(u32, &'static str, f64, u32, [f64; 2])> = Vec::new();
         for (k, b) in self.baskets.iter().enumerate() {
             if self.is_top(k) && self.top_visible(&b.rim_samples()) {
                 let class = if b.full { "fullbasket" } else { "basket" };
@@ -568,10 +582,30 @@ impl TrailerScene {
                 objects.push((object_id_orange(k), "orange", 2.0 * o.radius_m, 1, [o.center_m[0], o.center_m[1]]));
             }
         }
+        objects
+            .into_iter()
+            .filter_map(|(id, class, height_m, layer, xy)| {
+                Some(VisibleObject {
+                    class,
+                    bbox_px: bbox_of(id)?,
+                    height_m,
+                    layer,
+                    distance_m: ((xy[0] - foot.x).powi(2) + (xy[1] - foot.y).powi(2)).sqrt(),
+                })
+            })
+            .collect()
+    }
+
+    /// Detections of every visible top object ([`Self::visible_objects`]) as
+    /// a detector would give them: each side jittered by a few pixels
+    /// (σ 2.5 px, less on small objects), one in eight grown loose by 5–12 %
+    /// a side.
+    pub fn detections(&self, clean: &Rendered) -> Vec<TruthDetection> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xDE7EC7);
+        let (w, h) = (self.camera.width, self.camera.height);
         let mut out = Vec::new();
-        for (id, class, height_m, layer, xy) in objects {
-            let Some(bb) = bbox_of(id) else { continue };
-            let mut bbox = [bb[0] as f64, bb[1] as f64, bb[2] as f64 + 1.0, bb[3] as f64 + 1.0];
+        for object in self.visible_objects(clean) {
+            let mut bbox = object.bbox_px;
             // A detector's box is off by a few pixels, less on a small object.
             let sigma = 2.5f64.min(0.08 * (bbox[2] - bbox[0]).min(bbox[3] - bbox[1]));
             for c in &mut bbox {
@@ -592,13 +626,13 @@ impl TrailerScene {
             let score = (0.97 - rng.random_range(0.0..0.3f64)).clamp(0.3, 1.0);
             out.push(TruthDetection {
                 detection: Detection {
-                    class: class.to_string(),
+                    class: object.class.to_string(),
                     score: Some((score * 1000.0).round() / 1000.0),
                     bbox_px: bbox,
                 },
-                height_m,
-                layer,
-                distance_m: ((xy[0] - foot.x).powi(2) + (xy[1] - foot.y).powi(2)).sqrt(),
+                height_m: object.height_m,
+                layer: object.layer,
+                distance_m: object.distance_m,
             });
         }
         out

@@ -1,0 +1,283 @@
+//! A YOLO output tensor to boxes: the three layouts users export, and
+//! class-aware non-maximum suppression as Ultralytics does it.
+
+use crate::error::{Error, Result};
+
+/// How a model's output tensor holds its boxes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Layout {
+    /// Ultralytics YOLOv8/v11: `[1, 4 + C, N]`, rows `cx cy w h` and one
+    /// score per class, no objectness.
+    Yolov8,
+    /// YOLOv5/v7: `[1, N, 5 + C]`, `cx cy w h objectness` and the class
+    /// scores, a box's score is objectness × class score.
+    Yolov5,
+    /// An export with NMS inside (end-to-end): `[1, K, 6]`, `x1 y1 x2 y2
+    /// score class`.
+    EndToEnd,
+}
+
+impl Layout {
+    /// The name `--layout` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Yolov8 => "yolov8",
+            Layout::Yolov5 => "yolov5",
+            Layout::EndToEnd => "end-to-end",
+        }
+    }
+
+    /// The layout an output of `shape` has: channels are the shorter of the
+    /// last two dimensions. `classes` (when the model or the user names them)
+    /// must agree with the channel count; `end_to_end` is the model's own
+    /// word (Ultralytics' `end2end` metadata), the only way to tell a one-class
+    /// YOLOv5 `[1, N, 6]` from an end-to-end export.
+    pub fn infer(shape: &[usize], classes: Option<usize>, end_to_end: Option<bool>) -> Result<Layout> {
+        let [1, a, b] = *shape else {
+            return Err(Error::Invalid(format!(
+                "output shape {shape:?} is no YOLO layout (want [1, 4+C, N], [1, N, 5+C] or [1, K, 6])"
+            )));
+        };
+        if a < b && a > 4 {
+            return Ok(Layout::Yolov8);
+        }
+        if b == 6 {
+            match (end_to_end, classes) {
+                (Some(true), _) => return Ok(Layout::EndToEnd),
+                (Some(false), _) | (None, Some(1)) => return Ok(Layout::Yolov5),
+                (None, Some(_)) => return Ok(Layout::EndToEnd),
+                (None, None) => {
+                    return Err(Error::Invalid(format!(
+                        "output shape {shape:?} fits a one-class YOLOv5 and an end-to-end export alike; \
+                         give --layout yolov5 or --layout end-to-end"
+                    )));
+                }
+            }
+        }
+        if b > 5 && a > b {
+            return Ok(Layout::Yolov5);
+        }
+        Err(Error::Invalid(format!(
+            "output shape {shape:?} is no YOLO layout (want [1, 4+C, N], [1, N, 5+C] or [1, K, 6])"
+        )))
+    }
+
+    /// The class count an output of `shape` holds in this layout, `None`
+    /// for an end-to-end export (class indices, not one channel each) or a
+    /// shape that does not fit.
+    pub fn class_count(self, shape: &[usize]) -> Option<usize> {
+        match (self, shape) {
+            (Layout::Yolov8, [1, a, _]) if *a > 4 => Some(a - 4),
+            (Layout::Yolov5, [1, _, b]) if *b > 5 => Some(b - 5),
+            (Layout::EndToEnd, [1, _, 6]) => None,
+            _ => None,
+        }
+    }
+
+    /// True when an output of `shape` fits this layout.
+    pub fn fits(self, shape: &[usize]) -> bool {
+        match self {
+            Layout::EndToEnd => matches!(shape, [1, _, 6]),
+            _ => self.class_count(shape).is_some(),
+        }
+    }
+}
+
+/// The thresholds of the decoding.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NmsParams {
+    /// Lowest score a box is kept with (Ultralytics' `conf`).
+    pub conf: f32,
+    /// Overlap (intersection over union) above which the lower-scored box
+    /// of the same class is dropped.
+    pub iou: f32,
+    /// Most boxes kept, best first.
+    pub max_det: usize,
+}
+
+impl Default for NmsParams {
+    fn default() -> Self {
+        // Ultralytics' predict defaults.
+        NmsParams { conf: 0.25, iou: 0.7, max_det: 300 }
+    }
+}
+
+/// A box in the network's input pixels: `[x1, y1, x2, y2]` edges, its score
+/// and class index.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawBox {
+    /// Edges in the letterboxed input, pixels.
+    pub xyxy: [f32; 4],
+    /// Confidence.
+    pub score: f32,
+    /// Index into the model's classes.
+    pub class: usize,
+}
+
+/// Ultralytics' candidate cap before NMS (`max_nms`).
+const MAX_NMS: usize = 30_000;
+/// Offset between classes so that NMS never compares two classes' boxes
+/// (Ultralytics' `max_wh`).
+const CLASS_OFFSET_PX: f32 = 7680.0;
+
+/// Boxes out of `data`, the row-major output tensor of `shape` in `layout`:
+/// the best class of each candidate above `conf`, then class-aware NMS
+/// (end-to-end outputs are already suppressed: only `conf` and `max_det`).
+pub fn decode(data: &[f32], shape: &[usize], layout: Layout, params: &NmsParams) -> Vec<RawBox> {
+    let mut cands = Vec::new();
+    match (layout, shape) {
+        (Layout::Yolov8, &[1, ch, n]) if ch > 4 && data.len() == ch * n => {
+            let at = |c: usize, i: usize| data[c * n + i];
+            for i in 0..n {
+                let (class, score) = best(4..ch, |c| at(c, i));
+                if score > params.conf {
+                    cands.push(RawBox { xyxy: xywh_to_xyxy([at(0, i), at(1, i), at(2, i), at(3, i)]), score, class });
+                }
+            }
+        }
+        (Layout::Yolov5, &[1, n, ch]) if ch > 5 && data.len() == ch * n => {
+            for row in data.chunks_exact(ch) {
+                let obj = row[4];
+                // Ultralytics' YOLOv5 NMS: objectness first, then obj × class.
+                if obj <= params.conf {
+                    continue;
+                }
+                let (class, score) = best(5..ch, |c| row[c] * obj);
+                if score > params.conf {
+                    cands.push(RawBox { xyxy: xywh_to_xyxy([row[0], row[1], row[2], row[3]]), score, class });
+                }
+            }
+        }
+        (Layout::EndToEnd, &[1, k, 6]) if data.len() == 6 * k => {
+            let mut out: Vec<RawBox> = data
+                .chunks_exact(6)
+                .filter(|r| r[4] > params.conf && r[5] >= 0.0 && r[5].is_finite())
+                .map(|r| RawBox { xyxy: [r[0], r[1], r[2], r[3]], score: r[4], class: r[5] as usize })
+                .collect();
+            out.truncate(params.max_det);
+            return out;
+        }
+        _ => return Vec::new(),
+    }
+    nms(cands, params)
+}
+
+fn best(range: std::ops::Range<usize>, score: impl Fn(usize) -> f32) -> (usize, f32) {
+    let start = range.start;
+    let mut best = (0, f32::NEG_INFINITY);
+    for c in range {
+        let s = score(c);
+        if s > best.1 {
+            best = (c - start, s);
+        }
+    }
+    best
+}
+
+fn xywh_to_xyxy([cx, cy, w, h]: [f32; 4]) -> [f32; 4] {
+    [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0]
+}
+
+fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = iw * ih;
+    let area = |r: &[f32; 4]| (r[2] - r[0]) * (r[3] - r[1]);
+    inter / (area(a) + area(b) - inter)
+}
+
+/// Greedy NMS, class-aware by offsetting each class's boxes apart, best
+/// score first, as torchvision's `nms` does it.
+fn nms(mut cands: Vec<RawBox>, params: &NmsParams) -> Vec<RawBox> {
+    // Best first; equal scores keep their order (a stable sort), so the
+    // result does not depend on the sort's implementation.
+    cands.sort_by(|a, b| b.score.total_cmp(&a.score));
+    cands.truncate(MAX_NMS);
+    let shifted: Vec<[f32; 4]> = cands
+        .iter()
+        .map(|c| {
+            let o = c.class as f32 * CLASS_OFFSET_PX;
+            [c.xyxy[0] + o, c.xyxy[1] + o, c.xyxy[2] + o, c.xyxy[3] + o]
+        })
+        .collect();
+    let mut dropped = vec![false; cands.len()];
+    let mut keep = Vec::new();
+    for i in 0..cands.len() {
+        if dropped[i] {
+            continue;
+        }
+        keep.push(cands[i]);
+        if keep.len() == params.max_det {
+            break;
+        }
+        for j in i + 1..cands.len() {
+            if !dropped[j] && iou(&shifted[i], &shifted[j]) > params.iou {
+                dropped[j] = true;
+            }
+        }
+    }
+    keep
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_from_shapes() {
+        assert_eq!(Layout::infer(&[1, 84, 8400], None, None).unwrap(), Layout::Yolov8);
+        assert_eq!(Layout::infer(&[1, 25200, 85], None, None).unwrap(), Layout::Yolov5);
+        assert_eq!(Layout::infer(&[1, 300, 6], Some(3), None).unwrap(), Layout::EndToEnd);
+        assert_eq!(Layout::infer(&[1, 300, 6], Some(1), None).unwrap(), Layout::Yolov5);
+        assert_eq!(Layout::infer(&[1, 300, 6], Some(1), Some(true)).unwrap(), Layout::EndToEnd);
+        let e = Layout::infer(&[1, 300, 6], None, None).unwrap_err().to_string();
+        assert!(e.contains("--layout"), "{e}");
+        assert!(Layout::infer(&[1, 3, 3], None, None).is_err());
+        assert!(Layout::infer(&[84, 8400], None, None).is_err());
+        assert_eq!(Layout::Yolov8.class_count(&[1, 7, 2100]), Some(3));
+        assert_eq!(Layout::Yolov5.class_count(&[1, 6300, 8]), Some(3));
+    }
+
+    /// Two overlapping boxes of one class keep the better; the same box in
+    /// another class survives; a low score is dropped.
+    #[test]
+    fn class_aware_nms() {
+        // [1, 4 + 2, 4]: columns are candidates.
+        let cols = [
+            [50.0, 50.0, 20.0, 20.0, 0.9, 0.1],
+            [51.0, 50.0, 20.0, 20.0, 0.8, 0.1],
+            [50.0, 50.0, 20.0, 20.0, 0.1, 0.7],
+            [10.0, 10.0, 4.0, 4.0, 0.2, 0.1],
+        ];
+        let mut data = vec![0f32; 6 * 4];
+        for (i, c) in cols.iter().enumerate() {
+            for (ch, v) in c.iter().enumerate() {
+                data[ch * 4 + i] = *v;
+            }
+        }
+        let out = decode(&data, &[1, 6, 4], Layout::Yolov8, &NmsParams::default());
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert_eq!((out[0].class, out[0].score), (0, 0.9));
+        assert_eq!(out[0].xyxy, [40.0, 40.0, 60.0, 60.0]);
+        assert_eq!((out[1].class, out[1].score), (1, 0.7));
+        let one = decode(&data, &[1, 6, 4], Layout::Yolov8, &NmsParams { max_det: 1, ..NmsParams::default() });
+        assert_eq!(one.len(), 1);
+    }
+
+    #[test]
+    fn yolov5_multiplies_objectness() {
+        // Objectness 0.5 × class 0.6 = 0.3 passes 0.25; 0.4 × 0.6 = 0.24 does not.
+        let data = [20.0, 20.0, 10.0, 10.0, 0.5, 0.6, 0.1, 60.0, 60.0, 10.0, 10.0, 0.4, 0.1, 0.6];
+        let out = decode(&data, &[1, 2, 7], Layout::Yolov5, &NmsParams::default());
+        assert_eq!(out.len(), 1);
+        assert!((out[0].score - 0.3).abs() < 1e-6 && out[0].class == 0);
+    }
+
+    #[test]
+    fn end_to_end_keeps_rows_above_conf() {
+        let data = [1.0, 2.0, 30.0, 40.0, 0.9, 2.0, 5.0, 5.0, 9.0, 9.0, 0.1, 0.0];
+        let out = decode(&data, &[1, 2, 6], Layout::EndToEnd, &NmsParams::default());
+        assert_eq!(out, vec![RawBox { xyxy: [1.0, 2.0, 30.0, 40.0], score: 0.9, class: 2 }]);
+    }
+}
