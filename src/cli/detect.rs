@@ -170,47 +170,23 @@ pub fn run(a: Args) -> Result<ExitCode> {
 
 /// Every frame of a folder, one JSON line each in time order; a bad frame is an error record.
 fn run_frames(a: &Args, det: &Detector, dir: &Path) -> Result<ExitCode> {
-    let (frames, range) = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
-    super::viz_folder(a.viz.as_deref())?;
-    let mut batch = a.batch_args.batch("detect", Some(frames.len() as u64), dir, range)?;
-    super::ordered_parallel(
-        frames.into_iter().map(Ok),
-        |f| {
-            let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-            let r = freightsense::io::image::load_rgb(&f.path)
-                .and_then(|rgb| process_image(a, det, &rgb, &f.path, viz.as_deref()))
-                .map(|m| m.json);
-            (f, r)
-        },
-        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
-    )?;
-    batch.finish()
+    let selected = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
+    super::colour_frames("detect", &a.batch_args, dir, selected, a.viz.as_deref(), |rgb, path, viz| {
+        process_image(a, det, rgb, path, viz)
+    })
 }
 
 /// Every colour frame of a recording, one JSON line each in time order, with `frame` (its log time
 /// in ns) and `timestamp_ns`; `--out-mcap` draws the boxes as `foxglove.ImageAnnotations`.
 fn run_mcap(a: &Args, det: &Detector, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::{mcap::DEFAULT_COLOUR_TOPIC, messages::decode_colour};
     let rec = a.batch_args.open_recording(mcap)?;
-    super::viz_folder(a.viz.as_deref())?;
-    let mut out = a.batch_args.batch("detect", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
-    let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
-    let draw = out.records();
-    let measure = |m: &freightsense::io::mcap::Message| {
-        let t = m.log_time_ns;
-        let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-        let rgb = decode_colour(kind, m.payload(&label)?).map_err(|m| Error::format(&label, m))?;
-        let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-        let mut out = process_image(a, det, &rgb, &label, viz.as_deref())?;
-        if draw {
-            out.stamp_ns = Some(freightsense::io::messages::image_header(kind, m.payload(&label)?).stamp_ns);
-        }
-        Ok(out)
-    };
-    super::ordered_parallel(
-        rec.messages(channel, &a.batch_args.window()?)?,
-        |m| (m.log_time_ns, measure(&m)),
-        |(t, r)| out.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
-    )?;
-    out.finish()
+    super::colour_recording(
+        "detect",
+        &a.batch_args,
+        &rec,
+        mcap,
+        a.rgb_topic.as_deref(),
+        a.viz.as_deref(),
+        |rgb, label, viz| process_image(a, det, rgb, label, viz),
+    )
 }

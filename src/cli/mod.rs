@@ -642,3 +642,70 @@ pub fn emit_or_fail(value: &Value) -> freightsense::Result<()> {
 pub fn emit_output<T: Serialize>(output: &T) -> freightsense::Result<()> {
     emit_or_fail(&freightsense::io::json::value_of(output))
 }
+
+/// Every colour frame of a folder (already selected by the window) through
+/// `process` (the decoded image, its path, the overlay's path under `viz`),
+/// one JSON line each in time order, frames in parallel; a frame that fails
+/// to read or process is an error record.
+pub fn colour_frames(
+    subcommand: &'static str,
+    batch_args: &BatchArgs,
+    dir: &std::path::Path,
+    selected: (Vec<freightsense::io::frames::FrameFile>, Option<freightsense::io::shard::ShardRange>),
+    viz: Option<&std::path::Path>,
+    process: impl Fn(&image::RgbImage, &std::path::Path, Option<&std::path::Path>) -> freightsense::Result<Measured> + Sync,
+) -> freightsense::Result<ExitCode> {
+    let (frames, range) = selected;
+    viz_folder(viz)?;
+    let mut batch = batch_args.batch(subcommand, Some(frames.len() as u64), dir, range)?;
+    ordered_parallel(
+        frames.into_iter().map(Ok),
+        |f| {
+            let out = viz.map(|v| v.join(format!("{}.png", f.name)));
+            // A folder's lines are results only; annotations go with a recording's images.
+            let r = freightsense::io::image::load_rgb(&f.path)
+                .and_then(|rgb| process(&rgb, &f.path, out.as_deref()))
+                .map(|m| m.json);
+            (f, r)
+        },
+        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
+    )?;
+    batch.finish()
+}
+
+/// Every colour frame of a recording on `rgb_topic` (default: the RealSense
+/// wrapper's colour topic) through `process`, one JSON line each in log-time
+/// order, with `frame` its log time in ns; `--out-mcap` gets the image's own
+/// stamp for the annotations.
+pub fn colour_recording(
+    subcommand: &'static str,
+    batch_args: &BatchArgs,
+    rec: &freightsense::io::mcap::Recording,
+    mcap: &std::path::Path,
+    rgb_topic: Option<&str>,
+    viz: Option<&std::path::Path>,
+    process: impl Fn(&image::RgbImage, &std::path::Path, Option<&std::path::Path>) -> freightsense::Result<Measured> + Sync,
+) -> freightsense::Result<ExitCode> {
+    use freightsense::io::{mcap::DEFAULT_COLOUR_TOPIC, messages::decode_colour};
+    viz_folder(viz)?;
+    let mut out = batch_args.batch(subcommand, None, mcap, rec.shard_range(&batch_args.window()?))?;
+    let (channel, kind) = rec.image_channel(rgb_topic, DEFAULT_COLOUR_TOPIC)?;
+    let draw = out.records();
+    let measure = |m: &freightsense::io::mcap::Message| {
+        let t = m.log_time_ns;
+        let label = std::path::PathBuf::from(format!("{}@{t}", mcap.display()));
+        let rgb = decode_colour(kind, m.payload(&label)?).map_err(|m| Error::format(&label, m))?;
+        let png = viz.map(|v| v.join(format!("{t}.png")));
+        let mut out = process(&rgb, &label, png.as_deref())?;
+        if draw {
+            out.stamp_ns = Some(freightsense::io::messages::image_header(kind, m.payload(&label)?).stamp_ns);
+        }
+        Ok(out)
+    };
+    ordered_parallel(
+        rec.messages(channel, &batch_args.window()?)?,
+        |m| (m.log_time_ns, measure(&m)),
+        |(t, r)| out.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
+    )?;
+    out.finish()
+}

@@ -418,57 +418,34 @@ impl<'a> DetectorPool<'a> {
 /// Every frame of a folder, one JSON line each in time order, frames in
 /// parallel (one detector per thread); a bad frame is an error record.
 fn run_frames(a: &Args, dir: &Path) -> Result<ExitCode> {
-    let (frames, range) = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
+    let selected = a.batch_args.window()?.select(list_frames(dir, "frames.txt")?);
     let rig_path = a.rig.clone().unwrap_or_else(|| dir.join("rig.json"));
     let s = setup(a, Rig::load(&rig_path)?, &rig_path)?;
-    super::viz_folder(a.viz.as_deref())?;
     let pool = DetectorPool::new(&s.params);
-    let mut batch = a.batch_args.batch("tag-pose", Some(frames.len() as u64), dir, range)?;
-    super::ordered_parallel(
-        frames.into_iter().map(Ok),
-        |f| {
-            let viz = a.viz.as_ref().map(|v| v.join(format!("{}.png", f.name)));
-            // Annotations go with a recording's images; a folder's lines are results only.
-            let r = pool.with(|det| process(&s, det, &f.path, viz.as_deref())).map(|m| m.json);
-            (f, r)
-        },
-        |(f, r)| batch.emit(&f.name, f.timestamp_ns, ("rgb", &f.path), r),
-    )?;
-    batch.finish()
+    super::colour_frames("tag-pose", &a.batch_args, dir, selected, a.viz.as_deref(), |rgb, path, viz| {
+        pool.with(|det| process_image(&s, det, rgb, path, viz))
+    })
 }
 
 /// Every colour frame of a recording, one JSON line each in time order, with
 /// `frame` (its log time in ns, as a frame folder names it) and `timestamp_ns`.
 fn run_mcap(a: &Args, mcap: &Path) -> Result<ExitCode> {
-    use freightsense::io::{mcap::DEFAULT_COLOUR_TOPIC, messages::decode_colour};
     let rec = a.batch_args.open_recording(mcap)?;
     let (rig, rig_path) = match &a.rig {
         Some(p) => (Rig::load(p)?, p.clone()),
         None => (Rig::from_camera(rec.camera_info(a.camera_info_topic.as_deref())?), mcap.to_path_buf()),
     };
     let s = setup(a, rig, &rig_path)?;
-    super::viz_folder(a.viz.as_deref())?;
     let pool = DetectorPool::new(&s.params);
-    let mut out = a.batch_args.batch("tag-pose", None, mcap, rec.shard_range(&a.batch_args.window()?))?;
-    let (channel, kind) = rec.image_channel(a.rgb_topic.as_deref(), DEFAULT_COLOUR_TOPIC)?;
-    let draw = out.records();
-    let measure = |m: &freightsense::io::mcap::Message| {
-        let t = m.log_time_ns;
-        let label = PathBuf::from(format!("{}@{t}", mcap.display()));
-        let rgb = decode_colour(kind, m.payload(&label)?).map_err(|m| Error::format(&label, m))?;
-        let viz = a.viz.as_ref().map(|v| v.join(format!("{t}.png")));
-        let mut out = pool.with(|det| process_image(&s, det, &rgb, &label, viz.as_deref()))?;
-        if draw {
-            out.stamp_ns = Some(freightsense::io::messages::image_header(kind, m.payload(&label)?).stamp_ns);
-        }
-        Ok(out)
-    };
-    super::ordered_parallel(
-        rec.messages(channel, &a.batch_args.window()?)?,
-        |m| (m.log_time_ns, measure(&m)),
-        |(t, r)| out.emit(&t.to_string(), Some(t), ("mcap", mcap), r),
-    )?;
-    out.finish()
+    super::colour_recording(
+        "tag-pose",
+        &a.batch_args,
+        &rec,
+        mcap,
+        a.rgb_topic.as_deref(),
+        a.viz.as_deref(),
+        |rgb, label, viz| pool.with(|det| process_image(&s, det, rgb, label, viz)),
+    )
 }
 
 fn tag_output(o: &Observation) -> TagOutput<'_> {

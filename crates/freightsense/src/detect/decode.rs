@@ -31,8 +31,8 @@ impl Layout {
     /// The layout an output of `shape` has: channels are the shorter of the
     /// last two dimensions. `classes` (when the model or the user names them)
     /// must agree with the channel count; `end_to_end` is the model's own
-    /// word (Ultralytics' `end2end` metadata), the only way to tell a one-class
-    /// YOLOv5 `[1, N, 6]` from an end-to-end export.
+    /// word (Ultralytics' `end2end` or `nms` export setting), the only way to
+    /// tell a one-class YOLOv5 `[1, N, 6]` from an end-to-end export.
     pub fn infer(shape: &[usize], classes: Option<usize>, end_to_end: Option<bool>) -> Result<Layout> {
         let [1, a, b] = *shape else {
             return Err(Error::Invalid(format!(
@@ -43,17 +43,17 @@ impl Layout {
             return Ok(Layout::Yolov8);
         }
         if b == 6 {
-            match (end_to_end, classes) {
-                (Some(true), _) => return Ok(Layout::EndToEnd),
-                (Some(false), _) | (None, Some(1)) => return Ok(Layout::Yolov5),
-                (None, Some(_)) => return Ok(Layout::EndToEnd),
-                (None, None) => {
-                    return Err(Error::Invalid(format!(
-                        "output shape {shape:?} fits a one-class YOLOv5 and an end-to-end export alike; \
-                         give --layout yolov5 or --layout end-to-end"
-                    )));
-                }
-            }
+            // A YOLOv5 output of 6 channels has one class; more named classes
+            // mean class indices, i.e. an export with NMS inside.
+            return match (end_to_end, classes) {
+                (Some(true), _) => Ok(Layout::EndToEnd),
+                (_, Some(n)) if n != 1 => Ok(Layout::EndToEnd),
+                (_, Some(_)) | (Some(false), None) => Ok(Layout::Yolov5),
+                (None, None) => Err(Error::Invalid(format!(
+                    "output shape {shape:?} fits a one-class YOLOv5 and an end-to-end export alike; \
+                     give --layout yolov5 or --layout end-to-end"
+                ))),
+            };
         }
         if b > 5 && a > b {
             return Ok(Layout::Yolov5);
@@ -231,6 +231,8 @@ mod tests {
         assert_eq!(Layout::infer(&[1, 300, 6], Some(3), None).unwrap(), Layout::EndToEnd);
         assert_eq!(Layout::infer(&[1, 300, 6], Some(1), None).unwrap(), Layout::Yolov5);
         assert_eq!(Layout::infer(&[1, 300, 6], Some(1), Some(true)).unwrap(), Layout::EndToEnd);
+        // Ultralytics' nms=True exports say end2end False; 80 named classes still mean indices.
+        assert_eq!(Layout::infer(&[1, 300, 6], Some(80), Some(false)).unwrap(), Layout::EndToEnd);
         let e = Layout::infer(&[1, 300, 6], None, None).unwrap_err().to_string();
         assert!(e.contains("--layout"), "{e}");
         assert!(Layout::infer(&[1, 3, 3], None, None).is_err());

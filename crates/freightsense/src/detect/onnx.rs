@@ -183,11 +183,19 @@ impl OnnxInfo {
         }
     }
 
-    /// Ultralytics' `end2end` flag, when written.
+    /// Whether the export has NMS inside: Ultralytics' `end2end` flag, or its
+    /// `nms=True` export argument (recorded in `args`; such exports say
+    /// `end2end: False`); `None` when the model says neither.
     pub fn end_to_end(&self) -> Option<bool> {
-        match self.meta("end2end")?.trim() {
-            "True" | "true" => Some(true),
-            "False" | "false" => Some(false),
+        let args_nms = self.meta("args").map(|a| a.contains("'nms': True"));
+        let flag = match self.meta("end2end").map(str::trim) {
+            Some("True" | "true") => Some(true),
+            Some("False" | "false") => Some(false),
+            _ => None,
+        };
+        match (flag, args_nms) {
+            (Some(true), _) | (_, Some(true)) => Some(true),
+            (Some(false), _) => Some(false),
             _ => None,
         }
     }
@@ -213,6 +221,9 @@ mod tests {
         assert_eq!(i.class_names().unwrap(), ["basket", "o, range", "fullbasket"]);
         assert_eq!(i.imgsz(), Some((320, 416)));
         assert_eq!(i.end_to_end(), None);
+        let nms = info(&[("end2end", "False"), ("args", "{'batch': 1, 'nms': True, 'half': False}")]);
+        assert_eq!(nms.end_to_end(), Some(true));
+        assert_eq!(info(&[("end2end", "False")]).end_to_end(), Some(false));
         assert_eq!(info(&[("names", "{1: 'a'}")]).class_names(), None);
         assert_eq!(info(&[("names", "[a]")]).class_names(), None);
     }
