@@ -142,4 +142,11 @@ fn every_other_subcommand_refuses_bad_files_in_one_line() {
         &["notes.txt"],
     );
     assert_fails(&run(&["send", "--dry-run", &text], None), 2, &["notes.txt", "not JSON"]);
+    let rgb = arg("synth/boxes_0007.rgb.png");
+    assert_fails(&run(&["detect", "--model", &text, "--rgb", &rgb], None), 2, &["notes.txt", "not an ONNX model"]);
+    // A model cut short: its protobuf ends inside a field.
+    let model = std::fs::read(data("detect/tiny_v8.onnx")).unwrap();
+    let cut = dir.path().join("cut.onnx");
+    std::fs::write(&cut, &model[..model.len() / 2]).unwrap();
+    assert_fails(&run(&["detect", "--model", cut.to_str().unwrap(), "--rgb", &rgb], None), 2, &["cut.onnx"]);
 }

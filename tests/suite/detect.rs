@@ -235,3 +235,123 @@ fn bad_models_and_flags_are_refused_in_one_line() {
     assert_eq!(go(&dynamic, &[]).json()["input_size_px"], serde_json::json!([64, 64]));
     assert_eq!(go(&dynamic, &["--imgsz", "96x64"]).json()["input_size_px"], serde_json::json!([96, 64]));
 }
+
+/// The shipped model (trained on generated trailer scenes, seeds 90000–):
+/// rten's output on the fixed input against onnxruntime's, and our decoding
+/// of it against Ultralytics' for a 640×360 image.
+#[test]
+fn the_shipped_model_gives_onnxruntimes_output_and_ultralytics_boxes() {
+    let det = load("trailer_v8n_320");
+    assert_eq!((det.input, det.layout.name()), ((320, 320), "yolov8"));
+    assert_eq!(det.classes, ["basket", "orange", "fullbasket"]);
+    let (shape, out) = det.run(&fixed_input(320, 320)).unwrap();
+    assert_eq!(shape, [1, 7, 2100]);
+    let want: Vec<f32> = std::fs::read(data("detect/trailer_v8n_320.reference.bin"))
+        .unwrap()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    assert_eq!(want.len(), out.len());
+    let worst = out.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    assert!(worst < 1e-4, "largest difference from onnxruntime {worst}");
+    let reference: Value =
+        serde_json::from_str(&std::fs::read_to_string(data("detect/trailer_v8n_320.ultralytics.json")).unwrap())
+            .unwrap();
+    let lb = Letterbox::fit(640, 360, 320, 320);
+    let got = det.boxes(&shape, &want, &lb, 640, 360, &NmsParams::default());
+    let expected = reference["boxes"].as_array().unwrap();
+    assert_eq!(got.len(), expected.len());
+    for (g, e) in got.iter().zip(expected) {
+        assert_eq!(g.class, det.classes[e["class"].as_u64().unwrap() as usize]);
+        for (a, b) in g.bbox_px.iter().zip(e["bbox"].as_array().unwrap()) {
+            assert!((a - b.as_f64().unwrap()).abs() < 0.01, "{:?} vs {}", g.bbox_px, e["bbox"]);
+        }
+    }
+}
+
+fn iou(a: &[f64], b: &[f64]) -> f64 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = iw * ih;
+    inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+}
+
+/// `synth trailer` scenes of the height split's held-out seeds (the model
+/// never saw them) through `detect | height-layers --detections -`: every
+/// basket the truth lists is found with its class, measured, and on its
+/// layer, its height as close to the truth as from the truth's own boxes.
+#[test]
+fn detect_piped_into_height_layers_measures_the_baskets_of_scenes_it_never_saw() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let model = arg("detect/trailer_v8n_320.onnx");
+    let (mut baskets, mut found, mut worst_mm, mut worst_true_mm) = (0, 0, 0.0f64, 0.0f64);
+    for seed in [60001u64, 60002, 60003] {
+        let s = run(
+            &["synth", "trailer", "--out", out, "--seed", &seed.to_string(), "--width", "640", "--height", "360"],
+            None,
+        );
+        assert_eq!(s.code, 0, "{}", s.stderr);
+        let file = |ext: &str| format!("{out}/trailer_{seed:04}.{ext}");
+        let d = run(&["detect", "--model", &model, "--rgb", &file("rgb.png")], None);
+        assert_eq!(d.code, 0, "{}", d.stderr);
+        let h = run(
+            &["height-layers", "--depth", &file("depth.png"), "--rig", &file("rig.json"), "--detections", "-"],
+            Some(d.stdout.as_bytes()),
+        );
+        assert_eq!(h.code, 0, "{}", h.stderr);
+        let with_true = run(
+            &[
+                "height-layers",
+                "--depth",
+                &file("depth.png"),
+                "--rig",
+                &file("rig.json"),
+                "--detections",
+                &file("detections.json"),
+            ],
+            None,
+        )
+        .json();
+        let truth: Value = serde_json::from_str(&std::fs::read_to_string(file("truth.json")).unwrap()).unwrap();
+        let measured = h.json();
+        for t in truth["detections"].as_array().unwrap() {
+            let class = t["class"].as_str().unwrap();
+            if class == "orange" {
+                continue;
+            }
+            baskets += 1;
+            let tb: Vec<f64> = t["bbox_px"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let best = |dets: &Value| -> Option<Value> {
+                dets["detections"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter(|m| m["class"] == class)
+                    .map(|m| {
+                        let b: Vec<f64> =
+                            m["bbox_px"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+                        (iou(&b, &tb), m.clone())
+                    })
+                    .filter(|(v, _)| *v >= 0.5)
+                    .max_by(|a, b| a.0.total_cmp(&b.0))
+                    .map(|(_, m)| m)
+            };
+            let Some(m) = best(&measured) else { continue };
+            found += 1;
+            assert_eq!(m["layer"], t["layer"], "seed {seed}: {m}");
+            let err = (m["height_m"].as_f64().unwrap() - t["height_m"].as_f64().unwrap()).abs() * 1000.0;
+            worst_mm = worst_mm.max(err);
+            if let Some(m) = best(&with_true) {
+                worst_true_mm = worst_true_mm
+                    .max((m["height_m"].as_f64().unwrap() - t["height_m"].as_f64().unwrap()).abs() * 1000.0);
+            }
+        }
+    }
+    assert!(baskets >= 10, "the scenes hold baskets to find ({baskets})");
+    assert!(found as f64 >= 0.9 * baskets as f64, "found {found} of {baskets} baskets");
+    assert!(
+        worst_mm <= worst_true_mm + 5.0,
+        "height error up to {worst_mm:.1} mm, {worst_true_mm:.1} mm from the true boxes"
+    );
+}

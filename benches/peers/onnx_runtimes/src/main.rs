@@ -80,7 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let run_tract = || -> Vec<f32> {
         let x: Tensor4 = tract_ndarray::Array4::from_shape_vec((1, 3, h, w), input.clone()).unwrap().into();
         let y = plan.run(tvec!(x.into())).unwrap();
-        y[0].to_array_view::<f32>().unwrap().iter().copied().collect()
+        y[0].to_plain_array_view::<f32>().unwrap().iter().copied().collect()
     };
     let out = run_tract();
     let times: Vec<f64> = (0..runs)

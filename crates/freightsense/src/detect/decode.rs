@@ -152,7 +152,7 @@ pub fn decode(data: &[f32], shape: &[usize], layout: Layout, params: &NmsParams)
         (Layout::EndToEnd, &[1, k, 6]) if data.len() == 6 * k => {
             let mut out: Vec<RawBox> = data
                 .chunks_exact(6)
-                .filter(|r| r[4] > params.conf && r[5] >= 0.0 && r[5].is_finite())
+                .filter(|r| r[4] > params.conf && r[5] >= 0.0 && r[..4].iter().chain(&r[5..]).all(|v| v.is_finite()))
                 .map(|r| RawBox { xyxy: [r[0], r[1], r[2], r[3]], score: r[4], class: r[5] as usize })
                 .collect();
             out.truncate(params.max_det);
@@ -160,6 +160,8 @@ pub fn decode(data: &[f32], shape: &[usize], layout: Layout, params: &NmsParams)
         }
         _ => return Vec::new(),
     }
+    // A model that overflowed gives no box rather than a NaN one.
+    cands.retain(|c| c.xyxy.iter().all(|v| v.is_finite()));
     nms(cands, params)
 }
 
@@ -265,6 +267,15 @@ mod tests {
         assert_eq!((out[1].class, out[1].score), (1, 0.7));
         let one = decode(&data, &[1, 6, 4], Layout::Yolov8, &NmsParams { max_det: 1, ..NmsParams::default() });
         assert_eq!(one.len(), 1);
+    }
+
+    #[test]
+    fn a_non_finite_box_is_dropped() {
+        // [1, 5, 2]: one class; the first candidate's centre is NaN, the second's width infinite.
+        let data = [f32::NAN, 10.0, 10.0, 10.0, 5.0, f32::INFINITY, 5.0, 5.0, 0.9, 0.9];
+        assert!(decode(&data, &[1, 5, 2], Layout::Yolov8, &NmsParams::default()).is_empty());
+        let e2e = [1.0, 2.0, f32::NAN, 4.0, 0.9, 0.0];
+        assert!(decode(&e2e, &[1, 1, 6], Layout::EndToEnd, &NmsParams::default()).is_empty());
     }
 
     #[test]
