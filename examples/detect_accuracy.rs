@@ -4,6 +4,7 @@
 //! true boxes (heights and layers against the truth).
 //!
 //! `cargo run --release --example detect_accuracy -- MODEL.onnx [held-out|val] [SCENES_PER_SLICE]`
+//! (`CONF=0.5` for the recall, precision and heights at another threshold than 0.25)
 //!
 //! `held-out`: the height split's held-out scenes (seeds 60000 + 1000 · slice,
 //! its stronger sensor model), 640×360, which neither the detector's
@@ -102,6 +103,9 @@ fn main() {
     let per_slice: u64 = args.get(2).map_or(10, |a| a.parse().expect("a number of scenes"));
     let det = Detector::load(std::fs::read(model).expect("the model"), model, &ModelOverrides::default())
         .unwrap_or_else(|e| panic!("{e}"));
+    // The predictor's threshold (Ultralytics' 0.25 unless CONF says otherwise).
+    let conf: f32 = std::env::var("CONF").map_or(NmsParams::default().conf, |c| c.parse().expect("CONF is a number"));
+    let at_conf = NmsParams { conf, ..NmsParams::default() };
     let jobs: Vec<(u64, Slice, Split)> = match split {
         "held-out" => Slice::ALL
             .iter()
@@ -124,7 +128,7 @@ fn main() {
             let (rgb, depth, clean) = scene.render(&split.noise());
             let truth = scene.visible_objects(&clean);
             let true_boxes: Vec<Detection> = scene.detections(&clean).into_iter().map(|d| d.detection).collect();
-            let found = det.detect(&rgb, &NmsParams::default()).expect("inference").detections;
+            let found = det.detect(&rgb, &at_conf).expect("inference").detections;
             // Scored at the predictor's threshold; mAP also at a low one, as Ultralytics' val does.
             let measure = |d: &[Detection]| {
                 measure_scene(&scene, &depth, d, PlaneFrom::Auto, &FrameParams::default())
@@ -146,7 +150,7 @@ fn main() {
         })
         .collect();
     println!("{} scenes of the {split} split, 640×360, model {}\n", rows.len(), model.display());
-    println!("| class | truth objects | AP@0.5 (conf 0.001) | recall at conf 0.25 | precision at conf 0.25 |");
+    println!("| class | truth objects | AP@0.5 (conf 0.001) | recall at conf {conf} | precision at conf {conf} |");
     println!("|---|---|---|---|---|");
     let conf_found: Vec<Vec<Detection>> = rows.iter().map(|r| r.found.clone()).collect();
     let mut aps = Vec::new();
@@ -182,22 +186,27 @@ fn main() {
     );
     println!("| boxes from | objects measured | height error p95 mm | max mm | layer right |");
     println!("|---|---|---|---|---|");
-    let both = |r: &Row, pick: usize| -> Vec<(f64, bool)> {
-        let (mine, other) =
-            if pick == 2 { (&r.with_true_boxes, &r.with_detector) } else { (&r.with_detector, &r.with_true_boxes) };
-        mine.iter().filter(|m| other.iter().any(|o| o.0 == m.0)).map(|m| (m.1, m.2)).collect()
+    // The objects one set of boxes measured, and those both sets measured.
+    let plain = |m: &[(usize, f64, bool)]| m.iter().map(|m| (m.1, m.2)).collect::<Vec<_>>();
+    let shared = |m: &[(usize, f64, bool)], other: &[(usize, f64, bool)]| {
+        m.iter().filter(|a| other.iter().any(|b| b.0 == a.0)).map(|a| (a.1, a.2)).collect::<Vec<_>>()
     };
-    let sets: [(&str, Box<dyn Fn(&Row) -> Vec<(f64, bool)>>); 4] = [
+    let sets: [(&str, Vec<(f64, bool)>); 4] = [
         (
             "the truth (jittered, as the height figures use)",
-            Box::new(|r: &Row| r.with_true_boxes.iter().map(|m| (m.1, m.2)).collect()),
+            rows.iter().flat_map(|r| plain(&r.with_true_boxes)).collect(),
         ),
-        ("`detect`", Box::new(|r: &Row| r.with_detector.iter().map(|m| (m.1, m.2)).collect())),
-        ("the truth, objects both measured", Box::new(move |r: &Row| both(r, 2))),
-        ("`detect`, objects both measured", Box::new(move |r: &Row| both(r, 3))),
+        ("`detect`", rows.iter().flat_map(|r| plain(&r.with_detector)).collect()),
+        (
+            "the truth, objects both measured",
+            rows.iter().flat_map(|r| shared(&r.with_true_boxes, &r.with_detector)).collect(),
+        ),
+        (
+            "`detect`, objects both measured",
+            rows.iter().flat_map(|r| shared(&r.with_detector, &r.with_true_boxes)).collect(),
+        ),
     ];
-    for (name, pick) in &sets {
-        let all: Vec<(f64, bool)> = rows.iter().flat_map(|r| pick(r)).collect();
+    for (name, all) in &sets {
         let errs: Vec<f64> = all.iter().map(|(e, _)| *e).collect();
         println!(
             "| {name} | {} | {:.1} | {:.1} | {:.1} % |",

@@ -57,7 +57,7 @@ pub struct Args {
     /// Most boxes kept a frame, best first.
     #[arg(long, default_value_t = NmsParams::default().max_det, value_name = "N")]
     max_det: usize,
-    /// Write the frame with each box in its class's colour, class and score to this PNG
+    /// Write the frame with each box in its class's colour (the model's class order) and its score to this PNG
     /// (with --frames or --mcap: a folder, one NAME.png per frame).
     #[arg(long, value_name = "F.png")]
     viz: Option<PathBuf>,

@@ -252,8 +252,14 @@ fn the_shipped_model_gives_onnxruntimes_output_and_ultralytics_boxes() {
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
     assert_eq!(want.len(), out.len());
-    let worst = out.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
-    assert!(worst < 1e-4, "largest difference from onnxruntime {worst}");
+    // Rows 0–3 are box coordinates in input pixels (up to 320), rows 4–6 class scores.
+    let worst = |rows: std::ops::Range<usize>| {
+        rows.flat_map(|r| r * 2100..(r + 1) * 2100).map(|i| (out[i] - want[i]).abs()).fold(0.0, f32::max)
+    };
+    let (boxes, scores) = (worst(0..4), worst(4..7));
+    assert!(scores < 1e-4, "scores differ from onnxruntime's by up to {scores}");
+    // Float32 sums in another order: a coordinate near 300 px carries 3e-5 px of rounding a step.
+    assert!(boxes < 1e-3, "box coordinates differ from onnxruntime's by up to {boxes} px");
     let reference: Value =
         serde_json::from_str(&std::fs::read_to_string(data("detect/trailer_v8n_320.ultralytics.json")).unwrap())
             .unwrap();

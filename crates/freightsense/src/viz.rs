@@ -208,7 +208,7 @@ fn ramp(t: f64) -> [u8; 3] {
 }
 
 /// The frame with each detection's box in its class's colour (by the
-/// class's index in `classes`), class and score above it.
+/// class's index in `classes`) and its score above it.
 pub fn detection_overlay(
     rgb: &RgbImage,
     detections: &[crate::height_layers::Detection],

@@ -5,7 +5,7 @@
 //!
 //! `onnx-runtimes MODEL.onnx H W THREADS RUNS [REFERENCE.bin]`
 
-use rten_tensor::{AsView, Layout, NdTensor, Tensor};
+use rten_tensor::{AsView, NdTensor, Tensor};
 use std::time::Instant;
 use tract_onnx::prelude::*;
 
