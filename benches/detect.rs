@@ -6,7 +6,7 @@
 //! against onnxruntime and tract: benches/peers/detect_runtimes.py).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use freightsense::detect::{Detector, Letterbox, ModelOverrides, NmsParams};
+use freightsense::detect::{Detector, ModelOverrides, NmsParams};
 use freightsense_synth::D455Noise;
 use freightsense_synth::trailer::{TrailerOptions, TrailerScene};
 use std::hint::black_box;
@@ -18,16 +18,16 @@ fn bench_detect(c: &mut Criterion) {
     let det = Detector::load(std::fs::read(&path).unwrap(), &path, &overrides).unwrap();
     let scene = TrailerScene::sample(60_000, &TrailerOptions { width: 640, height: 360, ..Default::default() });
     let (rgb, _, _) = scene.render(&D455Noise::default());
-    let lb = Letterbox::fit(rgb.width(), rgb.height(), det.input.0, det.input.1);
+    let lb = det.letterbox(rgb.width(), rgb.height());
     let input = lb.tensor(&rgb);
-    let (shape, out) = det.run(&input).unwrap();
+    let (shape, out) = det.run(input, lb.input).unwrap();
     let params = NmsParams::default();
     let mut g = c.benchmark_group("detect_v8n_320_on_640x360");
     g.sample_size(20);
     g.bench_function("whole_step", |b| b.iter(|| black_box(det.detect(black_box(&rgb), &params).unwrap())));
     g.bench_function("letterbox", |b| b.iter(|| black_box(lb.tensor(black_box(&rgb)))));
     g.bench_function("decode_nms", |b| {
-        b.iter(|| black_box(det.boxes(&shape, black_box(&out), &lb, rgb.width(), rgb.height(), &params)))
+        b.iter(|| black_box(det.boxes(&shape, black_box(&out), &lb, rgb.width(), rgb.height(), &params).unwrap()))
     });
     g.finish();
 }

@@ -14,9 +14,10 @@ use std::process::ExitCode;
 /// The model's input is prepared as Ultralytics prepares it (the image scaled by one ratio to fit,
 /// centred on grey 114, RGB, /255), its output read in the layout its shape and metadata say
 /// (YOLOv8/v11 `[1, 4+C, N]`, YOLOv5/v7 `[1, N, 5+C]`, end-to-end `[1, K, 6]`), boxes kept above
-/// --conf, class-aware NMS at --iou, mapped back to the image. Output per frame:
-/// `{"detections": [{"class", "score", "bbox_px": [x1, y1, x2, y2]}]}`, which
-/// `height-layers --detections -` reads in one pipe (a batch's lines carry `frame`).
+/// --conf, class-aware NMS at --iou, mapped back to the image. Output per frame: `detections`
+/// `[{"class", "score", "bbox_px": [x1, y1, x2, y2]}]` (with `schema`, `image`, `model`,
+/// `layout`, `input_size_px`, `letterbox_ratio`), which `height-layers --detections -` reads
+/// in one pipe (a batch's lines carry `frame`).
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The model: ONNX (opsets 12–18 tested), one image input [1, 3, H, W] (static or dynamic).
@@ -75,8 +76,8 @@ fn parse_layout(s: &str) -> std::result::Result<Layout, String> {
 }
 
 fn parse_imgsz(s: &str) -> std::result::Result<(u32, u32), String> {
-    let num = |p: &str| p.trim().parse::<u32>().ok().filter(|v| (32..=8192).contains(v));
-    let bad = || format!("`{s}`: N or WxH, 32–8192 pixels");
+    let num = |p: &str| p.trim().parse::<u32>().ok().filter(|v| (32..=4096).contains(v));
+    let bad = || format!("`{s}`: N or WxH, 32–4096 pixels");
     match s.split_once(['x', '×']) {
         Some((w, h)) => Ok((num(w).ok_or_else(bad)?, num(h).ok_or_else(bad)?)),
         None => num(s).map(|v| (v, v)).ok_or_else(bad),
@@ -104,7 +105,7 @@ fn load(a: &Args) -> Result<Detector> {
     let bytes = std::fs::read(&a.model).map_err(|e| Error::io(&a.model, e))?;
     let overrides = ModelOverrides {
         layout: a.layout,
-        classes: a.classes.clone(),
+        classes: a.classes.as_ref().map(|c| c.iter().map(|n| n.trim().to_string()).collect()),
         imgsz: a.imgsz,
         threads: rayon::current_num_threads(),
     };
@@ -130,7 +131,7 @@ fn process_image(
         image: path,
         model: &a.model,
         layout: det.layout,
-        input_size_px: [det.input.0, det.input.1],
+        input_size_px: [letterbox.input.0, letterbox.input.1],
         letterbox_ratio: letterbox.ratio,
         detections: &detections,
     };

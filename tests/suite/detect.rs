@@ -36,7 +36,7 @@ fn rten_gives_onnxruntimes_outputs_on_every_layouts_graph() {
         let det = load(name);
         let [h, w] = [0, 1].map(|i| want["input"][i].as_u64().unwrap() as usize);
         assert_eq!(det.input, (w as u32, h as u32), "{name}: input size");
-        let (shape, out) = det.run(&fixed_input(h, w)).unwrap();
+        let (shape, out) = det.run(fixed_input(h, w), (w as u32, h as u32)).unwrap();
         let want_shape: Vec<usize> =
             want["shape"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
         assert_eq!(shape, want_shape, "{name}");
@@ -64,8 +64,8 @@ fn the_decoding_gives_ultralytics_boxes_within_a_hundredth_of_a_pixel() {
         let shape: Vec<usize> =
             want["shape"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
         let out: Vec<f32> = want["output"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
-        let lb = Letterbox::fit(640, 360, det.input.0, det.input.1);
-        let got = det.boxes(&shape, &out, &lb, 640, 360, &NmsParams::default());
+        let lb = det.letterbox(640, 360);
+        let got = det.boxes(&shape, &out, &lb, 640, 360, &NmsParams::default()).unwrap();
         let expected = want["ultralytics_640x360"].as_array().unwrap();
         assert!(expected.len() > 5, "{name}: the reference has boxes to compare");
         assert_eq!(got.len(), expected.len(), "{name}: box count");
@@ -98,7 +98,8 @@ fn one_image_gives_the_detections_object_height_layers_reads() {
         let s = d["score"].as_f64().unwrap();
         assert!(s > 0.5 && s <= 1.0);
         let b: Vec<f64> = d["bbox_px"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        assert!(b[0] <= b[2] && b[1] <= b[3] && b[0] >= 0.0 && b[3] <= rgb.height() as f64, "{b:?}");
+        assert!(b[0] <= b[2] && b[1] <= b[3] && b[0] >= 0.0 && b[1] >= 0.0, "{b:?}");
+        assert!(b[2] <= rgb.width() as f64 && b[3] <= rgb.height() as f64, "{b:?}");
     }
     // Scores best first, and --max-det keeps the best.
     let scores: Vec<f64> = dets.iter().map(|d| d["score"].as_f64().unwrap()).collect();
@@ -108,6 +109,12 @@ fn one_image_gives_the_detections_object_height_layers_reads() {
         None,
     );
     assert_eq!(one.json()["detections"].as_array().unwrap()[..], dets[..1]);
+    let none = run(&["detect", "--model", &arg("detect/tiny_v8.onnx"), "--rgb", &img, "--max-det", "0"], None);
+    assert_eq!(none.json()["detections"], serde_json::json!([]));
+    // The model's own names, spaced as people type them, are its names.
+    let spaced = ["detect", "--model", &arg("detect/tiny_v8.onnx"), "--rgb", &img, "--conf", "0.5", "--classes"];
+    let named = run(&[&spaced[..], &["basket, orange ,fullbasket"]].concat(), None);
+    assert_eq!(named.json()["detections"], o["detections"]);
 }
 
 #[test]
@@ -234,6 +241,10 @@ fn bad_models_and_flags_are_refused_in_one_line() {
     let dynamic = arg("detect/tiny_v8_dynamic.onnx");
     assert_eq!(go(&dynamic, &[]).json()["input_size_px"], serde_json::json!([64, 64]));
     assert_eq!(go(&dynamic, &["--imgsz", "96x64"]).json()["input_size_px"], serde_json::json!([96, 64]));
+    // As Ultralytics' predictor, a dynamic input is padded only to a multiple of the stride (32):
+    // the 16:9 frame at 640 wide takes 384 rows, not 640; --imgsz rounds up to the stride.
+    assert_eq!(go(&dynamic, &["--imgsz", "640"]).json()["input_size_px"], serde_json::json!([640, 384]));
+    assert_eq!(go(&dynamic, &["--imgsz", "630"]).json()["input_size_px"], serde_json::json!([640, 384]));
 }
 
 /// The shipped model (trained on generated trailer scenes, seeds 90000–):
@@ -244,7 +255,7 @@ fn the_shipped_model_gives_onnxruntimes_output_and_ultralytics_boxes() {
     let det = load("trailer_v8n_320");
     assert_eq!((det.input, det.layout.name()), ((320, 320), "yolov8"));
     assert_eq!(det.classes, ["basket", "orange", "fullbasket"]);
-    let (shape, out) = det.run(&fixed_input(320, 320)).unwrap();
+    let (shape, out) = det.run(fixed_input(320, 320), (320, 320)).unwrap();
     assert_eq!(shape, [1, 7, 2100]);
     let want: Vec<f32> = std::fs::read(data("detect/trailer_v8n_320.reference.bin"))
         .unwrap()
@@ -264,7 +275,7 @@ fn the_shipped_model_gives_onnxruntimes_output_and_ultralytics_boxes() {
         serde_json::from_str(&std::fs::read_to_string(data("detect/trailer_v8n_320.ultralytics.json")).unwrap())
             .unwrap();
     let lb = Letterbox::fit(640, 360, 320, 320);
-    let got = det.boxes(&shape, &want, &lb, 640, 360, &NmsParams::default());
+    let got = det.boxes(&shape, &want, &lb, 640, 360, &NmsParams::default()).unwrap();
     let expected = reference["boxes"].as_array().unwrap();
     assert_eq!(got.len(), expected.len());
     for (g, e) in got.iter().zip(expected) {

@@ -28,39 +28,55 @@ impl Layout {
         }
     }
 
-    /// The layout an output of `shape` has: channels are the shorter of the
-    /// last two dimensions. `classes` (when the model or the user names them)
-    /// must agree with the channel count; `end_to_end` is the model's own
-    /// word (Ultralytics' `end2end` or `nms` export setting), the only way to
-    /// tell a one-class YOLOv5 `[1, N, 6]` from an end-to-end export.
+    /// The layout an output of `shape` has. With the class count known (the
+    /// model's names or `--classes`), the dimension that holds 4 + C (YOLOv8)
+    /// or 5 + C (YOLOv5) channels says it; without, the channels are the
+    /// shorter of the last two dimensions. `[1, K, 6]` is an end-to-end export
+    /// when the model says so (`end_to_end`: Ultralytics' `end2end` flag or
+    /// `nms=True` export argument) or names other than one class; with one
+    /// class and no word from the model it fits a YOLOv5 as well, and the
+    /// user must say which (`--layout`).
     pub fn infer(shape: &[usize], classes: Option<usize>, end_to_end: Option<bool>) -> Result<Layout> {
-        let [1, a, b] = *shape else {
-            return Err(Error::Invalid(format!(
+        let no_layout = || {
+            Error::Invalid(format!(
                 "output shape {shape:?} is no YOLO layout (want [1, 4+C, N], [1, N, 5+C] or [1, K, 6])"
-            )));
+            ))
         };
-        if a < b && a > 4 {
-            return Ok(Layout::Yolov8);
-        }
+        let [1, a, b] = *shape else {
+            return Err(no_layout());
+        };
         if b == 6 {
-            // A YOLOv5 output of 6 channels has one class; more named classes
-            // mean class indices, i.e. an export with NMS inside.
-            return match (end_to_end, classes) {
-                (Some(true), _) => Ok(Layout::EndToEnd),
-                (_, Some(n)) if n != 1 => Ok(Layout::EndToEnd),
-                (_, Some(_)) | (Some(false), None) => Ok(Layout::Yolov5),
-                (None, None) => Err(Error::Invalid(format!(
-                    "output shape {shape:?} fits a one-class YOLOv5 and an end-to-end export alike; \
-                     give --layout yolov5 or --layout end-to-end"
+            match (end_to_end, classes) {
+                (Some(true), _) => return Ok(Layout::EndToEnd),
+                (_, Some(n)) if n != 1 && a != 4 + n => return Ok(Layout::EndToEnd),
+                (Some(false), Some(1) | None) if a > 6 => return Ok(Layout::Yolov5),
+                (None, Some(1) | None) if a > 6 => {
+                    return Err(Error::Invalid(format!(
+                        "output shape {shape:?} fits a one-class YOLOv5 and an end-to-end export alike; \
+                         give --layout yolov5 or --layout end-to-end"
+                    )));
+                }
+                _ => {}
+            }
+        }
+        if let Some(n) = classes {
+            return match (a == 4 + n, b == 5 + n) {
+                (true, _) => Ok(Layout::Yolov8),
+                (false, true) => Ok(Layout::Yolov5),
+                (false, false) => Err(Error::Invalid(format!(
+                    "output shape {shape:?} holds no {n} classes in any layout ([1, {}, N] or [1, N, {}])",
+                    4 + n,
+                    5 + n
                 ))),
             };
         }
-        if b > 5 && a > b {
-            return Ok(Layout::Yolov5);
+        if a < b && a > 4 {
+            Ok(Layout::Yolov8)
+        } else if b > 5 && a > b {
+            Ok(Layout::Yolov5)
+        } else {
+            Err(no_layout())
         }
-        Err(Error::Invalid(format!(
-            "output shape {shape:?} is no YOLO layout (want [1, 4+C, N], [1, N, 5+C] or [1, K, 6])"
-        )))
     }
 
     /// The class count an output of `shape` holds in this layout, `None`
@@ -70,7 +86,6 @@ impl Layout {
         match (self, shape) {
             (Layout::Yolov8, [1, a, _]) if *a > 4 => Some(a - 4),
             (Layout::Yolov5, [1, _, b]) if *b > 5 => Some(b - 5),
-            (Layout::EndToEnd, [1, _, 6]) => None,
             _ => None,
         }
     }
@@ -192,6 +207,9 @@ fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
 /// Greedy NMS, class-aware by offsetting each class's boxes apart, best
 /// score first, as torchvision's `nms` does it.
 fn nms(mut cands: Vec<RawBox>, params: &NmsParams) -> Vec<RawBox> {
+    if params.max_det == 0 {
+        return Vec::new();
+    }
     // Best first; equal scores keep their order (a stable sort), so the
     // result does not depend on the sort's implementation.
     cands.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -231,7 +249,14 @@ mod tests {
         assert_eq!(Layout::infer(&[1, 84, 8400], None, None).unwrap(), Layout::Yolov8);
         assert_eq!(Layout::infer(&[1, 25200, 85], None, None).unwrap(), Layout::Yolov5);
         assert_eq!(Layout::infer(&[1, 300, 6], Some(3), None).unwrap(), Layout::EndToEnd);
-        assert_eq!(Layout::infer(&[1, 300, 6], Some(1), None).unwrap(), Layout::Yolov5);
+        assert!(Layout::infer(&[1, 300, 6], Some(1), None).unwrap_err().to_string().contains("--layout"));
+        assert_eq!(Layout::infer(&[1, 300, 6], Some(1), Some(false)).unwrap(), Layout::Yolov5);
+        // An 80-class YOLOv8 at a small input has fewer candidates than channels.
+        assert_eq!(Layout::infer(&[1, 84, 21], Some(80), None).unwrap(), Layout::Yolov8);
+        assert_eq!(Layout::infer(&[1, 84, 84], Some(80), None).unwrap(), Layout::Yolov8);
+        assert_eq!(Layout::infer(&[1, 5, 6], None, Some(true)).unwrap(), Layout::EndToEnd);
+        assert_eq!(Layout::infer(&[1, 21, 85], Some(80), None).unwrap(), Layout::Yolov5);
+        assert!(Layout::infer(&[1, 84, 8400], Some(3), None).unwrap_err().to_string().contains("3 classes"));
         assert_eq!(Layout::infer(&[1, 300, 6], Some(1), Some(true)).unwrap(), Layout::EndToEnd);
         // Ultralytics' nms=True exports say end2end False; 80 named classes still mean indices.
         assert_eq!(Layout::infer(&[1, 300, 6], Some(80), Some(false)).unwrap(), Layout::EndToEnd);
@@ -267,6 +292,9 @@ mod tests {
         assert_eq!((out[1].class, out[1].score), (1, 0.7));
         let one = decode(&data, &[1, 6, 4], Layout::Yolov8, &NmsParams { max_det: 1, ..NmsParams::default() });
         assert_eq!(one.len(), 1);
+        assert!(
+            decode(&data, &[1, 6, 4], Layout::Yolov8, &NmsParams { max_det: 0, ..NmsParams::default() }).is_empty()
+        );
     }
 
     #[test]

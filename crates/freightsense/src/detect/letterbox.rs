@@ -19,6 +19,15 @@ pub struct Letterbox {
     pub scaled: (u32, u32),
     /// The input's size, pixels.
     pub input: (u32, u32),
+    /// The padding Ultralytics' `scale_boxes` takes off when it maps boxes
+    /// back, left and top: computed from the unrounded scaled size, so a
+    /// pixel more than the tensor's own padding when that size rounds down
+    /// across a half (a 3280×2464 image into 640: 80 against 79 above).
+    pub box_pad: (f64, f64),
+    /// The scale `scale_boxes` divides by: recomputed from the input's and
+    /// the image's sizes, which for a stride-padded input can differ from
+    /// [`Letterbox::ratio`] in the last digits.
+    pub box_gain: f64,
 }
 
 impl Letterbox {
@@ -26,25 +35,46 @@ impl Letterbox {
     /// input, rounded as Ultralytics rounds it (Python's round, half to even;
     /// the odd padding pixel below and to the right).
     pub fn fit(width: u32, height: u32, input_w: u32, input_h: u32) -> Letterbox {
+        Self::fit_to(width, height, (input_w, input_h), None)
+    }
+
+    /// The letterbox of a model with a dynamic input as Ultralytics'
+    /// predictor makes it (`auto`): scaled to fit `imgsz`, then padded only
+    /// up to a multiple of `stride` (a 1280×720 frame into 640: 640×384).
+    pub fn fit_auto(width: u32, height: u32, imgsz: (u32, u32), stride: u32) -> Letterbox {
+        Self::fit_to(width, height, imgsz, Some(stride.max(1)))
+    }
+
+    fn fit_to(width: u32, height: u32, (input_w, input_h): (u32, u32), stride: Option<u32>) -> Letterbox {
+        // Zero sides have nothing to scale; one pixel keeps the arithmetic finite.
+        let (width, height, input_w, input_h) = (width.max(1), height.max(1), input_w.max(1), input_h.max(1));
         let ratio = (input_w as f64 / width as f64).min(input_h as f64 / height as f64);
         let sw = ((width as f64 * ratio).round_ties_even() as u32).clamp(1, input_w);
         let sh = ((height as f64 * ratio).round_ties_even() as u32).clamp(1, input_h);
+        let (input_w, input_h) = match stride {
+            Some(s) => (sw + (input_w - sw) % s, sh + (input_h - sh) % s),
+            None => (input_w, input_h),
+        };
         let dw = (input_w - sw) as f64 / 2.0;
         let dh = (input_h - sh) as f64 / 2.0;
+        let box_gain = (input_w as f64 / width as f64).min(input_h as f64 / height as f64);
+        let unrounded = |input: u32, side: u32| ((input as f64 - side as f64 * box_gain) / 2.0 - 0.1).round_ties_even();
         Letterbox {
             ratio,
             pad_left: (dw - 0.1).round_ties_even().max(0.0) as u32,
             pad_top: (dh - 0.1).round_ties_even().max(0.0) as u32,
             scaled: (sw, sh),
             input: (input_w, input_h),
+            box_pad: (unrounded(input_w, width), unrounded(input_h, height)),
+            box_gain,
         }
     }
 
     /// A point of the input back in the image's pixels (box coordinates:
     /// the origin at the top-left pixel's corner), as Ultralytics'
-    /// `scale_boxes` maps it.
+    /// `scale_boxes` maps it ([`Letterbox::box_pad`], [`Letterbox::box_gain`]).
     pub fn to_image(&self, x: f64, y: f64) -> (f64, f64) {
-        ((x - self.pad_left as f64) / self.ratio, (y - self.pad_top as f64) / self.ratio)
+        ((x - self.box_pad.0) / self.box_gain, (y - self.box_pad.1) / self.box_gain)
     }
 
     /// The network's input tensor, `[3, H, W]` row-major, RGB in [0, 1]:
@@ -55,6 +85,10 @@ impl Letterbox {
         let (sw, sh) = self.scaled;
         let mut out = vec![PAD_GREY as f32 / 255.0; 3 * iw * ih];
         let (w, h) = (img.width() as usize, img.height() as usize);
+        if w == 0 || h == 0 {
+            // Nothing to scale: the input is all padding.
+            return out;
+        }
         let raw = img.as_raw();
         let (fx, fy) = (w as f64 / sw as f64, h as f64 / sh as f64);
         // Per output column its two source columns and weight, computed once.
@@ -106,6 +140,18 @@ mod tests {
         let lb = Letterbox::fit(100, 99, 64, 64);
         assert_eq!((lb.scaled, lb.pad_top), ((64, 63), 0));
         assert_eq!(lb.to_image(32.0, 0.0), (50.0, 0.0));
+        // Ultralytics' scale_boxes pads by round((640 - 2464 · 0.195…) / 2 - 0.1) = 80,
+        // the tensor by round((640 - 481) / 2 - 0.1) = 79.
+        let lb = Letterbox::fit(3280, 2464, 640, 640);
+        assert_eq!((lb.scaled, lb.pad_top, lb.box_pad), ((640, 481), 79, (0.0, 80.0)));
+        // A dynamic input: 1280×720 into 640 pads to 384 rows, 12 above.
+        let lb = Letterbox::fit_auto(1280, 720, (640, 640), 32);
+        assert_eq!(
+            (lb.input, lb.scaled, lb.pad_top, lb.box_pad, lb.box_gain),
+            ((640, 384), (640, 360), 12, (0.0, 12.0), 0.5)
+        );
+        let empty = Letterbox::fit(0, 0, 320, 320);
+        assert!(empty.ratio.is_finite() && empty.scaled.0 >= 1);
     }
 
     #[test]
