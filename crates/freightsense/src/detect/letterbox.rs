@@ -19,15 +19,13 @@ pub struct Letterbox {
     pub scaled: (u32, u32),
     /// The input's size, pixels.
     pub input: (u32, u32),
-    /// The padding Ultralytics' `scale_boxes` takes off when it maps boxes
-    /// back, left and top: computed from the unrounded scaled size, so a
-    /// pixel more than the tensor's own padding when that size rounds down
-    /// across a half (a 3280×2464 image into 640: 80 against 79 above).
+    /// The padding Ultralytics' `scale_boxes` (8.4) takes off when it maps
+    /// boxes back, left and top, from the sizes it recomputes.
     pub box_pad: (f64, f64),
-    /// The scale `scale_boxes` divides by: recomputed from the input's and
-    /// the image's sizes, which for a stride-padded input can differ from
-    /// [`Letterbox::ratio`] in the last digits.
-    pub box_gain: f64,
+    /// The scales `scale_boxes` divides by, x and y: each side's rounded
+    /// size over the image's (so y differs from x by the rounding of the
+    /// scaled height, as in Ultralytics).
+    pub box_gain: (f64, f64),
 }
 
 impl Letterbox {
@@ -57,16 +55,20 @@ impl Letterbox {
         };
         let dw = (input_w - sw) as f64 / 2.0;
         let dh = (input_h - sh) as f64 / 2.0;
-        let box_gain = (input_w as f64 / width as f64).min(input_h as f64 / height as f64);
-        let unrounded = |input: u32, side: u32| ((input as f64 - side as f64 * box_gain) / 2.0 - 0.1).round_ties_even();
+        // scale_boxes: the gain from the input's and the image's sizes, each
+        // side rounded as LetterBox rounds it, the padding from those.
+        let gain = (input_w as f64 / width as f64).min(input_h as f64 / height as f64);
+        let side = |s: u32| (s as f64 * gain).round_ties_even().max(1.0);
+        let (new_w, new_h) = (side(width), side(height));
+        let pad = |input: u32, new: f64| ((input as f64 - new) / 2.0 - 0.1).round_ties_even();
         Letterbox {
             ratio,
             pad_left: (dw - 0.1).round_ties_even().max(0.0) as u32,
             pad_top: (dh - 0.1).round_ties_even().max(0.0) as u32,
             scaled: (sw, sh),
             input: (input_w, input_h),
-            box_pad: (unrounded(input_w, width), unrounded(input_h, height)),
-            box_gain,
+            box_pad: (pad(input_w, new_w), pad(input_h, new_h)),
+            box_gain: (new_w / width as f64, new_h / height as f64),
         }
     }
 
@@ -74,12 +76,13 @@ impl Letterbox {
     /// the origin at the top-left pixel's corner), as Ultralytics'
     /// `scale_boxes` maps it ([`Letterbox::box_pad`], [`Letterbox::box_gain`]).
     pub fn to_image(&self, x: f64, y: f64) -> (f64, f64) {
-        ((x - self.box_pad.0) / self.box_gain, (y - self.box_pad.1) / self.box_gain)
+        ((x - self.box_pad.0) / self.box_gain.0, (y - self.box_pad.1) / self.box_gain.1)
     }
 
     /// The network's input tensor, `[3, H, W]` row-major, RGB in [0, 1]:
-    /// `img` resized bilinearly (pixel centres at half pixels, as OpenCV's
-    /// `INTER_LINEAR`; within one grey level of it) and padded.
+    /// `img` resized as OpenCV's `INTER_LINEAR` resizes bytes (pixel centres
+    /// at half pixels; 11-bit fixed-point weights, the vertical pass rounded
+    /// as its vectorised loop rounds it), and padded.
     pub fn tensor(&self, img: &RgbImage) -> Vec<f32> {
         let (iw, ih) = (self.input.0 as usize, self.input.1 as usize);
         let (sw, sh) = self.scaled;
@@ -90,37 +93,57 @@ impl Letterbox {
             return out;
         }
         let raw = img.as_raw();
-        let (fx, fy) = (w as f64 / sw as f64, h as f64 / sh as f64);
-        // Per output column its two source columns and weight, computed once.
-        let taps = |n: u32, f: f64, len: usize| -> Vec<(usize, usize, f32)> {
-            (0..n)
-                .map(|d| {
-                    let s = ((d as f64 + 0.5) * f - 0.5).max(0.0);
-                    let i0 = (s.floor() as usize).min(len - 1);
-                    let i1 = (i0 + 1).min(len - 1);
-                    (i0, i1, (s - i0 as f64).clamp(0.0, 1.0) as f32)
+        let cols = taps(sw as usize, w);
+        let rows = taps(sh as usize, h);
+        let plane = iw * ih;
+        // The horizontal pass of one source row, ×2048, per output column and channel.
+        let pass = |y: usize| -> Vec<i32> {
+            let row = &raw[y * w * 3..(y + 1) * w * 3];
+            cols.iter()
+                .flat_map(|&(x0, x1, a0, a1)| {
+                    (0..3).map(move |c| row[x0 * 3 + c] as i32 * a0 + row[x1 * 3 + c] as i32 * a1)
                 })
                 .collect()
         };
-        let cols = taps(sw, fx, w);
-        let rows = taps(sh, fy, h);
-        let plane = iw * ih;
-        for (dy, &(y0, y1, wy)) in rows.iter().enumerate() {
+        for (dy, &(y0, y1, b0, b1)) in rows.iter().enumerate() {
+            let (top, bottom) = (pass(y0), pass(y1));
             let oy = dy + self.pad_top as usize;
-            for (dx, &(x0, x1, wx)) in cols.iter().enumerate() {
-                let ox = dx + self.pad_left as usize;
-                for c in 0..3 {
-                    let p = |x: usize, y: usize| raw[(y * w + x) * 3 + c] as f32;
-                    let top = p(x0, y0) + (p(x1, y0) - p(x0, y0)) * wx;
-                    let bottom = p(x0, y1) + (p(x1, y1) - p(x0, y1)) * wx;
-                    // Rounded to a byte, as the uint8 image Ultralytics feeds.
-                    let v = (top + (bottom - top) * wy).round().clamp(0.0, 255.0);
-                    out[c * plane + oy * iw + ox] = v / 255.0;
-                }
+            for (k, (t, b)) in top.iter().zip(&bottom).enumerate() {
+                // OpenCV's VResizeLinearVec_32s8u: 16-bit high products, then (· + 2) >> 2.
+                let v = (((t >> 4) * b0) >> 16) + (((b >> 4) * b1) >> 16);
+                let v = ((v + 2) >> 2).clamp(0, 255);
+                let (dx, c) = (k / 3, k % 3);
+                out[c * plane + oy * iw + dx + self.pad_left as usize] = v as f32 / 255.0;
             }
         }
         out
     }
+}
+
+/// Fixed-point weight scale of OpenCV's linear resize (`INTER_RESIZE_COEF_SCALE`).
+const COEF_SCALE: f32 = 2048.0;
+
+/// Per output pixel along one axis (`n` of them from `len` source pixels):
+/// the two source pixels and their weights ×2048, as OpenCV computes them
+/// (a float32 position, the weight rounded to a short).
+fn taps(n: usize, len: usize) -> Vec<(usize, usize, i32, i32)> {
+    let scale = len as f64 / n as f64;
+    (0..n)
+        .map(|d| {
+            let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let mut s = f.floor() as i64;
+            let mut frac = f - s as f32;
+            if s < 0 {
+                (s, frac) = (0, 0.0);
+            }
+            if s >= len as i64 - 1 {
+                (s, frac) = (len as i64 - 1, 0.0);
+            }
+            let a0 = ((1.0 - frac) * COEF_SCALE).round_ties_even() as i32;
+            let s = s as usize;
+            (s, (s + 1).min(len - 1), a0, COEF_SCALE as i32 - a0)
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -140,15 +163,16 @@ mod tests {
         let lb = Letterbox::fit(100, 99, 64, 64);
         assert_eq!((lb.scaled, lb.pad_top), ((64, 63), 0));
         assert_eq!(lb.to_image(32.0, 0.0), (50.0, 0.0));
-        // Ultralytics' scale_boxes pads by round((640 - 2464 · 0.195…) / 2 - 0.1) = 80,
-        // the tensor by round((640 - 481) / 2 - 0.1) = 79.
-        let lb = Letterbox::fit(3280, 2464, 640, 640);
-        assert_eq!((lb.scaled, lb.pad_top, lb.box_pad), ((640, 481), 79, (0.0, 80.0)));
+        // scale_boxes maps y back by the rounded height: 848×480 into 320 is 320×181,
+        // y's gain 181/480 against x's 320/848.
+        let lb = Letterbox::fit(848, 480, 320, 320);
+        assert_eq!((lb.scaled, lb.pad_top, lb.box_pad), ((320, 181), 69, (0.0, 69.0)));
+        assert_eq!(lb.box_gain, (320.0 / 848.0, 181.0 / 480.0));
         // A dynamic input: 1280×720 into 640 pads to 384 rows, 12 above.
         let lb = Letterbox::fit_auto(1280, 720, (640, 640), 32);
         assert_eq!(
             (lb.input, lb.scaled, lb.pad_top, lb.box_pad, lb.box_gain),
-            ((640, 384), (640, 360), 12, (0.0, 12.0), 0.5)
+            ((640, 384), (640, 360), 12, (0.0, 12.0), (0.5, 0.5))
         );
         let empty = Letterbox::fit(0, 0, 320, 320);
         assert!(empty.ratio.is_finite() && empty.scaled.0 >= 1);
