@@ -106,6 +106,7 @@ fn main() {
     // The predictor's threshold (Ultralytics' 0.25 unless CONF says otherwise).
     let conf: f32 = std::env::var("CONF").map_or(NmsParams::default().conf, |c| c.parse().expect("CONF is a number"));
     let at_conf = NmsParams { conf, ..NmsParams::default() };
+    let low = NmsParams { conf: 0.001, ..NmsParams::default() };
     let jobs: Vec<(u64, Slice, Split)> = match split {
         "held-out" => Slice::ALL
             .iter()
@@ -117,6 +118,7 @@ fn main() {
     struct Row {
         truth: Vec<VisibleObject>,
         found: Vec<Detection>,
+        low_found: Vec<Detection>,
         with_true_boxes: Vec<(usize, f64, bool)>,
         with_detector: Vec<(usize, f64, bool)>,
     }
@@ -128,31 +130,22 @@ fn main() {
             let (rgb, depth, clean) = scene.render(&split.noise());
             let truth = scene.visible_objects(&clean);
             let true_boxes: Vec<Detection> = scene.detections(&clean).into_iter().map(|d| d.detection).collect();
+            // Scored at the predictor's threshold; mAP at Ultralytics' validation one (0.001).
             let found = det.detect(&rgb, &at_conf).expect("inference").detections;
-            // Scored at the predictor's threshold; mAP also at a low one, as Ultralytics' val does.
+            let low_found = det.detect(&rgb, &low).expect("inference").detections;
             let measure = |d: &[Detection]| {
                 measure_scene(&scene, &depth, d, PlaneFrom::Auto, &FrameParams::default())
                     .map(|f| height_rows(&f, &truth))
                     .unwrap_or_default()
             };
-            Row { with_true_boxes: measure(&true_boxes), with_detector: measure(&found), truth, found }
-        })
-        .collect();
-    let low = NmsParams { conf: 0.001, ..NmsParams::default() };
-    // mAP at Ultralytics' validation threshold (0.001): every scene once more, at the low threshold.
-    let low_found: Vec<Vec<Detection>> = jobs
-        .par_iter()
-        .map(|&(seed, slice, split)| {
-            let opts = TrailerOptions { width: 640, height: 360, ..slice.options() };
-            let scene = TrailerScene::sample(seed, &opts);
-            let (rgb, _, _) = scene.render(&split.noise());
-            det.detect(&rgb, &low).expect("inference").detections
+            Row { with_true_boxes: measure(&true_boxes), with_detector: measure(&found), truth, found, low_found }
         })
         .collect();
     println!("{} scenes of the {split} split, 640×360, model {}\n", rows.len(), model.display());
     println!("| class | truth objects | AP@0.5 (conf 0.001) | recall at conf {conf} | precision at conf {conf} |");
     println!("|---|---|---|---|---|");
     let conf_found: Vec<Vec<Detection>> = rows.iter().map(|r| r.found.clone()).collect();
+    let low_found: Vec<Vec<Detection>> = rows.iter().map(|r| r.low_found.clone()).collect();
     let mut aps = Vec::new();
     for class in CLASSES {
         let positives: usize = rows.iter().map(|r| r.truth.iter().filter(|t| t.class == class).count()).sum();

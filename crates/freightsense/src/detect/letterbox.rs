@@ -105,10 +105,20 @@ impl Letterbox {
                 })
                 .collect()
         };
+        // Neighbouring output rows share source rows: each source row's pass is kept
+        // while the next output row still reads it.
+        let mut kept: [(usize, Vec<i32>); 2] = [(usize::MAX, Vec::new()), (usize::MAX, Vec::new())];
         for (dy, &(y0, y1, b0, b1)) in rows.iter().enumerate() {
-            let (top, bottom) = (pass(y0), pass(y1));
+            let mut row = |y: usize| match kept.iter_mut().find(|(k, _)| *k == y) {
+                Some((_, v)) => std::mem::take(v),
+                None => pass(y),
+            };
+            let top = row(y0);
+            let bottom = if y1 == y0 { top.clone() } else { row(y1) };
+            kept = [(y0, top), (y1, bottom)];
+            let (top, bottom) = (&kept[0].1, &kept[1].1);
             let oy = dy + self.pad_top as usize;
-            for (k, (t, b)) in top.iter().zip(&bottom).enumerate() {
+            for (k, (t, b)) in top.iter().zip(bottom).enumerate() {
                 // OpenCV's VResizeLinearVec_32s8u: 16-bit high products, then (· + 2) >> 2.
                 let v = (((t >> 4) * b0) >> 16) + (((b >> 4) * b1) >> 16);
                 let v = ((v + 2) >> 2).clamp(0, 255);

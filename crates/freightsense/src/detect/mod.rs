@@ -58,8 +58,6 @@ pub struct Detector {
     pub dynamic: bool,
     /// The model's stride (Ultralytics' `stride` metadata, else 32).
     pub stride: u32,
-    /// The output tensor's shape (from a first run on a grey input).
-    pub output_shape: Vec<usize>,
 }
 
 /// One image's detections and where the image went in the input.
@@ -102,7 +100,6 @@ impl Detector {
             input,
             dynamic,
             stride,
-            output_shape: Vec::new(),
         };
         // One run on a grey input: the output's shape (a layout needs it)
         // and every operator exercised before the first frame.
@@ -144,7 +141,6 @@ impl Detector {
         }
         det.layout = layout;
         det.classes = classes;
-        det.output_shape = shape;
         Ok(det)
     }
 
